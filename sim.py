@@ -1,0 +1,807 @@
+"""Chiller-plant simulator, scenario and task of Wong et al. (2022), in NumPy.
+
+The paper's simulator (Chervonyi et al., 2022) is not public. This module is a
+semi-analytical stand-in with the same structure (paper §3.1, §5):
+
+    building demand --> AHU coil --> chilled-water loop (thermal mass) <-- chillers
+                          |
+                          +--> AHU supply temperature (the constrained temperature)
+
+* Scenario (paper §5.3): 5-minute steps, 12-hour episodes; the "load inlet
+  velocity" is a sine of amplitude 2 m/s and period 400 min, the outdoor dry bulb
+  a sine of random amplitude U(1, 10) °F and period 200 min, both with a random
+  phase. The building's cooling demand is a weighted sum of the two (§5).
+* Chillers follow the DOE-2 / EnergyPlus ``Chiller:Electric:EIR`` model:
+  available capacity = Q_ref * CAPFT(T_chw, T_cond), electric power =
+  Q_avail / COP_ref * EIRFT(T_chw, T_cond) * EIRFPLR(PLR), with the published
+  curves of the DOE-2 "Centrifugal/5.50COP" chiller, plus auxiliaries (pumps,
+  tower fan) for each running chiller, a start-up energy and a capacity ramp.
+* The constrained temperature is the AHU supply temperature. The paper calls the
+  same variable "AHU supply water temperature" (Fig. 7), "dry bulb temperature"
+  (§3.2) and "building temperature" (§5.1); here it is ``temperature_f``
+  everywhere. It follows the chilled water plus a coil approach that grows with
+  load, through a first-order lag, and without cooling it rises toward the
+  building's return air (75 °F), never beyond.
+
+How the physics is written once for one building and for B buildings
+---------------------------------------------------------------------
+Every per-building quantity is a *building value*: an array of shape ``(B,)``
+in :class:`VecChillerPlantEnv`, a Python float in :class:`ChillerPlantEnv` (the
+batch of one). Per-chiller quantities are lists of n building values, so the
+equations read per chiller, as in the model they come from. The same kernel
+(:meth:`_Plant.step`) runs on both; only the three elementwise helpers of
+:class:`Ops` differ (``np.minimum`` or ``min``, ...). Floats are used for one
+building because NumPy spends ~0.4 µs per call on a 1-element array: the kernel
+runs ~5x faster on floats. Both paths do the same IEEE double arithmetic in the
+same order; at the boundary, per-chiller lists become arrays of shape
+``(B, n)`` (or ``(n,)``) in ``info``.
+
+Temperatures are in °F, powers and heat flows in kW, energies in kWh.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+F_PER_K = 1.8  # a temperature difference of 1 K is 1.8 °F
+
+
+def _f_to_c(t_f):
+    return (t_f - 32.0) / F_PER_K
+
+
+def _check(condition: bool, message: str) -> None:
+    if not condition:
+        raise ValueError(message)
+
+
+# ---------------------------------------------------------------------------
+# Configuration
+# ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class PlantConfig:
+    """The chiller plant and the building's air side. Defaults are our calibration.
+
+    The calibration makes the paper's problem exist (each property is a test in
+    ``tests/test_sim.py``): one chiller can hold the building (n_d = 1), none
+    cannot, a second one costs power, and every start costs energy.
+    """
+
+    n_chillers: int = 2                     # paper §5.3: "RL agents can control two chillers"
+    step_s: float = 300.0                   # paper §3.2: a step is five minutes
+    setpoint_min_f: float = 38.0            # paper §5.3: setpoints in 38..46 °F
+    setpoint_max_f: float = 46.0            # paper §5.3
+    # -- chilled-water loop ------------------------------------------------
+    loop_heat_capacity_kj_per_f: float = 150_000.0  # ~64 m³ of water and pipe (4.186 kJ/kg/K / 1.8)
+    # -- AHU coil and air side ---------------------------------------------
+    return_air_f: float = 75.0              # building return air: the bound of the supply temperature
+    coil_full_duty_water_f: float = 52.0    # water colder than this lets the coil meet the full demand
+    coil_approach_f: float = 4.8            # supply air above chilled water at zero load
+    coil_approach_f_per_kw: float = 0.008   # approach grows with load: 8 °F at 400 kW, 13.6 °F at 1,100 kW
+    supply_lag_s: float = 600.0             # time constant of the AHU supply temperature (air + coil mass)
+    # -- chillers (DOE-2 electric EIR model) ---------------------------------
+    rated_capacity_kw: float = 1200.0       # Q_ref at 6.67 °C leaving water, 29.4 °C entering condenser
+    rated_cop: float = 5.5                  # COP_ref of the DOE-2 Centrifugal/5.50COP curves
+    min_unloading_kw: float = 240.0         # 20 % of Q_ref (DOE-2 PLRMinUnl): below it the chiller false-loads
+    aux_kw_per_chiller: float = 45.0        # chilled- and condenser-water pumps and tower fan per running chiller
+    startup_energy_kwh: float = 50.0        # per start; >= 10 min of one chiller at its heaviest (~47 kWh)
+    ramp_s: float = 60.0                    # capacity ramps linearly from 0 to full over 1 min after a start
+    condenser_offset_f: float = 5.0         # entering condenser water = outdoor dry bulb + 5 °F (85 °F at 80 °F)
+    # DOE-2 "Centrifugal/5.50COP" curves (EnergyPlus datasets), temperatures in °C:
+    # f(x, y) = c0 + c1 x + c2 x² + c3 y + c4 y² + c5 x y, x = leaving chilled water, y = entering condenser.
+    capft: tuple = (0.257896, 0.0389016, -0.00021708, 0.0468684, -0.00094284, -0.00034344)
+    eirft: tuple = (0.933884, -0.058212, 0.00450036, 0.00243, 0.000486, -0.001215)
+    eirfplr: tuple = (0.222903, 0.313387, 0.463710)  # g(PLR) = c0 + c1 PLR + c2 PLR²
+
+    def __post_init__(self):
+        _check(self.n_chillers >= 1, f"PlantConfig.n_chillers must be >= 1, got {self.n_chillers}")
+        _check(self.setpoint_min_f < self.setpoint_max_f,
+               f"PlantConfig setpoint range must have setpoint_min_f < setpoint_max_f, "
+               f"got {self.setpoint_min_f}..{self.setpoint_max_f}")
+        _check(self.coil_full_duty_water_f < self.return_air_f,
+               "PlantConfig.coil_full_duty_water_f must be below return_air_f")
+        _check(self.ramp_s <= self.step_s, f"PlantConfig.ramp_s must be <= step_s ({self.step_s} s): "
+               f"the ramp is modelled within the step of the start, got {self.ramp_s}")
+        _check(len(self.capft) == 6 and len(self.eirft) == 6 and len(self.eirfplr) == 3,
+               "PlantConfig curves need 6 (capft, eirft) and 3 (eirfplr) coefficients")
+        for f in fields(self):
+            if f.name in ("capft", "eirft", "eirfplr", "n_chillers", "setpoint_min_f", "setpoint_max_f"):
+                continue
+            value = getattr(self, f.name)
+            _check(np.isfinite(value) and value > 0, f"PlantConfig.{f.name} must be a finite number > 0, got {value}")
+
+
+@dataclass(frozen=True)
+class ScenarioConfig:
+    """Building load and weather over an episode (paper §5.3)."""
+
+    episode_steps: int = 144                # paper §5.3: 12 h of 5-minute steps
+    velocity_mean_m_s: float = 4.0          # our choice: inlet velocity swings 2..6 m/s
+    velocity_amplitude_m_s: float = 2.0     # paper §5.3: "fixed amplitude of 2 m/s"
+    velocity_period_min: float = 400.0      # paper §5.3
+    dry_bulb_mean_f: float = 80.0           # our choice: a summer day
+    dry_bulb_amplitude_min_f: float = 1.0   # paper §5.3: amplitude from 1 ...
+    dry_bulb_amplitude_max_f: float = 10.0  # ... to 10 °F
+    dry_bulb_period_min: float = 200.0      # paper §5.3
+    load_base_kw: float = 150.0             # heat not carried by the inlet flow (lights, envelope)
+    load_kw_per_m_s: float = 140.0          # building heat per m/s of load inlet velocity
+    load_kw_per_f: float = 10.0             # extra heat per °F of dry bulb above its mean
+
+    def __post_init__(self):
+        _check(isinstance(self.episode_steps, (int, np.integer)) and self.episode_steps >= 1,
+               f"ScenarioConfig.episode_steps must be an integer >= 1, got {self.episode_steps}")
+        _check(self.velocity_amplitude_m_s >= 0, f"ScenarioConfig.velocity_amplitude_m_s must be >= 0, "
+               f"got {self.velocity_amplitude_m_s}")
+        _check(0 <= self.dry_bulb_amplitude_min_f <= self.dry_bulb_amplitude_max_f,
+               f"ScenarioConfig dry-bulb amplitude range must satisfy 0 <= min <= max, got "
+               f"{self.dry_bulb_amplitude_min_f}..{self.dry_bulb_amplitude_max_f}")
+        _check(self.velocity_period_min > 0 and self.dry_bulb_period_min > 0,
+               "ScenarioConfig periods must be > 0")
+        _check(self.velocity_mean_m_s >= self.velocity_amplitude_m_s,
+               "ScenarioConfig.velocity_mean_m_s must be >= velocity_amplitude_m_s (no negative flow)")
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """The task reward R(t) of paper §3.2 with the constants of §5.4.
+
+    R = alpha_h h^lambda_h - alpha_o 1(n_e != n_d) + alpha_p p^lambda_p - alpha_c c^lambda_c
+    """
+
+    alpha_h: float = 30.0       # paper §5.4: weight of the balance (entropy) term
+    lambda_h: float = 5.0       # paper §5.4
+    alpha_o: float = 25.0       # paper §5.4: penalty when n_e != n_d
+    alpha_p: float = 4.0        # paper §5.4: weight of the power term
+    lambda_p: float = 2.0       # paper §5.4
+    alpha_c: float = 2.0        # paper §5.4: weight of the temperature term
+    lambda_c: float = 2.0       # paper §5.4
+    n_desired: int = 1          # paper §5.3: n_d = 1, one chiller on at all times
+    band_low_f: float = 53.0    # paper §5.4: v_lower used in the reward
+    band_high_f: float = 57.0   # paper §5.4: v_upper used in the reward
+    constraint_low_f: float = 50.0   # paper §5.3: evaluation constraint
+    constraint_high_f: float = 60.0  # paper §5.3
+    power_scale_kw: float = 1000.0   # paper §3.2: p = (w / 1000 + 1)^-1
+
+    def __post_init__(self):
+        for name in ("alpha_h", "alpha_o", "alpha_p", "alpha_c"):
+            _check(getattr(self, name) >= 0, f"RewardConfig.{name} must be >= 0, got {getattr(self, name)}")
+        for name in ("lambda_h", "lambda_p", "lambda_c", "power_scale_kw"):
+            _check(getattr(self, name) > 0, f"RewardConfig.{name} must be > 0, got {getattr(self, name)}")
+        _check(self.n_desired >= 0, f"RewardConfig.n_desired must be >= 0, got {self.n_desired}")
+        _check(self.band_low_f < self.band_high_f,
+               f"RewardConfig reward band needs band_low_f < band_high_f, got {self.band_low_f}..{self.band_high_f}")
+        _check(self.constraint_low_f < self.constraint_high_f,
+               f"RewardConfig constraint needs constraint_low_f < constraint_high_f, "
+               f"got {self.constraint_low_f}..{self.constraint_high_f}")
+
+
+# ---------------------------------------------------------------------------
+# Scenario: load inlet velocity, dry bulb, building demand
+# ---------------------------------------------------------------------------
+def draw_scenario(rng: np.random.Generator, cfg: ScenarioConfig, num_envs: int = 1) -> np.ndarray:
+    """Episode draws, (B, 3): velocity phase (rad), dry-bulb amplitude (°F), dry-bulb phase (rad).
+
+    Building b's three draws come from the generator in that order, so a batch
+    of one drawn from seed s equals a single env reset with seed s.
+    """
+    u = rng.uniform(size=(num_envs, 3))
+    low, high = cfg.dry_bulb_amplitude_min_f, cfg.dry_bulb_amplitude_max_f
+    return np.stack([2 * np.pi * u[:, 0], low + (high - low) * u[:, 1], 2 * np.pi * u[:, 2]], axis=1)
+
+
+def episode_waves(params: np.ndarray, cfg: ScenarioConfig):
+    """sin and cos of each episode's two phases, the dry-bulb ones times its amplitude: 4 x (B,)."""
+    amplitude = params[:, 1]
+    return (np.sin(params[:, 0]), np.cos(params[:, 0]),
+            amplitude * np.sin(params[:, 2]), amplitude * np.cos(params[:, 2]))
+
+
+def time_waves(minutes, cfg: ScenarioConfig):
+    """sin and cos of how far each wave has turned after ``minutes``: 4 values (or arrays)."""
+    v = (2 * np.pi / cfg.velocity_period_min) * np.asarray(minutes, dtype=float)
+    d = (2 * np.pi / cfg.dry_bulb_period_min) * np.asarray(minutes, dtype=float)
+    return np.sin(v), np.cos(v), np.sin(d), np.cos(d)
+
+
+def scenario_values(waves0, waves_t, cfg: ScenarioConfig):
+    """The scenario at one time from the episode's phases and the time's turn (paper §5.3).
+
+    velocity = 4 + 2 sin(phi_v + 2 pi t / 400 min)                 m/s
+    dry bulb = 80 + A sin(phi_d + 2 pi t / 200 min),  A ~ U(1, 10)  °F
+    demand   = 150 + 140 * velocity + 10 * (dry bulb - 80)          kW ("a weighted function of both", §5)
+
+    The sines come by angle addition, sin(a + b) = sin a cos b + cos a sin b,
+    so a step needs no trigonometry. Works on floats and arrays alike.
+
+    Args:
+        waves0: :func:`episode_waves` (building values).
+        waves_t: :func:`time_waves` at the time.
+    Returns:
+        velocity (m/s), dry bulb (°F), demand (kW), and the observed waves
+        (sin and cos of the velocity phase, A sin and A cos of the dry-bulb phase).
+    """
+    sin_v0, cos_v0, a_sin_d0, a_cos_d0 = waves0
+    sin_v, cos_v, sin_d, cos_d = waves_t
+    velocity_sin = sin_v0 * cos_v + cos_v0 * sin_v
+    velocity_cos = cos_v0 * cos_v - sin_v0 * sin_v
+    dry_bulb_rise = a_sin_d0 * cos_d + a_cos_d0 * sin_d
+    dry_bulb_cos = a_cos_d0 * cos_d - a_sin_d0 * sin_d
+    velocity = cfg.velocity_mean_m_s + cfg.velocity_amplitude_m_s * velocity_sin
+    demand = cfg.load_base_kw + cfg.load_kw_per_m_s * velocity + cfg.load_kw_per_f * dry_bulb_rise
+    return (velocity, cfg.dry_bulb_mean_f + dry_bulb_rise, demand,
+            (velocity_sin, velocity_cos, dry_bulb_rise, dry_bulb_cos))
+
+
+def scenario_at(params: np.ndarray, minutes, cfg: ScenarioConfig):
+    """Load inlet velocity (m/s), outdoor dry bulb (°F) and building demand (kW) over time.
+
+    Args:
+        params: (B, 3) episode draws from :func:`draw_scenario`.
+        minutes: time since the episode start in minutes, scalar or (T, 1).
+    Returns:
+        (velocity_m_s, dry_bulb_f, demand_kw), each (B,) or (T, B).
+    """
+    return scenario_values(episode_waves(params, cfg), time_waves(minutes, cfg), cfg)[:3]
+
+
+# ---------------------------------------------------------------------------
+# Chiller performance (DOE-2 electric EIR model)
+# ---------------------------------------------------------------------------
+def condenser_terms(condenser_f, cfg: PlantConfig):
+    """The parts of CAPFT and EIRFT that depend only on the condenser temperature.
+
+    A biquadratic f(x, y) = c0 + c1 x + c2 x² + c3 y + c4 y² + c5 x y is, at a
+    fixed condenser temperature y, the quadratic a(y) + b(y) x + c2 x² in the
+    chilled-water temperature x. This returns (a, b) for Q_ref * CAPFT and for
+    EIRFT / COP_ref, so a step only evaluates the quadratic in the setpoint.
+    """
+    y = _f_to_c(condenser_f)
+    cap, eir, q_ref = cfg.capft, cfg.eirft, cfg.rated_capacity_kw
+    return (q_ref * (cap[0] + (cap[3] + cap[4] * y) * y), q_ref * (cap[1] + cap[5] * y),
+            (eir[0] + (eir[3] + eir[4] * y) * y) / cfg.rated_cop, (eir[1] + eir[5] * y) / cfg.rated_cop)
+
+
+def curves_at(setpoint_f, terms, cfg: PlantConfig):
+    """Available capacity Q_avail and full-load electric power P_full (kW) at a setpoint.
+
+    Q_avail = Q_ref * CAPFT(T_chw, T_cond) and P_full = Q_avail * EIRFT(T_chw, T_cond) / COP_ref
+    (DOE-2 electric EIR, curve temperatures in °C), with ``terms`` from
+    :func:`condenser_terms`. Any broadcastable shapes.
+    """
+    x = _f_to_c(setpoint_f)
+    cap_a, cap_b, eir_a, eir_b = terms
+    capacity = cap_a + (cap_b + (cfg.rated_capacity_kw * cfg.capft[2]) * x) * x
+    return capacity, capacity * (eir_a + (eir_b + (cfg.eirft[2] / cfg.rated_cop) * x) * x)
+
+
+def chiller_curves(setpoint_f, condenser_f, cfg: PlantConfig):
+    """(Q_avail, P_full) in kW of one chiller at a setpoint and condenser temperature (°F)."""
+    return curves_at(setpoint_f, condenser_terms(condenser_f, cfg), cfg)
+
+
+def part_load_power_kw(cooling_kw, capacity_kw, full_load_kw, cfg: PlantConfig, maximum=np.maximum):
+    """P = P_full * EIRFPLR(PLR) + P_aux for a running chiller, PLR = max(Q, Q_min) / Q_avail.
+
+    Below the minimum unloading duty Q_min the chiller false-loads (DOE-2), so it
+    draws what it draws at Q_min; this keeps power monotone in the setpoint and
+    the condenser temperature at every load (invariant I5). ``maximum`` is
+    ``np.maximum`` for arrays, the builtin ``max`` for floats (see :class:`Ops`).
+    """
+    plr = maximum(cooling_kw, cfg.min_unloading_kw) / capacity_kw
+    c = cfg.eirfplr
+    return full_load_kw * (c[0] + (c[1] + c[2] * plr) * plr) + cfg.aux_kw_per_chiller
+
+
+def chiller_capacity_kw(setpoint_f, condenser_f, cfg: PlantConfig):
+    """Available cooling capacity of one chiller, kW (see :func:`chiller_curves`)."""
+    return chiller_curves(setpoint_f, condenser_f, cfg)[0]
+
+
+def chiller_power_kw(cooling_kw, setpoint_f, condenser_f, cfg: PlantConfig):
+    """Electric power of one running chiller delivering ``cooling_kw``, auxiliaries included, kW."""
+    capacity, full_load = chiller_curves(setpoint_f, condenser_f, cfg)
+    return part_load_power_kw(cooling_kw, capacity, full_load, cfg)
+
+
+# ---------------------------------------------------------------------------
+# The task reward (paper §3.2)
+# ---------------------------------------------------------------------------
+# ---------------------------------------------------------------------------
+# Elementwise helpers: the only thing that differs between floats and arrays
+# ---------------------------------------------------------------------------
+def _xlogx_array(p):
+    return p * np.log(np.maximum(p, 1e-300))  # 0 log 0 = 0
+
+
+def _xlogx_float(p):
+    return p * math.log(p) if p > 0.0 else 0.0
+
+
+@dataclass(frozen=True)
+class Ops:
+    """Elementwise minimum, maximum and x log x for building values of one kind."""
+
+    minimum: object
+    maximum: object
+    xlogx: object
+
+
+ARRAY_OPS = Ops(np.minimum, np.maximum, _xlogx_array)  # building values are (B,) arrays
+FLOAT_OPS = Ops(min, max, _xlogx_float)                # building values are Python floats
+
+
+# ---------------------------------------------------------------------------
+# The task reward (paper §3.2)
+# ---------------------------------------------------------------------------
+def _entropy(on_time, ops: Ops):
+    """Normalized entropy of a list of n on-time building values (see :func:`balance_entropy`)."""
+    n = len(on_time)
+    if n < 2:
+        return 0.0 * on_time[0]
+    share = 1.0 / ops.maximum(sum(on_time), 1)
+    return sum(ops.xlogx(on * share) for on in on_time) * (-1.0 / math.log(n))
+
+
+def _reward_terms(enabled, on_time, power_kw, temperature_f, cfg: RewardConfig, ops: Ops) -> dict:
+    """R(t)'s four terms from per-chiller lists of building values (the kernel of :func:`reward_terms`)."""
+    p = 1.0 / (power_kw * (1.0 / cfg.power_scale_kw) + 1.0)
+    c = ops.maximum(0.0, ops.maximum(temperature_f - cfg.band_high_f, cfg.band_low_f - temperature_f))
+    return {
+        "balance": cfg.alpha_h * _entropy(on_time, ops) ** cfg.lambda_h,   # alpha_h h^lambda_h
+        "onoff": -cfg.alpha_o * (sum(enabled) != cfg.n_desired),          # -alpha_o 1(n_e != n_d)
+        "power": cfg.alpha_p * p ** cfg.lambda_p,                          # alpha_p p^lambda_p
+        "temperature": -cfg.alpha_c * c ** cfg.lambda_c,                   # -alpha_c c^lambda_c
+    }
+
+
+def _columns(per_chiller: np.ndarray) -> list:
+    """(..., n) array -> list of n arrays of shape (...)."""
+    per_chiller = np.asarray(per_chiller)
+    return [per_chiller[..., i] for i in range(per_chiller.shape[-1])]
+
+
+def balance_entropy(on_time_steps) -> np.ndarray:
+    """Normalized entropy h of the chillers' cumulative on-time shares, (..., n) -> (...).
+
+    h = -(1 / log n) sum_i p_i log p_i with p_i = on_i / sum_j on_j. The paper
+    prints sum_{j != i} in the denominator; that is a typo (with it, equal use
+    would give p_i = 1 and zero entropy). h = 0 while fewer than two chillers
+    have run (0 log 0 = 0), and for a plant of one chiller.
+    """
+    return np.asarray(_entropy(_columns(on_time_steps), ARRAY_OPS), dtype=float)
+
+
+def reward_terms(enabled, on_time_steps, power_kw, temperature_f, cfg: RewardConfig) -> dict:
+    """The four weighted terms of R(t) (paper §3.2), signs included; they sum to the reward.
+
+    All inputs describe the state after the step: enabled (B, n) bool,
+    on_time_steps (B, n) counting this step, power_kw (B,) averaged over the
+    step with start-up included, temperature_f (B,) at its end.
+
+    Returns a dict of (B,) arrays:
+        balance      =  alpha_h * h ** lambda_h
+        onoff        = -alpha_o * 1(n_e != n_d)
+        power        =  alpha_p * p ** lambda_p,  p = (w / 1000 + 1) ** -1
+        temperature  = -alpha_c * c ** lambda_c,  c = max(0, T - 57, 53 - T)
+    """
+    terms = _reward_terms(_columns(enabled), _columns(on_time_steps), np.asarray(power_kw, dtype=float),
+                          np.asarray(temperature_f, dtype=float), cfg, ARRAY_OPS)
+    shape = np.shape(power_kw)
+    return {key: np.broadcast_to(np.asarray(value, dtype=float), shape).copy() for key, value in terms.items()}
+
+
+# ---------------------------------------------------------------------------
+# The plant: state and one step, for floats or (B,) arrays
+# ---------------------------------------------------------------------------
+OBS_SCENARIO = ("time_fraction", "demand", "dry_bulb", "velocity_phase_sin", "velocity_phase_cos",
+                "dry_bulb_wave_sin", "dry_bulb_wave_cos")
+OBS_NAMES_FIXED = OBS_SCENARIO + ("temperature", "chilled_water", "power", "n_enabled_fraction")
+OBS_PER_CHILLER = ("enabled", "on_time_fraction", "since_switch", "setpoint")
+SINCE_SWITCH_CAP_H = 4.0   # the observed time since a chiller last switched saturates at 4 h
+RESET_OPTIONS = ("velocity_phase", "dry_bulb_amplitude_f", "dry_bulb_phase")
+
+
+def observation_names(n_chillers: int) -> list:
+    """Name of each observation index, in order (units in the ChillerPlantEnv docstring)."""
+    return list(OBS_NAMES_FIXED) + [f"{name}_{i}" for name in OBS_PER_CHILLER for i in range(n_chillers)]
+
+
+class _Plant:
+    """State and dynamics of B plants; building values are floats when ``batched`` is False.
+
+    State (building values; the per-chiller ones are lists of n of them):
+        t_water        chilled-water loop temperature, °F
+        t_supply       AHU supply (constrained) temperature, °F
+        power_kw       plant power of the last step, kW
+        enabled        chiller i ran in the last step (bool)
+        setpoints      chiller i's setpoint in the last step, °F
+        on_time        steps chiller i has run this episode
+        since_switch   seconds since chiller i last switched on or off
+    """
+
+    def __init__(self, num_envs: int, batched: bool, plant: PlantConfig, scenario: ScenarioConfig,
+                 reward: RewardConfig):
+        self.num_envs, self.batched = num_envs, batched
+        self.ops = ARRAY_OPS if batched else FLOAT_OPS
+        self.plant, self.scenario, self.reward_cfg = plant, scenario, reward
+        n = plant.n_chillers
+        self.n_chillers = n
+        self.obs_dim = len(OBS_NAMES_FIXED) + len(OBS_PER_CHILLER) * n
+        p = plant
+        self.sp_mid = 0.5 * (p.setpoint_min_f + p.setpoint_max_f)
+        self.sp_half = 0.5 * (p.setpoint_max_f - p.setpoint_min_f)
+        self.lag = math.exp(-p.step_s / p.supply_lag_s)              # supply-temperature decay per step
+        self.loop_kw_per_f = p.loop_heat_capacity_kj_per_f / p.step_s  # kW that moves the loop 1 °F in a step
+        self.startup_kw = p.startup_energy_kwh * 3600.0 / p.step_s      # start-up energy spread over its step
+        # The ramp lasts ramp_s <= step_s: in the step of a start the chiller has on
+        # average 1 - ramp_s / (2 step_s) of its capacity, and all of it afterwards.
+        self.ramp_loss = p.ramp_s / (2.0 * p.step_s)
+        self.duty_per_f = 1.0 / (p.return_air_f - p.coil_full_duty_water_f)
+        self.start_temperature_f = 0.5 * (reward.band_low_f + reward.band_high_f)
+        minutes = np.arange(scenario.episode_steps + 1) * (p.step_s / 60.0)
+        self.time_waves = np.stack(time_waves(minutes, scenario), axis=1).tolist()  # per t, 4 floats
+        self.t = None
+
+    # -- the scenario, one step at a time -----------------------------------------
+    def _advance_scenario(self):
+        """Scenario of the coming step t: velocity, dry bulb, demand, condenser terms, observed waves."""
+        velocity, dry_bulb, demand, waves = scenario_values(self.waves0, self.time_waves[self.t], self.scenario)
+        self.now = (velocity, dry_bulb, demand, condenser_terms(dry_bulb + self.plant.condenser_offset_f, self.plant),
+                    waves)
+
+    def _full(self, value):
+        """A building value equal to ``value`` (bool, int or float) in every building."""
+        return np.full(self.num_envs, value) if self.batched else value
+
+    # -- the AHU coil ------------------------------------------------------------
+    def coil_duty(self, t_water):
+        """Fraction of the building's demand the coil can carry, 0..1.
+
+        Full while the water is colder than ``coil_full_duty_water_f``, falling
+        linearly to zero as the water warms to the return air.
+        """
+        ops = self.ops
+        return ops.maximum(0.0, ops.minimum(1.0, (self.plant.return_air_f - t_water) * self.duty_per_f))
+
+    def coil_supply_f(self, t_water, demand):
+        """The supply temperature the coil drives the air toward, °F: the water plus an
+        approach that grows with demand and shrinks with the duty, so that it tends to
+        the return air when the water does."""
+        p = self.plant
+        return t_water + self.coil_duty(t_water) * (p.coil_approach_f + p.coil_approach_f_per_kw * demand)
+
+    def reset(self, params: np.ndarray):
+        """Start an episode from a normal operating state (see :class:`ChillerPlantEnv`)."""
+        p, n, ops = self.plant, self.n_chillers, self.ops
+        self.params = params
+        waves0 = episode_waves(params, self.scenario)
+        self.waves0 = waves0 if self.batched else [float(w[0]) for w in waves0]
+        self.t = 0
+        self._advance_scenario()
+        demand = self.now[2]
+        # The first n_d chillers on, long past their start, at the setpoint that holds
+        # the supply temperature at 55 °F (mid reward band) for the initial demand.
+        start_sp = ops.maximum(p.setpoint_min_f, ops.minimum(
+            p.setpoint_max_f, self.start_temperature_f - p.coil_approach_f - p.coil_approach_f_per_kw * demand))
+        n_d = self.reward_cfg.n_desired
+        self.enabled = [self._full(i < n_d) for i in range(n)]
+        self.setpoints = [start_sp] * n
+        self.on_time = [self._full(0)] * n
+        self.since_switch = [self._full(SINCE_SWITCH_CAP_H * 3600.0)] * n
+        self.t_water = start_sp
+        self.t_supply = self.coil_supply_f(self.t_water, demand)
+        # Steady state: the running chillers remove what the coil brings in.
+        load = demand * self.coil_duty(self.t_water)
+        removed = load * (n_d > 0)
+        zero = self._full(0.0)
+        self.power_kw = zero
+        for i in range(n_d):
+            capacity, full_load = curves_at(self.setpoints[i], self.now[3], p)
+            self.power_kw = self.power_kw + part_load_power_kw(removed / n_d, capacity, full_load, p, ops.maximum)
+        zeros = {"balance": zero, "onoff": zero, "power": zero, "temperature": zero}
+        return self._info(zero, load, removed, zeros, self.now)
+
+    def step(self, enabled: list, setpoints: list):
+        """One 5-minute step with the chillers' enable flags and setpoints (lists of building values).
+
+        Returns (reward, info). The equations, per chiller i:
+            started_i   = enabled_i and not enabled_i(last step)
+            Q_avail,i   = Q_ref CAPFT(sp_i, T_cond) (1 - ramp_s / (2 dt) if started_i)
+            Q_coil      = demand * duty(T_water)
+            Q_i         = clip((Q_coil + C/dt (T_water - sp_i)) / n_on, 0, Q_avail,i)
+            T_water    += (Q_coil - sum_i Q_i) dt / C
+            P           = sum_i P_i(Q_i) + E_start * n_started / dt
+            T_supply    = T* + (T_supply - T*) exp(-dt / tau),  T* = coil_supply_f(T_water)
+        """
+        p, n, ops, now = self.plant, self.n_chillers, self.ops, self.now
+        demand, terms = now[2], now[3]
+
+        # -- heat balance of the chilled-water loop over the step -----------------
+        # The coil moves the building's heat into the water; each running chiller
+        # takes an equal share of the flow and cools it toward its setpoint (in one
+        # step if it can), within its available capacity.
+        t_water = self.t_water
+        load_kw = demand * self.coil_duty(t_water)
+        share = 1.0 / ops.maximum(sum(enabled), 1)
+        removed_kw = 0.0 * demand
+        chillers_kw = 0.0 * demand
+        started = []
+        for i in range(n):
+            started_i = enabled[i] > self.enabled[i]          # on now, off in the last step
+            capacity, full_load = curves_at(setpoints[i], terms, p)
+            available = capacity * (enabled[i] - self.ramp_loss * started_i)
+            wanted = (load_kw + self.loop_kw_per_f * (t_water - setpoints[i])) * share
+            cooling = ops.minimum(ops.maximum(wanted, 0.0), available)
+            removed_kw = removed_kw + cooling
+            chillers_kw = chillers_kw + part_load_power_kw(cooling, capacity, full_load, p, ops.maximum) * enabled[i]
+            started.append(started_i)
+        self.t_water = t_water + (load_kw - removed_kw) * (1.0 / self.loop_kw_per_f)
+
+        # -- electric power over the step, start-ups included ---------------------
+        startup_kw = self.startup_kw * sum(started)
+        self.power_kw = chillers_kw + startup_kw
+
+        # -- AHU supply temperature: first-order lag toward water + coil approach --
+        target = self.coil_supply_f(self.t_water, demand)
+        self.t_supply = target + (self.t_supply - target) * self.lag
+
+        # -- bookkeeping -------------------------------------------------------------
+        self.since_switch = [since * (on == was) + p.step_s  # restarts from 0 when the chiller switches
+                             for since, on, was in zip(self.since_switch, enabled, self.enabled)]
+        self.on_time = [steps + on for steps, on in zip(self.on_time, enabled)]
+        self.enabled, self.setpoints = list(enabled), list(setpoints)
+        self.t += 1
+        self._advance_scenario()
+
+        terms = _reward_terms(self.enabled, self.on_time, self.power_kw, self.t_supply, self.reward_cfg, ops)
+        reward = terms["balance"] + terms["onoff"] + terms["power"] + terms["temperature"]
+        return reward, self._info(startup_kw, load_kw, removed_kw, terms, now)
+
+    # -- what the agent sees ----------------------------------------------------
+    def _pack(self, per_chiller: list):
+        """A per-chiller list -> (B, n) array, or (n,) for floats."""
+        return np.stack(per_chiller, axis=1) if self.batched else np.array(per_chiller)
+
+    def _info(self, startup_kw, load_kw, removed_kw, terms, scenario_step):
+        return {
+            "temperature_f": self.t_supply,                  # constrained (AHU supply) temperature, end of step
+            "chilled_water_f": self.t_water,                 # chilled-water loop, end of step
+            "power_kw": self.power_kw,                       # plant electric power over the step, start-ups in
+            "startup_kw": startup_kw,                        # the start-up part of power_kw
+            "enabled": self._pack(self.enabled),             # (B, n) bool, during the step
+            "setpoints_f": self._pack(self.setpoints),       # (B, n) °F, during the step
+            "n_enabled": sum(self.enabled),
+            "on_time_steps": self._pack(self.on_time),       # (B, n) steps each chiller has run, this one in
+            "load_kw": load_kw,                              # heat the coil moved from the building to the water
+            "heat_removed_kw": removed_kw,                   # heat the chillers removed from the water
+            "demand_kw": scenario_step[2],                   # building cooling demand over the step
+            "velocity_m_s": scenario_step[0],                # load inlet velocity over the step
+            "dry_bulb_f": scenario_step[1],                  # outdoor dry bulb over the step
+            "time_step": self.t,                             # steps taken in this episode
+            "reward_terms": terms,                           # R(t)'s four weighted terms; they sum to the reward
+        }
+
+    def observation(self) -> np.ndarray:
+        """The observation, (B, obs_dim) or (obs_dim,); see the table in :class:`ChillerPlantEnv`."""
+        n, T = self.n_chillers, self.scenario.episode_steps
+        _, dry_bulb, demand, _, (velocity_sin, velocity_cos, dry_bulb_sin, dry_bulb_cos) = self.now
+        columns = [self.t * (1.0 / T) + 0.0 * demand, demand * 1e-3, (dry_bulb - self.scenario.dry_bulb_mean_f) * 0.1,
+                   velocity_sin, velocity_cos, dry_bulb_sin * 0.1, dry_bulb_cos * 0.1,
+                   (self.t_supply - 55.0) * 0.2, (self.t_water - self.sp_mid) * (1.0 / self.sp_half),
+                   self.power_kw * 1e-3, sum(self.enabled) * (1.0 / n)]
+        columns += [1.0 * on for on in self.enabled]
+        columns += [steps * (1.0 / T) for steps in self.on_time]
+        columns += [self.ops.minimum(since * (1.0 / (SINCE_SWITCH_CAP_H * 3600.0)), 1.0) for since in self.since_switch]
+        columns += [(sp - self.sp_mid) * (1.0 / self.sp_half) for sp in self.setpoints]
+        if not self.batched:
+            return np.array(columns)
+        return np.ascontiguousarray(np.array(columns).T)  # (obs_dim, B) -> (B, obs_dim)
+
+
+# ---------------------------------------------------------------------------
+# The environments
+# ---------------------------------------------------------------------------
+def _apply_options(params: np.ndarray, options) -> np.ndarray:
+    """Overwrite the (B, 3) scenario draws that ``options`` fixes by hand."""
+    options = dict(options or {})
+    unknown = sorted(set(options) - set(RESET_OPTIONS))
+    _check(not unknown, f"unknown reset options {unknown}; allowed: {list(RESET_OPTIONS)}")
+    for column, key in enumerate(RESET_OPTIONS):
+        if key in options:
+            value = float(options[key])
+            _check(np.isfinite(value), f"options['{key}'] must be finite, got {value}")
+            _check(key != "dry_bulb_amplitude_f" or value >= 0,
+                   f"options['dry_bulb_amplitude_f'] must be >= 0 °F, got {value}")
+            params[:, column] = value
+    return params
+
+
+def _validate(configs) -> tuple:
+    plant, scenario, reward = configs
+    plant = plant if plant is not None else PlantConfig()
+    scenario = scenario if scenario is not None else ScenarioConfig()
+    reward = reward if reward is not None else RewardConfig()
+    for name, cfg, kind in (("plant", plant, PlantConfig), ("scenario", scenario, ScenarioConfig),
+                            ("reward", reward, RewardConfig)):
+        _check(isinstance(cfg, kind), f"{name} must be a {kind.__name__}, got {type(cfg).__name__}")
+    _check(reward.n_desired <= plant.n_chillers, f"RewardConfig.n_desired must be in 0..{plant.n_chillers} "
+           f"(PlantConfig.n_chillers), got {reward.n_desired}")
+    return plant, scenario, reward
+
+
+class _EnvBase:
+    """What the single and the vector env share: configs, validation, the plant."""
+
+    def __init__(self, num_envs: int, batched: bool, plant, scenario, reward):
+        self.plant, self.scenario, self.reward_cfg = _validate((plant, scenario, reward))
+        self.num_envs = num_envs
+        self.n_chillers = self.plant.n_chillers
+        self.action_dim = 2 * self.n_chillers
+        self._sim = _Plant(num_envs, batched, self.plant, self.scenario, self.reward_cfg)
+        self.obs_dim = self._sim.obs_dim
+        self._action_shape = (num_envs, self.action_dim) if batched else (self.action_dim,)
+
+    @property
+    def t(self):
+        """Steps taken in this episode (None before the first reset)."""
+        return self._sim.t
+
+    def _check_action(self, action) -> np.ndarray:
+        if self._sim.t is None:
+            raise RuntimeError("call reset() before step()")
+        if self._sim.t >= self.scenario.episode_steps:
+            raise RuntimeError(f"the episode ended after {self.scenario.episode_steps} steps; call reset()")
+        a = np.asarray(action, dtype=float)
+        if a.shape != self._action_shape:
+            raise ValueError(f"action must have shape {self._action_shape} (enable flags then setpoints for "
+                             f"{self.n_chillers} chillers), got {a.shape}")
+        if not math.isfinite(a.sum()):  # a NaN or inf anywhere makes the sum NaN or inf
+            raise ValueError(f"action must be finite (values in [-1, 1]), got {a}")
+        return a
+
+    def _split_action(self, columns: list):
+        """Action columns -> enable flags and setpoints (°F), per chiller."""
+        n, ops, sim = self.n_chillers, self._sim.ops, self._sim
+        enabled = [c > 0.0 for c in columns[:n]]
+        setpoints = [sim.sp_mid + sim.sp_half * ops.maximum(-1.0, ops.minimum(1.0, c)) for c in columns[n:]]
+        return enabled, setpoints
+
+
+class VecChillerPlantEnv(_EnvBase):
+    """B chiller plants stepped together; every array has a leading batch axis of size B.
+
+    All buildings reset together and run the same 144 steps; each has its own
+    scenario draw. Observation, action, reward and episode end are those of
+    :class:`ChillerPlantEnv`, per building.
+
+    Args:
+        num_envs: B, the number of buildings (>= 1).
+        plant, scenario, reward: configs; None means the defaults.
+    """
+
+    def __init__(self, num_envs: int, plant: PlantConfig | None = None,
+                 scenario: ScenarioConfig | None = None, reward: RewardConfig | None = None):
+        _check(isinstance(num_envs, (int, np.integer)) and num_envs >= 1,
+               f"num_envs must be an integer >= 1, got {num_envs}")
+        super().__init__(int(num_envs), True, plant, scenario, reward)
+        self._false = np.zeros(self.num_envs, dtype=bool)
+
+    def reset(self, seed=None, options=None):
+        """Start a new episode in every building.
+
+        Args:
+            seed: None, an int (one scenario stream for the batch), or B ints
+                (building i is then identical to ``ChillerPlantEnv().reset(seed=seed[i])``).
+            options: optional dict fixing scenario draws in every building:
+                ``velocity_phase`` (rad), ``dry_bulb_amplitude_f`` (°F, >= 0), ``dry_bulb_phase`` (rad).
+        Returns:
+            (obs (B, obs_dim), info dict of arrays).
+        """
+        if seed is None or np.ndim(seed) == 0:
+            rng = np.random.default_rng(seed)
+            params = draw_scenario(rng, self.scenario, self.num_envs)
+        else:
+            seeds = [int(s) for s in seed]
+            _check(len(seeds) == self.num_envs, f"seed must be an int or {self.num_envs} ints, got {len(seeds)}")
+            params = np.concatenate([draw_scenario(np.random.default_rng(s), self.scenario) for s in seeds])
+        info = self._sim.reset(_apply_options(params, options))
+        return self._sim.observation(), info
+
+    def step(self, action):
+        """Advance every building by one 5-minute step.
+
+        Args:
+            action: (B, 2n) floats; ``action[:, :n] > 0`` enables chiller i,
+                ``action[:, n:]`` in [-1, 1] maps linearly to 38..46 °F. Values
+                outside [-1, 1] are clipped. NaN, inf or a wrong shape raise ValueError.
+        Returns:
+            obs (B, obs_dim), reward (B,), terminated (B,) bool (never True),
+            truncated (B,) bool (True after step 144), info dict of arrays.
+        """
+        a = self._check_action(action)
+        reward, info = self._sim.step(*self._split_action(list(np.ascontiguousarray(a.T))))
+        truncated = self._false | (self._sim.t >= self.scenario.episode_steps)
+        return self._sim.observation(), reward, self._false.copy(), truncated, info
+
+
+class ChillerPlantEnv(_EnvBase):
+    """A chiller plant of ``n`` chillers cooling one building (the paper's task).
+
+    ## Description
+    Wong et al. (2022), §3.2 and §5. Every 5 minutes an agent switches chillers
+    on and off and sets their chilled-water setpoints, to keep the AHU supply
+    temperature (``temperature_f``; the paper's "AHU supply water temperature",
+    "dry bulb temperature" and "building temperature") inside its band, with
+    ``n_d`` chillers on, run time spread evenly, on little power.
+
+    ## Observation
+    A float vector of length 11 + 4n (19 for two chillers); every entry is O(1):
+
+    | index        | name                | unit / scaling                        | range      |
+    |--------------|---------------------|---------------------------------------|------------|
+    | 0            | time_fraction       | steps taken / 144                     | 0..1       |
+    | 1            | demand              | building demand, kW / 1000, next step | ~0.3..1.1  |
+    | 2            | dry_bulb            | (outdoor °F - 80) / 10, next step     | -1..1      |
+    | 3, 4         | velocity_phase      | sin, cos of the load-velocity phase   | -1..1      |
+    | 5, 6         | dry_bulb_wave       | amplitude/10 * sin, cos of its phase  | -1..1      |
+    | 7            | temperature         | (AHU supply °F - 55) / 5              | ~-2..4     |
+    | 8            | chilled_water       | (loop °F - 42) / 4                    | ~-1..8     |
+    | 9            | power               | plant power of the last step, kW/1000 | 0..~1      |
+    | 10           | n_enabled_fraction  | n_e / n in the last step              | 0..1       |
+    | 11 .. 10+n   | enabled_i           | 1 if chiller i ran in the last step   | {0, 1}     |
+    | 11+n ..      | on_time_fraction_i  | steps chiller i has run / 144         | 0..1       |
+    | 11+2n ..     | since_switch_i      | hours since chiller i switched / 4    | 0..1       |
+    | 11+3n ..     | setpoint_i          | (setpoint °F - 42) / 4, last step     | -1..1      |
+
+    The state is Markov: the scenario's phases, amplitude and time, the loop and
+    supply temperatures, the chillers' states and their on-time are all in it
+    (the capacity ramp lasts 1 min, inside the step of a start, so whether a
+    chiller already ran is all that matters, and ``enabled_i`` says that).
+
+    ## Action
+    ``a`` in R^{2n} (paper §3.2): ``a[:n] > 0`` enables chiller i, ``a[n:]``
+    maps linearly from [-1, 1] to the setpoints 38..46 °F. Values outside
+    [-1, 1] are clipped; a wrong shape, NaN or inf raises ValueError.
+
+    ## Reward
+    R(t) = alpha_h h^lambda_h - alpha_o 1(n_e != n_d) + alpha_p p^lambda_p - alpha_c c^lambda_c
+    (paper §3.2, constants §5.4, see :class:`RewardConfig`), each term computed
+    from the state after the step: ``enabled``, ``on_time_steps`` counting this
+    step, ``power_kw`` averaged over the step (start-up included) and
+    ``temperature_f`` at its end. ``info["reward_terms"]`` holds the four terms.
+
+    ## Starting state
+    A normal operating state: the first n_d chillers on (long past their start)
+    at the setpoint that holds the supply temperature at 55 °F, the middle of
+    the reward band, for the initial demand (within 38..46 °F); the loop at that
+    setpoint, the supply temperature at its steady state, zero on-time. Only the
+    scenario (velocity phase, dry-bulb amplitude and phase) is random.
+
+    ## Episode end
+    ``terminated`` is never True: nothing ends the task early. ``truncated`` is
+    True after step 144 (12 h): a time limit, not a terminal state.
+
+    ## Arguments
+    plant (PlantConfig), scenario (ScenarioConfig), reward (RewardConfig); None
+    means the defaults. Invalid configs raise ValueError at construction.
+    """
+
+    def __init__(self, plant: PlantConfig | None = None, scenario: ScenarioConfig | None = None,
+                 reward: RewardConfig | None = None):
+        super().__init__(1, False, plant, scenario, reward)
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        """Start an episode. ``seed`` fixes the scenario draw; ``options`` may fix it by hand
+        (see :meth:`VecChillerPlantEnv.reset`). Returns (obs (obs_dim,), info)."""
+        params = draw_scenario(np.random.default_rng(seed), self.scenario)
+        info = self._sim.reset(_apply_options(params, options))
+        return self._sim.observation(), info
+
+    def step(self, action):
+        """One 5-minute step; ``action`` has shape (2n,). Returns (obs, reward, terminated, truncated, info)."""
+        a = self._check_action(action)
+        reward, info = self._sim.step(*self._split_action(a.tolist()))
+        return (self._sim.observation(), float(reward), False,
+                self._sim.t >= self.scenario.episode_steps, info)

@@ -1,0 +1,5 @@
+"""Make the flat top-level modules (sim, agents, ...) importable from tests/."""
+import pathlib
+import sys
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))

@@ -1,0 +1,37 @@
+"""Small shared helpers for the tests: run one episode of a controller and summarise it."""
+import numpy as np
+
+import sim
+
+# Twenty scenario seeds; the last two fix the dry-bulb amplitude at the ends of its range (paper §5.3: 1..10 °F).
+SEEDS = list(range(20))
+OPTIONS = [None] * 18 + [{"dry_bulb_amplitude_f": 1.0}, {"dry_bulb_amplitude_f": 10.0}]
+
+
+def run_episode(controller, seed=0, options=None, env=None):
+    """One episode; returns per-step arrays and totals."""
+    env = env or sim.ChillerPlantEnv()
+    obs, info = env.reset(seed=seed, options=options)
+    controller.reset(seed)
+    prev_enabled = info["enabled"].copy()
+    temps, powers, rewards, starts = [], [], [], 0
+    while True:
+        obs, reward, terminated, truncated, info = env.step(controller.act(obs, info))
+        temps.append(info["temperature_f"])
+        powers.append(info["power_kw"])
+        rewards.append(reward)
+        starts += int((info["enabled"] & ~prev_enabled).sum())
+        prev_enabled = info["enabled"].copy()
+        assert not terminated
+        if truncated:
+            break
+    temps = np.array(temps)
+    return {
+        "temperature": temps,
+        "power": np.array(powers),
+        "energy_kwh": float(np.sum(powers) * env.plant.step_s / 3600.0),
+        "violations": int(np.sum((temps < 50.0) | (temps > 60.0))),
+        "in_band": float(np.mean((temps >= 53.0) & (temps <= 57.0))),
+        "starts": starts,
+        "return": float(np.sum(rewards)),
+    }

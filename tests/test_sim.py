@@ -1,0 +1,382 @@
+"""The simulator: calibration invariants I1-I7, the exact task reward, the API and its errors."""
+import copy
+import math
+
+import numpy as np
+import pytest
+
+import baselines
+import sim
+from helpers import OPTIONS, SEEDS, run_episode
+
+STEP_H = sim.PlantConfig().step_s / 3600.0
+
+
+# ---------------------------------------------------------------------------
+# Calibration invariants (issue: each over >= 20 scenario seeds incl. amplitudes 1 and 10 °F)
+# ---------------------------------------------------------------------------
+@pytest.mark.parametrize("seed,options", list(zip(SEEDS, OPTIONS)))
+def test_i1_no_chiller_exceeds_60F_within_an_hour(seed, options):
+    result = run_episode(baselines.FeedbackPolicy(n_on=0), seed, options)
+    steps_to_60 = int(np.argmax(result["temperature"] > 60.0)) + 1
+    assert result["temperature"].max() > 60.0
+    assert steps_to_60 <= 12, f"took {steps_to_60} steps (> 1 h) to pass 60 °F"
+
+
+def test_i1_supply_temperature_rises_toward_return_air_never_beyond():
+    plant = sim.PlantConfig()
+    env = sim.ChillerPlantEnv(scenario=sim.ScenarioConfig(episode_steps=2000))
+    env.reset(seed=3)
+    temps = []
+    for _ in range(2000):
+        temps.append(env.step(-np.ones(4))[4]["temperature_f"])
+    temps = np.array(temps)
+    assert temps.max() <= plant.return_air_f
+    assert temps[-1] > plant.return_air_f - 0.5          # it gets there
+    assert np.all(np.diff(temps[10:]) >= -1e-9)          # and keeps rising (no cooling at all)
+
+
+@pytest.mark.parametrize("seed,options", list(zip(SEEDS, OPTIONS)))
+def test_i2_one_chiller_with_feedback_holds_the_band(seed, options):
+    result = run_episode(baselines.FeedbackPolicy(n_on=1), seed, options)
+    assert result["violations"] == 0
+    assert result["in_band"] >= 0.95
+    assert result["starts"] == 0
+
+
+def test_i3_two_chillers_cost_at_least_10_percent_more():
+    ratios = []
+    for seed, options in zip(SEEDS, OPTIONS):
+        one = run_episode(baselines.FeedbackPolicy(n_on=1), seed, options)
+        two = run_episode(baselines.FeedbackPolicy(n_on=2), seed, options)
+        # the same temperatures: both in band, same mean
+        assert two["in_band"] >= 0.95 and one["in_band"] >= 0.95
+        assert abs(two["temperature"].mean() - one["temperature"].mean()) < 0.5
+        ratios.append(two["energy_kwh"] / one["energy_kwh"])
+    assert min(ratios) >= 1.10, ratios
+
+
+def test_i4_swapping_every_5_minutes_costs_25_percent_more_than_every_4_hours():
+    ratios = []
+    for seed, options in zip(SEEDS, OPTIONS):
+        fast = run_episode(baselines.FeedbackPolicy(n_on=1, swap_every=1), seed, options)
+        slow = run_episode(baselines.FeedbackPolicy(n_on=1, swap_every=48), seed, options)
+        assert fast["violations"] == 0 and slow["violations"] == 0
+        assert abs(fast["temperature"].mean() - slow["temperature"].mean()) < 0.5
+        assert fast["starts"] == 143 and slow["starts"] == 2
+        ratios.append(fast["energy_kwh"] / slow["energy_kwh"])
+    assert min(ratios) >= 1.25, ratios
+
+
+def test_i5_power_is_monotone_in_setpoint_and_condenser_at_fixed_load():
+    # Over the whole operating envelope: setpoints 38..46 °F; condenser water = dry bulb (80 ± 10 °F) + 5 °F.
+    plant, scenario = sim.PlantConfig(), sim.ScenarioConfig()
+    low = scenario.dry_bulb_mean_f - scenario.dry_bulb_amplitude_max_f + plant.condenser_offset_f
+    high = scenario.dry_bulb_mean_f + scenario.dry_bulb_amplitude_max_f + plant.condenser_offset_f
+    setpoint = np.linspace(plant.setpoint_min_f, plant.setpoint_max_f, 81)[:, None, None]
+    condenser = np.linspace(low, high, 61)[None, :, None]
+    load = np.linspace(0.0, 1300.0, 53)[None, None, :]
+    power = sim.chiller_power_kw(load, setpoint, condenser, plant)
+    assert np.all(np.diff(power, axis=0) <= 1e-9), "a lower setpoint drew less power"
+    assert np.all(np.diff(power, axis=1) >= -1e-9), "a hotter condenser drew less power"
+
+
+def _steady_power(setpoint_f, dry_bulb_mean_f):
+    """Power after an hour at a constant load (no waves, load independent of the dry bulb)."""
+    scenario = sim.ScenarioConfig(velocity_amplitude_m_s=0.0, dry_bulb_amplitude_min_f=0.0,
+                                  dry_bulb_amplitude_max_f=0.0, dry_bulb_mean_f=dry_bulb_mean_f, load_kw_per_f=0.0)
+    env = sim.ChillerPlantEnv(scenario=scenario)
+    env.reset(seed=0)
+    action = baselines.make_action([True, False], setpoint_f, env.plant)
+    for _ in range(12):
+        info = env.step(action)[4]
+    return info["power_kw"]
+
+
+def test_i5_in_the_env_steady_power_follows_setpoint_and_dry_bulb():
+    by_setpoint = [_steady_power(sp, 80.0) for sp in (38.0, 40.0, 42.0, 44.0, 46.0)]
+    assert all(a >= b for a, b in zip(by_setpoint, by_setpoint[1:])), by_setpoint
+    by_dry_bulb = [_steady_power(42.0, db) for db in (70.0, 80.0, 90.0)]
+    assert all(a <= b for a, b in zip(by_dry_bulb, by_dry_bulb[1:])), by_dry_bulb
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_i6_energy_balance_every_step(seed):
+    env = sim.ChillerPlantEnv()
+    rng = np.random.default_rng(seed)
+    info = env.reset(seed=seed)[1]
+    heat_capacity = env.plant.loop_heat_capacity_kj_per_f
+    dt = env.plant.step_s
+    for _ in range(144):
+        water_before = info["chilled_water_f"]
+        info = env.step(rng.uniform(-1, 1, 4))[4]
+        stored_kj = heat_capacity * (info["chilled_water_f"] - water_before)
+        load_kj, removed_kj = info["load_kw"] * dt, info["heat_removed_kw"] * dt
+        scale = max(abs(load_kj), abs(stored_kj), 1.0)
+        assert abs(removed_kj - (load_kj - stored_kj)) <= 1e-6 * scale
+
+
+def test_i7_heuristic_violates_and_cycles_where_feedback_does_not():
+    hbp_bad = 0
+    for seed in SEEDS:
+        hbp = run_episode(baselines.HeuristicPolicy(), seed)
+        feedback = run_episode(baselines.FeedbackPolicy(), seed)
+        hbp_bad += hbp["violations"] >= 1 and hbp["starts"] >= 1
+        assert feedback["violations"] == 0 and feedback["starts"] == 0
+    assert hbp_bad >= 11, f"HBP violated and started a chiller in only {hbp_bad} of 20 seeds"
+
+
+def test_one_start_costs_at_least_ten_minutes_of_the_heaviest_chiller():
+    plant = sim.PlantConfig()
+    heaviest_kw = 0.0
+    for setpoint in np.linspace(38, 46, 9):
+        for condenser in np.linspace(75, 95, 21):
+            capacity = sim.chiller_capacity_kw(setpoint, condenser, plant)
+            heaviest_kw = max(heaviest_kw, sim.chiller_power_kw(capacity, setpoint, condenser, plant))
+    assert plant.startup_energy_kwh >= heaviest_kw * 10.0 / 60.0
+
+
+def test_reference_calibration_ranges():
+    plant = sim.PlantConfig()
+    rated = sim.chiller_capacity_kw(44.0, 85.0, plant)   # 6.67 °C / 29.4 °C, the curves' reference point
+    assert 1000.0 <= rated <= 1210.0   # "about 1,000-1,200 kW"; CAPFT is 1.003 at its reference point
+    cop = rated / (sim.chiller_power_kw(rated, 44.0, 85.0, plant) - plant.aux_kw_per_chiller)
+    assert 4.5 <= cop <= 6.0
+    env = sim.VecChillerPlantEnv(64)
+    env.reset(seed=0)
+    demand = [env.step(-np.ones((64, 4)))[4]["demand_kw"] for _ in range(144)]
+    assert 300.0 <= np.min(demand) and np.max(demand) <= 1150.0
+    assert np.percentile(demand, 5) <= 450.0 and np.percentile(demand, 95) >= 950.0
+
+
+# ---------------------------------------------------------------------------
+# The task reward: exact values
+# ---------------------------------------------------------------------------
+def test_entropy_one_two_and_unequal_chillers():
+    assert sim.balance_entropy(np.array([[0, 0]]))[0] == 0.0
+    assert sim.balance_entropy(np.array([[7, 0]]))[0] == 0.0        # one chiller has run
+    assert sim.balance_entropy(np.array([[5, 5]]))[0] == pytest.approx(1.0, abs=1e-15)
+    unequal = -(0.25 * math.log(0.25) + 0.75 * math.log(0.75)) / math.log(2)  # 0.8112781...
+    assert sim.balance_entropy(np.array([[1, 3]]))[0] == pytest.approx(unequal, rel=1e-12)
+    assert sim.balance_entropy(np.array([[2, 2, 2]]))[0] == pytest.approx(1.0, abs=1e-15)
+    assert sim.balance_entropy(np.array([[4]]))[0] == 0.0           # a plant of one chiller
+
+
+def test_reward_terms_hand_computed():
+    cfg = sim.RewardConfig()
+    enabled = np.array([[True, False], [True, True], [False, False]])
+    on_time = np.array([[3, 3], [1, 3], [0, 0]])
+    power = np.array([250.0, 1000.0, 0.0])
+    temperature = np.array([58.0, 52.5, 55.0])
+    terms = sim.reward_terms(enabled, on_time, power, temperature, cfg)
+    h = -(0.25 * math.log(0.25) + 0.75 * math.log(0.75)) / math.log(2)
+    np.testing.assert_allclose(terms["balance"], [30.0, 30.0 * h**5, 0.0], rtol=1e-12)
+    np.testing.assert_array_equal(terms["onoff"], [0.0, -25.0, -25.0])
+    np.testing.assert_allclose(terms["power"], [4.0 * 0.8**2, 4.0 * 0.5**2, 4.0], rtol=1e-12)
+    np.testing.assert_allclose(terms["temperature"], [-2.0, -0.5, 0.0], rtol=1e-12)
+
+
+def test_env_reward_is_the_sum_of_its_terms_computed_from_the_state_after_the_step():
+    env = sim.ChillerPlantEnv()
+    rng = np.random.default_rng(1)
+    env.reset(seed=1)
+    for _ in range(144):
+        _, reward, _, _, info = env.step(rng.uniform(-1, 1, 4))
+        terms = info["reward_terms"]
+        assert reward == pytest.approx(sum(terms.values()), abs=1e-12)
+        again = sim.reward_terms(info["enabled"][None], info["on_time_steps"][None], np.array([info["power_kw"]]),
+                                 np.array([info["temperature_f"]]), env.reward_cfg)
+        for key in terms:
+            assert terms[key] == pytest.approx(again[key][0], rel=1e-12, abs=1e-12)
+
+
+def test_on_time_counts_this_step_and_startup_is_in_power():
+    env = sim.ChillerPlantEnv()
+    env.reset(seed=0)
+    plant = env.plant
+    info = env.step(baselines.make_action([True, True], 42.0, plant))[4]   # chiller 2 starts
+    np.testing.assert_array_equal(info["on_time_steps"], [1, 1])
+    assert info["startup_kw"] == pytest.approx(plant.startup_energy_kwh * 3600.0 / plant.step_s)
+    assert info["power_kw"] > info["startup_kw"]
+    assert info["reward_terms"]["balance"] == pytest.approx(30.0)           # equal on-time: h = 1
+    assert info["reward_terms"]["onoff"] == -25.0                           # n_e = 2 != n_d = 1
+    info = env.step(baselines.make_action([True, True], 42.0, plant))[4]
+    assert info["startup_kw"] == 0.0
+
+
+# ---------------------------------------------------------------------------
+# API, starting state and errors
+# ---------------------------------------------------------------------------
+def test_api_shapes_info_and_episode_end():
+    env = sim.ChillerPlantEnv()
+    obs, info = env.reset(seed=0)
+    assert obs.shape == (env.obs_dim,) == (len(sim.observation_names(2)),) == (19,)
+    keys = {"temperature_f", "power_kw", "startup_kw", "enabled", "setpoints_f", "n_enabled", "on_time_steps",
+            "load_kw", "dry_bulb_f", "time_step", "reward_terms"}
+    assert keys <= set(info)
+    assert set(info["reward_terms"]) == {"balance", "onoff", "power", "temperature"}
+    for t in range(1, 145):
+        obs, reward, terminated, truncated, info = env.step(np.zeros(4))
+        assert isinstance(reward, float) and np.isfinite(obs).all()
+        assert terminated is False and truncated is (t == 144) and info["time_step"] == t
+    with pytest.raises(RuntimeError, match="ended"):
+        env.step(np.zeros(4))
+
+
+def test_starting_state_is_normal_operation():
+    for seed in SEEDS:
+        obs, info = sim.ChillerPlantEnv().reset(seed=seed)
+        np.testing.assert_array_equal(info["enabled"], [True, False])
+        np.testing.assert_array_equal(info["on_time_steps"], [0, 0])
+        assert 38.0 <= info["setpoints_f"][0] <= 46.0
+        assert 53.0 <= info["temperature_f"] <= 57.0
+        assert info["heat_removed_kw"] == pytest.approx(info["load_kw"])
+
+
+def test_observation_matches_its_table():
+    env = sim.ChillerPlantEnv()
+    env.reset(seed=2)
+    names = sim.observation_names(2)
+    for _ in range(30):
+        obs, _, _, _, info = env.step(np.array([1.0, 1.0, 0.3, -0.2]))
+    ob = dict(zip(names, obs))
+    assert ob["time_fraction"] == pytest.approx(30 / 144)
+    assert ob["temperature"] == pytest.approx((info["temperature_f"] - 55.0) / 5.0)
+    assert ob["chilled_water"] == pytest.approx((info["chilled_water_f"] - 42.0) / 4.0)
+    assert ob["power"] == pytest.approx(info["power_kw"] / 1000.0)
+    assert ob["n_enabled_fraction"] == 1.0 and ob["enabled_0"] == 1.0 and ob["enabled_1"] == 1.0
+    assert ob["on_time_fraction_1"] == pytest.approx(30 / 144)
+    assert ob["since_switch_1"] == pytest.approx(30 * 5 / 240)   # switched on 30 steps ago, / 4 h
+    assert ob["setpoint_0"] == pytest.approx(0.3) and ob["setpoint_1"] == pytest.approx(-0.2)
+    assert ob["velocity_phase_sin"] ** 2 + ob["velocity_phase_cos"] ** 2 == pytest.approx(1.0)
+    # the next step's demand is what the observation announced
+    next_demand = env.step(np.zeros(4))[4]["demand_kw"]
+    assert ob["demand"] == pytest.approx(next_demand / 1000.0)
+
+
+def test_scenario_follows_the_paper_sines():
+    scenario = sim.ScenarioConfig()
+    params = sim.draw_scenario(np.random.default_rng(0), scenario, num_envs=50)
+    assert np.all((params[:, 1] >= 1.0) & (params[:, 1] <= 10.0))
+    minutes = np.arange(0, 721, 5.0)[:, None]
+    velocity, dry_bulb, demand = sim.scenario_at(params, minutes, scenario)
+    np.testing.assert_allclose(velocity, 4.0 + 2.0 * np.sin(params[:, 0] + 2 * np.pi * minutes / 400.0), atol=1e-12)
+    np.testing.assert_allclose(dry_bulb, 80.0 + params[:, 1] * np.sin(params[:, 2] + 2 * np.pi * minutes / 200.0),
+                               atol=1e-12)
+    np.testing.assert_allclose(demand, 150.0 + 140.0 * velocity + 10.0 * (dry_bulb - 80.0), atol=1e-9)
+
+
+def test_out_of_range_actions_are_clipped():
+    a, b = sim.ChillerPlantEnv(), sim.ChillerPlantEnv()
+    a.reset(seed=4)
+    b.reset(seed=4)
+    info_a = a.step(np.array([7.0, -3.0, 5.0, -9.0]))[4]
+    info_b = b.step(np.array([1.0, -1.0, 1.0, -1.0]))[4]
+    np.testing.assert_array_equal(info_a["setpoints_f"], [46.0, 38.0])
+    assert info_a["temperature_f"] == info_b["temperature_f"]
+
+
+@pytest.mark.parametrize("action,match", [
+    (np.zeros(3), r"shape \(4,\)"),
+    (np.zeros((1, 4)), r"shape \(4,\)"),
+    (np.array([0.0, np.nan, 0.0, 0.0]), "finite"),
+    (np.array([0.0, 0.0, np.inf, 0.0]), "finite"),
+])
+def test_bad_actions_raise_and_change_nothing(action, match):
+    env = sim.ChillerPlantEnv()
+    env.reset(seed=0)
+    before = copy.deepcopy(env)
+    with pytest.raises(ValueError, match=match):
+        env.step(action)
+    assert env.t == 0
+    np.testing.assert_array_equal(env.step(np.zeros(4))[0], before.step(np.zeros(4))[0])
+
+
+def test_vec_env_bad_action_shape():
+    env = sim.VecChillerPlantEnv(3)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"shape \(3, 4\)"):
+        env.step(np.zeros((2, 4)))
+
+
+def test_step_before_reset_raises():
+    with pytest.raises(RuntimeError, match="reset"):
+        sim.ChillerPlantEnv().step(np.zeros(4))
+
+
+@pytest.mark.parametrize("make,match", [
+    (lambda: sim.ChillerPlantEnv(reward=sim.RewardConfig(n_desired=3)), "n_desired must be in 0..2"),
+    (lambda: sim.PlantConfig(setpoint_min_f=46.0, setpoint_max_f=38.0), "setpoint_min_f < setpoint_max_f"),
+    (lambda: sim.PlantConfig(n_chillers=0), "n_chillers"),
+    (lambda: sim.PlantConfig(rated_capacity_kw=-5.0), "rated_capacity_kw"),
+    (lambda: sim.PlantConfig(ramp_s=600.0), "ramp_s"),
+    (lambda: sim.ScenarioConfig(dry_bulb_amplitude_min_f=-1.0), "dry-bulb amplitude"),
+    (lambda: sim.ScenarioConfig(dry_bulb_amplitude_min_f=10.0, dry_bulb_amplitude_max_f=1.0), "dry-bulb amplitude"),
+    (lambda: sim.ScenarioConfig(velocity_amplitude_m_s=-2.0), "velocity_amplitude_m_s"),
+    (lambda: sim.ScenarioConfig(episode_steps=0), "episode_steps"),
+    (lambda: sim.RewardConfig(band_low_f=57.0, band_high_f=53.0), "band_low_f < band_high_f"),
+    (lambda: sim.RewardConfig(alpha_h=-1.0), "alpha_h"),
+    (lambda: sim.VecChillerPlantEnv(0), "num_envs"),
+    (lambda: sim.ChillerPlantEnv().reset(options={"dry_bulb_amplitude_f": -2.0}), "dry_bulb_amplitude_f"),
+    (lambda: sim.ChillerPlantEnv().reset(options={"weather": 1}), "unknown reset options"),
+])
+def test_invalid_configs_raise_value_error_naming_the_field(make, match):
+    with pytest.raises(ValueError, match=match):
+        make()
+
+
+# ---------------------------------------------------------------------------
+# Determinism, batching and copies
+# ---------------------------------------------------------------------------
+def _trajectory(env, seed, actions):
+    obs, _ = env.reset(seed=seed)
+    out = [obs]
+    for a in actions:
+        obs, reward, _, _, info = env.step(a)
+        out += [obs, np.array([reward, info["power_kw"], info["temperature_f"]])]
+    return np.concatenate([np.ravel(x) for x in out])
+
+
+def test_same_seed_same_trajectory_bit_for_bit():
+    actions = np.random.default_rng(0).uniform(-1, 1, (144, 4))
+    first = _trajectory(sim.ChillerPlantEnv(), 11, actions)
+    second = _trajectory(sim.ChillerPlantEnv(), 11, actions)
+    np.testing.assert_array_equal(first, second)
+    assert not np.array_equal(first, _trajectory(sim.ChillerPlantEnv(), 12, actions))
+
+
+def test_vector_env_buildings_match_single_envs():
+    seeds = [3, 8, 21]
+    rng = np.random.default_rng(5)
+    actions = rng.uniform(-1, 1, (144, 3, 4))
+    vec = sim.VecChillerPlantEnv(3)
+    obs, _ = vec.reset(seed=seeds)
+    singles = [sim.ChillerPlantEnv() for _ in seeds]
+    single_obs = [env.reset(seed=s)[0] for env, s in zip(singles, seeds)]
+    np.testing.assert_allclose(obs, np.stack(single_obs), rtol=1e-12, atol=1e-12)
+    for t in range(144):
+        obs, reward, _, truncated, info = vec.step(actions[t])
+        for b, env in enumerate(singles):
+            s_obs, s_reward, _, s_truncated, s_info = env.step(actions[t, b])
+            np.testing.assert_allclose(obs[b], s_obs, rtol=1e-10, atol=1e-10)
+            assert reward[b] == pytest.approx(s_reward, rel=1e-10, abs=1e-10)
+            np.testing.assert_array_equal(info["enabled"][b], s_info["enabled"])
+            assert truncated[b] == s_truncated
+
+
+def test_vector_env_int_seed_is_deterministic():
+    a, b = sim.VecChillerPlantEnv(8), sim.VecChillerPlantEnv(8)
+    np.testing.assert_array_equal(a.reset(seed=5)[0], b.reset(seed=5)[0])
+    assert not np.array_equal(a.reset(seed=5)[0], a.reset(seed=6)[0])
+
+
+def test_deepcopy_steps_identically():
+    env = sim.ChillerPlantEnv()
+    env.reset(seed=9)
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        env.step(rng.uniform(-1, 1, 4))
+    clone = copy.deepcopy(env)
+    for _ in range(104):
+        a = rng.uniform(-1, 1, 4)
+        np.testing.assert_array_equal(env.step(a)[0], clone.step(a)[0])
