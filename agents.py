@@ -1,0 +1,978 @@
+"""One small NumPy actor-critic core that is DMPO, DDPG and D4PG (and discrete MPO).
+
+The paper trains every learned agent with ACME (Hoffman et al., 2020): DMPO for
+the hierarchical, multi-agent and flat agents, DDPG and D4PG as flat baselines.
+Here the three are one learner that differs in two choices only:
+
+    preset          critic                        policy update
+    ddpg            scalar TD                     deterministic policy gradient (DPG)
+    d4pg            categorical (51 atoms), n-step DPG
+    dmpo            categorical                   MPO, diagonal Gaussian policy
+    dmpo_discrete   categorical, every action     MPO, categorical policy (exact E-step)
+
+Contents, in reading order:
+    layers        forward and backward side by side: linear, layer norm, tanh, ELU, ReLU
+    MLP, Adam     the networks and their optimizer
+    replay        a preallocated ring of (obs, action, reward, discount, next_obs)
+    losses        TD, categorical projection + cross-entropy, DPG, MPO (Gaussian and categorical)
+    Learner       act / observe / update / save, built from a LearnerConfig preset
+
+Shapes: B batch, N sampled actions, A action dimensions, K atoms, O observation size.
+Everything is float32 for speed; the gradient tests run the same code in float64.
+"""
+from __future__ import annotations
+
+import ctypes
+import dataclasses
+import json
+import math
+import os
+import tempfile
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def use_fast_allocator() -> bool:
+    """Keep freed memory in the process (glibc only): twice the learner's speed on these machines.
+
+    A learner step makes dozens of ~1 MB temporaries (20 sampled actions x 256
+    states x 64 units). By default glibc returns each one to the OS when it
+    is freed and maps fresh pages for the next, paying a page fault per 4 kB;
+    raising the mmap and trim thresholds to 256 MB keeps them. Numerics do not
+    change. Returns False (and does nothing) where glibc's mallopt is missing.
+    """
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3
+        return bool(libc.mallopt(M_MMAP_THRESHOLD, 256 << 20) and libc.mallopt(M_TRIM_THRESHOLD, 512 << 20))
+    except (OSError, AttributeError):
+        return False
+
+
+class NonFiniteError(FloatingPointError):
+    """A loss, gradient or parameter became NaN or inf; the message names the learner, the value and the step."""
+
+
+# ---------------------------------------------------------------------------
+# Layers: forward returns (out, cache); backward takes (dout, cache)
+# ---------------------------------------------------------------------------
+def linear_forward(x, W, b):
+    """y = x W + b.  x (..., I), W (I, J), b (J,) -> y (..., J)."""
+    return x @ W + b, x
+
+
+def linear_backward(dy, x, W, param_grads: bool = True):
+    """Gradients of y = x W + b: returns dx (..., I), dW (I, J), db (J,) (None, None without param_grads)."""
+    if not param_grads:
+        return dy @ W.T, None, None
+    x2, dy2 = x.reshape(-1, x.shape[-1]), dy.reshape(-1, dy.shape[-1])
+    return dy @ W.T, x2.T @ dy2, dy2.sum(axis=0)
+
+
+LN_EPS = 1e-5  # layer-norm variance floor (Sonnet's default is 1e-5)
+
+
+def _mean_last(x):
+    """Mean over the last axis, kept (a matrix-vector product: faster than .mean on 2 cores)."""
+    return (x @ np.full(x.shape[-1], 1.0 / x.shape[-1], x.dtype))[..., None]
+
+
+def layernorm_forward(x, gamma, beta):
+    """y = gamma * (x - mean) / sqrt(var + eps) + beta over the last axis (Ba et al., 2016)."""
+    centred = x - _mean_last(x)
+    inv_std = 1.0 / np.sqrt(_mean_last(centred * centred) + LN_EPS)
+    normed = centred * inv_std
+    return normed * gamma + beta, (normed, inv_std)
+
+
+def layernorm_backward(dy, cache, gamma):
+    """Gradients of layer norm: returns dx, dgamma, dbeta."""
+    normed, inv_std = cache
+    dnormed = dy * gamma
+    dx = inv_std * (dnormed - _mean_last(dnormed) - normed * _mean_last(dnormed * normed))
+    flat = dy.reshape(-1, dy.shape[-1])
+    return dx, (flat * normed.reshape(flat.shape)).sum(axis=0), flat.sum(axis=0)
+
+
+def tanh_forward(x):
+    y = np.tanh(x)
+    return y, y
+
+
+def tanh_backward(dy, y):
+    return dy * (1.0 - y * y)
+
+
+def elu_forward(x):
+    """ELU(x) = x for x > 0, exp(x) - 1 otherwise (Clevert et al., 2016): max(x, 0) + expm1(min(x, 0))."""
+    negative_part = np.expm1(np.minimum(x, 0.0))
+    return np.maximum(x, 0.0) + negative_part, negative_part
+
+
+def elu_backward(dy, negative_part):
+    """dELU/dx = 1 for x > 0, exp(x) otherwise; both are expm1(min(x, 0)) + 1."""
+    return dy * (negative_part + 1.0)
+
+
+def relu_forward(x):
+    return np.maximum(x, 0.0), x > 0
+
+
+def relu_backward(dy, positive):
+    return dy * positive
+
+
+ACTIVATIONS = {"tanh": (tanh_forward, tanh_backward), "elu": (elu_forward, elu_backward),
+               "relu": (relu_forward, relu_backward)}
+
+
+# ---------------------------------------------------------------------------
+# MLP and Adam
+# ---------------------------------------------------------------------------
+class MLP:
+    """ACME's LayerNormMLP: Linear -> LayerNorm -> tanh, then (Linear -> ELU)*, then a Linear head.
+
+    Args:
+        sizes: layer widths, input first, output last, e.g. (O + A, 64, 64, K).
+        rng: the generator for the initial weights (truncated normal, std 1/sqrt(fan_in), as Sonnet).
+        layer_norm: the LayerNorm + tanh after the first layer (else the first layer uses ``activation``).
+        activation: of the later hidden layers, one of tanh, elu, relu.
+        dtype: float32 for training, float64 for gradient checks.
+        final_scale: multiplies the head's initial weights (small heads start near uniform/zero).
+    """
+
+    def __init__(self, sizes, rng: np.random.Generator, layer_norm: bool = True, activation: str = "elu",
+                 dtype=np.float32, final_scale: float = 1.0):
+        if activation not in ACTIVATIONS:
+            raise ValueError(f"activation must be one of {sorted(ACTIVATIONS)}, got {activation!r}")
+        self.sizes, self.dtype = tuple(int(s) for s in sizes), dtype
+        self.params, self.ops = {}, []
+        last = len(self.sizes) - 2
+        for i, (fan_in, fan_out) in enumerate(zip(self.sizes[:-1], self.sizes[1:])):
+            w = np.clip(rng.standard_normal((fan_in, fan_out)), -2.0, 2.0) / math.sqrt(fan_in)
+            self.params[f"W{i}"] = (w * (final_scale if i == last else 1.0)).astype(dtype)
+            self.params[f"b{i}"] = np.zeros(fan_out, dtype)
+            self.ops.append(("linear", i))
+            if i == last:
+                break
+            if i == 0 and layer_norm:
+                self.params["ln_g"], self.params["ln_b"] = np.ones(fan_out, dtype), np.zeros(fan_out, dtype)
+                self.ops += [("layernorm", 0), ("tanh", 0)]
+            else:
+                self.ops.append((activation, i))
+
+    def forward(self, x, start: int = 0):
+        """y, caches = forward(x); ``start`` skips the first ops (for a first layer computed outside)."""
+        caches = []
+        for kind, i in self.ops[start:]:
+            if kind == "linear":
+                x, cache = linear_forward(x, self.params[f"W{i}"], self.params[f"b{i}"])
+            elif kind == "layernorm":
+                x, cache = layernorm_forward(x, self.params["ln_g"], self.params["ln_b"])
+            else:
+                x, cache = ACTIVATIONS[kind][0](x)
+            caches.append(cache)
+        return x, caches
+
+    def __call__(self, x):
+        return self.forward(x)[0]
+
+    def backward(self, dy, caches, start: int = 0, param_grads: bool = True):
+        """Gradients of forward: returns (dx, grads) with grads keyed like ``params``.
+
+        ``param_grads=False`` returns only dx (grads empty), e.g. dQ/da for DPG.
+        """
+        grads = {}
+        for (kind, i), cache in zip(reversed(self.ops[start:]), reversed(caches)):
+            if kind == "linear":
+                dy, dW, db = linear_backward(dy, cache, self.params[f"W{i}"], param_grads)
+                if param_grads:
+                    grads[f"W{i}"], grads[f"b{i}"] = dW, db
+            elif kind == "layernorm":
+                dy, dg, db = layernorm_backward(dy, cache, self.params["ln_g"])
+                if param_grads:
+                    grads["ln_g"], grads["ln_b"] = dg, db
+            else:
+                dy = ACTIVATIONS[kind][1](dy, cache)
+        return dy, grads
+
+    def copy_from(self, other: "MLP"):
+        for key, value in other.params.items():
+            self.params[key][...] = value
+
+
+def global_norm(grads: dict) -> float:
+    return math.sqrt(sum(float(np.vdot(g, g)) for g in grads.values()))
+
+
+def clip_by_global_norm(grads: dict, max_norm: float) -> tuple:
+    """Scale all gradients by min(1, max_norm / ||g||), ||g|| over every array together (ACME: 40)."""
+    norm = global_norm(grads)
+    if norm > max_norm:
+        scale = max_norm / norm
+        grads = {k: g * np.asarray(scale, g.dtype) for k, g in grads.items()}
+    return grads, norm
+
+
+class Adam:
+    """Adam (Kingma & Ba, 2015) over a dict of arrays, updated in place; eps 1e-8 as Sonnet."""
+
+    def __init__(self, params: dict, lr: float, b1: float = 0.9, b2: float = 0.999, eps: float = 1e-8):
+        self.lr, self.b1, self.b2, self.eps = lr, b1, b2, eps
+        self.m = {k: np.zeros_like(v) for k, v in params.items()}
+        self.v = {k: np.zeros_like(v) for k, v in params.items()}
+        self.t = 0
+
+    def step(self, params: dict, grads: dict):
+        self.t += 1
+        correction = math.sqrt(1.0 - self.b2 ** self.t) / (1.0 - self.b1 ** self.t)
+        for key, g in grads.items():
+            m, v = self.m[key], self.v[key]
+            m += (1.0 - self.b1) * (g - m)
+            v += (1.0 - self.b2) * (g * g - v)
+            params[key] -= (self.lr * correction) * m / (np.sqrt(v) + self.eps)
+
+    def state(self, prefix: str) -> dict:
+        out = {f"{prefix}.t": np.array(self.t)}
+        out.update({f"{prefix}.m.{k}": v for k, v in self.m.items()})
+        out.update({f"{prefix}.v.{k}": v for k, v in self.v.items()})
+        return out
+
+    def load(self, prefix: str, data):
+        self.t = int(data[f"{prefix}.t"])
+        for k in self.m:
+            self.m[k][...] = data[f"{prefix}.m.{k}"]
+            self.v[k][...] = data[f"{prefix}.v.{k}"]
+
+
+# ---------------------------------------------------------------------------
+# Replay: one code path for 1-step, n-step and variable-duration (SMDP) transitions
+# ---------------------------------------------------------------------------
+class ReplayBuffer:
+    """A preallocated ring of transitions (obs, action, reward, discount, next_obs).
+
+    ``discount`` already holds gamma^k * (1 - terminal) for a transition that
+    spans k steps, and ``reward`` the discounted sum of its k rewards, so the
+    learner's target is always ``reward + discount * V(next_obs)``: the same
+    for 1-step, n-step and a high-level agent's k-step option. Oldest entries
+    are overwritten first; sampling is uniform with replacement.
+    """
+
+    def __init__(self, capacity: int, obs_dim: int, action_shape: tuple, action_dtype=np.float32,
+                 dtype=np.float32):
+        if capacity < 1:
+            raise ValueError(f"replay capacity must be >= 1, got {capacity}")
+        self.capacity, self.size, self.cursor = int(capacity), 0, 0
+        self.obs = np.zeros((capacity, obs_dim), dtype)
+        self.next_obs = np.zeros((capacity, obs_dim), dtype)
+        self.action = np.zeros((capacity,) + tuple(action_shape), action_dtype)
+        self.reward = np.zeros(capacity, dtype)
+        self.discount = np.zeros(capacity, dtype)
+
+    def add(self, obs, action, reward, discount, next_obs):
+        """Add a batch of transitions (leading axis B)."""
+        n = len(reward)
+        index = (self.cursor + np.arange(n)) % self.capacity
+        self.obs[index], self.action[index], self.next_obs[index] = obs, action, next_obs
+        self.reward[index], self.discount[index] = reward, discount
+        self.cursor = int((self.cursor + n) % self.capacity)
+        self.size = min(self.size + n, self.capacity)
+
+    def sample(self, rng: np.random.Generator, batch_size: int) -> tuple:
+        index = rng.integers(0, self.size, batch_size)
+        return (self.obs[index], self.action[index], self.reward[index], self.discount[index],
+                self.next_obs[index])
+
+
+def n_step_transitions(obs, actions, rewards, n: int, gamma: float, terminated: bool = False) -> tuple:
+    """n-step transitions from a trajectory, one starting at every step.
+
+    Args:
+        obs: (T+1, O) observations o_0..o_T, actions (T, ...), rewards (T,); or, for
+            B trajectories run side by side, (T+1, B, O), (T, B, ...) and (T, B).
+        n: steps per transition (1 = ordinary TD).
+        gamma: the discount per step.
+        terminated: True if o_T is a terminal state. A time-limit truncation
+            (False) bootstraps from o_T; a termination does not.
+    Returns:
+        (obs, action, reward, discount, next_obs), one row per start step (time
+        and batch flattened together, time first): reward = sum_{i<k} gamma^i r_{t+i}, discount = gamma^k
+        (0 if the k steps reach a terminal state), next_obs = o_{t+k}, where
+        k = min(n, T - t).
+    """
+    if n < 1:
+        raise ValueError(f"n must be >= 1, got {n}")
+    obs, actions, rewards = np.asarray(obs), np.asarray(actions), np.asarray(rewards, dtype=float)
+    T = len(rewards)
+    if len(obs) != T + 1 or len(actions) != T:
+        raise ValueError(f"need T+1 observations and T actions for T = {T} rewards, got {len(obs)} and "
+                         f"{len(actions)}")
+    out_reward = np.zeros_like(rewards)
+    out_discount = np.zeros_like(rewards)
+    end = np.minimum(np.arange(T) + n, T)
+    for t in range(T):
+        k = end[t] - t
+        out_reward[t] = np.tensordot(gamma ** np.arange(k), rewards[t:end[t]], axes=(0, 0))
+        out_discount[t] = 0.0 if (terminated and end[t] == T) else gamma ** k
+    if rewards.ndim == 1:
+        return obs[:-1], actions, out_reward, out_discount, obs[end]
+    flat = lambda x: x.reshape((-1,) + x.shape[2:])        # (T, B, ...) -> (T * B, ...)
+    return flat(obs[:-1]), flat(actions), flat(out_reward), flat(out_discount), flat(obs[end])
+
+
+# ---------------------------------------------------------------------------
+# Losses. Each returns the loss and its gradients; each names its equation.
+# ---------------------------------------------------------------------------
+def softplus(x):
+    return np.logaddexp(0.0, x)
+
+
+def sigmoid(x):
+    return 0.5 * (1.0 + np.tanh(0.5 * x))
+
+
+def log_softmax(logits, axis=-1):
+    shifted = logits - logits.max(axis=axis, keepdims=True)
+    return shifted - np.log(np.exp(shifted).sum(axis=axis, keepdims=True))
+
+
+def softmax(logits, axis=-1):
+    exp = np.exp(logits - logits.max(axis=axis, keepdims=True))
+    return exp / exp.sum(axis=axis, keepdims=True)
+
+
+def td_loss(q, target):
+    """Scalar TD (DDPG): L = mean_b 0.5 (Q(s, a) - y)^2, y = r + d Q'(s', mu'(s')). Returns (L, dL/dq)."""
+    error = q - target
+    return float(0.5 * np.mean(error * error)), error / len(q)
+
+
+def categorical_projection(atoms, probs, rewards, discounts):
+    """Project the distribution of r + d Z onto the fixed support ``atoms`` (C51; Bellemare et al., 2017).
+
+    Each shifted atom z'_j = clip(r + d z_j, v_min, v_max) gives its mass p_j to
+    support atom i with the hat-function weight max(0, 1 - |z'_j - z_i| / dz)
+    (ACME's l2_project). On a uniform support that weight is nonzero for the
+    two atoms around z'_j only; an atom that lands exactly on a support point
+    gives all its mass to that point, so no mass is lost.
+
+    Args:
+        atoms (K,) uniform support; probs (B, K); rewards (B,); discounts (B,).
+    Returns:
+        (B, K) projected probabilities.
+    """
+    B, K = probs.shape
+    v_min, v_max = atoms[0], atoms[-1]
+    dz = (v_max - v_min) / (K - 1)
+    shifted = np.clip(rewards[:, None] + discounts[:, None] * atoms[None, :], v_min, v_max)
+    position = (shifted - v_min) / dz                       # in [0, K-1]
+    lower = np.minimum(np.floor(position), K - 2).astype(np.int64)
+    upper_weight = position - lower                          # hat weight of atom lower + 1
+    rows = (np.arange(B) * K)[:, None]
+    out = np.bincount((rows + lower).ravel(), (probs * (1.0 - upper_weight)).ravel(), B * K)
+    out += np.bincount((rows + lower + 1).ravel(), (probs * upper_weight).ravel(), B * K)
+    return out.reshape(B, K).astype(probs.dtype)
+
+
+def categorical_cross_entropy(logits, target_probs):
+    """Distributional TD (D4PG, DMPO): L = -mean_b sum_k target_k log softmax(logits)_k.
+
+    The target is a projected distribution (no gradient). Returns (L, dL/dlogits).
+    """
+    log_p = log_softmax(logits)
+    loss = -float(np.mean(np.sum(target_probs * log_p, axis=-1)))
+    return loss, (np.exp(log_p) - target_probs) / len(logits)
+
+
+def dpg_action_gradient(dq_da, batch_size: int):
+    """DPG (Silver et al., 2014): L = -mean_b Q(s, mu(s)), so dL/da = -dQ/da / B at a = mu(s)."""
+    return -dq_da / batch_size
+
+
+def mpo_temperature(q, temperature: float, epsilon: float):
+    """MPO E-step over N sampled actions (Abdolmaleki et al., 2018, eq. 7-8).
+
+    Weights w_ib = softmax_i(Q_ib / eta). The temperature's dual,
+    g(eta) = eta epsilon + eta mean_b log (1/N) sum_i exp(Q_ib / eta),
+    keeps KL(q || pi_target) near epsilon.
+
+    Args:
+        q: (N, B) Q-values of actions sampled from the target policy.
+    Returns:
+        (weights (N, B), g(eta), dg/deta).
+    """
+    scaled = q / temperature
+    top = scaled.max(axis=0, keepdims=True)
+    exp = np.exp(scaled - top)
+    total = exp.sum(axis=0, keepdims=True)
+    weights = exp / total
+    log_mean_exp = (np.log(total) + top)[0] - math.log(len(q))     # (B,)
+    dual = temperature * epsilon + temperature * float(np.mean(log_mean_exp))
+    d_dual = epsilon + float(np.mean(log_mean_exp)) - float(np.mean(np.sum(weights * scaled, axis=0)))
+    return weights, dual, d_dual
+
+
+def gaussian_mpo_loss(actions, weights, mean, std, target_mean, target_std, alpha_mean, alpha_std):
+    """MPO M-step for a diagonal Gaussian with decoupled KL constraints (Abdolmaleki et al., 2018b).
+
+    L_mean = -mean_b sum_i w_ib log N(a_ib | mu, sigma_target)      (the mean moves, std held)
+    L_std  = -mean_b sum_i w_ib log N(a_ib | mu_target, sigma)      (the std moves, mean held)
+    KL_mean_d = mean_b KL(N(mu_t, s_t) || N(mu, s_t))_d = mean_b (mu - mu_t)^2 / (2 s_t^2)
+    KL_std_d  = mean_b KL(N(mu_t, s_t) || N(mu_t, s))_d = mean_b log(s / s_t) + s_t^2 / (2 s^2) - 1/2
+    L = L_mean + L_std + sum_d (alpha_mean_d KL_mean_d + alpha_std_d KL_std_d)   (alphas held fixed)
+
+    Args:
+        actions (N, B, A) sampled from the target policy; weights (N, B) from the E-step;
+        mean, std (B, A) online; target_mean, target_std (B, A); alpha_mean, alpha_std (A,).
+    Returns:
+        (L, dL/dmean, dL/dstd, KL_mean (A,), KL_std (A,)).
+    """
+    B = mean.shape[0]
+    w = weights[..., None]
+    diff_mean = actions - mean                  # a - mu        (N, B, A)
+    diff_target = actions - target_mean         # a - mu_target
+    log_norm = 0.5 * math.log(2 * math.pi)
+    loss_mean = -np.sum(w * (-0.5 * (diff_mean / target_std) ** 2 - np.log(target_std) - log_norm)) / B
+    loss_std = -np.sum(w * (-0.5 * (diff_target / std) ** 2 - np.log(std) - log_norm)) / B
+    d_mean = -np.sum(w * diff_mean, axis=0) / target_std ** 2 / B
+    d_std = -np.sum(w * (diff_target ** 2 / std ** 3 - 1.0 / std), axis=0) / B
+    kl_mean = np.mean((mean - target_mean) ** 2 / (2 * target_std ** 2), axis=0)
+    kl_std = np.mean(np.log(std / target_std) + target_std ** 2 / (2 * std ** 2) - 0.5, axis=0)
+    loss = float(loss_mean + loss_std + np.sum(alpha_mean * kl_mean) + np.sum(alpha_std * kl_std))
+    d_mean = d_mean + alpha_mean * (mean - target_mean) / target_std ** 2 / B
+    d_std = d_std + alpha_std * (1.0 / std - target_std ** 2 / std ** 3) / B
+    return loss, d_mean, d_std, kl_mean, kl_std
+
+
+def kl_dual(alpha, epsilon: float, kl):
+    """Lagrange multiplier's dual: L_alpha = sum_d alpha_d (epsilon - KL_d), KL held fixed. Returns (L, dL/dalpha)."""
+    return float(np.sum(alpha * (epsilon - kl))), epsilon - kl
+
+
+def categorical_mpo_loss(log_prior, q, logits_heads, target_logits_heads, heads, temperature, epsilon,
+                         alpha, epsilon_kl):
+    """MPO for a categorical policy over every joint action (exact E-step), product of heads.
+
+    E-step over all actions a (no sampling): q(a|s) ∝ pi_target(a|s) exp(Q(s, a) / eta),
+        dual g(eta) = eta epsilon + eta mean_b log sum_a pi_target(a|s) exp(Q(s, a) / eta).
+    M-step: L = -mean_b sum_h sum_{a_h} q_h(a_h) log pi_h(a_h) + sum_h alpha_h KL_h,
+        KL_h = mean_b KL(pi_target,h || pi_h), q_h the marginal of q on head h.
+
+    Args:
+        log_prior: (B, J) log pi_target of each joint action (J = prod(heads)).
+        q: (B, J) expected Q of each joint action (target critic).
+        logits_heads / target_logits_heads: (B, sum(heads)) online / target policy logits.
+        heads: head sizes; alpha: (H,) KL multipliers; epsilon_kl: their bound.
+    Returns:
+        (L, g(eta), dg/deta, dL/dlogits (B, sum(heads)), KL (H,)).
+    """
+    B = q.shape[0]
+    scaled = log_prior + q / temperature
+    top = scaled.max(axis=1, keepdims=True)
+    exp = np.exp(scaled - top)
+    total = exp.sum(axis=1, keepdims=True)
+    posterior = exp / total                                        # q(a|s), (B, J)
+    lse = (np.log(total) + top)[:, 0]
+    dual = temperature * epsilon + temperature * float(np.mean(lse))
+    d_dual = epsilon + float(np.mean(lse)) - float(np.mean(np.sum(posterior * q, axis=1))) / temperature
+    joint = posterior.reshape((B,) + tuple(heads))
+    loss, d_logits, kls, start = 0.0, np.zeros_like(logits_heads), np.zeros(len(heads)), 0
+    for h, size in enumerate(heads):
+        axes = tuple(1 + j for j in range(len(heads)) if j != h)
+        marginal = joint.sum(axis=axes) if axes else joint              # q_h, (B, size)
+        log_pi = log_softmax(logits_heads[:, start:start + size])
+        log_pi_target = log_softmax(target_logits_heads[:, start:start + size])
+        pi, pi_target = np.exp(log_pi), np.exp(log_pi_target)
+        kls[h] = float(np.mean(np.sum(pi_target * (log_pi_target - log_pi), axis=1)))
+        loss += -float(np.mean(np.sum(marginal * log_pi, axis=1))) + alpha[h] * kls[h]
+        d_logits[:, start:start + size] = ((pi - marginal) + alpha[h] * (pi - pi_target)) / B
+        start += size
+    return loss, dual, d_dual, d_logits, kls
+
+
+# ---------------------------------------------------------------------------
+# The learner
+# ---------------------------------------------------------------------------
+@dataclass
+class LearnerConfig:
+    """Everything that defines a learner. Defaults are ACME's where they fit these machines.
+
+    ``critic`` and ``policy`` are the two choices that make the presets differ.
+    """
+
+    kind: str = "dmpo"                # preset name, used in messages and checkpoints
+    obs_dim: int = 1
+    action_dim: object = 1            # continuous: A; discrete: number of actions or a tuple of head sizes
+    critic: str = "categorical"       # "scalar" (DDPG) or "categorical" (D4PG, DMPO)
+    policy: str = "mpo"               # "dpg" (DDPG, D4PG) or "mpo" (DMPO)
+    discrete: bool = False            # categorical policy over discrete actions (dmpo_discrete)
+    discount: float = 0.99            # ACME; used by whoever builds transitions (see n_step_transitions)
+    n_step: int = 5                   # ACME: 5-step transitions for DDPG, D4PG and DMPO
+    batch_size: int = 256             # ACME
+    target_period: int = 100          # ACME: target networks copied every 100 learner steps
+    critic_lr: float = 1e-4           # ACME: Adam 1e-4
+    policy_lr: float = 1e-4           # ACME
+    dual_lr: float = 1e-2             # ACME: MPO dual variables, Adam 1e-2
+    clip_norm: float = 40.0           # ACME: gradients clipped by global norm 40
+    num_atoms: int = 51               # ACME: 51 atoms (C51)
+    v_min: float = -150.0             # ACME control-suite examples; callers scale rewards to fit
+    v_max: float = 150.0
+    critic_hidden: tuple = (64, 64)   # ours (ACME: 512, 512, 256), sized for bench.py's speed targets
+    policy_hidden: tuple = (64, 64)   # ours (ACME: 256, 256, 256)
+    num_samples: int = 16             # actions sampled per state for the E-step and the target (ACME: 20;
+                                      # 16 keeps a DMPO update under 8 ms on 2 cores)
+    epsilon: float = 0.1              # paper §5.3: KL bound of the E-step
+    epsilon_mean: float = 0.01        # paper §5.3: KL bound on the Gaussian mean (per dimension)
+    epsilon_std: float = 1e-6         # ACME: KL bound on the Gaussian std (per dimension)
+    epsilon_policy: float = 0.01      # discrete MPO: KL bound per categorical head (= epsilon_mean)
+    init_log_temperature: float = 10.0    # ACME DMPO learner (softplus-space)
+    init_log_alpha_mean: float = 10.0     # ACME
+    init_log_alpha_std: float = 10.0      # ours (ACME's DMPO learner: 1000, which holds the std at its
+                                          # initial value for ~1e5 steps; 10 lets it adapt within our budgets)
+    init_scale: float = 0.5           # Gaussian head's initial std (ACME DMPO example: 0.7)
+    min_scale: float = 1e-6           # ACME: std floor
+    sigma: float = 0.3                # ACME DDPG/D4PG: Gaussian exploration noise
+    replay_size: int = 1_000_000      # ACME max_replay_size (the ring is allocated lazily by the OS)
+    min_replay: int = 1000            # ACME min_replay_size
+    dtype: str = "float32"            # float64 for gradient checks
+
+    def __post_init__(self):
+        if isinstance(self.action_dim, list):
+            self.action_dim = tuple(self.action_dim)
+        self.critic_hidden, self.policy_hidden = tuple(self.critic_hidden), tuple(self.policy_hidden)
+        checks = [
+            (self.critic in ("scalar", "categorical"), f"critic must be 'scalar' or 'categorical', got {self.critic!r}"),
+            (self.policy in ("dpg", "mpo"), f"policy must be 'dpg' or 'mpo', got {self.policy!r}"),
+            (not self.discrete or (self.policy == "mpo" and self.critic == "categorical"),
+             "discrete actions need policy='mpo' and critic='categorical' (dmpo_discrete)"),
+            (int(self.obs_dim) >= 1, f"obs_dim must be >= 1, got {self.obs_dim}"),
+            (all(int(h) >= 1 for h in self.heads), f"action_dim must be >= 1 (or head sizes >= 1), got {self.action_dim}"),
+            (isinstance(self.action_dim, (int, np.integer)) or self.discrete,
+             f"a tuple action_dim needs discrete actions, got {self.action_dim}"),
+            (0.0 <= self.discount <= 1.0, f"discount must be in [0, 1], got {self.discount}"),
+            (self.n_step >= 1, f"n_step must be >= 1, got {self.n_step}"),
+            (self.batch_size >= 1, f"batch_size must be >= 1, got {self.batch_size}"),
+            (self.target_period >= 1, f"target_period must be >= 1, got {self.target_period}"),
+            (self.num_atoms >= 2, f"num_atoms must be >= 2, got {self.num_atoms}"),
+            (self.v_min < self.v_max, f"v_min must be < v_max, got {self.v_min}..{self.v_max}"),
+            (self.num_samples >= 1, f"num_samples must be >= 1, got {self.num_samples}"),
+            (min(self.critic_lr, self.policy_lr, self.dual_lr, self.clip_norm) > 0,
+             "learning rates and clip_norm must be > 0"),
+            (min(self.epsilon, self.epsilon_mean, self.epsilon_std, self.epsilon_policy) > 0,
+             "MPO epsilons must be > 0"),
+            (self.init_scale > 0 and self.sigma >= 0, "init_scale must be > 0 and sigma >= 0"),
+            (self.replay_size >= self.batch_size, f"replay_size must be >= batch_size, got {self.replay_size}"),
+            (self.dtype in ("float32", "float64"), f"dtype must be 'float32' or 'float64', got {self.dtype!r}"),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise ValueError(f"LearnerConfig({self.kind}): {message}")
+
+    @property
+    def heads(self) -> tuple:
+        """Action head sizes (discrete), or (A,) for continuous actions."""
+        return tuple(self.action_dim) if isinstance(self.action_dim, tuple) else (int(self.action_dim),)
+
+
+PRESETS = {
+    "ddpg": dict(critic="scalar", policy="dpg"),                          # Lillicrap et al. (2016)
+    "d4pg": dict(critic="categorical", policy="dpg"),                     # Barth-Maron et al. (2018)
+    "dmpo": dict(critic="categorical", policy="mpo"),                     # Hoffman et al. (2020), ACME
+    "dmpo_discrete": dict(critic="categorical", policy="mpo", discrete=True),
+}
+
+
+class Learner:
+    """An off-policy actor-critic learner with a target critic and a target policy.
+
+    Use ``make_learner`` to build one from a preset. Public surface:
+        act(obs_batch, explore)       -> (B, A) in [-1, 1], or integer actions (discrete)
+        observe(obs, action, reward, discount, next_obs)   adds a batch of transitions
+        update()                      -> dict of losses and duals, one learner step
+        save(path) / load_learner(path)
+    """
+
+    def __init__(self, config: LearnerConfig, seed: int = 0):
+        self.config = cfg = config
+        self.rng = np.random.default_rng(seed)
+        self.dtype = dtype = np.dtype(cfg.dtype).type
+        O, heads = int(cfg.obs_dim), cfg.heads
+        self.obs_dim, self.heads = O, heads
+        self.num_joint = int(np.prod(heads))
+        K = cfg.num_atoms if cfg.critic == "categorical" else 1
+        self.atoms = np.linspace(cfg.v_min, cfg.v_max, cfg.num_atoms).astype(dtype)
+        rng = self.rng
+        if cfg.discrete:
+            # every joint action's value distribution in one pass: (B, O) -> (B, J * K)
+            critic_sizes = (O,) + cfg.critic_hidden + (self.num_joint * K,)
+            policy_sizes = (O,) + cfg.policy_hidden + (sum(heads),)
+            self.action_dim = len(heads)
+        else:
+            self.action_dim = A = heads[0]
+            critic_sizes = (O + A,) + cfg.critic_hidden + (K,)
+            policy_sizes = (O,) + cfg.policy_hidden + (A if cfg.policy == "dpg" else 2 * A,)
+        self.critic = MLP(critic_sizes, rng, dtype=dtype, final_scale=0.1)
+        self.policy = MLP(policy_sizes, rng, dtype=dtype, final_scale=0.1)
+        self.critic_target = MLP(critic_sizes, rng, dtype=dtype)
+        self.policy_target = MLP(policy_sizes, rng, dtype=dtype)
+        self.critic_target.copy_from(self.critic)
+        self.policy_target.copy_from(self.policy)
+        self.critic_opt = Adam(self.critic.params, cfg.critic_lr)
+        self.policy_opt = Adam(self.policy.params, cfg.policy_lr)
+        # MPO's dual variables, positive through softplus of an unconstrained parameter (as ACME)
+        self.duals = {}
+        if cfg.policy == "mpo":
+            self.duals["log_temperature"] = np.full(1, cfg.init_log_temperature)
+            if cfg.discrete:
+                self.duals["log_alpha"] = np.full(len(heads), cfg.init_log_alpha_mean)
+            else:
+                self.duals["log_alpha_mean"] = np.full(self.action_dim, cfg.init_log_alpha_mean)
+                self.duals["log_alpha_std"] = np.full(self.action_dim, cfg.init_log_alpha_std)
+        self.dual_opt = Adam(self.duals, cfg.dual_lr)
+        action_shape, action_dtype = ((len(heads),), np.int64) if cfg.discrete else ((self.action_dim,), dtype)
+        self.replay = ReplayBuffer(cfg.replay_size, O, action_shape, action_dtype, dtype)
+        self.steps = 0
+        self._gauss_scale = cfg.init_scale / math.log(2.0)   # std = softplus(raw) * init / softplus(0) + min
+
+    # -- acting ------------------------------------------------------------------
+    def _gaussian(self, raw):
+        """Gaussian head: mean = raw[:, :A], std = softplus(raw[:, A:]) * init_scale / softplus(0) + min_scale."""
+        A = self.action_dim
+        return raw[..., :A], softplus(raw[..., A:]) * self._gauss_scale + self.config.min_scale
+
+    def _obs(self, obs):
+        obs = np.asarray(obs, dtype=self.dtype)
+        if obs.ndim != 2 or obs.shape[1] != self.obs_dim:
+            raise ValueError(f"{self.config.kind}: observations must have shape (B, {self.obs_dim}), got {obs.shape}")
+        if not np.isfinite(obs).all():
+            raise ValueError(f"{self.config.kind}: observations must be finite")
+        return obs
+
+    def act(self, obs, explore: bool) -> np.ndarray:
+        """Actions for a batch of observations (B, O).
+
+        Continuous: (B, A) in [-1, 1]; with ``explore`` DPG adds N(0, sigma) noise and MPO samples its
+        Gaussian; without, DPG returns mu(s) and MPO its mean (clipped). Discrete: integer actions,
+        (B,) for one head or (B, H) for several; sampled from pi with ``explore``, its mode without.
+        """
+        obs, cfg = self._obs(obs), self.config
+        raw = self.policy(obs)
+        if cfg.discrete:
+            actions, start = [], 0
+            for size in self.heads:
+                logits = raw[:, start:start + size]
+                if explore:
+                    p = np.exp(log_softmax(logits.astype(np.float64)))
+                    u = self.rng.random((len(obs), 1))
+                    actions.append(np.minimum((p.cumsum(axis=1) < u).sum(axis=1), size - 1))
+                else:
+                    actions.append(np.argmax(logits, axis=1))
+                start += size
+            out = np.stack(actions, axis=1)
+            return out[:, 0] if isinstance(cfg.action_dim, (int, np.integer)) else out
+        if cfg.policy == "dpg":
+            action = np.tanh(raw)
+            if explore:
+                action = action + cfg.sigma * self.rng.standard_normal(action.shape, dtype=self.dtype)
+        else:
+            mean, std = self._gaussian(raw)
+            action = mean + std * self.rng.standard_normal(mean.shape, dtype=self.dtype) if explore else mean
+        return np.clip(action, -1.0, 1.0)
+
+    # -- storing -------------------------------------------------------------------
+    def observe(self, obs, action, reward, discount, next_obs):
+        """Add a batch of transitions; ``discount`` already holds gamma^k (1 - terminal)."""
+        obs, next_obs = self._obs(obs), self._obs(next_obs)
+        reward = np.asarray(reward, dtype=self.dtype).reshape(-1)
+        discount = np.asarray(discount, dtype=self.dtype).reshape(-1)
+        action = np.asarray(action)
+        if self.config.discrete:
+            action = action.reshape(len(obs), len(self.heads)).astype(np.int64)
+            if (action < 0).any() or (action >= np.array(self.heads)).any():
+                raise ValueError(f"{self.config.kind}: discrete actions must be in 0..head size - 1 {self.heads}")
+        else:
+            action = action.astype(self.dtype).reshape(len(obs), self.action_dim)
+        if not (len(reward) == len(discount) == len(obs) == len(next_obs)):
+            raise ValueError(f"{self.config.kind}: obs, action, reward, discount, next_obs need the same batch size")
+        if not (np.isfinite(reward).all() and np.isfinite(discount).all() and np.isfinite(action).all()):
+            raise ValueError(f"{self.config.kind}: rewards, discounts and actions must be finite")
+        self.replay.add(obs, action, reward, discount, next_obs)
+
+    @property
+    def can_update(self) -> bool:
+        """True once replay holds max(batch_size, min_replay) transitions."""
+        return self.replay.size >= max(self.config.batch_size, self.config.min_replay)
+
+    # -- learning --------------------------------------------------------------------
+    def update(self) -> dict:
+        """One learner step: critic, policy and duals, each with its own Adam; targets every 100 steps."""
+        cfg = self.config
+        if not self.can_update:
+            raise RuntimeError(f"{cfg.kind}: update() needs {max(cfg.batch_size, cfg.min_replay)} transitions in "
+                               f"replay, has {self.replay.size}")
+        if self.steps % cfg.target_period == 0:
+            self.critic_target.copy_from(self.critic)
+            self.policy_target.copy_from(self.policy)
+        self.steps += 1
+        batch = self.replay.sample(self.rng, cfg.batch_size)
+        if cfg.discrete:
+            stats, critic_grads, policy_grads, dual_grads = self._losses_discrete(*batch)
+        else:
+            stats, critic_grads, policy_grads, dual_grads = self._losses_continuous(*batch)
+        self._check_finite(stats)
+        critic_grads, stats["critic_grad_norm"] = clip_by_global_norm(critic_grads, cfg.clip_norm)
+        policy_grads, stats["policy_grad_norm"] = clip_by_global_norm(policy_grads, cfg.clip_norm)
+        self._check_finite({"critic_grad_norm": stats["critic_grad_norm"],
+                            "policy_grad_norm": stats["policy_grad_norm"]})
+        self.critic_opt.step(self.critic.params, critic_grads)
+        self.policy_opt.step(self.policy.params, policy_grads)
+        if dual_grads:
+            self.dual_opt.step(self.duals, dual_grads)
+            for value in self.duals.values():
+                np.maximum(value, -18.0, out=value)   # ACME: log-space duals floored at -18
+        self._check_finite({f"parameter {name}": float(np.sum(p)) for name, p in self._all_params().items()})
+        return stats
+
+    def _check_finite(self, values: dict):
+        for name, value in values.items():
+            if not math.isfinite(value):
+                raise NonFiniteError(f"learner '{self.config.kind}': {name} is {value} at learner step {self.steps}")
+
+    def _all_params(self) -> dict:
+        out = {f"critic.{k}": v for k, v in self.critic.params.items()}
+        out.update({f"policy.{k}": v for k, v in self.policy.params.items()})
+        out.update({f"dual.{k}": v for k, v in self.duals.items()})
+        return out
+
+    def _critic_tiled(self, net: MLP, obs, actions):
+        """Critic outputs for N actions per state, (N, B, K): the first layer's observation part once per state."""
+        O, (N, B, _) = self.obs_dim, actions.shape
+        W = net.params["W0"]
+        first = (obs @ W[:O] + net.params["b0"])[None] + actions @ W[O:]
+        return net.forward(first.reshape(N * B, -1), start=1)[0].reshape(N, B, -1)  # 2-D matmuls are faster
+
+    def _expected(self, logits):
+        """Expected value of a critic output: the scalar itself, or sum_k softmax(logits)_k z_k."""
+        if self.config.critic == "scalar":
+            return logits[..., 0], None
+        probs = softmax(logits)
+        return probs @ self.atoms, probs
+
+    def _losses_continuous(self, obs, action, reward, discount, next_obs):
+        cfg = self.config
+        # TARGET: the value of next_obs under the target policy (one action for DPG, N samples for MPO)
+        target_raw = self.policy_target(next_obs)
+        if cfg.policy == "dpg":
+            next_actions = np.tanh(target_raw)[None]                                  # (1, B, A)
+        else:
+            target_mean, target_std = self._gaussian(target_raw)
+            noise = self.rng.standard_normal((cfg.num_samples,) + target_mean.shape, dtype=self.dtype)
+            next_actions = target_mean + target_std * noise                          # (N, B, A)
+        next_out = self._critic_tiled(self.critic_target, next_obs, np.clip(next_actions, -1.0, 1.0))
+        next_q, next_probs = self._expected(next_out)                                 # (N, B)
+        if cfg.critic == "scalar":
+            target = reward + discount * next_q.mean(axis=0)                          # y = r + d Q'(s', a')
+        else:
+            target = categorical_projection(self.atoms, next_probs.mean(axis=0), reward, discount)
+        # CRITIC, then POLICY at next_obs as ACME (the target critic's values serve both losses)
+        critic_loss, critic_grads = self.critic_loss(obs, action, target)
+        stats = {"critic_loss": critic_loss, "q_mean": float(np.mean(next_q))}
+        if cfg.policy == "dpg":
+            stats["policy_loss"], policy_grads = self.dpg_loss(next_obs)
+            return stats, critic_grads, policy_grads, {}
+        policy_stats, policy_grads, dual_grads = self.mpo_loss(next_obs, next_actions, next_q, target_mean, target_std)
+        stats.update(policy_stats)
+        return stats, critic_grads, policy_grads, dual_grads
+
+    def critic_loss(self, obs, action, target):
+        """Critic loss at (obs, action) toward ``target`` (scalar y (B,) or projected probs (B, K)).
+
+        Returns (loss, gradients of the critic's parameters).
+        """
+        out, cache = self.critic.forward(np.concatenate([obs, action], axis=1))
+        if self.config.critic == "scalar":
+            loss, d_q = td_loss(out[:, 0], target)
+            d_out = d_q[:, None]
+        else:
+            loss, d_out = categorical_cross_entropy(out, target)
+        return loss, self.critic.backward(d_out.astype(self.dtype), cache)[1]
+
+    def dpg_loss(self, obs):
+        """DPG through the online critic: L = -mean_b Q(s, mu(s)), mu(s) = tanh(policy(s)).
+
+        The critic is held fixed; dL/da flows back through it into the policy.
+        Returns (loss, gradients of the policy's parameters).
+        """
+        raw, policy_cache = self.policy.forward(obs)
+        pi = np.tanh(raw)
+        q_out, q_cache = self.critic.forward(np.concatenate([obs, pi], axis=1))
+        q_pi, probs = self._expected(q_out)
+        d_q = dpg_action_gradient(np.ones_like(q_pi), len(q_pi))                     # dL/dQ per sample
+        # dQ/dlogits of sum_k softmax(logits)_k z_k is p_k (z_k - Q)
+        d_q_out = d_q[:, None] if probs is None else d_q[:, None] * probs * (self.atoms - q_pi[:, None])
+        d_pi = self.critic.backward(d_q_out.astype(self.dtype), q_cache, param_grads=False)[0][:, self.obs_dim:]
+        return -float(np.mean(q_pi)), self.policy.backward(d_pi * (1.0 - pi * pi), policy_cache)[1]
+
+    def mpo_loss(self, obs, sampled_actions, q, target_mean, target_std):
+        """Gaussian MPO at ``obs``: E-step weights from Q of the sampled actions, M-step, dual losses.
+
+        Args:
+            sampled_actions (N, B, A) from the target policy (unclipped), q (N, B) their values,
+            target_mean, target_std (B, A) the target policy at obs.
+        Returns (stats, policy gradients, dual gradients (of the softplus parameters)).
+        """
+        cfg, A = self.config, self.action_dim
+        duals = self.duals
+        temperature = float(softplus(duals["log_temperature"][0])) + 1e-8
+        alpha_mean = softplus(duals["log_alpha_mean"]) + 1e-8
+        alpha_std = softplus(duals["log_alpha_std"]) + 1e-8
+        weights, temperature_loss, d_temperature = mpo_temperature(q, temperature, cfg.epsilon)
+        raw, cache = self.policy.forward(obs)
+        mean, std = self._gaussian(raw)
+        policy_loss, d_mean, d_std, kl_mean, kl_std = gaussian_mpo_loss(
+            sampled_actions, weights, mean, std, target_mean, target_std, alpha_mean, alpha_std)
+        d_raw = np.concatenate([d_mean, d_std * sigmoid(raw[:, A:]) * self._gauss_scale], axis=1)
+        loss_alpha_mean, d_alpha_mean = kl_dual(alpha_mean, cfg.epsilon_mean, kl_mean)
+        loss_alpha_std, d_alpha_std = kl_dual(alpha_std, cfg.epsilon_std, kl_std)
+        dual_grads = {"log_temperature": np.array([d_temperature * sigmoid(duals["log_temperature"][0])]),
+                      "log_alpha_mean": d_alpha_mean * sigmoid(duals["log_alpha_mean"]),
+                      "log_alpha_std": d_alpha_std * sigmoid(duals["log_alpha_std"])}
+        stats = {"policy_loss": policy_loss, "temperature_loss": temperature_loss,
+                 "alpha_loss": loss_alpha_mean + loss_alpha_std, "temperature": temperature,
+                 "alpha_mean": float(np.mean(alpha_mean)), "alpha_std": float(np.mean(alpha_std)),
+                 "kl_mean_rel": float(np.mean(kl_mean)) / cfg.epsilon_mean,
+                 "kl_std_rel": float(np.mean(kl_std)) / cfg.epsilon_std, "std_mean": float(np.mean(std))}
+        return stats, self.policy.backward(d_raw.astype(self.dtype), cache)[1], dual_grads
+
+    def _joint_log_prior(self, logits):
+        """log pi(a) of every joint action of a product of categorical heads: (B, sum heads) -> (B, J)."""
+        B, start, joint = len(logits), 0, np.zeros((len(logits), 1), logits.dtype)
+        for size in self.heads:
+            log_pi = log_softmax(logits[:, start:start + size])
+            joint = (joint[:, :, None] + log_pi[:, None, :]).reshape(B, -1)
+            start += size
+        return joint
+
+    def _losses_discrete(self, obs, action, reward, discount, next_obs):
+        cfg, B, J, K = self.config, len(obs), self.num_joint, self.config.num_atoms
+        # TARGET: Z(s', .) of every action, mixed by the target policy
+        target_logits = self.policy_target(next_obs)
+        log_prior = self._joint_log_prior(target_logits)                            # (B, J)
+        next_q, next_probs = self._expected(self.critic_target(next_obs).reshape(B, J, K))
+        mixture = np.einsum("bj,bjk->bk", np.exp(log_prior), next_probs)
+        target = categorical_projection(self.atoms, mixture, reward, discount)
+        # CRITIC: cross-entropy on the taken joint action's row
+        critic_loss, critic_grads = self.discrete_critic_loss(obs, action, target)
+        # POLICY: exact E-step over all joint actions, M-step with a KL bound per head
+        stats, policy_grads, dual_grads = self.discrete_mpo_loss(next_obs, log_prior, next_q, target_logits)
+        stats.update(critic_loss=critic_loss, q_mean=float(np.mean(next_q)))
+        return stats, critic_grads, policy_grads, dual_grads
+
+    def discrete_critic_loss(self, obs, action, target):
+        """Cross-entropy of the taken joint action's value distribution; (loss, critic gradients)."""
+        B, J, K = len(obs), self.num_joint, self.config.num_atoms
+        out, cache = self.critic.forward(obs)
+        joint_action = np.ravel_multi_index(tuple(action.T), self.heads)
+        loss, d_rows = categorical_cross_entropy(out.reshape(B, J, K)[np.arange(B), joint_action], target)
+        d_out = np.zeros((B, J, K), self.dtype)
+        d_out[np.arange(B), joint_action] = d_rows
+        return loss, self.critic.backward(d_out.reshape(B, J * K), cache)[1]
+
+    def discrete_mpo_loss(self, obs, log_prior, q, target_logits):
+        """Categorical MPO at ``obs`` given pi_target's joint log-probabilities and Q of every joint action."""
+        cfg, duals = self.config, self.duals
+        temperature = float(softplus(duals["log_temperature"][0])) + 1e-8
+        alpha = softplus(duals["log_alpha"]) + 1e-8
+        raw, cache = self.policy.forward(obs)
+        policy_loss, temperature_loss, d_temperature, d_raw, kls = categorical_mpo_loss(
+            log_prior, q, raw, target_logits, self.heads, temperature, cfg.epsilon, alpha, cfg.epsilon_policy)
+        alpha_loss, d_alpha = kl_dual(alpha, cfg.epsilon_policy, kls)
+        dual_grads = {"log_temperature": np.array([d_temperature * sigmoid(duals["log_temperature"][0])]),
+                      "log_alpha": d_alpha * sigmoid(duals["log_alpha"])}
+        stats = {"policy_loss": policy_loss, "temperature_loss": temperature_loss, "alpha_loss": alpha_loss,
+                 "temperature": temperature, "alpha": float(np.mean(alpha)),
+                 "kl_rel": float(np.mean(kls)) / cfg.epsilon_policy}
+        return stats, self.policy.backward(d_raw.astype(self.dtype), cache)[1], dual_grads
+
+    # -- checkpoints ---------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        """Parameters, targets, optimizer states, duals, step, RNG state and config, as arrays."""
+        state = {"config": np.array(json.dumps(dataclasses.asdict(self.config))),
+                 "steps": np.array(self.steps),
+                 "rng": np.array(json.dumps(self.rng.bit_generator.state))}
+        for name in ("critic", "policy", "critic_target", "policy_target"):
+            state.update({f"{name}.{k}": v for k, v in getattr(self, name).params.items()})
+        state.update({f"dual.{k}": v for k, v in self.duals.items()})
+        for name in ("critic_opt", "policy_opt", "dual_opt"):
+            state.update(getattr(self, name).state(name))
+        return state
+
+    def load_state_dict(self, state):
+        for name in ("critic", "policy", "critic_target", "policy_target"):
+            for k in getattr(self, name).params:
+                getattr(self, name).params[k][...] = state[f"{name}.{k}"]
+        for k in self.duals:
+            self.duals[k][...] = state[f"dual.{k}"]
+        for name in ("critic_opt", "policy_opt", "dual_opt"):
+            getattr(self, name).load(name, state)
+        self.steps = int(state["steps"])
+        self.rng.bit_generator.state = json.loads(str(state["rng"]))
+
+    def save(self, path: str):
+        """Write the learner to ``path`` (.npz) atomically: a temporary file, then a rename.
+
+        The replay buffer is not saved: a reloaded learner acts identically, and
+        learns on from whatever it observes next.
+        """
+        save_npz(path, self.state_dict())
+
+
+def save_npz(path: str, arrays: dict):
+    """np.savez to a temporary file in the same folder, then rename it over ``path``."""
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    handle, tmp = tempfile.mkstemp(dir=folder, suffix=".npz.tmp")
+    try:
+        with os.fdopen(handle, "wb") as f:
+            np.savez(f, **arrays)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
+
+
+def make_learner(kind: str, obs_dim: int, action_dim, seed: int = 0, **overrides) -> Learner:
+    """A learner from a preset: ``ddpg``, ``d4pg``, ``dmpo`` or ``dmpo_discrete``.
+
+    Args:
+        kind: the preset.
+        obs_dim: observation size O.
+        action_dim: continuous: action size A (actions in [-1, 1]); dmpo_discrete: the
+            number of actions, or a tuple of head sizes (a product of categoricals).
+        seed: seeds the learner's only generator (init, replay sampling, exploration).
+        overrides: any LearnerConfig field, e.g. ``critic_hidden=(32, 32)``.
+    """
+    if kind not in PRESETS:
+        raise ValueError(f"kind must be one of {sorted(PRESETS)}, got {kind!r}")
+    unknown = set(overrides) - {f.name for f in dataclasses.fields(LearnerConfig)}
+    if unknown:
+        raise ValueError(f"unknown LearnerConfig fields {sorted(unknown)}")
+    settings = dict(PRESETS[kind], **overrides)
+    return Learner(LearnerConfig(kind=kind, obs_dim=obs_dim, action_dim=action_dim, **settings), seed=seed)
+
+
+def config_from_json(text: str) -> LearnerConfig:
+    fields_ = json.loads(text)
+    if isinstance(fields_.get("action_dim"), list):
+        fields_["action_dim"] = tuple(fields_["action_dim"])
+    return LearnerConfig(**fields_)
+
+
+def load_learner(path: str) -> Learner:
+    """A learner saved with ``Learner.save``: same parameters, optimizer state, duals, RNG and config."""
+    with np.load(path) as data:
+        learner = Learner(config_from_json(str(data["config"])))
+        learner.load_state_dict(data)
+    return learner

@@ -1,0 +1,340 @@
+"""agents.py behaviour: the projection, replay and n-step transitions, learning on small problems,
+determinism, checkpoints and loud failure."""
+import math
+
+import numpy as np
+import pytest
+
+import agents
+
+ATOMS = np.linspace(-10.0, 10.0, 21)   # dz = 1
+
+
+# ---------------------------------------------------------------------------
+# Categorical projection
+# ---------------------------------------------------------------------------
+def _hat_projection(atoms, probs, rewards, discounts):
+    """The hat-function form written out (B, K, K): ACME's l2_project for a uniform support."""
+    dz = atoms[1] - atoms[0]
+    shifted = np.clip(rewards[:, None] + discounts[:, None] * atoms, atoms[0], atoms[-1])
+    hat = np.clip(1.0 - np.abs(shifted[:, None, :] - atoms[None, :, None]) / dz, 0.0, 1.0)
+    return np.sum(hat * probs[:, None, :], axis=2)
+
+
+def test_projection_keeps_total_mass_and_matches_the_hat_form():
+    rng = np.random.default_rng(0)
+    probs = agents.softmax(rng.normal(size=(50, 21)))
+    rewards, discounts = rng.normal(size=50) * 6, rng.uniform(0, 1, 50)
+    out = agents.categorical_projection(ATOMS, probs, rewards, discounts)
+    np.testing.assert_allclose(out.sum(axis=1), 1.0, rtol=1e-12)
+    np.testing.assert_allclose(out, _hat_projection(ATOMS, probs, rewards, discounts), atol=1e-12)
+
+
+def test_projection_clips_mass_to_the_end_atoms():
+    probs = np.full((2, 21), 1 / 21)
+    out = agents.categorical_projection(ATOMS, probs, np.array([100.0, -100.0]), np.ones(2))
+    np.testing.assert_allclose(out[0], np.eye(21)[-1])
+    np.testing.assert_allclose(out[1], np.eye(21)[0])
+
+
+def test_projection_of_an_atom_exactly_on_a_support_point_loses_no_mass():
+    probs = np.eye(21)[[10, 0, 20]]                              # all mass on z = 0, -10, 10
+    out = agents.categorical_projection(ATOMS, probs, np.array([3.0, 0.0, 0.0]), np.array([1.0, 1.0, 1.0]))
+    np.testing.assert_array_equal(out[0], np.eye(21)[13])        # 0 + 3 lands on the atom 3
+    np.testing.assert_array_equal(out[1], np.eye(21)[0])         # the lowest atom stays
+    np.testing.assert_array_equal(out[2], np.eye(21)[20])        # the highest atom stays
+
+
+def test_projection_hand_computed_case():
+    atoms = np.array([0.0, 1.0, 2.0])
+    probs = np.array([[0.5, 0.5, 0.0]])
+    # r = 0.25, d = 0.5: atoms go to 0.25 and 0.75 (the third has no mass):
+    # 0.25 -> 0.75 on 0, 0.25 on 1; 0.75 -> 0.25 on 0, 0.75 on 1; each times 0.5
+    out = agents.categorical_projection(atoms, probs, np.array([0.25]), np.array([0.5]))
+    np.testing.assert_allclose(out, [[0.5, 0.5, 0.0]])
+    out = agents.categorical_projection(atoms, np.array([[0.0, 1.0, 0.0]]), np.array([0.3]), np.array([1.0]))
+    np.testing.assert_allclose(out, [[0.0, 0.7, 0.3]])
+
+
+# ---------------------------------------------------------------------------
+# Replay and n-step transitions
+# ---------------------------------------------------------------------------
+def test_replay_is_a_ring_that_overwrites_the_oldest():
+    replay = agents.ReplayBuffer(5, 2, (1,))
+    for start in (0, 3, 6):
+        obs = np.arange(start, start + 3, dtype=float)[:, None].repeat(2, axis=1)
+        replay.add(obs, obs[:, :1], obs[:, 0], np.ones(3), obs + 1)
+    assert replay.size == 5
+    assert sorted(replay.reward.tolist()) == [4.0, 5.0, 6.0, 7.0, 8.0]
+    obs, action, reward, discount, next_obs = replay.sample(np.random.default_rng(0), 64)
+    assert obs.shape == (64, 2) and action.shape == (64, 1) and reward.shape == (64,)
+    np.testing.assert_array_equal(next_obs, obs + 1)
+    assert set(reward.tolist()) <= {4.0, 5.0, 6.0, 7.0, 8.0}
+
+
+def test_n_step_transitions_hand_computed_truncation_bootstraps():
+    obs = np.arange(5.0)[:, None]                 # o_0 .. o_4
+    actions = np.zeros((4, 1))
+    rewards = np.array([1.0, 2.0, 3.0, 4.0])
+    o, a, r, d, o2 = agents.n_step_transitions(obs, actions, rewards, n=2, gamma=0.5)
+    np.testing.assert_allclose(r, [1 + 0.5 * 2, 2 + 0.5 * 3, 3 + 0.5 * 4, 4])
+    np.testing.assert_allclose(d, [0.25, 0.25, 0.25, 0.5])       # the last one: one step left, still bootstraps
+    np.testing.assert_array_equal(o2[:, 0], [2, 3, 4, 4])
+    np.testing.assert_array_equal(o[:, 0], [0, 1, 2, 3])
+
+
+def test_n_step_transitions_termination_does_not_bootstrap():
+    obs, actions, rewards = np.arange(4.0)[:, None], np.zeros((3, 1)), np.ones(3)
+    _, _, r, d, _ = agents.n_step_transitions(obs, actions, rewards, n=2, gamma=0.9, terminated=True)
+    np.testing.assert_allclose(r, [1.9, 1.9, 1.0])
+    np.testing.assert_allclose(d, [0.81, 0.0, 0.0])
+
+
+def test_n_step_transitions_keep_a_batch_axis():
+    T, B = 6, 3
+    obs = np.random.default_rng(0).normal(size=(T + 1, B, 2))
+    rewards = np.ones((T, B))
+    o, a, r, d, o2 = agents.n_step_transitions(obs, np.zeros((T, B, 1)), rewards, n=5, gamma=0.9)
+    assert o.shape == (T * B, 2) and a.shape == (T * B, 1) and r.shape == (T * B,)
+    np.testing.assert_allclose(r[:B], sum(0.9**i for i in range(5)))
+    np.testing.assert_array_equal(o2[:B], obs[5])
+
+
+# ---------------------------------------------------------------------------
+# Learning on small problems (fixed budgets and seeds; thresholds far from the results)
+# ---------------------------------------------------------------------------
+FAST = dict(critic_hidden=(32, 32), policy_hidden=(32, 32), batch_size=64, min_replay=64, target_period=20,
+            critic_lr=1e-3, policy_lr=1e-3)
+
+
+def _bandit_context(rng, n):
+    return rng.uniform(-1, 1, (n, 2))
+
+
+def _bandit_reward(obs, action):
+    best = np.stack([0.6 * obs[:, 0], -0.5 * obs[:, 1] + 0.2], axis=1)
+    return -np.sum((action - best) ** 2, axis=1)
+
+
+CONTINUOUS_BANDIT = {  # kind -> (overrides, greedy mean reward it must reach; random actions give about -0.8)
+    "ddpg": dict(),
+    "d4pg": dict(v_min=-4.0, v_max=1.0),
+    "dmpo": dict(v_min=-4.0, v_max=1.0),
+}
+
+
+@pytest.mark.parametrize("kind", sorted(CONTINUOUS_BANDIT))
+def test_continuous_learners_solve_a_contextual_bandit(kind):
+    """One-step task: reward -||a - a*(s)||^2. Threshold: greedy mean reward >= -0.05 after 1,500 updates."""
+    rng = np.random.default_rng(0)
+    learner = agents.make_learner(kind, 2, 2, seed=0, **FAST, **CONTINUOUS_BANDIT[kind])
+    for step in range(300):
+        obs = _bandit_context(rng, 32)
+        action = learner.act(obs, explore=True)
+        learner.observe(obs, action, _bandit_reward(obs, action), np.zeros(32), obs)
+        if learner.can_update:
+            for _ in range(5):
+                learner.update()
+    obs = _bandit_context(rng, 1000)
+    reward = float(np.mean(_bandit_reward(obs, learner.act(obs, explore=False))))
+    print(f"{kind} bandit greedy reward {reward:.4f}")
+    assert reward >= -0.05
+
+
+def _point_mass_episode(learner, rng, n, explore):
+    """A point mass pushed toward the origin: x += 0.3 a for 10 steps, reward -x^2, x_0 ~ U(-1, 1).
+
+    Returns (obs (11, n, 2), actions (10, n, 1), rewards (10, n)); obs = (x, t / 10).
+    """
+    x = rng.uniform(-1, 1, n)
+    obs_list, act_list, rew_list = [], [], []
+    for t in range(10):
+        obs = np.stack([x, np.full(n, t / 10)], axis=1)
+        a = learner.act(obs, explore)[:, 0]
+        x = x + 0.3 * a
+        obs_list.append(obs), act_list.append(a[:, None]), rew_list.append(-x**2)
+    obs_list.append(np.stack([x, np.ones(n)], axis=1))
+    return np.array(obs_list), np.array(act_list), np.array(rew_list)
+
+
+POINT_MASS = {"ddpg": dict(), "d4pg": dict(v_min=-10.0, v_max=1.0), "dmpo": dict(v_min=-10.0, v_max=1.0)}
+
+
+@pytest.mark.parametrize("kind", sorted(POINT_MASS))
+def test_continuous_learners_control_a_point_mass(kind):
+    """Ten steps; doing nothing returns about -3.4, the best policy about -0.14. Threshold: >= -0.8."""
+    rng = np.random.default_rng(1)
+    learner = agents.make_learner(kind, 2, 1, seed=1, **FAST, **POINT_MASS[kind])
+    for episode in range(60):
+        obs, actions, rewards = _point_mass_episode(learner, rng, 32, explore=True)
+        learner.observe(*agents.n_step_transitions(obs, actions, rewards, n=3, gamma=0.95, terminated=True))
+        if learner.can_update:
+            for _ in range(30):
+                learner.update()
+    returns = _point_mass_episode(learner, rng, 500, explore=False)[2].sum(axis=0)
+    print(f"{kind} point mass greedy return {np.mean(returns):.3f}")
+    assert np.mean(returns) >= -0.8
+
+
+DISCRETE_FAST = dict(FAST, v_min=-1.0, v_max=2.0)
+
+
+def test_discrete_mpo_finds_the_best_arm_of_a_contextual_bandit():
+    """4 contexts x 5 arms; threshold: the greedy arm is the best one in all 4 contexts."""
+    rng = np.random.default_rng(2)
+    table = rng.uniform(0, 1, (4, 5))
+    learner = agents.make_learner("dmpo_discrete", 4, 5, seed=2, **DISCRETE_FAST)
+    for step in range(150):
+        context = rng.integers(0, 4, 32)
+        obs = np.eye(4)[context]
+        arm = learner.act(obs, explore=True)
+        learner.observe(obs, arm, table[context, arm], np.zeros(32), obs)
+        if learner.can_update:
+            for _ in range(5):
+                learner.update()
+    greedy = learner.act(np.eye(4), explore=False)
+    np.testing.assert_array_equal(greedy, table.argmax(axis=1))
+
+
+def test_discrete_mpo_with_two_heads_finds_the_best_pair():
+    """Reward R1[c, a1] + R2[c, a2] over heads (3, 2); threshold: both heads right in all 3 contexts."""
+    rng = np.random.default_rng(3)
+    r1, r2 = rng.uniform(0, 1, (3, 3)), rng.uniform(0, 1, (3, 2))
+    learner = agents.make_learner("dmpo_discrete", 3, (3, 2), seed=3, **DISCRETE_FAST)
+    for step in range(150):
+        context = rng.integers(0, 3, 32)
+        obs = np.eye(3)[context]
+        a = learner.act(obs, explore=True)
+        learner.observe(obs, a, r1[context, a[:, 0]] + r2[context, a[:, 1]], np.zeros(32), obs)
+        if learner.can_update:
+            for _ in range(5):
+                learner.update()
+    greedy = learner.act(np.eye(3), explore=False)
+    np.testing.assert_array_equal(greedy[:, 0], r1.argmax(axis=1))
+    np.testing.assert_array_equal(greedy[:, 1], r2.argmax(axis=1))
+
+
+def test_discrete_mpo_finds_the_best_action_of_a_chain():
+    """States 0..4; 'left' pays 0.1 and ends the episode, 'right' moves on and pays 1 past state 4.
+    With gamma = 0.9, going right is worth 0.9^(4-s) >= 0.66 > 0.1 everywhere: the greedy action
+    must be 'right' in all five states (it needs bootstrapping across up to four steps)."""
+    rng = np.random.default_rng(4)
+    learner = agents.make_learner("dmpo_discrete", 5, 2, seed=4, **DISCRETE_FAST)
+    for step in range(400):
+        state = rng.integers(0, 5, 32)
+        action = learner.act(np.eye(5)[state], explore=True)
+        right = action == 1
+        next_state = np.minimum(state + 1, 4)
+        reward = np.where(right, np.where(state == 4, 1.0, 0.0), 0.1)
+        discount = np.where(right & (state < 4), 0.9, 0.0)
+        learner.observe(np.eye(5)[state], action, reward, discount, np.eye(5)[next_state])
+        if learner.can_update:
+            for _ in range(3):
+                learner.update()
+    np.testing.assert_array_equal(learner.act(np.eye(5), explore=False), np.ones(5))
+
+
+# ---------------------------------------------------------------------------
+# Determinism, checkpoints, errors
+# ---------------------------------------------------------------------------
+def _trained(kind, action_dim, seed, updates=30):
+    learner = agents.make_learner(kind, 3, action_dim, seed=seed, **FAST)
+    rng = np.random.default_rng(seed)
+    obs = rng.normal(size=(300, 3))
+    learner.observe(obs, learner.act(obs, explore=True), rng.normal(size=300), np.full(300, 0.9),
+                    rng.normal(size=(300, 3)))
+    for _ in range(updates):
+        learner.update()
+    return learner
+
+
+@pytest.mark.parametrize("kind,action_dim", [("ddpg", 2), ("d4pg", 2), ("dmpo", 2), ("dmpo_discrete", (2, 3))])
+def test_same_seed_same_weights_bit_for_bit(kind, action_dim):
+    a, b = _trained(kind, action_dim, 7), _trained(kind, action_dim, 7)
+    for net in ("critic", "policy"):
+        for key in getattr(a, net).params:
+            np.testing.assert_array_equal(getattr(a, net).params[key], getattr(b, net).params[key])
+    c = _trained(kind, action_dim, 8)
+    assert not np.array_equal(a.policy.params["W0"], c.policy.params["W0"])
+
+
+@pytest.mark.parametrize("kind,action_dim", [("ddpg", 2), ("d4pg", 2), ("dmpo", 2), ("dmpo_discrete", (2, 3))])
+def test_save_and_load_round_trip(tmp_path, kind, action_dim):
+    learner = _trained(kind, action_dim, 5)
+    path = tmp_path / f"{kind}.npz"
+    learner.save(str(path))
+    loaded = agents.load_learner(str(path))
+    assert loaded.config == learner.config and loaded.steps == learner.steps
+    obs = np.random.default_rng(0).normal(size=(20, 3))
+    np.testing.assert_array_equal(loaded.act(obs, explore=False), learner.act(obs, explore=False))
+    np.testing.assert_array_equal(loaded.act(obs, explore=True), learner.act(obs, explore=True))
+    # optimizer state and duals came along: the next update is identical given the same data
+    rng = np.random.default_rng(1)
+    actions = learner.act(obs, explore=False)         # greedy: leaves both generators where they are
+    data = (obs, actions, rng.normal(size=20), np.full(20, 0.9), obs)
+    for each in (learner, loaded):
+        each.replay = agents.ReplayBuffer(1000, 3, each.replay.action.shape[1:], each.replay.action.dtype)
+        each.observe(*data)
+        each.config.min_replay = each.config.batch_size = 20
+    learner.update(), loaded.update()
+    np.testing.assert_array_equal(loaded.policy.params["W0"], learner.policy.params["W0"])
+    assert not list(tmp_path.glob("*.tmp"))
+
+
+def test_a_nan_stops_the_learner_with_its_name_the_loss_and_the_step():
+    learner = _trained("d4pg", 2, 0, updates=3)
+    learner.critic.params["W1"][0, 0] = np.nan
+    with pytest.raises(agents.NonFiniteError, match=r"learner 'd4pg': critic_loss is nan at learner step 4"):
+        learner.update()
+
+
+def test_a_diverging_dual_is_caught():
+    learner = _trained("dmpo", 2, 0, updates=3)
+    learner.duals["log_temperature"][:] = np.inf
+    with pytest.raises(agents.NonFiniteError, match="learner 'dmpo'"):
+        learner.update()
+
+
+def test_bad_inputs_raise_clear_errors():
+    with pytest.raises(ValueError, match="kind must be one of"):
+        agents.make_learner("ppo", 3, 2)
+    with pytest.raises(ValueError, match="unknown LearnerConfig fields"):
+        agents.make_learner("dmpo", 3, 2, learning_rate=1.0)
+    with pytest.raises(ValueError, match="v_min must be < v_max"):
+        agents.make_learner("d4pg", 3, 2, v_min=1.0, v_max=0.0)
+    with pytest.raises(ValueError, match="discount must be in"):
+        agents.make_learner("dmpo", 3, 2, discount=1.5)
+    learner = agents.make_learner("dmpo", 3, 2)
+    with pytest.raises(ValueError, match=r"shape \(B, 3\)"):
+        learner.act(np.zeros((4, 5)), explore=False)
+    with pytest.raises(ValueError, match="finite"):
+        learner.act(np.full((1, 3), np.nan), explore=False)
+    with pytest.raises(ValueError, match="finite"):
+        learner.observe(np.zeros((1, 3)), np.zeros((1, 2)), [np.nan], [0.9], np.zeros((1, 3)))
+    with pytest.raises(RuntimeError, match="needs 1000 transitions"):
+        learner.update()
+    discrete = agents.make_learner("dmpo_discrete", 3, (2, 3))
+    with pytest.raises(ValueError, match="discrete actions must be in"):
+        discrete.observe(np.zeros((1, 3)), [[0, 3]], [0.0], [0.9], np.zeros((1, 3)))
+
+
+def test_actions_have_the_documented_shapes_and_ranges():
+    obs = np.random.default_rng(0).normal(size=(50, 3)) * 5
+    for kind in ("ddpg", "d4pg", "dmpo"):
+        learner = agents.make_learner(kind, 3, 2)
+        for explore in (True, False):
+            a = learner.act(obs, explore)
+            assert a.shape == (50, 2) and a.min() >= -1.0 and a.max() <= 1.0
+    assert agents.make_learner("dmpo_discrete", 3, 5).act(obs, True).shape == (50,)
+    a = agents.make_learner("dmpo_discrete", 3, (4, 8)).act(obs, True)
+    assert a.shape == (50, 2) and a[:, 0].max() < 4 and a[:, 1].max() < 8
+
+
+def test_presets_differ_in_the_critic_and_the_policy_update_only():
+    assert agents.PRESETS["ddpg"] == dict(critic="scalar", policy="dpg")
+    assert agents.PRESETS["d4pg"] == dict(critic="categorical", policy="dpg")
+    assert agents.PRESETS["dmpo"] == dict(critic="categorical", policy="mpo")
+    config = agents.make_learner("dmpo", 3, 2).config
+    assert (config.discount, config.batch_size, config.n_step, config.target_period) == (0.99, 256, 5, 100)
+    assert (config.epsilon, config.epsilon_mean, config.num_atoms, config.clip_norm) == (0.1, 0.01, 51, 40.0)
+    assert math.isclose(config.critic_lr, 1e-4) and math.isclose(config.dual_lr, 1e-2)
