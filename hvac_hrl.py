@@ -287,7 +287,7 @@ def _run_updates(learner: agents.Learner, schedule: _UpdateSchedule, stats: dict
 
 def train(agent: str, env_steps: int, seed: int = 0, config: AgentConfig | None = None,
           plant: sim.PlantConfig | None = None, scenario: sim.ScenarioConfig | None = None,
-          reward: sim.RewardConfig | None = None, progress: bool = True):
+          reward: sim.RewardConfig | None = None, progress: bool = True, on_episode=None):
     """Train one agent on ``env_steps`` building-steps; returns (controller, log).
 
     Args:
@@ -299,6 +299,8 @@ def train(agent: str, env_steps: int, seed: int = 0, config: AgentConfig | None 
         config: AgentConfig (default: ``default_config(agent)``).
         plant, scenario, reward: simulator configs (default: the paper's task).
         progress: show a tqdm bar.
+        on_episode: optional callable(env_steps_done) after each round of episodes (e.g. for a
+            progress bar in another process).
     Returns:
         controller, and a log dict: ``env_steps`` and ``episode_return`` (mean task return of each
         round of episodes, for Fig. 3), the per-level returns, wall time and the last update's stats.
@@ -319,9 +321,9 @@ def train(agent: str, env_steps: int, seed: int = 0, config: AgentConfig | None 
                leave=False, mininterval=1.0)
     start = time.perf_counter()
     if agent in FLAT_AGENTS:
-        controller = _train_flat(env, config, rounds, rng, learner_seeds, log, bar)
+        controller = _train_flat(env, config, rounds, rng, learner_seeds, log, bar, on_episode)
     else:
-        controller = _train_two_level(env, config, rounds, rng, learner_seeds, log, bar)
+        controller = _train_two_level(env, config, rounds, rng, learner_seeds, log, bar, on_episode)
     bar.close()
     log["wall_time_s"] = time.perf_counter() - start
     log["total_env_steps"] = rounds * B * T
@@ -332,7 +334,7 @@ def _episode_seeds(rng: np.random.Generator, num_envs: int) -> list:
     return [int(s) for s in rng.integers(0, 2**31, num_envs)]
 
 
-def _train_flat(env, config: AgentConfig, rounds: int, rng, learner_seeds, log, bar):
+def _train_flat(env, config: AgentConfig, rounds: int, rng, learner_seeds, log, bar, on_episode):
     """A flat agent: full env action every step, task reward R(t), n-step transitions."""
     B, T = env.num_envs, env.scenario.episode_steps
     learner = agents.make_learner(config.agent, env.obs_dim, env.action_dim, seed=int(learner_seeds[0]),
@@ -358,12 +360,12 @@ def _train_flat(env, config: AgentConfig, rounds: int, rng, learner_seeds, log, 
                                                 np.array(rewards), n_step, gamma,
                                                 terminated=not config.bootstrap_at_horizon)
         learner.observe(*transitions)
-        _log_episode(log, (episode + 1) * B * T, returns, {"task": returns}, stats)  # log
+        _log_episode(log, (episode + 1) * B * T, returns, {"task": returns}, stats, on_episode)  # log
         bar.set_postfix(ret=f"{returns.mean():.0f}")
     return FlatController(learner, config)
 
 
-def _train_two_level(env, config: AgentConfig, rounds: int, rng, learner_seeds, log, bar):
+def _train_two_level(env, config: AgentConfig, rounds: int, rng, learner_seeds, log, bar, on_episode):
     """HRL or MARL: the HLA stores one SMDP transition per decision, the LLA n-step transitions."""
     B, T, n = env.num_envs, env.scenario.episode_steps, env.n_chillers
     options = Options(B, n, config)
@@ -422,17 +424,19 @@ def _train_two_level(env, config: AgentConfig, rounds: int, rng, learner_seeds, 
                                                 np.array(lla_rewards), n_step, gamma,
                                                 terminated=not config.bootstrap_at_horizon)
         lla.observe(*transitions)
-        _log_episode(log, (episode + 1) * B * T, returns["task"], returns, stats)
+        _log_episode(log, (episode + 1) * B * T, returns["task"], returns, stats, on_episode)
         bar.set_postfix(ret=f"{returns['task'].mean():.0f}")
     return HierarchicalController(hla, lla, config, n)
 
 
-def _log_episode(log: dict, env_steps: int, task_returns, level_returns: dict, stats: dict):
+def _log_episode(log: dict, env_steps: int, task_returns, level_returns: dict, stats: dict, on_episode):
     log["env_steps"].append(env_steps)
     log["episode_return"].append(float(np.mean(task_returns)))
     log["episode_return_std"].append(float(np.std(task_returns)))
     log["level_returns"].append({k: float(np.mean(v)) for k, v in level_returns.items()})
     log["last_update"] = {name: {k: float(v) for k, v in s.items()} for name, s in stats.items()}
+    if on_episode is not None:
+        on_episode(env_steps)
 
 
 # ---------------------------------------------------------------------------
