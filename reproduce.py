@@ -266,6 +266,24 @@ def _load_eval(path: str) -> dict:
                 "seeds": data["seeds"].tolist()}
 
 
+SWAP_PERIODS = (1, 2, 3, 6, 12, 24, 48, 72, 144)   # steps: 5 min .. 12 h (144 = never swap)
+
+
+def reward_diagnostic(eval_seeds: list) -> list:
+    """What R(t) prefers: a feedback controller with one chiller on, swapping every k steps.
+
+    No learning: the same setpoint controller (baselines.FeedbackPolicy) on every schedule, so the
+    returns show how the paper's reward trades balance entropy against start-up energy.
+    """
+    rows = []
+    for period in tqdm(SWAP_PERIODS, desc="reward diagnostic", unit="schedule"):
+        m = hvac_hrl.evaluate(baselines.FeedbackPolicy(n_on=1, swap_every=period), eval_seeds)["mean"]
+        rows.append({"swap_every_min": period * 5, **{k: m[k] for k in (
+            "task_return", "return_balance", "return_power", "return_temperature", "energy_kwh",
+            "chiller_starts", "short_cycles", "violation_steps")}})
+    return rows
+
+
 def bootstrap_ci(values: np.ndarray, rng: np.random.Generator, resamples: int = 2000) -> tuple:
     """Mean and 95% percentile bootstrap CI of (training seeds, evaluation episodes) values.
 
@@ -630,7 +648,7 @@ TABLE = (("energy_kwh", "energy kWh", "{:.0f}"), ("mean_power_kw", "mean power k
          ("task_return", "task return", "{:.0f}"))
 
 
-def results_markdown(summary: dict, claims: list, meta: dict) -> str:
+def results_markdown(summary: dict, claims: list, meta: dict, diagnostic: list) -> str:
     main = summary["main"]
     reference = main["reference"]["energy_kwh"]["mean"]
     lines = ["# Results", "",
@@ -655,7 +673,22 @@ def results_markdown(summary: dict, claims: list, meta: dict) -> str:
     for cid, text, rule, verdict, numbers in claims:
         word = "holds" if verdict else "does not hold"
         lines.append(f"| {cid}: {text} | **{word}** | {rule} | {numbers} |")
-    lines += ["", "Rules are in `reproduce.py` (`judge_claims`); a claim is judged on this run's numbers only.", ""]
+    lines += ["", "Rules are in `reproduce.py` (`judge_claims`); a claim is judged on this run's numbers only.", "",
+              "## What the task reward prefers", "",
+              "One chiller on, the same feedback setpoint controller, the running chiller swapped every k "
+              "minutes (no learning; `reward_diagnostic`):", "",
+              "| swap every | task return | balance | power | temperature | energy kWh | starts | short cycles |",
+              "|---|---|---|---|---|---|---|---|"]
+    for row in diagnostic:
+        period = "never" if row["swap_every_min"] >= 720 else f"{row['swap_every_min']} min"
+        lines.append(f"| {period} | {row['task_return']:.0f} | {row['return_balance']:.0f} | {row['return_power']:.0f} "
+                     f"| {row['return_temperature']:.0f} | {row['energy_kwh']:.0f} | {row['chiller_starts']:.1f} "
+                     f"| {row['short_cycles']:.1f} |")
+    best = max(diagnostic, key=lambda row: row["task_return"])
+    fast, never = diagnostic[0], diagnostic[-1]
+    per_start = (never["return_power"] - fast["return_power"]) / max(fast["chiller_starts"] - never["chiller_starts"], 1)
+    lines += ["", f"R(t) is highest when the chillers swap every {best['swap_every_min']} minutes: its balance "
+              f"term (up to 30 a step) outweighs the power term lost to start-ups ({per_start:.2f} a start here).", ""]
     return "\n".join(lines)
 
 
@@ -752,6 +785,7 @@ def main(argv=None):
     wall["train"] = time.perf_counter() - stage
     stage = time.perf_counter()
     evals = evaluate_all(runs, checkpoints, eval_folder, eval_seeds)
+    diagnostic = reward_diagnostic(eval_seeds)
     wall["evaluate"] = time.perf_counter() - stage
     summary = {"main": summarise(evals, runs, "main"), "limited": summarise(evals, runs, "limited")}
     logs = _logs_by_agent(runs, checkpoints, "main")
@@ -771,9 +805,9 @@ def main(argv=None):
             "trained_this_run": trained, "training_wall_time_s": train_times,
             "configs": {r.key: dataclasses.asdict(r.config) for r in runs},
             "sim": {c.__name__: dataclasses.asdict(c()) for c in (sim.PlantConfig, sim.ScenarioConfig, sim.RewardConfig)}}
-    write_json(results_path, dict(meta, summary=summary, claims=[
+    write_json(results_path, dict(meta, summary=summary, reward_diagnostic=diagnostic, claims=[
         {"id": c[0], "claim": c[1], "rule": c[2], "holds": bool(c[3]), "measured": c[4]} for c in claims]))
-    markdown = results_markdown(summary, claims, meta)
+    markdown = results_markdown(summary, claims, meta, diagnostic)
     _atomic_write(os.path.join(out, "RESULTS.md"), lambda tmp: _write_text(tmp, markdown))
     print(f"\ndone in {wall['total']:.0f} s (train {wall['train']:.0f} s, evaluate {wall['evaluate']:.0f} s, "
           f"figures {wall['figures']:.0f} s)")

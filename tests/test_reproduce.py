@@ -45,6 +45,9 @@ def test_results_json_has_every_agent_and_metric(quick_run):
     assert {"python", "numpy", "matplotlib", "tqdm"} <= set(results["versions"])
     assert {"train", "evaluate", "figures", "total"} <= set(results["wall_time_s"])
     assert [c["id"] for c in results["claims"]] == [f"C{i}" for i in range(1, 9)]
+    diagnostic = results["reward_diagnostic"]
+    assert [row["swap_every_min"] for row in diagnostic] == [5 * k for k in reproduce.SWAP_PERIODS]
+    assert diagnostic[0]["chiller_starts"] == 143 and diagnostic[-1]["chiller_starts"] == 0
 
 
 def test_results_md_has_a_verdict_and_a_rule_for_each_claim(quick_run):
@@ -55,6 +58,7 @@ def test_results_md_has_a_verdict_and_a_rule_for_each_claim(quick_run):
         assert line.count("|") >= 5
     for label in reproduce.LABELS.values():
         assert f"| {label} |" in text
+    assert "## What the task reward prefers" in text and "| 5 min |" in text and "| never |" in text
 
 
 def test_a_second_run_retrains_nothing(quick_run, capsys):
