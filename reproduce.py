@@ -798,7 +798,7 @@ def main(argv=None):
     for run in runs:
         with open(os.path.join(checkpoints, run.key + "_log.json")) as f:
             train_times[run.key] = json.load(f)["wall_time_s"]
-    meta = {"command": "python reproduce.py " + " ".join(sys.argv[1:] if argv is None else argv),
+    meta = {"command": " ".join(["python reproduce.py"] + list(sys.argv[1:] if argv is None else argv)),
             "machine": f"{platform.machine()}, {os.cpu_count()} cores, {platform.system()}",
             "date": time.strftime("%Y-%m-%d"), "wall_time_s": wall, "profile": dataclasses.asdict(profile),
             "quick": args.quick, "eval_seeds": eval_seeds, "versions": _versions(),
