@@ -348,7 +348,8 @@ def _train_flat(env, config: AgentConfig, rounds: int, rng, learner_seeds, log, 
             action = learner.act(obs, explore=True)                              # act
             next_obs, _, _, _, info = env.step(action)                           # step
             r = task_reward(info["reward_terms"])
-            trajectory_obs.append(next_obs), trajectory_actions.append(action)  # store
+            trajectory_obs.append(next_obs)                                      # store
+            trajectory_actions.append(action)
             rewards.append(config.reward_scale * r)
             returns += r
             obs = next_obs
@@ -397,7 +398,8 @@ def _train_two_level(env, config: AgentConfig, rounds: int, rng, learner_seeds, 
             terms = info["reward_terms"]
             r_hla, r_lla = hla_reward(terms), lla_reward(terms)
             # STORE. The LLA's trajectory, for n-step transitions at the episode's end.
-            lla_obs_list.append(lla_obs), lla_actions.append(action[:, n:])
+            lla_obs_list.append(lla_obs)
+            lla_actions.append(action[:, n:])
             lla_rewards.append(config.lla_reward_scale * r_lla)
             # The HLA's option earns gamma^j r_HLA at its j-th step. It ends when its k steps
             # are done or when the episode does (then it ran fewer than k steps). Its transition
@@ -445,6 +447,9 @@ def _log_episode(log: dict, env_steps: int, task_returns, level_returns: dict, s
 TERMS = ("balance", "onoff", "power", "temperature")
 
 
+TRACED = ("temperature_f", "power_kw", "startup_kw", "enabled", "setpoints_f")
+
+
 def run_episodes(controller, seeds, plant=None, scenario=None, reward=None, progress: bool = False) -> dict:
     """One greedy episode per seed; per-step traces, (E, T) or (E, T, n) arrays.
 
@@ -457,34 +462,30 @@ def run_episodes(controller, seeds, plant=None, scenario=None, reward=None, prog
         env = sim.VecChillerPlantEnv(len(seeds), plant, scenario, reward)
         obs, info = env.reset(seed=seeds)
         controller.reset_batch(len(seeds))
-        initial = info["enabled"].copy()
-        steps = []
+        initial, steps = info["enabled"].copy(), []
         for _ in tqdm(range(env.scenario.episode_steps), desc="evaluate", disable=not progress, leave=False):
             obs, r, _, _, info = env.step(controller.act_batch(obs, info))
             steps.append((info, r))
-        pick = lambda key: np.stack([s[0][key] for s in steps], axis=1)
-        traces = {key: pick(key) for key in ("temperature_f", "power_kw", "startup_kw", "enabled", "setpoints_f")}
-        traces.update({f"reward_{k}": np.stack([s[0]["reward_terms"][k] for s in steps], axis=1) for k in TERMS})
-        traces["reward"] = np.stack([s[1] for s in steps], axis=1)
     else:
-        episodes, initials = [], []
+        episodes, initial = [], []
         for seed in tqdm(seeds, desc="evaluate", disable=not progress, leave=False):
             env = sim.ChillerPlantEnv(plant, scenario, reward)
             obs, info = env.reset(seed=seed)
             controller.reset(seed)
-            initials.append(info["enabled"].copy())
-            steps, truncated = [], False
+            initial.append(info["enabled"].copy())
+            episode, truncated = [], False
             while not truncated:
                 obs, r, _, truncated, info = env.step(controller.act(obs, info))
-                steps.append((info, r))
-            episodes.append(steps)
-        initial = np.array(initials)
-        pick = lambda key: np.array([[s[0][key] for s in steps] for steps in episodes])
-        traces = {key: pick(key) for key in ("temperature_f", "power_kw", "startup_kw", "enabled", "setpoints_f")}
-        traces.update({f"reward_{k}": np.array([[s[0]["reward_terms"][k] for s in steps] for steps in episodes])
-                       for k in TERMS})
-        traces["reward"] = np.array([[s[1] for s in steps] for steps in episodes])
-    traces["initial_enabled"] = initial
+                episode.append((info, r))
+            episodes.append(episode)
+        # the same layout as the vector env's: per step, every key with a leading axis of episodes
+        steps = [({key: np.array([e[t][0][key] for e in episodes]) for key in TRACED}
+                  | {"reward_terms": {k: np.array([e[t][0]["reward_terms"][k] for e in episodes]) for k in TERMS}},
+                  np.array([e[t][1] for e in episodes])) for t in range(len(episodes[0]))]
+    traces = {key: np.stack([info[key] for info, _ in steps], axis=1) for key in TRACED}
+    traces.update({f"reward_{k}": np.stack([info["reward_terms"][k] for info, _ in steps], axis=1) for k in TERMS})
+    traces["reward"] = np.stack([r for _, r in steps], axis=1)
+    traces["initial_enabled"] = np.asarray(initial)
     traces["enabled"] = traces["enabled"].astype(bool)
     return traces
 

@@ -52,6 +52,7 @@ COLORS = {"hbp": "#7f7f7f", "reference": "#000000", "d4pg": "#9467bd", "ddpg": "
           "marl": "#ff7f0e", "hrl": "#2ca02c"}
 FIGURES = ("fig1", "fig2", "fig3", "fig4", "fig5", "fig6", "fig7", "fig8", "fig9")
 EVAL_SEED_BASE = 10_000          # evaluation scenarios are seeds 10,000.. ; training draws its own
+EPISODE_STEPS = sim.ScenarioConfig().episode_steps   # 144 five-minute steps (paper §5.3: 12 hours)
 LIMITED_STEPS = 28 * 24 * 12     # paper §5.6: 28 simulated days of 5-minute steps = 8,064
 
 
@@ -74,7 +75,7 @@ PROFILES = {
     "default": Profile(steps=200_000, num_envs=32, updates_per_step=4.0, hla_updates_per_step=1.0,
                        limited_envs=8, limited_updates_per_step=4.0, train_seeds=2, eval_seeds=20),
     # the same pipeline on a tiny budget: a smoke test, not a result
-    "quick": Profile(steps=2 * 8 * 144, num_envs=8, updates_per_step=1.0, hla_updates_per_step=1.0,
+    "quick": Profile(steps=2 * 8 * EPISODE_STEPS, num_envs=8, updates_per_step=1.0, hla_updates_per_step=1.0,
                      limited_envs=8, limited_updates_per_step=1.0, train_seeds=1, eval_seeds=3),
 }
 QUICK_LEARNER = dict(critic_hidden=(32, 32), policy_hidden=(32, 32), batch_size=64, min_replay=256)
@@ -168,7 +169,8 @@ def _train_worker(run: Run, folder: str, progress_queue):
     """Train one run and save it (in a worker process, or inline when --jobs 1)."""
     progress_queue = progress_queue if progress_queue is not None else _WORKER_QUEUE
     agents.use_fast_allocator()
-    report = (lambda done: progress_queue.put(run.config.num_envs * 144)) if progress_queue is not None else None
+    round_steps = run.config.num_envs * EPISODE_STEPS
+    report = (lambda done: progress_queue.put(round_steps)) if progress_queue is not None else None
     controller, log = hvac_hrl.train(run.agent, run.steps, run.seed, run.config, progress=False, on_episode=report)
     stem = os.path.join(folder, run.key)
     write_json(stem + "_log.json", log)
@@ -182,7 +184,8 @@ def train_all(runs: list, folder: str, jobs: int) -> dict:
     print(f"training: {len(runs) - len(todo)} of {len(runs)} agents already in {folder}, {len(todo)} to train")
     if not todo:
         return {}
-    total = sum(math.ceil(r.steps / (r.config.num_envs * 144)) * r.config.num_envs * 144 for r in todo)
+    round_steps = lambda r: r.config.num_envs * EPISODE_STEPS
+    total = sum(math.ceil(r.steps / round_steps(r)) * round_steps(r) for r in todo)
     bar = tqdm(total=total, desc="train", unit="step", unit_scale=True, mininterval=1.0)
     times = {}
     if jobs <= 1:
@@ -266,7 +269,7 @@ def _load_eval(path: str) -> dict:
                 "seeds": data["seeds"].tolist()}
 
 
-SWAP_PERIODS = (1, 2, 3, 6, 12, 24, 48, 72, 144)   # steps: 5 min .. 12 h (144 = never swap)
+SWAP_PERIODS = (1, 2, 3, 6, 12, 24, 48, 72, EPISODE_STEPS)   # steps: 5 min .. 12 h (the last: never swap)
 
 
 def reward_diagnostic(eval_seeds: list) -> list:
@@ -598,7 +601,7 @@ def judge_claims(summary: dict, logs: dict) -> list:
                          "temperature inside the constraints",
                    ">= 1 hand-over and < 0.5 short cycles per episode, n_e != n_d on <= 2% of steps, 0 violations",
                    m("hrl", "handovers") >= 1 and m("hrl", "short_cycles") < 0.5
-                   and m("hrl", "wrong_count_steps") <= 0.02 * 144 and m("hrl", "violation_steps") == 0,
+                   and m("hrl", "wrong_count_steps") <= 0.02 * EPISODE_STEPS and m("hrl", "violation_steps") == 0,
                    f"hand-overs {m('hrl', 'handovers'):.1f}, short cycles {m('hrl', 'short_cycles'):.1f}, "
                    f"wrong-count steps {m('hrl', 'wrong_count_steps'):.1f}, violations {m('hrl', 'violation_steps'):.1f}"))
 
