@@ -186,11 +186,12 @@ def train_all(runs: list, folder: str, jobs: int) -> dict:
         return {}
     round_steps = lambda r: r.config.num_envs * EPISODE_STEPS
     total = sum(math.ceil(r.steps / round_steps(r)) * round_steps(r) for r in todo)
-    bar = tqdm(total=total, desc="train", unit="step", unit_scale=True, mininterval=1.0)
+    bar = tqdm(total=total, desc=f"train {len(todo)} agents", unit="step", unit_scale=True, mininterval=1.0)
     times = {}
     if jobs <= 1:
         queue = _InlineQueue(bar)
         for run in todo:
+            bar.set_postfix_str(f"{len(times)}/{len(todo)} done, now {run.agent} ({run.part}) seed {run.seed}")
             key, seconds = _train_worker(run, folder, queue)
             times[key] = seconds
     else:
@@ -206,6 +207,7 @@ def train_all(runs: list, folder: str, jobs: int) -> dict:
                     key, seconds = job.get()                 # re-raises a worker's error here
                     times[key] = seconds
                     pending.remove(job)
+                    bar.set_postfix_str(f"{len(times)}/{len(todo)} done")
                 time.sleep(0.2)
             pool.close()
         finally:
