@@ -328,6 +328,15 @@ def softplus(x):
     return np.logaddexp(0.0, x)
 
 
+DUAL_EPSILON = 1e-8     # ACME's _MPO_FLOAT_EPSILON: a dual is softplus(parameter) + 1e-8 > 0
+DUAL_LOG_FLOOR = -18.0  # ACME: the duals' parameters are floored here after every step
+
+
+def positive_dual(parameter):
+    """A Lagrange multiplier or temperature from its unconstrained parameter (ACME: softplus, not exp)."""
+    return softplus(parameter) + DUAL_EPSILON
+
+
 def sigmoid(x):
     return 0.5 * (1.0 + np.tanh(0.5 * x))
 
@@ -730,7 +739,7 @@ class Learner:
         if dual_grads:
             self.dual_opt.step(self.duals, dual_grads)
             for value in self.duals.values():
-                np.maximum(value, -18.0, out=value)   # ACME: log-space duals floored at -18
+                np.maximum(value, DUAL_LOG_FLOOR, out=value)
         self._check_finite({f"parameter {name}": float(np.sum(p)) for name, p in self._all_params().items()})
         return stats
 
@@ -824,9 +833,8 @@ class Learner:
         """
         cfg, A = self.config, self.action_dim
         duals = self.duals
-        temperature = float(softplus(duals["log_temperature"][0])) + 1e-8
-        alpha_mean = softplus(duals["log_alpha_mean"]) + 1e-8
-        alpha_std = softplus(duals["log_alpha_std"]) + 1e-8
+        temperature = float(positive_dual(duals["log_temperature"][0]))
+        alpha_mean, alpha_std = positive_dual(duals["log_alpha_mean"]), positive_dual(duals["log_alpha_std"])
         weights, temperature_loss, d_temperature = mpo_temperature(q, temperature, cfg.epsilon)
         raw, cache = self.policy.forward(obs)
         mean, std = self._gaussian(raw)
@@ -855,7 +863,7 @@ class Learner:
         return joint
 
     def _losses_discrete(self, obs, action, reward, discount, next_obs):
-        cfg, B, J, K = self.config, len(obs), self.num_joint, self.config.num_atoms
+        B, J, K = len(obs), self.num_joint, self.config.num_atoms
         # TARGET: Z(s', .) of every action, mixed by the target policy
         target_logits = self.policy_target(next_obs)
         log_prior = self._joint_log_prior(target_logits)                            # (B, J)
@@ -882,8 +890,8 @@ class Learner:
     def discrete_mpo_loss(self, obs, log_prior, q, target_logits):
         """Categorical MPO at ``obs`` given pi_target's joint log-probabilities and Q of every joint action."""
         cfg, duals = self.config, self.duals
-        temperature = float(softplus(duals["log_temperature"][0])) + 1e-8
-        alpha = softplus(duals["log_alpha"]) + 1e-8
+        temperature = float(positive_dual(duals["log_temperature"][0]))
+        alpha = positive_dual(duals["log_alpha"])
         raw, cache = self.policy.forward(obs)
         policy_loss, temperature_loss, d_temperature, d_raw, kls = categorical_mpo_loss(
             log_prior, q, raw, target_logits, self.heads, temperature, cfg.epsilon, alpha, cfg.epsilon_policy)
