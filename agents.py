@@ -94,13 +94,30 @@ def tanh_backward(dy, y):
     return dy * (1.0 - y * y)
 
 
+_ZEROS = {}   # dtype -> one read-only buffer of zeros, grown as needed (see zeros_like)
+
+
+def zeros_like(x):
+    """Zeros of x's shape and dtype, a read-only view of one shared buffer (nothing is allocated).
+
+    ``np.minimum(x, zeros_like(x))`` is the same as ``np.minimum(x, 0.0)`` and about 3x faster:
+    NumPy 2's minimum and maximum with a scalar take a slower loop than with an array of the same
+    shape (bench.py: 100 vs 35 us on a (4096, 64) float32 array).
+    """
+    buffer = _ZEROS.get(x.dtype)
+    if buffer is None or buffer.size < x.size:
+        buffer = np.zeros(max(x.size, 1 << 18), x.dtype)
+        buffer.flags.writeable = False
+        _ZEROS[x.dtype] = buffer
+    return buffer[:x.size].reshape(x.shape)
+
+
 def elu_forward(x):
-    """ELU(x) = x for x > 0, exp(x) - 1 otherwise (Clevert et al., 2016): max(x, 0) + expm1(min(x, 0))."""
-    negative_part = np.minimum(x, 0.0)
+    """ELU(x) = x for x > 0, exp(x) - 1 otherwise (Clevert et al., 2016) = max(x, expm1(min(x, 0))),
+    as expm1(x) > x for every x != 0."""
+    negative_part = np.minimum(x, zeros_like(x))
     np.expm1(negative_part, out=negative_part)
-    y = np.maximum(x, 0.0)
-    y += negative_part
-    return y, negative_part
+    return np.maximum(x, negative_part), negative_part
 
 
 def elu_backward(dy, negative_part):
@@ -109,7 +126,7 @@ def elu_backward(dy, negative_part):
 
 
 def relu_forward(x):
-    return np.maximum(x, 0.0), x > 0
+    return np.maximum(x, zeros_like(x)), x > 0
 
 
 def relu_backward(dy, positive):
@@ -154,6 +171,7 @@ class MLP:
                 self.ops += [("layernorm", 0), ("tanh", 0)]
             else:
                 self.ops.append((activation, i))
+        self.flat, self.params = flat_views(self.params)
 
     def forward(self, x, start: int = 0, stop: int | None = None):
         """y, caches = forward(x) through ``ops[start:stop]``: ``start`` skips the first ops (a first layer
@@ -175,8 +193,7 @@ class MLP:
     def infer(self, x, start: int = 0, centred: bool = False):
         """The output of ``forward`` without caches, in place where it can be: for target networks and
         acting, which never run backward. With ``start`` > 0, ``x`` is overwritten; ``centred`` says it is
-        already centred for the layer norm. ELU is max(x, expm1(min(x, 0))) here (expm1(x) >= x), one pass
-        fewer than forward's form; the two agree to an ulp."""
+        already centred for the layer norm."""
         for kind, i in self.ops[start:]:
             if kind == "linear":
                 x = x @ self.params[f"W{i}"]
@@ -190,11 +207,11 @@ class MLP:
             elif kind == "tanh":
                 np.tanh(x, out=x)
             elif kind == "elu":
-                negative_part = np.minimum(x, 0.0)
+                negative_part = np.minimum(x, zeros_like(x))
                 np.expm1(negative_part, out=negative_part)
                 np.maximum(x, negative_part, out=x)
             else:
-                np.maximum(x, 0.0, out=x)
+                np.maximum(x, zeros_like(x), out=x)
         return x
 
     def backward(self, dy, caches, start: int = 0, param_grads: bool = True, stop: int | None = None):
@@ -216,50 +233,76 @@ class MLP:
         return dy, grads
 
     def copy_from(self, other: "MLP"):
-        for key, value in other.params.items():
-            self.params[key][...] = value
+        self.flat[...] = other.flat
 
 
-def global_norm(grads: dict) -> float:
-    return math.sqrt(sum(float(np.vdot(g, g)) for g in grads.values()))
+def flat_views(arrays: dict) -> tuple:
+    """(flat, views): one 1-D buffer holding ``arrays`` (all of one dtype) end to end, and a dict of
+    views into it, shaped and keyed like ``arrays``.
+
+    Code that reads or writes one array uses its view; the optimizer, the gradient clipping, the
+    finiteness check and the target copy then run once over the whole buffer, not once per array
+    (a network has 8-10 small arrays; issue 10's profile: per-call overhead, not arithmetic).
+    """
+    dtypes = {a.dtype for a in arrays.values()}
+    if len(dtypes) > 1:
+        raise ValueError(f"flat_views needs arrays of one dtype, got {sorted(map(str, dtypes))}")
+    flat = np.empty(sum(a.size for a in arrays.values()), dtypes.pop() if dtypes else np.float64)
+    views, start = {}, 0
+    for key, array in arrays.items():
+        views[key] = flat[start:start + array.size].reshape(array.shape)
+        views[key][...] = array
+        start += array.size
+    return flat, views
 
 
-def clip_by_global_norm(grads: dict, max_norm: float) -> tuple:
-    """Scale all gradients by min(1, max_norm / ||g||), ||g|| over every array together (ACME: 40)."""
+def flatten_like(grads: dict, views: dict) -> np.ndarray:
+    """The arrays of ``grads`` end to end in the order of ``views`` (flat_views), one 1-D array."""
+    return np.concatenate([grads[key].ravel() for key in views]) if views else np.zeros(0)
+
+
+def global_norm(grads) -> float:
+    """||g|| of a flat gradient (flatten_like)."""
+    return math.sqrt(float(np.vdot(grads, grads)))
+
+
+def clip_by_global_norm(grads, max_norm: float) -> tuple:
+    """Scale a flat gradient by min(1, max_norm / ||g||), ||g|| over every array of a network together
+    (ACME: 40). Returns (gradient, ||g|| before clipping)."""
     norm = global_norm(grads)
     if norm > max_norm:
-        scale = max_norm / norm
-        grads = {k: g * np.asarray(scale, g.dtype) for k, g in grads.items()}
+        grads = grads * np.asarray(max_norm / norm, grads.dtype)
     return grads, norm
 
 
 class Adam:
-    """Adam (Kingma & Ba, 2015) over a dict of arrays, updated in place; eps 1e-8 as Sonnet."""
+    """Adam (Kingma & Ba, 2015) over the flat buffer of a dict of views (flat_views), updated in place;
+    eps 1e-8 as Sonnet. Its moments are flat buffers too, with views keyed like the parameters."""
 
     def __init__(self, params: dict, lr: float, b1: float = 0.9, b2: float = 0.999, eps: float = 1e-8):
         self.lr, self.b1, self.b2, self.eps = lr, b1, b2, eps
-        self.m = {k: np.zeros_like(v) for k, v in params.items()}
-        self.v = {k: np.zeros_like(v) for k, v in params.items()}
+        self.m_flat, self.m = flat_views({k: np.zeros_like(v) for k, v in params.items()})
+        self.v_flat, self.v = flat_views({k: np.zeros_like(v) for k, v in params.items()})
         self.t = 0
 
-    def step(self, params: dict, grads: dict):
+    def step(self, params, grads):
+        """One step of the flat parameters ``params`` along the flat gradient ``grads`` (flatten_like)."""
         self.t += 1
         correction = math.sqrt(1.0 - self.b2 ** self.t) / (1.0 - self.b1 ** self.t)
         step = self.lr * correction
-        for key, g in grads.items():                  # in place, the same arithmetic as the formula in order:
-            m, v = self.m[key], self.v[key]           # m += (1 - b1)(g - m); v += (1 - b2)(g^2 - v);
-            scratch = g - m                           # p -= (lr c) m / (sqrt(v) + eps)
-            scratch *= 1.0 - self.b1
-            m += scratch
-            np.multiply(g, g, out=scratch)
-            scratch -= v
-            scratch *= 1.0 - self.b2
-            v += scratch
-            denominator = np.sqrt(v)
-            denominator += self.eps
-            np.multiply(step, m, out=scratch)
-            scratch /= denominator
-            params[key] -= scratch
+        m, v, g = self.m_flat, self.v_flat, grads     # in place, the same arithmetic as the formula in order:
+        scratch = g - m                               # m += (1 - b1)(g - m); v += (1 - b2)(g^2 - v);
+        scratch *= 1.0 - self.b1                      # p -= (lr c) m / (sqrt(v) + eps)
+        m += scratch
+        np.multiply(g, g, out=scratch)
+        scratch -= v
+        scratch *= 1.0 - self.b2
+        v += scratch
+        denominator = np.sqrt(v)
+        denominator += self.eps
+        np.multiply(step, m, out=scratch)
+        scratch /= denominator
+        params -= scratch
 
     def state(self, prefix: str) -> dict:
         out = {f"{prefix}.t": np.array(self.t)}
@@ -770,6 +813,7 @@ class Learner:
             else:
                 self.duals["alpha_mean_param"] = np.full(self.action_size, cfg.init_alpha_mean_param)
                 self.duals["alpha_std_param"] = np.full(self.action_size, cfg.init_alpha_std_param)
+        self.dual_flat, self.duals = flat_views(self.duals)
         self.dual_opt = Adam(self.duals, cfg.dual_lr)
         action_shape, action_dtype = ((len(heads),), np.int64) if cfg.discrete else ((self.action_size,), dtype)
         self.replay = ReplayBuffer(cfg.replay_size, O, action_shape, action_dtype, dtype)
@@ -870,17 +914,19 @@ class Learner:
         else:
             stats, critic_grads, policy_grads, dual_grads = self._losses_continuous(*batch)
         self._check_finite(stats)
-        critic_grads, stats["critic_grad_norm"] = clip_by_global_norm(critic_grads, cfg.clip_norm)
-        policy_grads, stats["policy_grad_norm"] = clip_by_global_norm(policy_grads, cfg.clip_norm)
+        critic_grads, stats["critic_grad_norm"] = clip_by_global_norm(
+            flatten_like(critic_grads, self.critic.params), cfg.clip_norm)
+        policy_grads, stats["policy_grad_norm"] = clip_by_global_norm(
+            flatten_like(policy_grads, self.policy.params) if policy_grads else np.zeros(0), cfg.clip_norm)
         self._check_finite({"critic_grad_norm": stats["critic_grad_norm"],
                             "policy_grad_norm": stats["policy_grad_norm"]})
-        self.critic_opt.step(self.critic.params, critic_grads)
-        self.policy_opt.step(self.policy.params, policy_grads)
+        self.critic_opt.step(self.critic.flat, critic_grads)
+        if len(policy_grads):                     # none when no row of the batch is kept (_policy_rows)
+            self.policy_opt.step(self.policy.flat, policy_grads)
         if dual_grads:
-            self.dual_opt.step(self.duals, dual_grads)
-            for value in self.duals.values():
-                np.maximum(value, DUAL_PARAM_FLOOR, out=value)
-        self._check_finite({f"parameter {name}": float(np.sum(p)) for name, p in self._all_params().items()})
+            self.dual_opt.step(self.dual_flat, flatten_like(dual_grads, self.duals))
+            np.maximum(self.dual_flat, DUAL_PARAM_FLOOR, out=self.dual_flat)
+        self._check_parameters()
         return stats
 
     def _check_finite(self, values: dict):
@@ -888,11 +934,14 @@ class Learner:
             if not math.isfinite(value):
                 raise NonFiniteError(f"learner '{self.config.kind}': {name} is {value} at learner step {self.steps}")
 
-    def _all_params(self) -> dict:
-        out = {f"critic.{k}": v for k, v in self.critic.params.items()}
-        out.update({f"policy.{k}": v for k, v in self.policy.params.items()})
-        out.update({f"dual.{k}": v for k, v in self.duals.items()})
-        return out
+    def _check_parameters(self):
+        """Every parameter finite: one sum per flat buffer; a non-finite one is named (the first found)."""
+        for prefix, flat, views in (("critic", self.critic.flat, self.critic.params),
+                                    ("policy", self.policy.flat, self.policy.params),
+                                    ("dual", self.dual_flat, self.duals)):
+            if not math.isfinite(float(np.sum(flat))):
+                name = next((k for k, v in views.items() if not np.isfinite(v).all()), "?")
+                self._check_finite({f"parameter {prefix}.{name}": float(np.sum(views.get(name, flat)))})
 
     def _critic_tiled(self, net: MLP, obs, actions):
         """Critic outputs for N actions per state, (N, B, K), without caches (the target critic).

@@ -1016,9 +1016,6 @@ def validate_configs(configs) -> tuple:
     return plant, scenario, reward
 
 
-_apply_options, _validate = apply_reset_options, validate_configs  # old private names (baselines.py uses them)
-
-
 class _EnvBase:
     """What the single and the vector env share: configs, validation, the plant."""
 

@@ -498,3 +498,57 @@ def test_the_hla_preset_leaves_horizon_states_out_of_its_policy_loss_and_the_oth
     assert agents.make_learner("dmpo_discrete", 3, (4, 6)).config.policy_on_terminal is False
     for kind in ("ddpg", "d4pg", "dmpo"):
         assert agents.make_learner(kind, 3, 2).config.policy_on_terminal is True
+
+
+# ---------------------------------------------------------------------------
+# Flat parameter buffers, Adam, clipping, ELU (issue 10's speed-ups keep the arithmetic)
+# ---------------------------------------------------------------------------
+def test_flat_views_share_one_buffer_and_copy_the_values():
+    arrays = {"W": np.arange(6, dtype=np.float32).reshape(2, 3), "b": np.array([7.0, 8.0], np.float32)}
+    flat, views = agents.flat_views(arrays)
+    np.testing.assert_array_equal(flat, [0, 1, 2, 3, 4, 5, 7, 8])
+    views["b"][1] = -1.0                                         # a write through a view reaches the buffer
+    assert flat[-1] == -1.0 and arrays["b"][1] == 8.0            # and the inputs were copied, not aliased
+    np.testing.assert_array_equal(agents.flatten_like({"b": views["b"], "W": views["W"]}, views), flat)
+    with pytest.raises(ValueError, match="one dtype"):
+        agents.flat_views({"a": np.zeros(2, np.float32), "b": np.zeros(2)})
+
+
+def test_adam_on_the_flat_buffer_is_the_textbook_update():
+    rng = np.random.default_rng(0)
+    flat, params = agents.flat_views({"W": rng.normal(size=(3, 2)), "b": rng.normal(size=2)})
+    start, adam = flat.copy(), agents.Adam(params, lr=0.1)
+    grads = [rng.normal(size=flat.size) for _ in range(3)]
+    m, v, p = np.zeros(flat.size), np.zeros(flat.size), start.copy()
+    for t, g in enumerate(grads, 1):
+        adam.step(flat, g)
+        m, v = 0.9 * m + 0.1 * g, 0.999 * v + 0.001 * g * g
+        p -= 0.1 * (m / (1 - 0.9 ** t)) / (np.sqrt(v / (1 - 0.999 ** t)) + 1e-8 / math.sqrt(1 - 0.999 ** t))
+    np.testing.assert_allclose(flat, p, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(adam.m["W"].ravel(), m[:6], rtol=1e-12)   # the moments keep their named views
+
+
+def test_clipping_scales_the_whole_flat_gradient_to_the_norm():
+    g = np.array([3.0, 4.0, 0.0, 12.0])                         # ||g|| = 13
+    clipped, norm = agents.clip_by_global_norm(g, 6.5)
+    assert norm == 13.0
+    np.testing.assert_allclose(clipped, g / 2)
+    same, _ = agents.clip_by_global_norm(g, 20.0)
+    assert same is g
+
+
+def test_elu_is_its_definition_and_the_shared_zeros_stay_zero():
+    x = np.array([[-30.0, -1.0, -1e-9, 0.0], [1e-9, 0.5, 2.0, 40.0]], np.float32)
+    y, negative_part = agents.elu_forward(x)
+    np.testing.assert_array_equal(y, np.where(x > 0, x, np.expm1(np.minimum(x, 0))))
+    zeros = agents.zeros_like(x)
+    assert zeros.shape == x.shape and not zeros.flags.writeable and not zeros.any()
+    with pytest.raises(ValueError):
+        zeros[0, 0] = 1.0
+
+
+def test_a_non_finite_parameter_is_named():
+    learner = _trained("dmpo", 2, 0, updates=3)
+    learner.policy.params["W1"][0, 0] = np.inf
+    with pytest.raises(agents.NonFiniteError, match=r"parameter policy.W1 is (inf|nan)"):
+        learner._check_parameters()
