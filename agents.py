@@ -431,12 +431,12 @@ def softmax(logits, axis=-1):
     return exp
 
 
-def softmax_last(logits):
-    """softmax over the last axis, for the critics' (..., K) atom logits: the same function as
-    ``softmax``, computed faster. Along a short last axis NumPy's max and sum are slow, so the
-    shift is the mean (a matrix-vector product; softmax does not depend on the shift) and the
-    sum a product with ones. exp overflows only if a logit exceeds its row's mean by ~88; then
-    the rows are recomputed with the maximum. Not bit-identical to ``softmax`` (sums reordered).
+def softmax_terms(logits):
+    """softmax over the last axis as (exp, total), softmax = exp / total[..., None], for the critics'
+    (..., K) atom logits. Along a short last axis NumPy's max and sum are slow, so the shift is the
+    mean (a matrix-vector product; softmax does not depend on the shift) and the sum a product with
+    ones. exp overflows only if a logit exceeds its row's mean by ~88; then the rows are recomputed
+    with the maximum.
     """
     ones = np.ones(logits.shape[-1], logits.dtype)
     exp = logits - _mean_last(logits)
@@ -444,9 +444,51 @@ def softmax_last(logits):
         np.exp(exp, out=exp)
         total = exp @ ones
     if not np.isfinite(total).all():
-        return softmax(logits)
+        exp = logits - logits.max(axis=-1, keepdims=True)
+        np.exp(exp, out=exp)
+        total = exp @ ones
+    return exp, total
+
+
+def softmax_last(logits):
+    """softmax over the last axis: the same function as ``softmax``, computed faster (softmax_terms).
+    Not bit-identical to ``softmax`` (sums reordered)."""
+    exp, total = softmax_terms(logits)
     exp /= total[..., None]
     return exp
+
+
+def categorical_mixture(logits, weights, atoms):
+    """Expected values of M categorical distributions per row, and their weighted mixture.
+
+    Args:
+        logits (B, M, K): M distributions over the K ``atoms`` per row (probabilities softmax over K);
+        weights (B, M): each distribution's weight in its row's mixture.
+    Returns:
+        (Q (B, M) = sum_k p_k z_k, mixture (B, K) = sum_m w_m p_m). With p = exp / total (softmax_terms)
+        the division is folded into the two products, Q = (exp z) / total and mixture = (w / total) exp,
+        a batch of (1, M) x (M, K) products: the (B, M, K) probabilities are never formed.
+    """
+    exp, total = softmax_terms(logits)
+    mixture = ((weights / total)[:, None, :] @ exp)[:, 0]
+    return (exp @ atoms) / total, mixture
+
+
+def standard_normal(rng: np.random.Generator, shape, dtype=np.float32):
+    """N(0, 1) samples by the Box-Muller transform (Box & Muller, 1958) of ``rng``'s uniforms:
+    z = sqrt(-2 log u1) (cos, sin)(2 pi u2). 2-4x faster here than ``rng.standard_normal`` in float32
+    at the MPO target's 16 x 256 x 4 samples per update (64 vs 150-240 us); from float32 uniforms the
+    tails end at sqrt(2 log 2^24) = 5.8 sigma (probability 8e-9). Acting keeps ``rng.standard_normal``:
+    it draws a few dozen numbers a step, where the two cost the same."""
+    size = math.prod(shape)
+    half = (size + 1) // 2
+    u = rng.random((2, half), dtype=dtype)
+    radius = np.sqrt(-2.0 * np.log1p(-u[0]))         # 1 - u1 is in (0, 1]: log never sees 0
+    angle = u[1] * dtype(2.0 * math.pi)
+    out = np.empty(2 * half, dtype)
+    np.multiply(radius, np.cos(angle), out=out[:half])
+    np.multiply(radius, np.sin(angle), out=out[half:])
+    return out[:size].reshape(shape)
 
 
 def td_loss(q, target):
@@ -959,7 +1001,8 @@ class Learner:
         return net.infer(first, start=1, centred=centred).reshape(N, B, -1)
 
     def _expected(self, logits):
-        """Expected value of a critic output: the scalar itself, or sum_k softmax(logits)_k z_k."""
+        """Expected value of a critic output and its probabilities: the scalar itself (None), or
+        sum_k softmax(logits)_k z_k (the DPG loss differentiates through both)."""
         if self.config.critic == "scalar":
             return logits[..., 0], None
         probs = softmax_last(logits)
@@ -973,14 +1016,18 @@ class Learner:
             next_actions = np.tanh(target_raw)[None]                                  # (1, B, A)
         else:
             target_mean, target_std = self.gaussian_head(target_raw)
-            noise = self.rng.standard_normal((cfg.num_samples,) + target_mean.shape, dtype=self.dtype)
+            noise = standard_normal(self.rng, (cfg.num_samples,) + target_mean.shape, self.dtype)
             next_actions = target_mean + target_std * noise                          # (N, B, A)
-        next_out = self._critic_tiled(self.critic_target, next_obs, np.clip(next_actions, -1.0, 1.0))
-        next_q, next_probs = self._expected(next_out)                                 # (N, B)
+        next_out = self._critic_tiled(self.critic_target, next_obs, np.clip(next_actions, -1.0, 1.0))  # (N, B, K)
         if cfg.critic == "scalar":
+            next_q = next_out[..., 0]                                                 # (N, B)
             target = reward + discount * next_q.mean(axis=0)                          # y = r + d Q'(s', a')
-        else:
-            target = categorical_projection(self.atoms, next_probs.mean(axis=0), reward, discount)
+        else:                                        # Z(s') = the mean of the N samples' distributions
+            N, B = next_out.shape[:2]
+            q, mixture = categorical_mixture(next_out.transpose(1, 0, 2), np.full((B, N), 1.0 / N, self.dtype),
+                                             self.atoms)
+            next_q = q.T                                                              # (N, B)
+            target = categorical_projection(self.atoms, mixture, reward, discount)
         # CRITIC, then POLICY at next_obs as ACME (the target critic's values serve both losses)
         critic_loss, critic_grads = self.critic_loss(obs, action, target)
         stats = {"critic_loss": critic_loss, "q_mean": float(np.mean(next_q))}
@@ -1076,8 +1123,8 @@ class Learner:
         # TARGET: Z(s', .) of every action, mixed by the target policy
         target_logits = self.policy_target(next_obs)
         log_prior = self.joint_log_prior(target_logits)                            # (B, J)
-        next_q, next_probs = self._expected(self.critic_target(next_obs).reshape(B, J, K))
-        mixture = np.einsum("bj,bjk->bk", np.exp(log_prior), next_probs)
+        next_q, mixture = categorical_mixture(self.critic_target(next_obs).reshape(B, J, K), np.exp(log_prior),
+                                              self.atoms)                        # (B, J), (B, K)
         target = categorical_projection(self.atoms, mixture, reward, discount)
         # CRITIC: cross-entropy on the taken joint action's row
         critic_loss, critic_grads = self.discrete_critic_loss(obs, action, target)

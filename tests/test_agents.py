@@ -552,3 +552,28 @@ def test_a_non_finite_parameter_is_named():
     learner.policy.params["W1"][0, 0] = np.inf
     with pytest.raises(agents.NonFiniteError, match=r"parameter policy.W1 is (inf|nan)"):
         learner._check_parameters()
+
+
+def test_categorical_mixture_is_the_softmax_mixture_and_its_means():
+    rng = np.random.default_rng(4)
+    atoms = np.linspace(-2.0, 3.0, 7)
+    logits = rng.normal(size=(5, 3, 7)) * 4.0
+    logits[0, 1, 2] = 300.0                                    # exp would overflow without a shift
+    weights = rng.uniform(0, 1, (5, 3))
+    q, mixture = agents.categorical_mixture(logits, weights, atoms)
+    probs = agents.softmax(logits)
+    np.testing.assert_allclose(q, probs @ atoms, rtol=1e-12)
+    np.testing.assert_allclose(mixture, np.einsum("bm,bmk->bk", weights, probs), rtol=1e-12)
+    assert np.isclose(q[0, 1], atoms[2])
+
+
+def test_box_muller_normals_are_standard_normal_and_repeatable():
+    a = agents.standard_normal(np.random.default_rng(7), (3, 100_001), np.float32)
+    b = agents.standard_normal(np.random.default_rng(7), (3, 100_001), np.float32)
+    assert a.shape == (3, 100_001) and a.dtype == np.float32 and np.array_equal(a, b)
+    z = a.astype(np.float64).ravel()
+    assert abs(z.mean()) < 0.01 and abs(z.std() - 1.0) < 0.01          # 3e5 samples: se 0.002 and 0.0013
+    assert abs(np.mean(z > 1.0) - 0.158655) < 0.003 and abs(np.mean(z ** 4) - 3.0) < 0.06
+    assert np.isfinite(z).all() and np.abs(z).max() < 5.8
+    odd = agents.standard_normal(np.random.default_rng(7), (5,), np.float64)
+    assert odd.shape == (5,) and odd.dtype == np.float64
