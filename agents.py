@@ -94,15 +94,16 @@ def tanh_backward(dy, y):
     return dy * (1.0 - y * y)
 
 
-_ZEROS = {}   # dtype -> one read-only buffer of zeros, grown as needed (see zeros_like)
+_ZEROS = {}   # dtype -> one read-only buffer of zeros, grown as needed (see shared_zeros)
 
 
-def zeros_like(x):
-    """Zeros of x's shape and dtype, a read-only view of one shared buffer (nothing is allocated).
+def shared_zeros(x):
+    """Zeros of x's shape and dtype: a read-only view of one buffer shared by all calls (allocated only
+    when a larger size is first asked for), for use as an input, never as ``out``.
 
-    ``np.minimum(x, zeros_like(x))`` is the same as ``np.minimum(x, 0.0)`` and about 3x faster:
+    ``np.minimum(x, shared_zeros(x))`` is the same as ``np.minimum(x, 0.0)`` and about 3x faster:
     NumPy 2's minimum and maximum with a scalar take a slower loop than with an array of the same
-    shape (bench.py: 100 vs 35 us on a (4096, 64) float32 array).
+    shape (measured for issue 10: 100 vs 35 us on a (4096, 64) float32 array).
     """
     buffer = _ZEROS.get(x.dtype)
     if buffer is None or buffer.size < x.size:
@@ -115,7 +116,7 @@ def zeros_like(x):
 def elu_forward(x):
     """ELU(x) = x for x > 0, exp(x) - 1 otherwise (Clevert et al., 2016) = max(x, expm1(min(x, 0))),
     as expm1(x) > x for every x != 0."""
-    negative_part = np.minimum(x, zeros_like(x))
+    negative_part = np.minimum(x, shared_zeros(x))
     np.expm1(negative_part, out=negative_part)
     return np.maximum(x, negative_part), negative_part
 
@@ -126,7 +127,7 @@ def elu_backward(dy, negative_part):
 
 
 def relu_forward(x):
-    return np.maximum(x, zeros_like(x)), x > 0
+    return np.maximum(x, shared_zeros(x)), x > 0
 
 
 def relu_backward(dy, positive):
@@ -171,7 +172,12 @@ class MLP:
                 self.ops += [("layernorm", 0), ("tanh", 0)]
             else:
                 self.ops.append((activation, i))
-        self.flat, self.params = flat_views(self.params)
+        self.params = FlatViews(self.params)
+
+    @property
+    def flat(self):
+        """All parameters end to end, one 1-D array; ``params`` are views of it (write them in place)."""
+        return self.params.flat
 
     def forward(self, x, start: int = 0, stop: int | None = None):
         """y, caches = forward(x) through ``ops[start:stop]``: ``start`` skips the first ops (a first layer
@@ -207,11 +213,11 @@ class MLP:
             elif kind == "tanh":
                 np.tanh(x, out=x)
             elif kind == "elu":
-                negative_part = np.minimum(x, zeros_like(x))
+                negative_part = np.minimum(x, shared_zeros(x))
                 np.expm1(negative_part, out=negative_part)
                 np.maximum(x, negative_part, out=x)
             else:
-                np.maximum(x, zeros_like(x), out=x)
+                np.maximum(x, shared_zeros(x), out=x)
         return x
 
     def backward(self, dy, caches, start: int = 0, param_grads: bool = True, stop: int | None = None):
@@ -236,28 +242,41 @@ class MLP:
         self.flat[...] = other.flat
 
 
-def flat_views(arrays: dict) -> tuple:
-    """(flat, views): one 1-D buffer holding ``arrays`` (all of one dtype) end to end, and a dict of
-    views into it, shaped and keyed like ``arrays``.
+class FlatViews(dict):
+    """A dict of arrays (all of one dtype) that are views of one 1-D buffer, ``.flat``, end to end.
 
-    Code that reads or writes one array uses its view; the optimizer, the gradient clipping, the
-    finiteness check and the target copy then run once over the whole buffer, not once per array
-    (a network has 8-10 small arrays; issue 10's profile: per-call overhead, not arithmetic).
+    Code that reads or writes one array uses its view, in place (``params["W0"][...] = ...``; binding a
+    new array to a key would detach it from the buffer); the optimizer, the gradient clipping, the
+    finiteness check and the target copy then run once over the whole buffer, not once per array (a
+    network has 8-10 small arrays; issue 10's profile: per-call overhead, not arithmetic). Copies made by
+    ``copy.deepcopy`` or ``pickle`` are views of one new buffer too (NumPy alone would copy each view
+    into an array of its own).
     """
-    dtypes = {a.dtype for a in arrays.values()}
-    if len(dtypes) > 1:
-        raise ValueError(f"flat_views needs arrays of one dtype, got {sorted(map(str, dtypes))}")
-    flat = np.empty(sum(a.size for a in arrays.values()), dtypes.pop() if dtypes else np.float64)
-    views, start = {}, 0
-    for key, array in arrays.items():
-        views[key] = flat[start:start + array.size].reshape(array.shape)
-        views[key][...] = array
-        start += array.size
-    return flat, views
+
+    def __init__(self, arrays: dict):
+        dtypes = {np.asarray(a).dtype for a in arrays.values()}
+        if len(dtypes) > 1:
+            raise ValueError(f"FlatViews needs arrays of one dtype, got {sorted(map(str, dtypes))}")
+        self.flat = np.empty(sum(np.size(a) for a in arrays.values()), dtypes.pop() if dtypes else np.float64)
+        start = 0
+        for key, array in arrays.items():
+            view = self.flat[start:start + np.size(array)].reshape(np.shape(array))
+            view[...] = array
+            super().__setitem__(key, view)
+            start += view.size
+
+    def __reduce__(self):
+        return FlatViews, (dict(self),)
 
 
-def flatten_like(grads: dict, views: dict) -> np.ndarray:
-    """The arrays of ``grads`` end to end in the order of ``views`` (flat_views), one 1-D array."""
+def flatten_like(grads: dict, views: FlatViews) -> np.ndarray:
+    """The arrays of ``grads`` end to end in the order of ``views``, one 1-D array like ``views.flat``;
+    ``grads`` must hold every key of ``views`` and nothing else, each of its view's shape."""
+    if grads.keys() != views.keys():
+        raise ValueError(f"gradients for {sorted(grads)}, parameters {sorted(views)}")
+    for key, view in views.items():
+        if grads[key].shape != view.shape:
+            raise ValueError(f"gradient {key} has shape {grads[key].shape}, its parameter {view.shape}")
     return np.concatenate([grads[key].ravel() for key in views]) if views else np.zeros(0)
 
 
@@ -276,21 +295,21 @@ def clip_by_global_norm(grads, max_norm: float) -> tuple:
 
 
 class Adam:
-    """Adam (Kingma & Ba, 2015) over the flat buffer of a dict of views (flat_views), updated in place;
-    eps 1e-8 as Sonnet. Its moments are flat buffers too, with views keyed like the parameters."""
+    """Adam (Kingma & Ba, 2015) over the parameters of a FlatViews, updated in place; eps 1e-8 as Sonnet.
+    Its moments are FlatViews keyed like the parameters (``m.flat``, ``v.flat``)."""
 
-    def __init__(self, params: dict, lr: float, b1: float = 0.9, b2: float = 0.999, eps: float = 1e-8):
+    def __init__(self, params: FlatViews, lr: float, b1: float = 0.9, b2: float = 0.999, eps: float = 1e-8):
         self.lr, self.b1, self.b2, self.eps = lr, b1, b2, eps
-        self.m_flat, self.m = flat_views({k: np.zeros_like(v) for k, v in params.items()})
-        self.v_flat, self.v = flat_views({k: np.zeros_like(v) for k, v in params.items()})
+        self.m = FlatViews({k: np.zeros_like(v) for k, v in params.items()})
+        self.v = FlatViews({k: np.zeros_like(v) for k, v in params.items()})
         self.t = 0
 
-    def step(self, params, grads):
-        """One step of the flat parameters ``params`` along the flat gradient ``grads`` (flatten_like)."""
+    def step(self, flat_params, flat_grads):
+        """One step of ``flat_params`` (a FlatViews' ``.flat``) along ``flat_grads`` (flatten_like)."""
         self.t += 1
         correction = math.sqrt(1.0 - self.b2 ** self.t) / (1.0 - self.b1 ** self.t)
         step = self.lr * correction
-        m, v, g = self.m_flat, self.v_flat, grads     # in place, the same arithmetic as the formula in order:
+        m, v, g = self.m.flat, self.v.flat, flat_grads   # in place, the same arithmetic as the formula in order:
         scratch = g - m                               # m += (1 - b1)(g - m); v += (1 - b2)(g^2 - v);
         scratch *= 1.0 - self.b1                      # p -= (lr c) m / (sqrt(v) + eps)
         m += scratch
@@ -302,7 +321,7 @@ class Adam:
         denominator += self.eps
         np.multiply(step, m, out=scratch)
         scratch /= denominator
-        params -= scratch
+        flat_params -= scratch
 
     def state(self, prefix: str) -> dict:
         out = {f"{prefix}.t": np.array(self.t)}
@@ -480,6 +499,7 @@ def standard_normal(rng: np.random.Generator, shape, dtype=np.float32):
     at the MPO target's 16 x 256 x 4 samples per update (64 vs 150-240 us); from float32 uniforms the
     tails end at sqrt(2 log 2^24) = 5.8 sigma (probability 8e-9). Acting keeps ``rng.standard_normal``:
     it draws a few dozen numbers a step, where the two cost the same."""
+    dtype = np.dtype(dtype).type
     size = math.prod(shape)
     half = (size + 1) // 2
     u = rng.random((2, half), dtype=dtype)
@@ -855,7 +875,7 @@ class Learner:
             else:
                 self.duals["alpha_mean_param"] = np.full(self.action_size, cfg.init_alpha_mean_param)
                 self.duals["alpha_std_param"] = np.full(self.action_size, cfg.init_alpha_std_param)
-        self.dual_flat, self.duals = flat_views(self.duals)
+        self.duals = FlatViews(self.duals)               # views of self.duals.flat: write them in place
         self.dual_opt = Adam(self.duals, cfg.dual_lr)
         action_shape, action_dtype = ((len(heads),), np.int64) if cfg.discrete else ((self.action_size,), dtype)
         self.replay = ReplayBuffer(cfg.replay_size, O, action_shape, action_dtype, dtype)
@@ -958,16 +978,19 @@ class Learner:
         self._check_finite(stats)
         critic_grads, stats["critic_grad_norm"] = clip_by_global_norm(
             flatten_like(critic_grads, self.critic.params), cfg.clip_norm)
-        policy_grads, stats["policy_grad_norm"] = clip_by_global_norm(
-            flatten_like(policy_grads, self.policy.params) if policy_grads else np.zeros(0), cfg.clip_norm)
+        policy_step = bool(policy_grads)          # no policy step when no row of the batch is kept (_policy_rows)
+        stats["policy_grad_norm"] = 0.0
+        if policy_step:
+            policy_grads, stats["policy_grad_norm"] = clip_by_global_norm(
+                flatten_like(policy_grads, self.policy.params), cfg.clip_norm)
         self._check_finite({"critic_grad_norm": stats["critic_grad_norm"],
                             "policy_grad_norm": stats["policy_grad_norm"]})
         self.critic_opt.step(self.critic.flat, critic_grads)
-        if len(policy_grads):                     # none when no row of the batch is kept (_policy_rows)
+        if policy_step:
             self.policy_opt.step(self.policy.flat, policy_grads)
         if dual_grads:
-            self.dual_opt.step(self.dual_flat, flatten_like(dual_grads, self.duals))
-            np.maximum(self.dual_flat, DUAL_PARAM_FLOOR, out=self.dual_flat)
+            self.dual_opt.step(self.duals.flat, flatten_like(dual_grads, self.duals))
+            np.maximum(self.duals.flat, DUAL_PARAM_FLOOR, out=self.duals.flat)
         self._check_parameters()
         return stats
 
@@ -978,12 +1001,11 @@ class Learner:
 
     def _check_parameters(self):
         """Every parameter finite: one sum per flat buffer; a non-finite one is named (the first found)."""
-        for prefix, flat, views in (("critic", self.critic.flat, self.critic.params),
-                                    ("policy", self.policy.flat, self.policy.params),
-                                    ("dual", self.dual_flat, self.duals)):
-            if not math.isfinite(float(np.sum(flat))):
-                name = next((k for k, v in views.items() if not np.isfinite(v).all()), "?")
-                self._check_finite({f"parameter {prefix}.{name}": float(np.sum(views.get(name, flat)))})
+        for prefix, views in (("critic", self.critic.params), ("policy", self.policy.params), ("dual", self.duals)):
+            if not math.isfinite(float(np.sum(views.flat))):
+                name, value = next((k, v) for k, v in views.items() if not np.isfinite(v).all())
+                raise NonFiniteError(f"learner '{self.config.kind}': parameter {prefix}.{name} is "
+                                     f"{float(np.sum(value))} at learner step {self.steps}")
 
     def _critic_tiled(self, net: MLP, obs, actions):
         """Critic outputs for N actions per state, (N, B, K), without caches (the target critic).
@@ -1001,8 +1023,8 @@ class Learner:
         return net.infer(first, start=1, centred=centred).reshape(N, B, -1)
 
     def _expected(self, logits):
-        """Expected value of a critic output and its probabilities: the scalar itself (None), or
-        sum_k softmax(logits)_k z_k (the DPG loss differentiates through both)."""
+        """(Q, probabilities) of a critic output: (the scalar itself, None) for a scalar critic, or
+        (sum_k p_k z_k, p = softmax(logits)) for a categorical one; the DPG loss differentiates Q."""
         if self.config.critic == "scalar":
             return logits[..., 0], None
         probs = softmax_last(logits)

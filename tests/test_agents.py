@@ -505,18 +505,40 @@ def test_the_hla_preset_leaves_horizon_states_out_of_its_policy_loss_and_the_oth
 # ---------------------------------------------------------------------------
 def test_flat_views_share_one_buffer_and_copy_the_values():
     arrays = {"W": np.arange(6, dtype=np.float32).reshape(2, 3), "b": np.array([7.0, 8.0], np.float32)}
-    flat, views = agents.flat_views(arrays)
-    np.testing.assert_array_equal(flat, [0, 1, 2, 3, 4, 5, 7, 8])
+    views = agents.FlatViews(arrays)
+    np.testing.assert_array_equal(views.flat, [0, 1, 2, 3, 4, 5, 7, 8])
     views["b"][1] = -1.0                                         # a write through a view reaches the buffer
-    assert flat[-1] == -1.0 and arrays["b"][1] == 8.0            # and the inputs were copied, not aliased
-    np.testing.assert_array_equal(agents.flatten_like({"b": views["b"], "W": views["W"]}, views), flat)
+    assert views.flat[-1] == -1.0 and arrays["b"][1] == 8.0      # and the inputs were copied, not aliased
+    np.testing.assert_array_equal(agents.flatten_like({"b": views["b"], "W": views["W"]}, views), views.flat)
     with pytest.raises(ValueError, match="one dtype"):
-        agents.flat_views({"a": np.zeros(2, np.float32), "b": np.zeros(2)})
+        agents.FlatViews({"a": np.zeros(2, np.float32), "b": np.zeros(2)})
+    with pytest.raises(ValueError, match="gradients for"):
+        agents.flatten_like({"W": views["W"]}, views)
+    with pytest.raises(ValueError, match="gradient W has shape"):
+        agents.flatten_like({"W": views["W"].T, "b": views["b"]}, views)
+
+
+@pytest.mark.parametrize("how", ["deepcopy", "pickle"])
+def test_a_copied_learner_keeps_its_views_and_learns_like_the_original(how):
+    import copy
+    import pickle
+    learner = _trained("dmpo", 2, 0, updates=3)
+    twin = copy.deepcopy(learner) if how == "deepcopy" else pickle.loads(pickle.dumps(learner))
+    for net in (twin.critic, twin.policy, twin.critic_target):
+        assert all(np.shares_memory(view, net.flat) for view in net.params.values())
+    assert all(np.shares_memory(view, twin.duals.flat) for view in twin.duals.values())
+    assert all(np.shares_memory(view, twin.critic_opt.m.flat) for view in twin.critic_opt.m.values())
+    assert not np.shares_memory(twin.critic.flat, learner.critic.flat)
+    learner.update(), twin.update()
+    for name in ("critic", "policy", "critic_target", "policy_target"):
+        np.testing.assert_array_equal(getattr(twin, name).flat, getattr(learner, name).flat)
+    np.testing.assert_array_equal(twin.duals.flat, learner.duals.flat)
 
 
 def test_adam_on_the_flat_buffer_is_the_textbook_update():
     rng = np.random.default_rng(0)
-    flat, params = agents.flat_views({"W": rng.normal(size=(3, 2)), "b": rng.normal(size=2)})
+    params = agents.FlatViews({"W": rng.normal(size=(3, 2)), "b": rng.normal(size=2)})
+    flat = params.flat
     start, adam = flat.copy(), agents.Adam(params, lr=0.1)
     grads = [rng.normal(size=flat.size) for _ in range(3)]
     m, v, p = np.zeros(flat.size), np.zeros(flat.size), start.copy()
@@ -541,7 +563,7 @@ def test_elu_is_its_definition_and_the_shared_zeros_stay_zero():
     x = np.array([[-30.0, -1.0, -1e-9, 0.0], [1e-9, 0.5, 2.0, 40.0]], np.float32)
     y, negative_part = agents.elu_forward(x)
     np.testing.assert_array_equal(y, np.where(x > 0, x, np.expm1(np.minimum(x, 0))))
-    zeros = agents.zeros_like(x)
+    zeros = agents.shared_zeros(x)
     assert zeros.shape == x.shape and not zeros.flags.writeable and not zeros.any()
     with pytest.raises(ValueError):
         zeros[0, 0] = 1.0
