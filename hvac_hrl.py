@@ -62,6 +62,10 @@ UPDATES_PER_STEP = 4.0               # learner updates per vector step of 32 bui
 HLA_UPDATES_PER_STEP = 1.0           # the HLA's: it stores one transition per decision, not per step
 EVAL_SEED_BASE = 10_000              # evaluation scenarios are seeds 10,000.. ; training draws its own
 LIMITED_STEPS = 28 * 24 * 12         # paper §5.5: 28 simulated days of 5-minute steps = 8,064
+# An upper bound on learner updates per vector step, to catch typos (1e300 would never end): 256 x the
+# default profile's 4; a DMPO update takes ~3.5 ms here (README, Speed), so 1,024 updates ~ 3.6 s a step.
+MAX_UPDATES_PER_STEP = 1024.0
+_SET_BY_THE_AGENT = {"kind", "obs_dim", "action_dim"}   # LearnerConfig fields the agent sets, not its overrides
 
 
 # ---------------------------------------------------------------------------
@@ -119,29 +123,69 @@ class AgentConfig:
     hla_learner: dict = field(default_factory=dict)  # LearnerConfig overrides, HLA
 
     def __post_init__(self):
-        self.step_goals = tuple(int(k) for k in self.step_goals)
         as_tuples = lambda d: {k: tuple(v) if isinstance(v, list) else v for k, v in dict(d).items()}
-        self.learner, self.hla_learner = as_tuples(self.learner), as_tuples(self.hla_learner)  # JSON round trip
-        finite = lambda *xs: all(isinstance(x, (int, float)) and math.isfinite(x) for x in xs)
+        for name in ("learner", "hla_learner"):                         # JSON round trip: lists -> tuples
+            if not isinstance(getattr(self, name), dict):
+                raise ValueError(f"AgentConfig: {name} must be a dict of LearnerConfig overrides, got "
+                                 f"{getattr(self, name)!r}")
+            setattr(self, name, as_tuples(getattr(self, name)))
+        goals = self.step_goals
+        if not isinstance(goals, (tuple, list)) or not goals or not all(_is_int(k) for k in goals) \
+                or not all(1 <= k <= MAX_GOAL for k in goals) or list(goals) != sorted(set(goals)):
+            raise ValueError(f"AgentConfig: step_goals must be a non-empty tuple of distinct integers in "
+                             f"1..{MAX_GOAL}, in increasing order, got {goals!r}")
+        self.step_goals = tuple(int(k) for k in goals)
+        number = lambda x: _is_real(x) and math.isfinite(x)
         checks = [
             (self.agent in AGENTS, f"agent must be one of {AGENTS}, got {self.agent!r}"),
-            (isinstance(self.num_envs, (int, np.integer)) and self.num_envs >= 1,
+            (_is_int(self.num_envs) and self.num_envs >= 1,
              f"num_envs must be an integer >= 1, got {self.num_envs!r}"),
-            (finite(self.updates_per_step, self.hla_updates_per_step)
-             and self.updates_per_step >= 0 and self.hla_updates_per_step >= 0,
-             f"updates_per_step and hla_updates_per_step must be finite and >= 0, got "
-             f"{self.updates_per_step}, {self.hla_updates_per_step}"),
-            (len(self.step_goals) >= 1 and min(self.step_goals) >= 1 and max(self.step_goals) <= MAX_GOAL,
-             f"step_goals must be in 1..{MAX_GOAL}, got {self.step_goals}"),
-            (1 <= self.marl_period <= MAX_GOAL, f"marl_period must be in 1..{MAX_GOAL}, got {self.marl_period}"),
-            (finite(self.reward_scale, self.lla_reward_scale) and self.reward_scale > 0 and self.lla_reward_scale > 0,
-             f"reward scales must be finite and > 0, got {self.reward_scale}, {self.lla_reward_scale}"),
+            (all(number(x) and 0 <= x <= MAX_UPDATES_PER_STEP for x in (self.updates_per_step,
+                                                                        self.hla_updates_per_step)),
+             f"updates_per_step and hla_updates_per_step must be numbers in [0, {MAX_UPDATES_PER_STEP:g}], got "
+             f"{self.updates_per_step!r}, {self.hla_updates_per_step!r}"),
+            (_is_int(self.marl_period) and 1 <= self.marl_period <= MAX_GOAL,
+             f"marl_period must be an integer in 1..{MAX_GOAL}, got {self.marl_period!r}"),
+            (number(self.reward_scale) and number(self.lla_reward_scale) and self.reward_scale > 0
+             and self.lla_reward_scale > 0,
+             f"reward_scale and lla_reward_scale must be finite numbers > 0, got {self.reward_scale!r}, "
+             f"{self.lla_reward_scale!r}"),
             (isinstance(self.bootstrap_at_horizon, bool),
              f"bootstrap_at_horizon must be True or False, got {self.bootstrap_at_horizon!r}"),
         ]
         for ok, message in checks:
             if not ok:
                 raise ValueError(f"AgentConfig: {message}")
+        for name, kind in self.learner_kinds().items():   # checked now, not when training builds the learner
+            _check_learner_overrides(name, kind, getattr(self, name))
+
+    def learner_kinds(self) -> dict:
+        """The agents.PRESETS name each override dict is applied to: {"learner": ..., "hla_learner": ...}."""
+        return {"learner": self.agent if self.agent in FLAT_AGENTS else "dmpo", "hla_learner": "dmpo_discrete"}
+
+
+def _is_int(x) -> bool:
+    """An integer (Python or NumPy), not a bool: what counts and sizes take."""
+    return isinstance(x, (int, np.integer)) and not isinstance(x, (bool, np.bool_))
+
+
+def _is_real(x) -> bool:
+    """A real number (Python or NumPy), not a bool."""
+    return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, (bool, np.bool_))
+
+
+def _check_learner_overrides(name: str, kind: str, overrides: dict):
+    """Raise ValueError (naming ``AgentConfig.<name>``) unless ``overrides`` make a valid LearnerConfig of
+    preset ``kind``; agents.LearnerConfig's own checks judge the values (sizes are the agent's to set)."""
+    fields_ = {f.name for f in dataclasses.fields(agents.LearnerConfig)} - _SET_BY_THE_AGENT
+    unknown = sorted(set(overrides) - fields_, key=str)
+    if unknown:
+        raise ValueError(f"AgentConfig: {name} has keys {unknown} that are not agents.LearnerConfig fields "
+                         f"(kind, obs_dim and action_dim are set by the agent)")
+    try:
+        agents.LearnerConfig(kind=kind, **dict(agents.PRESETS[kind], **overrides))
+    except ValueError as error:
+        raise ValueError(f"AgentConfig: {name}: {error}") from None
 
 
 def default_config(agent: str, **overrides) -> AgentConfig:
@@ -504,20 +548,24 @@ def _learner_from(data, prefix: str, path: str) -> agents.Learner:
         if np.shape(state[key]) != np.shape(value):
             raise CheckpointError(f"{path}: {prefix}/{key} has shape {np.shape(state[key])}, but its config "
                                   f"needs {np.shape(value)}")
+        array = np.asarray(state[key])
+        if array.dtype.kind in "fc" and not np.isfinite(array).all():   # NaN weights would make act() NaN
+            raise CheckpointError(f"{path}: {prefix}/{key} holds NaN or infinite values")
     learner.load_state_dict(state)
     return learner
 
 
 def _sim_config_from(data, key: str, path: str):
-    """A sim config saved as JSON under ``key``; checkpoints older than these keys get the default."""
+    """A sim config saved as JSON under ``key``; a checkpoint without it is refused (no silent default)."""
     cls = SIM_CONFIGS[key]
     if key not in data.files:
-        return cls()
-    fields_ = {k: tuple(v) if isinstance(v, list) else v for k, v in json.loads(str(data[key])).items()}
+        raise CheckpointError(f"{path}: missing the array {key} (the sim.{cls.__name__} it was trained on)")
     try:
+        fields_ = {k: tuple(v) if isinstance(v, list) else v for k, v in json.loads(str(data[key])).items()}
         return cls(**fields_)
-    except TypeError as error:      # a field this version of sim.py does not have
-        raise CheckpointError(f"{path}: {key} does not match sim.{cls.__name__} ({error})") from error
+    except (TypeError, ValueError, AttributeError) as error:   # not JSON, a field sim.py lacks, a bad value
+        raise CheckpointError(f"{path}: {key} does not make a sim.{cls.__name__} ({type(error).__name__}: "
+                              f"{error})") from error
 
 
 def _controller_from(data, path: str):
@@ -527,7 +575,9 @@ def _controller_from(data, path: str):
     plant, scenario, reward = (_sim_config_from(data, key, path) for key in SIM_CONFIGS)
     if config.agent in FLAT_AGENTS:
         return FlatController(_learner_from(data, "flat", path), config, plant, scenario, reward)
-    n = int(data["n_chillers"]) if "n_chillers" in data.files else plant.n_chillers
+    if "n_chillers" not in data.files:
+        raise CheckpointError(f"{path}: missing the array n_chillers (the plant the {config.agent} agent controls)")
+    n = int(data["n_chillers"])
     return HierarchicalController(_learner_from(data, "hla", path), _learner_from(data, "lla", path), config, n,
                                   plant, scenario, reward)
 

@@ -323,10 +323,40 @@ def test_batched_and_single_evaluation_agree():
 def test_bad_agent_configs_raise():
     with pytest.raises(ValueError, match="agent must be one of"):
         hvac_hrl.AgentConfig(agent="sac")
-    with pytest.raises(ValueError, match="step_goals must be in 1..48"):
+    with pytest.raises(ValueError, match="step_goals must be .* in 1..48"):
         hvac_hrl.AgentConfig(step_goals=(0, 12))
     with pytest.raises(ValueError, match="env_steps must be >= 1"):
         hvac_hrl.train("dmpo", 0)
+
+
+@pytest.mark.parametrize("overrides, field", [
+    (dict(updates_per_step=1e300), "updates_per_step"), (dict(hla_updates_per_step=1025), "updates_per_step"),
+    (dict(num_envs=True), "num_envs"), (dict(marl_period=True), "marl_period"),
+    (dict(reward_scale=True), "reward_scale"), (dict(lla_reward_scale=False), "reward_scale"),
+    (dict(updates_per_step=True), "updates_per_step"), (dict(hla_updates_per_step=True), "updates_per_step"),
+    (dict(marl_period=2.5), "marl_period"), (dict(marl_period="x"), "marl_period"),
+    (dict(step_goals=(1.9, 2.9)), "step_goals"), (dict(step_goals=("3", "6")), "step_goals"),
+    (dict(step_goals=0), "step_goals"), (dict(step_goals=(3, 3)), "step_goals"), (dict(step_goals=(6, 3)), "step_goals"),
+    (dict(step_goals=(True,)), "step_goals"), (dict(step_goals=()), "step_goals"),
+    (dict(learner=0), "learner"), (dict(learner={"bogus": 1}), "learner has keys \\['bogus'\\]"),
+    (dict(learner={"batch_size": -5}), "learner: LearnerConfig\\(dmpo\\): batch_size"),
+    (dict(hla_learner={"batch_size": -5}), "hla_learner: LearnerConfig\\(dmpo_discrete\\): batch_size"),
+    (dict(agent="ddpg", learner={"critic": "nosuch"}), "learner: LearnerConfig\\(ddpg\\): critic"),
+    (dict(learner={"obs_dim": 3}), "learner has keys \\['obs_dim'\\]"),
+])
+def test_agent_config_refuses_what_would_fail_or_lie_later(overrides, field):
+    with pytest.raises(ValueError, match=f"AgentConfig: {field}"):
+        hvac_hrl.AgentConfig(**overrides)
+
+
+def test_agent_config_still_takes_what_the_profiles_and_json_give():
+    config = hvac_hrl.AgentConfig(step_goals=[1, 2], num_envs=np.int64(4), marl_period=np.int64(6),
+                                  learner={"critic_hidden": [8, 8]}, updates_per_step=hvac_hrl.MAX_UPDATES_PER_STEP)
+    assert config.step_goals == (1, 2) and config.learner == {"critic_hidden": (8, 8)}
+    for agent in hvac_hrl.AGENTS:
+        for profile in hvac_hrl.PROFILES:
+            for part in hvac_hrl.PARTS:
+                hvac_hrl.training_config(agent, profile, part)
 
 
 def test_command_line_help_explains_every_flag(capsys):
@@ -522,6 +552,29 @@ def test_unreadable_checkpoints_name_the_file_and_the_fault(tiny_hrl, tmp_path):
         assert not isinstance(error.value, (KeyError, zipfile.BadZipFile, EOFError))
     with pytest.raises(FileNotFoundError):
         hvac_hrl.load_controller(str(tmp_path / "absent.npz"))
+
+
+@pytest.mark.parametrize("fault", ["nan", "inf", "plant_config", "scenario_config", "reward_config", "n_chillers",
+                                   "bad_plant"])
+def test_checkpoints_with_nan_weights_or_missing_configs_are_refused(tiny_hrl, tmp_path, fault):
+    good = tmp_path / "good.npz"
+    hvac_hrl.save_controller(tiny_hrl, str(good))
+    with np.load(good) as full:
+        arrays = {k: full[k] for k in full.files}
+    if fault in ("nan", "inf"):
+        weight = arrays["lla/policy.W0"].copy()
+        weight[0, 0] = np.nan if fault == "nan" else np.inf
+        arrays["lla/policy.W0"], key = weight, "lla/policy.W0"
+    elif fault == "bad_plant":
+        arrays["plant_config"], key = np.array('{"n_chillers": -1}'), "plant_config"
+    else:
+        key = fault
+        del arrays[key]
+    path = str(tmp_path / f"{fault}.npz")
+    np.savez(path, **arrays)
+    with pytest.raises(hvac_hrl.CheckpointError) as error:
+        hvac_hrl.load_controller(path)
+    assert path in str(error.value) and key in str(error.value), str(error.value)
 
 
 def test_evaluate_needs_a_seed():
