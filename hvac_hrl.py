@@ -65,6 +65,11 @@ LIMITED_STEPS = 28 * 24 * 12         # paper §5.5: 28 simulated days of 5-minut
 # An upper bound on learner updates per vector step, to catch typos (1e300 would never end): 256 x the
 # default profile's 4; a DMPO update takes ~3.5 ms here (README, Speed), so 1,024 updates ~ 3.6 s a step.
 MAX_UPDATES_PER_STEP = 1024.0
+# Command-line bounds that catch typos before any work: 100 x the paper's 1M env steps per training (Fig. 3;
+# ~14 h of one core at ~2,000 steps/s, README, Speed), and 1,024 buildings side by side (bench.py's largest
+# batch; the env and replay arrays grow with it, and 1e11 buildings end in a MemoryError).
+MAX_STEPS = 100_000_000
+MAX_ENVS = 1024
 _SET_BY_THE_AGENT = {"kind", "obs_dim", "action_dim"}   # LearnerConfig fields the agent sets, not its overrides
 
 
@@ -241,9 +246,9 @@ _DEFAULT_PROFILE = Profile(steps=200_000, num_envs=32, updates_per_step=UPDATES_
                            limited_updates_per_step=UPDATES_PER_STEP, train_seeds=5, eval_seeds=20,
                            learner={}, limited_learner=LIMITED_LEARNER)
 PROFILES = {
-    # ~20 minutes on 2 cores with reproduce.py --jobs 2 (README has the measured wall time): one training
-    # seed of every agent and part costs ~470 core-seconds here (reproduce.py --train-seeds 1), so the
-    # 5 seeds issue 10 asks for train in ~19.5 minutes
+    # 19-26 minutes on 2 cores with reproduce.py --jobs 2 (1,154 s and 1,546 s measured on two machines,
+    # README): one training seed of every agent and part costs ~450-470 core-seconds on the faster one
+    # (reproduce.py --train-seeds 1), so the 5 seeds issue 10 asks for train in ~19 minutes there
     "default": _DEFAULT_PROFILE,
     # the same pipeline on a tiny budget, small networks, the limited part as long as the main one:
     # a smoke test, not a result
@@ -956,6 +961,28 @@ def evaluate(controller, seeds, plant=None, scenario=None, reward=None, progress
 # ---------------------------------------------------------------------------
 # Command line
 # ---------------------------------------------------------------------------
+def strict_json(value):
+    """``value`` made strict JSON: NaN and infinite floats become None (``null``), NumPy scalars and arrays
+    Python numbers and lists, dataclasses dicts. ``json.dump(strict_json(x), f, allow_nan=False)`` writes
+    a file that jq, JavaScript's JSON.parse and every other strict reader accept (a bare ``NaN`` is not JSON).
+    """
+    if isinstance(value, dict):
+        return {k: strict_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [strict_json(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return strict_json(value.tolist())
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return strict_json(dataclasses.asdict(value))
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    return value
+
+
 def check_out_folder(path: str) -> str | None:
     """None if ``path`` is (or can be made) a folder this process can write files into, else why not."""
     if os.path.exists(path) and not os.path.isdir(path):
@@ -993,10 +1020,12 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--steps", type=int, default=None,
                         help="override the profile's env steps (5 minutes each), rounded up to whole rounds of "
                              f"buildings x 144 steps: the default profile's {default.steps:,} train {trained:,} "
-                             f"steps = {trained * sim.PlantConfig().step_s / 86400:,.0f} simulated days")
+                             f"steps = {trained * sim.PlantConfig().step_s / 86400:,.0f} simulated days; at most "
+                             f"{MAX_STEPS:,}, 100 x the paper's 1M (~14 h of one core: more is a typo, not a plan)")
     parser.add_argument("--seed", type=int, default=0, help="seeds the learners and the scenarios (default 0)")
     parser.add_argument("--envs", type=int, default=None,
-                        help="override the profile's buildings simulated side by side while training")
+                        help="override the profile's buildings simulated side by side while training, 1.."
+                             f"{MAX_ENVS:,} (bench.py's largest batch; memory grows with it)")
     parser.add_argument("--plant", choices=sim.PLANT_PRESETS, default="paper",
                         help="plant preset (sim.plant_preset) (default paper, "
                              "sim.PlantConfig(): start-ups as the paper's Fig. 5 allows; realistic: manufacturers' "
@@ -1018,6 +1047,9 @@ def _run_from_args(args, parser) -> tuple:
     for name in ("steps", "envs", "chillers"):
         if getattr(args, name) is not None and getattr(args, name) < 1:
             parser.error(f"--{name} must be >= 1, got {getattr(args, name)}")
+    for name, most in (("steps", MAX_STEPS), ("envs", MAX_ENVS)):
+        if getattr(args, name) is not None and getattr(args, name) > most:
+            parser.error(f"--{name} must be <= {most:,} (see --help), got {getattr(args, name):,}")
     if args.seed < 0:
         parser.error(f"--seed must be >= 0, got {args.seed}")
     plant = sim.plant_preset(args.plant)
@@ -1050,7 +1082,7 @@ def main(argv=None):
 
     def write_log(tmp):
         with open(tmp, "w") as f:
-            json.dump(log, f)
+            json.dump(strict_json(log), f, allow_nan=False)
     agents.atomic_write(stem + "_log.json", write_log)
     print(f"trained {args.agent} on {log['total_env_steps']:,} env steps in {log['wall_time_s']:.0f} s; "
           f"last episode return {log['episode_return'][-1]:.0f}; saved {stem}.npz")

@@ -1,6 +1,6 @@
 """Regenerate every figure of Wong et al. (2022) and a results table whose verdicts survive noise.
 
-    python reproduce.py                           # the default profile: about 20 minutes on 2 cores
+    python reproduce.py                           # the default profile: 19-26 minutes on 2 cores (measured)
     python reproduce.py --quick                   # = --profile quick: the same pipeline in about a minute
     python reproduce.py --plant realistic         # the whole reproduction on the realistic start-up plant
     python reproduce.py --profile paper --agents hrl,dmpo   # the paper's 1M-step budget, two agents
@@ -33,8 +33,10 @@ import gc
 import glob
 import hashlib
 import json
+import math
 import multiprocessing
 import multiprocessing.managers
+import multiprocessing.resource_tracker
 import os
 import platform
 import shlex
@@ -76,6 +78,7 @@ BOOTSTRAP_RESAMPLES = 2000
 TRAINING_CODE = ("sim.py", "agents.py", "hvac_hrl.py")       # what determines a training
 EVALUATION_CODE = TRAINING_CODE + ("baselines.py",)          # ... and an evaluation
 STALE_TMP_S = 60.0           # a *.tmp file older than this is debris of an interrupted run
+MAX_STEPS = hvac_hrl.MAX_STEPS                               # --steps: at most 100 x the paper's 1M steps
 
 
 # ---------------------------------------------------------------------------
@@ -184,11 +187,32 @@ def plan_runs(profile: hvac_hrl.Profile, task: Task = Task(), learned=LEARNED) -
 # Files: atomic writes, temp debris, corrupt caches
 # ---------------------------------------------------------------------------
 def write_json(path: str, data):
+    """Strict JSON, written atomically: a NaN or infinite number is written as null (hvac_hrl.strict_json)."""
     def write(tmp):
         with open(tmp, "w") as f:
-            json.dump(data, f, indent=1, default=_jsonable)
+            json.dump(hvac_hrl.strict_json(data), f, indent=1, default=_jsonable, allow_nan=False)
             f.write("\n")
     agents.atomic_write(path, write)
+
+
+# Fields whose null means "none", not a number that is undefined: a profile's limited_steps (None: the main
+# part's steps) and the interval of a claim that was not judged. Every other null is read back as NaN.
+NULL_MEANS_NONE = ("limited_steps", "interval")
+
+
+def nan_for_null(value, key=None):
+    """What ``write_json`` wrote, with NaN back where it wrote null for a number (see NULL_MEANS_NONE)."""
+    if isinstance(value, dict):
+        return {k: nan_for_null(v, k) for k, v in value.items()}
+    if isinstance(value, list):
+        return [float("nan") if v is None else nan_for_null(v) for v in value]
+    return float("nan") if value is None and key not in NULL_MEANS_NONE else value
+
+
+def read_json(path: str):
+    """A file ``write_json`` (or hvac_hrl's command line) wrote: results, timings or a training log."""
+    with open(path) as f:
+        return nan_for_null(json.load(f))
 
 
 def write_text(path: str, text: str):
@@ -236,6 +260,34 @@ def _ignore_sigint():
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
+class _sigint_held:
+    """Hold Ctrl-C while child processes are spawned; one pressed meanwhile is raised when they are all up.
+
+    A terminal's Ctrl-C goes to the whole process group. A child still importing its modules (before its
+    initializer ignores SIGINT) would die with a KeyboardInterrupt traceback, and a parent interrupted halfway
+    through spawning leaves a child without its start-up data, or a pool half built. So while spawning, this
+    thread blocks SIGINT (a blocked signal stays blocked across fork and exec: the children are born deaf to
+    it, and they never need it, the main process stops them), and a Python handler only notes a SIGINT that
+    another thread (OpenBLAS's) received. On exit the old handler is back, and a noted Ctrl-C is raised.
+    """
+
+    def __enter__(self):
+        self.pressed = False
+        self.previous = signal.signal(signal.SIGINT, self._note)
+        if hasattr(signal, "pthread_sigmask"):            # POSIX
+            signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+
+    def _note(self, signum, frame):
+        self.pressed = True
+
+    def __exit__(self, *exc):
+        if hasattr(signal, "pthread_sigmask"):
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})   # a pending Ctrl-C is noted now
+        signal.signal(signal.SIGINT, self.previous)
+        if self.pressed and exc[0] is None:
+            raise KeyboardInterrupt
+
+
 def _init_worker():
     """A training process: Ctrl-C is the main process's to handle, and tqdm gets a thread lock.
 
@@ -265,8 +317,7 @@ def is_trained(run: Run, folder: str) -> bool:
         return False
     try:
         hvac_hrl.load_controller(stem + ".npz")
-        with open(stem + "_log.json") as f:
-            json.load(f)
+        read_json(stem + "_log.json")
         return True
     except UNREADABLE as error:
         _discard(stem + ".npz", error, "checkpoint")
@@ -281,6 +332,50 @@ def _stale(runs: list, folder: str) -> int:
     return sum(1 for k in found - keys if any(k.startswith(p) for p in prefixes))
 
 
+# Measured wall time of one training on one core (s), the mean over its training seeds: this project's
+# 2-core x86_64 machine at df231f3, the "Mean wall time of one training" of docs/RESULTS_default_run.md
+# (5 seeds) and docs/RESULTS_paper_budget.md (2 seeds, DMPO and HRL only); quick: README's "under 2 s".
+# Another 2-core machine took 1.34x as long (1,546 s against 1,154 s for the default run, the same numbers).
+MEASURED_TRAINING_S = {
+    ("default", "main"): {"dmpo": 95, "ddpg": 34, "d4pg": 46, "marl": 106, "hrl": 115},
+    ("default", "limited"): {"dmpo": 14, "ddpg": 5, "d4pg": 6, "marl": 15, "hrl": 15},
+    ("paper", "main"): {"dmpo": 488, "hrl": 614},
+    ("paper", "limited"): {"dmpo": 15, "hrl": 18},
+    ("quick", "main"): dict.fromkeys(LEARNED, 2),
+    ("quick", "limited"): dict.fromkeys(LEARNED, 2),
+}
+
+
+def _trained_steps(steps: int, config: hvac_hrl.AgentConfig) -> int:
+    """Env steps a training really runs: whole rounds of num_envs buildings x one episode."""
+    round_steps = config.num_envs * EPISODE_STEPS
+    return -(-steps // round_steps) * round_steps
+
+
+def estimated_core_s(run: Run):
+    """One core's seconds for ``run``: the measured training of the same agent, part and config (any plant),
+    scaled by env steps (--steps); the measurement nearest in steps if several fit; None if none fits."""
+    fits = []
+    for (profile, part), seconds in MEASURED_TRAINING_S.items():
+        if part == run.part and run.agent in seconds and profile in hvac_hrl.PROFILES:
+            config, steps = hvac_hrl.training_config(run.agent, profile, part)
+            if config == run.config:
+                fits.append((abs(math.log(_trained_steps(run.steps, config) / _trained_steps(steps, config))),
+                             seconds[run.agent] * _trained_steps(run.steps, config) / _trained_steps(steps, config)))
+    return min(fits)[1] if fits else None
+
+
+def training_estimate(runs: list, jobs: int) -> str:
+    """The line printed before training: how long ``runs`` should take on ``jobs`` cores, from the measurements."""
+    known = [t for t in (estimated_core_s(r) for r in runs) if t is not None]
+    if not known:
+        return "estimate: no measured time fits these trainings' configs"
+    wall = max(sum(known) / min(jobs, len(runs)), max(known))
+    unknown = f" ({len(runs) - len(known)} trainings with no measured time left out)" if len(known) < len(runs) else ""
+    return (f"estimate: {sum(known):,.0f} core-seconds, about {wall / 60:,.1f} min of wall time with --jobs {jobs} "
+            f"on this project's 2-core machine (another measured 1.34x slower){unknown}")
+
+
 def train_all(runs: list, folder: str, jobs: int) -> dict:
     """Train every run not yet in ``folder``, ``jobs`` at a time; returns {key: wall seconds} of those trained.
 
@@ -293,15 +388,20 @@ def train_all(runs: list, folder: str, jobs: int) -> dict:
     print(f"training: {len(runs) - len(todo)} of {len(runs)} agents already in {folder}, {len(todo)} to train{note}")
     if not todo:
         return {}
+    print(training_estimate(todo, jobs))
     total = sum(-(-r.steps // (r.config.num_envs * EPISODE_STEPS)) * r.config.num_envs * EPISODE_STEPS for r in todo)
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")   # inherited by the workers
     context = multiprocessing.get_context("spawn")
-    manager = multiprocessing.managers.SyncManager(ctx=context)
-    manager.start(_ignore_sigint)
-    pool = context.Pool(min(jobs, len(todo)), initializer=_init_worker)
-    bar = tqdm(total=total, desc=f"train {len(todo)} agents", unit="step", unit_scale=True, mininterval=1.0)
+    manager = pool = bar = None
     times = {}
     try:
+        multiprocessing.resource_tracker.ensure_running()   # first: starting it unblocks SIGINT again
+        with _sigint_held():        # the manager and the workers start with Ctrl-C blocked (see _sigint_held)
+            starting = multiprocessing.managers.SyncManager(ctx=context)
+            starting.start(_ignore_sigint)
+            manager = starting
+            pool = context.Pool(min(jobs, len(todo)), initializer=_init_worker)
+        bar = tqdm(total=total, desc=f"train {len(todo)} agents", unit="step", unit_scale=True, mininterval=1.0)
         progress = manager.Queue()
         pending = [pool.apply_async(_train_worker, (run, folder, progress)) for run in todo]
         while pending:
@@ -315,10 +415,13 @@ def train_all(runs: list, folder: str, jobs: int) -> dict:
                 bar.update(progress.get())
         pool.close()
     finally:
-        pool.terminate()
-        pool.join()
-        manager.shutdown()
-        bar.close()
+        if pool is not None:
+            pool.terminate()
+            pool.join()
+        if manager is not None:
+            manager.shutdown()
+        if bar is not None:
+            bar.close()
     return times
 
 
@@ -1256,8 +1359,7 @@ def _logs(runs: list, checkpoints: str, part: str = "main") -> dict:
     logs = {}
     for run in runs:
         if run.part == part:
-            with open(os.path.join(checkpoints, run.key + "_log.json")) as f:
-                logs.setdefault(run.agent, []).append(json.load(f))
+            logs.setdefault(run.agent, []).append(read_json(os.path.join(checkpoints, run.key + "_log.json")))
     return logs
 
 
@@ -1279,7 +1381,9 @@ def _parser() -> argparse.ArgumentParser:
         description="Reproduce every figure of Wong et al. (2022), 'Optimizing Industrial HVAC Systems with "
                     "Hierarchical Reinforcement Learning', and a table of its claims judged on intervals, on our "
                     "simulator.",
-        epilog="Default profile: about 20 minutes on 2 cores. Rerunning with the same --out retrains nothing "
+        epilog="Default profile: 19-26 minutes on 2 cores as measured on two machines (1,154-1,546 s), about 450 "
+               "core-seconds per training seed of every agent and part; before training the run prints how many "
+               "trainings it will run and its estimate of the time. Rerunning with the same --out retrains nothing "
                "already trained; Ctrl-C stops cleanly and the same command resumes.")
     parser.add_argument("--profile", choices=sorted(hvac_hrl.PROFILES), default=None,
                         help=f"the budget: {profiles} (default: default; the configs are hvac_hrl.PROFILES)")
@@ -1304,8 +1408,9 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--eval-seeds", type=int, default=None,
                         help=f"evaluation episodes per agent, scenario seeds {EVAL_SEED_BASE:,}.. (default: the profile's)")
     parser.add_argument("--steps", type=int, default=None,
-                        help="env steps (5-minute building-steps) per main training, the same for every agent "
-                             "(default: the profile's)")
+                        help="env steps (5-minute building-steps) per main training, the same for every agent, "
+                             f"at most {MAX_STEPS:,} (100 x the paper's 1M-step budget, ~14 h of one core per "
+                             "training: more is a typo, not a plan) (default: the profile's)")
     parser.add_argument("--train-seeds", type=int, default=None,
                         help="training seeds per learned agent, for the intervals and Fig. 3's bands "
                              "(default: the profile's)")
@@ -1355,10 +1460,14 @@ def parse_args(argv=None):
         parser.error(f"--chillers must be in 1..6, got {args.chillers}")
     if not 0 <= args.n_desired <= args.chillers:
         parser.error(f"--n-desired must be in 0..{args.chillers} (--chillers), got {args.n_desired}")
-    agents_ = [a.strip() for a in args.agents.split(",") if a.strip()]
-    if not agents_ or set(agents_) - set(LEARNED):
+    agents_ = [a.strip() for a in args.agents.split(",")]
+    if not all(agents_) or set(agents_) - set(LEARNED):
         parser.error(f"--agents takes names from {', '.join(LEARNED)}, got {args.agents!r}")
     args.agents = tuple(a for a in LEARNED if a in agents_)
+    if args.steps is not None and args.steps > MAX_STEPS:
+        parser.error(f"--steps must be <= {MAX_STEPS:,} (100 x the paper's 1M-step budget), got {args.steps:,}")
+    if args.print_jobs and args.train_run is not None:
+        parser.error("--print-jobs lists the trainings and --train-run runs one of them: give one, not both")
     if args.only is not None:
         args.only = _refuse_with_only(parser, args)
     args.profile = "quick" if args.quick else args.profile or "default"
@@ -1380,12 +1489,28 @@ def _eval_seeds(profile: hvac_hrl.Profile) -> list:
 def print_jobs(args):
     """One shell line per training: each trains exactly the run this profile and task would key."""
     out = os.path.abspath(args.out)
-    command = ["OPENBLAS_NUM_THREADS=1", "python", os.path.abspath(__file__), "--profile", args.profile]
+    # this interpreter's absolute path, not "python": a batch node or ssh shell has no virtual env activated
+    command = ["OPENBLAS_NUM_THREADS=1", os.path.abspath(sys.executable), os.path.abspath(__file__),
+               "--profile", args.profile]
     command += [x for k in ("steps", "train_seeds") if getattr(args, k) is not None
                 for x in (f"--{k.replace('_', '-')}", str(getattr(args, k)))]
     command += args.task.flags() + ["--out", out]
     for run in plan_runs(profile_of(args), args.task, args.agents):
         print(" ".join(shlex.quote(x) for x in command + ["--train-run", run.key]))
+
+
+def _print_to_a_pipe(printer, args):
+    """``printer(args)``, quiet if the reader of stdout stops early (``--print-jobs | head -1``).
+
+    As the Python docs advise (signal module, "Note on SIGPIPE"): on BrokenPipeError point stdout at
+    devnull, so that the interpreter's last flush cannot fail again, and exit with 1 without a traceback.
+    """
+    try:
+        printer(args)
+        sys.stdout.flush()           # inside the try: a pipe closed early fails here, not at exit
+    except BrokenPipeError:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        sys.exit(1)
 
 
 def train_named_run(args):
@@ -1401,8 +1526,7 @@ def redraw(args):
     path = os.path.join(args.out, "results.json")
     if not os.path.exists(path):
         sys.exit(f"--only redraws from {path}, which does not exist yet: run without --only first")
-    with open(path) as f:
-        results = json.load(f)
+    results = read_json(path)
     task, profile = Task(**results["task"]), hvac_hrl.Profile(**results["profile"])
     runs = plan_runs(profile, task, tuple(results["agents"]))
     checkpoints = os.path.join(args.out, "checkpoints")
@@ -1457,7 +1581,7 @@ def run_pipeline(args, argv):
     wall["total"] = time.perf_counter() - start
     timings = {"date": time.strftime("%Y-%m-%d"), "machine": f"{platform.machine()}, {os.cpu_count()} cores, "
                f"{platform.system()}", "versions": _versions(), "wall_time_s": wall, "trained_this_run": trained,
-               "training_wall_time_s": {r.key: json.load(open(os.path.join(checkpoints, r.key + "_log.json")))[
+               "training_wall_time_s": {r.key: read_json(os.path.join(checkpoints, r.key + "_log.json"))[
                    "wall_time_s"] for r in runs}}
     write_json(os.path.join(out, "results.json"), results)
     write_json(os.path.join(out, "timings.json"), timings)
@@ -1477,7 +1601,7 @@ def main(argv=None):
         if args.only:
             return redraw(args)
         if args.print_jobs:
-            return print_jobs(args)
+            return _print_to_a_pipe(print_jobs, args)
         check_out(args.out)
         if args.train_run:
             return train_named_run(args)

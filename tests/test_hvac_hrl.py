@@ -505,6 +505,9 @@ def test_a_bad_out_is_reported_before_any_training(monkeypatch, tmp_path, capsys
     (["--chillers", "3", "--n-desired", "4"], r"--n-desired must be in 1..3"),
     (["--n-desired", "0"], r"--n-desired must be in 1..2"),
     (["--steps", "0"], "--steps must be >= 1"),
+    (["--steps", "100000001"], "--steps must be <= 100,000,000"),
+    (["--envs", "1025"], "--envs must be <= 1,024"),
+    (["--envs", "100000000000"], "--envs must be <= 1,024"),
     (["--eval-seeds", "-1"], "--eval-seeds must be >= 0"),
     (["--seed", "-1"], "--seed must be >= 0"),
 ])

@@ -153,12 +153,79 @@ def test_print_jobs_lines_train_exactly_what_the_pipeline_finds(tmp_path, capsys
     runs = reproduce.plan_runs(reproduce.profile_of(reproduce.parse_args(["--quick"])))
     assert len(lines) == len(runs) == 10
     assert [shlex.split(line)[-1] for line in lines] == [r.key for r in runs]
-    env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
-    done = subprocess.run(lines[0], shell=True, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    assert shlex.split(lines[0])[1] == os.path.abspath(sys.executable)     # the interpreter, not "python"
+    # exactly as a batch node runs it: no virtual environment activated, nothing inherited
+    done = subprocess.run(["env", "-i", "PATH=/usr/bin:/bin", "bash", "-c", lines[0]], cwd=str(tmp_path),
+                          capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     assert (tmp_path / "checkpoints" / f"{runs[0].key}.npz").exists()
     reproduce.train_all(runs[:2], str(tmp_path / "checkpoints"), jobs=1)
-    assert "1 of 2 agents already" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "1 of 2 agents already" in out and "estimate: " in out and "core-seconds" in out
+
+
+def test_print_jobs_into_a_closed_pipe_exits_quietly(tmp_path):
+    # the reader is gone before the first line is written (as `| head -1` is, by the last ones)
+    process = subprocess.Popen([sys.executable, "reproduce.py", "--quick", "--out", str(tmp_path), "--print-jobs"],
+                               cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    process.stdout.close()
+    err = process.stderr.read().decode()
+    assert process.wait(timeout=60) == 1, err            # 1, as the Python docs' recipe for SIGPIPE exits
+    assert "Traceback" not in err and "BrokenPipeError" not in err and "Exception ignored" not in err, err
+
+
+def test_the_time_estimate_comes_from_the_measured_trainings():
+    default = reproduce.hvac_hrl.PROFILES["default"]
+    runs = reproduce.plan_runs(default)
+    measured = sum(sum(reproduce.MEASURED_TRAINING_S[("default", part)].values()) for part in reproduce.PARTS)
+    assert sum(reproduce.estimated_core_s(r) for r in runs) == pytest.approx(default.train_seeds * measured)
+    line = reproduce.training_estimate(runs, jobs=2)
+    assert f"{default.train_seeds * measured:,.0f} core-seconds" in line
+    assert f"about {default.train_seeds * measured / 2 / 60:,.1f} min" in line and "--jobs 2" in line
+    longer = reproduce.plan_runs(reproduce.dataclasses.replace(default, steps=4 * default.steps))   # --steps
+    main = [r for r in longer if r.part == "main" and r.agent == "ddpg"][0]
+    trained = lambda r: reproduce._trained_steps(r.steps, r.config)
+    assert reproduce.estimated_core_s(main) == pytest.approx(
+        reproduce.MEASURED_TRAINING_S[("default", "main")]["ddpg"] * trained(main) / trained(runs[5]))
+    odd = reproduce.dataclasses.replace(runs[0], config=reproduce.dataclasses.replace(runs[0].config, num_envs=3))
+    assert reproduce.estimated_core_s(odd) is None
+    assert "1 trainings with no measured time left out" in reproduce.training_estimate([odd] + runs[1:], jobs=2)
+
+
+def _strict_loads(text):
+    def refuse(token):
+        raise ValueError(f"not strict JSON: {token}")
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_results_timings_and_logs_are_strict_json(quick_run):
+    paths = [quick_run / "results.json", quick_run / "timings.json"] + sorted((quick_run / "checkpoints").glob("*.json"))
+    for path in paths:
+        _strict_loads(path.read_text())
+    results = reproduce.read_json(str(quick_run / "results.json"))
+    raw = _strict_loads((quick_run / "results.json").read_text())
+    assert raw["profile"]["limited_steps"] is None and results["profile"]["limited_steps"] is None   # None: none
+    for part in reproduce.PARTS:       # an undefined statistic is null in the file and NaN when read back
+        for agent, values in raw["summary"][part].items():
+            for metric, stats in values.items():
+                if metric != "per_seed":
+                    for key, value in stats.items():
+                        read = results["summary"][part][agent][metric][key]
+                        assert np.isnan(read) if value is None else read == value
+
+
+def test_write_json_round_trips_nan_and_infinity_through_null(tmp_path):
+    data = {"a": float("nan"), "b": [1.0, float("inf"), -float("inf")], "arr": np.array([np.nan, 2.0]),
+            "c": {"interval": [float("nan"), 3.0], "x": np.float32("nan")}, "interval": None, "limited_steps": None,
+            "n": np.int64(4), "s": "text"}
+    path = str(tmp_path / "x.json")
+    reproduce.write_json(path, data)
+    raw = _strict_loads(open(path).read())
+    assert raw["a"] is None and raw["b"] == [1.0, None, None] and raw["arr"] == [None, 2.0]
+    back = reproduce.read_json(path)
+    assert np.isnan(back["a"]) and back["b"][0] == 1.0 and np.isnan(back["b"][1]) and np.isnan(back["b"][2])
+    assert np.isnan(back["arr"][0]) and np.isnan(back["c"]["interval"][0]) and np.isnan(back["c"]["x"])
+    assert back["interval"] is None and back["limited_steps"] is None and back["n"] == 4 and back["s"] == "text"
 
 
 def test_ctrl_c_prints_one_line_and_exits_130(tmp_path):
@@ -199,11 +266,17 @@ def test_help_explains_every_flag(capsys):
                                         (["--chillers", "0"], "--chillers must be in 1..6"),
                                         (["--n-desired", "3"], "--n-desired must be in 0..2"),
                                         (["--agents", "hrl,nosuch"], "--agents takes names"),
+                                        (["--agents", "hrl,,dmpo"], "--agents takes names"),
+                                        (["--agents", ","], "--agents takes names"),
+                                        (["--steps", "100000001"], "--steps must be <= 100,000,000"),
+                                        (["--steps", "99999999999999"], "--steps must be <= 100,000,000"),
+                                        (["--print-jobs", "--train-run", "x"], "--print-jobs lists the trainings"),
                                         (["--quick", "--profile", "paper"], "--quick is --profile quick"),
                                         (["--plant", "nosuch"], "invalid choice")])
 def test_bad_flags_are_refused(argv, match, capsys):
-    with pytest.raises(SystemExit):
+    with pytest.raises(SystemExit) as stop:
         reproduce.parse_args(argv)
+    assert stop.value.code == 2
     assert match in capsys.readouterr().err
 
 
@@ -292,3 +365,23 @@ def test_the_task_selects_its_own_output_folder():
     assert reproduce.parse_args([]).out == "results"
     assert reproduce.parse_args(["--plant", "realistic"]).out == "results_realistic"
     assert reproduce.parse_args(["--chillers", "3", "--n-desired", "2"]).out == "results_3ch_nd2"
+
+
+@pytest.mark.parametrize("delay_s", [0.0, 0.3])
+def test_ctrl_c_while_the_pool_starts_prints_one_line_and_no_traceback(tmp_path, delay_s):
+    # A terminal's Ctrl-C reaches the whole process group: the main process and the manager and workers it is
+    # spawning. Send it as soon as training starts (the manager and the pool are being started then).
+    process = subprocess.Popen([sys.executable, "reproduce.py", "--quick", "--out", str(tmp_path), "--jobs", "2"],
+                               cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               start_new_session=True,
+                               env=dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1"))
+    for line in process.stdout:
+        if line.startswith("training:"):
+            break
+    time.sleep(delay_s)
+    os.killpg(process.pid, signal.SIGINT)
+    _, err = process.communicate(timeout=60)
+    assert process.returncode == 130, err
+    lines = [l for l in err.splitlines() if l.strip() and "it/s]" not in l and "step/s]" not in l]
+    assert lines[-1] == "interrupted; rerun the same command to resume", err
+    assert "Traceback" not in err and "Error" not in err and "leaked" not in err, err
