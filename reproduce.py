@@ -19,7 +19,8 @@ What main() does, in the order this file defines it:
         evaluation episodes; probabilities of improvement;
     (5) figures 1-10;
     (6) the paper's claims, each judged by a rule on an interval ("holds", "does not hold", "inconclusive"),
-        results.json (results only: the same command gives the same bytes), timings.json and RESULTS.md.
+        results.json (results only: the same command gives the same bytes; strict JSON, an undefined number
+        is null, read back as NaN by read_json), timings.json and RESULTS.md.
 
 Trained agents are saved in OUT/checkpoints/ under a name keyed by their config, seed, task and the code of
 sim.py, agents.py and hvac_hrl.py, so a rerun retrains nothing already done and a code change retrains;
@@ -273,14 +274,18 @@ class _sigint_held:
 
     def __enter__(self):
         self.pressed = False
-        self.previous = signal.signal(signal.SIGINT, self._note)
-        if hasattr(signal, "pthread_sigmask"):            # POSIX
-            signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        self.active = threading.current_thread() is threading.main_thread()   # signals are the main thread's
+        if self.active:
+            self.previous = signal.signal(signal.SIGINT, self._note)
+            if hasattr(signal, "pthread_sigmask"):            # POSIX
+                signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
 
     def _note(self, signum, frame):
         self.pressed = True
 
     def __exit__(self, *exc):
+        if not self.active:
+            return
         if hasattr(signal, "pthread_sigmask"):
             signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})   # a pending Ctrl-C is noted now
         signal.signal(signal.SIGINT, self.previous)

@@ -336,7 +336,8 @@ def test_bad_agent_configs_raise():
     (dict(updates_per_step=True), "updates_per_step"), (dict(hla_updates_per_step=True), "updates_per_step"),
     (dict(marl_period=2.5), "marl_period"), (dict(marl_period="x"), "marl_period"),
     (dict(step_goals=(1.9, 2.9)), "step_goals"), (dict(step_goals=("3", "6")), "step_goals"),
-    (dict(step_goals=0), "step_goals"), (dict(step_goals=(3, 3)), "step_goals"), (dict(step_goals=(6, 3)), "step_goals"),
+    (dict(step_goals=0), "step_goals"), (dict(step_goals=(3, 3)), "step_goals"),
+    (dict(step_goals=(6, 3)), "step_goals"),
     (dict(step_goals=(True,)), "step_goals"), (dict(step_goals=()), "step_goals"),
     (dict(learner=0), "learner"), (dict(learner={"bogus": 1}), "learner has keys \\['bogus'\\]"),
     (dict(learner={"batch_size": -5}), "learner: LearnerConfig\\(dmpo\\): batch_size"),
@@ -698,3 +699,13 @@ def test_ctrl_c_prints_one_line_and_exits_130(tmp_path):
     assert "Traceback" not in err and err.count("interrupted") == 1
     assert err.rstrip().endswith("interrupted; the unfinished training was not saved")
     assert not list(tmp_path.iterdir())                # nothing half-written
+
+
+def test_strict_json_writes_null_for_nan_and_infinity():
+    import json
+    value = {"a": float("nan"), "b": (1.0, np.inf), "c": np.array([np.nan, 2.0], np.float32), "d": np.int64(3),
+             "e": np.bool_(True), "f": "text"}
+    text = json.dumps(hvac_hrl.strict_json(value), allow_nan=False)
+    assert json.loads(text) == {"a": None, "b": [1.0, None], "c": [None, 2.0], "d": 3, "e": True, "f": "text"}
+    assert json.loads(json.dumps(hvac_hrl.strict_json(sim.ScenarioConfig()), allow_nan=False)) == \
+        json.loads(json.dumps(hvac_hrl.dataclasses.asdict(sim.ScenarioConfig())))

@@ -40,7 +40,7 @@ def test_quick_run_draws_every_figure_as_a_valid_png(quick_run):
 
 
 def test_results_json_has_every_agent_metric_interval_and_verdict(quick_run):
-    results = json.loads((quick_run / "results.json").read_text())
+    results = reproduce.read_json(str(quick_run / "results.json"))      # null read back as NaN
     expected = {"energy_kwh", "mean_power_kw", "violation_steps", "violation_degree_hours", "chiller_starts",
                 "handovers", "avg_chiller_off_time_h", "short_cycles", "zero_chiller_steps", "wrong_count_steps",
                 "task_return", "return_balance", "return_onoff", "return_power", "return_temperature"}
@@ -199,7 +199,8 @@ def _strict_loads(text):
 
 
 def test_results_timings_and_logs_are_strict_json(quick_run):
-    paths = [quick_run / "results.json", quick_run / "timings.json"] + sorted((quick_run / "checkpoints").glob("*.json"))
+    paths = [quick_run / "results.json", quick_run / "timings.json"]
+    paths += sorted((quick_run / "checkpoints").glob("*.json"))
     for path in paths:
         _strict_loads(path.read_text())
     results = reproduce.read_json(str(quick_run / "results.json"))
