@@ -421,7 +421,13 @@ def test_encode_and_decode_check_the_number_of_chillers():
 
 # ---------------------------------------------------------------------------
 # The default plant's physics is pinned: these are the values of the code before
-# start-up physics existed (commit 485d162), recorded bit for bit.
+# start-up physics existed (commit 485d162), recorded with NumPy 2 on glibc's libm.
+# Bit for bit is promised within one environment (the same-seed tests here and above);
+# across NumPy and libm versions sin, cos, exp and sums may differ in the last ulp
+# (NumPy 1.24.4 gives 711.1345661835546 for ...547 below), and 144 steps carry such
+# a difference through, so the pinned sums are compared to a relative 1e-12: ~4,500
+# ulps at these magnitudes, far below any change of the physics (a 1e-9 change of one
+# constant moves them by more).
 # ---------------------------------------------------------------------------
 OLD_OBSERVATION = ["time_fraction", "demand", "dry_bulb", "velocity_phase_sin", "velocity_phase_cos",
                    "dry_bulb_wave_sin", "dry_bulb_wave_cos", "temperature", "chilled_water", "power",
@@ -434,11 +440,12 @@ PINNED = {0: (7980.104633456599, 68944.26476581072, 711.1345661835547, 6818.9652
 PINNED_VEC = ([7873.886864002551, 7806.200691912964, 8005.382209397007],
               [73016.35436603647, 72473.85942502876, 68111.01103629886],
               [1592.0901454838693, 1150.3936631259992, 508.95906031921726])
+PINNED_RTOL = 1e-12   # last-ulp differences between NumPy / libm versions (see above), nothing more
 
 
-@pytest.mark.parametrize("seed", sorted(PINNED))
-def test_default_plant_trajectories_are_bit_identical_to_the_pinned_ones(seed):
-    env = sim.ChillerPlantEnv()
+def _pinned_trajectory(seed, plant=None):
+    """The sums PINNED holds, of one env run for 144 random-action steps from ``seed``."""
+    env = sim.ChillerPlantEnv(plant)
     obs, _ = env.reset(seed=seed)
     index = [sim.observation_names(2).index(name) for name in OLD_OBSERVATION]
     rng = np.random.default_rng(100 + seed)
@@ -449,13 +456,13 @@ def test_default_plant_trajectories_are_bit_identical_to_the_pinned_ones(seed):
         powers.append(info["power_kw"])
         rewards.append(reward)
         observed.append(obs[index])
-    got = (float(np.sum(temps)), float(np.sum(powers)), float(np.sum(rewards)),
-           float(np.sum(np.array(observed) * np.arange(1, 20))))
-    assert got == PINNED[seed]
+    return (float(np.sum(temps)), float(np.sum(powers)), float(np.sum(rewards)),
+            float(np.sum(np.array(observed) * np.arange(1, 20))))
 
 
-def test_default_plant_vector_trajectories_are_bit_identical_to_the_pinned_ones():
-    env = sim.VecChillerPlantEnv(3)
+def _pinned_vector_trajectory(plant=None):
+    """The sums PINNED_VEC holds, of three buildings run together for 144 random-action steps."""
+    env = sim.VecChillerPlantEnv(3, plant)
     env.reset(seed=[5, 6, 7])
     rng = np.random.default_rng(42)
     temps, powers, rewards = [], [], []
@@ -464,8 +471,30 @@ def test_default_plant_vector_trajectories_are_bit_identical_to_the_pinned_ones(
         temps.append(info["temperature_f"])
         powers.append(info["power_kw"])
         rewards.append(reward)
-    got = tuple([float(x) for x in np.sum(values, axis=0)] for values in (temps, powers, rewards))
-    assert got == PINNED_VEC
+    return tuple([float(x) for x in np.sum(values, axis=0)] for values in (temps, powers, rewards))
+
+
+@pytest.mark.parametrize("seed", sorted(PINNED))
+def test_default_plant_trajectories_match_the_pinned_ones(seed):
+    got = _pinned_trajectory(seed)
+    np.testing.assert_allclose(got, PINNED[seed], rtol=PINNED_RTOL, atol=0)
+    assert _pinned_trajectory(seed) == got                 # bit for bit within this environment
+
+
+def test_default_plant_vector_trajectories_match_the_pinned_ones():
+    got = _pinned_vector_trajectory()
+    np.testing.assert_allclose(np.array(got), np.array(PINNED_VEC), rtol=PINNED_RTOL, atol=0)
+    assert _pinned_vector_trajectory() == got              # bit for bit within this environment
+
+
+def test_the_pinned_tolerance_still_sees_a_change_of_the_physics():
+    """rtol 1e-12 hides last-ulp differences only: a 1e-9 relative change of one constant is caught."""
+    changed = sim.PlantConfig(rated_cop=5.5 * (1 + 1e-9))
+    with pytest.raises(AssertionError):
+        np.testing.assert_allclose(_pinned_trajectory(0, changed), PINNED[0], rtol=PINNED_RTOL, atol=0)
+    with pytest.raises(AssertionError):
+        np.testing.assert_allclose(np.array(_pinned_vector_trajectory(changed)), np.array(PINNED_VEC),
+                                   rtol=PINNED_RTOL, atol=0)
 
 
 # ---------------------------------------------------------------------------
