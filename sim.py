@@ -91,6 +91,15 @@ MAX_STEP_S = 3600.0          # s: the first-order lags and one-step chiller resp
 MAX_EPISODE_STEPS = 1_000_000  # the scenario's time waves are tabulated per step
 MAX_DRY_BULB_AMPLITUDE_F = 30.0  # °F: the paper draws 1..10 °F; 30 °F (a 60 °F swing in 100 min) is beyond weather
 DRY_BULB_RANGE_F = (-40.0, 130.0)  # °F: outdoor air where buildings have chiller plants, coldest to hottest
+# Physical bounds of the configs (issue 17: values outside them gave supply air above the return air, or
+# non-finite numbers, mid-episode). Those that relate two configs are checked in validate_configs.
+RETURN_AIR_RANGE_F = (50.0, 100.0)  # °F: a building's return air (ours 75 °F); outside it is a typo
+MAX_CONDENSER_OFFSET_F = 30.0     # °F: entering condenser water above the dry bulb (ours 5 °F); a tower's
+                                  # water is near the wet bulb, itself below the dry bulb, so 30 °F is beyond any
+MAX_LAMBDA_C = 10.0               # the temperature term's exponent (paper §5.3: 2); 20 °F ** 10 is 1e13 a step
+MAX_REWARD_WEIGHT = 1e6           # alpha_h, alpha_o, alpha_p, alpha_c (paper §5.3: 2..30): typo guard
+MAX_LOAD_KW = 1e5                 # kW, each of ScenarioConfig's load terms: 100 MW is beyond any building
+MAX_VELOCITY_M_S = 100.0          # m/s, load inlet velocity mean (ours 4 m/s): typo guard
 
 
 def _is_real(value) -> bool:
@@ -131,14 +140,20 @@ class PlantConfig:
     n_chillers: int = 2                     # paper §5.2: "RL agents can control two chillers"
     step_s: float = 300.0                   # paper §3.2: a step is five minutes
     setpoint_min_f: float = 38.0            # paper §5.2: setpoints in 38..46 °F
-    setpoint_max_f: float = 46.0            # paper §5.2
+    setpoint_max_f: float = 46.0            # paper §5.2; below return_air_f (the water must cool the air)
     # -- chilled-water loop ------------------------------------------------
     loop_heat_capacity_kj_per_f: float = 150_000.0  # ~64 m³ of water and pipe (4.186 kJ/kg/K / 1.8)
     # -- AHU coil and air side ---------------------------------------------
-    return_air_f: float = 75.0              # building return air: the bound of the supply temperature
-    coil_full_duty_water_f: float = 52.0    # water colder than this lets the coil meet the full demand
-    coil_approach_f: float = 4.8            # supply air above chilled water at zero load
-    coil_approach_f_per_kw: float = 0.008   # approach grows with load: 8 °F at 400 kW, 13.6 °F at 1,100 kW
+    return_air_f: float = 75.0              # building return air: the bound of the supply temperature;
+                                            # in RETURN_AIR_RANGE_F (50..100 °F)
+    coil_full_duty_water_f: float = 52.0    # water colder than this lets the coil meet the full demand;
+                                            # 32 °F .. return_air_f
+    coil_approach_f: float = 4.8            # supply air above chilled water at zero load; at most
+                                            # return_air_f - coil_full_duty_water_f (23 °F), else the supply
+                                            # air would pass the return air that bounds it
+    coil_approach_f_per_kw: float = 0.008   # approach grows with load: 8 °F at 400 kW, 13.6 °F at 1,100 kW;
+                                            # with the scenario's largest demand, the same bound
+                                            # (validate_configs)
     supply_lag_s: float = 600.0             # time constant of the AHU supply temperature (air + coil mass)
     # -- chillers (DOE-2 electric EIR model) ---------------------------------
     rated_capacity_kw: float = 1200.0       # Q_ref at 6.67 °C leaving water, 29.4 °C entering condenser
@@ -152,9 +167,14 @@ class PlantConfig:
                                             # 60 s is our calibration (rapid cycling possible, as in paper Fig. 5)
     min_start_to_start_s: float = 0.0       # s: anti-recycle, a start within this time of the last start is held
     min_stop_to_start_s: float = 0.0        # s: anti-recycle, a start within this time of the last stop is held
-    condenser_offset_f: float = 5.0         # entering condenser water = outdoor dry bulb + 5 °F (85 °F at 80 °F)
+    condenser_offset_f: float = 5.0         # entering condenser water = outdoor dry bulb + 5 °F (85 °F at 80 °F);
+                                            # 0..MAX_CONDENSER_OFFSET_F (30 °F)
     # DOE-2 "Centrifugal/5.50COP" curves (EnergyPlus datasets), temperatures in °C:
     # f(x, y) = c0 + c1 x + c2 x² + c3 y + c4 y² + c5 x y, x = leaving chilled water, y = entering condenser.
+    # CAPFT and EIRFT must be > 0 over the operating range: setpoint_min_f..setpoint_max_f x the condenser
+    # water of the default dry bulb (80 °F) +- the largest amplitude a reset allows (30 °F) + condenser_offset_f
+    # (55..115 °F by default; validate_configs repeats the check for the scenario in use); EIRFPLR > 0 for
+    # PLR in 0..max(1, min_unloading_kw / the least capacity there) (curve_ranges).
     capft: tuple = (0.257896, 0.0389016, -0.00021708, 0.0468684, -0.00094284, -0.00034344)
     eirft: tuple = (0.933884, -0.058212, 0.00450036, 0.00243, 0.000486, -0.001215)
     eirfplr: tuple = (0.222903, 0.313387, 0.463710)  # g(PLR) = c0 + c1 PLR + c2 PLR²
@@ -164,20 +184,27 @@ class PlantConfig:
         _check_integer(f + "n_chillers", self.n_chillers, 1)
         _check_number(f + "step_s", self.step_s, 0.0, MAX_STEP_S, low_open=True, unit=" s")
         _check_number(f + "setpoint_min_f", self.setpoint_min_f, 32.0, unit=" °F")     # water freezes below
-        _check_number(f + "setpoint_max_f", self.setpoint_max_f, unit=" °F")
+        _check_number(f + "return_air_f", self.return_air_f, *RETURN_AIR_RANGE_F, unit=" °F")
+        _check(_is_real(self.setpoint_max_f) and 32.0 <= self.setpoint_max_f < self.return_air_f,
+               f"PlantConfig.setpoint_max_f must be a finite number >= 32 °F and < return_air_f "
+               f"({self.return_air_f:g} °F), got {self.setpoint_max_f!r}")
         _check(self.setpoint_min_f < self.setpoint_max_f,
                f"PlantConfig setpoint range must have setpoint_min_f < setpoint_max_f, "
                f"got {self.setpoint_min_f}..{self.setpoint_max_f}")
-        _check_number(f + "return_air_f", self.return_air_f, unit=" °F")
-        _check_number(f + "coil_full_duty_water_f", self.coil_full_duty_water_f, unit=" °F")
+        _check_number(f + "coil_full_duty_water_f", self.coil_full_duty_water_f, 32.0, unit=" °F")
         _check(self.coil_full_duty_water_f < self.return_air_f and self.setpoint_max_f < self.return_air_f,
                f"PlantConfig.coil_full_duty_water_f ({self.coil_full_duty_water_f}) and setpoint_max_f "
                f"({self.setpoint_max_f}) must be below return_air_f ({self.return_air_f})")
         for name in ("loop_heat_capacity_kj_per_f", "supply_lag_s", "rated_capacity_kw", "rated_cop"):
             _check_number(f + name, getattr(self, name), 0.0, low_open=True)
-        for name in ("coil_approach_f", "coil_approach_f_per_kw", "aux_kw_per_chiller", "startup_energy_kwh",
-                     "condenser_offset_f"):
+        for name in ("coil_approach_f_per_kw", "aux_kw_per_chiller", "startup_energy_kwh"):
             _check_number(f + name, getattr(self, name), 0.0)
+        coil_span = self.return_air_f - self.coil_full_duty_water_f
+        _check(_is_real(self.coil_approach_f) and 0.0 <= self.coil_approach_f <= coil_span,
+               f"PlantConfig.coil_approach_f must be a finite number >= 0 °F and <= return_air_f - "
+               f"coil_full_duty_water_f = {coil_span:g} °F (else the supply air passes the return air that bounds "
+               f"it), got {self.coil_approach_f!r}")
+        _check_number(f + "condenser_offset_f", self.condenser_offset_f, 0.0, MAX_CONDENSER_OFFSET_F, unit=" °F")
         _check_number(f + "min_unloading_kw", self.min_unloading_kw, 0.0, self.rated_capacity_kw, unit=" kW")
         for name in START_UP_FIELDS:
             _check_number(f + name, getattr(self, name), 0.0, MAX_START_UP_S, unit=" s")
@@ -186,6 +213,61 @@ class PlantConfig:
             _check(isinstance(curve, (tuple, list)) and len(curve) == size and all(_is_real(c) for c in curve),
                    f"PlantConfig.{name} must be {size} finite curve coefficients, got {curve!r}")
             object.__setattr__(self, name, tuple(float(c) for c in curve))   # a list (e.g. from JSON) -> tuple
+        check_curves(self, DEFAULT_DRY_BULB_F, "the default dry bulb")
+
+
+DEFAULT_DRY_BULB_F = 80.0   # °F, ScenarioConfig.dry_bulb_mean_f's default: PlantConfig checks its curves there
+
+
+def _quadratic_min(a, b, c, low, high) -> float:
+    """min of a + b t + c t² over low <= t <= high (ends, and the vertex if it is inside)."""
+    values = [a + b * low + c * low * low, a + b * high + c * high * high]
+    if c > 0.0 and low < -b / (2.0 * c) < high:
+        values.append(a - b * b / (4.0 * c))
+    return min(values)
+
+
+def biquadratic_min(coefficients, x_range, y_range) -> float:
+    """The least value of f(x, y) = c0 + c1 x + c2 x² + c3 y + c4 y² + c5 x y over a rectangle, exactly:
+    at a fixed x, f is a quadratic in y whose least value over y_range is one of its ends or its vertex,
+    so the minimum is on the rectangle's edges or at its interior stationary point."""
+    c0, c1, c2, c3, c4, c5 = coefficients
+    (x0, x1), (y0, y1) = x_range, y_range
+    values = [_quadratic_min(c0 + c3 * y + c4 * y * y, c1 + c5 * y, c2, x0, x1) for y in (y0, y1)]
+    values += [_quadratic_min(c0 + c1 * x + c2 * x * x, c3 + c5 * x, c4, y0, y1) for x in (x0, x1)]
+    det = 4.0 * c2 * c4 - c5 * c5
+    if det != 0.0:                                  # grad f = 0: [2 c2, c5; c5, 2 c4] (x, y) = -(c1, c3)
+        x, y = (-2.0 * c4 * c1 + c5 * c3) / det, (-2.0 * c2 * c3 + c5 * c1) / det
+        if x0 < x < x1 and y0 < y < y1:
+            values.append(c0 + c1 * x + c2 * x * x + c3 * y + c4 * y * y + c5 * x * y)
+    return min(values)
+
+
+def curve_ranges(plant: PlantConfig, dry_bulb_mean_f: float) -> tuple:
+    """(setpoint range, condenser range) in °F over which the plant's curves must be positive: the setpoints,
+    and the dry bulb mean +- MAX_DRY_BULB_AMPLITUDE_F (the largest amplitude a reset allows) + the offset."""
+    condenser = (dry_bulb_mean_f - MAX_DRY_BULB_AMPLITUDE_F + plant.condenser_offset_f,
+                 dry_bulb_mean_f + MAX_DRY_BULB_AMPLITUDE_F + plant.condenser_offset_f)
+    return (plant.setpoint_min_f, plant.setpoint_max_f), condenser
+
+
+def check_curves(plant: PlantConfig, dry_bulb_mean_f: float, where: str) -> None:
+    """ValueError naming the curve unless CAPFT and EIRFT are > 0 over :func:`curve_ranges` and EIRFPLR over
+    PLR 0..max(1, min_unloading_kw / the least capacity): a zero or negative capacity or power is no chiller."""
+    setpoints, condenser = curve_ranges(plant, dry_bulb_mean_f)
+    x_c, y_c = tuple(map(_f_to_c, setpoints)), tuple(map(_f_to_c, condenser))
+    span = (f"over setpoints {setpoints[0]:g}..{setpoints[1]:g} °F x entering condenser water "
+            f"{condenser[0]:g}..{condenser[1]:g} °F ({where} {dry_bulb_mean_f:g} °F +- {MAX_DRY_BULB_AMPLITUDE_F:g} "
+            f"°F + condenser_offset_f)")
+    least = {}
+    for name in ("capft", "eirft"):
+        least[name] = biquadratic_min(getattr(plant, name), x_c, y_c)
+        _check(least[name] > 0.0, f"PlantConfig.{name} must be > 0 {span}; its least value there is "
+                                  f"{least[name]:.4g}")
+    top = max(1.0, plant.min_unloading_kw / (plant.rated_capacity_kw * least["capft"]))
+    g = _quadratic_min(*plant.eirfplr, 0.0, top)
+    _check(g > 0.0, f"PlantConfig.eirfplr must be > 0 for part-load ratios 0..{top:.3g}; its least value "
+                    f"there is {g:.4g}")
 
 
 @dataclass(frozen=True)
@@ -200,7 +282,8 @@ class ScenarioConfig:
     dry_bulb_amplitude_min_f: float = 1.0   # paper §5.2: amplitude from 1 ...
     dry_bulb_amplitude_max_f: float = 10.0  # ... to 10 °F
     dry_bulb_period_min: float = 200.0      # paper §5.2
-    load_base_kw: float = 150.0             # heat not carried by the inlet flow (lights, envelope)
+    load_base_kw: float = 150.0             # heat not carried by the inlet flow (lights, envelope);
+                                            # each load term is in 0..MAX_LOAD_KW (100 MW)
     load_kw_per_m_s: float = 140.0          # building heat per m/s of load inlet velocity
     load_kw_per_f: float = 10.0             # extra heat per °F of dry bulb above its mean
 
@@ -208,7 +291,7 @@ class ScenarioConfig:
         f = "ScenarioConfig."
         _check_integer(f + "episode_steps", self.episode_steps, 1, MAX_EPISODE_STEPS)
         _check_number(f + "velocity_amplitude_m_s", self.velocity_amplitude_m_s, 0.0, unit=" m/s")
-        _check_number(f + "velocity_mean_m_s", self.velocity_mean_m_s, unit=" m/s")
+        _check_number(f + "velocity_mean_m_s", self.velocity_mean_m_s, high=MAX_VELOCITY_M_S, unit=" m/s")
         _check(self.velocity_mean_m_s >= self.velocity_amplitude_m_s,
                "ScenarioConfig.velocity_mean_m_s must be >= velocity_amplitude_m_s (no negative flow)")
         for name in ("velocity_period_min", "dry_bulb_period_min"):
@@ -220,7 +303,7 @@ class ScenarioConfig:
                f"ScenarioConfig dry-bulb amplitude range must satisfy 0 <= min <= max, got "
                f"{self.dry_bulb_amplitude_min_f}..{self.dry_bulb_amplitude_max_f}")
         for name in ("load_base_kw", "load_kw_per_m_s", "load_kw_per_f"):
-            _check_number(f + name, getattr(self, name), 0.0)
+            _check_number(f + name, getattr(self, name), 0.0, MAX_LOAD_KW)   # kW, kW per m/s, kW per °F
 
 
 @dataclass(frozen=True)
@@ -236,7 +319,7 @@ class RewardConfig:
     alpha_p: float = 4.0        # paper §5.3: weight of the power term
     lambda_p: float = 2.0       # paper §5.3
     alpha_c: float = 2.0        # paper §5.3: weight of the temperature term
-    lambda_c: float = 2.0       # paper §5.3
+    lambda_c: float = 2.0       # paper §5.3; in (0, MAX_LAMBDA_C = 10]: c (°F) ** lambda_c stays finite
     n_desired: int = 1          # paper §5.2: n_d = 1, one chiller on at all times
     band_low_f: float = 53.0    # paper §5.3: v_lower used in the reward
     band_high_f: float = 57.0   # paper §5.3: v_upper used in the reward
@@ -247,9 +330,10 @@ class RewardConfig:
     def __post_init__(self):
         f = "RewardConfig."
         for name in ("alpha_h", "alpha_o", "alpha_p", "alpha_c"):
-            _check_number(f + name, getattr(self, name), 0.0)
-        for name in ("lambda_h", "lambda_p", "lambda_c", "power_scale_kw"):
+            _check_number(f + name, getattr(self, name), 0.0, MAX_REWARD_WEIGHT)
+        for name in ("lambda_h", "lambda_p", "power_scale_kw"):   # h and p are in [0, 1]: any power is finite
             _check_number(f + name, getattr(self, name), 0.0, low_open=True)
+        _check_number(f + "lambda_c", self.lambda_c, 0.0, MAX_LAMBDA_C, low_open=True)
         _check_integer(f + "n_desired", self.n_desired, 0)
         for name in ("band_low_f", "band_high_f", "constraint_low_f", "constraint_high_f"):
             _check_number(f + name, getattr(self, name), unit=" °F")
@@ -1013,7 +1097,35 @@ def validate_configs(configs) -> tuple:
         _check(isinstance(cfg, kind), f"{name} must be a {kind.__name__}, got {type(cfg).__name__}")
     _check(reward.n_desired <= plant.n_chillers, f"RewardConfig.n_desired must be in 0..{plant.n_chillers} "
            f"(PlantConfig.n_chillers), got {reward.n_desired}")
+    check_curves(plant, scenario.dry_bulb_mean_f, "ScenarioConfig.dry_bulb_mean_f")
+    # The largest demand a reset can produce (velocity at its peak, dry bulb +MAX_DRY_BULB_AMPLITUDE_F).
+    peak = scenario.load_base_kw + scenario.load_kw_per_m_s * (scenario.velocity_mean_m_s
+                                                               + scenario.velocity_amplitude_m_s)
+    peak += scenario.load_kw_per_f * max(scenario.dry_bulb_amplitude_max_f, MAX_DRY_BULB_AMPLITUDE_F)
+    coil_span = plant.return_air_f - plant.coil_full_duty_water_f
+    approach = plant.coil_approach_f + plant.coil_approach_f_per_kw * peak
+    _check(approach <= coil_span,
+           f"PlantConfig.coil_approach_f + coil_approach_f_per_kw x the scenario's peak demand ({peak:g} kW) must be "
+           f"<= return_air_f - coil_full_duty_water_f = {coil_span:g} °F (else the supply air passes the return "
+           f"air that bounds it), got {approach:g} °F")
+    # The loop's explicit step: one step of the peak demand must not carry the water past the return air.
+    rise = peak * plant.step_s / plant.loop_heat_capacity_kj_per_f
+    _check(rise <= coil_span,
+           f"PlantConfig.loop_heat_capacity_kj_per_f must be >= peak demand x step_s / {coil_span:g} °F = "
+           f"{peak * plant.step_s / coil_span:g} kJ/°F for the scenario's peak demand ({peak:g} kW; ScenarioConfig "
+           f"load_*), else one step heats the loop past the return air; got {plant.loop_heat_capacity_kj_per_f:g}")
     return plant, scenario, reward
+
+
+def check_observation(obs: np.ndarray, n_chillers: int) -> np.ndarray:
+    """``obs`` if every entry is finite, else a ValueError naming the non-finite entries (a safety net: the
+    configs' checks are meant to keep every step finite)."""
+    if not np.isfinite(obs).all():
+        names = observation_names(n_chillers)
+        bad = sorted({names[i] for i in np.flatnonzero(~np.isfinite(obs)) % len(names)}, key=names.index)
+        raise ValueError(f"the observation is not finite in {bad}: the plant, scenario or reward config "
+                         f"drives the physics out of range")
+    return obs
 
 
 class _EnvBase:
@@ -1096,7 +1208,7 @@ class VecChillerPlantEnv(_EnvBase):
             _check(len(seeds) == self.num_envs, f"seed must be an int or {self.num_envs} ints, got {len(seeds)}")
             params = np.concatenate([draw_scenario(np.random.default_rng(s), self.scenario) for s in seeds])
         info = self._sim.reset(apply_reset_options(params, options))
-        return self._sim.observation(), info
+        return check_observation(self._sim.observation(), self.n_chillers), info
 
     def step(self, action):
         """Advance every building by one 5-minute step.
@@ -1113,7 +1225,7 @@ class VecChillerPlantEnv(_EnvBase):
         a = self._check_action(action)
         reward, info = self._sim.step(*self._split_action(list(np.ascontiguousarray(a.T))))
         truncated = self._false | (self._sim.t >= self.scenario.episode_steps)
-        return self._sim.observation(), reward, self._false.copy(), truncated, info
+        return check_observation(self._sim.observation(), self.n_chillers), reward, self._false.copy(), truncated, info
 
 
 class ChillerPlantEnv(_EnvBase):
@@ -1207,11 +1319,11 @@ class ChillerPlantEnv(_EnvBase):
         may fix it by hand (see :meth:`VecChillerPlantEnv.reset`). Returns (obs (obs_dim,), info)."""
         params = draw_scenario(np.random.default_rng(_check_seed(seed)), self.scenario)
         info = self._sim.reset(apply_reset_options(params, options))
-        return self._sim.observation(), info
+        return check_observation(self._sim.observation(), self.n_chillers), info
 
     def step(self, action):
         """One 5-minute step; ``action`` has shape (2n,). Returns (obs, reward, terminated, truncated, info)."""
         a = self._check_action(action)
         reward, info = self._sim.step(*self._split_action(a.tolist()))
-        return (self._sim.observation(), float(reward), False,
+        return (check_observation(self._sim.observation(), self.n_chillers), float(reward), False,
                 self._sim.t >= self.scenario.episode_steps, info)

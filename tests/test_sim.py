@@ -804,3 +804,107 @@ def test_curves_given_as_lists_become_tuples_so_configs_stay_hashable_and_equal(
     default = sim.PlantConfig()
     from_json = sim.PlantConfig(**{**dataclasses.asdict(default), "capft": list(default.capft)})
     assert from_json == default and hash(from_json) == hash(default)
+
+
+# ---------------------------------------------------------------------------
+# Physically impossible configs are refused when built (issue 17, item 6)
+# ---------------------------------------------------------------------------
+@pytest.mark.parametrize("kwargs,match", [
+    ({"condenser_offset_f": 100.0}, r"condenser_offset_f must be a finite number >= 0 °F and <= 30 °F"),
+    ({"condenser_offset_f": 1e300}, r"condenser_offset_f must be a finite number >= 0 °F and <= 30 °F"),
+    ({"coil_approach_f": 100.0}, r"coil_approach_f must be .* <= return_air_f - coil_full_duty_water_f = 23 °F"),
+    ({"coil_approach_f": 1e300}, r"coil_approach_f must be .* <= return_air_f - coil_full_duty_water_f = 23 °F"),
+    ({"capft": (-1.0, 0.0, 0.0, 0.0, 0.0, 0.0)}, r"capft must be > 0 over setpoints 38..46 °F x entering condenser "
+                                                  r"water 55..115 °F"),
+    ({"capft": (0.0,) * 6}, r"capft must be > 0 over setpoints"),
+    ({"eirft": (0.0,) * 6}, r"eirft must be > 0 over setpoints"),
+    ({"eirfplr": (0.2, -1.0, 0.0)}, r"eirfplr must be > 0 for part-load ratios 0..1"),
+    ({"setpoint_max_f": 1e300}, r"setpoint_max_f must be a finite number >= 32 °F and < return_air_f \(75 °F\)"),
+    ({"return_air_f": 1e300}, r"return_air_f must be a finite number >= 50 °F and <= 100 °F"),
+    ({"coil_full_duty_water_f": 20.0}, r"coil_full_duty_water_f must be a finite number >= 32 °F"),
+])
+def test_physically_impossible_plants_are_refused_when_built(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        sim.PlantConfig(**kwargs)
+
+
+def test_the_curve_check_is_exact_where_the_least_value_is_inside_the_range():
+    """A biquadratic whose minimum lies inside the rectangle (not at a corner or edge): found exactly."""
+    c = (1.0, -2.0, 1.0, -4.0, 2.0, 0.0)                 # (x - 1)^2 + 2 (y - 1)^2 - 2: least -2 at (1, 1)
+    assert sim.biquadratic_min(c, (0.0, 3.0), (0.0, 3.0)) == pytest.approx(-2.0)
+    assert sim.biquadratic_min(c, (2.0, 3.0), (0.0, 3.0)) == pytest.approx(-1.0)   # on the edge x = 2
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        c = rng.normal(size=6)
+        x, y = np.meshgrid(np.linspace(-1, 2, 301), np.linspace(0.5, 3, 301))
+        grid = c[0] + c[1] * x + c[2] * x * x + c[3] * y + c[4] * y * y + c[5] * x * y
+        assert sim.biquadratic_min(c, (-1, 2), (0.5, 3)) <= grid.min() + 1e-12
+        assert sim.biquadratic_min(c, (-1, 2), (0.5, 3)) >= grid.min() - 1e-3
+
+
+@pytest.mark.parametrize("plant,scenario,reward,match", [
+    # the curves over the condenser water of the scenario in use: 130 °F +- 30 °F + 5 °F
+    (sim.PlantConfig(), sim.ScenarioConfig(dry_bulb_mean_f=130.0), None,
+     r"capft must be > 0 over setpoints 38..46 °F x entering condenser water 105..165 °F "
+     r"\(ScenarioConfig.dry_bulb_mean_f 130 °F"),
+    (sim.PlantConfig(coil_approach_f_per_kw=0.02), None, None,
+     r"coil_approach_f \+ coil_approach_f_per_kw x the scenario's peak demand \(1290 kW\) must be <= "
+     r"return_air_f - coil_full_duty_water_f = 23 °F"),
+    (sim.PlantConfig(loop_heat_capacity_kj_per_f=1000.0), None, None,
+     r"loop_heat_capacity_kj_per_f must be >= peak demand x step_s / 23 °F"),
+    (None, sim.ScenarioConfig(load_base_kw=5e4), None, r"coil_approach_f_per_kw x the scenario's peak demand"),
+])
+def test_plants_that_do_not_fit_the_scenario_are_refused_when_the_env_is_built(plant, scenario, reward, match):
+    for make in (lambda: sim.ChillerPlantEnv(plant, scenario, reward),
+                 lambda: sim.VecChillerPlantEnv(2, plant, scenario, reward)):
+        with pytest.raises(ValueError, match=match):
+            make()
+
+
+@pytest.mark.parametrize("kwargs,match", [
+    ({"load_base_kw": 1e300}, r"load_base_kw must be a finite number >= 0 and <= 100000"),
+    ({"load_kw_per_m_s": 1e300}, r"load_kw_per_m_s must be a finite number >= 0 and <= 100000"),
+    ({"velocity_mean_m_s": 1e300}, r"velocity_mean_m_s must be a finite number <= 100 m/s"),
+])
+def test_scenario_loads_have_upper_bounds(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        sim.ScenarioConfig(**kwargs)
+
+
+@pytest.mark.parametrize("kwargs,match", [
+    ({"lambda_c": 1000.0}, r"lambda_c must be a finite number > 0 and <= 10"),
+    ({"alpha_c": 1e300}, r"alpha_c must be a finite number >= 0 and <= 1e\+06"),
+])
+def test_reward_exponent_and_weights_have_upper_bounds(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        sim.RewardConfig(**kwargs)
+
+
+@pytest.mark.parametrize("plant", [sim.plant_preset("paper"), sim.plant_preset("realistic")])
+def test_the_presets_validate_and_every_step_stays_within_the_return_air(plant):
+    """The bounds above are what keeps the supply air at or below the return air: the presets pass them,
+    and under the hottest reset they allow (amplitude 30 °F) and no chiller the supply stays below it."""
+    env = sim.VecChillerPlantEnv(4, plant, sim.ScenarioConfig(dry_bulb_amplitude_max_f=30.0))
+    env.reset(seed=0, options={"dry_bulb_amplitude_f": 30.0})
+    for t in range(144):
+        obs, _, _, _, info = env.step(np.tile([-1.0, -1.0, 1.0, 1.0], (4, 1)) if t > 20 else np.ones((4, 4)))
+        assert np.isfinite(obs).all() and (info["temperature_f"] <= plant.return_air_f).all()
+
+
+def test_a_non_finite_observation_is_refused_with_the_entries_named(monkeypatch):
+    env = sim.ChillerPlantEnv()
+    env.reset(seed=0)
+    monkeypatch.setattr(env._sim, "t_supply", float("inf"))
+    with pytest.raises(ValueError, match=r"observation is not finite in \['temperature'\]"):
+        env.step(np.zeros(4))
+    vec = sim.VecChillerPlantEnv(3)
+    vec.reset(seed=0)
+    original = vec._sim.observation
+
+    def broken():
+        obs = original()
+        obs[1, 8] = np.nan                               # chilled_water of building 1
+        return obs
+    monkeypatch.setattr(vec._sim, "observation", broken)
+    with pytest.raises(ValueError, match=r"observation is not finite in \['chilled_water'\]"):
+        vec.step(np.zeros((3, 4)))
