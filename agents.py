@@ -31,6 +31,9 @@ import json
 import math
 import os
 import secrets
+import warnings
+import zipfile
+import zlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -755,17 +758,17 @@ class LearnerConfig:
     min_scale: float = 1e-6           # ACME: std floor
     sigma: float = 0.3                # ACME DDPG/D4PG: Gaussian exploration noise
     replay_size: int = 1_000_000      # ACME max_replay_size (the ring is allocated lazily by the OS)
-    min_replay: int = 1000            # ACME min_replay_size
+    min_replay: int = 1000            # ACME min_replay_size; at most replay_size
     dtype: str = "float32"            # float64 for gradient checks
-    policy_on_terminal: bool = True   # ACME: the policy and dual losses use every sampled next_obs. False
-                                      # leaves out those whose discount is 0: terminal or horizon states,
-                                      # where the critic is never trained when they are never a start
-                                      # state. The dmpo_discrete preset (the HLA, up to a third of whose
-                                      # next states are horizon states) sets False: HRL at the default
-                                      # profile, 2 seeds, greedy task return 3,351/1,555 -> 3,530/3,664
-                                      # (issue 11a). Continuous presets keep True (~5 of 144 steps an
-                                      # episode are terminal). False needs non-terminal samples: on a
-                                      # one-step task (every discount 0) the policy would not learn.
+    policy_on_terminal: bool = True   # ACME (every preset): the policy and dual losses use every sampled
+                                      # next_obs. False leaves out those whose discount is 0: terminal or
+                                      # horizon states, where the critic is never trained when they are
+                                      # never a start state. The HLA (hvac_hrl.HLA_LEARNER, up to a third
+                                      # of whose next states are horizon states) sets False: HRL at the
+                                      # default profile, 2 seeds, greedy task return 3,351/1,555 ->
+                                      # 3,530/3,664 (issue 11a). False needs non-terminal samples: on a
+                                      # one-step task (every discount 0) no row qualifies, so update()
+                                      # skips the policy step, warns once and counts it (policy_skipped).
 
     def __post_init__(self):
         if isinstance(self.action_dim, list):
@@ -811,6 +814,9 @@ class LearnerConfig:
             fail("v_max", f"> v_min = {self.v_min}")
         if self.replay_size < self.batch_size:
             fail("replay_size", f">= batch_size = {self.batch_size}")
+        if self.min_replay > self.replay_size:        # replay could never hold min_replay: no update, ever
+            _config_error(self.kind, "min_replay", f"<= replay_size = {self.replay_size} (replay never holds more)",
+                          self.min_replay)
 
     @property
     def heads(self) -> tuple:
@@ -822,8 +828,7 @@ PRESETS = {
     "ddpg": dict(critic="scalar", policy="dpg"),                          # Lillicrap et al. (2016)
     "d4pg": dict(critic="categorical", policy="dpg"),                     # Barth-Maron et al. (2018)
     "dmpo": dict(critic="categorical", policy="mpo"),                     # Hoffman et al. (2020), ACME
-    "dmpo_discrete": dict(critic="categorical", policy="mpo", discrete=True,   # the HLA; see policy_on_terminal
-                          policy_on_terminal=False),
+    "dmpo_discrete": dict(critic="categorical", policy="mpo", discrete=True),  # MPO, exact E-step (above)
 }
 
 
@@ -840,6 +845,8 @@ class Learner:
     """
 
     def __init__(self, config: LearnerConfig, seed: int = 0):
+        if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise ValueError(f"{config.kind}: seed must be an integer >= 0, got {seed!r}")
         self.config = cfg = config
         self.rng = np.random.default_rng(seed)
         self.dtype = dtype = np.dtype(cfg.dtype).type
@@ -880,6 +887,7 @@ class Learner:
         action_shape, action_dtype = ((len(heads),), np.int64) if cfg.discrete else ((self.action_size,), dtype)
         self.replay = ReplayBuffer(cfg.replay_size, O, action_shape, action_dtype, dtype)
         self.steps = 0
+        self.policy_skips = 0                           # updates without a policy step (see _report_policy_skip)
         self._gauss_scale = cfg.init_scale / math.log(2.0)   # std = softplus(raw) * init / softplus(0) + min
 
     # -- acting ------------------------------------------------------------------
@@ -931,21 +939,50 @@ class Learner:
 
     # -- storing -------------------------------------------------------------------
     def observe(self, obs, action, reward, discount, next_obs):
-        """Add a batch of transitions; ``discount`` already holds gamma^k (1 - terminal)."""
+        """Add a batch of B transitions to replay.
+
+        Args:
+            obs: (B, O) finite observations s.
+            action: continuous: (B, A) in [-1, 1] (what ``act`` returns; (B,) too when A = 1). Discrete:
+                (B, H) integers, head h's in 0..heads[h] - 1 ((B,) too for one head). Nothing is reshaped
+                or rounded: another shape, a value outside the range or a non-integer raises ValueError.
+            reward: (B,) finite r (the discounted sum of a k-step transition's rewards).
+            discount: (B,) gamma^k (1 - terminal), in [0, 1].
+            next_obs: (B, O) the real next observation s', also at a terminal transition (discount 0):
+                the policy and dual losses are evaluated at next_obs (as in ACME), so a placeholder
+                there (zeros, say) trains the policy on states that never occur; with zeros every
+                continuous preset learns worse. Only a horizon state the critic never sees as a start
+                may be left out, by ``policy_on_terminal=False``.
+        """
+        kind = self.config.kind
         obs, next_obs = self._obs(obs), self._obs(next_obs)
         reward = np.asarray(reward, dtype=self.dtype).reshape(-1)
         discount = np.asarray(discount, dtype=self.dtype).reshape(-1)
         action = np.asarray(action)
+        width = len(self.heads) if self.config.discrete else self.action_size
+        if not (action.shape == (len(obs), width) or (width == 1 and action.shape == (len(obs),))):
+            raise ValueError(f"{kind}: action must have shape ({len(obs)}, {width}) for {len(obs)} observations"
+                             f"{f' (or ({len(obs)},))' if width == 1 else ''}, got {action.shape}")
+        if action.dtype.kind not in "iuf":
+            raise ValueError(f"{kind}: action must be real numbers, got dtype {action.dtype}")
+        if not np.isfinite(action).all():
+            raise ValueError(f"{kind}: rewards, discounts and actions must be finite")
         if self.config.discrete:
-            action = action.reshape(len(obs), len(self.heads)).astype(np.int64)
+            if action.dtype.kind == "f" and not (action == np.round(action)).all():
+                raise ValueError(f"{kind}: discrete actions must be integers (in 0..head size - 1 {self.heads}), "
+                                 f"got {action[action != np.round(action)][:3].tolist()}")
+            action = action.reshape(len(obs), width).astype(np.int64)
             if (action < 0).any() or (action >= np.array(self.heads)).any():
-                raise ValueError(f"{self.config.kind}: discrete actions must be in 0..head size - 1 {self.heads}")
+                raise ValueError(f"{kind}: discrete actions must be in 0..head size - 1 {self.heads}")
         else:
-            action = action.astype(self.dtype).reshape(len(obs), self.action_size)
+            if not (np.abs(action) <= 1.0).all():
+                raise ValueError(f"{kind}: continuous actions must be in [-1, 1] (act's range), got "
+                                 f"{action[np.abs(action) > 1.0][:3].tolist()}")
+            action = action.astype(self.dtype).reshape(len(obs), width)
         if not (len(reward) == len(discount) == len(obs) == len(next_obs)):
-            raise ValueError(f"{self.config.kind}: obs, action, reward, discount, next_obs need the same batch size")
-        if not (np.isfinite(reward).all() and np.isfinite(discount).all() and np.isfinite(action).all()):
-            raise ValueError(f"{self.config.kind}: rewards, discounts and actions must be finite")
+            raise ValueError(f"{kind}: obs, action, reward, discount, next_obs need the same batch size")
+        if not (np.isfinite(reward).all() and np.isfinite(discount).all()):
+            raise ValueError(f"{kind}: rewards, discounts and actions must be finite")
         try:
             self.replay.add(obs, action, reward, discount, next_obs)
         except ValueError as error:
@@ -961,6 +998,8 @@ class Learner:
         """One learner step: critic, policy and duals, each with its own Adam; returns the losses and duals.
 
         The target networks are copied from the online ones before every ``target_period``-th step.
+        ``policy_skipped`` is 1.0 when this step had no policy step (``policy_on_terminal`` False and every
+        sampled transition terminal; the first one also warns), ``policy_skipped_total`` counts them.
         """
         cfg = self.config
         if not self.can_update:
@@ -979,6 +1018,9 @@ class Learner:
         critic_grads, stats["critic_grad_norm"] = clip_by_global_norm(
             flatten_like(critic_grads, self.critic.params), cfg.clip_norm)
         policy_step = bool(policy_grads)          # no policy step when no row of the batch is kept (_policy_rows)
+        if not policy_step:
+            self._report_policy_skip()
+        stats["policy_skipped"], stats["policy_skipped_total"] = float(not policy_step), float(self.policy_skips)
         stats["policy_grad_norm"] = 0.0
         if policy_step:
             policy_grads, stats["policy_grad_norm"] = clip_by_global_norm(
@@ -993,6 +1035,16 @@ class Learner:
             np.maximum(self.duals.flat, DUAL_PARAM_FLOOR, out=self.duals.flat)
         self._check_parameters()
         return stats
+
+    def _report_policy_skip(self):
+        """Count an update without a policy step; warn the first time (a learner never skips silently)."""
+        self.policy_skips += 1
+        if self.policy_skips == 1:
+            warnings.warn(f"learner '{self.config.kind}': update {self.steps} skipped its policy step: "
+                          f"policy_on_terminal=False and every sampled transition is terminal (discount 0), "
+                          f"so no row qualifies for the policy loss; the policy does not learn from such "
+                          f"batches (update() reports policy_skipped; this warning is given once)",
+                          RuntimeWarning, stacklevel=3)
 
     def _check_finite(self, values: dict):
         for name, value in values.items():
@@ -1244,7 +1296,7 @@ def make_learner(kind: str, obs_dim: int, action_dim, seed: int = 0, **overrides
         obs_dim: observation size O.
         action_dim: continuous: action size A (actions in [-1, 1]); dmpo_discrete: the
             number of actions, or a tuple of head sizes (a product of categoricals).
-        seed: seeds the learner's only generator (init, replay sampling, exploration).
+        seed: an integer >= 0; seeds the learner's only generator (init, replay sampling, exploration).
         overrides: any LearnerConfig field, e.g. ``critic_hidden=(32, 32)``.
     """
     if kind not in PRESETS:
@@ -1308,6 +1360,13 @@ class _RenamedKeys:
     def __init__(self, state):
         self.state = state
 
+    def __contains__(self, key):
+        try:
+            self[key]
+        except KeyError:
+            return False
+        return True
+
     def __getitem__(self, key):
         if key in self.state:
             return self.state[key]
@@ -1327,12 +1386,73 @@ def config_from_json(text: str) -> LearnerConfig:
     return LearnerConfig(**fields_)
 
 
-def load_learner(path: str) -> Learner:
-    """A learner saved with ``Learner.save``: same parameters, optimizer state, duals, RNG and config."""
-    with np.load(path) as data:
-        learner = Learner(config_from_json(str(data["config"])))
-        learner.load_state_dict(data)
+ZIP_MAGIC = b"PK\x03\x04"    # the first bytes of a zip archive, which an .npz is
+
+
+def learner_from_state(state, source: str, prefix: str = "") -> Learner:
+    """A learner from the arrays of its ``state_dict`` (``state``: a mapping, key -> array), checked first.
+
+    The config must be the JSON ``state_dict`` stores and a valid LearnerConfig; every array that config
+    needs must be present (today's names or the old dual names), of exactly its shape (nothing is
+    broadcast), numeric, and finite; ``steps`` and the optimizers' step counts integers >= 0; the RNG
+    state one of NumPy's. Anything else raises one ValueError naming ``source`` (the file) and
+    ``prefix + key``.
+    """
+    def fail(key, reason):
+        raise ValueError(f"{source}: {prefix}{key} {reason} (not a checkpoint Learner.save wrote, or damaged)")
+
+    state = _RenamedKeys(state)
+    if "config" not in state:
+        fail("config", "is missing")
+    try:
+        config = config_from_json(str(state["config"]))
+    except (ValueError, TypeError, AttributeError) as error:     # bad JSON, not a dict, bad or unknown fields
+        fail("config", f"is not a LearnerConfig's JSON ({type(error).__name__}: {error})")
+    learner = Learner(config)
+    for key, expected in learner.state_dict().items():
+        if key == "config":
+            continue
+        if key not in state:
+            fail(key, "is missing")
+        value = np.asarray(state[key])
+        if value.shape != np.shape(expected):
+            fail(key, f"has shape {value.shape}, its config needs exactly {np.shape(expected)}")
+        if key == "rng":
+            continue
+        integer = np.asarray(expected).dtype.kind in "iu"
+        if value.dtype.kind not in ("iu" if integer else "iuf"):
+            fail(key, f"has dtype {value.dtype}, needs {'integers' if integer else 'real numbers'}")
+        if not np.isfinite(value).all():
+            fail(key, f"holds {int(np.size(value) - np.isfinite(value).sum())} non-finite values (NaN or inf)")
+        if integer and (value < 0).any():
+            fail(key, f"must be an integer >= 0, got {value}")
+    try:
+        learner.load_state_dict(state)
+    except (ValueError, TypeError, KeyError) as error:          # the RNG state (the only array not checked above)
+        fail("rng", f"is not a NumPy bit generator's state ({type(error).__name__}: {error})")
     return learner
+
+
+def load_learner(path: str) -> Learner:
+    """A learner saved with ``Learner.save``: same parameters, optimizer state, duals, RNG and config.
+
+    Raises:
+        FileNotFoundError: no file at ``path``.
+        ValueError: anything else wrong with the file, in one message that names it (and the array,
+            when one is at fault): not an .npz, truncated or damaged, an array missing, of another
+            shape than its config needs, or not finite (see ``learner_from_state``).
+    """
+    with open(path, "rb") as f:
+        if f.read(len(ZIP_MAGIC)) != ZIP_MAGIC:
+            raise ValueError(f"{path}: not a learner checkpoint (Learner.save writes an .npz, a zip archive; "
+                             f"this file does not start like one)")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            state = {key: data[key] for key in data.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error, KeyError) as error:
+        raise ValueError(f"{path}: not a readable learner checkpoint (truncated or damaged .npz): "
+                         f"{type(error).__name__}: {error}") from None
+    return learner_from_state(state, path)
 
 
 # ---------------------------------------------------------------------------

@@ -86,7 +86,8 @@ def update_ms(kind: str, repeats: int) -> list:
     """Milliseconds of one learner.update() at batch 256 with the default sizes (see update_sizes);
     each repeat is the median of 60 updates."""
     obs_dim, action_dim = update_sizes(kind)
-    learner = agents.make_learner(kind, obs_dim, action_dim, seed=0)
+    learner = agents.make_learner(kind, obs_dim, action_dim, seed=0,
+                                  **(hvac_hrl.HLA_LEARNER if kind == "dmpo_discrete" else {}))   # as the HLA
     rng = np.random.default_rng(0)
     obs = rng.normal(size=(2000, obs_dim))
     learner.observe(obs, learner.act(obs, explore=True), rng.normal(size=2000), np.full(2000, 0.99),

@@ -60,6 +60,10 @@ MARL_PERIOD = 12                     # paper §5.1: the MARL high-level agent ac
 MAX_GOAL = 48                        # 4 h, the scale of the LLA's step-goal inputs
 UPDATES_PER_STEP = 4.0               # learner updates per vector step of 32 buildings (the default profile)
 HLA_UPDATES_PER_STEP = 1.0           # the HLA's: it stores one transition per decision, not per step
+# The HLA's own LearnerConfig choices, under AgentConfig.hla_learner (which may override them): up to a
+# third of its next states are horizon states, which it leaves out of its policy loss (issue 11a; see
+# agents.LearnerConfig.policy_on_terminal). The general dmpo_discrete preset keeps ACME's choice.
+HLA_LEARNER = {"policy_on_terminal": False}
 EVAL_SEED_BASE = 10_000              # evaluation scenarios are seeds 10,000.. ; training draws its own
 LIMITED_STEPS = 28 * 24 * 12         # paper §5.5: 28 simulated days of 5-minute steps = 8,064
 
@@ -684,7 +688,8 @@ def train_two_level(env, config: AgentConfig, rounds: int, rng, learner_seeds, l
     """HRL or MARL: the HLA stores one SMDP transition per decision, the LLA n-step transitions."""
     B, T, n = env.num_envs, env.scenario.episode_steps, env.n_chillers
     heads = Options(B, n, config).heads
-    hla = agents.make_learner("dmpo_discrete", env.obs_dim, heads, seed=int(learner_seeds[0]), **config.hla_learner)
+    hla = agents.make_learner("dmpo_discrete", env.obs_dim, heads, seed=int(learner_seeds[0]),
+                              **{**HLA_LEARNER, **config.hla_learner})
     lla = agents.make_learner("dmpo", lla_obs_dim(env.obs_dim, n), n, seed=int(learner_seeds[1]), **config.learner)
     schedules = {"lla": _UpdateSchedule(config.updates_per_step), "hla": _UpdateSchedule(config.hla_updates_per_step)}
     stats = {}

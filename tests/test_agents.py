@@ -3,6 +3,7 @@ determinism, checkpoints and loud failure."""
 import math
 import os
 import stat
+import warnings
 
 import numpy as np
 import pytest
@@ -136,7 +137,8 @@ def test_continuous_learners_solve_a_contextual_bandit(kind):
         learner.observe(obs, action, _bandit_reward(obs, action), np.zeros(32), obs)
         if learner.can_update:
             for _ in range(5):
-                learner.update()
+                stats = learner.update()
+    assert stats["policy_skipped_total"] == 0.0          # every transition is terminal, the policy still learns
     obs = _bandit_context(rng, 1000)
     reward = float(np.mean(_bandit_reward(obs, learner.act(obs, explore=False))))
     print(f"{kind} bandit greedy reward {reward:.4f}")
@@ -179,12 +181,14 @@ def test_continuous_learners_control_a_point_mass(kind):
 
 
 # These tasks end every transition (or some) in a terminal state whose next_obs is a state the critic is
-# trained on, so the policy may learn there: policy_on_terminal=True (the HLA's preset says False).
-DISCRETE_FAST = dict(FAST, v_min=-1.0, v_max=2.0, policy_on_terminal=True)
+# trained on: the presets' own policy_on_terminal (True, ACME's) lets the policy learn there. Issue 17:
+# the dmpo_discrete preset used to say False (the HLA's choice), and on a bandit it never trained its policy.
+DISCRETE_FAST = dict(FAST, v_min=-1.0, v_max=2.0)
 
 
 def test_discrete_mpo_finds_the_best_arm_of_a_contextual_bandit():
-    """4 contexts x 5 arms; threshold: the greedy arm is the best one in all 4 contexts."""
+    """4 contexts x 5 arms, every transition terminal, the preset as it is; threshold: the greedy arm
+    is the best one in all 4 contexts (chance: 1 in 5 per context), and no policy step was skipped."""
     rng = np.random.default_rng(2)
     table = rng.uniform(0, 1, (4, 5))
     learner = agents.make_learner("dmpo_discrete", 4, 5, seed=2, **DISCRETE_FAST)
@@ -195,9 +199,29 @@ def test_discrete_mpo_finds_the_best_arm_of_a_contextual_bandit():
         learner.observe(obs, arm, table[context, arm], np.zeros(32), obs)
         if learner.can_update:
             for _ in range(5):
-                learner.update()
+                stats = learner.update()
+    assert stats["policy_skipped"] == 0.0 and stats["policy_skipped_total"] == 0.0
     greedy = learner.act(np.eye(4), explore=False)
     np.testing.assert_array_equal(greedy, table.argmax(axis=1))
+
+
+def test_a_policy_step_skipped_on_all_terminal_data_warns_once_and_shows_in_the_stats():
+    """policy_on_terminal=False (the HLA's choice) on a batch that is all terminal: no row qualifies, so the
+    policy cannot move; update() says so once (a warning naming the learner) and in every step's stats."""
+    learner = agents.make_learner("dmpo_discrete", 3, (2, 3), seed=0, policy_on_terminal=False,
+                                  **dict(FAST, batch_size=32, min_replay=32))
+    rng = np.random.default_rng(0)
+    obs = rng.normal(size=(64, 3))
+    learner.observe(obs, learner.act(obs, explore=True), rng.normal(size=64), np.zeros(64), obs)
+    policy_before = learner.policy.flat.copy()
+    with pytest.warns(RuntimeWarning, match=r"'dmpo_discrete'.*skipped its policy step.*policy_on_terminal=False"):
+        first = learner.update()
+    assert first["policy_skipped"] == 1.0 and first["policy_skipped_total"] == 1.0
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")           # the second skip is counted, not warned again
+        second = learner.update()
+    assert second["policy_skipped"] == 1.0 and second["policy_skipped_total"] == 2.0
+    np.testing.assert_array_equal(learner.policy.flat, policy_before)
 
 
 def test_discrete_mpo_with_two_heads_finds_the_best_pair():
@@ -459,7 +483,8 @@ def test_policy_on_terminal_false_leaves_terminal_next_states_out_of_the_policy_
         return learner.policy.params["W0"].copy(), learner
     terminal = np.zeros(64)
     before = agents.make_learner(kind, 3, action_dim, seed=0, **dict(FAST, batch_size=32, min_replay=32))
-    unchanged, learner = policy_after_one_update(False, terminal)
+    with pytest.warns(RuntimeWarning, match="skipped its policy step"):
+        unchanged, learner = policy_after_one_update(False, terminal)
     np.testing.assert_array_equal(unchanged, before.policy.params["W0"])
     assert not np.array_equal(policy_after_one_update(True, terminal)[0], before.policy.params["W0"])
     assert not np.array_equal(policy_after_one_update(False, np.full(64, 0.9))[0], before.policy.params["W0"])
@@ -493,11 +518,12 @@ def test_a_checkpoint_with_the_old_dual_names_still_loads(tmp_path):
     np.testing.assert_array_equal(loaded.dual_opt.v["alpha_std_param"], learner.dual_opt.v["alpha_std_param"])
 
 
-def test_the_hla_preset_leaves_horizon_states_out_of_its_policy_loss_and_the_others_keep_acmes_choice():
-    assert agents.PRESETS["dmpo_discrete"]["policy_on_terminal"] is False          # issue 11a, measured
-    assert agents.make_learner("dmpo_discrete", 3, (4, 6)).config.policy_on_terminal is False
-    for kind in ("ddpg", "d4pg", "dmpo"):
-        assert agents.make_learner(kind, 3, 2).config.policy_on_terminal is True
+def test_every_preset_keeps_acmes_policy_on_terminal():
+    """Issue 17: the HLA's policy_on_terminal=False lives in its configuration (hvac_hrl.HLA_LEARNER,
+    tested there), not in the general dmpo_discrete preset."""
+    for kind, action_dim in (("ddpg", 2), ("d4pg", 2), ("dmpo", 2), ("dmpo_discrete", (4, 6))):
+        assert "policy_on_terminal" not in agents.PRESETS[kind]
+        assert agents.make_learner(kind, 3, action_dim).config.policy_on_terminal is True
 
 
 # ---------------------------------------------------------------------------
@@ -599,3 +625,139 @@ def test_box_muller_normals_are_standard_normal_and_repeatable():
     assert np.isfinite(z).all() and np.abs(z).max() < 5.8
     odd = agents.standard_normal(np.random.default_rng(7), (5,), np.float64)
     assert odd.shape == (5,) and odd.dtype == np.float64
+
+
+# ---------------------------------------------------------------------------
+# Issue 17: configs, checkpoints and observe() refuse what they used to coerce or accept
+# ---------------------------------------------------------------------------
+def test_min_replay_above_replay_size_is_refused_naming_both():
+    with pytest.raises(ValueError, match=r"min_replay must be <= replay_size = 500 .*got 600"):
+        agents.LearnerConfig(replay_size=500, min_replay=600, batch_size=64)
+    assert agents.LearnerConfig(replay_size=500, min_replay=500, batch_size=64).min_replay == 500
+
+
+def _saved(tmp_path, kind="dmpo", action_dim=2):
+    learner = _trained(kind, action_dim, 0, updates=3)
+    path = tmp_path / "learner.npz"
+    learner.save(str(path))
+    return learner, path
+
+
+def _rewritten(tmp_path, change):
+    """A copy of a saved checkpoint with ``change(state)`` applied to its arrays."""
+    _, path = _saved(tmp_path)
+    with np.load(path) as data:
+        state = {key: data[key] for key in data.files}
+    change(state)
+    bad = tmp_path / "bad.npz"
+    agents.save_npz(str(bad), state)
+    return bad
+
+
+def _nan_weight(state):
+    state["policy.W0"] = state["policy.W0"].copy()
+    state["policy.W0"][0, 0] = np.nan
+
+
+def _inf_moment(state):
+    state["critic_opt.v.b1"] = np.full_like(state["critic_opt.v.b1"], np.inf)
+
+
+@pytest.mark.parametrize("change,match", [
+    (lambda s: s.pop("critic.W1"), r"critic\.W1 is missing"),
+    (lambda s: s.pop("config"), r"config is missing"),
+    (lambda s: s.update(config=np.array("{not json")), r"config is not a LearnerConfig's JSON \(JSONDecodeError"),
+    (lambda s: s.update(config=np.array('{"bogus": 1}')), r"config is not a LearnerConfig's JSON \(TypeError"),
+    (lambda s: s.update(config=np.array('[1, 2]')), r"config is not a LearnerConfig's JSON"),
+    (lambda s: s.update(config=np.array('{"batch_size": -5}')), r"config is not a LearnerConfig's JSON .*batch_size"),
+    (lambda s: s.update({"policy.W0": s["policy.W0"][:1]}), r"policy\.W0 has shape \(1, 32\), its config needs "
+                                                             r"exactly \(3, 32\)"),
+    (lambda s: s.update({"dual.temperature_param": np.zeros(())}), r"dual\.temperature_param has shape \(\)"),
+    (_nan_weight, r"policy\.W0 holds 1 non-finite values"),
+    (_inf_moment, r"critic_opt\.v\.b1 holds 32 non-finite values"),
+    (lambda s: s.update(steps=np.array(-3)), r"steps must be an integer >= 0"),
+    (lambda s: s.update(steps=np.array(2.5)), r"steps has dtype float64, needs integers"),
+    (lambda s: s.update({"critic.b0": np.array(["a"] * 32)}), r"critic\.b0 has dtype <U1, needs real numbers"),
+    (lambda s: s.update(rng=np.array('{"bit_generator": "nope"}')), r"rng is not a NumPy bit generator's state"),
+])
+def test_load_learner_turns_every_bad_array_into_one_error_naming_the_file_and_the_key(tmp_path, change, match):
+    bad = _rewritten(tmp_path, change)
+    with pytest.raises(ValueError, match=rf"^{__import__('re').escape(str(bad))}: {match}"):
+        agents.load_learner(str(bad))
+
+
+def test_load_learner_refuses_files_that_are_not_checkpoints_naming_them(tmp_path):
+    _, path = _saved(tmp_path)
+    junk = tmp_path / "junk.npz"
+    junk.write_bytes(np.random.default_rng(0).bytes(4096))
+    with pytest.raises(ValueError, match=rf"{junk}: not a learner checkpoint") as error:
+        agents.load_learner(str(junk))
+    assert "allow_pickle" not in str(error.value)
+    content = path.read_bytes()
+    for cut in (10, len(content) // 2, len(content) - 30):
+        truncated = tmp_path / f"truncated{cut}.npz"
+        truncated.write_bytes(content[:cut])
+        with pytest.raises(ValueError, match=rf"{truncated}: not a readable learner checkpoint"):
+            agents.load_learner(str(truncated))
+    empty = tmp_path / "empty.npz"
+    empty.write_bytes(b"")
+    with pytest.raises(ValueError, match=rf"{empty}: not a learner checkpoint"):
+        agents.load_learner(str(empty))
+    with pytest.raises(FileNotFoundError):
+        agents.load_learner(str(tmp_path / "missing.npz"))
+
+
+def test_a_wrongly_shaped_weight_is_not_broadcast_even_where_it_could_be(tmp_path):
+    """(1, 64) broadcasts into (4, 64) in NumPy; a checkpoint must hold exactly the shape its config needs."""
+    learner = agents.make_learner("dmpo", 4, 2, seed=0)
+    path = tmp_path / "learner.npz"
+    learner.save(str(path))
+    with np.load(path) as data:
+        state = {key: data[key] for key in data.files}
+    assert state["policy.W0"].shape == (4, 64)
+    state["policy.W0"] = state["policy.W0"][:1]
+    agents.save_npz(str(path), state)
+    with pytest.raises(ValueError, match=r"policy\.W0 has shape \(1, 64\), its config needs exactly \(4, 64\)"):
+        agents.load_learner(str(path))
+
+
+@pytest.mark.parametrize("kind,action_dim,action,match", [
+    ("dmpo", 2, np.array([[5.0, 0.0]]), r"continuous actions must be in \[-1, 1\].*got \[5.0\]"),
+    ("ddpg", 2, np.array([[0.0, -1.5]]), r"continuous actions must be in \[-1, 1\]"),
+    ("dmpo", 2, np.array([[0.1, 0.2]]).T, r"action must have shape \(1, 2\) for 1 observations, got \(2, 1\)"),
+    ("dmpo", 1, np.zeros((1, 2)), r"action must have shape \(2, 1\) for 2 observations \(or \(2,\)\), got \(1, 2\)"),
+    ("dmpo", 2, np.array([[np.nan, 0.0]]), r"actions must be finite"),
+    ("dmpo_discrete", 3, np.array([1.7]), r"discrete actions must be integers .*got \[1.7\]"),
+    ("dmpo_discrete", (2, 3), np.array([[1, 2, 0]]), r"action must have shape \(1, 2\)"),
+    ("dmpo_discrete", 3, np.array(["1"]), r"action must be real numbers"),
+])
+def test_observe_refuses_actions_it_used_to_coerce(kind, action_dim, action, match):
+    learner = agents.make_learner(kind, 3, action_dim, seed=0)
+    batch = 2 if (kind, action_dim) == ("dmpo", 1) else 1
+    obs = np.zeros((batch, 3))
+    with pytest.raises(ValueError, match=match):
+        learner.observe(obs, action, np.zeros(batch), np.zeros(batch), obs)
+    assert learner.replay.size == 0
+
+
+def test_observe_takes_what_act_and_the_training_loops_pass():
+    """act's own output (clipped to [-1, 1] after exploration noise), (B,) for one dimension or head, and
+    integral floats for discrete actions are stored as they are."""
+    rng = np.random.default_rng(0)
+    obs = rng.normal(size=(64, 3))
+    for kind, action_dim in (("ddpg", 2), ("d4pg", 1), ("dmpo", 2), ("dmpo_discrete", (2, 3)), ("dmpo_discrete", 4)):
+        learner = agents.make_learner(kind, 3, action_dim, seed=0, sigma=5.0)   # noise far outside [-1, 1]
+        action = learner.act(obs, explore=True)
+        learner.observe(obs, action, np.zeros(64), np.zeros(64), obs)
+        np.testing.assert_array_equal(learner.replay.action[:64], action.reshape(64, -1))
+    discrete = agents.make_learner("dmpo_discrete", 3, (2, 3), seed=0)
+    discrete.observe(obs[:2], np.array([[1.0, 2.0], [0.0, 0.0]]), np.zeros(2), np.zeros(2), obs[:2])
+    np.testing.assert_array_equal(discrete.replay.action[:2], [[1, 2], [0, 0]])
+
+
+@pytest.mark.parametrize("seed", [-1, 2.5, True, "0", None])
+def test_make_learner_refuses_a_bad_seed_naming_it(seed):
+    with pytest.raises(ValueError, match=rf"seed must be an integer >= 0, got {__import__('re').escape(repr(seed))}"):
+        agents.make_learner("dmpo", 3, 2, seed=seed)
+    assert agents.make_learner("dmpo", 3, 2, seed=np.int64(3)).rng.integers(100) == \
+        agents.make_learner("dmpo", 3, 2, seed=3).rng.integers(100)

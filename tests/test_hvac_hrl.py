@@ -642,3 +642,23 @@ def test_ctrl_c_prints_one_line_and_exits_130(tmp_path):
     assert "Traceback" not in err and err.count("interrupted") == 1
     assert err.rstrip().endswith("interrupted; the unfinished training was not saved")
     assert not list(tmp_path.iterdir())                # nothing half-written
+
+
+def test_the_hla_keeps_its_own_policy_on_terminal_through_its_configuration(monkeypatch):
+    """Issue 17: the general dmpo_discrete preset keeps ACME's policy_on_terminal=True; the HLA is built
+    with hvac_hrl.HLA_LEARNER (False, issue 11a) unless AgentConfig.hla_learner overrides it."""
+    assert hvac_hrl.HLA_LEARNER == {"policy_on_terminal": False}
+    built = {}
+    real = agents.make_learner
+
+    def recording(kind, *args, **overrides):
+        built[kind] = real(kind, *args, **overrides)
+        return built[kind]
+    monkeypatch.setattr(hvac_hrl.agents, "make_learner", recording)
+    small = dict(critic_hidden=(8,), policy_hidden=(8,), batch_size=8, min_replay=10_000)   # never updates
+    for hla_learner, expected in (({}, False), ({"policy_on_terminal": True}, True)):
+        config = dataclasses.replace(hvac_hrl.default_config("hrl", num_envs=1), learner=small,
+                                     hla_learner=dict(small, **hla_learner))
+        hvac_hrl.train("hrl", 144, seed=0, config=config, progress=False)
+        assert built["dmpo_discrete"].config.policy_on_terminal is expected
+        assert built["dmpo"].config.policy_on_terminal is True
