@@ -951,8 +951,8 @@ class Learner:
             next_obs: (B, O) the real next observation s', also at a terminal transition (discount 0):
                 the policy and dual losses are evaluated at next_obs (as in ACME), so a placeholder
                 there (zeros, say) trains the policy on states that never occur; with zeros every
-                continuous preset learns worse. Only a horizon state the critic never sees as a start
-                may be left out, by ``policy_on_terminal=False``.
+                continuous preset learns worse. ``policy_on_terminal=False`` (the HLA) leaves such rows
+                out of the policy loss; they are still stored with their real next_obs.
         """
         kind = self.config.kind
         obs, next_obs = self._obs(obs), self._obs(next_obs)
