@@ -709,3 +709,23 @@ def test_strict_json_writes_null_for_nan_and_infinity():
     assert json.loads(text) == {"a": None, "b": [1.0, None], "c": [None, 2.0], "d": 3, "e": True, "f": "text"}
     assert json.loads(json.dumps(hvac_hrl.strict_json(sim.ScenarioConfig()), allow_nan=False)) == \
         json.loads(json.dumps(hvac_hrl.dataclasses.asdict(sim.ScenarioConfig())))
+
+
+def test_the_hla_keeps_its_own_policy_on_terminal_through_its_configuration(monkeypatch):
+    """Issue 17: the general dmpo_discrete preset keeps ACME's policy_on_terminal=True; the HLA is built
+    with hvac_hrl.HLA_LEARNER (False, issue 11a) unless AgentConfig.hla_learner overrides it."""
+    assert hvac_hrl.HLA_LEARNER == {"policy_on_terminal": False}
+    built = {}
+    real = agents.make_learner
+
+    def recording(kind, *args, **overrides):
+        built[kind] = real(kind, *args, **overrides)
+        return built[kind]
+    monkeypatch.setattr(hvac_hrl.agents, "make_learner", recording)
+    small = dict(critic_hidden=(8,), policy_hidden=(8,), batch_size=8, min_replay=10_000)   # never updates
+    for hla_learner, expected in (({}, False), ({"policy_on_terminal": True}, True)):
+        config = dataclasses.replace(hvac_hrl.default_config("hrl", num_envs=1), learner=small,
+                                     hla_learner=dict(small, **hla_learner))
+        hvac_hrl.train("hrl", 144, seed=0, config=config, progress=False)
+        assert built["dmpo_discrete"].config.policy_on_terminal is expected
+        assert built["dmpo"].config.policy_on_terminal is True

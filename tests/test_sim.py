@@ -421,7 +421,13 @@ def test_encode_and_decode_check_the_number_of_chillers():
 
 # ---------------------------------------------------------------------------
 # The default plant's physics is pinned: these are the values of the code before
-# start-up physics existed (commit 485d162), recorded bit for bit.
+# start-up physics existed (commit 485d162), recorded with NumPy 2 on glibc's libm.
+# Bit for bit is promised within one environment (the same-seed tests here and above);
+# across NumPy and libm versions sin, cos, exp and sums may differ in the last ulp
+# (NumPy 1.24.4 gives 711.1345661835546 for ...547 below), and 144 steps carry such
+# a difference through, so the pinned sums are compared to a relative 1e-12: ~4,500
+# ulps at these magnitudes, far below any change of the physics (a 1e-9 change of one
+# constant moves them by more).
 # ---------------------------------------------------------------------------
 OLD_OBSERVATION = ["time_fraction", "demand", "dry_bulb", "velocity_phase_sin", "velocity_phase_cos",
                    "dry_bulb_wave_sin", "dry_bulb_wave_cos", "temperature", "chilled_water", "power",
@@ -434,11 +440,12 @@ PINNED = {0: (7980.104633456599, 68944.26476581072, 711.1345661835547, 6818.9652
 PINNED_VEC = ([7873.886864002551, 7806.200691912964, 8005.382209397007],
               [73016.35436603647, 72473.85942502876, 68111.01103629886],
               [1592.0901454838693, 1150.3936631259992, 508.95906031921726])
+PINNED_RTOL = 1e-12   # last-ulp differences between NumPy / libm versions (see above), nothing more
 
 
-@pytest.mark.parametrize("seed", sorted(PINNED))
-def test_default_plant_trajectories_are_bit_identical_to_the_pinned_ones(seed):
-    env = sim.ChillerPlantEnv()
+def _pinned_trajectory(seed, plant=None):
+    """The sums PINNED holds, of one env run for 144 random-action steps from ``seed``."""
+    env = sim.ChillerPlantEnv(plant)
     obs, _ = env.reset(seed=seed)
     index = [sim.observation_names(2).index(name) for name in OLD_OBSERVATION]
     rng = np.random.default_rng(100 + seed)
@@ -449,13 +456,13 @@ def test_default_plant_trajectories_are_bit_identical_to_the_pinned_ones(seed):
         powers.append(info["power_kw"])
         rewards.append(reward)
         observed.append(obs[index])
-    got = (float(np.sum(temps)), float(np.sum(powers)), float(np.sum(rewards)),
-           float(np.sum(np.array(observed) * np.arange(1, 20))))
-    assert got == PINNED[seed]
+    return (float(np.sum(temps)), float(np.sum(powers)), float(np.sum(rewards)),
+            float(np.sum(np.array(observed) * np.arange(1, 20))))
 
 
-def test_default_plant_vector_trajectories_are_bit_identical_to_the_pinned_ones():
-    env = sim.VecChillerPlantEnv(3)
+def _pinned_vector_trajectory(plant=None):
+    """The sums PINNED_VEC holds, of three buildings run together for 144 random-action steps."""
+    env = sim.VecChillerPlantEnv(3, plant)
     env.reset(seed=[5, 6, 7])
     rng = np.random.default_rng(42)
     temps, powers, rewards = [], [], []
@@ -464,8 +471,30 @@ def test_default_plant_vector_trajectories_are_bit_identical_to_the_pinned_ones(
         temps.append(info["temperature_f"])
         powers.append(info["power_kw"])
         rewards.append(reward)
-    got = tuple([float(x) for x in np.sum(values, axis=0)] for values in (temps, powers, rewards))
-    assert got == PINNED_VEC
+    return tuple([float(x) for x in np.sum(values, axis=0)] for values in (temps, powers, rewards))
+
+
+@pytest.mark.parametrize("seed", sorted(PINNED))
+def test_default_plant_trajectories_match_the_pinned_ones(seed):
+    got = _pinned_trajectory(seed)
+    np.testing.assert_allclose(got, PINNED[seed], rtol=PINNED_RTOL, atol=0)
+    assert _pinned_trajectory(seed) == got                 # bit for bit within this environment
+
+
+def test_default_plant_vector_trajectories_match_the_pinned_ones():
+    got = _pinned_vector_trajectory()
+    np.testing.assert_allclose(np.array(got), np.array(PINNED_VEC), rtol=PINNED_RTOL, atol=0)
+    assert _pinned_vector_trajectory() == got              # bit for bit within this environment
+
+
+def test_the_pinned_tolerance_still_sees_a_change_of_the_physics():
+    """rtol 1e-12 hides last-ulp differences only: a 1e-9 relative change of one constant is caught."""
+    changed = sim.PlantConfig(rated_cop=5.5 * (1 + 1e-9))
+    with pytest.raises(AssertionError):
+        np.testing.assert_allclose(_pinned_trajectory(0, changed), PINNED[0], rtol=PINNED_RTOL, atol=0)
+    with pytest.raises(AssertionError):
+        np.testing.assert_allclose(np.array(_pinned_vector_trajectory(changed)), np.array(PINNED_VEC),
+                                   rtol=PINNED_RTOL, atol=0)
 
 
 # ---------------------------------------------------------------------------
@@ -775,3 +804,107 @@ def test_curves_given_as_lists_become_tuples_so_configs_stay_hashable_and_equal(
     default = sim.PlantConfig()
     from_json = sim.PlantConfig(**{**dataclasses.asdict(default), "capft": list(default.capft)})
     assert from_json == default and hash(from_json) == hash(default)
+
+
+# ---------------------------------------------------------------------------
+# Physically impossible configs are refused when built (issue 17, item 6)
+# ---------------------------------------------------------------------------
+@pytest.mark.parametrize("kwargs,match", [
+    ({"condenser_offset_f": 100.0}, r"condenser_offset_f must be a finite number >= 0 °F and <= 30 °F"),
+    ({"condenser_offset_f": 1e300}, r"condenser_offset_f must be a finite number >= 0 °F and <= 30 °F"),
+    ({"coil_approach_f": 100.0}, r"coil_approach_f must be .* <= return_air_f - coil_full_duty_water_f = 23 °F"),
+    ({"coil_approach_f": 1e300}, r"coil_approach_f must be .* <= return_air_f - coil_full_duty_water_f = 23 °F"),
+    ({"capft": (-1.0, 0.0, 0.0, 0.0, 0.0, 0.0)}, r"capft must be > 0 over setpoints 38..46 °F x entering condenser "
+                                                  r"water 55..115 °F"),
+    ({"capft": (0.0,) * 6}, r"capft must be > 0 over setpoints"),
+    ({"eirft": (0.0,) * 6}, r"eirft must be > 0 over setpoints"),
+    ({"eirfplr": (0.2, -1.0, 0.0)}, r"eirfplr must be > 0 for part-load ratios 0..1"),
+    ({"setpoint_max_f": 1e300}, r"setpoint_max_f must be a finite number >= 32 °F and < return_air_f \(75 °F\)"),
+    ({"return_air_f": 1e300}, r"return_air_f must be a finite number >= 50 °F and <= 100 °F"),
+    ({"coil_full_duty_water_f": 20.0}, r"coil_full_duty_water_f must be a finite number >= 32 °F"),
+])
+def test_physically_impossible_plants_are_refused_when_built(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        sim.PlantConfig(**kwargs)
+
+
+def test_the_curve_check_is_exact_where_the_least_value_is_inside_the_range():
+    """A biquadratic whose minimum lies inside the rectangle (not at a corner or edge): found exactly."""
+    c = (1.0, -2.0, 1.0, -4.0, 2.0, 0.0)                 # (x - 1)^2 + 2 (y - 1)^2 - 2: least -2 at (1, 1)
+    assert sim.biquadratic_min(c, (0.0, 3.0), (0.0, 3.0)) == pytest.approx(-2.0)
+    assert sim.biquadratic_min(c, (2.0, 3.0), (0.0, 3.0)) == pytest.approx(-1.0)   # on the edge x = 2
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        c = rng.normal(size=6)
+        x, y = np.meshgrid(np.linspace(-1, 2, 301), np.linspace(0.5, 3, 301))
+        grid = c[0] + c[1] * x + c[2] * x * x + c[3] * y + c[4] * y * y + c[5] * x * y
+        assert sim.biquadratic_min(c, (-1, 2), (0.5, 3)) <= grid.min() + 1e-12
+        assert sim.biquadratic_min(c, (-1, 2), (0.5, 3)) >= grid.min() - 1e-3
+
+
+@pytest.mark.parametrize("plant,scenario,reward,match", [
+    # the curves over the condenser water of the scenario in use: 130 °F +- 30 °F + 5 °F
+    (sim.PlantConfig(), sim.ScenarioConfig(dry_bulb_mean_f=130.0), None,
+     r"capft must be > 0 over setpoints 38..46 °F x entering condenser water 105..165 °F "
+     r"\(ScenarioConfig.dry_bulb_mean_f 130 °F"),
+    (sim.PlantConfig(coil_approach_f_per_kw=0.02), None, None,
+     r"coil_approach_f \+ coil_approach_f_per_kw x the scenario's peak demand \(1290 kW\) must be <= "
+     r"return_air_f - coil_full_duty_water_f = 23 °F"),
+    (sim.PlantConfig(loop_heat_capacity_kj_per_f=1000.0), None, None,
+     r"loop_heat_capacity_kj_per_f must be >= peak demand x step_s / 23 °F"),
+    (None, sim.ScenarioConfig(load_base_kw=5e4), None, r"coil_approach_f_per_kw x the scenario's peak demand"),
+])
+def test_plants_that_do_not_fit_the_scenario_are_refused_when_the_env_is_built(plant, scenario, reward, match):
+    for make in (lambda: sim.ChillerPlantEnv(plant, scenario, reward),
+                 lambda: sim.VecChillerPlantEnv(2, plant, scenario, reward)):
+        with pytest.raises(ValueError, match=match):
+            make()
+
+
+@pytest.mark.parametrize("kwargs,match", [
+    ({"load_base_kw": 1e300}, r"load_base_kw must be a finite number >= 0 and <= 100000"),
+    ({"load_kw_per_m_s": 1e300}, r"load_kw_per_m_s must be a finite number >= 0 and <= 100000"),
+    ({"velocity_mean_m_s": 1e300}, r"velocity_mean_m_s must be a finite number <= 100 m/s"),
+])
+def test_scenario_loads_have_upper_bounds(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        sim.ScenarioConfig(**kwargs)
+
+
+@pytest.mark.parametrize("kwargs,match", [
+    ({"lambda_c": 1000.0}, r"lambda_c must be a finite number > 0 and <= 10"),
+    ({"alpha_c": 1e300}, r"alpha_c must be a finite number >= 0 and <= 1e\+06"),
+])
+def test_reward_exponent_and_weights_have_upper_bounds(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        sim.RewardConfig(**kwargs)
+
+
+@pytest.mark.parametrize("plant", [sim.plant_preset("paper"), sim.plant_preset("realistic")])
+def test_the_presets_validate_and_every_step_stays_within_the_return_air(plant):
+    """The bounds above are what keeps the supply air at or below the return air: the presets pass them,
+    and under the hottest reset they allow (amplitude 30 °F) and no chiller the supply stays below it."""
+    env = sim.VecChillerPlantEnv(4, plant, sim.ScenarioConfig(dry_bulb_amplitude_max_f=30.0))
+    env.reset(seed=0, options={"dry_bulb_amplitude_f": 30.0})
+    for t in range(144):
+        obs, _, _, _, info = env.step(np.tile([-1.0, -1.0, 1.0, 1.0], (4, 1)) if t > 20 else np.ones((4, 4)))
+        assert np.isfinite(obs).all() and (info["temperature_f"] <= plant.return_air_f).all()
+
+
+def test_a_non_finite_observation_is_refused_with_the_entries_named(monkeypatch):
+    env = sim.ChillerPlantEnv()
+    env.reset(seed=0)
+    monkeypatch.setattr(env._sim, "t_supply", float("inf"))
+    with pytest.raises(ValueError, match=r"observation is not finite in \['temperature'\]"):
+        env.step(np.zeros(4))
+    vec = sim.VecChillerPlantEnv(3)
+    vec.reset(seed=0)
+    original = vec._sim.observation
+
+    def broken():
+        obs = original()
+        obs[1, 8] = np.nan                               # chilled_water of building 1
+        return obs
+    monkeypatch.setattr(vec._sim, "observation", broken)
+    with pytest.raises(ValueError, match=r"observation is not finite in \['chilled_water'\]"):
+        vec.step(np.zeros((3, 4)))
