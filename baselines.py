@@ -10,8 +10,9 @@ Read in this order:
 4. :func:`rotation_schedule`: which chillers run when, with equal run time (McNaughton's rule).
 5. The physical limit in energy: :class:`EnergyOptimalController` and :func:`energy_lower_bound_kwh`
    (with :func:`loop_temperature_caps`, how warm the constraint lets the loop get).
-6. The reference in return: :func:`scripted_swap_study`, :func:`best_scripted_return`, and the
-   start-up sensitivity study :func:`startup_sensitivity` (issue 8).
+6. The reference in return: :func:`scripted_swap_study`, :func:`best_scripted_return` (the best
+   periodic swap), :func:`best_schedule_return` (the best chiller schedule, a dynamic programme over
+   hand-over times), and the start-up sensitivity study :func:`startup_sensitivity` (issue 8).
 7. :class:`LookaheadReference`: a 15-minute look-ahead controller (not optimal; kept to show why).
 
 Actions follow the env (see ``sim.encode_action``): ``a[:n] > 0`` enables chiller i and
@@ -930,6 +931,186 @@ def best_scripted_return(seeds, periods=SWAP_PERIODS, plant=None, scenario=None,
     """The row of :func:`scripted_swap_study` with the highest mean task return: the return reference."""
     rows = scripted_swap_study(seeds, periods, plant, scenario, reward, overlap_steps)
     return max(rows, key=lambda row: row["task_return"])
+
+
+# ---------------------------------------------------------------------------
+# 6b. The reference in return as an optimum: the best chiller schedule under R(t)
+# ---------------------------------------------------------------------------
+class ScheduledFeedback(FeedbackPolicy):
+    """:class:`FeedbackPolicy`'s setpoint law on an explicit per-building chiller schedule.
+
+    ``schedules`` is a (B, T, n) bool table: building b asks for chillers ``schedules[b, t]``
+    in step t. Batch use only (:meth:`act_batch`); every building keeps its own PI state.
+    """
+
+    def __init__(self, plant: sim.PlantConfig, schedules: np.ndarray, **pi):
+        self.schedules = np.asarray(schedules, dtype=bool)
+        if self.schedules.ndim != 3 or self.schedules.shape[2] != plant.n_chillers:
+            raise ValueError(f"schedules must be (B, T, {plant.n_chillers}) bool, got shape {self.schedules.shape}")
+        super().__init__(plant, n_on=1, swap_every=None, episode_steps=self.schedules.shape[1], **pi)
+
+    def enabled_at(self, t: int) -> np.ndarray:
+        return self.schedules[:, t]
+
+
+def handover_schedules(starts: list, steps: int, overlap_steps: int) -> np.ndarray:
+    """(steps, 2) bool: chiller 0 first; at each step u in ``starts`` the idle chiller is asked to start,
+    both run for ``overlap_steps`` steps (u .. u + K - 1), then the started one runs alone until the next start."""
+    starts = sorted(int(u) for u in starts)
+    enabled = np.zeros((steps, 2), dtype=bool)
+    for j, (begin, end) in enumerate(zip([0] + starts, [u + overlap_steps for u in starts] + [steps])):
+        enabled[begin:min(end, steps), j % 2] = True
+    return enabled
+
+
+def _balance_table(reward: sim.RewardConfig, size: int) -> np.ndarray:
+    """B[a, b] = alpha_h h^lambda_h for on-times (a, b) of two chillers, (size, size): sim's balance term."""
+    a, b = np.meshgrid(np.arange(size), np.arange(size), indexing="ij")
+    return reward.alpha_h * sim.balance_entropy(np.stack([a, b], axis=-1)) ** reward.lambda_h
+
+
+def _shift(x: np.ndarray, da: int, db: int) -> np.ndarray:
+    """y[a, b] = x[a + da, b + db], -inf where that falls outside x."""
+    y = np.full_like(x, -np.inf)
+    n = x.shape[0]
+    y[:n - da, :n - db] = x[da:, db:]
+    return y
+
+
+def _schedule_dp(base_nb: np.ndarray, start_cost: np.ndarray, reward: sim.RewardConfig, overlap: int,
+                 start_lock: int, stop_lock: int) -> tuple:
+    """The start times that maximise the modelled return of one episode (see :func:`best_schedule_return`).
+
+    Args:
+        base_nb: (T,) the non-balance reward per step of one chiller alone all episode.
+        start_cost: (T,) the change of the episode's non-balance return when one hand-over starts at step u.
+        overlap: K, steps both chillers run at a hand-over.
+        start_lock, stop_lock: anti-recycle lockouts in steps (a start within them is never chosen).
+
+    Returns (start steps, modelled return).
+    """
+    T, K, S = len(base_nb), overlap, start_lock
+    G = max(S, stop_lock, 1)
+    M = T + 2
+    B = _balance_table(reward, M)
+    alone = [(w, g) for w in range(S + 1) for g in range(G + 1)]          # (since the idle one started, since it stopped)
+    over = [(k, g) for k in range(1, K) for g in range(G + 1)]            # k overlap steps done, g of the last run alone
+    nxt = lambda w, g: (min(w + 1, S), min(g + 1, G))
+    entry = lambda g: (min(g + 2 * K, S), 0)                                # alone after a hand-over (roles swapped)
+    allowed = lambda w, g: w >= S and g >= max(stop_lock, 1 if K else 0)
+    zero = np.zeros((M, M))
+    V = {m: zero for m in alone}
+    VO = {m: zero for m in over}
+    decisions = np.zeros((T, len(alone), M, M), dtype=bool)
+    step_alone = _shift(B, 1, 0)                                            # reward of a step with one chiller
+    step_both = _shift(B, 1, 1)                                             # ... with both (the overlap)
+    for t in range(T - 1, -1, -1):
+        cont = {m: step_alone + base_nb[t] + _shift(V[nxt(*m)], 1, 0) for m in alone}
+        def after_overlap(k, g):   # value of step t done as the (k+1)-th overlap step
+            future = VO[(k + 1, g)] if k + 1 < K else V[entry(g)].T
+            return step_both + base_nb[t] + _shift(future, 1, 1)
+        newVO = {(k, g): after_overlap(k, g) for (k, g) in over}
+        newV = {}
+        for i, (w, g) in enumerate(alone):
+            if allowed(w, g):
+                swap = start_cost[t] + (after_overlap(0, g) if K else cont[entry(g)].T)
+                decisions[t, i] = swap > cont[(w, g)]
+                newV[(w, g)] = np.maximum(swap, cont[(w, g)])
+            else:
+                newV[(w, g)] = cont[(w, g)]
+        V, VO = newV, newVO
+    # Forward: from chiller 0 alone, the idle chiller long stopped (the env's starting state).
+    mode, a, b, t, starts = (S, G), 0, 0, 0, []
+    value = V[mode][0, 0]
+    index = {m: i for i, m in enumerate(alone)}
+    while t < T:
+        if decisions[t, index[mode], a, b]:
+            starts.append(t)
+            g = mode[1]
+            if K == 0:     # step t is already the started chiller's, alone
+                a, b, t, mode = b + 1, a, t + 1, nxt(*entry(g))
+            else:          # K steps of both, then the roles swap
+                done = min(K, T - t)
+                a, b, t, mode = b + done, a + done, t + done, entry(g)
+        else:
+            a, t, mode = a + 1, t + 1, nxt(*mode)
+    return starts, float(value)
+
+
+def schedule_model(seeds, plant, scenario, reward) -> tuple:
+    """The DP's model of the non-balance reward (see :func:`best_schedule_return`), per seed.
+
+    Returns (base_nb (E, T): the power, on/off and temperature terms per step of one feedback-controlled
+    chiller alone all episode; start_cost (E, T): the change of the episode's sum of those terms when one
+    hand-over (:func:`handover_schedules`) starts at step u). Configs must be validated already.
+    """
+    seeds = [int(s) for s in seeds]
+    E, T, K = len(seeds), scenario.episode_steps, handover_overlap_steps(plant)
+    tables = np.stack([handover_schedules([], T, K)] + [handover_schedules([u], T, K) for u in range(T)])
+    runs = run_batch(ScheduledFeedback(plant, np.repeat(tables, E, axis=0)), seeds * (T + 1), plant, scenario, reward)
+    nb = (runs["reward"] - runs["reward_balance"]).reshape(T + 1, E, T)
+    return nb[0], (nb[1:].sum(axis=2) - nb[0].sum(axis=1)[None, :]).T
+
+
+def schedule_model_return(starts, base_nb, start_cost, reward, overlap_steps: int) -> float:
+    """The model's return of one episode's hand-over start list (what :func:`_schedule_dp` maximises)."""
+    schedule = handover_schedules(starts, len(base_nb), overlap_steps)
+    on_time = np.cumsum(schedule, axis=0)
+    balance = reward.alpha_h * sim.balance_entropy(on_time) ** reward.lambda_h
+    return float(balance.sum() + base_nb.sum() + sum(start_cost[u] for u in starts))
+
+
+def best_schedule_return(seeds, plant=None, scenario=None, reward=None) -> dict:
+    """The best chiller schedule for the task reward R(t), evaluated on the simulator: the return reference.
+
+    What it optimises: which chiller runs at each step, for a plant of two chillers and n_d = 1
+    (paper §5.2), with the setpoint from :class:`FeedbackPolicy`'s PI law. A schedule is a list of
+    hand-over start steps u: the idle chiller is asked to start at u, both run for K =
+    :func:`handover_overlap_steps` steps (the soft-load; K = 0 on the paper plant), then it runs alone.
+    The periodic schedules of :func:`scripted_swap_study` are such lists, so the DP's space holds them.
+
+    The dynamic programme, one per seed (backward over steps t, then forward to read the schedule):
+    state = (t, cumulative on-times (a, b) of the running and the idle chiller, steps since the idle
+    chiller last started and last stopped (capped at the anti-recycle lockouts), overlap progress);
+    decision = start the idle chiller now or not (never inside a lockout, so no start is held).
+    Model of a step's reward: the balance term alpha_h h^lambda_h is exact (the on-times are in the
+    state, sim.balance_entropy); the other three terms are the feedback-controlled run of one chiller
+    alone (per step), plus, per hand-over started at u, the change of the episode's non-balance return
+    that one hand-over at u causes in a feedback-controlled run (start-up energy, the overlap's -alpha_o
+    and power, the soft-load's temperature transient, the PI controller's response). What the model does
+    not capture: the interaction of hand-overs closer together than their transients (they are added),
+    schedules with other overlaps than K, running no chiller or both outside a hand-over, and setpoints
+    other than the PI law's. The returned ``task_return`` is the schedule's, run on the simulator.
+
+    Args:
+        seeds: scenario seeds (one episode each).
+        plant, scenario, reward: the task (None: defaults). Requires n_chillers = 2 and n_desired = 1.
+
+    Returns a dict: task_return (mean over seeds), returns (per seed), model_returns (the DP's
+    estimates), starts (per seed, lists of steps), swap_times_min (per seed, the hand-over start times
+    in minutes), chiller_starts (mean), the other :data:`STUDY_METRICS` (means), seconds (wall time).
+    """
+    started = time.perf_counter()
+    plant, scenario, reward = _configs(plant, scenario, reward)
+    if plant.n_chillers != 2 or reward.n_desired != 1:
+        raise ValueError(f"best_schedule_return needs PlantConfig.n_chillers = 2 and RewardConfig.n_desired = 1, "
+                         f"got {plant.n_chillers} and {reward.n_desired}")
+    seeds = [int(s) for s in seeds]
+    E, T, K = len(seeds), scenario.episode_steps, handover_overlap_steps(plant)
+    start_lock = sim._steps_to_cover(plant.min_start_to_start_s, plant.step_s)
+    stop_lock = sim._steps_to_cover(plant.min_stop_to_start_s, plant.step_s)
+    base_nb, start_cost = schedule_model(seeds, plant, scenario, reward)
+    plans = [_schedule_dp(base_nb[e], start_cost[e], reward, K, start_lock, stop_lock) for e in range(E)]
+    schedules = np.stack([handover_schedules(starts, T, K) for starts, _ in plans])
+    traces = run_batch(ScheduledFeedback(plant, schedules), seeds, plant, scenario, reward)
+    m = swap_metrics(traces, plant, reward)
+    minutes = plant.step_s / 60.0
+    return {"task_return": float(np.mean(m["task_return"])), "returns": m["task_return"].tolist(),
+            "model_returns": [value for _, value in plans], "starts": [starts for starts, _ in plans],
+            "swap_times_min": [[u * minutes for u in starts] for starts, _ in plans],
+            **{key: float(np.mean(m[key])) for key in STUDY_METRICS if key != "task_return"},
+            "held_steps": int((traces["enabled"] != schedules).sum()),   # steps a lockout changed the schedule
+            "seconds": time.perf_counter() - started}
 
 
 def startup_sensitivity(seeds, startup_energies_kwh=(5.0, 10.0, 25.0, 50.0, 100.0, 200.0),

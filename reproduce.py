@@ -526,18 +526,25 @@ def reward_studies(eval_seeds: list, task: Task, grid: str = "full") -> dict:
     """Scripted swap schedules on the task (the best one is the return reference) and the start-up study.
 
     ``swap``: one chiller on, the same feedback setpoint controller, swapped every k steps
-    (baselines.scripted_swap_study). ``sensitivity``: the best swap interval over start-up energy x
+    (baselines.scripted_swap_study). ``best_schedule``: the best chiller schedule, a dynamic programme
+    over hand-over times (baselines.best_schedule_return; None unless two chillers and n_d = 1), the
+    return reference. ``sensitivity``: the best swap interval over start-up energy x
     soft-load duration, lockouts off and on, and over the balance weight alpha_h
     (baselines.startup_sensitivity), on the first SENSITIVITY_SEEDS evaluation seeds.
     """
-    with tqdm(total=2, desc="reward studies", unit="study") as bar:
+    with tqdm(total=3, desc="reward studies", unit="study") as bar:
         swap = baselines.scripted_swap_study(eval_seeds, **task.configs())
+        bar.update()
+        schedule = None     # the DP needs two chillers, n_d = 1 (baselines.best_schedule_return)
+        if (task.chillers, task.n_desired) == (2, 1):
+            schedule = baselines.best_schedule_return(eval_seeds, **task.configs())
+            schedule.pop("seconds", None)       # a timing: timings.json has the stage's wall time
         bar.update()
         sensitivity = baselines.startup_sensitivity(eval_seeds[:SENSITIVITY_SEEDS], base_plant=task.plant,
                                                     **SENSITIVITY_GRIDS[grid])
         sensitivity.pop("seconds", None)        # a timing: timings.json has the stage's wall time
         bar.update()
-    return {"swap": swap, "sensitivity": sensitivity}
+    return {"swap": swap, "best_schedule": schedule, "sensitivity": sensitivity}
 
 
 # ---------------------------------------------------------------------------
@@ -1200,7 +1207,17 @@ def physical_limits(summary: dict, bounds: list, studies: dict) -> dict:
             "optimal_violation_steps": summary["optimal"]["violation_steps"]["mean"],
             "optimal_wrong_count_steps": summary["optimal"]["wrong_count_steps"]["mean"],
             "optimal_over_bound": optimal / bound, "best_scripted_return": best["task_return"],
-            "best_scripted_swap_min": best["swap_every_min"]}
+            "best_scripted_swap_min": best["swap_every_min"], **_schedule_reference(studies, best)}
+
+
+def _schedule_reference(studies: dict, best: dict) -> dict:
+    """The return reference: the best schedule (DP), or the best periodic one where the DP does not apply."""
+    schedule = studies.get("best_schedule")
+    if schedule is None:
+        return {"best_schedule_return": best["task_return"], "best_schedule_starts": best["chiller_starts"],
+                "best_schedule_kind": "periodic (the DP needs two chillers and n_d = 1)"}
+    return {"best_schedule_return": schedule["task_return"], "best_schedule_starts": schedule["chiller_starts"],
+            "best_schedule_kind": "dp"}
 
 
 def _fmt(fmt: str, value: float) -> str:
@@ -1210,7 +1227,7 @@ def _fmt(fmt: str, value: float) -> str:
 def _row(agent: str, m: dict, limits: dict) -> str:
     cells = [_fmt(fmt, m[k]["mean"]) for k, _, fmt in TABLE]
     cells.append(f"{m['energy_kwh']['mean'] / limits['optimal_energy_kwh']:.3f}")
-    cells.append(f"{m['task_return']['mean'] / limits['best_scripted_return']:.3f}")
+    cells.append(f"{m['task_return']['mean'] / limits['best_schedule_return']:.3f}")
     return f"| {LABELS[agent]} | " + " | ".join(cells) + " |"
 
 
@@ -1225,7 +1242,9 @@ def _limits_and_intervals_markdown(results: dict) -> list:
               f"episode; no controller can use less than the relaxation's bound, {limits['lower_bound_kwh']:.0f} kWh "
               f"(optimal / bound = {limits['optimal_over_bound']:.3f}). The best scripted schedule (swap every "
               f"{_swap_label(limits['best_scripted_swap_min'])}) reaches a task return of "
-              f"{limits['best_scripted_return']:.0f}. The optimal controller's episodes have "
+              f"{limits['best_scripted_return']:.0f}; the best schedule (`baselines.best_schedule_return`, "
+              f"{limits['best_schedule_kind']}) reaches {limits['best_schedule_return']:.0f} with "
+              f"{limits['best_schedule_starts']:.1f} starts an episode. The optimal controller's episodes have "
               f"{limits['optimal_violation_steps']:g} violation steps and {limits['optimal_wrong_count_steps']:g} "
               "steps with n_e != n_d on average (both 0 when its plan is feasible).", "",
               "## Intervals", "",
@@ -1286,9 +1305,9 @@ def results_markdown(results: dict, timings: dict) -> str:
              f"trained on {profile['steps']:,} env steps with {profile['train_seeds']} training seed(s); evaluated "
              f"on {profile['eval_seeds']} held-out scenario seeds ({EVAL_SEED_BASE}..). Means over episodes and "
              "training seeds. Energy / optimal: the energy as a multiple of the energy-optimal controller's "
-             "(perfect knowledge, one hand-over); return / best scripted: the task return as a fraction of the "
-             "best scripted swap schedule's.", "",
-             "| agent | " + " | ".join(t[1] for t in TABLE) + " | energy / optimal | return / best scripted |",
+             "(perfect knowledge, one hand-over); return / best schedule: the task return as a fraction of the "
+             "best chiller schedule's (a dynamic programme over hand-over times, `baselines.best_schedule_return`).", "",
+             "| agent | " + " | ".join(t[1] for t in TABLE) + " | energy / optimal | return / best schedule |",
              "|---" * (len(TABLE) + 3) + "|"]
     lines += [_row(agent, main[agent], limits) for agent in ORDER if agent in main]
     lines += _limits_and_intervals_markdown(results)

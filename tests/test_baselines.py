@@ -446,3 +446,50 @@ def test_the_hand_over_search_works_on_both_presets(preset, preset_optimal):
     assert result["energy_kwh"] == pytest.approx(controller.planned_energy_kwh)
     assert controller.planned_energy_kwh <= preset_optimal[preset][10000] + 1e-9
     assert baselines.energy_lower_bound_kwh(10000, plant) <= controller.planned_energy_kwh
+
+
+REALISTIC = sim.plant_preset("realistic")
+
+
+@pytest.mark.parametrize("plant, alpha_h", [(PLANT, 30.0), (REALISTIC, 30.0), (REALISTIC, 10.0), (REALISTIC, 3.0)])
+def test_the_best_schedule_beats_every_periodic_schedule_on_the_simulator(plant, alpha_h):
+    reward = sim.RewardConfig(alpha_h=alpha_h)
+    seeds = range(2)
+    best = baselines.best_schedule_return(seeds, plant=plant, reward=reward)
+    rows = baselines.scripted_swap_study(seeds, plant=plant, reward=reward)
+    assert best["task_return"] >= max(row["task_return"] for row in rows)
+    assert best["held_steps"] == 0                                  # no start the DP chose was held by a lockout
+    np.testing.assert_allclose(best["model_returns"], best["returns"], atol=1.0)   # the model is close here
+    # The evaluated value is the simulator's: rerunning the returned schedule gives it back.
+    K = baselines.handover_overlap_steps(plant)
+    schedules = np.stack([baselines.handover_schedules(s, 144, K) for s in best["starts"]])
+    traces = baselines.run_batch(baselines.ScheduledFeedback(plant, schedules), list(seeds), plant, None, reward)
+    np.testing.assert_array_equal(traces["reward"].sum(axis=1), best["returns"])
+
+
+@pytest.mark.parametrize("plant", [PLANT, REALISTIC])
+def test_the_schedule_dp_maximises_its_model_over_every_schedule_the_plant_runs(plant):
+    """Brute force on a 10-step episode: every start list the plant runs as asked (no start held)."""
+    scenario, reward = sim.ScenarioConfig(episode_steps=10), sim.RewardConfig(alpha_h=300.0)
+    T, K = scenario.episode_steps, baselines.handover_overlap_steps(plant)
+    lists = [[u for u in range(T) if mask >> u & 1] for mask in range(2 ** T)]
+    schedules = np.stack([baselines.handover_schedules(s, T, K) for s in lists])
+    traces = baselines.run_batch(baselines.ScheduledFeedback(plant, schedules), [3] * len(lists), plant, scenario,
+                                 reward)
+    initial = np.array([[True, False]])
+    real_starts = lambda s, asked: all(not np.concatenate([initial, asked])[u, (j + 1) % 2] for j, u in enumerate(s))
+    runnable = [s for s, ran, asked in zip(lists, traces["enabled"], schedules) if (ran == asked).all()
+                and real_starts(s, asked)]     # as the plant was asked, and every start a start of an idle chiller
+    base_nb, start_cost = baselines.schedule_model([3], plant, scenario, reward)
+    values = [baselines.schedule_model_return(s, base_nb[0], start_cost[0], reward, K) for s in runnable]
+    locks = [sim._steps_to_cover(getattr(plant, f), plant.step_s) for f in ("min_start_to_start_s",
+                                                                            "min_stop_to_start_s")]
+    starts, value = baselines._schedule_dp(base_nb[0], start_cost[0], reward, K, *locks)
+    assert starts in runnable
+    assert value == pytest.approx(max(values), abs=1e-9)
+    assert value == pytest.approx(baselines.schedule_model_return(starts, base_nb[0], start_cost[0], reward, K))
+
+
+def test_the_best_schedule_validates_its_plant():
+    with pytest.raises(ValueError, match="n_chillers = 2"):
+        baselines.best_schedule_return([0], plant=sim.PlantConfig(n_chillers=3))

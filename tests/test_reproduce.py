@@ -64,6 +64,9 @@ def test_results_json_has_every_agent_metric_interval_and_verdict(quick_run):
     limits = results["limits"]
     assert limits["lower_bound_kwh"] <= limits["optimal_energy_kwh"]
     assert limits["best_scripted_return"] == max(r["task_return"] for r in results["reward_studies"]["swap"])
+    assert limits["best_schedule_kind"] == "dp"     # the return reference is the DP's best schedule, not a period
+    assert limits["best_schedule_return"] == results["reward_studies"]["best_schedule"]["task_return"]
+    assert limits["best_schedule_return"] >= limits["best_scripted_return"]
     assert {row["metric"] for row in results["improvements"]} >= {"energy_kwh"}
     for row in results["improvements"]:
         assert 0.0 <= row["ci_low"] <= row["p"] <= row["ci_high"] <= 1.0
@@ -84,7 +87,7 @@ def test_results_md_has_every_table_and_a_three_way_verdict_for_each_claim(quick
     for heading in ("## Intervals", "## Probability of improvement", "## What the task reward prefers",
                     "## The reward's optimum against start-up physics", "## Timings"):
         assert heading in text
-    assert "energy / optimal" in text and "return / best scripted" in text
+    assert "energy / optimal" in text and "return / best schedule" in text and "return / best scripted" not in text
     assert "| 5 min |" in text and "| never |" in text
 
 
