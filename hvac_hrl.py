@@ -1002,6 +1002,38 @@ def check_out_folder(path: str) -> str | None:
     return None
 
 
+REWARD_FIELDS = tuple(f.name for f in dataclasses.fields(sim.RewardConfig) if f.name != "n_desired")  # --reward keys
+
+
+def reward_overrides(items, n_desired: int = 1) -> dict:
+    """``--reward KEY=VALUE`` items (a list of strings) -> {field: float}, checked before any work.
+
+    KEY is a field of ``sim.RewardConfig`` (:data:`REWARD_FIELDS`; n_desired has its own flag,
+    --n-desired) and VALUE a number; the whole config is then built, so a value out of the field's
+    range (NaN, a negative weight) raises ``sim.RewardConfig``'s ValueError naming the field and its range.
+    Raises ValueError on a missing '=', an unknown or repeated key, or a value that is not a number.
+    """
+    changes = {}
+    for item in items or []:
+        key, sep, text = str(item).partition("=")
+        key = key.strip()
+        if not sep:
+            raise ValueError(f"--reward takes KEY=VALUE with KEY in {', '.join(REWARD_FIELDS)}; got {item!r} "
+                             "(no '=')")
+        if key not in REWARD_FIELDS:
+            raise ValueError(f"--reward: unknown RewardConfig field {key!r}; the fields are "
+                             f"{', '.join(REWARD_FIELDS)}" + (" (n_desired: use --n-desired)" if key == "n_desired"
+                                                              else ""))
+        if key in changes:
+            raise ValueError(f"--reward: RewardConfig.{key} is given twice")
+        try:
+            changes[key] = float(text)
+        except ValueError:
+            raise ValueError(f"--reward: RewardConfig.{key} must be a number, got {text!r}") from None
+    sim.RewardConfig(n_desired=n_desired, **changes)    # the config's own range checks, naming the field
+    return changes
+
+
 def _parser() -> argparse.ArgumentParser:
     default = PROFILES["default"]
     parser = argparse.ArgumentParser(
@@ -1039,6 +1071,10 @@ def _parser() -> argparse.ArgumentParser:
                         help="chillers in the plant, >= 1 (default: the preset's, 2 as in paper §5.2)")
     parser.add_argument("--n-desired", type=int, default=None,
                         help="n_d, chillers that should run at all times, 1..--chillers (default 1, paper §5.2)")
+    parser.add_argument("--reward", action="append", default=[], metavar="KEY=VALUE",
+                        help="change a weight or constant of the task reward, a sim.RewardConfig field "
+                             f"({', '.join(REWARD_FIELDS)}), e.g. --reward alpha_h=10; repeatable (default: the "
+                             "paper's, §5.3)")
     parser.add_argument("--out", default="runs", help="folder for <agent>[_limited]_seed<S>.npz (the controller) "
                                                       "and its _log.json (default runs/); checked before training")
     parser.add_argument("--eval-seeds", type=int, default=None,
@@ -1063,7 +1099,11 @@ def _run_from_args(args, parser) -> tuple:
     n_desired = 1 if args.n_desired is None else args.n_desired
     if not 1 <= n_desired <= plant.n_chillers:
         parser.error(f"--n-desired must be in 1..{plant.n_chillers} (the plant's chillers), got {n_desired}")
-    reward = dataclasses.replace(sim.RewardConfig(), n_desired=n_desired)
+    try:
+        changes = reward_overrides(args.reward, n_desired)
+    except ValueError as error:
+        parser.error(str(error))
+    reward = dataclasses.replace(sim.RewardConfig(), n_desired=n_desired, **changes)
     config, steps = training_config(args.agent, args.profile, args.part)
     if args.envs is not None:
         config = dataclasses.replace(config, num_envs=args.envs)

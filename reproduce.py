@@ -87,11 +87,19 @@ MAX_STEPS = hvac_hrl.MAX_STEPS                               # --steps: at most 
 # ---------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Task:
-    """The plant and task every agent trains and is evaluated on (--plant, --chillers, --n-desired)."""
+    """The plant and task every agent trains and is evaluated on (--plant, --chillers, --n-desired, --reward)."""
 
     plant_name: str = "paper"    # a sim.plant_preset name
     chillers: int = 2            # paper §5.2: two chillers
     n_desired: int = 1           # paper §5.2: n_d = 1
+    reward_changes: tuple = ()   # ((RewardConfig field, value), ...) from --reward; () is the paper's reward (§5.3)
+
+    def __post_init__(self):     # canonical order and floats, so that equal rewards give equal tasks and names
+        changes = dict(tuple(pair) for pair in self.reward_changes)
+        hvac_hrl.reward_overrides([f"{k}={v!r}" for k, v in changes.items()], self.n_desired)   # ValueError if bad
+        ordered = tuple((k, float(changes[k])) for k in hvac_hrl.REWARD_FIELDS if k in changes
+                        and float(changes[k]) != getattr(sim.RewardConfig, k))
+        object.__setattr__(self, "reward_changes", ordered)
 
     @property
     def plant(self) -> sim.PlantConfig:
@@ -103,7 +111,7 @@ class Task:
 
     @property
     def reward(self) -> sim.RewardConfig:
-        return sim.RewardConfig(n_desired=self.n_desired)
+        return sim.RewardConfig(n_desired=self.n_desired, **dict(self.reward_changes))
 
     def configs(self) -> dict:
         return {"plant": self.plant, "scenario": self.scenario, "reward": self.reward}
@@ -112,13 +120,20 @@ class Task:
         """The command-line flags that select this task (none for the paper's)."""
         out = [] if self.plant_name == "paper" else ["--plant", self.plant_name]
         out += [] if self.chillers == Task.chillers else ["--chillers", str(self.chillers)]
-        return out + ([] if self.n_desired == Task.n_desired else ["--n-desired", str(self.n_desired)])
+        out += [] if self.n_desired == Task.n_desired else ["--n-desired", str(self.n_desired)]
+        return out + [x for k, v in self.reward_changes for x in ("--reward", f"{k}={v!r}")]
+
+    def reward_label(self) -> str:
+        """The reward's changed fields, compactly (``alpha_h10``, ``alpha_h10_lambda_h3``; "" for the paper's)."""
+        return "_".join(f"{k}{v:g}" for k, v in self.reward_changes)
 
     def default_out(self) -> str:
-        """results/ for the paper's task, results_<plant>[_<n>ch_nd<k>]/ for the others, so they never mix."""
+        """results/ for the paper's task, results_<plant>[_<n>ch_nd<k>][_<reward changes>]/ for the others
+        (e.g. results_realistic_alpha_h10/), so they never mix."""
         suffix = [] if self.plant_name == "paper" else [self.plant_name]
         if (self.chillers, self.n_desired) != (Task.chillers, Task.n_desired):
             suffix.append(f"{self.chillers}ch_nd{self.n_desired}")
+        suffix += [self.reward_label()] if self.reward_changes else []
         return "_".join(["results"] + suffix)
 
 
@@ -541,6 +556,7 @@ def reward_studies(eval_seeds: list, task: Task, grid: str = "full") -> dict:
             schedule.pop("seconds", None)       # a timing: timings.json has the stage's wall time
         bar.update()
         sensitivity = baselines.startup_sensitivity(eval_seeds[:SENSITIVITY_SEEDS], base_plant=task.plant,
+                                                    scenario=task.scenario, reward=task.reward,
                                                     **SENSITIVITY_GRIDS[grid])
         sensitivity.pop("seconds", None)        # a timing: timings.json has the stage's wall time
         bar.update()
@@ -1294,6 +1310,14 @@ def _claims_markdown(claims: list) -> list:
     return lines
 
 
+def _reward_words(results: dict) -> str:
+    """The task's reward in words: the paper's, or the fields --reward changed."""
+    changes = dict(tuple(pair) for pair in results["task"].get("reward_changes", ()))
+    if not changes:
+        return "the paper's reward (§5.3)"
+    return "reward: the paper's (§5.3) but " + ", ".join(f"{k} = {v:g}" for k, v in changes.items())
+
+
 def results_markdown(results: dict, timings: dict) -> str:
     """RESULTS.md: every table of a run, from results.json and timings.json."""
     summary, limits, profile = results["summary"], results["limits"], results["profile"]
@@ -1301,7 +1325,8 @@ def results_markdown(results: dict, timings: dict) -> str:
     lines = ["# Results", "",
              f"Made by `{results['command']}` on {timings['machine']}, {timings['date']}; wall time "
              f"{timings['wall_time_s']['total']:.0f} s. Plant `{results['task']['plant_name']}`, "
-             f"{results['task']['chillers']} chillers, n_d = {results['task']['n_desired']}. Each learned agent "
+             f"{results['task']['chillers']} chillers, n_d = {results['task']['n_desired']}, "
+             f"{_reward_words(results)}. Each learned agent "
              f"trained on {profile['steps']:,} env steps with {profile['train_seeds']} training seed(s); evaluated "
              f"on {profile['eval_seeds']} held-out scenario seeds ({EVAL_SEED_BASE}..). Means over episodes and "
              "training seeds. Energy / optimal: the energy as a multiple of the energy-optimal controller's "
@@ -1422,6 +1447,11 @@ def _parser() -> argparse.ArgumentParser:
                         help=f"chillers in the plant, 1..6 (default {Task.chillers}, paper §5.2)")
     parser.add_argument("--n-desired", type=int, default=Task.n_desired,
                         help=f"n_d, chillers that should run at all times, 0..--chillers (default {Task.n_desired})")
+    parser.add_argument("--reward", action="append", default=[], metavar="KEY=VALUE",
+                        help="change a weight or constant of the task reward, a sim.RewardConfig field "
+                             f"({', '.join(hvac_hrl.REWARD_FIELDS)}), e.g. --reward alpha_h=10; repeatable. The reward "
+                             "is part of the task: in every cache key, results.json, RESULTS.md and the default "
+                             "--out (default: the paper's, §5.3)")
     parser.add_argument("--out", default=None,
                         help="output folder for figures, results.json, timings.json, RESULTS.md, checkpoints/ and "
                              "eval/ (default: results/ for the paper's plant and task, results_<plant>[_<n>ch_nd<k>]/ "
@@ -1459,6 +1489,7 @@ def _refuse_with_only(parser, args):
                                       ("--chillers", None if args.chillers == Task.chillers else 1),
                                       ("--n-desired", None if args.n_desired == Task.n_desired else 1),
                                       ("--agents", None if args.agents == LEARNED else 1),
+                                      ("--reward", args.reward or None),
                                       ("--eval-seeds", args.eval_seeds), ("--steps", args.steps),
                                       ("--train-seeds", args.train_seeds), ("--print-jobs", args.print_jobs or None),
                                       ("--train-run", args.train_run)) if value is not None]
@@ -1495,7 +1526,11 @@ def parse_args(argv=None):
     if args.only is not None:
         args.only = _refuse_with_only(parser, args)
     args.profile = "quick" if args.quick else args.profile or "default"
-    args.task = Task(args.plant, args.chillers, args.n_desired)
+    try:
+        changes = hvac_hrl.reward_overrides(args.reward, args.n_desired)
+    except ValueError as error:
+        parser.error(str(error))
+    args.task = Task(args.plant, args.chillers, args.n_desired, tuple(changes.items()))
     args.out = args.out if args.out is not None else args.task.default_out()
     return args
 
@@ -1572,6 +1607,8 @@ def build_results(args, argv, profile, runs, eval_seeds, evals, bounds, studies,
             "task": dataclasses.asdict(args.task), "agents": list(args.agents), "eval_seeds": eval_seeds,
             "code": dict(LOADED_CODE),
             "sim": args.task.configs(), "configs": {r.key: r.config for r in runs},
+            "reward": dataclasses.asdict(args.task.reward), "reward_changes": dict(args.task.reward_changes),
+            "best_scripted_swap_min": max(studies["swap"], key=lambda row: row["task_return"])["swap_every_min"],
             "summary": summary, "limits": physical_limits(summary["main"], bounds, studies),
             "improvements": improvement_table(matrices["main"]), "reward_studies": studies,
             "claims": [c.as_dict() for c in claims]}

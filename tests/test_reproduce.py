@@ -264,7 +264,7 @@ def test_help_explains_every_flag(capsys):
         assert flag in text
 
 
-@pytest.mark.parametrize("argv,match", [(["--only", "fig11"], "--only takes figure names"),
+@pytest.mark.parametrize("argv,match", [(["--only", "fig99"], "--only takes figure names"),
                                         (["--jobs", "0"], "--jobs must be >= 1"),
                                         (["--steps", "0"], "--steps must be >= 1"),
                                         (["--chillers", "0"], "--chillers must be in 1..6"),
@@ -389,3 +389,80 @@ def test_ctrl_c_while_the_pool_starts_prints_one_line_and_no_traceback(tmp_path,
     lines = [l for l in err.splitlines() if l.strip() and "it/s]" not in l and "step/s]" not in l]
     assert lines[-1] == "interrupted; rerun the same command to resume", err
     assert "Traceback" not in err and "Error" not in err and "leaked" not in err, err
+
+
+# ---------------------------------------------------------------------------
+# The reward as part of the task (--reward, issue 19)
+# ---------------------------------------------------------------------------
+@pytest.mark.parametrize("item,match", [("nosuch=1", "unknown RewardConfig field 'nosuch'"),
+                                        ("alpha_h=nan", "RewardConfig.alpha_h must be a finite number >= 0"),
+                                        ("alpha_h=-1", "RewardConfig.alpha_h must be a finite number >= 0"),
+                                        ("alpha_h", "--reward takes KEY=VALUE"),
+                                        ("alpha_h=ten", "RewardConfig.alpha_h must be a number"),
+                                        ("n_desired=2", "use --n-desired")])
+def test_a_bad_reward_exits_2_naming_it_before_any_work(item, match, tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(reproduce, "train_all", lambda *a, **k: pytest.fail("trained"))
+    with pytest.raises(SystemExit) as exit_:
+        reproduce.main(["--quick", "--reward", item, "--out", str(tmp_path / "x")])
+    assert exit_.value.code == 2 and match in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
+    import hvac_hrl
+    with pytest.raises(SystemExit) as exit_:
+        hvac_hrl.main(["--agent", "hrl", "--profile", "quick", "--reward", item, "--out", str(tmp_path / "y")])
+    assert exit_.value.code == 2 and match in capsys.readouterr().err
+
+
+def test_the_reward_is_in_every_name_the_folder_and_the_job_lines(capsys):
+    profile = reproduce.profile_of(reproduce.parse_args(["--quick"]))
+    paper = reproduce.plan_runs(profile, reproduce.Task())
+    ten = reproduce.plan_runs(profile, reproduce.Task(reward_changes=(("alpha_h", 10.0),)))
+    assert {r.key for r in paper}.isdisjoint({r.key for r in ten})
+    assert reproduce.Task(reward_changes=(("alpha_h", 30),)) == reproduce.Task()     # the default is no change
+    args = reproduce.parse_args(["--plant", "realistic", "--reward", "alpha_h=10"])
+    assert args.out == "results_realistic_alpha_h10" and args.task.reward.alpha_h == 10.0
+    assert reproduce.parse_args(["--reward", "lambda_h=3", "--reward", "alpha_h=10"]).out == \
+        "results_alpha_h10_lambda_h3"
+    reproduce.main(["--quick", "--plant", "realistic", "--reward", "alpha_h=10", "--print-jobs"])
+    lines = capsys.readouterr().out.strip().splitlines()
+    keys = {r.key for r in reproduce.plan_runs(profile, args.task)}
+    assert all("--reward alpha_h=10.0" in line for line in lines)
+    assert {shlex.split(line)[-1] for line in lines} == keys
+    parsed = reproduce.parse_args(shlex.split(lines[0])[3:])
+    assert parsed.task == args.task
+
+
+@pytest.fixture(scope="module")
+def sibling_runs(quick_run, tmp_path_factory):
+    """Two more --quick tasks beside each other: the paper plant at alpha_h = 10 in a copy of the paper
+    task's folder (its checkpoints must not be reused), and the realistic plant at alpha_h = 10."""
+    root = tmp_path_factory.mktemp("siblings")
+    paper = root / "results"
+    import shutil
+    shutil.copytree(quick_run, paper)
+    ten = root / "results_alpha_h10"
+    shutil.copytree(paper / "checkpoints", ten / "checkpoints")
+    before = {p.name for p in (ten / "checkpoints").glob("*.npz")}
+    reproduce.main(["--quick", "--reward", "alpha_h=10", "--out", str(ten), "--jobs", "1"])
+    realistic = root / "results_realistic_alpha_h10"
+    reproduce.main(["--quick", "--plant", "realistic", "--reward", "alpha_h=10", "--out", str(realistic),
+                    "--jobs", "1"])
+    return {"root": root, "paper": paper, "ten": ten, "realistic": realistic, "before": before}
+
+
+def test_cached_trainings_of_one_reward_are_never_reused_for_another(sibling_runs):
+    ten = sibling_runs["ten"]
+    timings = json.loads((ten / "timings.json").read_text())
+    assert len(timings["trained_this_run"]) == 10          # all retrained, none taken from the alpha_h = 30 runs
+    after = {p.name for p in (ten / "checkpoints").glob("*.npz")}
+    assert sibling_runs["before"] < after and len(after - sibling_runs["before"]) == 10
+
+
+def test_a_quick_run_at_a_new_reward_records_it(sibling_runs):
+    results = json.loads((sibling_runs["realistic"] / "results.json").read_text())
+    assert results["reward"]["alpha_h"] == 10.0 and results["sim"]["reward"]["alpha_h"] == 10.0
+    assert results["reward_changes"] == {"alpha_h": 10.0}
+    swap = results["reward_studies"]["swap"]
+    assert results["best_scripted_swap_min"] == max(swap, key=lambda r: r["task_return"])["swap_every_min"]
+    assert results["best_scripted_swap_min"] >= 60.0         # on this task the scripted optimum is not cycling
+    text = (sibling_runs["realistic"] / "RESULTS.md").read_text()
+    assert "but alpha_h = 10" in text.split("\n")[2]
