@@ -820,6 +820,11 @@ class EnergyOptimalController:
 # ---------------------------------------------------------------------------
 EPISODE_STEPS = sim.ScenarioConfig().episode_steps
 SWAP_PERIODS = (1, 2, 3, 6, 12, 24, 48, 72, EPISODE_STEPS)   # steps: 5 min .. 12 h (the last: never swap)
+# The balance weight at which the task's scripted optimum on sim.plant_preset("realistic") is a 2-4 h swap,
+# the paper's picture (issue 19; scripted_swap_study over seeds 0-4: 2 h, task return 1,213 against 1,106
+# at 1 h and 1,023 at 4 h). Pinned by tests/test_baselines.py; `reproduce.py --plant realistic --reward
+# alpha_h=10` is the task.
+LONG_SWAP_ALPHA_H = 10.0
 STUDY_METRICS = ("task_return", "return_balance", "return_power", "return_temperature", "energy_kwh",
                  "chiller_starts", "short_cycles", "violation_steps")
 

@@ -493,3 +493,14 @@ def test_the_schedule_dp_maximises_its_model_over_every_schedule_the_plant_runs(
 def test_the_best_schedule_validates_its_plant():
     with pytest.raises(ValueError, match="n_chillers = 2"):
         baselines.best_schedule_return([0], plant=sim.PlantConfig(n_chillers=3))
+
+
+def test_the_pinned_balance_weight_puts_the_scripted_optimum_at_2_to_4_hours_on_the_realistic_plant():
+    seeds = range(5)     # scenario seeds 0-4, as the table
+    at = lambda alpha: max(baselines.scripted_swap_study(seeds, plant=REALISTIC, reward=sim.RewardConfig(
+        alpha_h=alpha)), key=lambda row: row["task_return"])
+    best = at(baselines.LONG_SWAP_ALPHA_H)
+    assert baselines.LONG_SWAP_ALPHA_H == 10.0
+    assert 120.0 <= best["swap_every_min"] <= 240.0
+    assert best["task_return"] == pytest.approx(1213.2, abs=0.5)      # the table: 1,213 at 2 h
+    assert at(30.0)["swap_every_min"] == 60.0                          # the paper's weight: a 1 h swap
