@@ -68,7 +68,7 @@ LABELS = {"hbp": "HBP", "optimal": "Energy-optimal (perfect knowledge)", "d4pg":
           "dmpo": "DMPO", "marl": "MARL", "hrl": "HRL"}
 COLORS = {"hbp": "#7f7f7f", "optimal": "#000000", "d4pg": "#9467bd", "ddpg": "#8c564b", "dmpo": "#1f77b4",
           "marl": "#ff7f0e", "hrl": "#2ca02c"}
-FIGURES = ("fig1", "fig2", "fig3", "fig4", "fig5", "fig6", "fig7", "fig8", "fig9", "fig10")
+FIGURES = ("fig1", "fig2", "fig3", "fig4", "fig5", "fig6", "fig7", "fig8", "fig9", "fig10", "fig11")
 PARTS = ("main", "limited")                  # limited: the 28-day agents of paper §5.5
 EVAL_SEED_BASE = hvac_hrl.EVAL_SEED_BASE     # evaluation scenarios are seeds 10,000.. ; training draws its own
 EPISODE_STEPS = sim.ScenarioConfig().episode_steps           # 144 five-minute steps (paper §5.2: 12 hours)
@@ -965,9 +965,147 @@ def figure10(path: str, sensitivity: dict):
     _save(fig, path, layout=False)
 
 
+# ---------------------------------------------------------------------------
+# Across tasks: Fig. 11 (ours) and TASKS.md, from the runs in sibling output folders (issue 19)
+# ---------------------------------------------------------------------------
+RETURN_PAIRS = (("hrl", "dmpo"), ("hrl", "marl"))   # P(HRL > X in task return), in TASKS.md
+CROSS_TASK_METRICS = (("chiller_starts", "starts", "{:.1f}"), ("handovers", "hand-overs", "{:.1f}"),
+                      ("short_cycles", "short cycles", "{:.1f}"), ("violation_steps", "violations", "{:.1f}"))
+
+
+def return_improvements(matrices: dict, seed: int = 0) -> list:
+    """P(X > Y in task return) with its 95% stratified bootstrap interval, for the pairs of RETURN_PAIRS.
+
+    The probability of improvement of :func:`probability_of_improvement` with the roles swapped
+    (higher is better for a return): P(X > Y) = P(Y < X).
+    """
+    rows = []
+    for x, y in RETURN_PAIRS:
+        if x in matrices and y in matrices:
+            boot = Bootstrap(matrices[x]["task_return"].shape[1], np.random.default_rng(seed))
+            p, low, high = boot.interval(probability_of_improvement, matrices[y]["task_return"],
+                                         matrices[x]["task_return"])
+            rows.append({"x": x, "y": y, "metric": "task_return", "p_x_higher": p, "ci_low": low, "ci_high": high})
+    return rows
+
+
+def _task_name(results: dict) -> str:
+    """A task's short name: "paper" for the paper's, else its default folder's suffix (realistic_alpha_h10)."""
+    task = Task(**results["task"])
+    return "paper" if task == Task() else task.default_out()[len("results_"):]
+
+
+def sibling_tasks(out: str, results: dict) -> list:
+    """This run's results and those of every sibling folder of ``out`` (results/, results_*/) that holds a
+    results.json of the same profile with the fields Fig. 11 needs, sorted by the task's scripted-optimal
+    swap interval. Each entry: {"folder", "name", "results"}."""
+    out = os.path.abspath(out)
+    entries = [{"folder": out, "name": _task_name(results), "results": results}]
+    parent = os.path.dirname(out)
+    for folder in sorted(glob.glob(os.path.join(parent, "results")) + glob.glob(os.path.join(parent, "results_*"))):
+        path = os.path.join(folder, "results.json")
+        if os.path.abspath(folder) == out or not os.path.isfile(path):
+            continue
+        try:
+            with open(path) as f:
+                other = json.load(f)
+            needed = (other["limits"]["best_schedule_return"], other["best_scripted_swap_min"],
+                      other["return_improvements"], other["summary"]["main"], other["task"])
+        except (OSError, ValueError, KeyError, TypeError):
+            continue     # an older run without the fields, or an unreadable file: not drawn
+        if other.get("profile_name") == results.get("profile_name") and needed:
+            entries.append({"folder": os.path.abspath(folder), "name": _task_name(other), "results": other})
+    return sorted(entries, key=lambda e: (e["results"]["best_scripted_swap_min"], e["name"]))
+
+
+def _ratio(stats: dict, reference: float) -> tuple:
+    """(mean, ci_low, ci_high) of a metric's interval divided by a reference (a constant of the task)."""
+    values = [stats["mean"] / reference, stats["ci_low"] / reference, stats["ci_high"] / reference]
+    return values[0], min(values[1:]), max(values[1:])
+
+
+def figure11(path: str, tasks: list):
+    """Fig. 11 (ours): each learner's task return as a fraction of the best schedule's, and its starts,
+    against the task's scripted-optimal swap interval, one point per task and agent (95% intervals)."""
+    fig = Figure(figsize=(11, 4.8))
+    ax_return, ax_starts = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
+    shown = [a for a in LEARNED if any(a in t["results"]["summary"]["main"] for t in tasks)]
+    for j, agent in enumerate(shown):
+        nudge = 1.0 + 0.06 * (j - (len(shown) - 1) / 2)          # side by side on the log axis
+        xs, ratios, starts = [], [], []
+        for t in tasks:
+            main = t["results"]["summary"]["main"]
+            if agent in main:
+                xs.append(t["results"]["best_scripted_swap_min"] / 60.0 * nudge)   # h
+                ratios.append(_ratio(main[agent]["task_return"], t["results"]["limits"]["best_schedule_return"]))
+                s = main[agent]["chiller_starts"]
+                starts.append((s["mean"], s["ci_low"], s["ci_high"]))
+        for ax, rows in ((ax_return, ratios), (ax_starts, starts)):
+            rows = np.array(rows, dtype=float).reshape(-1, 3)
+            ax.errorbar(xs, rows[:, 0], yerr=[rows[:, 0] - rows[:, 1], rows[:, 2] - rows[:, 0]], fmt="o-",
+                        color=COLORS[agent], label=LABELS[agent], capsize=3, markersize=5, linewidth=1)
+    x_task = [t["results"]["best_scripted_swap_min"] / 60.0 for t in tasks]
+    ax_return.axhline(1.0, color="black", linestyle="--", linewidth=1, label="best schedule (DP)")
+    ax_starts.plot(x_task, [t["results"]["limits"]["best_schedule_starts"] for t in tasks], "k*--", markersize=10,
+                   label="best schedule (DP)")
+    for ax in (ax_return, ax_starts):
+        ax.set_xscale("log")
+        ax.set_xlabel("the task's scripted-optimal swap interval (log scale)")
+        ticks = sorted(set(x_task))
+        ax.set_xticks(ticks)
+        ax.set_xticklabels([_swap_label(x * 60.0) + "\n" + "\n".join(t["name"] for t, xt in zip(tasks, x_task)
+                                                                    if xt == x) for x in ticks], fontsize=7)
+        ax.minorticks_off()
+        ax.grid(alpha=0.3)
+    ax_return.set_ylabel("task return / best schedule's (1 = the optimum)")
+    ax_starts.set_ylabel("chiller starts per episode (12 h)")
+    ax_return.legend(fontsize=8, loc="best")
+    ax_starts.legend(fontsize=8, loc="best")
+    fig.suptitle(f"Fig. 11 (ours): where does the hierarchy help? {len(tasks)} task(s); means with 95% bootstrap "
+                 "intervals over training seeds and evaluation episodes", fontsize=10)
+    _save(fig, path)
+
+
+def _cell(fmt: str, stats) -> str:
+    mean, low, high = stats
+    return f"{_fmt(fmt, mean)} [{_fmt(fmt, low)}, {_fmt(fmt, high)}]"
+
+
+def tasks_markdown(tasks: list) -> str:
+    """TASKS.md: per task and agent, return / best schedule, starts, hand-overs, short cycles, energy / optimal
+    and violations with their intervals, and P(HRL > DMPO), P(HRL > MARL) in task return."""
+    lines = ["# Across tasks", "",
+             "One row per task and learned agent, from the runs in sibling folders (Fig. 11, ours). Means "
+             "[95% bootstrap intervals over training seeds and evaluation episodes]. Return / best schedule: the "
+             "task return over the best chiller schedule's (`baselines.best_schedule_return`); energy / optimal: "
+             "the energy over the energy-optimal controller's.", "",
+             "| task | scripted optimum | agent | return / best schedule | "
+             + " | ".join(t[1] for t in CROSS_TASK_METRICS) + " | energy / optimal |",
+             "|---" * (len(CROSS_TASK_METRICS) + 5) + "|"]
+    pairs = []
+    for t in tasks:
+        r = t["results"]
+        limits, main = r["limits"], r["summary"]["main"]
+        head = f"| {t['name']} | {_swap_label(r['best_scripted_swap_min'])} |"
+        lines.append(f"{head} best schedule (DP) | 1 | {limits['best_schedule_starts']:.1f} | | | | |")
+        for agent in (a for a in LEARNED if a in main):
+            m = main[agent]
+            cells = [_cell("{:.3f}", _ratio(m["task_return"], limits["best_schedule_return"]))]
+            cells += [_cell(fmt, (m[k]["mean"], m[k]["ci_low"], m[k]["ci_high"])) for k, _, fmt in CROSS_TASK_METRICS]
+            cells.append(_cell("{:.3f}", _ratio(m["energy_kwh"], limits["optimal_energy_kwh"])))
+            lines.append(f"{head} {LABELS[agent]} | " + " | ".join(cells) + " |")
+        for row in r["return_improvements"]:
+            pairs.append(f"| {t['name']} | P({LABELS[row['x']]} > {LABELS[row['y']]}) | {row['p_x_higher']:.2f} "
+                         f"[{row['ci_low']:.2f}, {row['ci_high']:.2f}] |")
+    lines += ["", "Probability of improvement in task return (rliable's, `reproduce.probability_of_improvement`):", "",
+              "| task | pair | P [95% interval] |", "|---|---|---|"] + pairs
+    lines += ["", "Runs: " + "; ".join(f"{t['name']}: `{t['results']['command']}`" for t in tasks)]
+    return "\n".join(lines) + "\n"
+
+
 FIGURE_NAMES = {"fig1": "agent_hvac_loop", "fig2": "hrl_loop", "fig3": "episode_return", "fig4": "rewards",
                 "fig5": "chiller1", "fig6": "chiller2", "fig7": "temperature", "fig8": "power", "fig9": "tradeoff",
-                "fig10": "startup_sensitivity"}
+                "fig10": "startup_sensitivity", "fig11": "across_tasks"}
 
 
 def draw_figures(which: list, folder: str, evals: dict, logs: dict, results: dict, task: Task) -> list:
@@ -976,7 +1114,8 @@ def draw_figures(which: list, folder: str, evals: dict, logs: dict, results: dic
             "fig4": lambda p: figure4(p, evals), "fig5": lambda p: figure_chiller(p, evals, 0),
             "fig6": lambda p: figure_chiller(p, evals, 1), "fig7": lambda p: figure7(p, evals, task.reward),
             "fig8": lambda p: figure8(p, evals), "fig9": lambda p: figure9(p, results["summary"]["limited"]),
-            "fig10": lambda p: figure10(p, results["reward_studies"]["sensitivity"])}
+            "fig10": lambda p: figure10(p, results["reward_studies"]["sensitivity"]),
+            "fig11": lambda p: figure11(p, sibling_tasks(folder, results))}
     paths = []
     for name in tqdm(which, desc="figures", unit="fig"):
         path = os.path.join(folder, f"{name}_{FIGURE_NAMES[name]}.png")
@@ -1610,7 +1749,8 @@ def build_results(args, argv, profile, runs, eval_seeds, evals, bounds, studies,
             "reward": dataclasses.asdict(args.task.reward), "reward_changes": dict(args.task.reward_changes),
             "best_scripted_swap_min": max(studies["swap"], key=lambda row: row["task_return"])["swap_every_min"],
             "summary": summary, "limits": physical_limits(summary["main"], bounds, studies),
-            "improvements": improvement_table(matrices["main"]), "reward_studies": studies,
+            "improvements": improvement_table(matrices["main"]), "return_improvements":
+                return_improvements(matrices["main"]), "reward_studies": studies,
             "claims": [c.as_dict() for c in claims]}
 
 
@@ -1647,9 +1787,11 @@ def run_pipeline(args, argv):
     write_json(os.path.join(out, "results.json"), results)
     write_json(os.path.join(out, "timings.json"), timings)
     write_text(os.path.join(out, "RESULTS.md"), results_markdown(results, timings))
+    write_text(os.path.join(out, "TASKS.md"), tasks_markdown(sibling_tasks(out, results)))
     print(f"\ndone in {wall['total']:.0f} s (" + ", ".join(f"{k} {v:.0f} s" for k, v in wall.items() if k != "total")
           + ")")
-    print(f"figures: {os.path.dirname(paths[0])}/fig1..fig10_*.png; tables and claims: {out}/RESULTS.md; "
+    print(f"figures: {os.path.dirname(paths[0])}/fig1..fig11_*.png; tables and claims: {out}/RESULTS.md "
+          f"(across tasks: {out}/TASKS.md); "
           f"numbers: {out}/results.json")
     for claim in results["claims"]:
         print(f"  {claim['id']} {claim['verdict']:<14} {claim['note']}")

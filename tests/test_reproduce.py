@@ -466,3 +466,37 @@ def test_a_quick_run_at_a_new_reward_records_it(sibling_runs):
     assert results["best_scripted_swap_min"] >= 60.0         # on this task the scripted optimum is not cycling
     text = (sibling_runs["realistic"] / "RESULTS.md").read_text()
     assert "but alpha_h = 10" in text.split("\n")[2]
+
+
+def test_fig11_and_tasks_md_gather_the_sibling_runs(sibling_runs):
+    realistic = sibling_runs["realistic"]
+    results = json.loads((realistic / "results.json").read_text())
+    tasks = reproduce.sibling_tasks(str(realistic), results)
+    assert sorted(t["name"] for t in tasks) == ["alpha_h10", "paper", "realistic_alpha_h10"]
+    swaps = [t["results"]["best_scripted_swap_min"] for t in tasks]
+    assert swaps == sorted(swaps)
+    for t in tasks:        # what Fig. 11 needs, written by every run
+        r = t["results"]
+        assert r["limits"]["best_schedule_return"] >= r["limits"]["best_scripted_return"]
+        assert [(row["x"], row["y"]) for row in r["return_improvements"]] == [("hrl", "dmpo"), ("hrl", "marl")]
+        for row in r["return_improvements"]:
+            assert 0.0 <= row["ci_low"] <= row["p_x_higher"] <= row["ci_high"] <= 1.0
+    image = plt.imread(next(realistic.glob("fig11_*.png")))
+    assert image.shape[0] > 300 and image[..., :3].std() > 0.01
+    text = (realistic / "TASKS.md").read_text()
+    for name in ("paper", "alpha_h10", "realistic_alpha_h10"):
+        assert f"| {name} |" in text
+    rows = [l for l in text.splitlines() if l.startswith("| realistic_alpha_h10 |")]
+    assert sum("| HRL |" in l for l in rows) == 1 and sum("P(HRL > DMPO)" in l for l in rows) == 1
+    hrl = next(l for l in rows if "| HRL |" in l)
+    ratio = results["summary"]["main"]["hrl"]["task_return"]["mean"] / results["limits"]["best_schedule_return"]
+    assert f"| {ratio:.3f} [" in hrl and hrl.count("[") == 6          # every cell with its interval
+
+
+def test_p_hrl_above_x_in_return_is_the_probability_of_improvement_reversed():
+    x = {"task_return": np.array([[3.0, 5.0], [4.0, 6.0]])}
+    y = {"task_return": np.array([[1.0, 5.0], [2.0, 7.0]])}
+    rows = reproduce.return_improvements({"hrl": x, "dmpo": y})
+    assert len(rows) == 1 and rows[0]["y"] == "dmpo"
+    # Episode 0: HRL above DMPO in all 4 seed pairs; episode 1: (5 vs 5 tie, 5 < 7, 6 > 5, 6 < 7) = 1.5 / 4.
+    assert rows[0]["p_x_higher"] == pytest.approx((1.0 + 1.5 / 4) / 2)
