@@ -998,11 +998,19 @@ def _schedule_dp(base_nb: np.ndarray, start_cost: np.ndarray, reward: sim.Reward
     G = max(S, stop_lock, 1)
     M = T + 2
     B = _balance_table(reward, M)
-    alone = [(w, g) for w in range(S + 1) for g in range(G + 1)]          # (since the idle one started, since it stopped)
-    over = [(k, g) for k in range(1, K) for g in range(G + 1)]            # k overlap steps done, g of the last run alone
     nxt = lambda w, g: (min(w + 1, S), min(g + 1, G))
     entry = lambda g: (min(g + 2 * K, S), 0)                                # alone after a hand-over (roles swapped)
     allowed = lambda w, g: w >= S and g >= max(stop_lock, 1 if K else 0)
+    # Modes "alone" (w, g): steps since the idle chiller last started and last stopped (capped); only those
+    # reachable from the env's start (the idle chiller long stopped) are kept.
+    alone, todo = [], [(S, G)]
+    while todo:
+        mode = todo.pop()
+        if mode not in alone:
+            alone.append(mode)
+            todo += [nxt(*mode)] + ([entry(mode[1])] if allowed(*mode) else [])
+    alone.sort()
+    over = [(k, g) for k in range(1, K) for g in sorted({g for w, g in alone if allowed(w, g)})]  # k overlap steps done
     zero = np.zeros((M, M))
     V = {m: zero for m in alone}
     VO = {m: zero for m in over}
