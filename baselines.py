@@ -942,20 +942,27 @@ def best_scripted_return(seeds, periods=SWAP_PERIODS, plant=None, scenario=None,
 # 6b. The reference in return as an optimum: the best chiller schedule under R(t)
 # ---------------------------------------------------------------------------
 class ScheduledFeedback(FeedbackPolicy):
-    """:class:`FeedbackPolicy`'s setpoint law on an explicit per-building chiller schedule.
+    """:class:`FeedbackPolicy`'s setpoint law on an explicit chiller schedule.
 
-    ``schedules`` is a (B, T, n) bool table: building b asks for chillers ``schedules[b, t]``
-    in step t. Batch use only (:meth:`act_batch`); every building keeps its own PI state.
+    ``schedules`` is a (T, n) bool table for one env (:meth:`act`) or every building alike, or a
+    (B, T, n) table for B buildings (:meth:`act_batch`): building b asks for chillers
+    ``schedules[b, t]`` in step t; every building keeps its own PI state. None: chiller 0 alone for
+    an episode of ``sim.ScenarioConfig().episode_steps``.
     """
 
-    def __init__(self, plant: sim.PlantConfig, schedules: np.ndarray, **pi):
+    def __init__(self, plant: sim.PlantConfig | None = None, schedules: np.ndarray | None = None, **pi):
+        plant = plant or sim.PlantConfig()
+        if schedules is None:
+            schedules = np.zeros((sim.ScenarioConfig().episode_steps, plant.n_chillers), dtype=bool)
+            schedules[:, 0] = True
         self.schedules = np.asarray(schedules, dtype=bool)
-        if self.schedules.ndim != 3 or self.schedules.shape[2] != plant.n_chillers:
-            raise ValueError(f"schedules must be (B, T, {plant.n_chillers}) bool, got shape {self.schedules.shape}")
-        super().__init__(plant, n_on=1, swap_every=None, episode_steps=self.schedules.shape[1], **pi)
+        if self.schedules.ndim not in (2, 3) or self.schedules.shape[-1] != plant.n_chillers:
+            raise ValueError(f"schedules must be (T, {plant.n_chillers}) or (B, T, {plant.n_chillers}) bool, "
+                             f"got shape {self.schedules.shape}")
+        super().__init__(plant, n_on=1, swap_every=None, episode_steps=self.schedules.shape[-2], **pi)
 
     def enabled_at(self, t: int) -> np.ndarray:
-        return self.schedules[:, t]
+        return self.schedules[..., t, :]
 
 
 def handover_schedules(starts: list, steps: int, overlap_steps: int) -> np.ndarray:
@@ -991,6 +998,14 @@ def _schedule_dp(base_nb: np.ndarray, start_cost: np.ndarray, reward: sim.Reward
         start_cost: (T,) the change of the episode's non-balance return when one hand-over starts at step u.
         overlap: K, steps both chillers run at a hand-over.
         start_lock, stop_lock: anti-recycle lockouts in steps (a start within them is never chosen).
+
+    Backward recursion over steps t = T-1 .. 0 on arrays indexed by the on-times (a, b) of the running and
+    the idle chiller (a, b in 0..T+1; -inf where a step would leave the table):
+        alone (w, g):  V_t = max( B[a+1, b] + base_t + V_{t+1}(next mode)[a+1, b],                 keep
+                                  start_cost_t + (overlap of K steps: B[a+i, b+i] each) + V(swapped) )  start
+    where B is the balance term of sim's reward, "start" is allowed only outside both lockouts, and
+    "swapped" is the alone mode after the hand-over with the roles (a, b) exchanged (the array transposed).
+    The forward pass from (t, a, b) = (0, 0, 0), chiller 0 alone, reads the decisions back.
 
     Returns (start steps, modelled return).
     """

@@ -3,6 +3,7 @@
     python reproduce.py                           # the default profile: 19-26 minutes on 2 cores (measured)
     python reproduce.py --quick                   # = --profile quick: the same pipeline in about a minute
     python reproduce.py --plant realistic         # the whole reproduction on the realistic start-up plant
+    python reproduce.py --plant realistic --reward alpha_h=10   # ... on a task whose optimum is a 2 h swap
     python reproduce.py --profile paper --agents hrl,dmpo   # the paper's 1M-step budget, two agents
     python reproduce.py --print-jobs              # one shell line per training, for a cluster scheduler
     python reproduce.py --only fig5,fig9          # redraw from saved results, no training
@@ -13,14 +14,16 @@ What main() does, in the order this file defines it:
         processes, resumable;
     (2) evaluate each, the heuristic policy (HBP) and the energy-optimal controller on held-out scenario
         seeds; the energy lower bound of each seed;
-    (3) reward studies, no learning: scripted swap schedules (the best is the return reference) and the
-        sensitivity of their optimum to start-up physics and to the balance weight (Fig. 10);
+    (3) reward studies, no learning: scripted swap schedules, the best chiller schedule (a dynamic
+        programme; the return reference) and the sensitivity of the scripted optimum to start-up physics
+        and to the balance weight (Fig. 10);
     (4) statistics: means, interquartile means and stratified bootstrap intervals over training seeds and
         evaluation episodes; probabilities of improvement;
-    (5) figures 1-10;
+    (5) figures 1-10, and Fig. 11 (ours) across the tasks run in sibling folders (results*/);
     (6) the paper's claims, each judged by a rule on an interval ("holds", "does not hold", "inconclusive"),
         results.json (results only: the same command gives the same bytes; strict JSON, an undefined number
-        is null, read back as NaN by read_json), timings.json and RESULTS.md.
+        is null, read back as NaN by read_json), timings.json, RESULTS.md and TASKS.md (the cross-task table
+        of Fig. 11).
 
 Trained agents are saved in OUT/checkpoints/ under a name keyed by their config, seed, task and the code of
 sim.py, agents.py and hvac_hrl.py, so a rerun retrains nothing already done and a code change retrains;

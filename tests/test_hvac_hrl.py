@@ -729,3 +729,14 @@ def test_the_hla_keeps_its_own_policy_on_terminal_through_its_configuration(monk
         hvac_hrl.train("hrl", 144, seed=0, config=config, progress=False)
         assert built["dmpo_discrete"].config.policy_on_terminal is expected
         assert built["dmpo"].config.policy_on_terminal is True
+
+
+def test_reward_flag_sets_the_training_reward():
+    parser = hvac_hrl._parser()
+    args = parser.parse_args(["--agent", "hrl", "--profile", "quick", "--reward", "alpha_h=10", "--reward",
+                              "alpha_o=5", "--n-desired", "1"])
+    reward = hvac_hrl._run_from_args(args, parser)[3]
+    assert (reward.alpha_h, reward.alpha_o, reward.lambda_h) == (10.0, 5.0, sim.RewardConfig().lambda_h)
+    assert hvac_hrl.reward_overrides([]) == {}
+    with pytest.raises(ValueError, match="given twice"):
+        hvac_hrl.reward_overrides(["alpha_h=1", "alpha_h=2"])

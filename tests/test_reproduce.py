@@ -259,7 +259,7 @@ def test_help_explains_every_flag(capsys):
     with pytest.raises(SystemExit):
         reproduce.main(["--help"])
     text = capsys.readouterr().out
-    for flag in ("--profile", "--quick", "--plant", "--chillers", "--n-desired", "--out", "--agents",
+    for flag in ("--profile", "--quick", "--plant", "--chillers", "--n-desired", "--reward", "--out", "--agents",
                  "--eval-seeds", "--steps", "--train-seeds", "--jobs", "--only", "--print-jobs", "--train-run"):
         assert flag in text
 
