@@ -1368,6 +1368,9 @@ def physical_limits(summary: dict, bounds: list, studies: dict) -> dict:
             "best_scripted_swap_min": best["swap_every_min"], **_schedule_reference(studies, best)}
 
 
+SCHEDULE_KINDS = {"dp": "a dynamic programme over hand-over times"}    # limits["best_schedule_kind"] in words
+
+
 def _schedule_reference(studies: dict, best: dict) -> dict:
     """The return reference: the best schedule (DP), or the best periodic one where the DP does not apply."""
     schedule = studies.get("best_schedule")
@@ -1401,7 +1404,7 @@ def _limits_and_intervals_markdown(results: dict) -> list:
               f"(optimal / bound = {limits['optimal_over_bound']:.3f}). The best scripted schedule (swap every "
               f"{_swap_label(limits['best_scripted_swap_min'])}) reaches a task return of "
               f"{limits['best_scripted_return']:.0f}; the best schedule (`baselines.best_schedule_return`, "
-              f"{limits['best_schedule_kind']}) reaches {limits['best_schedule_return']:.0f} with "
+              f"{SCHEDULE_KINDS.get(limits['best_schedule_kind'], limits['best_schedule_kind'])}) reaches {limits['best_schedule_return']:.0f} with "
               f"{limits['best_schedule_starts']:.1f} starts an episode. The optimal controller's episodes have "
               f"{limits['optimal_violation_steps']:g} violation steps and {limits['optimal_wrong_count_steps']:g} "
               "steps with n_e != n_d on average (both 0 when its plan is feasible).", "",
