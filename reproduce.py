@@ -215,8 +215,9 @@ def write_json(path: str, data):
 
 
 # Fields whose null means "none", not a number that is undefined: a profile's limited_steps (None: the main
-# part's steps) and the interval of a claim that was not judged. Every other null is read back as NaN.
-NULL_MEANS_NONE = ("limited_steps", "interval")
+# part's steps), the interval of a claim that was not judged and the reward studies' best_schedule (None: the
+# DP does not apply to the task). Every other null is read back as NaN.
+NULL_MEANS_NONE = ("limited_steps", "interval", "best_schedule")
 
 
 def nan_for_null(value, key=None):
@@ -1010,8 +1011,7 @@ def sibling_tasks(out: str, results: dict) -> list:
         if os.path.abspath(folder) == out or not os.path.isfile(path):
             continue
         try:
-            with open(path) as f:
-                other = json.load(f)
+            other = read_json(path)
             needed = (other["limits"]["best_schedule_return"], other["best_scripted_swap_min"],
                       other["return_improvements"], other["summary"]["main"], other["task"])
         except (OSError, ValueError, KeyError, TypeError):

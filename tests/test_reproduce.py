@@ -458,7 +458,7 @@ def test_cached_trainings_of_one_reward_are_never_reused_for_another(sibling_run
 
 
 def test_a_quick_run_at_a_new_reward_records_it(sibling_runs):
-    results = json.loads((sibling_runs["realistic"] / "results.json").read_text())
+    results = reproduce.read_json(str(sibling_runs["realistic"] / "results.json"))
     assert results["reward"]["alpha_h"] == 10.0 and results["sim"]["reward"]["alpha_h"] == 10.0
     assert results["reward_changes"] == {"alpha_h": 10.0}
     swap = results["reward_studies"]["swap"]
@@ -470,7 +470,7 @@ def test_a_quick_run_at_a_new_reward_records_it(sibling_runs):
 
 def test_fig11_and_tasks_md_gather_the_sibling_runs(sibling_runs):
     realistic = sibling_runs["realistic"]
-    results = json.loads((realistic / "results.json").read_text())
+    results = reproduce.read_json(str(realistic / "results.json"))
     tasks = reproduce.sibling_tasks(str(realistic), results)
     assert sorted(t["name"] for t in tasks) == ["alpha_h10", "paper", "realistic_alpha_h10"]
     swaps = [t["results"]["best_scripted_swap_min"] for t in tasks]
