@@ -10,10 +10,13 @@ Read in this order:
 4. :func:`rotation_schedule`: which chillers run when, with equal run time (McNaughton's rule).
 5. The physical limit in energy: :class:`EnergyOptimalController` and :func:`energy_lower_bound_kwh`
    (with :func:`loop_temperature_caps`, how warm the constraint lets the loop get).
-6. The reference in return: :func:`scripted_swap_study`, :func:`best_scripted_return` (the best
+6. Evaluation, the one definition every controller (these and the trained agents of ``hvac_hrl.py``)
+   is measured by: :func:`run_episodes` (per-step traces), :func:`episode_metrics` (what a start, a
+   hand-over, a short cycle and off time are), :func:`evaluate` (both, and the means).
+7. The reference in return: :func:`scripted_swap_study`, :func:`best_scripted_return` (the best
    periodic swap), :func:`best_schedule_return` (the best chiller schedule, a dynamic programme over
    hand-over times), and the start-up sensitivity study :func:`startup_sensitivity` (issue 8).
-7. :class:`LookaheadReference`: a 15-minute look-ahead controller (not optimal; kept to show why).
+8. :class:`LookaheadReference`: a 15-minute look-ahead controller (not optimal; kept to show why).
 
 Actions follow the env (see ``sim.encode_action``): ``a[:n] > 0`` enables chiller i and
 ``a[n:]`` maps [-1, 1] to the setpoint range (38..46 °F by default).
@@ -27,6 +30,7 @@ import time
 from typing import Protocol, runtime_checkable
 
 import numpy as np
+from tqdm import tqdm
 
 import sim
 
@@ -816,7 +820,164 @@ class EnergyOptimalController:
 
 
 # ---------------------------------------------------------------------------
-# 6. The reference in return: the best scripted swap schedule under R(t)
+# 6. Evaluation: episodes, traces and every metric (one definition, for controllers and learners)
+# ---------------------------------------------------------------------------
+TERMS = ("balance", "onoff", "power", "temperature")
+TRACED = ("temperature_f", "power_kw", "startup_kw", "enabled", "setpoints_f")
+
+
+def _configs_of(controller, plant=None, scenario=None, reward=None) -> tuple:
+    """The sim configs to evaluate on: those passed, else the controller's own (its ``plant``,
+    ``scenario``, ``reward`` attributes, kept in a trained controller's checkpoint), else the paper's."""
+    def pick(given, name, cls):
+        own = getattr(controller, name, None)
+        return given if given is not None else own if isinstance(own, cls) else None
+    return (pick(plant, "plant", sim.PlantConfig), pick(scenario, "scenario", sim.ScenarioConfig),
+            pick(reward, "reward", sim.RewardConfig))
+
+
+def run_episodes(controller, seeds, plant=None, scenario=None, reward=None, progress: bool = False) -> dict:
+    """One greedy episode per seed; per-step traces, (E, T) or (E, T, n) arrays.
+
+    Controllers with the batched pair (``reset_batch``/``act_batch``, :class:`BatchController`)
+    run all seeds together in one vector env (building i is identical to a single env reset
+    with seeds[i]); the others (:class:`Controller`: ``reset``/``act``) run one single env per
+    seed. The sim configs
+    are those passed, else the controller's own (see ``evaluate``).
+    """
+    seeds = [int(s) for s in seeds]
+    if not seeds:
+        raise ValueError("seeds must hold at least one evaluation seed, got none")
+    plant, scenario, reward = _configs_of(controller, plant, scenario, reward)
+    if hasattr(controller, "act_batch"):
+        env = sim.VecChillerPlantEnv(len(seeds), plant, scenario, reward)
+        obs, info = env.reset(seed=seeds)
+        controller.reset_batch(len(seeds))
+        initial, steps = info["enabled"].copy(), []
+        for _ in tqdm(range(env.scenario.episode_steps), desc="evaluate", disable=not progress, leave=False):
+            obs, r, _, _, info = env.step(controller.act_batch(obs, info))
+            steps.append((info, r))
+    else:
+        episodes, initial = [], []
+        for seed in tqdm(seeds, desc="evaluate", disable=not progress, leave=False):
+            env = sim.ChillerPlantEnv(plant, scenario, reward)
+            obs, info = env.reset(seed=seed)
+            controller.reset(seed)
+            initial.append(info["enabled"].copy())
+            episode, truncated = [], False
+            while not truncated:
+                obs, r, _, truncated, info = env.step(controller.act(obs, info))
+                episode.append((info, r))
+            episodes.append(episode)
+        # the same layout as the vector env's: per step, every key with a leading axis of episodes
+        steps = [({key: np.array([e[t][0][key] for e in episodes]) for key in TRACED}
+                  | {"reward_terms": {k: np.array([e[t][0]["reward_terms"][k] for e in episodes]) for k in TERMS}},
+                  np.array([e[t][1] for e in episodes])) for t in range(len(episodes[0]))]
+    traces = {key: np.stack([info[key] for info, _ in steps], axis=1) for key in TRACED}
+    traces.update({f"reward_{k}": np.stack([info["reward_terms"][k] for info, _ in steps], axis=1) for k in TERMS})
+    traces["reward"] = np.stack([r for _, r in steps], axis=1)
+    traces["initial_enabled"] = np.asarray(initial)
+    traces["enabled"] = traces["enabled"].astype(bool)
+    return traces
+
+
+def _runs(flags: np.ndarray):
+    """Maximal runs of a boolean sequence: list of (value, start, end) with end exclusive."""
+    runs, start = [], 0
+    for t in range(1, len(flags) + 1):
+        if t == len(flags) or flags[t] != flags[start]:
+            runs.append((bool(flags[start]), start, t))
+            start = t
+    return runs
+
+
+def _switching_metrics(with_start: np.ndarray, step_h: float, hour: int, n_desired: int) -> tuple:
+    """One episode's (avg_chiller_off_time_h, short_cycles, handovers) from its (T+1, n) enable states.
+
+    Row 0 is the starting state, so a run's steps within the episode are max(start, 1)..end.
+    """
+    T, n = with_start.shape[0] - 1, with_start.shape[1]
+    off_lengths, short = [], 0
+    for i in range(n):
+        for value, start, end in _runs(with_start[:, i]):
+            steps = end - max(start, 1)
+            if not value and steps > 0:
+                off_lengths.append(steps * step_h)
+            if start > 0 and end <= T and steps < hour:   # opened and closed by switches
+                short += 1
+    off_time = float(np.mean(off_lengths)) if off_lengths else float("nan")
+    # hand-overs: changes of WHICH n_d chillers run, between spells of exactly n_d running chillers
+    # (steps with another count are skipped); for n_d = 1, changes of which chiller runs alone
+    spells = [tuple(np.flatnonzero(row)) for row in with_start if row.sum() == n_desired]
+    handovers = sum(a != b for a, b in zip(spells, spells[1:]))
+    return off_time, short, handovers
+
+
+def episode_metrics(traces: dict, plant: sim.PlantConfig | None = None,
+                    reward: sim.RewardConfig | None = None) -> dict:
+    """Per-episode metrics (arrays of length E) from the traces of :func:`run_episodes`.
+
+    energy_kwh, mean_power_kw         sum and mean of the plant power (paper: "average power used
+                                      every 5 minutes")
+    violation_steps                   steps outside 50..60 °F (paper: "number of temperature violations")
+    violation_degree_hours            °F h outside 50..60 °F (BOPTEST's discomfort form)
+    chiller_starts                    off -> on switches (the starting state counts as the step before)
+    handovers                         changes of which n_d chillers run, between spells of exactly n_d
+                                      running chillers (steps with another count are skipped); for
+                                      n_d = 1: changes of which chiller runs alone
+    avg_chiller_off_time_h            mean length of a chiller's off periods (paper Fig. 9). A period
+                                      still open at the episode end counts up to the end (a lower
+                                      bound; a chiller never used is off for 12 h); a period open at
+                                      the start counts from the start. NaN if no chiller was ever off.
+    short_cycles                      on or off periods shorter than 1 hour that start and end within
+                                      the episode (bounded by two switches)
+    zero_chiller_steps                steps with no chiller on
+    wrong_count_steps                 steps with n_e != n_d
+    task_return, return_<term>        sum of R(t) and of each of its four terms
+    """
+    plant = plant or sim.PlantConfig()
+    reward = reward or sim.RewardConfig()
+    step_h = plant.step_s / 3600.0
+    temperature, power, enabled = traces["temperature_f"], traces["power_kw"], traces["enabled"]
+    E = enabled.shape[0]
+    excess = np.maximum(0.0, np.maximum(temperature - reward.constraint_high_f, reward.constraint_low_f - temperature))
+    with_start = np.concatenate([traces["initial_enabled"][:, None, :], enabled], axis=1)    # (E, T+1, n)
+    out = {
+        "energy_kwh": power.sum(axis=1) * step_h,
+        "mean_power_kw": power.mean(axis=1),
+        "violation_steps": (excess > 0).sum(axis=1),
+        "violation_degree_hours": excess.sum(axis=1) * step_h,
+        "chiller_starts": (with_start[:, 1:] & ~with_start[:, :-1]).sum(axis=(1, 2)),
+        "zero_chiller_steps": (enabled.sum(axis=2) == 0).sum(axis=1),
+        "wrong_count_steps": (enabled.sum(axis=2) != reward.n_desired).sum(axis=1),
+        "task_return": traces["reward"].sum(axis=1),
+    }
+    out.update({f"return_{k}": traces[f"reward_{k}"].sum(axis=1) for k in TERMS})
+    hour = int(round(3600.0 / plant.step_s))
+    switching = [_switching_metrics(with_start[e], step_h, hour, reward.n_desired) for e in range(E)]
+    out.update(avg_chiller_off_time_h=np.array([s[0] for s in switching], dtype=float),
+               short_cycles=np.array([s[1] for s in switching], dtype=np.int64),
+               handovers=np.array([s[2] for s in switching], dtype=np.int64))
+    return out
+
+
+def evaluate(controller, seeds, plant=None, scenario=None, reward=None, progress: bool = False) -> dict:
+    """Run one greedy episode per seed; per-episode metrics, their means, and the per-step traces.
+
+    ``plant``, ``scenario``, ``reward``: the sim configs; each one not passed is the controller's
+    own (a trained controller keeps those it was trained on, in its checkpoint too), else the paper's.
+    Returns {"episodes": {metric: (E,) array}, "mean": {metric: float}, "traces": {...}, "seeds": [...]}.
+    The metrics are those of :func:`episode_metrics`.
+    """
+    plant, scenario, reward = _configs_of(controller, plant, scenario, reward)
+    traces = run_episodes(controller, seeds, plant, scenario, reward, progress)
+    episodes = episode_metrics(traces, plant, reward)
+    means = {k: float(np.nanmean(v)) if np.isfinite(v).any() else float("nan") for k, v in episodes.items()}
+    return {"episodes": episodes, "mean": means, "traces": traces, "seeds": [int(s) for s in seeds]}
+
+
+# ---------------------------------------------------------------------------
+# 7. The reference in return: the best scripted swap schedule under R(t)
 # ---------------------------------------------------------------------------
 EPISODE_STEPS = sim.ScenarioConfig().episode_steps
 SWAP_PERIODS = (1, 2, 3, 6, 12, 24, 48, 72, EPISODE_STEPS)   # steps: 5 min .. 12 h (the last: never swap)
@@ -827,64 +988,6 @@ SWAP_PERIODS = (1, 2, 3, 6, 12, 24, 48, 72, EPISODE_STEPS)   # steps: 5 min .. 1
 LONG_SWAP_ALPHA_H = 10.0
 STUDY_METRICS = ("task_return", "return_balance", "return_power", "return_temperature", "energy_kwh",
                  "chiller_starts", "short_cycles", "violation_steps")
-
-
-def run_batch(controller, seeds, plant=None, scenario=None, reward=None) -> dict:
-    """One episode per seed of a :class:`BatchController` in one vector env: per-step traces.
-
-    Returns (E, T) or (E, T, n) arrays under the keys of ``hvac_hrl.run_episodes``:
-    temperature_f, power_kw, startup_kw, enabled, setpoints_f, reward, reward_<term>,
-    and initial_enabled (E, n).
-    """
-    seeds = [int(s) for s in seeds]
-    env = sim.VecChillerPlantEnv(len(seeds), plant, scenario, reward)
-    obs, info = env.reset(seed=seeds)
-    controller.reset_batch(len(seeds))
-    keys = ("temperature_f", "power_kw", "startup_kw", "enabled", "setpoints_f")
-    steps = {k: [] for k in keys + ("reward",) + tuple(f"reward_{t}" for t in info["reward_terms"])}
-    initial = np.asarray(info["enabled"]).copy()
-    for _ in range(env.scenario.episode_steps):
-        obs, r, _, _, info = env.step(controller.act_batch(obs, info))
-        for k in keys:
-            steps[k].append(np.asarray(info[k]))
-        steps["reward"].append(np.asarray(r))
-        for term, value in info["reward_terms"].items():
-            steps[f"reward_{term}"].append(np.asarray(value))
-    traces = {k: np.stack(v, axis=1) for k, v in steps.items()}
-    traces["enabled"] = traces["enabled"].astype(bool)
-    traces["initial_enabled"] = initial
-    return traces
-
-
-def _short_cycles(with_start: np.ndarray, hour_steps: int) -> np.ndarray:
-    """On or off periods shorter than an hour bounded by two switches, per episode (as hvac_hrl.episode_metrics)."""
-    E, T1, n = with_start.shape
-    out = np.zeros(E, dtype=np.int64)
-    for e in range(E):
-        for i in range(n):
-            switches = np.flatnonzero(with_start[e, 1:, i] != with_start[e, :-1, i]) + 1   # run starts after 0
-            bounds = np.concatenate([switches, [T1]])
-            for start, end in zip(bounds[:-1], bounds[1:]):
-                out[e] += end < T1 and end - start < hour_steps
-    return out
-
-
-def swap_metrics(traces: dict, plant: sim.PlantConfig, reward: sim.RewardConfig) -> dict:
-    """The per-episode metrics of :data:`STUDY_METRICS` from :func:`run_batch`'s traces, (E,) each."""
-    step_h = plant.step_s / 3600.0
-    temperature, enabled = traces["temperature_f"], traces["enabled"]
-    with_start = np.concatenate([traces["initial_enabled"][:, None, :], enabled], axis=1)
-    outside = (temperature > reward.constraint_high_f) | (temperature < reward.constraint_low_f)
-    return {
-        "task_return": traces["reward"].sum(axis=1),
-        "return_balance": traces["reward_balance"].sum(axis=1),
-        "return_power": traces["reward_power"].sum(axis=1),
-        "return_temperature": traces["reward_temperature"].sum(axis=1),
-        "energy_kwh": traces["power_kw"].sum(axis=1) * step_h,
-        "chiller_starts": (with_start[:, 1:] & ~with_start[:, :-1]).sum(axis=(1, 2)),
-        "short_cycles": _short_cycles(with_start, int(round(3600.0 / plant.step_s))),
-        "violation_steps": outside.sum(axis=1),
-    }
 
 
 def scripted_swap_study(seeds, periods=SWAP_PERIODS, plant=None, scenario=None, reward=None,
@@ -903,8 +1006,8 @@ def scripted_swap_study(seeds, periods=SWAP_PERIODS, plant=None, scenario=None, 
     policies = [FeedbackPolicy(plant, n_on=reward.n_desired, swap_every=k, overlap_steps=overlap if k > overlap else 0,
                                episode_steps=scenario.episode_steps) for k in periods]
     seeds = [int(s) for s in seeds]
-    m = swap_metrics(run_batch(StackedBatch(policies, len(seeds)), seeds * len(periods), plant, scenario, reward),
-                     plant, reward)
+    m = episode_metrics(run_episodes(StackedBatch(policies, len(seeds)), seeds * len(periods), plant, scenario,
+                                     reward), plant, reward)
     E = len(seeds)
     return [{"swap_every_min": k * plant.step_s / 60.0,
              **{key: float(np.mean(m[key][i * E:(i + 1) * E])) for key in STUDY_METRICS}}
@@ -1075,7 +1178,7 @@ def schedule_model(seeds, plant, scenario, reward) -> tuple:
     seeds = [int(s) for s in seeds]
     E, T, K = len(seeds), scenario.episode_steps, handover_overlap_steps(plant)
     tables = np.stack([handover_schedules([], T, K)] + [handover_schedules([u], T, K) for u in range(T)])
-    runs = run_batch(ScheduledFeedback(plant, np.repeat(tables, E, axis=0)), seeds * (T + 1), plant, scenario, reward)
+    runs = run_episodes(ScheduledFeedback(plant, np.repeat(tables, E, axis=0)), seeds * (T + 1), plant, scenario, reward)
     nb = (runs["reward"] - runs["reward_balance"]).reshape(T + 1, E, T)
     return nb[0], (nb[1:].sum(axis=2) - nb[0].sum(axis=1)[None, :]).T
 
@@ -1130,8 +1233,8 @@ def best_schedule_return(seeds, plant=None, scenario=None, reward=None) -> dict:
     base_nb, start_cost = schedule_model(seeds, plant, scenario, reward)
     plans = [_schedule_dp(base_nb[e], start_cost[e], reward, K, start_lock, stop_lock) for e in range(E)]
     schedules = np.stack([handover_schedules(starts, T, K) for starts, _ in plans])
-    traces = run_batch(ScheduledFeedback(plant, schedules), seeds, plant, scenario, reward)
-    m = swap_metrics(traces, plant, reward)
+    traces = run_episodes(ScheduledFeedback(plant, schedules), seeds, plant, scenario, reward)
+    m = episode_metrics(traces, plant, reward)
     minutes = plant.step_s / 60.0
     return {"task_return": float(np.mean(m["task_return"])), "returns": m["task_return"].tolist(),
             "model_returns": [value for _, value in plans], "starts": [starts for starts, _ in plans],
@@ -1192,7 +1295,7 @@ def startup_sensitivity(seeds, startup_energies_kwh=(5.0, 10.0, 25.0, 50.0, 100.
 
 
 # ---------------------------------------------------------------------------
-# 7. A look-ahead controller (not optimal; kept to show what a short look-ahead misses)
+# 8. A look-ahead controller (not optimal; kept to show what a short look-ahead misses)
 # ---------------------------------------------------------------------------
 class LookaheadReference:
     """A 15-minute look-ahead setpoint controller with perfect knowledge. Not optimal.

@@ -22,8 +22,9 @@ What is inside, in reading order:
     5. Controllers (``FlatController``, ``HierarchicalController``) and checkpoints.
     6. Training: ``train`` -> ``train_flat`` or ``train_two_level``; ``Trajectory`` is the n-step block
        both use.
-    7. Evaluation: ``run_episodes``, ``episode_metrics``, ``evaluate``.
-    8. The command line (``main``).
+    7. The command line (``main``).
+    Evaluation (episodes, traces, every metric) is ``baselines.evaluate``: one definition for learned and
+    fixed controllers.
 
 Command line (trains exactly ``training_config(AGENT, PROFILE, PART)``):
     python hvac_hrl.py --agent hrl --profile default --seed 0 --out runs/
@@ -51,6 +52,7 @@ import numpy as np
 from tqdm import tqdm
 
 import agents
+import baselines
 import sim
 
 AGENTS = ("hrl", "marl", "dmpo", "ddpg", "d4pg")
@@ -807,163 +809,6 @@ def _log_episode(log: dict, env_steps: int, task_returns, level_returns: dict, s
 
 
 # ---------------------------------------------------------------------------
-# Evaluation
-# ---------------------------------------------------------------------------
-TERMS = ("balance", "onoff", "power", "temperature")
-TRACED = ("temperature_f", "power_kw", "startup_kw", "enabled", "setpoints_f")
-
-
-def _configs_of(controller, plant=None, scenario=None, reward=None) -> tuple:
-    """The sim configs to evaluate on: those passed, else the controller's own (its ``plant``,
-    ``scenario``, ``reward`` attributes, kept in a trained controller's checkpoint), else the paper's."""
-    def pick(given, name, cls):
-        own = getattr(controller, name, None)
-        return given if given is not None else own if isinstance(own, cls) else None
-    return (pick(plant, "plant", sim.PlantConfig), pick(scenario, "scenario", sim.ScenarioConfig),
-            pick(reward, "reward", sim.RewardConfig))
-
-
-def run_episodes(controller, seeds, plant=None, scenario=None, reward=None, progress: bool = False) -> dict:
-    """One greedy episode per seed; per-step traces, (E, T) or (E, T, n) arrays.
-
-    Controllers with the batched pair (``reset_batch``/``act_batch``, baselines.BatchController)
-    run all seeds together in one vector env (building i is identical to a single env reset
-    with seeds[i]); the others (baselines.Controller: ``reset``/``act``) run one single env per
-    seed. The sim configs
-    are those passed, else the controller's own (see ``evaluate``).
-    """
-    seeds = [int(s) for s in seeds]
-    if not seeds:
-        raise ValueError("seeds must hold at least one evaluation seed, got none")
-    plant, scenario, reward = _configs_of(controller, plant, scenario, reward)
-    if hasattr(controller, "act_batch"):
-        env = sim.VecChillerPlantEnv(len(seeds), plant, scenario, reward)
-        obs, info = env.reset(seed=seeds)
-        controller.reset_batch(len(seeds))
-        initial, steps = info["enabled"].copy(), []
-        for _ in tqdm(range(env.scenario.episode_steps), desc="evaluate", disable=not progress, leave=False):
-            obs, r, _, _, info = env.step(controller.act_batch(obs, info))
-            steps.append((info, r))
-    else:
-        episodes, initial = [], []
-        for seed in tqdm(seeds, desc="evaluate", disable=not progress, leave=False):
-            env = sim.ChillerPlantEnv(plant, scenario, reward)
-            obs, info = env.reset(seed=seed)
-            controller.reset(seed)
-            initial.append(info["enabled"].copy())
-            episode, truncated = [], False
-            while not truncated:
-                obs, r, _, truncated, info = env.step(controller.act(obs, info))
-                episode.append((info, r))
-            episodes.append(episode)
-        # the same layout as the vector env's: per step, every key with a leading axis of episodes
-        steps = [({key: np.array([e[t][0][key] for e in episodes]) for key in TRACED}
-                  | {"reward_terms": {k: np.array([e[t][0]["reward_terms"][k] for e in episodes]) for k in TERMS}},
-                  np.array([e[t][1] for e in episodes])) for t in range(len(episodes[0]))]
-    traces = {key: np.stack([info[key] for info, _ in steps], axis=1) for key in TRACED}
-    traces.update({f"reward_{k}": np.stack([info["reward_terms"][k] for info, _ in steps], axis=1) for k in TERMS})
-    traces["reward"] = np.stack([r for _, r in steps], axis=1)
-    traces["initial_enabled"] = np.asarray(initial)
-    traces["enabled"] = traces["enabled"].astype(bool)
-    return traces
-
-
-def _runs(flags: np.ndarray):
-    """Maximal runs of a boolean sequence: list of (value, start, end) with end exclusive."""
-    runs, start = [], 0
-    for t in range(1, len(flags) + 1):
-        if t == len(flags) or flags[t] != flags[start]:
-            runs.append((bool(flags[start]), start, t))
-            start = t
-    return runs
-
-
-def _switching_metrics(with_start: np.ndarray, step_h: float, hour: int, n_desired: int) -> tuple:
-    """One episode's (avg_chiller_off_time_h, short_cycles, handovers) from its (T+1, n) enable states.
-
-    Row 0 is the starting state, so a run's steps within the episode are max(start, 1)..end.
-    """
-    T, n = with_start.shape[0] - 1, with_start.shape[1]
-    off_lengths, short = [], 0
-    for i in range(n):
-        for value, start, end in _runs(with_start[:, i]):
-            steps = end - max(start, 1)
-            if not value and steps > 0:
-                off_lengths.append(steps * step_h)
-            if start > 0 and end <= T and steps < hour:   # opened and closed by switches
-                short += 1
-    off_time = float(np.mean(off_lengths)) if off_lengths else float("nan")
-    # hand-overs: changes of WHICH n_d chillers run, between spells of exactly n_d running chillers
-    # (steps with another count are skipped); for n_d = 1, changes of which chiller runs alone
-    spells = [tuple(np.flatnonzero(row)) for row in with_start if row.sum() == n_desired]
-    handovers = sum(a != b for a, b in zip(spells, spells[1:]))
-    return off_time, short, handovers
-
-
-def episode_metrics(traces: dict, plant: sim.PlantConfig | None = None,
-                    reward: sim.RewardConfig | None = None) -> dict:
-    """Per-episode metrics (arrays of length E) from the traces of :func:`run_episodes`.
-
-    energy_kwh, mean_power_kw         sum and mean of the plant power (paper: "average power used
-                                      every 5 minutes")
-    violation_steps                   steps outside 50..60 °F (paper: "number of temperature violations")
-    violation_degree_hours            °F h outside 50..60 °F (BOPTEST's discomfort form)
-    chiller_starts                    off -> on switches (the starting state counts as the step before)
-    handovers                         changes of which n_d chillers run, between spells of exactly n_d
-                                      running chillers (steps with another count are skipped); for
-                                      n_d = 1: changes of which chiller runs alone
-    avg_chiller_off_time_h            mean length of a chiller's off periods (paper Fig. 9). A period
-                                      still open at the episode end counts up to the end (a lower
-                                      bound; a chiller never used is off for 12 h); a period open at
-                                      the start counts from the start. NaN if no chiller was ever off.
-    short_cycles                      on or off periods shorter than 1 hour that start and end within
-                                      the episode (bounded by two switches)
-    zero_chiller_steps                steps with no chiller on
-    wrong_count_steps                 steps with n_e != n_d
-    task_return, return_<term>        sum of R(t) and of each of its four terms
-    """
-    plant = plant or sim.PlantConfig()
-    reward = reward or sim.RewardConfig()
-    step_h = plant.step_s / 3600.0
-    temperature, power, enabled = traces["temperature_f"], traces["power_kw"], traces["enabled"]
-    E = enabled.shape[0]
-    excess = np.maximum(0.0, np.maximum(temperature - reward.constraint_high_f, reward.constraint_low_f - temperature))
-    with_start = np.concatenate([traces["initial_enabled"][:, None, :], enabled], axis=1)    # (E, T+1, n)
-    out = {
-        "energy_kwh": power.sum(axis=1) * step_h,
-        "mean_power_kw": power.mean(axis=1),
-        "violation_steps": (excess > 0).sum(axis=1),
-        "violation_degree_hours": excess.sum(axis=1) * step_h,
-        "chiller_starts": (with_start[:, 1:] & ~with_start[:, :-1]).sum(axis=(1, 2)),
-        "zero_chiller_steps": (enabled.sum(axis=2) == 0).sum(axis=1),
-        "wrong_count_steps": (enabled.sum(axis=2) != reward.n_desired).sum(axis=1),
-        "task_return": traces["reward"].sum(axis=1),
-    }
-    out.update({f"return_{k}": traces[f"reward_{k}"].sum(axis=1) for k in TERMS})
-    hour = int(round(3600.0 / plant.step_s))
-    switching = [_switching_metrics(with_start[e], step_h, hour, reward.n_desired) for e in range(E)]
-    out.update(avg_chiller_off_time_h=np.array([s[0] for s in switching], dtype=float),
-               short_cycles=np.array([s[1] for s in switching], dtype=np.int64),
-               handovers=np.array([s[2] for s in switching], dtype=np.int64))
-    return out
-
-
-def evaluate(controller, seeds, plant=None, scenario=None, reward=None, progress: bool = False) -> dict:
-    """Run one greedy episode per seed; per-episode metrics, their means, and the per-step traces.
-
-    ``plant``, ``scenario``, ``reward``: the sim configs; each one not passed is the controller's
-    own (a trained controller keeps those it was trained on, in its checkpoint too), else the paper's.
-    Returns {"episodes": {metric: (E,) array}, "mean": {metric: float}, "traces": {...}, "seeds": [...]}.
-    The metrics are those of :func:`episode_metrics`.
-    """
-    plant, scenario, reward = _configs_of(controller, plant, scenario, reward)
-    traces = run_episodes(controller, seeds, plant, scenario, reward, progress)
-    episodes = episode_metrics(traces, plant, reward)
-    means = {k: float(np.nanmean(v)) if np.isfinite(v).any() else float("nan") for k, v in episodes.items()}
-    return {"episodes": episodes, "mean": means, "traces": traces, "seeds": [int(s) for s in seeds]}
-
-
-# ---------------------------------------------------------------------------
 # Command line
 # ---------------------------------------------------------------------------
 def strict_json(value):
@@ -1132,7 +977,7 @@ def main(argv=None):
     print(f"trained {args.agent} on {log['total_env_steps']:,} env steps in {log['wall_time_s']:.0f} s; "
           f"last episode return {log['episode_return'][-1]:.0f}; saved {stem}.npz")
     if eval_seeds:
-        result = evaluate(controller, range(EVAL_SEED_BASE, EVAL_SEED_BASE + eval_seeds))
+        result = baselines.evaluate(controller, range(EVAL_SEED_BASE, EVAL_SEED_BASE + eval_seeds))
         for key, value in result["mean"].items():
             print(f"  {key:<26} {value:10.2f}")
 

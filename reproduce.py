@@ -514,7 +514,7 @@ def evaluate_all(runs: list, task: Task, checkpoints: str, folder: str, eval_see
             controller = _fixed_controller(name, task)
         else:
             controller = hvac_hrl.load_controller(os.path.join(checkpoints, run.key + ".npz"))
-        result = hvac_hrl.evaluate(controller, eval_seeds, **task.configs())
+        result = baselines.evaluate(controller, eval_seeds, **task.configs())
         arrays = {f"episodes/{k}": v for k, v in result["episodes"].items()}
         arrays.update({f"traces/{k}": v for k, v in result["traces"].items()})
         arrays["seeds"] = np.array(eval_seeds)

@@ -147,7 +147,7 @@ def test_rotation_gives_equal_run_time_with_n_d_on_at_every_step(n, n_d, expecte
 
 def test_feedback_policy_batched_equals_single_env_step_for_step():
     seeds = [0, 3, 5]
-    batch = baselines.run_batch(baselines.FeedbackPolicy(swap_every=12, target_f=58.0), seeds)
+    batch = baselines.run_episodes(baselines.FeedbackPolicy(swap_every=12, target_f=58.0), seeds)
     for e, seed in enumerate(seeds):
         env, policy = sim.ChillerPlantEnv(), baselines.FeedbackPolicy(swap_every=12, target_f=58.0)
         obs, info = env.reset(seed=seed)
@@ -159,15 +159,6 @@ def test_feedback_policy_batched_equals_single_env_step_for_step():
             np.testing.assert_array_equal(info["setpoints_f"], batch["setpoints_f"][e, t])
             # R(t)'s entropy uses math.log on one building, np.log on B: they may differ by one ulp
             assert reward == pytest.approx(batch["reward"][e, t], rel=1e-14, abs=1e-12)
-
-
-def test_swap_metrics_match_hvac_hrl_episode_metrics():
-    hvac_hrl = pytest.importorskip("hvac_hrl")
-    traces = baselines.run_batch(baselines.FeedbackPolicy(swap_every=6), range(3))
-    ours = baselines.swap_metrics(traces, PLANT, sim.RewardConfig())
-    theirs = hvac_hrl.episode_metrics(traces)
-    for key in baselines.STUDY_METRICS:
-        np.testing.assert_array_equal(ours[key], theirs[key], err_msg=key)
 
 
 def test_scripted_swap_study_rows_and_best():
@@ -191,8 +182,8 @@ def _qualifying_energies(swap_every, seeds):
     """Energy (kWh) of every FeedbackPolicy of the sweep on each seed, NaN where it violates 50..60 °F."""
     policies = [baselines.FeedbackPolicy(swap_every=swap_every, target_f=target, gain=gain)
                 for target in TARGETS_F for gain in GAINS]
-    traces = baselines.run_batch(baselines.StackedBatch(policies, len(seeds)), list(seeds) * len(policies))
-    m = baselines.swap_metrics(traces, PLANT, sim.RewardConfig())
+    traces = baselines.run_episodes(baselines.StackedBatch(policies, len(seeds)), list(seeds) * len(policies))
+    m = baselines.episode_metrics(traces, PLANT, sim.RewardConfig())
     ok = (m["violation_steps"] == 0) & (traces["enabled"].sum(axis=2) == 1).all(axis=1)
     return np.where(ok, m["energy_kwh"], np.nan).reshape(len(policies), len(seeds))
 
@@ -332,8 +323,8 @@ def test_energy_optimal_where_the_constraint_binds_is_feasible_and_beats_feedbac
     seeds = [0, 2]
     policies = [baselines.FeedbackPolicy(swap_every=72, target_f=target, gain=gain)
                 for target in (55.0, 56.0, 56.5, 57.0, 57.3) for gain in (0.5, 1.0, 2.0)]
-    traces = baselines.run_batch(baselines.StackedBatch(policies, len(seeds)), seeds * len(policies), reward=reward)
-    m = baselines.swap_metrics(traces, PLANT, reward)
+    traces = baselines.run_episodes(baselines.StackedBatch(policies, len(seeds)), seeds * len(policies), reward=reward)
+    m = baselines.episode_metrics(traces, PLANT, reward)
     feedback = np.where(m["violation_steps"] == 0, m["energy_kwh"], np.inf).reshape(len(policies), len(seeds))
     assert np.isfinite(feedback).any(axis=0).all()                          # some qualify on every seed
     for e, seed in enumerate(seeds):
@@ -423,8 +414,8 @@ def test_no_controller_beats_the_energy_optimal_one_on_the_realistic_plant(prese
         policies = [baselines.FeedbackPolicy(plant, swap_every=swap_every, target_f=target, gain=gain,
                                              overlap_steps=overlap)
                     for target in (57.0, 59.0, 59.5) for gain in (0.5, 1.0)]
-        traces = baselines.run_batch(baselines.StackedBatch(policies, len(seeds)), seeds * len(policies), plant)
-        m = baselines.swap_metrics(traces, plant, reward)
+        traces = baselines.run_episodes(baselines.StackedBatch(policies, len(seeds)), seeds * len(policies), plant)
+        m = baselines.episode_metrics(traces, plant, reward)
         ok = (m["violation_steps"] == 0) & (traces["enabled"].sum(axis=2) == 1).all(axis=1)   # n_e = n_d
         energy = np.where(ok, m["energy_kwh"], np.inf).reshape(len(policies), len(seeds))
         compared += int(np.isfinite(energy).sum())
@@ -463,7 +454,7 @@ def test_the_best_schedule_beats_every_periodic_schedule_on_the_simulator(plant,
     # The evaluated value is the simulator's: rerunning the returned schedule gives it back.
     K = baselines.handover_overlap_steps(plant)
     schedules = np.stack([baselines.handover_schedules(s, 144, K) for s in best["starts"]])
-    traces = baselines.run_batch(baselines.ScheduledFeedback(plant, schedules), list(seeds), plant, None, reward)
+    traces = baselines.run_episodes(baselines.ScheduledFeedback(plant, schedules), list(seeds), plant, None, reward)
     np.testing.assert_array_equal(traces["reward"].sum(axis=1), best["returns"])
 
 
@@ -474,7 +465,7 @@ def test_the_schedule_dp_maximises_its_model_over_every_schedule_the_plant_runs(
     T, K = scenario.episode_steps, baselines.handover_overlap_steps(plant)
     lists = [[u for u in range(T) if mask >> u & 1] for mask in range(2 ** T)]
     schedules = np.stack([baselines.handover_schedules(s, T, K) for s in lists])
-    traces = baselines.run_batch(baselines.ScheduledFeedback(plant, schedules), [3] * len(lists), plant, scenario,
+    traces = baselines.run_episodes(baselines.ScheduledFeedback(plant, schedules), [3] * len(lists), plant, scenario,
                                  reward)
     initial = np.array([[True, False]])
     real_starts = lambda s, asked: all(not np.concatenate([initial, asked])[u, (j + 1) % 2] for j, u in enumerate(s))
@@ -504,3 +495,112 @@ def test_the_pinned_balance_weight_puts_the_scripted_optimum_at_2_to_4_hours_on_
     assert 120.0 <= best["swap_every_min"] <= 240.0
     assert best["task_return"] == pytest.approx(1213.2, abs=0.5)      # the issue's table: 1,213 at 2 h
     assert at(30.0)["swap_every_min"] == 60.0                          # the paper's weight: a 1 h swap
+
+
+# ---------------------------------------------------------------------------
+# Evaluation metrics
+# ---------------------------------------------------------------------------
+def _traces(enabled, temperature=None, initial=(True, False)):
+    enabled = np.asarray(enabled, dtype=bool)[None]
+    T = enabled.shape[1]
+    zeros = np.zeros((1, T))
+    traces = {"enabled": enabled, "temperature_f": np.full((1, T), 55.0) if temperature is None else
+              np.asarray(temperature, dtype=float)[None],
+              "power_kw": np.full((1, T), 100.0), "reward": np.ones((1, T)), "initial_enabled": np.array([initial])}
+    traces.update({f"reward_{k}": zeros + i for i, k in enumerate(baselines.TERMS)})
+    return traces
+
+
+def test_metrics_of_a_hand_over_at_a_known_step():
+    enabled = [[True, False]] * 30 + [[False, True]] * 114
+    m = baselines.episode_metrics(_traces(enabled))
+    assert m["chiller_starts"][0] == 1 and m["handovers"][0] == 1
+    # off periods: chiller 2 for 30 steps (2.5 h), chiller 1 for the last 114 (9.5 h, open at the end)
+    assert m["avg_chiller_off_time_h"][0] == pytest.approx((2.5 + 9.5) / 2)
+    assert m["short_cycles"][0] == 0 and m["zero_chiller_steps"][0] == 0 and m["wrong_count_steps"][0] == 0
+    assert m["energy_kwh"][0] == pytest.approx(144 * 100 / 12) and m["mean_power_kw"][0] == pytest.approx(100)
+    assert m["task_return"][0] == 144 and m["return_power"][0] == 2 * 144
+
+
+def test_metrics_of_a_known_off_period_and_violation():
+    enabled = [[True, False]] * 40 + [[False, False]] * 6 + [[True, False]] * 98
+    temperature = np.full(144, 55.0)
+    temperature[[44, 45, 46]] = [61.0, 62.0, 49.0]
+    m = baselines.episode_metrics(_traces(enabled, temperature))
+    assert m["violation_steps"][0] == 3
+    assert m["violation_degree_hours"][0] == pytest.approx((1 + 2 + 1) * 5 / 60)
+    assert m["chiller_starts"][0] == 1 and m["handovers"][0] == 0
+    assert m["zero_chiller_steps"][0] == 6 and m["wrong_count_steps"][0] == 6
+    # chiller 1 off for 0.5 h (closed); chiller 2 off the whole episode, 12 h
+    assert m["avg_chiller_off_time_h"][0] == pytest.approx((0.5 + 12.0) / 2)
+    assert m["short_cycles"][0] == 1                               # the 30-minute off period
+
+
+def test_short_cycles_count_only_periods_between_two_switches():
+    # chiller 1 on (from before the episode) 5 steps then off: the on period started before the episode;
+    # chiller 2 on for steps 5..9 then off: a 25-minute on period, a short cycle
+    enabled = [[True, False]] * 5 + [[False, True]] * 5 + [[True, False]] * 134
+    m = baselines.episode_metrics(_traces(enabled))
+    # closed periods: chiller 1 off 5..9 (short), chiller 2 on 5..9 (short); the rest are open
+    assert m["short_cycles"][0] == 2
+    assert m["handovers"][0] == 2 and m["chiller_starts"][0] == 2
+
+
+def test_evaluate_runs_a_scripted_controller_through_the_real_env():
+    class SwapAt30:
+        def reset(self, seed=None):
+            self.t = 0
+
+        def act(self, obs, info):
+            self.t += 1
+            return baselines.make_action([self.t <= 30, self.t > 30], 42.0, sim.PlantConfig())
+    result = baselines.evaluate(SwapAt30(), seeds=[0, 1])
+    assert result["traces"]["temperature_f"].shape == (2, 144)
+    np.testing.assert_array_equal(result["episodes"]["chiller_starts"], [1, 1])
+    np.testing.assert_array_equal(result["episodes"]["handovers"], [1, 1])
+    np.testing.assert_allclose(result["episodes"]["avg_chiller_off_time_h"], [6.0, 6.0])
+    assert result["mean"]["energy_kwh"] == pytest.approx(np.mean(result["episodes"]["energy_kwh"]))
+
+
+def test_heuristic_runs_through_evaluate():
+    result = baselines.evaluate(baselines.HeuristicPolicy(), seeds=range(3))
+    assert result["mean"]["violation_steps"] > 0 and result["mean"]["chiller_starts"] > 0
+
+
+
+def test_evaluate_needs_a_seed():
+    with pytest.raises(ValueError, match="at least one evaluation seed"):
+        baselines.evaluate(baselines.HeuristicPolicy(), [])
+
+
+
+def test_handovers_count_changes_of_the_running_set_for_any_n_desired():
+    # 3 chillers, n_d = 2: {0,1} for 20 steps, all three for 4 steps (skipped), {1,2} for 60, {0,2} for 60
+    enabled = [[1, 1, 0]] * 20 + [[1, 1, 1]] * 4 + [[0, 1, 1]] * 60 + [[1, 0, 1]] * 60
+    traces = _traces(enabled, initial=(True, True, False))
+    m = baselines.episode_metrics(traces, sim.PlantConfig(n_chillers=3), sim.RewardConfig(n_desired=2))
+    assert m["handovers"][0] == 2 and m["wrong_count_steps"][0] == 4
+    # the same episode judged with n_d = 1 has no one-chiller spell, so no hand-over
+    assert baselines.episode_metrics(traces, sim.PlantConfig(n_chillers=3))["handovers"][0] == 0
+
+def test_a_scripted_study_row_is_the_mean_of_episode_metrics():
+    """The scripted study measures with the one definition: its row equals episode_metrics' means."""
+    seeds = [0, 1]
+    row = baselines.scripted_swap_study(seeds, periods=(6,))[0]
+    traces = baselines.run_episodes(baselines.FeedbackPolicy(swap_every=6), seeds)
+    m = baselines.episode_metrics(traces)
+    for key in baselines.STUDY_METRICS:
+        assert row[key] == pytest.approx(float(np.mean(m[key])), rel=1e-12), key
+    assert row["chiller_starts"] == 23 and row["short_cycles"] > 0     # 24 six-step spells, 23 swaps
+
+
+def test_metrics_of_a_hand_built_rotation_with_exact_counts():
+    # chiller 1 from the start for 10 steps, chiller 2 for 20, chiller 1 again for 114 (open at the end)
+    enabled = [[True, False]] * 10 + [[False, True]] * 20 + [[True, False]] * 114
+    m = baselines.episode_metrics(_traces(enabled))
+    assert m["chiller_starts"][0] == 2 and m["handovers"][0] == 2
+    # closed periods: chiller 1 off 10..29 (20 steps, not short), chiller 2 on 10..29 (not short);
+    # chiller 2's first off period (0..9, 10 steps) is open at the start, so it is no short cycle
+    assert m["short_cycles"][0] == 0
+    # off periods: chiller 1 20 steps; chiller 2 10 steps (from the start) and 114 (to the end)
+    assert m["avg_chiller_off_time_h"][0] == pytest.approx((20 + 10 + 114) / 3 * 5 / 60)

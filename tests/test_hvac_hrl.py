@@ -197,76 +197,6 @@ def test_reward_split_on_scripted_env_steps():
 
 
 # ---------------------------------------------------------------------------
-# Evaluation metrics
-# ---------------------------------------------------------------------------
-def _traces(enabled, temperature=None, initial=(True, False)):
-    enabled = np.asarray(enabled, dtype=bool)[None]
-    T = enabled.shape[1]
-    zeros = np.zeros((1, T))
-    traces = {"enabled": enabled, "temperature_f": np.full((1, T), 55.0) if temperature is None else
-              np.asarray(temperature, dtype=float)[None],
-              "power_kw": np.full((1, T), 100.0), "reward": np.ones((1, T)), "initial_enabled": np.array([initial])}
-    traces.update({f"reward_{k}": zeros + i for i, k in enumerate(hvac_hrl.TERMS)})
-    return traces
-
-
-def test_metrics_of_a_hand_over_at_a_known_step():
-    enabled = [[True, False]] * 30 + [[False, True]] * 114
-    m = hvac_hrl.episode_metrics(_traces(enabled))
-    assert m["chiller_starts"][0] == 1 and m["handovers"][0] == 1
-    # off periods: chiller 2 for 30 steps (2.5 h), chiller 1 for the last 114 (9.5 h, open at the end)
-    assert m["avg_chiller_off_time_h"][0] == pytest.approx((2.5 + 9.5) / 2)
-    assert m["short_cycles"][0] == 0 and m["zero_chiller_steps"][0] == 0 and m["wrong_count_steps"][0] == 0
-    assert m["energy_kwh"][0] == pytest.approx(144 * 100 / 12) and m["mean_power_kw"][0] == pytest.approx(100)
-    assert m["task_return"][0] == 144 and m["return_power"][0] == 2 * 144
-
-
-def test_metrics_of_a_known_off_period_and_violation():
-    enabled = [[True, False]] * 40 + [[False, False]] * 6 + [[True, False]] * 98
-    temperature = np.full(144, 55.0)
-    temperature[[44, 45, 46]] = [61.0, 62.0, 49.0]
-    m = hvac_hrl.episode_metrics(_traces(enabled, temperature))
-    assert m["violation_steps"][0] == 3
-    assert m["violation_degree_hours"][0] == pytest.approx((1 + 2 + 1) * 5 / 60)
-    assert m["chiller_starts"][0] == 1 and m["handovers"][0] == 0
-    assert m["zero_chiller_steps"][0] == 6 and m["wrong_count_steps"][0] == 6
-    # chiller 1 off for 0.5 h (closed); chiller 2 off the whole episode, 12 h
-    assert m["avg_chiller_off_time_h"][0] == pytest.approx((0.5 + 12.0) / 2)
-    assert m["short_cycles"][0] == 1                               # the 30-minute off period
-
-
-def test_short_cycles_count_only_periods_between_two_switches():
-    # chiller 1 on (from before the episode) 5 steps then off: the on period started before the episode;
-    # chiller 2 on for steps 5..9 then off: a 25-minute on period, a short cycle
-    enabled = [[True, False]] * 5 + [[False, True]] * 5 + [[True, False]] * 134
-    m = hvac_hrl.episode_metrics(_traces(enabled))
-    # closed periods: chiller 1 off 5..9 (short), chiller 2 on 5..9 (short); the rest are open
-    assert m["short_cycles"][0] == 2
-    assert m["handovers"][0] == 2 and m["chiller_starts"][0] == 2
-
-
-def test_evaluate_runs_a_scripted_controller_through_the_real_env():
-    class SwapAt30:
-        def reset(self, seed=None):
-            self.t = 0
-
-        def act(self, obs, info):
-            self.t += 1
-            return baselines.make_action([self.t <= 30, self.t > 30], 42.0, sim.PlantConfig())
-    result = hvac_hrl.evaluate(SwapAt30(), seeds=[0, 1])
-    assert result["traces"]["temperature_f"].shape == (2, 144)
-    np.testing.assert_array_equal(result["episodes"]["chiller_starts"], [1, 1])
-    np.testing.assert_array_equal(result["episodes"]["handovers"], [1, 1])
-    np.testing.assert_allclose(result["episodes"]["avg_chiller_off_time_h"], [6.0, 6.0])
-    assert result["mean"]["energy_kwh"] == pytest.approx(np.mean(result["episodes"]["energy_kwh"]))
-
-
-def test_heuristic_runs_through_evaluate():
-    result = hvac_hrl.evaluate(baselines.HeuristicPolicy(), seeds=range(3))
-    assert result["mean"]["violation_steps"] > 0 and result["mean"]["chiller_starts"] > 0
-
-
-# ---------------------------------------------------------------------------
 # Training, determinism and checkpoints
 # ---------------------------------------------------------------------------
 TINY = dict(num_envs=4, updates_per_step=1.0, hla_updates_per_step=1.0,
@@ -288,8 +218,8 @@ def test_training_smoke_run_and_checkpoint_round_trip(agent, tmp_path):
     hvac_hrl.save_controller(controller, str(path))
     loaded = hvac_hrl.load_controller(str(path))
     assert loaded.config == controller.config
-    first = hvac_hrl.evaluate(controller, seeds=[5, 6])["traces"]
-    second = hvac_hrl.evaluate(loaded, seeds=[5, 6])["traces"]
+    first = baselines.evaluate(controller, seeds=[5, 6])["traces"]
+    second = baselines.evaluate(loaded, seeds=[5, 6])["traces"]
     np.testing.assert_array_equal(first["enabled"], second["enabled"])
     np.testing.assert_array_equal(first["setpoints_f"], second["setpoints_f"])
 
@@ -300,7 +230,7 @@ def test_training_is_deterministic_by_seed(agent):
     a, log_a = hvac_hrl.train(agent, 2 * 4 * 144, seed=3, config=config, progress=False)
     b, log_b = hvac_hrl.train(agent, 2 * 4 * 144, seed=3, config=config, progress=False)
     assert log_a["episode_return"] == log_b["episode_return"]
-    ta, tb = (hvac_hrl.evaluate(c, seeds=[1, 2])["traces"] for c in (a, b))
+    ta, tb = (baselines.evaluate(c, seeds=[1, 2])["traces"] for c in (a, b))
     np.testing.assert_array_equal(ta["setpoints_f"], tb["setpoints_f"])
 
 
@@ -314,8 +244,8 @@ def test_batched_and_single_evaluation_agree():
 
         def act(self, obs, info):
             return controller.act(obs, info)
-    batched = hvac_hrl.evaluate(controller, seeds=[7, 8])
-    single = hvac_hrl.evaluate(OneAtATime(), seeds=[7, 8])
+    batched = baselines.evaluate(controller, seeds=[7, 8])
+    single = baselines.evaluate(OneAtATime(), seeds=[7, 8])
     np.testing.assert_array_equal(batched["traces"]["enabled"], single["traces"]["enabled"])
     np.testing.assert_allclose(batched["traces"]["temperature_f"], single["traces"]["temperature_f"], rtol=1e-9)
 
@@ -581,11 +511,6 @@ def test_checkpoints_with_nan_weights_or_missing_configs_are_refused(tiny_hrl, t
     assert path in str(error.value) and key in str(error.value), str(error.value)
 
 
-def test_evaluate_needs_a_seed():
-    with pytest.raises(ValueError, match="at least one evaluation seed"):
-        hvac_hrl.evaluate(baselines.HeuristicPolicy(), [])
-
-
 def test_a_wrong_observation_size_reports_the_envs_size(tiny_hrl):
     O = len(sim.observation_names(2))
     with pytest.raises(ValueError, match=rf"\(B, {O}\), the env's observation of a 2-chiller plant") as error:
@@ -596,16 +521,6 @@ def test_a_wrong_observation_size_reports_the_envs_size(tiny_hrl):
 # ---------------------------------------------------------------------------
 # n chillers, n_d (issue 13, item 10)
 # ---------------------------------------------------------------------------
-def test_handovers_count_changes_of_the_running_set_for_any_n_desired():
-    # 3 chillers, n_d = 2: {0,1} for 20 steps, all three for 4 steps (skipped), {1,2} for 60, {0,2} for 60
-    enabled = [[1, 1, 0]] * 20 + [[1, 1, 1]] * 4 + [[0, 1, 1]] * 60 + [[1, 0, 1]] * 60
-    traces = _traces(enabled, initial=(True, True, False))
-    m = hvac_hrl.episode_metrics(traces, sim.PlantConfig(n_chillers=3), sim.RewardConfig(n_desired=2))
-    assert m["handovers"][0] == 2 and m["wrong_count_steps"][0] == 4
-    # the same episode judged with n_d = 1 has no one-chiller spell, so no hand-over
-    assert hvac_hrl.episode_metrics(traces, sim.PlantConfig(n_chillers=3))["handovers"][0] == 0
-
-
 def test_three_chillers_two_desired_train_evaluate_and_keep_their_configs(tmp_path, capsys):
     hvac_hrl.main(["--agent", "hrl", "--chillers", "3", "--n-desired", "2", "--profile", "quick", "--steps", "288",
                    "--envs", "2", "--eval-seeds", "2", "--out", str(tmp_path)])
@@ -614,12 +529,12 @@ def test_three_chillers_two_desired_train_evaluate_and_keep_their_configs(tmp_pa
     controller = hvac_hrl.load_controller(str(tmp_path / "hrl_seed0.npz"))
     assert controller.plant.n_chillers == 3 and controller.reward.n_desired == 2
     assert controller.options.heads == (8, len(hvac_hrl.STEP_GOALS))       # 2^3 patterns
-    result = hvac_hrl.evaluate(controller, [1, 2])                        # the checkpoint's plant and n_d
+    result = baselines.evaluate(controller, [1, 2])                        # the checkpoint's plant and n_d
     assert result["traces"]["enabled"].shape == (2, 144, 3)
     wrong = (result["traces"]["enabled"].sum(axis=2) != 2).sum(axis=1)
     np.testing.assert_array_equal(result["episodes"]["wrong_count_steps"], wrong)
     with pytest.raises(ValueError):                                       # a 2-chiller env does not fit it
-        hvac_hrl.evaluate(controller, [1], plant=sim.PlantConfig())
+        baselines.evaluate(controller, [1], plant=sim.PlantConfig())
 
 
 def test_checkpoints_keep_the_plant_scenario_and_reward(tmp_path):
@@ -631,9 +546,9 @@ def test_checkpoints_keep_the_plant_scenario_and_reward(tmp_path):
     hvac_hrl.save_controller(controller, str(tmp_path / "c.npz"))
     loaded = hvac_hrl.load_controller(str(tmp_path / "c.npz"))
     assert (loaded.plant, loaded.scenario, loaded.reward) == (plant, scenario, reward)
-    own = hvac_hrl.evaluate(loaded, [3])
-    explicit = hvac_hrl.evaluate(loaded, [3], plant=plant, scenario=scenario, reward=reward)
-    paper = hvac_hrl.evaluate(loaded, [3], plant=sim.PlantConfig(), scenario=sim.ScenarioConfig(),
+    own = baselines.evaluate(loaded, [3])
+    explicit = baselines.evaluate(loaded, [3], plant=plant, scenario=scenario, reward=reward)
+    paper = baselines.evaluate(loaded, [3], plant=sim.PlantConfig(), scenario=sim.ScenarioConfig(),
                               reward=sim.RewardConfig())
     assert own["mean"] == explicit["mean"] and own["mean"]["task_return"] != paper["mean"]["task_return"]
 
@@ -670,7 +585,7 @@ def test_lla_returns_fit_the_support():
     config, support = hvac_hrl.AgentConfig(), agents.LearnerConfig()
     worst = []
     for controller in (baselines.HeuristicPolicy(), RandomSetpoints()):
-        traces = hvac_hrl.run_episodes(controller, [hvac_hrl.EVAL_SEED_BASE + i for i in range(10)])
+        traces = baselines.run_episodes(controller, [hvac_hrl.EVAL_SEED_BASE + i for i in range(10)])
         r = traces["reward_power"] + traces["reward_temperature"]           # R_LLA, (E, T)
         g, returns = np.zeros(len(r)), []
         for t in reversed(range(r.shape[1])):
