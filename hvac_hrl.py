@@ -55,8 +55,6 @@ import agents
 import baselines
 import sim
 
-AGENTS = ("hrl", "marl", "dmpo", "ddpg", "d4pg")
-FLAT_AGENTS = ("dmpo", "ddpg", "d4pg")
 STEP_GOALS = (1, 3, 6, 12, 24, 48)   # 5 min .. 4 h (paper §4.3); a coarse set that includes 1 and 48
 MARL_PERIOD = 12                     # paper §5.1: the MARL high-level agent acts every hour
 MAX_GOAL = 48                        # 4 h, the scale of the LLA's step-goal inputs
@@ -77,6 +75,105 @@ MAX_UPDATES_PER_STEP = 1024.0
 MAX_STEPS = 100_000_000
 MAX_ENVS = 1024
 _SET_BY_THE_AGENT = {"kind", "obs_dim", "action_dim"}   # LearnerConfig fields the agent sets, not its overrides
+
+
+# ---------------------------------------------------------------------------
+# The agent registry: one entry per agent, read by training, checkpoints and reproduce.py
+# ---------------------------------------------------------------------------
+KINDS = ("flat", "two-level", "fixed")
+
+
+@dataclass(frozen=True)
+class AgentSpec:
+    """One agent of the comparison. ``register`` adds one; every consumer reads :data:`REGISTRY`.
+
+    kind           "flat" (one learner sets enable flags and setpoints every step), "two-level" (an HLA
+                   and an LLA, paper §4.3) or "fixed" (a non-learning reference controller of baselines.py)
+    learner        the ``agents.make_learner`` preset of the flat agent or of the LLA (None if fixed)
+    hla_learner    the HLA's preset (two-level only)
+    step_goal      two-level: True if the HLA picks a step goal k (HRL), False if it acts every
+                   ``AgentConfig.marl_period`` steps (MARL)
+    label, color   how tables and figures name and draw it
+    display        its place in tables and figures (ascending)
+    make           fixed only: callable(plant, scenario, reward) -> a controller
+    """
+
+    name: str
+    kind: str
+    label: str
+    color: str
+    display: int
+    learner: str | None = None
+    hla_learner: str | None = None
+    step_goal: bool = False
+    make: object = None
+
+    @property
+    def learned(self) -> bool:
+        return self.kind != "fixed"
+
+
+REGISTRY: dict = {}      # name -> AgentSpec, in registration order (the order agents are trained)
+
+
+def register(name: str, kind: str, label: str, color: str, learner: str | None = None,
+             hla_learner: str | None = None, step_goal: bool = False, make=None,
+             display: int | None = None) -> AgentSpec:
+    """Add an agent to :data:`REGISTRY` (see :class:`AgentSpec`); ``display`` defaults to after every other."""
+    if kind not in KINDS:
+        raise ValueError(f"register: kind must be one of {KINDS}, got {kind!r}")
+    if kind != "fixed" and learner not in agents.PRESETS:
+        raise ValueError(f"register: learner must be one of {sorted(agents.PRESETS)}, got {learner!r}")
+    if kind == "two-level" and hla_learner not in agents.PRESETS:
+        raise ValueError(f"register: hla_learner must be one of {sorted(agents.PRESETS)}, got {hla_learner!r}")
+    if kind == "fixed" and not callable(make):
+        raise ValueError("register: a fixed agent needs make(plant, scenario, reward) -> controller")
+    if display is None:
+        display = max((s.display for s in REGISTRY.values()), default=-1) + 1
+    spec = AgentSpec(name, kind, label, color, display, learner, hla_learner, bool(step_goal), make)
+    REGISTRY[name] = spec
+    return spec
+
+
+def spec(name: str) -> AgentSpec:
+    """The registry entry of ``name``; a ValueError names the registered agents otherwise."""
+    if name not in REGISTRY:
+        raise ValueError(f"agent must be one of {tuple(REGISTRY)}, got {name!r}")
+    return REGISTRY[name]
+
+
+def learned_agents() -> tuple:
+    """The learned agents (flat and two-level), in registration order."""
+    return tuple(name for name, s in REGISTRY.items() if s.learned)
+
+
+def fixed_agents() -> tuple:
+    """The reference controllers that do not learn, in registration order."""
+    return tuple(name for name, s in REGISTRY.items() if not s.learned)
+
+
+def display_order() -> tuple:
+    """Every agent in the order tables and figures show them."""
+    return tuple(sorted(REGISTRY, key=lambda name: REGISTRY[name].display))
+
+
+def _energy_optimal(plant, scenario, reward):
+    """The least energy with at least one hand-over, its time searched where that is defined
+    (paper §5.3: both chillers should run)."""
+    n, n_d = plant.n_chillers, reward.n_desired
+    return baselines.EnergyOptimalController(plant, scenario, reward, handover=True,
+                                             handover_search=0 < n_d < n <= 2 * n_d)
+
+
+register("hbp", "fixed", "HBP", "#7f7f7f", display=0,
+         make=lambda plant, scenario, reward: baselines.HeuristicPolicy(plant, reward))   # paper §5.1
+register("optimal", "fixed", "Energy-optimal (perfect knowledge)", "#000000", display=1, make=_energy_optimal)
+register("dmpo", "flat", "DMPO", "#1f77b4", learner="dmpo", display=4)                   # paper §5.1
+register("ddpg", "flat", "DDPG", "#8c564b", learner="ddpg", display=3)
+register("d4pg", "flat", "D4PG", "#9467bd", learner="d4pg", display=2)
+register("marl", "two-level", "MARL", "#ff7f0e", learner="dmpo", hla_learner="dmpo_discrete", display=5)
+register("hrl", "two-level", "HRL", "#2ca02c", learner="dmpo", hla_learner="dmpo_discrete", step_goal=True,
+         display=6)                                                                        # paper §4.3
 
 
 # ---------------------------------------------------------------------------
@@ -148,7 +245,7 @@ class AgentConfig:
         self.step_goals = tuple(int(k) for k in goals)
         number = lambda x: _is_real(x) and math.isfinite(x)
         checks = [
-            (self.agent in AGENTS, f"agent must be one of {AGENTS}, got {self.agent!r}"),
+            (self.agent in learned_agents(), f"agent must be one of {learned_agents()}, got {self.agent!r}"),
             (_is_int(self.num_envs) and self.num_envs >= 1,
              f"num_envs must be an integer >= 1, got {self.num_envs!r}"),
             (all(number(x) and 0 <= x <= MAX_UPDATES_PER_STEP for x in (self.updates_per_step,
@@ -172,7 +269,8 @@ class AgentConfig:
 
     def learner_kinds(self) -> dict:
         """The agents.PRESETS name each override dict is applied to: {"learner": ..., "hla_learner": ...}."""
-        return {"learner": self.agent if self.agent in FLAT_AGENTS else "dmpo", "hla_learner": "dmpo_discrete"}
+        entry = spec(self.agent)
+        return {"learner": entry.learner, "hla_learner": entry.hla_learner or "dmpo_discrete"}
 
 
 def _is_int(x) -> bool:
@@ -274,7 +372,7 @@ def training_config(agent: str, profile: str | Profile = "default", part: str = 
     ``python hvac_hrl.py --agent AGENT --profile PROFILE --part PART`` trains.
 
     Args:
-        agent: one of AGENTS.
+        agent: a learned agent of REGISTRY.
         profile: a name in PROFILES, or a Profile (e.g. one with reproduce's --steps override).
         part: "main" (paper §5.4) or "limited" (§5.5: 28 days, or the profile's steps if its
             ``limited_steps`` is None).
@@ -359,7 +457,7 @@ class Options:
     @property
     def heads(self) -> tuple:
         """The HLA's action heads: (patterns, step goals) for HRL, (patterns,) for MARL."""
-        if self.config.agent == "hrl":
+        if spec(self.config.agent).step_goal:
             return (len(self.patterns), len(self.config.step_goals))
         return (len(self.patterns),)
 
@@ -369,7 +467,7 @@ class Options:
     def decide(self, mask: np.ndarray, hla_action: np.ndarray):
         """Start new decisions in the buildings of ``mask`` from HLA actions (mask.sum(), H)."""
         self.pattern[mask] = self.patterns[hla_action[:, 0]]
-        if self.config.agent == "hrl":
+        if spec(self.config.agent).step_goal:
             self.goal[mask] = np.asarray(self.config.step_goals)[hla_action[:, 1]]
         else:
             self.goal[mask] = self.config.marl_period
@@ -584,7 +682,7 @@ def _controller_from(data, path: str):
         raise CheckpointError(f"{path}: missing the array agent_config (not a hvac_hrl checkpoint?)")
     config = AgentConfig(**json.loads(str(data["agent_config"])))
     plant, scenario, reward = (_sim_config_from(data, key, path) for key in SIM_CONFIGS)
-    if config.agent in FLAT_AGENTS:
+    if spec(config.agent).kind == "flat":
         return FlatController(_learner_from(data, "flat", path), config, plant, scenario, reward)
     if "n_chillers" not in data.files:
         raise CheckpointError(f"{path}: missing the array n_chillers (the plant the {config.agent} agent controls)")
@@ -705,7 +803,7 @@ def train(agent: str, env_steps: int, seed: int = 0, config: AgentConfig | None 
     bar = tqdm(total=rounds * B * T, desc=f"train {agent} seed {seed}", unit="step", disable=not progress,
                leave=False, mininterval=1.0)
     start = time.perf_counter()
-    trainer = train_flat if agent in FLAT_AGENTS else train_two_level
+    trainer = train_flat if spec(agent).kind == "flat" else train_two_level
     controller = trainer(env, config, rounds, rng, learner_seeds, log, bar, on_episode)
     bar.close()
     log["wall_time_s"] = time.perf_counter() - start
@@ -720,7 +818,7 @@ def _episode_seeds(rng: np.random.Generator, num_envs: int) -> list:
 def train_flat(env, config: AgentConfig, rounds: int, rng, learner_seeds, log, bar, on_episode):
     """A flat agent: full env action every step, task reward R(t), n-step transitions."""
     B, T = env.num_envs, env.scenario.episode_steps
-    learner = agents.make_learner(config.agent, env.obs_dim, env.action_dim, seed=int(learner_seeds[0]),
+    learner = agents.make_learner(spec(config.agent).learner, env.obs_dim, env.action_dim, seed=int(learner_seeds[0]),
                                   **config.learner)
     schedule, stats = _UpdateSchedule(config.updates_per_step), {}
     for episode in range(rounds):
@@ -745,9 +843,10 @@ def train_two_level(env, config: AgentConfig, rounds: int, rng, learner_seeds, l
     """HRL or MARL: the HLA stores one SMDP transition per decision, the LLA n-step transitions."""
     B, T, n = env.num_envs, env.scenario.episode_steps, env.n_chillers
     heads = Options(B, n, config).heads
-    hla = agents.make_learner("dmpo_discrete", env.obs_dim, heads, seed=int(learner_seeds[0]),
+    level = spec(config.agent)
+    hla = agents.make_learner(level.hla_learner, env.obs_dim, heads, seed=int(learner_seeds[0]),
                               **{**HLA_LEARNER, **config.hla_learner})
-    lla = agents.make_learner("dmpo", lla_obs_dim(env.obs_dim, n), n, seed=int(learner_seeds[1]), **config.learner)
+    lla = agents.make_learner(level.learner, lla_obs_dim(env.obs_dim, n), n, seed=int(learner_seeds[1]), **config.learner)
     schedules = {"lla": _UpdateSchedule(config.updates_per_step), "hla": _UpdateSchedule(config.hla_updates_per_step)}
     stats = {}
     for episode in range(rounds):
@@ -886,7 +985,7 @@ def _parser() -> argparse.ArgumentParser:
                     "training log, and evaluate it greedily. It trains exactly what reproduce.py trains for "
                     "the same --profile and --part: hvac_hrl.training_config(AGENT, PROFILE, PART) (buildings, "
                     "updates per step, HLA updates per step, learner overrides, env steps).")
-    parser.add_argument("--agent", choices=AGENTS, required=True,
+    parser.add_argument("--agent", choices=learned_agents(), required=True,
                         help="hrl: high/low-level agents with learned step goals (paper §4.3); marl: the same "
                              "two agents, chillers decided every hour (§5.1); dmpo, ddpg, d4pg: flat agents")
     parser.add_argument("--profile", choices=sorted(PROFILES), default="default",

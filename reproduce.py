@@ -64,13 +64,6 @@ import baselines
 import hvac_hrl
 import sim
 
-LEARNED = ("dmpo", "ddpg", "d4pg", "marl", "hrl")
-FIXED = ("hbp", "optimal")
-ORDER = ("hbp", "optimal", "d4pg", "ddpg", "dmpo", "marl", "hrl")
-LABELS = {"hbp": "HBP", "optimal": "Energy-optimal (perfect knowledge)", "d4pg": "D4PG", "ddpg": "DDPG",
-          "dmpo": "DMPO", "marl": "MARL", "hrl": "HRL"}
-COLORS = {"hbp": "#7f7f7f", "optimal": "#000000", "d4pg": "#9467bd", "ddpg": "#8c564b", "dmpo": "#1f77b4",
-          "marl": "#ff7f0e", "hrl": "#2ca02c"}
 FIGURES = ("fig1", "fig2", "fig3", "fig4", "fig5", "fig6", "fig7", "fig8", "fig9", "fig10", "fig11")
 PARTS = ("main", "limited")                  # limited: the 28-day agents of paper §5.5
 EVAL_SEED_BASE = hvac_hrl.EVAL_SEED_BASE     # evaluation scenarios are seeds 10,000.. ; training draws its own
@@ -83,6 +76,16 @@ TRAINING_CODE = ("sim.py", "agents.py", "hvac_hrl.py")       # what determines a
 EVALUATION_CODE = TRAINING_CODE + ("baselines.py",)          # ... and an evaluation
 STALE_TMP_S = 60.0           # a *.tmp file older than this is debris of an interrupted run
 MAX_STEPS = hvac_hrl.MAX_STEPS                               # --steps: at most 100 x the paper's 1M steps
+
+
+def _label(agent: str) -> str:
+    """How tables and figures name an agent (hvac_hrl.REGISTRY)."""
+    return hvac_hrl.spec(agent).label
+
+
+def _color(agent: str) -> str:
+    """The colour figures draw an agent in (hvac_hrl.REGISTRY)."""
+    return hvac_hrl.spec(agent).color
 
 
 # ---------------------------------------------------------------------------
@@ -184,6 +187,7 @@ class Run:
     config: hvac_hrl.AgentConfig
     task: Task
     code: str
+    spec: hvac_hrl.AgentSpec | None = None   # the agent's registry entry, for a worker process that lacks it
 
     @property
     def key(self) -> str:
@@ -192,13 +196,15 @@ class Run:
         return f"{self.agent}_{self.part}_seed{self.seed}_{_key(payload)}"
 
 
-def plan_runs(profile: hvac_hrl.Profile, task: Task = Task(), learned=LEARNED) -> list:
-    """Every training of a profile: each learned agent, part and training seed."""
+def plan_runs(profile: hvac_hrl.Profile, task: Task = Task(), learned=None) -> list:
+    """Every training of a profile: each learned agent (default: every one registered), part and training seed."""
     runs, code = [], LOADED_CODE["training"]
+    learned = hvac_hrl.learned_agents() if learned is None else learned
     for part in PARTS:
         for agent in learned:
             config, steps = hvac_hrl.training_config(agent, profile, part)
-            runs += [Run(agent, part, seed, steps, config, task, code) for seed in range(profile.train_seeds)]
+            runs += [Run(agent, part, seed, steps, config, task, code, hvac_hrl.spec(agent))
+                     for seed in range(profile.train_seeds)]
     return runs
 
 
@@ -325,6 +331,7 @@ def _init_worker():
 def _train_worker(run: Run, folder: str, progress) -> tuple:
     """Train one run in a worker process and save it; ``progress.put(n)`` after every round of episodes."""
     agents.use_fast_allocator()
+    hvac_hrl.REGISTRY.setdefault(run.agent, run.spec)   # a spawned process knows only the agents registered on import
     round_steps = run.config.num_envs * EPISODE_STEPS
     controller, log = hvac_hrl.train(run.agent, run.steps, run.seed, run.config, progress=False,
                                      on_episode=lambda done: progress.put(round_steps), **run.task.configs())
@@ -365,8 +372,8 @@ MEASURED_TRAINING_S = {
     ("default", "limited"): {"dmpo": 14, "ddpg": 5, "d4pg": 6, "marl": 15, "hrl": 15},
     ("paper", "main"): {"dmpo": 488, "hrl": 614},
     ("paper", "limited"): {"dmpo": 15, "hrl": 18},
-    ("quick", "main"): dict.fromkeys(LEARNED, 2),
-    ("quick", "limited"): dict.fromkeys(LEARNED, 2),
+    ("quick", "main"): {"*": 2},           # "*": any agent
+    ("quick", "limited"): {"*": 2},
 }
 
 
@@ -381,11 +388,12 @@ def estimated_core_s(run: Run):
     scaled by env steps (--steps); the measurement nearest in steps if several fit; None if none fits."""
     fits = []
     for (profile, part), seconds in MEASURED_TRAINING_S.items():
-        if part == run.part and run.agent in seconds and profile in hvac_hrl.PROFILES:
+        measured = seconds.get(run.agent, seconds.get("*"))
+        if part == run.part and measured is not None and profile in hvac_hrl.PROFILES:
             config, steps = hvac_hrl.training_config(run.agent, profile, part)
             if config == run.config:
                 fits.append((abs(math.log(_trained_steps(run.steps, config) / _trained_steps(steps, config))),
-                             seconds[run.agent] * _trained_steps(run.steps, config) / _trained_steps(steps, config)))
+                             measured * _trained_steps(run.steps, config) / _trained_steps(steps, config)))
     return min(fits)[1] if fits else None
 
 
@@ -475,12 +483,8 @@ def train_one(run: Run, folder: str) -> dict:
 # Stage 2: evaluation
 # ---------------------------------------------------------------------------
 def _fixed_controller(name: str, task: Task):
-    if name == "hbp":
-        return baselines.HeuristicPolicy(task.plant, task.reward)
-    # the least energy with at least one hand-over, its time searched (paper §5.3: both chillers should run)
-    n, n_d = task.chillers, task.n_desired
-    return baselines.EnergyOptimalController(task.plant, task.scenario, task.reward, handover=True,
-                                             handover_search=0 < n_d < n <= 2 * n_d)   # where it is defined
+    """A reference controller of the registry (HBP, the energy-optimal controller) for this task."""
+    return hvac_hrl.spec(name).make(task.plant, task.scenario, task.reward)
 
 
 def _load_eval(path: str) -> dict:
@@ -497,7 +501,7 @@ def evaluate_all(runs: list, task: Task, checkpoints: str, folder: str, eval_see
     Evaluations already saved for these seeds, task and code are loaded, not rerun (an unreadable one is
     reported and recomputed); ``load_only`` fails if one is missing.
     """
-    items = [(r.key, r) for r in runs] + [(name, None) for name in FIXED]
+    items = [(r.key, r) for r in runs] + [(name, None) for name in hvac_hrl.fixed_agents()]
     results, code = {}, LOADED_CODE["evaluation"]
     for name, run in tqdm(items, desc="evaluate", unit="agent", disable=load_only):
         payload = {"name": name, "seeds": eval_seeds, "sim": task.configs(), "code": code}
@@ -643,8 +647,8 @@ def probability_of_improvement(x, y) -> np.ndarray:
 
 def score_matrices(evals: dict, runs: list, part: str) -> dict:
     """{agent: {metric: (S, E) array}}, rows in training-seed order; HBP and the optimal controller one row."""
-    groups = {name: [evals[name]] for name in FIXED}
-    for agent in LEARNED:
+    groups = {name: [evals[name]] for name in hvac_hrl.fixed_agents()}
+    for agent in hvac_hrl.learned_agents():
         members = sorted((r for r in runs if r.agent == agent and r.part == part), key=lambda r: r.seed)
         if members:
             groups[agent] = [evals[r.key] for r in members]
@@ -758,15 +762,13 @@ def figure3(path: str, logs: dict):
     """Episode return against env steps during training, mean and range over training seeds (paper Fig. 3)."""
     fig = Figure(figsize=(7.5, 4.5))
     ax = fig.subplots()
-    for agent in ("dmpo", "marl", "hrl"):
-        curves = logs.get(agent, [])
-        if not curves:
-            continue
+    for agent in (a for a in hvac_hrl.display_order() if logs.get(a)):     # every learned agent trained
+        curves = logs[agent]
         steps = np.array(curves[0]["env_steps"])
         returns = np.array([c["episode_return"] for c in curves])
-        ax.plot(steps, returns.mean(axis=0), color=COLORS[agent], label=f"{LABELS[agent]} ({len(curves)} seeds)")
+        ax.plot(steps, returns.mean(axis=0), color=_color(agent), label=f"{_label(agent)} ({len(curves)} seeds)")
         if len(curves) > 1:
-            ax.fill_between(steps, returns.min(axis=0), returns.max(axis=0), color=COLORS[agent], alpha=0.2)
+            ax.fill_between(steps, returns.min(axis=0), returns.max(axis=0), color=_color(agent), alpha=0.2)
     ax.axvline(EARLY_STEPS, color="grey", linestyle=":", linewidth=1)
     ax.text(EARLY_STEPS, ax.get_ylim()[0], f" {EARLY_STEPS // 1000}k steps", color="grey", fontsize=8, va="bottom")
     ax.set_xlabel(f"env steps ({STEP_MIN:g}-minute building-steps)")
@@ -786,8 +788,9 @@ def _hours(T: int) -> np.ndarray:
     return (np.arange(T) + 1) * STEP_MIN / 60.0
 
 
-def _shown(evals: dict, agents_=ORDER) -> list:
-    return [a for a in agents_ if a in evals]
+def _shown(evals: dict) -> list:
+    """The agents of ``evals`` in display order (hvac_hrl.REGISTRY)."""
+    return [a for a in hvac_hrl.display_order() if a in evals]
 
 
 def figure4(path: str, evals: dict):
@@ -802,7 +805,7 @@ def figure4(path: str, evals: dict):
     for ax, (title, value) in zip(axes.ravel(), panels):
         for agent in _shown(evals):
             e = _episode(evals, agent)
-            ax.plot(_hours(len(e["reward"])), value(e), color=COLORS[agent], label=LABELS[agent], linewidth=1.1)
+            ax.plot(_hours(len(e["reward"])), value(e), color=_color(agent), label=_label(agent), linewidth=1.1)
         ax.set_title(title, fontsize=10)
         ax.set_ylabel("reward per 5-min step")
         ax.grid(alpha=0.3)
@@ -820,18 +823,19 @@ def figure4(path: str, evals: dict):
 
 def figure_chiller(path: str, evals: dict, chiller: int):
     """Chiller on/off states over one episode, a panel per agent (paper Figs. 5 and 6)."""
-    shown = _shown(evals, ("hbp", "d4pg", "ddpg", "dmpo", "marl", "hrl"))
-    fig = Figure(figsize=(11, 7.5))
-    axes = fig.subplots(3, 2, sharex=True, sharey=True)
+    shown = _shown(evals)
+    rows = -(-len(shown) // 2)                              # two panels a row, as many rows as agents need
+    fig = Figure(figsize=(11, 2.5 * rows))
+    axes = fig.subplots(rows, 2, sharex=True, sharey=True, squeeze=False)
     for ax in axes.ravel()[len(shown):]:
         ax.set_axis_off()
     for ax, agent in zip(axes.ravel(), shown):
         e = _episode(evals, agent)
         on = e["enabled"][:, chiller].astype(float)
-        ax.step(_hours(len(on)), on, where="post", color=COLORS[agent], linewidth=1.3)
-        ax.fill_between(_hours(len(on)), on, step="post", color=COLORS[agent], alpha=0.25)
+        ax.step(_hours(len(on)), on, where="post", color=_color(agent), linewidth=1.3)
+        ax.fill_between(_hours(len(on)), on, step="post", color=_color(agent), alpha=0.25)
         starts = int(np.sum(np.diff(np.r_[float(e["initial_enabled"][chiller]), on]) > 0))
-        ax.set_title(f"{LABELS[agent]}: {starts} start{'s' * (starts != 1)}", fontsize=10)
+        ax.set_title(f"{_label(agent)}: {starts} start{'s' * (starts != 1)}", fontsize=10)
         ax.set_yticks([0, 1], ["off", "on"])
         ax.grid(alpha=0.3)
     for ax in axes[-1]:
@@ -846,7 +850,7 @@ def figure7(path: str, evals: dict, reward: sim.RewardConfig):
     ax = fig.subplots()
     for agent in _shown(evals):
         e = _episode(evals, agent)
-        ax.plot(_hours(len(e["temperature_f"])), e["temperature_f"], color=COLORS[agent], label=LABELS[agent],
+        ax.plot(_hours(len(e["temperature_f"])), e["temperature_f"], color=_color(agent), label=_label(agent),
                 linewidth=1.2)
     for bound in (reward.constraint_low_f, reward.constraint_high_f):
         ax.axhline(bound, color="red", linestyle="--", linewidth=1.2)
@@ -868,7 +872,7 @@ def figure8(path: str, evals: dict):
     ax = fig.subplots()
     for agent in _shown(evals):
         e = _episode(evals, agent)
-        ax.plot(_hours(len(e["power_kw"])), e["power_kw"], color=COLORS[agent], label=LABELS[agent], linewidth=1.1)
+        ax.plot(_hours(len(e["power_kw"])), e["power_kw"], color=_color(agent), label=_label(agent), linewidth=1.1)
     ax.set_xlabel("time in episode (h)")
     ax.set_ylabel("plant electric power (kW, start-ups included)")
     ax.set_title("Fig. 8: plant power in one evaluation episode (spikes are chiller start-ups)")
@@ -893,8 +897,8 @@ def figure9(path: str, limited: dict):
     p_low, p_high = float(finite[:, 2].min()) * 0.95, float(finite[:, 2].max()) * 1.05
     for agent, (v, off, p) in points.items():
         off = off if np.isfinite(off) else off_max          # never off: drawn at the axis end
-        ax.scatter(v, off, p, color=COLORS[agent], s=60, depthshade=False)
-        ax.text(v, off, p, f"  {LABELS[agent]}", fontsize=8)
+        ax.scatter(v, off, p, color=_color(agent), s=60, depthshade=False)
+        ax.text(v, off, p, f"  {_label(agent)}", fontsize=8)
     box_v, box_off, box_p = (0.0, PREFERENCE["violations_max"]), (PREFERENCE["off_time_min_h"], off_max), \
         (p_low, hbp_power)
     for x in box_v:
@@ -1032,7 +1036,7 @@ def figure11(path: str, tasks: list):
     against the task's scripted-optimal swap interval, one point per task and agent (95% intervals)."""
     fig = Figure(figsize=(11, 4.8))
     ax_return, ax_starts = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
-    shown = [a for a in LEARNED if any(a in t["results"]["summary"]["main"] for t in tasks)]
+    shown = [a for a in hvac_hrl.learned_agents() if any(a in t["results"]["summary"]["main"] for t in tasks)]
     for j, agent in enumerate(shown):
         nudge = 1.0 + 0.06 * (j - (len(shown) - 1) / 2)          # side by side on the log axis
         xs, ratios, starts = [], [], []
@@ -1046,7 +1050,7 @@ def figure11(path: str, tasks: list):
         for ax, rows in ((ax_return, ratios), (ax_starts, starts)):
             rows = np.array(rows, dtype=float).reshape(-1, 3)
             ax.errorbar(xs, rows[:, 0], yerr=[rows[:, 0] - rows[:, 1], rows[:, 2] - rows[:, 0]], fmt="o-",
-                        color=COLORS[agent], label=LABELS[agent], capsize=3, markersize=5, linewidth=1)
+                        color=_color(agent), label=_label(agent), capsize=3, markersize=5, linewidth=1)
     x_task = [t["results"]["best_scripted_swap_min"] / 60.0 for t in tasks]
     ax_return.axhline(1.0, color="black", linestyle="--", linewidth=1, label="best schedule (DP)")
     ax_starts.plot(x_task, [t["results"]["limits"]["best_schedule_starts"] for t in tasks], "k*--", markersize=10,
@@ -1091,14 +1095,14 @@ def tasks_markdown(tasks: list) -> str:
         limits, main = r["limits"], r["summary"]["main"]
         head = f"| {t['name']} | {_swap_label(r['best_scripted_swap_min'])} |"
         lines.append(f"{head} best schedule (DP) | 1 | {limits['best_schedule_starts']:.1f} | | | | |")
-        for agent in (a for a in LEARNED if a in main):
+        for agent in (a for a in hvac_hrl.learned_agents() if a in main):
             m = main[agent]
             cells = [_cell("{:.3f}", _ratio(m["task_return"], limits["best_schedule_return"]))]
             cells += [_cell(fmt, (m[k]["mean"], m[k]["ci_low"], m[k]["ci_high"])) for k, _, fmt in CROSS_TASK_METRICS]
             cells.append(_cell("{:.3f}", _ratio(m["energy_kwh"], limits["optimal_energy_kwh"])))
-            lines.append(f"{head} {LABELS[agent]} | " + " | ".join(cells) + " |")
+            lines.append(f"{head} {_label(agent)} | " + " | ".join(cells) + " |")
         for row in r["return_improvements"]:
-            pairs.append(f"| {t['name']} | P({LABELS[row['x']]} > {LABELS[row['y']]}) | {row['p_x_higher']:.2f} "
+            pairs.append(f"| {t['name']} | P({_label(row['x'])} > {_label(row['y'])}) | {row['p_x_higher']:.2f} "
                          f"[{row['ci_low']:.2f}, {row['ci_high']:.2f}] |")
     lines += ["", "Probability of improvement in task return (rliable's, `reproduce.probability_of_improvement`):", "",
               "| task | pair | P [95% interval] |", "|---|---|---|"] + pairs
@@ -1211,14 +1215,14 @@ class Judge:
 
     def mean(self, agent, metric, op, threshold, label=None) -> Condition:
         estimate, low, high = self._interval(_mean, self.m[agent][metric])
-        return Condition(label or f"{LABELS[agent]} {metric}", estimate, low, high, op, threshold)
+        return Condition(label or f"{_label(agent)} {metric}", estimate, low, high, op, threshold)
 
     def difference(self, a, b, metric, op, threshold, times: float = 1.0) -> Condition:
         """mean(a) - times * mean(b) (a difference, not a ratio, so that mean(b) = 0 is no division by zero)."""
         estimate, low, high = self._interval(lambda x, y: _mean(x) - times * _mean(y), self.m[a][metric],
                                              self.m[b][metric])
         scaled = f"{times:g} x " if times != 1.0 else ""
-        return Condition(f"{metric} {LABELS[a]} - {scaled}{LABELS[b]}", estimate, low, high, op, threshold)
+        return Condition(f"{metric} {_label(a)} - {scaled}{_label(b)}", estimate, low, high, op, threshold)
 
     def in_every_seed(self, agent, metric) -> Condition:
         """An "at times" claim: the event happens in every training seed's episodes.
@@ -1228,13 +1232,13 @@ class Judge:
         inconclusive if it depends on the training seed.
         """
         per_seed = np.array([_mean(row[None]) for row in self.m[agent][metric]])
-        return Condition(f"{LABELS[agent]} {metric} (range over training seeds)", float(per_seed.mean()),
+        return Condition(f"{_label(agent)} {metric} (range over training seeds)", float(per_seed.mean()),
                          float(per_seed.min()), float(per_seed.max()), ">", 0.0)
 
     def saving(self, a, b, op, threshold) -> Condition:
         estimate, low, high = self._interval(lambda x, y: 1.0 - _mean(x) / _mean(y), self.m[a]["energy_kwh"],
                                              self.m[b]["energy_kwh"])
-        return Condition(f"energy saving of {LABELS[a]} vs {LABELS[b]}", estimate, low, high, op, threshold)
+        return Condition(f"energy saving of {_label(a)} vs {_label(b)}", estimate, low, high, op, threshold)
 
 
 def _difference_over_seeds(a, b, seed: int = 0) -> tuple:
@@ -1260,22 +1264,22 @@ def _claim(cid, text, rule, needed, available, build) -> Claim:
     """A claim judged by ``build() -> (verdict, conditions, note)``, or "not judged" without its agents."""
     missing = [a for a in needed if a not in available]
     if missing:
-        return Claim(cid, text, rule, NOT_JUDGED, note="not trained in this run: " + ", ".join(LABELS[a] for a in missing))
+        return Claim(cid, text, rule, NOT_JUDGED, note="not trained in this run: " + ", ".join(_label(a) for a in missing))
     verdict, conditions, note = build()
     return Claim(cid, text, rule, verdict, tuple(conditions), note)
 
 
-def preference_box(judge: "Judge") -> tuple:
-    """C8's rule: HRL inside Fig. 9's box and every other learned agent outside (three-valued)."""
+def preference_box(judge: "Judge", alone: str, others: tuple) -> tuple:
+    """C8's rule: ``alone`` inside Fig. 9's box and each of ``others`` outside (three-valued)."""
     conditions, inside = [], {}
-    for agent in LEARNED:
+    for agent in (a for a in hvac_hrl.learned_agents() if a == alone or a in others):
         cs = [judge.mean(agent, "violation_steps", "<=", PREFERENCE["violations_max"]),
               judge.mean(agent, "avg_chiller_off_time_h", ">=", PREFERENCE["off_time_min_h"]),
               judge.difference(agent, "hbp", "mean_power_kw", "<", 0.0)]
         inside[agent] = all_of(c.verdict for c in cs)
         conditions += cs
-    verdict = all_of([inside["hrl"]] + [negate(inside[a]) for a in LEARNED if a != "hrl"])
-    note = "; ".join(f"{LABELS[a]}: {'inside' if v == HOLDS else 'outside' if v == FAILS else 'on the edge'}"
+    verdict = all_of([inside[alone]] + [negate(inside[a]) for a in others])
+    note = "; ".join(f"{_label(a)}: {'inside' if v == HOLDS else 'outside' if v == FAILS else 'on the edge'}"
                      for a, v in inside.items())
     return verdict, conditions, note
 
@@ -1334,10 +1338,16 @@ def judge_claims(main: dict, limited: dict, logs: dict) -> list:
     claims.append(_claim("C7", "HBP violates the constraints and cycles chillers when the temperature drops",
                          "violation steps and chiller starts in its episodes", (), have, c7))
 
-    claims.append(_claim("C8", "In Fig. 9 (28 days of training), HRL alone lies in the preference box",
-                         f"only HRL has <= {PREFERENCE['violations_max']:g} violations, >= "
-                         f"{PREFERENCE['off_time_min_h']:g} h average off time and less power than HBP",
-                         LEARNED, have_l, lambda: preference_box(jl)))
+    alone = "hrl"               # C8 compares HRL with every other learned agent trained in this run
+    others = tuple(a for a in hvac_hrl.learned_agents() if a in have_l and a != alone)
+    text = (f"In Fig. 9 (28 days of training), HRL alone lies in the preference box (compared with "
+            f"{', '.join(_label(a) for a in others) or 'no other learned agent'})")
+    rule = (f"only HRL has <= {PREFERENCE['violations_max']:g} violations, >= {PREFERENCE['off_time_min_h']:g} h "
+            "average off time and less power than HBP")
+    if others:
+        claims.append(_claim("C8", text, rule, (alone,), have_l, lambda: preference_box(jl, alone, others)))
+    else:
+        claims.append(Claim("C8", text, rule, NOT_JUDGED, note="no other learned agent trained in this run"))
     return claims
 
 
@@ -1389,7 +1399,7 @@ def _row(agent: str, m: dict, limits: dict) -> str:
     cells = [_fmt(fmt, m[k]["mean"]) for k, _, fmt in TABLE]
     cells.append(f"{m['energy_kwh']['mean'] / limits['optimal_energy_kwh']:.3f}")
     cells.append(f"{m['task_return']['mean'] / limits['best_schedule_return']:.3f}")
-    return f"| {LABELS[agent]} | " + " | ".join(cells) + " |"
+    return f"| {_label(agent)} | " + " | ".join(cells) + " |"
 
 
 def _swap_label(minutes: float) -> str:
@@ -1413,23 +1423,23 @@ def _limits_and_intervals_markdown(results: dict) -> list:
               "(IQM) of the seed x episode scores (Agarwal et al., 2021; `reproduce.Bootstrap` says how seeds and "
               "episodes are resampled):", "",
               "| agent | " + " | ".join(t[1] for t in INTERVALS) + " |", "|---" * (len(INTERVALS) + 1) + "|"]
-    for agent in (a for a in ORDER if a in main):
+    for agent in (a for a in hvac_hrl.display_order() if a in main):
         cells = [f"{fmt.format(main[agent][k]['mean'])} [{fmt.format(main[agent][k]['ci_low'])}, "
                  f"{fmt.format(main[agent][k]['ci_high'])}] · IQM {fmt.format(main[agent][k]['iqm'])}"
                  for k, _, fmt in INTERVALS]
-        lines.append(f"| {LABELS[agent]} | " + " | ".join(cells) + " |")
+        lines.append(f"| {_label(agent)} | " + " | ".join(cells) + " |")
     lines += ["", "Per training seed (means over the evaluation episodes):", "",
               "| agent | seed | energy kWh | starts | hand-overs | violations | task return |", "|---|---|---|---|---|---|---|"]
-    for agent in (a for a in LEARNED if a in main):
+    for agent in (a for a in hvac_hrl.learned_agents() if a in main):
         for seed, row in enumerate(main[agent]["per_seed"]):
-            lines.append(f"| {LABELS[agent]} | {seed} | {row['energy_kwh']:.0f} | {row['chiller_starts']:.1f} | "
+            lines.append(f"| {_label(agent)} | {seed} | {row['energy_kwh']:.0f} | {row['chiller_starts']:.1f} | "
                          f"{row['handovers']:.1f} | {row['violation_steps']:.1f} | {row['task_return']:.0f} |")
     lines += ["", "## Probability of improvement", "",
               "P(X < Y): the chance that a training seed of X scores lower than one of Y on the same scenario "
               "(rliable's probability of improvement; lower is better for each metric here):", "",
               "| comparison | P | 95% interval |", "|---|---|---|"]
     for row in results["improvements"]:
-        lines.append(f"| P({LABELS[row['x']]} < {LABELS[row['y']]} in {METRIC_WORDS[row['metric']]}) | "
+        lines.append(f"| P({_label(row['x'])} < {_label(row['y'])} in {METRIC_WORDS[row['metric']]}) | "
                      f"{row['p']:.2f} | [{row['ci_low']:.2f}, {row['ci_high']:.2f}] |")
     return lines
 
@@ -1479,13 +1489,13 @@ def results_markdown(results: dict, timings: dict) -> str:
              "best chiller schedule's (a dynamic programme over hand-over times, `baselines.best_schedule_return`).", "",
              "| agent | " + " | ".join(t[1] for t in TABLE) + " | energy / optimal | return / best schedule |",
              "|---" * (len(TABLE) + 3) + "|"]
-    lines += [_row(agent, main[agent], limits) for agent in ORDER if agent in main]
+    lines += [_row(agent, main[agent], limits) for agent in hvac_hrl.display_order() if agent in main]
     lines += _limits_and_intervals_markdown(results)
     lines += ["", "## Limited data (28 days of training, paper §5.5, Fig. 9)", "",
               "| agent | violations | off time h | mean power kW | energy / optimal |", "|---|---|---|---|---|"]
-    for agent in (a for a in ORDER if a in limited):
+    for agent in (a for a in hvac_hrl.display_order() if a in limited):
         m = limited[agent]
-        lines.append(f"| {LABELS[agent]} | {m['violation_steps']['mean']:.1f} | {_fmt('{:.2f}', m['avg_chiller_off_time_h']['mean'])} "
+        lines.append(f"| {_label(agent)} | {m['violation_steps']['mean']:.1f} | {_fmt('{:.2f}', m['avg_chiller_off_time_h']['mean'])} "
                      f"| {m['mean_power_kw']['mean']:.0f} | {m['energy_kwh']['mean'] / limits['optimal_energy_kwh']:.3f} |")
     lines += _claims_markdown(results["claims"])
     lines += _studies_markdown(results["reward_studies"])
@@ -1493,10 +1503,10 @@ def results_markdown(results: dict, timings: dict) -> str:
               "", "Mean wall time of one training, by agent and part (s, one core each):", ""]
     per = {}
     for key, seconds in timings["training_wall_time_s"].items():
-        agent, part = key.split("_")[:2]
+        agent, part = key.rsplit("_seed", 1)[0].rsplit("_", 1)     # Run.key: <agent>_<part>_seed<S>_<hash>
         per.setdefault((agent, part), []).append(seconds)
-    lines += [f"- {LABELS[a]} ({p}): {np.mean(v):.0f}" for (a, p), v in
-              sorted(per.items(), key=lambda item: (PARTS.index(item[0][1]), LEARNED.index(item[0][0])))]
+    lines += [f"- {_label(a)} ({p}): {np.mean(v):.0f}" for (a, p), v in
+              sorted(per.items(), key=lambda item: (PARTS.index(item[0][1]), hvac_hrl.learned_agents().index(item[0][0])))]
     return "\n".join(lines) + "\n"
 
 
@@ -1559,7 +1569,7 @@ def _logs(runs: list, checkpoints: str, part: str = "main") -> dict:
 
 def _first_seed_evals(evals: dict, runs: list) -> dict:
     """Per agent, the evaluation of its first training seed's main run (for the per-episode figures)."""
-    named = {name: evals[name] for name in FIXED}
+    named = {name: evals[name] for name in hvac_hrl.fixed_agents()}
     for run in sorted((r for r in runs if r.part == "main"), key=lambda r: -r.seed):
         named[run.agent] = evals[run.key]
     return named
@@ -1601,8 +1611,8 @@ def _parser() -> argparse.ArgumentParser:
                         help="output folder for figures, results.json, timings.json, RESULTS.md, checkpoints/ and "
                              "eval/ (default: results/ for the paper's plant and task, results_<plant>[_<n>ch_nd<k>]/ "
                              "otherwise)")
-    parser.add_argument("--agents", default=",".join(LEARNED),
-                        help=f"comma-separated learned agents to train and evaluate, from {', '.join(LEARNED)} "
+    parser.add_argument("--agents", default=",".join(hvac_hrl.learned_agents()),
+                        help=f"comma-separated learned agents to train and evaluate, from {', '.join(hvac_hrl.learned_agents())} "
                              "(default: all); claims about missing agents are 'not judged'")
     parser.add_argument("--eval-seeds", type=int, default=None,
                         help=f"evaluation episodes per agent, scenario seeds {EVAL_SEED_BASE:,}.. (default: the profile's)")
@@ -1633,7 +1643,7 @@ def _refuse_with_only(parser, args):
                                       ("--plant", None if args.plant == "paper" else args.plant),
                                       ("--chillers", None if args.chillers == Task.chillers else 1),
                                       ("--n-desired", None if args.n_desired == Task.n_desired else 1),
-                                      ("--agents", None if args.agents == LEARNED else 1),
+                                      ("--agents", None if args.agents == hvac_hrl.learned_agents() else 1),
                                       ("--reward", args.reward or None),
                                       ("--eval-seeds", args.eval_seeds), ("--steps", args.steps),
                                       ("--train-seeds", args.train_seeds), ("--print-jobs", args.print_jobs or None),
@@ -1661,9 +1671,9 @@ def parse_args(argv=None):
     if not 0 <= args.n_desired <= args.chillers:
         parser.error(f"--n-desired must be in 0..{args.chillers} (--chillers), got {args.n_desired}")
     agents_ = [a.strip() for a in args.agents.split(",")]
-    if not all(agents_) or set(agents_) - set(LEARNED):
-        parser.error(f"--agents takes names from {', '.join(LEARNED)}, got {args.agents!r}")
-    args.agents = tuple(a for a in LEARNED if a in agents_)
+    if not all(agents_) or set(agents_) - set(hvac_hrl.learned_agents()):
+        parser.error(f"--agents takes names from {', '.join(hvac_hrl.learned_agents())}, got {args.agents!r}")
+    args.agents = tuple(a for a in hvac_hrl.learned_agents() if a in agents_)
     if args.steps is not None and args.steps > MAX_STEPS:
         parser.error(f"--steps must be <= {MAX_STEPS:,} (100 x the paper's 1M-step budget), got {args.steps:,}")
     if args.print_jobs and args.train_run is not None:

@@ -204,13 +204,13 @@ TINY = dict(num_envs=4, updates_per_step=1.0, hla_updates_per_step=1.0,
             hla_learner=dict(critic_hidden=(16, 16), policy_hidden=(16, 16), batch_size=32, min_replay=32))
 
 
-@pytest.mark.parametrize("agent", hvac_hrl.AGENTS)
+@pytest.mark.parametrize("agent", hvac_hrl.learned_agents())
 def test_training_smoke_run_and_checkpoint_round_trip(agent, tmp_path):
     config = hvac_hrl.default_config(agent, **TINY)
     controller, log = hvac_hrl.train(agent, 2 * 4 * 144, seed=0, config=config, progress=False)
     assert log["env_steps"] == [576, 1152] and len(log["episode_return"]) == 2
     assert np.isfinite(log["episode_return"]).all() and log["total_env_steps"] == 1152
-    if agent in hvac_hrl.FLAT_AGENTS:
+    if hvac_hrl.spec(agent).kind == "flat":
         assert controller.learner.steps > 0
     else:
         assert controller.lla.steps > 0 and controller.hla.steps > 0
@@ -284,7 +284,7 @@ def test_agent_config_still_takes_what_the_profiles_and_json_give():
     config = hvac_hrl.AgentConfig(step_goals=[1, 2], num_envs=np.int64(4), marl_period=np.int64(6),
                                   learner={"critic_hidden": [8, 8]}, updates_per_step=hvac_hrl.MAX_UPDATES_PER_STEP)
     assert config.step_goals == (1, 2) and config.learner == {"critic_hidden": (8, 8)}
-    for agent in hvac_hrl.AGENTS:
+    for agent in hvac_hrl.learned_agents():
         for profile in hvac_hrl.PROFILES:
             for part in hvac_hrl.PARTS:
                 hvac_hrl.training_config(agent, profile, part)
@@ -322,7 +322,7 @@ def _config_the_cli_trains(monkeypatch, argv):
     return seen
 
 
-@pytest.mark.parametrize("agent", hvac_hrl.AGENTS)
+@pytest.mark.parametrize("agent", hvac_hrl.learned_agents())
 def test_the_command_line_trains_the_default_profile_by_default(monkeypatch, tmp_path, agent):
     seen = _config_the_cli_trains(monkeypatch, ["--agent", agent, "--out", str(tmp_path)])
     expected = hvac_hrl.training_config(agent, "default", "main")
@@ -655,3 +655,21 @@ def test_reward_flag_sets_the_training_reward():
     assert hvac_hrl.reward_overrides([]) == {}
     with pytest.raises(ValueError, match="given twice"):
         hvac_hrl.reward_overrides(["alpha_h=1", "alpha_h=2"])
+
+
+def test_the_high_levels_flag_not_its_name_decides_step_goal_or_fixed_period(monkeypatch):
+    monkeypatch.setattr(hvac_hrl, "REGISTRY", dict(hvac_hrl.REGISTRY))
+    hvac_hrl.register("hourly", "two-level", "Hourly", "#000000", learner="dmpo", hla_learner="dmpo_discrete")
+    hvac_hrl.register("goals", "two-level", "Goals", "#000000", learner="dmpo", hla_learner="dmpo_discrete",
+                      step_goal=True)
+    hourly = hvac_hrl.Options(2, 2, hvac_hrl.default_config("hourly"))
+    goals = hvac_hrl.Options(2, 2, hvac_hrl.default_config("goals"))
+    assert hourly.heads == (4,) and goals.heads == (4, len(hvac_hrl.STEP_GOALS))
+    mask = np.array([True, True])
+    hourly.decide(mask, np.array([[1], [2]]))
+    goals.decide(mask, np.array([[1, 0], [2, 5]]))
+    assert hourly.goal.tolist() == [hvac_hrl.MARL_PERIOD] * 2 and goals.goal.tolist() == [1, 48]
+    with pytest.raises(ValueError, match="learner must be one of"):
+        hvac_hrl.register("bad", "flat", "Bad", "#000000", learner="ppo")
+    with pytest.raises(ValueError, match="agent must be one of"):
+        hvac_hrl.default_config("nosuch")

@@ -45,7 +45,7 @@ def test_results_json_has_every_agent_metric_interval_and_verdict(quick_run):
                 "handovers", "avg_chiller_off_time_h", "short_cycles", "zero_chiller_steps", "wrong_count_steps",
                 "task_return", "return_balance", "return_onoff", "return_power", "return_temperature"}
     for part in reproduce.PARTS:
-        assert set(results["summary"][part]) == set(reproduce.ORDER)
+        assert set(results["summary"][part]) == set(reproduce.hvac_hrl.display_order())
         for agent, values in results["summary"][part].items():
             assert set(values) == expected | {"per_seed"}, agent
             for metric in expected:
@@ -53,7 +53,7 @@ def test_results_json_has_every_agent_metric_interval_and_verdict(quick_run):
                 assert set(stats) == {"mean", "iqm", "ci_low", "ci_high"}
                 if np.isfinite(stats["mean"]):
                     assert stats["ci_low"] - 1e-9 <= stats["mean"] <= stats["ci_high"] + 1e-9, (agent, metric)
-            assert len(values["per_seed"]) == (1 if agent in reproduce.FIXED else results["profile"]["train_seeds"])
+            assert len(values["per_seed"]) == (1 if agent in reproduce.hvac_hrl.fixed_agents() else results["profile"]["train_seeds"])
     assert [c["id"] for c in results["claims"]] == [f"C{i}" for i in range(1, 9)]
     for claim in results["claims"]:
         assert claim["verdict"] in VERDICTS - {"not judged"}
@@ -82,7 +82,7 @@ def test_results_md_has_every_table_and_a_three_way_verdict_for_each_claim(quick
         line = next(l for l in text.splitlines() if l.startswith(f"| C{i}:"))
         assert any(f"**{v}**" in line for v in VERDICTS - {"not judged"}), line
         assert line.count("|") >= 5 and "[" in line      # judged on an interval
-    for label in reproduce.LABELS.values():
+    for label in (s.label for s in reproduce.hvac_hrl.REGISTRY.values()):
         assert f"| {label} |" in text
     for heading in ("## Intervals", "## Probability of improvement", "## What the task reward prefers",
                     "## The reward's optimum against start-up physics", "## Timings"):
@@ -341,6 +341,33 @@ def test_claims_about_agents_not_trained_are_not_judged():
     claims = reproduce.judge_claims({"hbp": scores, "optimal": scores}, {"hbp": scores, "optimal": scores}, {})
     assert [c.verdict for c in claims if c.id != "C7"] == ["not judged"] * 7
     assert claims[6].verdict == "holds"
+
+
+def test_an_agent_registered_at_run_time_is_trained_evaluated_tabled_and_plotted(tmp_path, monkeypatch):
+    """One register(...) call is the whole edit: a flat agent on the DMPO preset under a new name."""
+    hvac_hrl = reproduce.hvac_hrl
+    monkeypatch.setattr(hvac_hrl, "REGISTRY", dict(hvac_hrl.REGISTRY))     # undone after the test
+    hvac_hrl.register("dmpo_twin", "flat", "DMPO twin", "#17becf", learner="dmpo")
+    texts = {}
+    save = reproduce._save
+
+    def recording_save(fig, path, layout=True):
+        texts[os.path.basename(path).split("_")[0]] = " ".join(t.get_text() for t in fig.findobj(plt.Text))
+        save(fig, path, layout)
+    monkeypatch.setattr(reproduce, "_save", recording_save)
+    reproduce.main(["--quick", "--agents", "dmpo_twin", "--out", str(tmp_path), "--jobs", "1"])
+    names = [p.name for p in (tmp_path / "checkpoints").glob("dmpo_twin_*.npz")]
+    assert sorted(n.split("_seed")[0] for n in names) == ["dmpo_twin_limited", "dmpo_twin_main"]   # trained
+    assert list((tmp_path / "eval").glob("dmpo_twin_main_seed0_*.npz"))                              # evaluated
+    controller = hvac_hrl.load_controller(str((tmp_path / "checkpoints") / sorted(names)[0]))
+    assert isinstance(controller, hvac_hrl.FlatController) and controller.learner.config.kind == "dmpo"
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert results["agents"] == ["dmpo_twin"]
+    for part in reproduce.PARTS:
+        assert set(results["summary"][part]) == {"hbp", "optimal", "dmpo_twin"}
+    assert "| DMPO twin |" in (tmp_path / "RESULTS.md").read_text()
+    for figure in ("fig3", "fig4", "fig5", "fig7", "fig8", "fig9"):
+        assert "DMPO twin" in texts[figure], figure
 
 
 # ---------------------------------------------------------------------------
