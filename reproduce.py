@@ -64,7 +64,6 @@ import baselines
 import hvac_hrl
 import sim
 
-FIGURES = ("fig1", "fig2", "fig3", "fig4", "fig5", "fig6", "fig7", "fig8", "fig9", "fig10", "fig11")
 PARTS = ("main", "limited")                  # limited: the 28-day agents of paper §5.5
 EVAL_SEED_BASE = hvac_hrl.EVAL_SEED_BASE     # evaluation scenarios are seeds 10,000.. ; training draws its own
 EPISODE_STEPS = sim.ScenarioConfig().episode_steps           # 144 five-minute steps (paper §5.2: 12 hours)
@@ -1110,23 +1109,66 @@ def tasks_markdown(tasks: list) -> str:
     return "\n".join(lines) + "\n"
 
 
-FIGURE_NAMES = {"fig1": "agent_hvac_loop", "fig2": "hrl_loop", "fig3": "episode_return", "fig4": "rewards",
-                "fig5": "chiller1", "fig6": "chiller2", "fig7": "temperature", "fig8": "power", "fig9": "tradeoff",
-                "fig10": "startup_sensitivity", "fig11": "across_tasks"}
+@dataclass(frozen=True)
+class FigureInputs:
+    """Everything a figure may draw from, one object handed to every figure.
+
+    task        the plant and task of the run
+    results     results.json's content (summaries per part, reward studies, claims)
+    logs        {agent: [training log of each main-part seed]}
+    evals       {run key or fixed agent: evaluation} for every evaluated controller and seed
+    runs        the trainings of the run (hvac_hrl agent, part, seed, key)
+    out         the run's output folder (Fig. 11 reads the sibling folders beside it)
+    """
+
+    task: Task
+    results: dict
+    logs: dict
+    evals: dict
+    runs: tuple
+    out: str
+
+    @property
+    def first_seed(self) -> dict:
+        """Per agent, the evaluation of its first training seed's main run (the per-episode figures)."""
+        return _first_seed_evals(self.evals, list(self.runs))
 
 
-def draw_figures(which: list, folder: str, evals: dict, logs: dict, results: dict, task: Task) -> list:
-    """Draw the named figures into ``folder``; ``evals`` holds one evaluation per agent (its first seed)."""
-    draw = {"fig1": lambda p: figure1(p, task), "fig2": figure2, "fig3": lambda p: figure3(p, logs),
-            "fig4": lambda p: figure4(p, evals), "fig5": lambda p: figure_chiller(p, evals, 0),
-            "fig6": lambda p: figure_chiller(p, evals, 1), "fig7": lambda p: figure7(p, evals, task.reward),
-            "fig8": lambda p: figure8(p, evals), "fig9": lambda p: figure9(p, results["summary"]["limited"]),
-            "fig10": lambda p: figure10(p, results["reward_studies"]["sensitivity"]),
-            "fig11": lambda p: figure11(p, sibling_tasks(folder, results))}
+@dataclass(frozen=True)
+class FigureSpec:
+    """One figure: its name (``--only``), the file it is saved as, and how it is drawn from a FigureInputs."""
+
+    name: str
+    file: str
+    draw: object          # callable(path, FigureInputs)
+    needs: str            # what it draws from, in words
+
+
+FIGURES = {spec.name: spec for spec in (
+    FigureSpec("fig1", "agent_hvac_loop", lambda p, d: figure1(p, d.task), "the task"),
+    FigureSpec("fig2", "hrl_loop", lambda p, d: figure2(p), "nothing (a diagram)"),
+    FigureSpec("fig3", "episode_return", lambda p, d: figure3(p, d.logs), "training logs"),
+    FigureSpec("fig4", "rewards", lambda p, d: figure4(p, d.first_seed), "first-seed evaluations"),
+    FigureSpec("fig5", "chiller1", lambda p, d: figure_chiller(p, d.first_seed, 0), "first-seed evaluations"),
+    FigureSpec("fig6", "chiller2", lambda p, d: figure_chiller(p, d.first_seed, 1), "first-seed evaluations"),
+    FigureSpec("fig7", "temperature", lambda p, d: figure7(p, d.first_seed, d.task.reward),
+               "first-seed evaluations, the reward's constraint"),
+    FigureSpec("fig8", "power", lambda p, d: figure8(p, d.first_seed), "first-seed evaluations"),
+    FigureSpec("fig9", "tradeoff", lambda p, d: figure9(p, d.results["summary"]["limited"]),
+               "the limited part's summary"),
+    FigureSpec("fig10", "startup_sensitivity", lambda p, d: figure10(p, d.results["reward_studies"]["sensitivity"]),
+               "the start-up sensitivity study"),
+    FigureSpec("fig11", "across_tasks", lambda p, d: figure11(p, sibling_tasks(d.out, d.results)),
+               "this run's results and those of the sibling output folders"),
+)}
+
+
+def draw_figures(which: list, folder: str, inputs: FigureInputs) -> list:
+    """Draw the named figures of FIGURES into ``folder``; returns their paths."""
     paths = []
     for name in tqdm(which, desc="figures", unit="fig"):
-        path = os.path.join(folder, f"{name}_{FIGURE_NAMES[name]}.png")
-        draw[name](path)
+        path = os.path.join(folder, f"{name}_{FIGURES[name].file}.png")
+        FIGURES[name].draw(path, inputs)
         paths.append(path)
     return paths
 
@@ -1165,10 +1207,6 @@ class Condition:
             return FAILS
         return UNSURE
 
-    def describe(self, fmt: str = "{:.3g}") -> str:
-        return (f"{self.quantity} {fmt.format(self.estimate)} [{fmt.format(self.low)}, {fmt.format(self.high)}] "
-                f"{self.op} {self.threshold:g}")
-
     def as_dict(self) -> dict:
         return {"quantity": self.quantity, "estimate": self.estimate, "interval": [self.low, self.high],
                 "op": self.op, "threshold": self.threshold, "verdict": self.verdict}
@@ -1203,44 +1241,6 @@ class Claim:
                 "conditions": [c.as_dict() for c in self.conditions], "note": self.note}
 
 
-class Judge:
-    """Builds a claim's conditions from the score matrices: means, ratios and savings with intervals."""
-
-    def __init__(self, matrices: dict, seed: int = 0):
-        self.m, self.seed = matrices, seed
-
-    def _interval(self, statistic, *matrices) -> tuple:
-        episodes = np.atleast_2d(matrices[0]).shape[1]
-        return Bootstrap(episodes, np.random.default_rng(self.seed)).interval(statistic, *matrices)
-
-    def mean(self, agent, metric, op, threshold, label=None) -> Condition:
-        estimate, low, high = self._interval(_mean, self.m[agent][metric])
-        return Condition(label or f"{_label(agent)} {metric}", estimate, low, high, op, threshold)
-
-    def difference(self, a, b, metric, op, threshold, times: float = 1.0) -> Condition:
-        """mean(a) - times * mean(b) (a difference, not a ratio, so that mean(b) = 0 is no division by zero)."""
-        estimate, low, high = self._interval(lambda x, y: _mean(x) - times * _mean(y), self.m[a][metric],
-                                             self.m[b][metric])
-        scaled = f"{times:g} x " if times != 1.0 else ""
-        return Condition(f"{metric} {_label(a)} - {scaled}{_label(b)}", estimate, low, high, op, threshold)
-
-    def in_every_seed(self, agent, metric) -> Condition:
-        """An "at times" claim: the event happens in every training seed's episodes.
-
-        The interval is the range of the per-seed episode means (no resampling: an event seen once has
-        happened), so it holds if every seed shows the event, does not hold if none does, and is
-        inconclusive if it depends on the training seed.
-        """
-        per_seed = np.array([_mean(row[None]) for row in self.m[agent][metric]])
-        return Condition(f"{_label(agent)} {metric} (range over training seeds)", float(per_seed.mean()),
-                         float(per_seed.min()), float(per_seed.max()), ">", 0.0)
-
-    def saving(self, a, b, op, threshold) -> Condition:
-        estimate, low, high = self._interval(lambda x, y: 1.0 - _mean(x) / _mean(y), self.m[a]["energy_kwh"],
-                                             self.m[b]["energy_kwh"])
-        return Condition(f"energy saving of {_label(a)} vs {_label(b)}", estimate, low, high, op, threshold)
-
-
 def _difference_over_seeds(a, b, seed: int = 0) -> tuple:
     """mean(a) - mean(b) and its 95% bootstrap interval, each list's training seeds resampled on their own."""
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
@@ -1260,95 +1260,174 @@ def returns_at(logs: dict, agent: str, steps: int) -> list:
     return out
 
 
-def _claim(cid, text, rule, needed, available, build) -> Claim:
-    """A claim judged by ``build() -> (verdict, conditions, note)``, or "not judged" without its agents."""
-    missing = [a for a in needed if a not in available]
-    if missing:
-        return Claim(cid, text, rule, NOT_JUDGED, note="not trained in this run: " + ", ".join(_label(a) for a in missing))
-    verdict, conditions, note = build()
-    return Claim(cid, text, rule, verdict, tuple(conditions), note)
+class Judge:
+    """The statistics a claim's conditions are judged on: means, differences and savings with 95% intervals.
+
+    ``matrices`` are a part's score matrices (see score_matrices), ``logs`` the training logs (for C1).
+    """
+
+    def __init__(self, matrices: dict, logs: dict | None = None, seed: int = 0):
+        self.m, self.logs, self.seed = matrices, logs or {}, seed
+
+    def _interval(self, statistic, *matrices) -> tuple:
+        episodes = np.atleast_2d(matrices[0]).shape[1]
+        return Bootstrap(episodes, np.random.default_rng(self.seed)).interval(statistic, *matrices)
+
+    def mean(self, agent, metric) -> tuple:
+        return self._interval(_mean, self.m[agent][metric])
+
+    def difference(self, a, b, metric, times: float = 1.0) -> tuple:
+        """mean(a) - times * mean(b) (a difference, not a ratio, so that mean(b) = 0 is no division by zero)."""
+        return self._interval(lambda x, y: _mean(x) - times * _mean(y), self.m[a][metric], self.m[b][metric])
+
+    def in_every_seed(self, agent, metric) -> tuple:
+        """An "at times" claim: the event happens in every training seed's episodes.
+
+        The interval is the range of the per-seed episode means (no resampling: an event seen once has
+        happened), so it holds if every seed shows the event, does not hold if none does, and is
+        inconclusive if it depends on the training seed.
+        """
+        per_seed = np.array([_mean(row[None]) for row in self.m[agent][metric]])
+        return float(per_seed.mean()), float(per_seed.min()), float(per_seed.max())
+
+    def saving(self, a, b, metric="energy_kwh") -> tuple:
+        return self._interval(lambda x, y: 1.0 - _mean(x) / _mean(y), self.m[a][metric], self.m[b][metric])
+
+    def training_return(self, a, b, metric=None) -> tuple:
+        """Training return at EARLY_STEPS, a - b over training seeds (paper Fig. 3)."""
+        return _difference_over_seeds(returns_at(self.logs, a, EARLY_STEPS), returns_at(self.logs, b, EARLY_STEPS))
 
 
-def preference_box(judge: "Judge", alone: str, others: tuple) -> tuple:
-    """C8's rule: ``alone`` inside Fig. 9's box and each of ``others`` outside (three-valued)."""
+@dataclass(frozen=True)
+class Check:
+    """One condition of a claim's rule, as data: what is measured, the inequality and its threshold.
+
+    kind: a statistic of :class:`Judge` -- "mean" (of ``agent``'s ``metric``), "difference" (``agent`` -
+    ``times`` x ``other``), "saving" (1 - energy of ``agent`` / energy of ``other``), "in_every_seed"
+    (the range over training seeds of ``agent``'s ``metric``) or "training_return" (``agent`` - ``other``
+    at EARLY_STEPS). The threshold is written here once; the rule text of RESULTS.md is built from it.
+    """
+
+    kind: str
+    agent: str
+    metric: str | None
+    op: str
+    threshold: float
+    other: str | None = None
+    times: float = 1.0
+
+    def quantity(self) -> str:
+        a, b = _label(self.agent), _label(self.other) if self.other else ""
+        scaled = f"{self.times:g} x " if self.times != 1.0 else ""
+        return {"mean": f"{a} {self.metric}",
+                "difference": f"{self.metric} {a} - {scaled}{b}",
+                "saving": f"energy saving of {a} vs {b}",
+                "in_every_seed": f"{a} {self.metric} (range over training seeds)",
+                "training_return": f"training return at {EARLY_STEPS:,} steps, {a} - {b}"}[self.kind]
+
+    def rule(self) -> str:
+        return f"{self.quantity()} {self.op} {self.threshold:g}"
+
+    def judge(self, judge: Judge) -> Condition:
+        args = (self.agent, self.other, self.metric) if self.other else (self.agent, self.metric)
+        if self.kind == "difference":
+            args = (self.agent, self.other, self.metric, self.times)
+        return Condition(self.quantity(), *getattr(judge, self.kind)(*args), self.op, self.threshold)
+
+    def of(self, agent: str) -> "Check":
+        return dataclasses.replace(self, agent=agent)
+
+
+@dataclass(frozen=True)
+class ClaimSpec:
+    """One claim of the paper: its id, its words, the part whose runs judge it, the agents it needs,
+    and its conditions. ``alone``: the conditions describe a region that ``agents[0]`` must lie in
+    and every other learned agent of the run outside (C8); otherwise every condition must hold."""
+
+    id: str
+    text: str
+    part: str
+    agents: tuple
+    checks: tuple
+    alone: bool = False
+    words: str = ""          # a few words after the generated rule (where a threshold comes from)
+
+    def rule(self, others: tuple = ()) -> str:
+        rule = " and ".join(c.rule() for c in self.checks)
+        if self.alone:
+            rule = (f"{_label(self.agents[0])} inside ({rule}), "
+                    f"{', '.join(_label(a) for a in others) or 'every other learned agent'} outside")
+        return f"{rule} ({self.words})" if self.words else rule
+
+
+BOX = (Check("mean", "hrl", "violation_steps", "<=", PREFERENCE["violations_max"]),
+       Check("mean", "hrl", "avg_chiller_off_time_h", ">=", PREFERENCE["off_time_min_h"]),
+       Check("difference", "hrl", "mean_power_kw", "<", 0.0, other="hbp"))
+CLAIMS = (
+    ClaimSpec("C1", f"HRL reaches a higher return than DMPO within the first {EARLY_STEPS // 1000}k steps (Fig. 3)",
+              "main", ("hrl", "dmpo"), (Check("training_return", "hrl", None, ">", 0.0, other="dmpo"),),
+              words="mean over training seeds"),
+    ClaimSpec("C2", "DMPO cycles chillers far more often than HRL", "main", ("hrl", "dmpo"),
+              (Check("difference", "dmpo", "chiller_starts", ">=", 0.0, other="hrl", times=2.0),
+               Check("difference", "dmpo", "short_cycles", ">", 0.0, other="hrl"))),
+    ClaimSpec("C3", "HRL alternates its chillers every few hours with n_d chillers on and keeps the temperature "
+                    "inside the constraints", "main", ("hrl",),
+              (Check("mean", "hrl", "handovers", ">=", 1.0), Check("mean", "hrl", "short_cycles", "<", 0.5),
+               Check("mean", "hrl", "wrong_count_steps", "<=", 0.02 * EPISODE_STEPS),
+               Check("mean", "hrl", "violation_steps", "<=", 0.0)),
+              words="n_e != n_d on at most 2% of the steps"),
+    ClaimSpec("C4", "HRL uses about 10% less energy than DMPO and 17% less than HBP (§5.4)", "main", ("hrl", "dmpo"),
+              (Check("saving", "hrl", "energy_kwh", ">=", 0.05, other="dmpo"),
+               Check("saving", "hrl", "energy_kwh", ">=", 0.085, other="hbp")), words="half the paper's"),
+    ClaimSpec("C5", "DDPG and D4PG do not alternate: one chiller, or both, all episode", "main", ("ddpg", "d4pg"),
+              tuple(Check("mean", a, "handovers", "<", 0.5) for a in ("ddpg", "d4pg"))),
+    ClaimSpec("C6", "MARL at times runs zero chillers and violates the constraints", "main", ("marl",),
+              tuple(Check("in_every_seed", "marl", m, ">", 0.0) for m in ("zero_chiller_steps", "violation_steps"))),
+    ClaimSpec("C7", "HBP violates the constraints and cycles chillers when the temperature drops", "main", (),
+              tuple(Check("in_every_seed", "hbp", m, ">", 0.0) for m in ("violation_steps", "chiller_starts"))),
+    ClaimSpec("C8", "In Fig. 9 (28 days of training), HRL alone lies in the preference box", "limited", ("hrl",),
+              BOX, alone=True),
+)
+
+
+def _where(verdict: str) -> str:
+    return "inside" if verdict == HOLDS else "outside" if verdict == FAILS else "on the edge"
+
+
+def judge_claim(spec: ClaimSpec, judge: Judge) -> Claim:
+    """One claim on this run: "not judged" without its agents, else the three-valued verdict of its rule."""
+    have = set(judge.m)
+    missing = [a for a in spec.agents if a not in have]
+    if not spec.alone:
+        if missing:
+            return Claim(spec.id, spec.text, spec.rule(), NOT_JUDGED,
+                         note="not trained in this run: " + ", ".join(_label(a) for a in missing))
+        conditions = [c.judge(judge) for c in spec.checks]
+        note = ""
+        if any(c.kind == "training_return" for c in spec.checks):
+            note = ", ".join(f"{_label(a)} {np.mean(returns_at(judge.logs, a, EARLY_STEPS)):.0f}" for a in spec.agents)
+        return Claim(spec.id, spec.text, spec.rule(), all_of(c.verdict for c in conditions), tuple(conditions), note)
+    alone = spec.agents[0]                # C8: compared with every other learned agent trained in this run
+    others = tuple(a for a in hvac_hrl.learned_agents() if a in have and a not in spec.agents)
+    text = f"{spec.text} (compared with {', '.join(_label(a) for a in others) or 'no other learned agent'})"
+    if missing or not others:
+        why = ("not trained in this run: " + ", ".join(_label(a) for a in missing)) if missing else \
+            "no other learned agent trained in this run"
+        return Claim(spec.id, text, spec.rule(others), NOT_JUDGED, note=why)
     conditions, inside = [], {}
     for agent in (a for a in hvac_hrl.learned_agents() if a == alone or a in others):
-        cs = [judge.mean(agent, "violation_steps", "<=", PREFERENCE["violations_max"]),
-              judge.mean(agent, "avg_chiller_off_time_h", ">=", PREFERENCE["off_time_min_h"]),
-              judge.difference(agent, "hbp", "mean_power_kw", "<", 0.0)]
+        cs = [c.of(agent).judge(judge) for c in spec.checks]
         inside[agent] = all_of(c.verdict for c in cs)
         conditions += cs
     verdict = all_of([inside[alone]] + [negate(inside[a]) for a in others])
-    note = "; ".join(f"{_label(a)}: {'inside' if v == HOLDS else 'outside' if v == FAILS else 'on the edge'}"
-                     for a, v in inside.items())
-    return verdict, conditions, note
+    note = "; ".join(f"{_label(a)}: {_where(v)}" for a, v in inside.items())
+    return Claim(spec.id, text, spec.rule(others), verdict, tuple(conditions), note)
 
 
 def judge_claims(main: dict, limited: dict, logs: dict) -> list:
-    """The paper's claims C1-C8 on this run; ``main``/``limited`` are score matrices (see score_matrices)."""
-    j, jl, have, have_l, T = Judge(main), Judge(limited), set(main), set(limited), EPISODE_STEPS
-    claims = []
-
-    def c1():
-        hrl, dmpo = returns_at(logs, "hrl", EARLY_STEPS), returns_at(logs, "dmpo", EARLY_STEPS)
-        est, low, high = _difference_over_seeds(hrl, dmpo)
-        c = Condition(f"training return at {EARLY_STEPS:,} steps, HRL - DMPO", est, low, high, ">", 0.0)
-        return c.verdict, [c], f"HRL {np.mean(hrl):.0f}, DMPO {np.mean(dmpo):.0f}"
-    claims.append(_claim("C1", f"HRL reaches a higher return than DMPO within the first {EARLY_STEPS // 1000}k "
-                               "steps (Fig. 3)", "mean training return: HRL - DMPO > 0", ("hrl", "dmpo"), have, c1))
-
-    def c2():
-        cs = [j.difference("dmpo", "hrl", "chiller_starts", ">=", 0.0, times=2.0),
-              j.difference("dmpo", "hrl", "short_cycles", ">", 0.0)]
-        return all_of(c.verdict for c in cs), cs, ""
-    claims.append(_claim("C2", "DMPO cycles chillers far more often than HRL",
-                         "starts DMPO - 2 x HRL >= 0 and short cycles DMPO - HRL > 0", ("hrl", "dmpo"), have, c2))
-
-    def c3():
-        cs = [j.mean("hrl", "handovers", ">=", 1.0), j.mean("hrl", "short_cycles", "<", 0.5),
-              j.mean("hrl", "wrong_count_steps", "<=", 0.02 * T), j.mean("hrl", "violation_steps", "<=", 0.0)]
-        return all_of(c.verdict for c in cs), cs, ""
-    claims.append(_claim("C3", "HRL alternates its chillers every few hours with n_d chillers on and keeps the "
-                               "temperature inside the constraints",
-                         f">= 1 hand-over, < 0.5 short cycles, n_e != n_d on <= {0.02 * T:g} steps (2%), 0 violations",
-                         ("hrl",), have, c3))
-
-    def c4():
-        cs = [j.saving("hrl", "dmpo", ">=", 0.05), j.saving("hrl", "hbp", ">=", 0.085)]
-        return all_of(c.verdict for c in cs), cs, ""
-    claims.append(_claim("C4", "HRL uses about 10% less energy than DMPO and 17% less than HBP (§5.4)",
-                         "saving vs DMPO >= 0.05 and vs HBP >= 0.085 (half the paper's)", ("hrl", "dmpo"), have, c4))
-
-    def c5():
-        cs = [j.mean(a, "handovers", "<", 0.5) for a in ("ddpg", "d4pg")]
-        return all_of(c.verdict for c in cs), cs, ""
-    claims.append(_claim("C5", "DDPG and D4PG do not alternate: one chiller, or both, all episode",
-                         "hand-overs per episode < 0.5 for both", ("ddpg", "d4pg"), have, c5))
-
-    def c6():
-        cs = [j.in_every_seed("marl", "zero_chiller_steps"), j.in_every_seed("marl", "violation_steps")]
-        return all_of(c.verdict for c in cs), cs, ""
-    claims.append(_claim("C6", "MARL at times runs zero chillers and violates the constraints",
-                         "zero-chiller steps and violation steps in the episodes of every training seed",
-                         ("marl",), have, c6))
-
-    def c7():
-        cs = [j.in_every_seed("hbp", "violation_steps"), j.in_every_seed("hbp", "chiller_starts")]
-        return all_of(c.verdict for c in cs), cs, ""
-    claims.append(_claim("C7", "HBP violates the constraints and cycles chillers when the temperature drops",
-                         "violation steps and chiller starts in its episodes", (), have, c7))
-
-    alone = "hrl"               # C8 compares HRL with every other learned agent trained in this run
-    others = tuple(a for a in hvac_hrl.learned_agents() if a in have_l and a != alone)
-    text = (f"In Fig. 9 (28 days of training), HRL alone lies in the preference box (compared with "
-            f"{', '.join(_label(a) for a in others) or 'no other learned agent'})")
-    rule = (f"only HRL has <= {PREFERENCE['violations_max']:g} violations, >= {PREFERENCE['off_time_min_h']:g} h "
-            "average off time and less power than HBP")
-    if others:
-        claims.append(_claim("C8", text, rule, (alone,), have_l, lambda: preference_box(jl, alone, others)))
-    else:
-        claims.append(Claim("C8", text, rule, NOT_JUDGED, note="no other learned agent trained in this run"))
-    return claims
+    """The paper's claims (CLAIMS) on this run; ``main``/``limited`` are score matrices (see score_matrices)."""
+    judges = {"main": Judge(main, logs), "limited": Judge(limited, logs)}
+    return [judge_claim(spec, judges[spec.part]) for spec in CLAIMS]
 
 
 # ---------------------------------------------------------------------------
@@ -1456,8 +1535,10 @@ def _claims_markdown(claims: list) -> list:
               "| claim | verdict | rule | measured: estimate [95% interval] |", "|---|---|---|---|"]
     for claim in claims:
         shown = claim["conditions"]
-        if len(shown) > 4:      # C8: HRL's three; the note says where the others lie
-            shown = [c for c in shown if "HRL" in c["quantity"]]
+        spec = next(s for s in CLAIMS if s.id == claim["id"])
+        if spec.alone:          # C8: the conditions of the agent it is about; the note says where the others lie
+            own = {check.of(spec.agents[0]).quantity() for check in spec.checks}
+            shown = [c for c in shown if c["quantity"] in own]
         measured = "; ".join(f"{c['quantity']} {c['estimate']:.3g} [{c['interval'][0]:.3g}, {c['interval'][1]:.3g}]"
                              for c in shown)
         measured = "; ".join(x for x in (measured, claim["note"]) if x)
@@ -1748,7 +1829,7 @@ def redraw(args):
     if missing:
         sys.exit(f"--only: saved training logs are missing ({missing[0]}, ...): run without --only first")
     evals = evaluate_all(runs, task, checkpoints, os.path.join(args.out, "eval"), results["eval_seeds"], load_only=True)
-    paths = draw_figures(args.only, args.out, _first_seed_evals(evals, runs), _logs(runs, checkpoints), results, task)
+    paths = draw_figures(args.only, args.out, FigureInputs(task, results, _logs(runs, checkpoints), evals, tuple(runs), args.out))
     print("redrew " + ", ".join(paths))
 
 
@@ -1793,8 +1874,8 @@ def run_pipeline(args, argv):
     logs = _logs(runs, checkpoints)
     results = stage("statistics", lambda: build_results(args, argv, profile, runs, eval_seeds, evals, bounds,
                                                          studies, logs))
-    paths = stage("figures", lambda: draw_figures(list(FIGURES), out, _first_seed_evals(evals, runs), logs,
-                                                  results, args.task))
+    paths = stage("figures", lambda: draw_figures(list(FIGURES), out, FigureInputs(args.task, results, logs, evals,
+                                                                                  tuple(runs), out)))
     wall["total"] = time.perf_counter() - start
     timings = {"date": time.strftime("%Y-%m-%d"), "machine": f"{platform.machine()}, {os.cpu_count()} cores, "
                f"{platform.system()}", "versions": _versions(), "wall_time_s": wall, "trained_this_run": trained,

@@ -527,3 +527,32 @@ def test_p_hrl_above_x_in_return_is_the_probability_of_improvement_reversed():
     assert len(rows) == 1 and rows[0]["y"] == "dmpo"
     # Episode 0: HRL above DMPO in all 4 seed pairs; episode 1: (5 vs 5 tie, 5 < 7, 6 > 5, 6 < 7) = 1.5 / 4.
     assert rows[0]["p_x_higher"] == pytest.approx((1.0 + 1.5 / 4) / 2)
+
+
+def test_a_claims_rule_text_and_verdict_come_from_the_same_threshold():
+    c4 = next(s for s in reproduce.CLAIMS if s.id == "C4")
+    assert "energy saving of HRL vs DMPO >= 0.05" in c4.rule() and "energy saving of HRL vs HBP >= 0.085" in c4.rule()
+    stricter = reproduce.dataclasses.replace(
+        c4, checks=(reproduce.dataclasses.replace(c4.checks[0], threshold=0.07),) + c4.checks[1:])
+    assert "HRL vs DMPO >= 0.07" in stricter.rule() and "0.05" not in stricter.rule()
+    energy = {"hrl": 94.0, "dmpo": 100.0, "hbp": 200.0}          # savings: 0.06 vs DMPO, 0.53 vs HBP
+    matrices = {a: {"energy_kwh": np.full((1, 4), e)} for a, e in energy.items()}
+    judge = reproduce.Judge(matrices)
+    assert reproduce.judge_claim(c4, judge).verdict == "holds"
+    assert reproduce.judge_claim(stricter, judge).verdict == "does not hold"
+    assert reproduce.judge_claim(stricter, judge).rule == stricter.rule()
+
+
+def test_c8_names_the_agents_it_compares_and_judges_each():
+    c8 = next(s for s in reproduce.CLAIMS if s.id == "C8")
+    inside = {"violation_steps": 0.0, "avg_chiller_off_time_h": 5.0, "mean_power_kw": 50.0}
+    outside = {"violation_steps": 9.0, "avg_chiller_off_time_h": 0.5, "mean_power_kw": 150.0}
+    rows = {"hrl": inside, "dmpo": outside, "marl": outside, "hbp": {**outside, "mean_power_kw": 100.0}}
+    matrices = {a: {m: np.full((1, 4), v) for m, v in r.items()} for a, r in rows.items()}
+    claim = reproduce.judge_claim(c8, reproduce.Judge(matrices))
+    assert claim.verdict == "holds" and "(compared with DMPO, MARL)" in claim.text
+    assert claim.note == "DMPO: outside; MARL: outside; HRL: inside"
+    assert "DMPO, MARL outside" in claim.rule and "<= 1" in claim.rule and ">= 2" in claim.rule
+    rows["marl"] = inside
+    matrices = {a: {m: np.full((1, 4), v) for m, v in r.items()} for a, r in rows.items()}
+    assert reproduce.judge_claim(c8, reproduce.Judge(matrices)).verdict == "does not hold"
