@@ -11,18 +11,21 @@ Rewards (paper §4.3, built from the env's ``info["reward_terms"]``, never recom
     R_LLA = alpha_p p^lambda_p - alpha_c c^lambda_c                              (power + temperature)
     flat agents: the task reward R(t), all four terms.
 
-What is inside, in reading order:
-    1. ``AgentConfig``: how an agent is built and trained, with the reward scales and their derivation.
-    2. ``Profile``, ``PROFILES``, ``training_config``: the budgets of ``reproduce.py`` and of the command
+What is inside, in reading order (the order of paper §4.3):
+    1. The agent registry (``AgentSpec``, ``register``, ``REGISTRY``): per agent its kind (flat, two-level,
+       fixed), learner presets, whether the HLA picks a step goal (HRL) or acts every hour (MARL), label
+       and colour. A new agent is one ``register`` call.
+    2. ``AgentConfig``: how an agent is built and trained, with the reward scales and their derivation;
+       ``Profile``, ``PROFILES``, ``training_config``: the budgets of ``reproduce.py`` and of the command
        line, one source of truth.
     3. The reward split (``hla_reward``, ``lla_reward``, ``task_reward``) and the horizon rule
        (``horizon_discount``), said once for every agent.
     4. The two-level decision: ``Options`` (what each building's HLA decided), ``OptionRecorder`` (an open
        option closed into one SMDP transition), ``two_level_action`` (one step of the hierarchy).
-    5. Controllers (``FlatController``, ``HierarchicalController``) and checkpoints.
-    6. Training: ``train`` -> ``train_flat`` or ``train_two_level``; ``Trajectory`` is the n-step block
-       both use.
-    7. The command line (``main``).
+    5. Training, one block: the update schedule and ``Trajectory`` (the n-step block of the flat agents
+       and the LLA), then ``train`` -> ``train_flat`` or ``train_two_level`` (-> ``_two_level_episode``).
+    6. After the method: controllers (``FlatController``, ``HierarchicalController``), checkpoints
+       (``save_controller``, ``load_controller``) and the command line (``main``).
     Evaluation (episodes, traces, every metric) is ``baselines.evaluate``: one definition for learned and
     fixed controllers.
 
@@ -192,29 +195,9 @@ class AgentConfig:
     R_LLA in [-648, 4]. A 144-step return discounted at 0.99 is at most
     sum_{j<144} 0.99^j = 76.5 steps' worth.
 
-    ``lla_reward_scale`` = 0.1 (was 0.25; issue 11 b), chosen from the discounted (0.99) returns
-    of R_LLA to the horizon, measured at every step of 20 evaluation episodes (seeds 10,000..)
-    of scripted controllers (``tests/test_hvac_hrl.py::test_lla_returns_fit_the_support`` checks it):
-
-        controller                        min return   1st percentile   max
-        feedback, 1 chiller, PI setpoint         2.5              5.7    224
-        HBP (41 °F, 10/15-min timers)         -380.6           -353.7     69
-        1 chiller, random setpoints          -1007.1           -827.8     99
-        random flat actions                  -1820.3          -1451.8     71
-        1 chiller, 38 °F all episode         -3793.5          -3679.1     -5
-        no chiller                          -42874.6         -42464.4   -644
-
-    At 0.25 every return below -600 sat on the floor (15 % of the steps of the controllers
-    above that run a chiller), and a 5 °F violation (-2 x 5^2 = -50 per step, -12.5 scaled)
-    reached it in 13 steps, so the critic could not rank severe violations. At 0.1 the same
-    violation takes 36 steps (3 h) to reach the floor; every return of an LLA that acts at
-    random with a chiller running fits (random setpoints: -101, HBP: -38); only random enable
-    flags (-182) and 38 °F held all episode (-379) clip; the best in-band return, 224 x 0.1 =
-    22.4, spans ~4 atoms. 0.05 would fit nearly everything but leaves in-band returns ~2 atoms.
-    Short HRL trainings (60,000 env steps, default profile otherwise, 4 seeds, 10 evaluation
-    seeds each) agree: mean energy 2,192 kWh at 0.1, 2,242 at 0.25, 2,334 at 0.05; summed
-    temperature term -29, -34, -98; no violations at 0.1 and 0.25. With no chiller running
-    the LLA's setpoints change nothing, so clipping those returns loses no ranking it needs.
+    ``lla_reward_scale`` = 0.1 was chosen from the discounted returns of R_LLA that scripted controllers
+    earn; README's deviation 11 has the measured table and the short trainings behind it
+    (``tests/test_hvac_hrl.py::test_lla_returns_fit_the_support`` checks that they fit the support).
     The flat agents and the HLA use 0.05 (R(t): ~34 per step, ~130 over an episode at most).
     """
 
@@ -552,6 +535,207 @@ def two_level_action(options: Options, hla: agents.Learner, lla: agents.Learner,
 
 
 # ---------------------------------------------------------------------------
+# Training
+# ---------------------------------------------------------------------------
+class _UpdateSchedule:
+    """Fractional learner updates per vector step (e.g. 2.5 -> 2, 3, 2, 3, ...).
+
+    The ratio of env steps to learner updates stays ``per_step`` whatever the fraction.
+    """
+
+    def __init__(self, per_step: float):
+        self.per_step, self.owed = per_step, 0.0
+
+    def take(self) -> int:
+        self.owed += self.per_step
+        n = int(self.owed)
+        self.owed -= n
+        return n
+
+
+def _run_updates(learner: agents.Learner, schedule: _UpdateSchedule) -> dict | None:
+    """The learner updates this vector step owes (once its replay can sample); the last one's stats, or None."""
+    last = None
+    for _ in range(schedule.take()):
+        if learner.can_update:
+            last = learner.update()
+    return last
+
+
+class Trajectory:
+    """One episode of B buildings, kept for n-step transitions (the flat agents and the LLA).
+
+    ``record`` is called once a step with o_t (B, O), a_t (B, A) and the scaled r_t (B,);
+    ``store`` closes the episode with o_T and puts its n-step transitions into the learner's
+    replay, with the horizon rule on the ones that reach the end of the episode.
+    """
+
+    def __init__(self):
+        self.obs, self.actions, self.rewards = [], [], []
+
+    def record(self, obs: np.ndarray, action: np.ndarray, reward: np.ndarray):
+        self.obs.append(obs)
+        self.actions.append(action)
+        self.rewards.append(reward)
+
+    def store(self, learner: agents.Learner, last_obs: np.ndarray, config: AgentConfig):
+        self.obs.append(last_obs)
+        transitions = agents.n_step_transitions(np.array(self.obs), np.array(self.actions), np.array(self.rewards),
+                                                learner.config.n_step, learner.config.discount,
+                                                terminated=horizon_discount(config) == 0.0)
+        learner.observe(*transitions)
+
+
+def train(agent: str, env_steps: int, seed: int = 0, config: AgentConfig | None = None,
+          plant: sim.PlantConfig | None = None, scenario: sim.ScenarioConfig | None = None,
+          reward: sim.RewardConfig | None = None, progress: bool = True, on_episode=None):
+    """Train one agent on ``env_steps`` building-steps; returns (controller, log).
+
+    Args:
+        agent: hrl, marl, dmpo, ddpg or d4pg.
+        env_steps: building-steps of experience (5 minutes each); rounded up to
+            whole episodes of ``config.num_envs`` buildings x 144 steps, the same
+            for every agent that is compared.
+        seed: seeds everything (learners, scenario draws); the same seed gives the same controller.
+        config: AgentConfig (default: ``default_config(agent)``, the default profile's main training).
+        plant, scenario, reward: simulator configs (default: the paper's task); the controller keeps them.
+        progress: show a tqdm bar.
+        on_episode: optional callable(env_steps_done) after each round of episodes (e.g. for a
+            progress bar in another process).
+    Returns:
+        controller, and a log dict: ``env_steps`` and ``episode_return`` (mean task return of each
+        round of episodes, for Fig. 3), the per-level returns, wall time and the last update's stats.
+    """
+    config = config or default_config(agent)
+    if config.agent != agent:
+        config = dataclasses.replace(config, agent=agent)
+    if env_steps < 1:
+        raise ValueError(f"env_steps must be >= 1, got {env_steps}")
+    env = sim.VecChillerPlantEnv(config.num_envs, plant, scenario, reward)
+    B, T = config.num_envs, env.scenario.episode_steps
+    rounds = math.ceil(env_steps / (B * T))
+    rng = np.random.default_rng(seed)
+    learner_seeds = rng.integers(0, 2**31, 2)
+    log = {"agent": agent, "seed": seed, "env_steps": [], "episode_return": [], "episode_return_std": [],
+           "level_returns": [], "config": dataclasses.asdict(config),
+           "sim": {key: dataclasses.asdict(c) for key, c in zip(SIM_CONFIGS, (env.plant, env.scenario, env.reward_cfg))}}
+    bar = tqdm(total=rounds * B * T, desc=f"train {agent} seed {seed}", unit="step", disable=not progress,
+               leave=False, mininterval=1.0)
+    start = time.perf_counter()
+    trainer = train_flat if spec(agent).kind == "flat" else train_two_level
+    controller = trainer(env, config, rounds, rng, learner_seeds, log, bar, on_episode)
+    bar.close()
+    log["wall_time_s"] = time.perf_counter() - start
+    log["total_env_steps"] = rounds * B * T
+    return controller, log
+
+
+def _episode_seeds(rng: np.random.Generator, num_envs: int) -> list:
+    return [int(s) for s in rng.integers(0, 2**31, num_envs)]
+
+
+def train_flat(env, config: AgentConfig, rounds: int, rng, learner_seeds, log, bar, on_episode):
+    """A flat agent: full env action every step, task reward R(t), n-step transitions."""
+    B, T = env.num_envs, env.scenario.episode_steps
+    learner = agents.make_learner(spec(config.agent).learner, env.obs_dim, env.action_dim, seed=int(learner_seeds[0]),
+                                  **config.learner)
+    schedule, stats = _UpdateSchedule(config.updates_per_step), {}
+    for episode in range(rounds):
+        obs, info = env.reset(seed=_episode_seeds(rng, B))
+        trajectory, returns = Trajectory(), np.zeros(B)
+        for t in range(T):
+            action = learner.act(obs, explore=True)                              # act
+            next_obs, _, _, _, info = env.step(action)                           # step
+            r = task_reward(info["reward_terms"])
+            trajectory.record(obs, action, config.reward_scale * r)              # store
+            returns += r
+            obs = next_obs
+            last = _run_updates(learner, schedule)                               # update
+            stats = stats if last is None else {"learner": last}
+            bar.update(B)
+        trajectory.store(learner, obs, config)     # the episode's n-step transitions (horizon rule)
+        _log_episode(log, (episode + 1) * B * T, returns, {"task": returns}, stats, on_episode)  # log
+        bar.set_postfix(ret=f"{returns.mean():.0f}")
+    return FlatController(learner, config, env.plant, env.scenario, env.reward_cfg)
+
+
+def train_two_level(env, config: AgentConfig, rounds: int, rng, learner_seeds, log, bar, on_episode):
+    """HRL or MARL: the HLA stores one SMDP transition per decision, the LLA n-step transitions."""
+    B, T, n = env.num_envs, env.scenario.episode_steps, env.n_chillers
+    heads = Options(B, n, config).heads
+    level = spec(config.agent)
+    hla = agents.make_learner(level.hla_learner, env.obs_dim, heads, seed=int(learner_seeds[0]),
+                              **{**HLA_LEARNER, **config.hla_learner})
+    lla = agents.make_learner(level.learner, lla_obs_dim(env.obs_dim, n), n, seed=int(learner_seeds[1]), **config.learner)
+    schedules = {"lla": _UpdateSchedule(config.updates_per_step), "hla": _UpdateSchedule(config.hla_updates_per_step)}
+    stats = {}
+    for episode in range(rounds):
+        obs, info = env.reset(seed=_episode_seeds(rng, B))
+        returns, updated = _two_level_episode(env, config, hla, lla, obs, schedules, bar)
+        stats.update(updated)                      # each level's last update so far
+        _log_episode(log, (episode + 1) * B * T, returns["task"], returns, stats, on_episode)
+        bar.set_postfix(ret=f"{returns['task'].mean():.0f}")
+    return HierarchicalController(hla, lla, config, n, env.plant, env.scenario, env.reward_cfg)
+
+
+def _two_level_episode(env, config: AgentConfig, hla, lla, obs, schedules: dict, bar) -> tuple:
+    """One training episode of the hierarchy in B buildings.
+
+    Returns (the unscaled returns per level {"task", "hla", "lla"}: (B,) each, the stats of each level's
+    last update in this episode {"lla", "hla"}: a level that did not update is left out).
+    """
+    B, T, n = env.num_envs, env.scenario.episode_steps, env.n_chillers
+    options = Options(B, n, config)
+    recorder = OptionRecorder(obs, len(options.heads), hla.config.discount)
+    trajectory = Trajectory()
+    returns = {"task": np.zeros(B), "hla": np.zeros(B), "lla": np.zeros(B)}
+    stats = {}
+    for t in range(T):
+        # HIGH LEVEL: pick chillers (and a step goal) where the last decision ran out;
+        # LOW LEVEL: setpoints for this step, every building
+        action, lla_obs, due, hla_action = two_level_action(options, hla, lla, obs, explore=True, plant=env.plant)
+        if hla_action is not None:
+            recorder.open(due, obs, hla_action)
+        next_obs, _, _, _, info = env.step(action)
+        terms = info["reward_terms"]
+        r_hla, r_lla = hla_reward(terms), lla_reward(terms)
+        # STORE: the LLA's step (its next observation is known only after the next decision);
+        # the HLA's options, each closed into one SMDP transition when its k steps or the episode end
+        trajectory.record(lla_obs, action[:, n:], config.lla_reward_scale * r_lla)
+        recorder.add(config.reward_scale * r_hla)
+        options.advance()
+        ended = options.due() | (t == T - 1)
+        if ended.any():
+            hla.observe(*recorder.close(ended, next_obs, horizon_discount(config) if t == T - 1 else 1.0))
+        for key, r in (("task", task_reward(terms)), ("hla", r_hla), ("lla", r_lla)):
+            returns[key] += r
+        obs = next_obs
+        # UPDATE both levels
+        for name, learner in (("lla", lla), ("hla", hla)):
+            last = _run_updates(learner, schedules[name])
+            if last is not None:
+                stats[name] = last
+        bar.update(B)
+    # END OF THE EPISODE: the LLA's last observation. When the horizon bootstraps, it must carry the
+    # option the HLA would pick next where the last one ran out (not the stale one with left = 0);
+    # otherwise it is a terminal placeholder whose value is never used.
+    if horizon_discount(config) == 1.0:
+        decide_where_due(options, hla, obs, explore=True)
+    trajectory.store(lla, options.lla_observation(obs), config)
+    return returns, stats
+
+
+def _log_episode(log: dict, env_steps: int, task_returns, level_returns: dict, stats: dict, on_episode):
+    log["env_steps"].append(env_steps)
+    log["episode_return"].append(float(np.mean(task_returns)))
+    log["episode_return_std"].append(float(np.std(task_returns)))
+    log["level_returns"].append({k: float(np.mean(v)) for k, v in level_returns.items()})
+    log["last_update"] = {name: {k: float(v) for k, v in s.items()} for name, s in stats.items()}
+    if on_episode is not None:
+        on_episode(env_steps)
+
+
+# ---------------------------------------------------------------------------
 # Controllers: baselines.Controller's reset(seed=None), act(obs, info) -> env action, and
 # baselines.BatchController's reset_batch(B), act_batch(obs (B, O), info) -> (B, 2n); greedy
 # ---------------------------------------------------------------------------
@@ -716,195 +900,6 @@ def load_controller(path: str):
         except (OSError, ValueError, EOFError, KeyError, TypeError, zipfile.BadZipFile) as error:
             raise CheckpointError(f"{path}: damaged checkpoint (truncated, corrupt, or from another version "
                                   f"of the code): {type(error).__name__}: {error}") from error
-
-
-# ---------------------------------------------------------------------------
-# Training
-# ---------------------------------------------------------------------------
-class _UpdateSchedule:
-    """Fractional learner updates per vector step (e.g. 2.5 -> 2, 3, 2, 3, ...).
-
-    The ratio of env steps to learner updates stays ``per_step`` whatever the fraction.
-    """
-
-    def __init__(self, per_step: float):
-        self.per_step, self.owed = per_step, 0.0
-
-    def take(self) -> int:
-        self.owed += self.per_step
-        n = int(self.owed)
-        self.owed -= n
-        return n
-
-
-def _run_updates(learner: agents.Learner, schedule: _UpdateSchedule, stats: dict, name: str):
-    for _ in range(schedule.take()):
-        if learner.can_update:
-            stats[name] = learner.update()
-
-
-class Trajectory:
-    """One episode of B buildings, kept for n-step transitions (the flat agents and the LLA).
-
-    ``record`` is called once a step with o_t (B, O), a_t (B, A) and the scaled r_t (B,);
-    ``store`` closes the episode with o_T and puts its n-step transitions into the learner's
-    replay, with the horizon rule on the ones that reach the end of the episode.
-    """
-
-    def __init__(self):
-        self.obs, self.actions, self.rewards = [], [], []
-
-    def record(self, obs: np.ndarray, action: np.ndarray, reward: np.ndarray):
-        self.obs.append(obs)
-        self.actions.append(action)
-        self.rewards.append(reward)
-
-    def store(self, learner: agents.Learner, last_obs: np.ndarray, config: AgentConfig):
-        self.obs.append(last_obs)
-        transitions = agents.n_step_transitions(np.array(self.obs), np.array(self.actions), np.array(self.rewards),
-                                                learner.config.n_step, learner.config.discount,
-                                                terminated=horizon_discount(config) == 0.0)
-        learner.observe(*transitions)
-
-
-def train(agent: str, env_steps: int, seed: int = 0, config: AgentConfig | None = None,
-          plant: sim.PlantConfig | None = None, scenario: sim.ScenarioConfig | None = None,
-          reward: sim.RewardConfig | None = None, progress: bool = True, on_episode=None):
-    """Train one agent on ``env_steps`` building-steps; returns (controller, log).
-
-    Args:
-        agent: hrl, marl, dmpo, ddpg or d4pg.
-        env_steps: building-steps of experience (5 minutes each); rounded up to
-            whole episodes of ``config.num_envs`` buildings x 144 steps, the same
-            for every agent that is compared.
-        seed: seeds everything (learners, scenario draws); the same seed gives the same controller.
-        config: AgentConfig (default: ``default_config(agent)``, the default profile's main training).
-        plant, scenario, reward: simulator configs (default: the paper's task); the controller keeps them.
-        progress: show a tqdm bar.
-        on_episode: optional callable(env_steps_done) after each round of episodes (e.g. for a
-            progress bar in another process).
-    Returns:
-        controller, and a log dict: ``env_steps`` and ``episode_return`` (mean task return of each
-        round of episodes, for Fig. 3), the per-level returns, wall time and the last update's stats.
-    """
-    config = config or default_config(agent)
-    if config.agent != agent:
-        config = dataclasses.replace(config, agent=agent)
-    if env_steps < 1:
-        raise ValueError(f"env_steps must be >= 1, got {env_steps}")
-    env = sim.VecChillerPlantEnv(config.num_envs, plant, scenario, reward)
-    B, T = config.num_envs, env.scenario.episode_steps
-    rounds = math.ceil(env_steps / (B * T))
-    rng = np.random.default_rng(seed)
-    learner_seeds = rng.integers(0, 2**31, 2)
-    log = {"agent": agent, "seed": seed, "env_steps": [], "episode_return": [], "episode_return_std": [],
-           "level_returns": [], "config": dataclasses.asdict(config),
-           "sim": {key: dataclasses.asdict(c) for key, c in zip(SIM_CONFIGS, (env.plant, env.scenario, env.reward_cfg))}}
-    bar = tqdm(total=rounds * B * T, desc=f"train {agent} seed {seed}", unit="step", disable=not progress,
-               leave=False, mininterval=1.0)
-    start = time.perf_counter()
-    trainer = train_flat if spec(agent).kind == "flat" else train_two_level
-    controller = trainer(env, config, rounds, rng, learner_seeds, log, bar, on_episode)
-    bar.close()
-    log["wall_time_s"] = time.perf_counter() - start
-    log["total_env_steps"] = rounds * B * T
-    return controller, log
-
-
-def _episode_seeds(rng: np.random.Generator, num_envs: int) -> list:
-    return [int(s) for s in rng.integers(0, 2**31, num_envs)]
-
-
-def train_flat(env, config: AgentConfig, rounds: int, rng, learner_seeds, log, bar, on_episode):
-    """A flat agent: full env action every step, task reward R(t), n-step transitions."""
-    B, T = env.num_envs, env.scenario.episode_steps
-    learner = agents.make_learner(spec(config.agent).learner, env.obs_dim, env.action_dim, seed=int(learner_seeds[0]),
-                                  **config.learner)
-    schedule, stats = _UpdateSchedule(config.updates_per_step), {}
-    for episode in range(rounds):
-        obs, info = env.reset(seed=_episode_seeds(rng, B))
-        trajectory, returns = Trajectory(), np.zeros(B)
-        for t in range(T):
-            action = learner.act(obs, explore=True)                              # act
-            next_obs, _, _, _, info = env.step(action)                           # step
-            r = task_reward(info["reward_terms"])
-            trajectory.record(obs, action, config.reward_scale * r)              # store
-            returns += r
-            obs = next_obs
-            _run_updates(learner, schedule, stats, "learner")                    # update
-            bar.update(B)
-        trajectory.store(learner, obs, config)     # the episode's n-step transitions (horizon rule)
-        _log_episode(log, (episode + 1) * B * T, returns, {"task": returns}, stats, on_episode)  # log
-        bar.set_postfix(ret=f"{returns.mean():.0f}")
-    return FlatController(learner, config, env.plant, env.scenario, env.reward_cfg)
-
-
-def train_two_level(env, config: AgentConfig, rounds: int, rng, learner_seeds, log, bar, on_episode):
-    """HRL or MARL: the HLA stores one SMDP transition per decision, the LLA n-step transitions."""
-    B, T, n = env.num_envs, env.scenario.episode_steps, env.n_chillers
-    heads = Options(B, n, config).heads
-    level = spec(config.agent)
-    hla = agents.make_learner(level.hla_learner, env.obs_dim, heads, seed=int(learner_seeds[0]),
-                              **{**HLA_LEARNER, **config.hla_learner})
-    lla = agents.make_learner(level.learner, lla_obs_dim(env.obs_dim, n), n, seed=int(learner_seeds[1]), **config.learner)
-    schedules = {"lla": _UpdateSchedule(config.updates_per_step), "hla": _UpdateSchedule(config.hla_updates_per_step)}
-    stats = {}
-    for episode in range(rounds):
-        obs, info = env.reset(seed=_episode_seeds(rng, B))
-        returns = _two_level_episode(env, config, hla, lla, obs, schedules, stats, bar)
-        _log_episode(log, (episode + 1) * B * T, returns["task"], returns, stats, on_episode)
-        bar.set_postfix(ret=f"{returns['task'].mean():.0f}")
-    return HierarchicalController(hla, lla, config, n, env.plant, env.scenario, env.reward_cfg)
-
-
-def _two_level_episode(env, config: AgentConfig, hla, lla, obs, schedules: dict, stats: dict, bar) -> dict:
-    """One training episode of the hierarchy in B buildings; returns the unscaled returns per level."""
-    B, T, n = env.num_envs, env.scenario.episode_steps, env.n_chillers
-    options = Options(B, n, config)
-    recorder = OptionRecorder(obs, len(options.heads), hla.config.discount)
-    trajectory = Trajectory()
-    returns = {"task": np.zeros(B), "hla": np.zeros(B), "lla": np.zeros(B)}
-    for t in range(T):
-        # HIGH LEVEL: pick chillers (and a step goal) where the last decision ran out;
-        # LOW LEVEL: setpoints for this step, every building
-        action, lla_obs, due, hla_action = two_level_action(options, hla, lla, obs, explore=True, plant=env.plant)
-        if hla_action is not None:
-            recorder.open(due, obs, hla_action)
-        next_obs, _, _, _, info = env.step(action)
-        terms = info["reward_terms"]
-        r_hla, r_lla = hla_reward(terms), lla_reward(terms)
-        # STORE: the LLA's step (its next observation is known only after the next decision);
-        # the HLA's options, each closed into one SMDP transition when its k steps or the episode end
-        trajectory.record(lla_obs, action[:, n:], config.lla_reward_scale * r_lla)
-        recorder.add(config.reward_scale * r_hla)
-        options.advance()
-        ended = options.due() | (t == T - 1)
-        if ended.any():
-            hla.observe(*recorder.close(ended, next_obs, horizon_discount(config) if t == T - 1 else 1.0))
-        for key, r in (("task", task_reward(terms)), ("hla", r_hla), ("lla", r_lla)):
-            returns[key] += r
-        obs = next_obs
-        # UPDATE both levels
-        _run_updates(lla, schedules["lla"], stats, "lla")
-        _run_updates(hla, schedules["hla"], stats, "hla")
-        bar.update(B)
-    # END OF THE EPISODE: the LLA's last observation. When the horizon bootstraps, it must carry the
-    # option the HLA would pick next where the last one ran out (not the stale one with left = 0);
-    # otherwise it is a terminal placeholder whose value is never used.
-    if horizon_discount(config) == 1.0:
-        decide_where_due(options, hla, obs, explore=True)
-    trajectory.store(lla, options.lla_observation(obs), config)
-    return returns
-
-
-def _log_episode(log: dict, env_steps: int, task_returns, level_returns: dict, stats: dict, on_episode):
-    log["env_steps"].append(env_steps)
-    log["episode_return"].append(float(np.mean(task_returns)))
-    log["episode_return_std"].append(float(np.std(task_returns)))
-    log["level_returns"].append({k: float(np.mean(v)) for k, v in level_returns.items()})
-    log["last_update"] = {name: {k: float(v) for k, v in s.items()} for name, s in stats.items()}
-    if on_episode is not None:
-        on_episode(env_steps)
 
 
 # ---------------------------------------------------------------------------

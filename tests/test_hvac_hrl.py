@@ -575,7 +575,7 @@ def test_the_last_lla_observation_carries_the_next_option_when_the_horizon_boots
 
 def test_lla_returns_fit_the_support():
     # The discounted R_LLA returns of controllers that run a chiller, scaled by lla_reward_scale,
-    # fit the critic's support [-150, 150] (AgentConfig's docstring has the full table).
+    # fit the critic's support [-150, 150] (README's deviation 11 has the full table).
     class RandomSetpoints:
         def reset(self, seed=None):
             self.rng = np.random.default_rng(seed)
