@@ -64,6 +64,7 @@ def linear_backward(dy, x, W, param_grads: bool = True):
 LN_EPS = 1e-5  # layer-norm variance floor (Sonnet's default is 1e-5)
 
 
+# speed: plain form x.mean(axis=-1, keepdims=True); tests/test_agents.py::test_speed_paths_equal_their_plain_forms checks they agree
 def _mean_last(x):
     """Mean over the last axis, kept (a matrix-vector product: faster than .mean on 2 cores)."""
     return (x @ np.full(x.shape[-1], 1.0 / x.shape[-1], x.dtype))[..., None]
@@ -100,6 +101,7 @@ def tanh_backward(dy, y):
 _ZEROS = {}   # dtype -> one read-only buffer of zeros, grown as needed (see shared_zeros)
 
 
+# speed: plain form the scalar 0.0 (np.minimum(x, 0.0)); tests/test_agents.py::test_elu_is_its_definition_and_the_shared_zeros_stay_zero checks they agree
 def shared_zeros(x):
     """Zeros of x's shape and dtype: a read-only view of one buffer shared by all calls (allocated only
     when a larger size is first asked for), for use as an input, never as ``out``.
@@ -199,6 +201,7 @@ class MLP:
     def __call__(self, x):
         return self.infer(x)
 
+    # speed: plain form self.forward(x)[0]; tests/test_agents_grad.py::test_infer_and_the_tiled_critic_give_forwards_numbers checks they agree
     def infer(self, x, start: int = 0, centred: bool = False):
         """The output of ``forward`` without caches, in place where it can be: for target networks and
         acting, which never run backward. With ``start`` > 0, ``x`` is overwritten; ``centred`` says it is
@@ -453,6 +456,7 @@ def softmax(logits, axis=-1):
     return exp
 
 
+# speed: plain form softmax(logits) (exp / sum); tests/test_agents_grad.py::test_softmax_last_is_softmax_even_where_exp_would_overflow checks they agree
 def softmax_terms(logits):
     """softmax over the last axis as (exp, total), softmax = exp / total[..., None], for the critics'
     (..., K) atom logits. Along a short last axis NumPy's max and sum are slow, so the shift is the
@@ -472,6 +476,7 @@ def softmax_terms(logits):
     return exp, total
 
 
+# speed: plain form softmax(logits); tests/test_agents_grad.py::test_softmax_last_is_softmax_even_where_exp_would_overflow checks they agree
 def softmax_last(logits):
     """softmax over the last axis: the same function as ``softmax``, computed faster (softmax_terms).
     Not bit-identical to ``softmax`` (sums reordered)."""
@@ -480,6 +485,7 @@ def softmax_last(logits):
     return exp
 
 
+# speed: plain form p = softmax(logits), (p @ atoms, einsum('bm,bmk->bk', weights, p)); tests/test_agents.py::test_categorical_mixture_is_the_softmax_mixture_and_its_means checks they agree
 def categorical_mixture(logits, weights, atoms):
     """Expected values of M categorical distributions per row, and their weighted mixture.
 
@@ -496,6 +502,7 @@ def categorical_mixture(logits, weights, atoms):
     return (exp @ atoms) / total, mixture
 
 
+# speed: plain form rng.standard_normal(shape) (the same distribution, other draws); tests/test_agents.py::test_box_muller_normals_are_standard_normal_and_repeatable checks its moments
 def standard_normal(rng: np.random.Generator, shape, dtype=np.float32):
     """N(0, 1) samples by the Box-Muller transform (Box & Muller, 1958) of ``rng``'s uniforms:
     z = sqrt(-2 log u1) (cos, sin)(2 pi u2). 2-4x faster here than ``rng.standard_normal`` in float32
@@ -1059,6 +1066,7 @@ class Learner:
                 raise NonFiniteError(f"learner '{self.config.kind}': parameter {prefix}.{name} is "
                                      f"{float(np.sum(value))} at learner step {self.steps}")
 
+    # speed: plain form net.forward(concat(obs broadcast to (N, B, O), actions))[0]; tests/test_agents_grad.py::test_infer_and_the_tiled_critic_give_forwards_numbers checks they agree
     def _critic_tiled(self, net: MLP, obs, actions):
         """Critic outputs for N actions per state, (N, B, K), without caches (the target critic).
 
@@ -1223,6 +1231,7 @@ class Learner:
         W = self.critic.params[f"W{last}"].reshape(-1, J, K)                      # (H, J, K)
         b = self.critic.params[f"b{last}"].reshape(J, K)
         joint_action = np.ravel_multi_index(tuple(action.T), self.heads)
+        # speed: plain form the whole head's (B, J, K) logits, then the taken action's row of each; tests/test_agents.py::test_speed_paths_equal_their_plain_forms checks they agree
         order = np.argsort(joint_action, kind="stable")
         groups = np.split(order, np.flatnonzero(np.diff(joint_action[order])) + 1)  # rows of each joint action
         logits = np.empty((B, K), self.dtype)
@@ -1258,6 +1267,7 @@ class Learner:
     def state_dict(self) -> dict:
         """Parameters, targets, optimizer states, duals, step, RNG state and config, as arrays."""
         state = {"config": np.array(json.dumps(dataclasses.asdict(self.config))),
+                 "format_version": np.array(CHECKPOINT_VERSION),
                  "steps": np.array(self.steps),
                  "rng": np.array(json.dumps(self.rng.bit_generator.state))}
         for name in ("critic", "policy", "critic_target", "policy_target"):
@@ -1268,7 +1278,6 @@ class Learner:
         return state
 
     def load_state_dict(self, state):
-        state = _RenamedKeys(state)
         for name in ("critic", "policy", "critic_target", "policy_target"):
             for k in getattr(self, name).params:
                 getattr(self, name).params[k][...] = state[f"{name}.{k}"]
@@ -1349,38 +1358,27 @@ def save_npz(path: str, arrays: dict):
     atomic_write(path, write)
 
 
-# Names before the duals' parameters were called what they are (checkpoints written then still load).
-_OLD_DUAL_NAMES = {"temperature_param": "log_temperature", "alpha_mean_param": "log_alpha_mean",
-                   "alpha_std_param": "log_alpha_std", "alpha_param": "log_alpha"}
+CHECKPOINT_VERSION = 2   # the layout of saved learners and controllers; raise it when that changes
 
 
-class _RenamedKeys:
-    """A state dict read by today's keys that falls back on the old dual names."""
+def check_checkpoint_version(stored, path: str):
+    """Refuse a checkpoint written by another version of the code (ValueError naming the file and versions).
 
-    def __init__(self, state):
-        self.state = state
-
-    def __contains__(self, key):
-        try:
-            self[key]
-        except KeyError:
-            return False
-        return True
-
-    def __getitem__(self, key):
-        if key in self.state:
-            return self.state[key]
-        for new, old in _OLD_DUAL_NAMES.items():
-            key = key.replace(new, old)
-        return self.state[key]
+    Every training is named by a hash of the code and retrained when it changes, so old checkpoints are
+    never converted: ``stored`` (the saved ``format_version`` array, or None if it has none) must equal
+    :data:`CHECKPOINT_VERSION`.
+    """
+    found = None if stored is None else int(np.asarray(stored))
+    if found != CHECKPOINT_VERSION:
+        written = "no format version (written before versions were stored)" if found is None else \
+            f"format version {found}"
+        raise ValueError(f"{path}: a checkpoint with {written}; this code reads format version "
+                         f"{CHECKPOINT_VERSION} only: retrain it")
 
 
 def config_from_json(text: str) -> LearnerConfig:
-    """The LearnerConfig that ``state_dict`` stored as JSON (lists back to tuples, old field names renamed)."""
+    """The LearnerConfig that ``state_dict`` stored as JSON (lists back to tuples)."""
     fields_ = json.loads(text)
-    for new, old in _OLD_DUAL_NAMES.items():
-        if f"init_{old}" in fields_:
-            fields_[f"init_{new}"] = fields_.pop(f"init_{old}")
     if isinstance(fields_.get("action_dim"), list):
         fields_["action_dim"] = tuple(fields_["action_dim"])
     return LearnerConfig(**fields_)
@@ -1393,17 +1391,17 @@ def learner_from_state(state, source: str, prefix: str = "") -> Learner:
     """A learner from the arrays of its ``state_dict`` (``state``: a mapping, key -> array), checked first.
 
     The config must be the JSON ``state_dict`` stores and a valid LearnerConfig; every array that config
-    needs must be present (today's names or the old dual names), of exactly its shape (nothing is
-    broadcast), numeric, and finite; ``steps`` and the optimizers' step counts integers >= 0; the RNG
+    needs must be present, of exactly its shape (nothing is broadcast), numeric, and finite (and the
+    ``format_version`` this code writes, ``check_checkpoint_version``); ``steps`` and the optimizers' step counts integers >= 0; the RNG
     state one of NumPy's. Anything else raises one ValueError naming ``source`` (the file) and
     ``prefix + key``.
     """
     def fail(key, reason):
         raise ValueError(f"{source}: {prefix}{key} {reason} (not a checkpoint Learner.save wrote, or damaged)")
 
-    state = _RenamedKeys(state)
     if "config" not in state:
         fail("config", "is missing")
+    check_checkpoint_version(state["format_version"] if "format_version" in state else None, source)
     try:
         config = config_from_json(str(state["config"]))
     except (ValueError, TypeError, AttributeError) as error:     # bad JSON, not a dict, bad or unknown fields

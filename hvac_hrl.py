@@ -812,7 +812,8 @@ def save_controller(controller, path: str):
 
     Written atomically (``agents.save_npz``).
     """
-    arrays = {"agent_config": np.array(json.dumps(dataclasses.asdict(controller.config)))}
+    arrays = {"format_version": np.array(agents.CHECKPOINT_VERSION),
+              "agent_config": np.array(json.dumps(dataclasses.asdict(controller.config)))}
     for key, value in (("plant_config", controller.plant), ("scenario_config", controller.scenario),
                        ("reward_config", controller.reward)):
         arrays[key] = np.array(json.dumps(dataclasses.asdict(value)))
@@ -864,6 +865,10 @@ def _sim_config_from(data, key: str, path: str):
 def _controller_from(data, path: str):
     if "agent_config" not in data.files:
         raise CheckpointError(f"{path}: missing the array agent_config (not a hvac_hrl checkpoint?)")
+    try:
+        agents.check_checkpoint_version(data["format_version"] if "format_version" in data.files else None, path)
+    except ValueError as error:
+        raise CheckpointError(str(error)) from None
     config = AgentConfig(**json.loads(str(data["agent_config"])))
     plant, scenario, reward = (_sim_config_from(data, key, path) for key in SIM_CONFIGS)
     if spec(config.agent).kind == "flat":
@@ -880,8 +885,9 @@ def load_controller(path: str):
 
     Raises:
         FileNotFoundError: no file at ``path``.
-        CheckpointError (a ValueError): the file is not an .npz, is truncated or damaged, lacks
-            arrays, or holds arrays of the wrong shape; the message names the file and the fault.
+        CheckpointError (a ValueError): the file is not an .npz, is truncated or damaged, was written
+            by another version of the code (its ``format_version``), lacks arrays, or holds arrays of
+            the wrong shape; the message names the file and the fault.
     """
     try:
         data = np.load(path, allow_pickle=False)

@@ -499,23 +499,20 @@ def test_bench_only_with_no_matching_figure_fails_loudly(capsys):
     assert bench.update_sizes("dmpo_discrete")[1] == (4, 6)     # the HLA's real heads: 4 patterns x 6 goals
 
 
-def test_a_checkpoint_with_the_old_dual_names_still_loads(tmp_path):
+def test_a_checkpoint_of_another_format_version_is_refused_by_name(tmp_path):
     learner = _trained("dmpo", 2, 5)
+    learner.save(str(tmp_path / "now.npz"))
+    assert agents.load_learner(str(tmp_path / "now.npz")).config == learner.config
     state = learner.state_dict()
-    config = __import__("json").loads(str(state["config"]))
-    for new, old in [("temperature_param", "log_temperature"), ("alpha_mean_param", "log_alpha_mean"),
-                     ("alpha_std_param", "log_alpha_std")]:
-        config[f"init_{old}"] = config.pop(f"init_{new}")
-    old_state = {k.replace("temperature_param", "log_temperature").replace("alpha_mean_param", "log_alpha_mean")
-                 .replace("alpha_std_param", "log_alpha_std"): v for k, v in state.items()}
-    old_state["config"] = np.array(__import__("json").dumps(config))
-    assert "dual.log_temperature" in old_state and "dual_opt.m.log_alpha_std" in old_state
-    agents.save_npz(str(tmp_path / "old.npz"), old_state)
-    loaded = agents.load_learner(str(tmp_path / "old.npz"))
-    assert loaded.config == learner.config
-    for key, value in learner.duals.items():
-        np.testing.assert_array_equal(loaded.duals[key], value)
-    np.testing.assert_array_equal(loaded.dual_opt.v["alpha_std_param"], learner.dual_opt.v["alpha_std_param"])
+    assert int(state["format_version"]) == agents.CHECKPOINT_VERSION
+    agents.save_npz(str(tmp_path / "other.npz"), dict(state, format_version=np.array(agents.CHECKPOINT_VERSION + 1)))
+    unversioned = {k: v for k, v in state.items() if k != "format_version"}
+    agents.save_npz(str(tmp_path / "unversioned.npz"), unversioned)
+    for name, words in (("other", f"format version {agents.CHECKPOINT_VERSION + 1}"), ("unversioned", "no format version")):
+        path = str(tmp_path / f"{name}.npz")
+        with pytest.raises(ValueError, match=words) as error:
+            agents.load_learner(path)
+        assert path in str(error.value) and f"reads format version {agents.CHECKPOINT_VERSION}" in str(error.value)
 
 
 def test_every_preset_keeps_acmes_policy_on_terminal():
@@ -761,3 +758,20 @@ def test_make_learner_refuses_a_bad_seed_naming_it(seed):
         agents.make_learner("dmpo", 3, 2, seed=seed)
     assert agents.make_learner("dmpo", 3, 2, seed=np.int64(3)).rng.integers(100) == \
         agents.make_learner("dmpo", 3, 2, seed=3).rng.integers(100)
+
+
+def test_speed_paths_equal_their_plain_forms():
+    """The fast paths marked "# speed:" in agents.py against the plain forms they stand for."""
+    x = np.random.default_rng(5).normal(size=(6, 9))
+    np.testing.assert_allclose(agents._mean_last(x), x.mean(axis=-1, keepdims=True), rtol=1e-12, atol=1e-15)
+    # discrete_critic_loss's row grouping: the whole head, then the taken joint action's K logits per row
+    learner = agents.make_learner("dmpo_discrete", 3, (2, 3), seed=1)
+    rng = np.random.default_rng(6)
+    obs = rng.normal(size=(16, 3)).astype(learner.dtype)
+    action = np.stack([rng.integers(0, 2, 16), rng.integers(0, 3, 16)], axis=1)
+    target = agents.softmax(rng.normal(size=(16, learner.config.num_atoms)))
+    loss = learner.discrete_critic_loss(obs, action, target)[0]
+    joint = np.ravel_multi_index(tuple(action.T), (2, 3))
+    every = learner.critic.forward(obs)[0].reshape(16, 6, -1)
+    plain = agents.categorical_cross_entropy(every[np.arange(16), joint], target)[0]
+    np.testing.assert_allclose(loss, plain, rtol=1e-5)

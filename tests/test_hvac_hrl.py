@@ -470,7 +470,13 @@ def test_unreadable_checkpoints_name_the_file_and_the_fault(tiny_hrl, tmp_path):
         arrays = {k: full[k] for k in full.files}
     missing = {k: v for k, v in arrays.items() if not k.startswith("lla/critic")}
     wrong = dict(arrays, **{"hla/critic.W0": np.zeros((3, 3), np.float32)})
-    messages = {"truncated": "not a readable .npz", "text": "not a readable .npz", "npy": "single .npy array",
+    assert int(arrays["format_version"]) == agents.CHECKPOINT_VERSION        # every checkpoint says its version
+    other = dict(arrays, format_version=np.array(agents.CHECKPOINT_VERSION - 1))
+    unversioned = {k: v for k, v in arrays.items() if k != "format_version"}
+    no_plant = {k: v for k, v in arrays.items() if k != "plant_config"}      # no default filled in any more
+    messages = {"other": f"format version {agents.CHECKPOINT_VERSION - 1}; this code reads format version "
+                         f"{agents.CHECKPOINT_VERSION} only", "unversioned": "no format version",
+                "no_plant": "missing the array plant_config","truncated": "not a readable .npz", "text": "not a readable .npz", "npy": "single .npy array",
                 "missing": "missing arrays lla/critic", "wrong": r"hla/critic.W0 has shape \(3, 3\)",
                 "none": "missing the array agent_config"}
     for name, content in cases.items():
@@ -478,6 +484,8 @@ def test_unreadable_checkpoints_name_the_file_and_the_fault(tiny_hrl, tmp_path):
     np.savez(tmp_path / "missing.npz", **missing)
     np.savez(tmp_path / "wrong.npz", **wrong)
     np.savez(tmp_path / "none.npz", x=np.zeros(1))
+    for name, content in (("other", other), ("unversioned", unversioned), ("no_plant", no_plant)):
+        np.savez(tmp_path / f"{name}.npz", **content)
     for name, pattern in messages.items():
         path = str(tmp_path / f"{name}.npz")
         with pytest.raises(hvac_hrl.CheckpointError, match=pattern) as error:
