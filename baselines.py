@@ -913,6 +913,13 @@ def _switching_metrics(with_start: np.ndarray, step_h: float, hour: int, n_desir
     return off_time, short, handovers
 
 
+def starts_per_chiller(traces: dict) -> np.ndarray:
+    """(E, n) off -> on switches of each chiller per episode: the one definition of a start (the
+    starting state ``initial_enabled`` counts as the step before the first)."""
+    with_start = np.concatenate([traces["initial_enabled"][:, None, :], traces["enabled"]], axis=1)   # (E, T+1, n)
+    return (with_start[:, 1:] & ~with_start[:, :-1]).sum(axis=1)
+
+
 def episode_metrics(traces: dict, plant: sim.PlantConfig | None = None,
                     reward: sim.RewardConfig | None = None) -> dict:
     """Per-episode metrics (arrays of length E) from the traces of :func:`run_episodes`.
@@ -947,7 +954,7 @@ def episode_metrics(traces: dict, plant: sim.PlantConfig | None = None,
         "mean_power_kw": power.mean(axis=1),
         "violation_steps": (excess > 0).sum(axis=1),
         "violation_degree_hours": excess.sum(axis=1) * step_h,
-        "chiller_starts": (with_start[:, 1:] & ~with_start[:, :-1]).sum(axis=(1, 2)),
+        "chiller_starts": starts_per_chiller(traces).sum(axis=1),
         "zero_chiller_steps": (enabled.sum(axis=2) == 0).sum(axis=1),
         "wrong_count_steps": (enabled.sum(axis=2) != reward.n_desired).sum(axis=1),
         "task_return": traces["reward"].sum(axis=1),
@@ -1375,21 +1382,8 @@ def _demo(seeds=range(5)):
     print(f"{'controller':<34}{'energy kWh':>11}{'violations':>11}{'starts':>8}{'return':>9}")
     for name, make in (("HBP (paper §5.1)", HeuristicPolicy), ("feedback, one chiller", FeedbackPolicy),
                        ("15-min look-ahead", LookaheadReference), ("energy-optimal", EnergyOptimalController)):
-        rows = []
-        for seed in seeds:
-            env, controller = sim.ChillerPlantEnv(), make()
-            obs, info = env.reset(seed=seed)
-            controller.reset(seed)
-            energy, violations, starts, total, truncated = 0.0, 0, 0, 0.0, False
-            while not truncated:
-                before = info["enabled"]
-                obs, reward, _, truncated, info = env.step(controller.act(obs, info))
-                energy += info["power_kw"] * env.plant.step_s / 3600.0
-                violations += not 50.0 <= info["temperature_f"] <= 60.0
-                starts += int(np.sum(info["enabled"] & ~before))
-                total += reward
-            rows.append((energy, violations, starts, total))
-        e, v, s, r = np.mean(rows, axis=0)
+        means = evaluate(make(), seeds)["mean"]
+        e, v, s, r = (means[k] for k in ("energy_kwh", "violation_steps", "chiller_starts", "task_return"))
         print(f"{name:<34}{e:>11.0f}{v:>11.1f}{s:>8.1f}{r:>9.0f}")
 
 

@@ -833,7 +833,7 @@ def figure_chiller(path: str, evals: dict, chiller: int):
         on = e["enabled"][:, chiller].astype(float)
         ax.step(_hours(len(on)), on, where="post", color=_color(agent), linewidth=1.3)
         ax.fill_between(_hours(len(on)), on, step="post", color=_color(agent), alpha=0.25)
-        starts = int(np.sum(np.diff(np.r_[float(e["initial_enabled"][chiller]), on]) > 0))
+        starts = int(baselines.starts_per_chiller(evals[agent]["traces"])[0, chiller])
         ax.set_title(f"{_label(agent)}: {starts} start{'s' * (starts != 1)}", fontsize=10)
         ax.set_yticks([0, 1], ["off", "on"])
         ax.grid(alpha=0.3)

@@ -599,6 +599,7 @@ def test_metrics_of_a_hand_built_rotation_with_exact_counts():
     enabled = [[True, False]] * 10 + [[False, True]] * 20 + [[True, False]] * 114
     m = baselines.episode_metrics(_traces(enabled))
     assert m["chiller_starts"][0] == 2 and m["handovers"][0] == 2
+    assert baselines.starts_per_chiller(_traces(enabled)).tolist() == [[1, 1]]
     # closed periods: chiller 1 off 10..29 (20 steps, not short), chiller 2 on 10..29 (not short);
     # chiller 2's first off period (0..9, 10 steps) is open at the start, so it is no short cycle
     assert m["short_cycles"][0] == 0
