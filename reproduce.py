@@ -25,6 +25,9 @@ What main() does, in the order this file defines it:
         is null, read back as NaN by read_json), timings.json, RESULTS.md and TASKS.md (the cross-task table
         of Fig. 11).
 
+Which agents there are, their labels, colours and display order: ``hvac_hrl.REGISTRY`` (a new agent is one
+``hvac_hrl.register`` call); the claims: ``CLAIMS`` (one table, thresholds written once); the figures: ``FIGURES``.
+
 Trained agents are saved in OUT/checkpoints/ under a name keyed by their config, seed, task and the code of
 sim.py, agents.py and hvac_hrl.py, so a rerun retrains nothing already done and a code change retrains;
 evaluations are saved in OUT/eval/. Every file is written to a temporary name and renamed.
