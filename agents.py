@@ -108,7 +108,7 @@ def shared_zeros(x):
 
     ``np.minimum(x, shared_zeros(x))`` is the same as ``np.minimum(x, 0.0)`` and about 3x faster:
     NumPy 2's minimum and maximum with a scalar take a slower loop than with an array of the same
-    shape (measured for issue 10: 100 vs 35 us on a (4096, 64) float32 array).
+    shape (measured in README's Speed section: 100 vs 35 us on a (4096, 64) float32 array).
     """
     buffer = _ZEROS.get(x.dtype)
     if buffer is None or buffer.size < x.size:
@@ -254,7 +254,7 @@ class FlatViews(dict):
     Code that reads or writes one array uses its view, in place (``params["W0"][...] = ...``; binding a
     new array to a key would detach it from the buffer); the optimizer, the gradient clipping, the
     finiteness check and the target copy then run once over the whole buffer, not once per array (a
-    network has 8-10 small arrays; issue 10's profile: per-call overhead, not arithmetic). Copies made by
+    network has 8-10 small arrays; README's Speed section: per-call overhead, not arithmetic). Copies made by
     ``copy.deepcopy`` or ``pickle`` are views of one new buffer too (NumPy alone would copy each view
     into an array of its own).
     """
@@ -773,7 +773,7 @@ class LearnerConfig:
                                       # never a start state. The HLA (hvac_hrl.HLA_LEARNER, up to a third
                                       # of whose next states are horizon states) sets False: HRL at the
                                       # default profile, 2 seeds, greedy task return 3,351/1,555 ->
-                                      # 3,530/3,664 (issue 11a). False needs non-terminal samples: on a
+                                      # 3,530/3,664 (README deviation 12). False needs non-terminal samples: on a
                                       # one-step task (every discount 0) no row qualifies, so update()
                                       # skips the policy step, warns once and counts it (policy_skipped).
 

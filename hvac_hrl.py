@@ -64,7 +64,7 @@ MAX_GOAL = 48                        # 4 h, the scale of the LLA's step-goal inp
 UPDATES_PER_STEP = 4.0               # learner updates per vector step of 32 buildings (the default profile)
 HLA_UPDATES_PER_STEP = 1.0           # the HLA's: it stores one transition per decision, not per step
 # The HLA's own LearnerConfig choices, under AgentConfig.hla_learner (which may override them): up to a
-# third of its next states are horizon states, which it leaves out of its policy loss (issue 11a; see
+# third of its next states are horizon states, which it leaves out of its policy loss (README deviation 12; see
 # agents.LearnerConfig.policy_on_terminal). The general dmpo_discrete preset keeps ACME's choice.
 HLA_LEARNER = {"policy_on_terminal": False}
 EVAL_SEED_BASE = 10_000              # evaluation scenarios are seeds 10,000.. ; training draws its own
@@ -335,7 +335,7 @@ _DEFAULT_PROFILE = Profile(steps=200_000, num_envs=32, updates_per_step=UPDATES_
 PROFILES = {
     # 19-26 minutes on 2 cores with reproduce.py --jobs 2 (1,154 s and 1,546 s measured on two machines,
     # README): one training seed of every agent and part costs ~450-470 core-seconds on the faster one
-    # (reproduce.py --train-seeds 1), so the 5 seeds issue 10 asks for train in ~19 minutes there
+    # (reproduce.py --train-seeds 1), so the default profile's 5 seeds train in ~19 minutes there
     "default": _DEFAULT_PROFILE,
     # the same pipeline on a tiny budget, small networks, the limited part as long as the main one:
     # a smoke test, not a result

@@ -91,7 +91,7 @@ MAX_STEP_S = 3600.0          # s: the first-order lags and one-step chiller resp
 MAX_EPISODE_STEPS = 1_000_000  # the scenario's time waves are tabulated per step
 MAX_DRY_BULB_AMPLITUDE_F = 30.0  # °F: the paper draws 1..10 °F; 30 °F (a 60 °F swing in 100 min) is beyond weather
 DRY_BULB_RANGE_F = (-40.0, 130.0)  # °F: outdoor air where buildings have chiller plants, coldest to hottest
-# Physical bounds of the configs (issue 17: values outside them gave supply air above the return air, or
+# Physical bounds of the configs (values outside them gave supply air above the return air, or
 # non-finite numbers, mid-episode). Those that relate two configs are checked in validate_configs.
 RETURN_AIR_RANGE_F = (50.0, 100.0)  # °F: a building's return air (ours 75 °F); outside it is a typo
 MAX_CONDENSER_OFFSET_F = 30.0     # °F: entering condenser water above the dry bulb (ours 5 °F); a tower's

@@ -181,8 +181,8 @@ def test_continuous_learners_control_a_point_mass(kind):
 
 
 # These tasks end every transition (or some) in a terminal state whose next_obs is a state the critic is
-# trained on: the presets' own policy_on_terminal (True, ACME's) lets the policy learn there. Issue 17:
-# the dmpo_discrete preset used to say False (the HLA's choice), and on a bandit it never trained its policy.
+# trained on: the presets' own policy_on_terminal (True, ACME's) lets the policy learn there. The
+# dmpo_discrete preset used to say False (the HLA's choice), and on a bandit it never trained its policy.
 DISCRETE_FAST = dict(FAST, v_min=-1.0, v_max=2.0)
 
 
@@ -516,7 +516,7 @@ def test_a_checkpoint_of_another_format_version_is_refused_by_name(tmp_path):
 
 
 def test_every_preset_keeps_acmes_policy_on_terminal():
-    """Issue 17: the HLA's policy_on_terminal=False lives in its configuration (hvac_hrl.HLA_LEARNER,
+    """The HLA's policy_on_terminal=False lives in its configuration (hvac_hrl.HLA_LEARNER,
     tested there), not in the general dmpo_discrete preset."""
     for kind, action_dim in (("ddpg", 2), ("d4pg", 2), ("dmpo", 2), ("dmpo_discrete", (4, 6))):
         assert "policy_on_terminal" not in agents.PRESETS[kind]
@@ -524,7 +524,7 @@ def test_every_preset_keeps_acmes_policy_on_terminal():
 
 
 # ---------------------------------------------------------------------------
-# Flat parameter buffers, Adam, clipping, ELU (issue 10's speed-ups keep the arithmetic)
+# Flat parameter buffers, Adam, clipping, ELU (the speed-ups keep the arithmetic)
 # ---------------------------------------------------------------------------
 def test_flat_views_share_one_buffer_and_copy_the_values():
     arrays = {"W": np.arange(6, dtype=np.float32).reshape(2, 3), "b": np.array([7.0, 8.0], np.float32)}
@@ -625,7 +625,7 @@ def test_box_muller_normals_are_standard_normal_and_repeatable():
 
 
 # ---------------------------------------------------------------------------
-# Issue 17: configs, checkpoints and observe() refuse what they used to coerce or accept
+# Configs, checkpoints and observe() refuse what they used to coerce or accept
 # ---------------------------------------------------------------------------
 def test_min_replay_above_replay_size_is_refused_naming_both():
     with pytest.raises(ValueError, match=r"min_replay must be <= replay_size = 500 .*got 600"):

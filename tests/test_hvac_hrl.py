@@ -298,7 +298,7 @@ def test_command_line_help_explains_every_flag(capsys):
                  "--n-desired", "--out", "--eval-seeds"):
         assert flag in text
     assert "training_config" in " ".join(text.split())              # says what it trains: the profile's config
-    assert "694" not in text                                        # 200,000 steps are 694 days (issue 11 d)
+    assert "694" not in text                                        # 200,000 steps are 694 days
 
 
 # ---------------------------------------------------------------------------
@@ -372,11 +372,11 @@ def test_reproduce_trains_the_profiles_configs():
 
 
 # ---------------------------------------------------------------------------
-# Faults and bad input (issue 13)
+# Faults and bad input
 # ---------------------------------------------------------------------------
 def test_the_script_sets_one_blas_thread_before_numpy_is_imported(tmp_path):
     # An import hook records OPENBLAS_NUM_THREADS at the moment numpy is first imported: OpenBLAS
-    # reads it then, so a value set afterwards has no effect (issue 13, item 2).
+    # reads it then, so a value set afterwards has no effect.
     import os
     import subprocess
     import sys
@@ -527,7 +527,7 @@ def test_a_wrong_observation_size_reports_the_envs_size(tiny_hrl):
 
 
 # ---------------------------------------------------------------------------
-# n chillers, n_d (issue 13, item 10)
+# n chillers, n_d
 # ---------------------------------------------------------------------------
 def test_three_chillers_two_desired_train_evaluate_and_keep_their_configs(tmp_path, capsys):
     hvac_hrl.main(["--agent", "hrl", "--chillers", "3", "--n-desired", "2", "--profile", "quick", "--steps", "288",
@@ -562,7 +562,7 @@ def test_checkpoints_keep_the_plant_scenario_and_reward(tmp_path):
 
 
 # ---------------------------------------------------------------------------
-# Learning-correctness items (issue 11 c, b)
+# Learning correctness: the reward scales and the horizon
 # ---------------------------------------------------------------------------
 def test_the_last_lla_observation_carries_the_next_option_when_the_horizon_bootstraps(monkeypatch):
     # k = 48 from t = 0: options at 0, 48, 96 run out exactly at the horizon (left = 0)
@@ -635,8 +635,8 @@ def test_strict_json_writes_null_for_nan_and_infinity():
 
 
 def test_the_hla_keeps_its_own_policy_on_terminal_through_its_configuration(monkeypatch):
-    """Issue 17: the general dmpo_discrete preset keeps ACME's policy_on_terminal=True; the HLA is built
-    with hvac_hrl.HLA_LEARNER (False, issue 11a) unless AgentConfig.hla_learner overrides it."""
+    """The general dmpo_discrete preset keeps ACME's policy_on_terminal=True; the HLA is built
+    with hvac_hrl.HLA_LEARNER (False, README deviation 12) unless AgentConfig.hla_learner overrides it."""
     assert hvac_hrl.HLA_LEARNER == {"policy_on_terminal": False}
     built = {}
     real = agents.make_learner

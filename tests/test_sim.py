@@ -16,7 +16,7 @@ STEP_H = sim.PlantConfig().step_s / 3600.0
 
 
 # ---------------------------------------------------------------------------
-# Calibration invariants (issue: each over >= 20 scenario seeds incl. amplitudes 1 and 10 °F)
+# Calibration invariants (each over >= 20 scenario seeds incl. amplitudes 1 and 10 °F)
 # ---------------------------------------------------------------------------
 @pytest.mark.parametrize("seed,options", list(zip(SEEDS, OPTIONS)))
 def test_i1_no_chiller_exceeds_60F_within_an_hour(seed, options):
@@ -498,7 +498,7 @@ def test_the_pinned_tolerance_still_sees_a_change_of_the_physics():
 
 
 # ---------------------------------------------------------------------------
-# Start-up physics and the plant presets (issue 8)
+# Start-up physics and the plant presets
 # ---------------------------------------------------------------------------
 REALISTIC = sim.plant_preset("realistic")
 ON, OFF = True, False
@@ -665,7 +665,7 @@ def test_every_baseline_controller_runs_an_episode_on_every_preset(name):
 
 
 # ---------------------------------------------------------------------------
-# Bad input (issue 13, items 4 and 9): each of these passed or failed obscurely before
+# Bad input: each of these passed or failed obscurely before
 # ---------------------------------------------------------------------------
 def _float_fields(kind):
     return [f.name for f in dataclasses.fields(kind) if isinstance(f.default, float)]
@@ -807,7 +807,7 @@ def test_curves_given_as_lists_become_tuples_so_configs_stay_hashable_and_equal(
 
 
 # ---------------------------------------------------------------------------
-# Physically impossible configs are refused when built (issue 17, item 6)
+# Physically impossible configs are refused when built
 # ---------------------------------------------------------------------------
 @pytest.mark.parametrize("kwargs,match", [
     ({"condenser_offset_f": 100.0}, r"condenser_offset_f must be a finite number >= 0 °F and <= 30 °F"),
