@@ -979,6 +979,24 @@ def reward_overrides(items, n_desired: int = 1) -> dict:
     return changes
 
 
+def number_label(value: float) -> str:
+    """A float as a short name that reads back as the same float: 10.0 -> '10', 0.3 -> '0.3'."""
+    text = repr(float(value))
+    return text[:-2] if text.endswith(".0") else text
+
+
+def task_suffix(plant_name: str, plant: sim.PlantConfig, reward: sim.RewardConfig) -> str:
+    """'' for the paper's task, else e.g. '_realistic_alpha_h10': what a file name needs so that trainings
+    of different tasks written into one folder never overwrite each other."""
+    default_plant, default_reward = sim.plant_preset(plant_name), sim.RewardConfig()
+    parts = [] if plant_name == "paper" else [plant_name]
+    if (plant.n_chillers, reward.n_desired) != (default_plant.n_chillers, default_reward.n_desired):
+        parts.append(f"{plant.n_chillers}ch_nd{reward.n_desired}")
+    parts += [f"{key}{number_label(getattr(reward, key))}" for key in REWARD_FIELDS
+              if getattr(reward, key) != getattr(default_reward, key)]
+    return "".join(f"_{part}" for part in parts)
+
+
 def _parser() -> argparse.ArgumentParser:
     default = PROFILES["default"]
     parser = argparse.ArgumentParser(
@@ -1020,8 +1038,10 @@ def _parser() -> argparse.ArgumentParser:
                         help="change a weight or constant of the task reward, a sim.RewardConfig field "
                              f"({', '.join(REWARD_FIELDS)}), e.g. --reward alpha_h=10; repeatable (default: the "
                              "paper's, §5.3)")
-    parser.add_argument("--out", default="runs", help="folder for <agent>[_limited]_seed<S>.npz (the controller) "
-                                                      "and its _log.json (default runs/); checked before training")
+    parser.add_argument("--out", default="runs", help="folder for <agent>[_limited]_seed<S>[_<task>].npz (the "
+                                                      "controller; <task> names a plant, size or reward other than "
+                                                      "the paper's, e.g. _realistic_alpha_h10) and its _log.json "
+                                                      "(default runs/); checked before training")
     parser.add_argument("--eval-seeds", type=int, default=None,
                         help=f"evaluation episodes after training, seeds {EVAL_SEED_BASE:,}.. (default: the "
                              f"profile's, {default.eval_seeds} for default; 0 skips)")
@@ -1067,7 +1087,8 @@ def main(argv=None):
         parser.error(problem)
     agents.use_fast_allocator()
     controller, log = train(args.agent, steps, args.seed, config, plant=plant, reward=reward)
-    stem = os.path.join(args.out, f"{args.agent}{'_limited' if args.part == 'limited' else ''}_seed{args.seed}")
+    stem = os.path.join(args.out, f"{args.agent}{'_limited' if args.part == 'limited' else ''}_seed{args.seed}"
+                                  + task_suffix(args.plant, plant, reward))
     save_controller(controller, stem + ".npz")
 
     def write_log(tmp):

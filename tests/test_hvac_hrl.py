@@ -534,7 +534,7 @@ def test_three_chillers_two_desired_train_evaluate_and_keep_their_configs(tmp_pa
                    "--envs", "2", "--eval-seeds", "2", "--out", str(tmp_path)])
     text = capsys.readouterr().out
     assert "trained hrl on 288 env steps" in text and "handovers" in text
-    controller = hvac_hrl.load_controller(str(tmp_path / "hrl_seed0.npz"))
+    controller = hvac_hrl.load_controller(str(tmp_path / "hrl_seed0_3ch_nd2.npz"))     # the task in its name
     assert controller.plant.n_chillers == 3 and controller.reward.n_desired == 2
     assert controller.options.heads == (8, len(hvac_hrl.STEP_GOALS))       # 2^3 patterns
     result = baselines.evaluate(controller, [1, 2])                        # the checkpoint's plant and n_d
@@ -663,6 +663,16 @@ def test_reward_flag_sets_the_training_reward():
     assert hvac_hrl.reward_overrides([]) == {}
     with pytest.raises(ValueError, match="given twice"):
         hvac_hrl.reward_overrides(["alpha_h=1", "alpha_h=2"])
+
+
+def test_trainings_of_different_tasks_into_one_folder_get_different_files():
+    paper, realistic = sim.PlantConfig(), sim.plant_preset("realistic")
+    assert hvac_hrl.task_suffix("paper", paper, sim.RewardConfig()) == ""
+    assert hvac_hrl.task_suffix("realistic", realistic, sim.RewardConfig(alpha_h=10.0)) == "_realistic_alpha_h10"
+    # a name reads back as its number, so two near values never share a file
+    assert hvac_hrl.task_suffix("paper", paper, sim.RewardConfig(alpha_h=10.0000001)) == "_alpha_h10.0000001"
+    three = dataclasses.replace(paper, n_chillers=3)
+    assert hvac_hrl.task_suffix("paper", three, sim.RewardConfig(n_desired=2)) == "_3ch_nd2"
 
 
 def test_the_high_levels_flag_not_its_name_decides_step_goal_or_fixed_period(monkeypatch):
