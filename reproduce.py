@@ -1526,9 +1526,27 @@ def _limits_and_intervals_markdown(results: dict) -> list:
     return lines
 
 
-def _claims_markdown(claims: list) -> list:
-    """The claims table: verdict, rule, and each condition's estimate with its interval."""
-    lines = ["", "## The paper's claims", "",
+# Profiles whose budget can support a verdict; on any other (quick) the verdicts are a smoke test.
+RESULT_PROFILES = ("default", "paper")
+SMOKE_TEST_MARK = "(smoke-test budget: this verdict means nothing)"
+
+
+def smoke_test_mark(profile_name: str) -> str:
+    """The warning set next to every verdict of a run on a profile outside RESULT_PROFILES, else ""."""
+    return "" if profile_name in RESULT_PROFILES else SMOKE_TEST_MARK
+
+
+def _claims_markdown(claims: list, profile_name: str = "default") -> list:
+    """The claims table: verdict, rule, and each condition's estimate with its interval.
+
+    On a profile outside RESULT_PROFILES every verdict carries SMOKE_TEST_MARK and the table a line that says why.
+    """
+    mark = smoke_test_mark(profile_name)
+    lines = ["", "## The paper's claims", ""]
+    if mark:
+        lines += [f"**The `{profile_name}` profile is a smoke test: its budget is far too small for any claim, so "
+                  "every verdict below only shows that the pipeline runs and means nothing about the paper.**", ""]
+    lines += [
               "Each rule is judged on 95% intervals: **holds** if every interval clears its threshold, **does not "
               "hold** if one lies wholly on the wrong side, **inconclusive** if one straddles it "
               "(`reproduce.judge_claims`). \"At times\" claims (C6, C7) are judged on the range over training "
@@ -1545,7 +1563,8 @@ def _claims_markdown(claims: list) -> list:
         measured = "; ".join(f"{c['quantity']} {c['estimate']:.3g} [{c['interval'][0]:.3g}, {c['interval'][1]:.3g}]"
                              for c in shown)
         measured = "; ".join(x for x in (measured, claim["note"]) if x)
-        lines.append(f"| {claim['id']}: {claim['claim']} | **{claim['verdict']}** | {claim['rule']} | {measured} |")
+        verdict = f"**{claim['verdict']}** {mark}".rstrip()
+        lines.append(f"| {claim['id']}: {claim['claim']} | {verdict} | {claim['rule']} | {measured} |")
     return lines
 
 
@@ -1581,7 +1600,7 @@ def results_markdown(results: dict, timings: dict) -> str:
         m = limited[agent]
         lines.append(f"| {_label(agent)} | {m['violation_steps']['mean']:.1f} | {_fmt('{:.2f}', m['avg_chiller_off_time_h']['mean'])} "
                      f"| {m['mean_power_kw']['mean']:.0f} | {m['energy_kwh']['mean'] / limits['optimal_energy_kwh']:.3f} |")
-    lines += _claims_markdown(results["claims"])
+    lines += _claims_markdown(results["claims"], results.get("profile_name", "default"))
     lines += _studies_markdown(results["reward_studies"])
     lines += ["", "## Timings", "", "Stages (s): " + ", ".join(f"{k} {v:.0f}" for k, v in timings["wall_time_s"].items()),
               "", "Mean wall time of one training, by agent and part (s, one core each):", ""]
@@ -1893,8 +1912,11 @@ def run_pipeline(args, argv):
     print(f"figures: {os.path.dirname(paths[0])}/fig1..fig11_*.png; tables and claims: {out}/RESULTS.md "
           f"(across tasks: {out}/TASKS.md); "
           f"numbers: {out}/results.json")
+    mark = smoke_test_mark(args.profile)
+    if mark:
+        print(f"the {args.profile} profile is a smoke test: its verdicts show that the pipeline runs, nothing more")
     for claim in results["claims"]:
-        print(f"  {claim['id']} {claim['verdict']:<14} {claim['note']}")
+        print(f"  {claim['id']} {claim['verdict']:<14} " + (f"{mark} " if mark else "") + claim["note"])
 
 
 def main(argv=None):

@@ -1,6 +1,7 @@
 """reproduce.py end to end on its quick profile, and its statistics, claim rules, files and command line."""
 import json
 import os
+import re
 import shlex
 import signal
 import subprocess
@@ -556,3 +557,23 @@ def test_c8_names_the_agents_it_compares_and_judges_each():
     rows["marl"] = inside
     matrices = {a: {m: np.full((1, 4), v) for m, v in r.items()} for a, r in rows.items()}
     assert reproduce.judge_claim(c8, reproduce.Judge(matrices)).verdict == "does not hold"
+
+
+def test_a_quick_run_says_next_to_every_verdict_that_it_is_a_smoke_test(quick_run, capsys):
+    text = (quick_run / "RESULTS.md").read_text()
+    claim_lines = [l for l in text.splitlines() if re.match(r"\| C\d+:", l)]
+    assert len(claim_lines) >= 8 and all(reproduce.SMOKE_TEST_MARK in l for l in claim_lines)
+    assert "is a smoke test" in text
+    reproduce.main(["--quick", "--out", str(quick_run), "--jobs", "1"])     # trains nothing: checkpoints kept
+    console = capsys.readouterr().out
+    verdict_lines = [l for l in console.splitlines() if re.match(r"\s+C\d+ ", l)]
+    assert len(verdict_lines) == len(claim_lines) and all(reproduce.SMOKE_TEST_MARK in l for l in verdict_lines)
+    assert "smoke test" in console.split(verdict_lines[0])[0]
+
+
+def test_the_default_and_paper_profiles_carry_no_smoke_test_mark():
+    assert reproduce.smoke_test_mark("default") == reproduce.smoke_test_mark("paper") == ""
+    assert reproduce.smoke_test_mark("quick") == reproduce.SMOKE_TEST_MARK
+    claims = [{"id": "C1", "claim": "x", "rule": "r", "verdict": "holds", "conditions": [], "note": ""}]
+    assert not any(reproduce.SMOKE_TEST_MARK in l for l in reproduce._claims_markdown(claims, "paper"))
+    assert any(reproduce.SMOKE_TEST_MARK in l for l in reproduce._claims_markdown(claims, "quick"))
