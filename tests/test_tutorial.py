@@ -1,4 +1,6 @@
-"""docs/TUTORIAL.md runs: every ```python block, in order, in one namespace, from the repository root.
+"""docs/TUTORIAL.md runs: every ```python block, in order, in one namespace, from the repository root,
+both as a script and the way the standard ``python3`` prompt reads a paste (line by line, where a blank
+line ends an indented block and a top-level line needs one after a compound statement).
 
 The blocks carry their own ``assert``s (the sum of R(t)'s terms is the reward, the bandit learner finds
 the best action, ...), so a block that runs but no longer shows what its text claims fails here too.
@@ -9,9 +11,11 @@ import os
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")   # the tutorial's own first line; set before numpy loads
 
+import code  # noqa: E402
 import importlib  # noqa: E402
 import pathlib  # noqa: E402
 import re  # noqa: E402
+import sys  # noqa: E402
 import time  # noqa: E402
 
 import pytest  # noqa: E402
@@ -21,7 +25,7 @@ TUTORIAL = ROOT / "docs" / "TUTORIAL.md"
 MODULES = ("sim", "agents", "baselines", "hvac_hrl", "reproduce")
 BLOCK = re.compile(r"^```python\n(.*?)^```\s*$", re.DOTALL | re.MULTILINE)
 DOTTED = re.compile(r"`(" + "|".join(MODULES) + r")\.([A-Za-z_][\w.]*)`")
-TIME_LIMIT_S = 60.0   # "well under a minute"; about 5 s when the machine is idle
+TIME_LIMIT_S = 30.0   # one of the two runs; about 12 s each when the machine is idle
 
 
 def python_blocks(text: str) -> list:
@@ -63,6 +67,63 @@ def test_every_block_runs_in_order_in_one_namespace(monkeypatch):
     run_blocks(TUTORIAL.read_text(encoding="utf-8"), "docs/TUTORIAL.md")
     elapsed = time.perf_counter() - start
     assert elapsed < TIME_LIMIT_S, f"the tutorial took {elapsed:.1f} s"
+
+
+class PromptConsole(code.InteractiveConsole):
+    """The standard prompt's reader (``code.InteractiveConsole``) that records errors instead of printing them."""
+
+    def __init__(self, namespace: dict):
+        super().__init__(locals=namespace)
+        self.errors = []
+
+    def showsyntaxerror(self, filename=None, **kwargs):
+        self.errors.append(repr(sys.exc_info()[1]))
+
+    def showtraceback(self):
+        self.errors.append(repr(sys.exc_info()[1]))
+
+
+def paste_blocks(text: str, filename: str) -> dict:
+    """Feed every python block of ``text`` to one prompt, line by line, then an empty line (Enter)
+    after each block, as a student pasting them in order would; returns the namespace.
+
+    A SyntaxError or any exception (a failed assert included) raises AssertionError naming the
+    block's first line and the line of ``filename`` being typed.
+    """
+    namespace = {"__name__": "__console__"}
+    console = PromptConsole(namespace)
+    for first, source in python_blocks(text):
+        for offset, line in enumerate(source.splitlines() + [""]):
+            console.push(line)
+            if console.errors:
+                raise AssertionError(f"pasting the block at {filename}:{first} into python3 failed at line "
+                                     f"{first + offset}: {console.errors[0]}")
+    return namespace
+
+
+def test_every_block_pastes_into_the_python_prompt_in_order(monkeypatch):
+    monkeypatch.chdir(ROOT)
+    start = time.perf_counter()
+    paste_blocks(TUTORIAL.read_text(encoding="utf-8"), "docs/TUTORIAL.md")
+    elapsed = time.perf_counter() - start
+    assert elapsed < TIME_LIMIT_S, f"the pasted tutorial took {elapsed:.1f} s"
+
+
+def test_the_prompt_check_catches_what_a_script_run_does_not():
+    # a top-level line right after a for block: fine in a script, a SyntaxError at the prompt
+    missing_blank = "```python\nfor i in range(2):\n    x = i\ny = x\nassert y == 1\n```\n"
+    assert run_blocks(missing_blank, "t.md")["y"] == 1
+    with pytest.raises(AssertionError, match=r"t\.md:2 .* line 4: SyntaxError"):
+        paste_blocks(missing_blank, "t.md")
+    # a blank line inside a def: the prompt ends the def there and the rest is an indentation error
+    blank_inside = "```python\ndef f():\n    a = 1\n\n    return a\n\nassert f() == 1\n```\n"
+    assert run_blocks(blank_inside, "t.md")["f"]() == 1
+    with pytest.raises(AssertionError, match=r"line 5: IndentationError"):
+        paste_blocks(blank_inside, "t.md")
+    # a failing assert and names shared across blocks
+    assert paste_blocks("```python\nx = 2\n```\n```python\ny = x + 1\n```\n", "t.md")["y"] == 3
+    with pytest.raises(AssertionError, match=r"line 2: AssertionError"):
+        paste_blocks("```python\nassert 1 == 2\n```\n", "t.md")
 
 
 def test_a_later_block_sees_earlier_names_and_a_failing_block_names_its_line():
