@@ -25,7 +25,7 @@ TUTORIAL = ROOT / "docs" / "TUTORIAL.md"
 MODULES = ("sim", "agents", "baselines", "hvac_hrl", "reproduce")
 BLOCK = re.compile(r"^```python\n(.*?)^```\s*$", re.DOTALL | re.MULTILINE)
 DOTTED = re.compile(r"`(" + "|".join(MODULES) + r")\.([A-Za-z_][\w.]*)`")
-TIME_LIMIT_S = 30.0   # one of the two runs; about 12 s each when the machine is idle
+CPU_LIMIT_S = 20.0    # CPU seconds for one of the two runs (about 8 s each), so a loaded machine does not fail it
 
 
 def python_blocks(text: str) -> list:
@@ -63,10 +63,10 @@ def run_blocks(text: str, filename: str) -> dict:
 
 def test_every_block_runs_in_order_in_one_namespace(monkeypatch):
     monkeypatch.chdir(ROOT)
-    start = time.perf_counter()
+    start = time.process_time()
     run_blocks(TUTORIAL.read_text(encoding="utf-8"), "docs/TUTORIAL.md")
-    elapsed = time.perf_counter() - start
-    assert elapsed < TIME_LIMIT_S, f"the tutorial took {elapsed:.1f} s"
+    elapsed = time.process_time() - start
+    assert elapsed < CPU_LIMIT_S, f"the tutorial took {elapsed:.1f} s of CPU time"
 
 
 class PromptConsole(code.InteractiveConsole):
@@ -103,10 +103,10 @@ def paste_blocks(text: str, filename: str) -> dict:
 
 def test_every_block_pastes_into_the_python_prompt_in_order(monkeypatch):
     monkeypatch.chdir(ROOT)
-    start = time.perf_counter()
+    start = time.process_time()
     paste_blocks(TUTORIAL.read_text(encoding="utf-8"), "docs/TUTORIAL.md")
-    elapsed = time.perf_counter() - start
-    assert elapsed < TIME_LIMIT_S, f"the pasted tutorial took {elapsed:.1f} s"
+    elapsed = time.process_time() - start
+    assert elapsed < CPU_LIMIT_S, f"the pasted tutorial took {elapsed:.1f} s of CPU time"
 
 
 def test_the_prompt_check_catches_what_a_script_run_does_not():
