@@ -15,6 +15,7 @@ import code  # noqa: E402
 import importlib  # noqa: E402
 import pathlib  # noqa: E402
 import re  # noqa: E402
+import subprocess  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 
@@ -107,6 +108,17 @@ def test_every_block_pastes_into_the_python_prompt_in_order(monkeypatch):
     paste_blocks(TUTORIAL.read_text(encoding="utf-8"), "docs/TUTORIAL.md")
     elapsed = time.process_time() - start
     assert elapsed < CPU_LIMIT_S, f"the pasted tutorial took {elapsed:.1f} s of CPU time"
+
+
+def test_every_block_pastes_into_a_real_python3_prompt():
+    """The real thing once: all blocks, each followed by Enter, into ``python3 -q -i`` through stdin."""
+    stdin = "".join(source + "\n" for _, source in python_blocks(TUTORIAL.read_text(encoding="utf-8")))
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    done = subprocess.run([sys.executable, "-q", "-i"], input=stdin, capture_output=True, text=True, cwd=ROOT,
+                          env=env, timeout=300)
+    errors = [line for line in done.stderr.splitlines() if "Traceback" in line or "Error" in line]
+    assert done.returncode == 0 and not errors, "\n".join(errors[:10])
+    assert "alpha_h = 10, realistic plant" in done.stdout          # the last block ran
 
 
 def test_the_prompt_check_catches_what_a_script_run_does_not():
