@@ -988,11 +988,13 @@ def evaluate(controller, seeds, plant=None, scenario=None, reward=None, progress
 # ---------------------------------------------------------------------------
 EPISODE_STEPS = sim.ScenarioConfig().episode_steps
 SWAP_PERIODS = (1, 2, 3, 6, 12, 24, 48, 72, EPISODE_STEPS)   # steps: 5 min .. 12 h (the last: never swap)
-# The balance weight at which the task's scripted optimum on sim.plant_preset("realistic") is a 2-4 h swap,
-# the paper's picture (issue 19; scripted_swap_study over seeds 0-4: 2 h, task return 1,213 against 1,106
-# at 1 h and 1,023 at 4 h). Pinned by tests/test_baselines.py; `reproduce.py --plant realistic --reward
-# alpha_h=10` is the task.
-LONG_SWAP_ALPHA_H = 10.0
+# The balance weight closest to a task whose scripted optimum on sim.plant_preset("realistic") is a 2-4 h swap
+# (issue 19). Once instant hand-overs (overlap 0) are in the family, NO alpha_h has a 2-4 h optimum with a clear
+# margin: scripted_swap_study over seeds 0-4, best over overlaps, at alpha_h 10 / 3 / 2 the optimum is 1 h; at
+# 1 it is 2 h by 1 return (507 vs 506 at 1 h); at 0.5 it is 2 h with 456 against 445 at 1 h, 447 at 4 h and 418
+# never (seeds 10000-10019: 457, 441, 449, 419); at 0.1 it moves to 4-6 h with the curve flat (416-421).
+# 0.5 is the pinned value (tests/test_baselines.py); `reproduce.py --plant realistic --reward alpha_h=0.5`.
+LONG_SWAP_ALPHA_H = 0.5
 STUDY_METRICS = ("task_return", "return_balance", "return_power", "return_temperature", "energy_kwh",
                  "chiller_starts", "short_cycles", "violation_steps")
 
@@ -1001,24 +1003,26 @@ def scripted_swap_study(seeds, periods=SWAP_PERIODS, plant=None, scenario=None, 
                         overlap_steps: int | None = None) -> list:
     """What R(t) prefers: n_d chillers on, rotated every k steps, one FeedbackPolicy for the setpoint.
 
-    No learning. Row per period k (in ``periods``, steps): swap_every_min and the episode
-    means of :data:`STUDY_METRICS`. On a soft-loading plant the incoming chillers overlap
-    the outgoing ones for ``overlap_steps`` (None: :func:`handover_overlap_steps`); a
-    period not longer than the overlap cannot be run and is left out. Under anti-recycle
-    lockouts a swap inside the lockout is held by the plant, and the row shows what that costs.
+    No learning. Row per (overlap, period k in ``periods``, steps): overlap_steps, swap_every_min and the
+    episode means of :data:`STUDY_METRICS`, ordered by overlap then period. At each swap the incoming
+    chillers overlap the outgoing ones for ``overlap_steps`` steps (None: every overlap 0 ..
+    :func:`handover_overlap_steps`, so 0 alone on the paper plant; on a soft-loading plant 0 is an instant
+    hand-over, the incoming chiller pre-starting and soft-loading while the outgoing one is already off);
+    a period not longer than the overlap cannot be run and is left out. Under anti-recycle lockouts a swap
+    inside the lockout is held by the plant, and the row shows what that costs.
     """
     plant, scenario, reward = _configs(plant, scenario, reward)
-    overlap = handover_overlap_steps(plant) if overlap_steps is None else int(overlap_steps)
-    periods = [int(k) for k in periods if k > overlap or k >= scenario.episode_steps]
-    policies = [FeedbackPolicy(plant, n_on=reward.n_desired, swap_every=k, overlap_steps=overlap if k > overlap else 0,
-                               episode_steps=scenario.episode_steps) for k in periods]
+    overlaps = range(handover_overlap_steps(plant) + 1) if overlap_steps is None else [int(overlap_steps)]
+    cases = [(o, int(k)) for o in overlaps for k in periods if k > o or k >= scenario.episode_steps]
+    policies = [FeedbackPolicy(plant, n_on=reward.n_desired, swap_every=k, overlap_steps=o if k > o else 0,
+                               episode_steps=scenario.episode_steps) for o, k in cases]
     seeds = [int(s) for s in seeds]
-    m = episode_metrics(run_episodes(StackedBatch(policies, len(seeds)), seeds * len(periods), plant, scenario,
-                                     reward), plant, reward)
+    m = episode_metrics(run_episodes(StackedBatch(policies, len(seeds)), seeds * len(cases), plant, scenario, reward),
+                     plant, reward)
     E = len(seeds)
-    return [{"swap_every_min": k * plant.step_s / 60.0,
+    return [{"overlap_steps": o, "swap_every_min": k * plant.step_s / 60.0,
              **{key: float(np.mean(m[key][i * E:(i + 1) * E])) for key in STUDY_METRICS}}
-            for i, k in enumerate(periods)]
+            for i, (o, k) in enumerate(cases)]
 
 
 class StackedBatch:
@@ -1043,7 +1047,7 @@ class StackedBatch:
 
 def best_scripted_return(seeds, periods=SWAP_PERIODS, plant=None, scenario=None, reward=None,
                          overlap_steps: int | None = None) -> dict:
-    """The row of :func:`scripted_swap_study` with the highest mean task return: the return reference."""
+    """The row of :func:`scripted_swap_study` with the highest mean task return over periods and overlaps."""
     rows = scripted_swap_study(seeds, periods, plant, scenario, reward, overlap_steps)
     return max(rows, key=lambda row: row["task_return"])
 
@@ -1075,12 +1079,20 @@ class ScheduledFeedback(FeedbackPolicy):
         return self.schedules[..., t, :]
 
 
-def handover_schedules(starts: list, steps: int, overlap_steps: int) -> np.ndarray:
+def handover_schedules(starts: list, steps: int, overlap_steps) -> np.ndarray:
     """(steps, 2) bool: chiller 0 first; at each step u in ``starts`` the idle chiller is asked to start,
-    both run for ``overlap_steps`` steps (u .. u + K - 1), then the started one runs alone until the next start."""
-    starts = sorted(int(u) for u in starts)
+    both run for k steps (u .. u + k - 1), then the started one runs alone until the next start.
+
+    ``overlap_steps`` is k for every hand-over (an int) or one k per start (a list as long as ``starts``,
+    in the order of ``starts``): the DP chooses each hand-over's overlap."""
+    ks = [int(overlap_steps)] * len(starts) if np.ndim(overlap_steps) == 0 else [int(k) for k in overlap_steps]
+    if len(ks) != len(starts):
+        raise ValueError(f"overlap_steps must be an int or one per start ({len(starts)}), got {len(ks)}")
+    pairs = sorted(zip((int(u) for u in starts), ks))
     enabled = np.zeros((steps, 2), dtype=bool)
-    for j, (begin, end) in enumerate(zip([0] + starts, [u + overlap_steps for u in starts] + [steps])):
+    begins = [0] + [u for u, _ in pairs]
+    ends = [u + k for u, k in pairs] + [steps]
+    for j, (begin, end) in enumerate(zip(begins, ends)):
         enabled[begin:min(end, steps), j % 2] = True
     return enabled
 
@@ -1099,103 +1111,138 @@ def _shift(x: np.ndarray, da: int, db: int) -> np.ndarray:
     return y
 
 
-def _schedule_dp(base_nb: np.ndarray, start_cost: np.ndarray, reward: sim.RewardConfig, overlap: int,
-                 start_lock: int, stop_lock: int) -> tuple:
-    """The start times that maximise the modelled return of one episode (see :func:`best_schedule_return`).
+def _schedule_dp(base_nb: np.ndarray, start_cost: np.ndarray, reward: sim.RewardConfig, start_lock: int,
+                 stop_lock: int, spacing=None) -> tuple:
+    """The hand-overs (start step, overlap) that maximise the modelled return of one episode.
 
     Args:
         base_nb: (T,) the non-balance reward per step of one chiller alone all episode.
-        start_cost: (T,) the change of the episode's non-balance return when one hand-over starts at step u.
-        overlap: K, steps both chillers run at a hand-over.
+        start_cost: (K+1, T): [k, u] the change of the episode's non-balance return when one hand-over
+            with an overlap of k steps starts at step u (:func:`schedule_model`); each hand-over picks its k.
         start_lock, stop_lock: anti-recycle lockouts in steps (a start within them is never chosen).
+        spacing: (K+1,) steps a hand-over of overlap k must precede the next hand-over's start by (None:
+            no such rule): :func:`best_schedule_return` sets it to the measured transients, so that no
+            hand-over falls inside the previous one's transient, where costs do not add.
 
     Backward recursion over steps t = T-1 .. 0 on arrays indexed by the on-times (a, b) of the running and
-    the idle chiller (a, b in 0..T+1; -inf where a step would leave the table):
-        alone (w, g):  V_t = max( B[a+1, b] + base_t + V_{t+1}(next mode)[a+1, b],                 keep
-                                  start_cost_t + (overlap of K steps: B[a+i, b+i] each) + V(swapped) )  start
-    where B is the balance term of sim's reward, "start" is allowed only outside both lockouts, and
-    "swapped" is the alone mode after the hand-over with the roles (a, b) exchanged (the array transposed).
+    the idle chiller (a, b in 0..T+1; -inf where a step would leave the table), one array per mode:
+        alone (w, d, p): w steps since the idle chiller last started (capped at start_lock), d steps since
+            the running one started (capped), p the overlap of the last hand-over (-1: none that binds);
+        overlap (k, i, w'): i of the k overlap steps done, w' the w after it.
+        V_t = max( B[a+1, b] + base_t + V_{t+1}(next mode)[a+1, b],                      keep
+                   start_cost[k, t] + k steps of both (B[a+i, b+i]) + V(swapped roles)  for each allowed k )
+    where B is the balance term of sim's reward; a start is allowed outside both lockouts (w >= start_lock,
+    the idle chiller off >= max(stop_lock, 1) steps) and at least spacing[p] steps after the last start.
+    "Swapped" is the alone mode after the hand-over with the roles (a, b) exchanged (the array transposed).
     The forward pass from (t, a, b) = (0, 0, 0), chiller 0 alone, reads the decisions back.
 
-    Returns (start steps, modelled return).
+    Returns (start steps, overlaps (one per start), modelled return).
     """
-    T, K, S = len(base_nb), overlap, start_lock
-    G = max(S, stop_lock, 1)
+    start_cost = np.atleast_2d(start_cost)
+    kinds, T = start_cost.shape
+    S, L = start_lock, max(stop_lock, 1)
+    space = [0] * kinds if spacing is None else [int(s) for s in spacing]
+    DC = max([S, L + kinds - 1] + space)                          # d beyond which no rule depends on d or p
     M = T + 2
     B = _balance_table(reward, M)
-    nxt = lambda w, g: (min(w + 1, S), min(g + 1, G))
-    entry = lambda g: (min(g + 2 * K, S), 0)                                # alone after a hand-over (roles swapped)
-    allowed = lambda w, g: w >= S and g >= max(stop_lock, 1 if K else 0)
-    # Modes "alone" (w, g): steps since the idle chiller last started and last stopped (capped); only those
-    # reachable from the env's start (the idle chiller long stopped) are kept.
-    alone, todo = [], [(S, G)]
+
+    def norm(w, d, p):
+        d = min(d, DC)
+        w = S if d >= S else min(w, S)                            # the idle chiller started before the running one
+        return (w, d, -1 if d >= DC else p)
+
+    def allowed(w, d, p):
+        return w >= S and d - max(p, 0) >= L and d >= (space[p] if p >= 0 else 0)
+
+    entry = lambda w, d, p, k: norm(d + k, k, k)                  # alone after a hand-over of overlap k (swapped)
+    alone, todo = [], [norm(S, DC, -1)]                         # modes reachable from the env's start
     while todo:
-        mode = todo.pop()
-        if mode not in alone:
-            alone.append(mode)
-            todo += [nxt(*mode)] + ([entry(mode[1])] if allowed(*mode) else [])
-    alone.sort()
-    over = [(k, g) for k in range(1, K) for g in sorted({g for w, g in alone if allowed(w, g)})]  # k overlap steps done
+        m = todo.pop()
+        if m not in alone:
+            alone.append(m)
+            todo.append(norm(m[0] + 1, m[1] + 1, m[2]))
+            if allowed(*m):
+                todo += [entry(*m, k) for k in range(kinds)]
+    over = sorted({(k, i, entry(*m, k)) for m in alone if allowed(*m) for k in range(1, kinds) for i in range(1, k)})
     zero = np.zeros((M, M))
     V = {m: zero for m in alone}
     VO = {m: zero for m in over}
-    decisions = np.zeros((T, len(alone), M, M), dtype=bool)
-    step_alone = _shift(B, 1, 0)                                            # reward of a step with one chiller
-    step_both = _shift(B, 1, 1)                                             # ... with both (the overlap)
+    choice = np.full((T, len(alone), M, M), -1, dtype=np.int8)   # the overlap started at (t, mode, a, b); -1 keep
+    step_alone = _shift(B, 1, 0)                                  # reward of a step with one chiller
+    step_both = _shift(B, 1, 1)                                   # ... with both (an overlap step)
     for t in range(T - 1, -1, -1):
-        cont = {m: step_alone + base_nb[t] + _shift(V[nxt(*m)], 1, 0) for m in alone}
-        def after_overlap(k, g):   # value of step t done as the (k+1)-th overlap step
-            future = VO[(k + 1, g)] if k + 1 < K else V[entry(g)].T
+        cont = {m: step_alone + base_nb[t] + _shift(V[norm(m[0] + 1, m[1] + 1, m[2])], 1, 0) for m in alone}
+
+        def overlap_step(k, i, after):   # step t done as the (i+1)-th of k overlap steps
+            future = VO[(k, i + 1, after)] if i + 1 < k else V[after].T
             return step_both + base_nb[t] + _shift(future, 1, 1)
-        newVO = {(k, g): after_overlap(k, g) for (k, g) in over}
+        newVO = {key: overlap_step(*key) for key in over}
         newV = {}
-        for i, (w, g) in enumerate(alone):
-            if allowed(w, g):
-                swap = start_cost[t] + (after_overlap(0, g) if K else cont[entry(g)].T)
-                decisions[t, i] = swap > cont[(w, g)]
-                newV[(w, g)] = np.maximum(swap, cont[(w, g)])
-            else:
-                newV[(w, g)] = cont[(w, g)]
+        for j, m in enumerate(alone):
+            best, pick = cont[m], np.full((M, M), -1, dtype=np.int8)
+            if allowed(*m):
+                for k in range(kinds):
+                    swap = start_cost[k, t] + (cont[entry(*m, 0)].T if k == 0 else overlap_step(k, 0, entry(*m, k)))
+                    better = swap > best
+                    pick[better], best = k, np.where(better, swap, best)
+            choice[t, j], newV[m] = pick, best
         V, VO = newV, newVO
-    # Forward: from chiller 0 alone, the idle chiller long stopped (the env's starting state).
-    mode, a, b, t, starts = (S, G), 0, 0, 0, []
+    mode, a, b, t, starts, overlaps = norm(S, DC, -1), 0, 0, 0, [], []
     value = V[mode][0, 0]
-    index = {m: i for i, m in enumerate(alone)}
+    index = {m: j for j, m in enumerate(alone)}
     while t < T:
-        if decisions[t, index[mode], a, b]:
-            starts.append(t)
-            g = mode[1]
-            if K == 0:     # step t is already the started chiller's, alone
-                a, b, t, mode = b + 1, a, t + 1, nxt(*entry(g))
-            else:          # K steps of both, then the roles swap
-                done = min(K, T - t)
-                a, b, t, mode = b + done, a + done, t + done, entry(g)
-        else:
-            a, t, mode = a + 1, t + 1, nxt(*mode)
-    return starts, float(value)
+        k = int(choice[t, index[mode], a, b])
+        if k < 0:
+            a, t, mode = a + 1, t + 1, norm(mode[0] + 1, mode[1] + 1, mode[2])
+            continue
+        starts.append(t), overlaps.append(k)
+        after = entry(*mode, k)
+        if k == 0:         # step t is already the started chiller's, alone
+            a, b, t, mode = b + 1, a, t + 1, norm(after[0] + 1, after[1] + 1, after[2])
+        else:              # k steps of both, then the roles swap
+            done = min(k, T - t)
+            a, b, t, mode = b + done, a + done, t + done, after
+    return starts, overlaps, float(value)
 
 
-def schedule_model(seeds, plant, scenario, reward) -> tuple:
+def schedule_model(seeds, plant, scenario, reward, transient_f: float = 0.01) -> tuple:
     """The DP's model of the non-balance reward (see :func:`best_schedule_return`), per seed.
 
     Returns (base_nb (E, T): the power, on/off and temperature terms per step of one feedback-controlled
-    chiller alone all episode; start_cost (E, T): the change of the episode's sum of those terms when one
-    hand-over (:func:`handover_schedules`) starts at step u). Configs must be validated already.
+    chiller alone all episode; start_cost (E, K+1, T): [e, k, u] the change of the episode's sum of those
+    terms when one hand-over (:func:`handover_schedules`) with an overlap of k steps starts at step u, k in
+    0..K = :func:`handover_overlap_steps`; transient (K+1,) steps: the longest time, over seeds and start
+    steps, from a hand-over's start to the last step whose temperature or setpoint differs from the
+    one-chiller run's by more than ``transient_f`` °F). Configs must be validated already.
     """
     seeds = [int(s) for s in seeds]
     E, T, K = len(seeds), scenario.episode_steps, handover_overlap_steps(plant)
-    tables = np.stack([handover_schedules([], T, K)] + [handover_schedules([u], T, K) for u in range(T)])
-    runs = run_episodes(ScheduledFeedback(plant, np.repeat(tables, E, axis=0)), seeds * (T + 1), plant, scenario, reward)
-    nb = (runs["reward"] - runs["reward_balance"]).reshape(T + 1, E, T)
-    return nb[0], (nb[1:].sum(axis=2) - nb[0].sum(axis=1)[None, :]).T
+    tables = np.stack([handover_schedules([], T, 0)] + [handover_schedules([u], T, k)
+                                                        for k in range(K + 1) for u in range(T)])
+    runs = run_episodes(ScheduledFeedback(plant, np.repeat(tables, E, axis=0)), seeds * len(tables), plant, scenario,
+                     reward)
+    nb = (runs["reward"] - runs["reward_balance"]).reshape(len(tables), E, T)
+    cost = (nb[1:].sum(axis=2) - nb[0].sum(axis=1)[None, :]).reshape(K + 1, T, E).transpose(2, 0, 1)
+    state = np.stack([runs["temperature_f"], runs["setpoints_f"].max(axis=-1)], axis=-1).reshape(len(tables), E, T, 2)
+    off = (np.abs(state[1:] - state[:1]) > transient_f).any(axis=-1).reshape(K + 1, T, E, T)   # [k, u, e, t]
+    steps = np.arange(T)
+    last = np.where(off, steps, -1).max(axis=(2, 3))                                        # [k, u]
+    transient = np.maximum(last - steps[None, :] + 1, 0).max(axis=1)
+    return nb[0], cost, transient
 
 
-def schedule_model_return(starts, base_nb, start_cost, reward, overlap_steps: int) -> float:
-    """The model's return of one episode's hand-over start list (what :func:`_schedule_dp` maximises)."""
-    schedule = handover_schedules(starts, len(base_nb), overlap_steps)
+def schedule_model_return(starts, base_nb, start_cost, reward, overlap_steps) -> float:
+    """The model's return of one episode's hand-overs (what :func:`_schedule_dp` maximises).
+
+    ``start_cost`` (K+1, T) as :func:`schedule_model`'s (a (T,) row: k = overlap_steps for every start);
+    ``overlap_steps``: an int or one per start."""
+    ks = [int(overlap_steps)] * len(starts) if np.ndim(overlap_steps) == 0 else [int(k) for k in overlap_steps]
+    cost = np.asarray(start_cost)
+    schedule = handover_schedules(starts, len(base_nb), ks)
     on_time = np.cumsum(schedule, axis=0)
     balance = reward.alpha_h * sim.balance_entropy(on_time) ** reward.lambda_h
-    return float(balance.sum() + base_nb.sum() + sum(start_cost[u] for u in starts))
+    pick = (lambda u, k: cost[u]) if cost.ndim == 1 else (lambda u, k: cost[k, u])
+    return float(balance.sum() + base_nb.sum() + sum(pick(u, k) for u, k in zip(starts, ks)))
 
 
 def best_schedule_return(seeds, plant=None, scenario=None, reward=None) -> dict:
@@ -1203,30 +1250,38 @@ def best_schedule_return(seeds, plant=None, scenario=None, reward=None) -> dict:
 
     What it optimises: which chiller runs at each step, for a plant of two chillers and n_d = 1
     (paper §5.2), with the setpoint from :class:`FeedbackPolicy`'s PI law. A schedule is a list of
-    hand-over start steps u: the idle chiller is asked to start at u, both run for K =
-    :func:`handover_overlap_steps` steps (the soft-load; K = 0 on the paper plant), then it runs alone.
-    The periodic schedules of :func:`scripted_swap_study` are such lists, so the DP's space holds them.
+    hand-overs (u, k): the idle chiller is asked to start at u, both run for k steps, k in 0..K =
+    :func:`handover_overlap_steps` (K = 0 on the paper plant; on a soft-loading plant k = 0 is an instant
+    hand-over, the new chiller pre-starting and soft-loading alone), then it runs alone. The periodic
+    schedules of :func:`scripted_swap_study` of every overlap are such lists, so the space holds them.
 
-    The dynamic programme, one per seed (backward over steps t, then forward to read the schedule):
-    state = (t, cumulative on-times (a, b) of the running and the idle chiller, steps since the idle
-    chiller last started and last stopped (capped at the anti-recycle lockouts), overlap progress);
-    decision = start the idle chiller now or not (never inside a lockout, so no start is held).
-    Model of a step's reward: the balance term alpha_h h^lambda_h is exact (the on-times are in the
-    state, sim.balance_entropy); the other three terms are the feedback-controlled run of one chiller
-    alone (per step), plus, per hand-over started at u, the change of the episode's non-balance return
-    that one hand-over at u causes in a feedback-controlled run (start-up energy, the overlap's -alpha_o
-    and power, the soft-load's temperature transient, the PI controller's response). What the model does
-    not capture: the interaction of hand-overs closer together than their transients (they are added),
-    schedules with other overlaps than K, running no chiller or both outside a hand-over, and setpoints
-    other than the PI law's. The returned ``task_return`` is the schedule's, run on the simulator.
+    The dynamic programme (:func:`_schedule_dp`, one per seed): state = (t, cumulative on-times (a, b) of
+    the running and the idle chiller, steps since each last started (capped), the last hand-over's overlap,
+    overlap progress); decision = keep, or start the idle chiller now with an overlap of k steps (never
+    inside a lockout, so no start is held). Model of a step's reward: the balance term alpha_h h^lambda_h is
+    exact (the on-times are in the state, sim.balance_entropy); the other three terms are the
+    feedback-controlled run of one chiller alone (per step), plus, per hand-over (u, k), the change of the
+    episode's non-balance return that one such hand-over causes in a feedback-controlled run
+    (:func:`schedule_model`: start-up energy, the overlap's -alpha_o and power, the soft-load's temperature
+    transient, the PI controller's response). These costs add only when a hand-over starts after the
+    previous one's transient is over (the loop back on the one-chiller run; ~2 h for an instant hand-over
+    on the realistic plant, where the unserved soft-load warms the loop), so the DP is solved twice: with
+    hand-overs refused inside the measured transient (``spacing``: its model matches the simulator) and
+    without that rule (costs added, which can be wrong for close hand-overs). Both schedules, and every
+    periodic schedule of :func:`scripted_swap_study` of every overlap, are run on the simulator and each
+    seed's best is the reference (``kinds`` names it per seed: "dp", "dp-close" or "periodic"). What the
+    model does not capture: running no chiller or both outside a hand-over, and setpoints other than the
+    PI law's.
 
     Args:
         seeds: scenario seeds (one episode each).
         plant, scenario, reward: the task (None: defaults). Requires n_chillers = 2 and n_desired = 1.
 
-    Returns a dict: task_return (mean over seeds), returns (per seed), model_returns (the DP's
-    estimates), starts (per seed, lists of steps), swap_times_min (per seed, the hand-over start times
-    in minutes), chiller_starts (mean), the other :data:`STUDY_METRICS` (means), seconds (wall time).
+    Returns a dict: task_return (mean over seeds), returns (per seed), kinds (per seed), starts and
+    overlaps (per seed, lists: hand-over start steps and their overlaps), swap_times_min (per seed),
+    model_returns (the chosen DP's estimates, None for a periodic seed), dp_return / dp_model_error
+    (the spaced DP alone: simulator mean and max |model - simulator|), transient_steps, chiller_starts
+    (mean), the other :data:`STUDY_METRICS` (means), held_steps, seconds (wall time).
     """
     started = time.perf_counter()
     plant, scenario, reward = _configs(plant, scenario, reward)
@@ -1235,19 +1290,39 @@ def best_schedule_return(seeds, plant=None, scenario=None, reward=None) -> dict:
                          f"got {plant.n_chillers} and {reward.n_desired}")
     seeds = [int(s) for s in seeds]
     E, T, K = len(seeds), scenario.episode_steps, handover_overlap_steps(plant)
-    start_lock = sim._steps_to_cover(plant.min_start_to_start_s, plant.step_s)
-    stop_lock = sim._steps_to_cover(plant.min_stop_to_start_s, plant.step_s)
-    base_nb, start_cost = schedule_model(seeds, plant, scenario, reward)
-    plans = [_schedule_dp(base_nb[e], start_cost[e], reward, K, start_lock, stop_lock) for e in range(E)]
-    schedules = np.stack([handover_schedules(starts, T, K) for starts, _ in plans])
-    traces = run_episodes(ScheduledFeedback(plant, schedules), seeds, plant, scenario, reward)
-    m = episode_metrics(traces, plant, reward)
+    locks = (sim._steps_to_cover(plant.min_start_to_start_s, plant.step_s),
+             sim._steps_to_cover(plant.min_stop_to_start_s, plant.step_s))
+    base_nb, start_cost, transient = schedule_model(seeds, plant, scenario, reward)
+    candidates = {"dp": [_schedule_dp(base_nb[e], start_cost[e], reward, *locks, spacing=transient) for e in range(E)],
+                  "dp-close": [_schedule_dp(base_nb[e], start_cost[e], reward, *locks) for e in range(E)]}
+    for k in range(K + 1):      # the periodic family of every overlap, as (starts, overlaps, no model value)
+        for period in SWAP_PERIODS:
+            if period > k or period >= T:
+                starts = list(range(period - k, T, period)) if period < T else []
+                candidates[("periodic", k, period)] = [(starts, [k] * len(starts), None)] * E
+    names = list(candidates)
+    schedules = np.stack([handover_schedules(s, T, ks) for n in names for s, ks, _ in candidates[n]])
+    traces = run_episodes(ScheduledFeedback(plant, schedules), seeds * len(names), plant, scenario, reward)
+    returns = traces["reward"].sum(axis=1).reshape(len(names), E)
+    best = returns.argmax(axis=0)                                   # per seed, the best candidate on the simulator
+    rows = best * E + np.arange(E)
+    pick = {key: value[rows] for key, value in traces.items()}
+    m = episode_metrics(pick, plant, reward)
+    plans = [candidates[names[i]][e] for e, i in enumerate(best)]
+    held = traces["enabled"] != schedules                           # (candidates * E, T, 2)
+    dp_model = np.array([v for _, _, v in candidates["dp"]])
     minutes = plant.step_s / 60.0
     return {"task_return": float(np.mean(m["task_return"])), "returns": m["task_return"].tolist(),
-            "model_returns": [value for _, value in plans], "starts": [starts for starts, _ in plans],
-            "swap_times_min": [[u * minutes for u in starts] for starts, _ in plans],
+            "kinds": [names[i] if isinstance(names[i], str) else "periodic" for i in best],
+            "model_returns": [value for _, _, value in plans], "starts": [s for s, _, _ in plans],
+            "overlaps": [ks for _, ks, _ in plans], "swap_times_min": [[u * minutes for u in s] for s, _, _ in plans],
+            "dp_return": float(returns[0].mean()), "dp_model_error": float(np.abs(dp_model - returns[0]).max()),
+            "dp_close_return": float(returns[1].mean()),
+            "dp_starts": float(np.mean([len(s) for s, _, _ in candidates["dp"]])),
+            "transient_steps": transient.tolist(),
             **{key: float(np.mean(m[key])) for key in STUDY_METRICS if key != "task_return"},
-            "held_steps": int((traces["enabled"] != schedules).sum()),   # steps a lockout changed the schedule
+            # steps (not cells) at which a lockout changed the chosen schedule
+            "held_steps": int(held[rows].any(axis=-1).sum()),
             "seconds": time.perf_counter() - started}
 
 

@@ -3,7 +3,7 @@
     python reproduce.py                           # the default profile: 19-26 minutes on 2 cores (measured)
     python reproduce.py --quick                   # = --profile quick: the same pipeline in about a minute
     python reproduce.py --plant realistic         # the whole reproduction on the realistic start-up plant
-    python reproduce.py --plant realistic --reward alpha_h=10   # ... on a task whose optimum is a 2 h swap
+    python reproduce.py --plant realistic --reward alpha_h=0.5  # ... the task closest to a 2 h swap optimum (baselines.LONG_SWAP_ALPHA_H)
     python reproduce.py --profile paper --agents hrl,dmpo   # the paper's 1M-step budget, two agents
     python reproduce.py --print-jobs              # one shell line per training, for a cluster scheduler
     python reproduce.py --only fig5,fig9          # redraw from saved results, no training

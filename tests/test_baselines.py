@@ -442,43 +442,56 @@ def test_the_hand_over_search_works_on_both_presets(preset, preset_optimal):
 REALISTIC = sim.plant_preset("realistic")
 
 
-@pytest.mark.parametrize("plant, alpha_h", [(PLANT, 30.0), (REALISTIC, 30.0), (REALISTIC, 10.0), (REALISTIC, 3.0)])
-def test_the_best_schedule_beats_every_periodic_schedule_on_the_simulator(plant, alpha_h):
+@pytest.mark.parametrize("plant, alpha_h", [(PLANT, 30.0), (PLANT, 10.0), (REALISTIC, 30.0), (REALISTIC, 10.0),
+                                             (REALISTIC, 3.0), (REALISTIC, 1.0)])
+def test_the_best_schedule_beats_every_periodic_schedule_of_every_overlap_on_the_simulator(plant, alpha_h):
     reward = sim.RewardConfig(alpha_h=alpha_h)
     seeds = range(2)
     best = baselines.best_schedule_return(seeds, plant=plant, reward=reward)
     rows = baselines.scripted_swap_study(seeds, plant=plant, reward=reward)
-    assert best["task_return"] >= max(row["task_return"] for row in rows)
-    assert best["held_steps"] == 0                                  # no start the DP chose was held by a lockout
-    np.testing.assert_allclose(best["model_returns"], best["returns"], atol=1.0)   # the model is close here
-    # The evaluated value is the simulator's: rerunning the returned schedule gives it back.
     K = baselines.handover_overlap_steps(plant)
-    schedules = np.stack([baselines.handover_schedules(s, 144, K) for s in best["starts"]])
+    assert {row["overlap_steps"] for row in rows} == set(range(K + 1))      # every overlap 0..K is in the family
+    assert best["task_return"] >= max(row["task_return"] for row in rows) - 1e-9
+    assert best["held_steps"] == 0                                  # no start the DP chose was held by a lockout
+    assert best["dp_model_error"] < 1.0                             # the spaced DP's model is the simulator's here
+    # The evaluated value is the simulator's: rerunning the returned schedule gives it back.
+    schedules = np.stack([baselines.handover_schedules(s, 144, ks) for s, ks in zip(best["starts"], best["overlaps"])])
     traces = baselines.run_episodes(baselines.ScheduledFeedback(plant, schedules), list(seeds), plant, None, reward)
     np.testing.assert_array_equal(traces["reward"].sum(axis=1), best["returns"])
 
 
+def test_handover_schedules_takes_one_overlap_per_start():
+    enabled = baselines.handover_schedules([2, 6], 9, [0, 2])
+    np.testing.assert_array_equal(enabled[:, 1], [0, 0, 1, 1, 1, 1, 1, 1, 0])
+    np.testing.assert_array_equal(enabled[:, 0], [1, 1, 0, 0, 0, 0, 1, 1, 1])
+    with pytest.raises(ValueError, match="overlap_steps"):
+        baselines.handover_schedules([2, 6], 9, [0])
+
+
 @pytest.mark.parametrize("plant", [PLANT, REALISTIC])
-def test_the_schedule_dp_maximises_its_model_over_every_schedule_the_plant_runs(plant):
-    """Brute force on a 10-step episode: every start list the plant runs as asked (no start held)."""
-    scenario, reward = sim.ScenarioConfig(episode_steps=10), sim.RewardConfig(alpha_h=300.0)
+def test_the_schedule_dp_maximises_its_model_over_every_schedule_and_overlap_the_plant_runs(plant):
+    """Brute force on a 7-step episode: every start list and every overlap per start (0..K) that the plant
+    runs as asked (no start held)."""
+    import itertools
+    scenario, reward = sim.ScenarioConfig(episode_steps=7), sim.RewardConfig(alpha_h=300.0)
     T, K = scenario.episode_steps, baselines.handover_overlap_steps(plant)
-    lists = [[u for u in range(T) if mask >> u & 1] for mask in range(2 ** T)]
-    schedules = np.stack([baselines.handover_schedules(s, T, K) for s in lists])
-    traces = baselines.run_episodes(baselines.ScheduledFeedback(plant, schedules), [3] * len(lists), plant, scenario,
+    plans = [(s, list(ks)) for mask in range(2 ** T) for s in [[u for u in range(T) if mask >> u & 1]]
+             for ks in itertools.product(range(K + 1), repeat=len(s))]
+    schedules = np.stack([baselines.handover_schedules(s, T, ks) for s, ks in plans])
+    traces = baselines.run_episodes(baselines.ScheduledFeedback(plant, schedules), [3] * len(plans), plant, scenario,
                                  reward)
     initial = np.array([[True, False]])
     real_starts = lambda s, asked: all(not np.concatenate([initial, asked])[u, (j + 1) % 2] for j, u in enumerate(s))
-    runnable = [s for s, ran, asked in zip(lists, traces["enabled"], schedules) if (ran == asked).all()
-                and real_starts(s, asked)]     # as the plant was asked, and every start a start of an idle chiller
-    base_nb, start_cost = baselines.schedule_model([3], plant, scenario, reward)
-    values = [baselines.schedule_model_return(s, base_nb[0], start_cost[0], reward, K) for s in runnable]
+    runnable = [p for p, ran, asked in zip(plans, traces["enabled"], schedules) if (ran == asked).all()
+                and real_starts(p[0], asked)]   # as the plant was asked, and every start a start of an idle chiller
+    base_nb, start_cost, _ = baselines.schedule_model([3], plant, scenario, reward)
+    values = [baselines.schedule_model_return(s, base_nb[0], start_cost[0], reward, ks) for s, ks in runnable]
     locks = [sim._steps_to_cover(getattr(plant, f), plant.step_s) for f in ("min_start_to_start_s",
                                                                             "min_stop_to_start_s")]
-    starts, value = baselines._schedule_dp(base_nb[0], start_cost[0], reward, K, *locks)
-    assert starts in runnable
+    starts, overlaps, value = baselines._schedule_dp(base_nb[0], start_cost[0], reward, *locks)
+    assert (starts, overlaps) in runnable
     assert value == pytest.approx(max(values), abs=1e-9)
-    assert value == pytest.approx(baselines.schedule_model_return(starts, base_nb[0], start_cost[0], reward, K))
+    assert value == pytest.approx(baselines.schedule_model_return(starts, base_nb[0], start_cost[0], reward, overlaps))
 
 
 def test_the_best_schedule_validates_its_plant():
@@ -491,9 +504,10 @@ def test_the_pinned_balance_weight_puts_the_scripted_optimum_at_2_to_4_hours_on_
     at = lambda alpha: max(baselines.scripted_swap_study(seeds, plant=REALISTIC, reward=sim.RewardConfig(
         alpha_h=alpha)), key=lambda row: row["task_return"])
     best = at(baselines.LONG_SWAP_ALPHA_H)
-    assert baselines.LONG_SWAP_ALPHA_H == 10.0
+    assert baselines.LONG_SWAP_ALPHA_H == 0.5
     assert 120.0 <= best["swap_every_min"] <= 240.0
-    assert best["task_return"] == pytest.approx(1213.2, abs=0.5)      # the issue's table: 1,213 at 2 h
+    assert best["task_return"] == pytest.approx(456.0, abs=1.0)       # 2 h, every overlap 0..K in the family
+    assert at(10.0)["swap_every_min"] == 60.0        # with instant hand-overs alpha_h = 10 is a 1 h optimum
     assert at(30.0)["swap_every_min"] == 60.0                          # the paper's weight: a 1 h swap
 
 
