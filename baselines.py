@@ -1146,62 +1146,85 @@ def _schedule_dp(base_nb: np.ndarray, start_cost: np.ndarray, reward: sim.Reward
     M = T + 2
     B = _balance_table(reward, M)
 
-    def norm(w, d, p):
-        d = min(d, DC)
-        w = S if d >= S else min(w, S)                            # the idle chiller started before the running one
-        return (w, d, -1 if d >= DC else p)
-
     def allowed(w, d, p):
         return w >= S and d - max(p, 0) >= L and d >= (space[p] if p >= 0 else 0)
 
+    def norm(w, d, p):
+        d = min(d, DC)
+        w = S if d >= S else min(w, S)                            # the idle chiller started before the running one
+        if allowed(w, d, p) and d >= S:                           # allowed from now on whatever follows: one mode
+            return (S, DC, -1)
+        return (w, d, p)
+
     entry = lambda w, d, p, k: norm(d + k, k, k)                  # alone after a hand-over of overlap k (swapped)
-    alone, todo = [], [norm(S, DC, -1)]                         # modes reachable from the env's start
+
+    def chain(m):   # keep-steps from mode m to the first mode that may start, and that mode (never: None)
+        for n in range(T + 1):
+            if allowed(*m):
+                return n, m
+            m = norm(m[0] + 1, m[1] + 1, m[2])
+        return T + 1, None
+
+    # Decision modes: the ones that may start (modes between a hand-over and the next allowed start are a
+    # chain of forced keeps, summed in one go below, which keeps the DP fast under long spacings).
+    modes, todo = [], [chain(norm(S, DC, -1))[1]]
     while todo:
         m = todo.pop()
-        if m not in alone:
-            alone.append(m)
-            todo.append(norm(m[0] + 1, m[1] + 1, m[2]))
-            if allowed(*m):
-                todo += [entry(*m, k) for k in range(kinds)]
-    over = sorted({(k, i, entry(*m, k)) for m in alone if allowed(*m) for k in range(1, kinds) for i in range(1, k)})
+        if m is not None and m not in modes:
+            modes.append(m)
+            todo += [norm(m[0] + 1, m[1] + 1, m[2])] + [chain(entry(*m, k))[1] for k in range(kinds)]
+    modes.sort()
+    index = {m: j for j, m in enumerate(modes)}
+    nxt = [index[norm(m[0] + 1, m[1] + 1, m[2])] for m in modes]
+    # cum_alone[n][a, b] = sum_{i<n} B[a+i+1, b], cum_both[n][a, b] = sum_{i<n} B[a+i+1, b+i+1] (-inf off the table)
+    longest = max([chain(entry(*m, k))[0] for m in modes for k in range(kinds)] + [kinds]) + 1
+    longest = min(longest, T + 1)
+    cum_alone, cum_both = [np.zeros((M, M))], [np.zeros((M, M))]
+    for n in range(1, longest + 1):
+        cum_alone.append(cum_alone[-1] + _shift(B, n, 0))
+        cum_both.append(cum_both[-1] + _shift(B, n, n))
+    base_sum = np.concatenate([[0.0], np.cumsum(base_nb)])
     zero = np.zeros((M, M))
-    V = {m: zero for m in alone}
-    VO = {m: zero for m in over}
-    choice = np.full((T, len(alone), M, M), -1, dtype=np.int8)   # the overlap started at (t, mode, a, b); -1 keep
-    step_alone = _shift(B, 1, 0)                                  # reward of a step with one chiller
-    step_both = _shift(B, 1, 1)                                   # ... with both (an overlap step)
-    for t in range(T - 1, -1, -1):
-        cont = {m: step_alone + base_nb[t] + _shift(V[norm(m[0] + 1, m[1] + 1, m[2])], 1, 0) for m in alone}
+    history = {}                                                  # t -> [V_t per decision mode]
+    value_at = lambda t, j: history[t][j] if t < T else zero
 
-        def overlap_step(k, i, after):   # step t done as the (i+1)-th of k overlap steps
-            future = VO[(k, i + 1, after)] if i + 1 < k else V[after].T
-            return step_both + base_nb[t] + _shift(future, 1, 1)
-        newVO = {key: overlap_step(*key) for key in over}
-        newV = {}
-        for j, m in enumerate(alone):
-            best, pick = cont[m], np.full((M, M), -1, dtype=np.int8)
-            if allowed(*m):
-                for k in range(kinds):
-                    swap = start_cost[k, t] + (cont[entry(*m, 0)].T if k == 0 else overlap_step(k, 0, entry(*m, k)))
-                    better = swap > best
-                    pick[better], best = k, np.where(better, swap, best)
-            choice[t, j], newV[m] = pick, best
-        V, VO = newV, newVO
-    mode, a, b, t, starts, overlaps = norm(S, DC, -1), 0, 0, 0, [], []
-    value = V[mode][0, 0]
-    index = {m: j for j, m in enumerate(alone)}
+    def alone_run(t, m):
+        """Value from step t in (non-decision or decision) mode m: its forced keeps, then the decision mode."""
+        n, r = chain(m)
+        n = min(n, T - t)
+        tail = value_at(t + n, index[r]) if (t + n < T and r is not None) else zero
+        return cum_alone[n] + (base_sum[t + n] - base_sum[t]) + _shift(tail, n, 0)
+
+    choice = np.full((T, len(modes), M, M), -1, dtype=np.int8)   # the overlap started at (t, mode, a, b); -1 keep
+    for t in range(T - 1, -1, -1):
+        values = []
+        for j, m in enumerate(modes):
+            best = _shift(B, 1, 0) + base_nb[t] + _shift(value_at(t + 1, nxt[j]), 1, 0)
+            pick = np.full((M, M), -1, dtype=np.int8)
+            for k in range(kinds):
+                done = min(k, T - t)                                   # overlap steps inside the episode
+                after = alone_run(t + done, entry(*m, k)) if t + done < T else zero
+                swap = (start_cost[k, t] + cum_both[done] + (base_sum[t + done] - base_sum[t])
+                        + _shift(after.T, done, done))                  # roles swap after the overlap
+                better = swap > best
+                pick[better], best = k, np.where(better, swap, best)
+            choice[t, j] = pick
+            values.append(best)
+        history[t] = values
+        history.pop(t + longest + 1, None)
+    mode, a, b, t, starts, overlaps = chain(norm(S, DC, -1))[1], 0, 0, 0, [], []
+    value = history[0][index[mode]][0, 0]
     while t < T:
         k = int(choice[t, index[mode], a, b])
         if k < 0:
-            a, t, mode = a + 1, t + 1, norm(mode[0] + 1, mode[1] + 1, mode[2])
+            a, t, mode = a + 1, t + 1, modes[nxt[index[mode]]]
             continue
         starts.append(t), overlaps.append(k)
-        after = entry(*mode, k)
-        if k == 0:         # step t is already the started chiller's, alone
-            a, b, t, mode = b + 1, a, t + 1, norm(after[0] + 1, after[1] + 1, after[2])
-        else:              # k steps of both, then the roles swap
-            done = min(k, T - t)
-            a, b, t, mode = b + done, a + done, t + done, after
+        done = min(k, T - t)
+        a, b, t = b + done, a + done, t + done                        # k steps of both, then the roles swap
+        n, mode = chain(entry(*mode, k))
+        n = min(n, T - t)
+        a, t = a + n, t + n                                           # the forced keeps to the next decision
     return starts, overlaps, float(value)
 
 

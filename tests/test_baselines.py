@@ -492,6 +492,13 @@ def test_the_schedule_dp_maximises_its_model_over_every_schedule_and_overlap_the
     assert (starts, overlaps) in runnable
     assert value == pytest.approx(max(values), abs=1e-9)
     assert value == pytest.approx(baselines.schedule_model_return(starts, base_nb[0], start_cost[0], reward, overlaps))
+    # With a spacing rule (here 3, 2, 1 steps after a hand-over of overlap 0, 1, 2): the best spaced plan.
+    spacing = [3, 2, 1][:K + 1]
+    spaced = [i for i, (s, ks) in enumerate(runnable)
+              if all(u2 - u1 >= spacing[k1] for u1, u2, k1 in zip(s, s[1:], ks))]
+    starts, overlaps, value = baselines._schedule_dp(base_nb[0], start_cost[0], reward, *locks, spacing=spacing)
+    assert (starts, overlaps) in [runnable[i] for i in spaced]
+    assert value == pytest.approx(max(values[i] for i in spaced), abs=1e-9)
 
 
 def test_the_best_schedule_validates_its_plant():
