@@ -90,6 +90,13 @@ def _color(agent: str) -> str:
     return hvac_hrl.spec(agent).color
 
 
+def _round_trip(value: float) -> str:
+    """The shortest text that reads back as the same float, without a trailing ".0" (10.0 -> "10",
+    10.0000001 -> "10.0000001"): folder names of different rewards never collide."""
+    text = repr(float(value))
+    return text[:-2] if text.endswith(".0") else text
+
+
 # ---------------------------------------------------------------------------
 # The task, the trainings, and the names they are saved under
 # ---------------------------------------------------------------------------
@@ -104,7 +111,8 @@ class Task:
 
     def __post_init__(self):     # canonical order and floats, so that equal rewards give equal tasks and names
         changes = dict(tuple(pair) for pair in self.reward_changes)
-        hvac_hrl.reward_overrides([f"{k}={v!r}" for k, v in changes.items()], self.n_desired)   # ValueError if bad
+        text = lambda v: repr(float(v)) if isinstance(v, (int, float, np.number)) else repr(v)   # NumPy 2 reprs
+        hvac_hrl.reward_overrides([f"{k}={text(v)}" for k, v in changes.items()], self.n_desired)  # ValueError if bad
         ordered = tuple((k, float(changes[k])) for k in hvac_hrl.REWARD_FIELDS if k in changes
                         and float(changes[k]) != getattr(sim.RewardConfig, k))
         object.__setattr__(self, "reward_changes", ordered)
@@ -129,11 +137,11 @@ class Task:
         out = [] if self.plant_name == "paper" else ["--plant", self.plant_name]
         out += [] if self.chillers == Task.chillers else ["--chillers", str(self.chillers)]
         out += [] if self.n_desired == Task.n_desired else ["--n-desired", str(self.n_desired)]
-        return out + [x for k, v in self.reward_changes for x in ("--reward", f"{k}={v!r}")]
+        return out + [x for k, v in self.reward_changes for x in ("--reward", f"{k}={float(v)!r}")]
 
     def reward_label(self) -> str:
         """The reward's changed fields, compactly (``alpha_h10``, ``alpha_h10_lambda_h3``; "" for the paper's)."""
-        return "_".join(f"{k}{v:g}" for k, v in self.reward_changes)
+        return "_".join(f"{k}{_round_trip(v)}" for k, v in self.reward_changes)
 
     def default_out(self) -> str:
         """results/ for the paper's task, results_<plant>[_<n>ch_nd<k>][_<reward changes>]/ for the others
@@ -924,7 +932,7 @@ def figure9(path: str, limited: dict):
 FEW_HOURS_MIN = (120.0, 360.0)   # "switches between chillers every few hours" (paper §5.3): 2-6 h, ours
 
 
-def figure10(path: str, sensitivity: dict):
+def figure10(path: str, sensitivity: dict, alpha_h: float | None = None):
     """The reward's optimum against start-up physics and the balance weight (ours; no learning).
 
     Heat maps: the swap interval that maximises R(t) for a scripted one-chiller schedule, over start-up
@@ -962,6 +970,8 @@ def figure10(path: str, sensitivity: dict):
     ax.plot(alphas, sensitivity["alpha_best_swap_min"], "o-", color="black")
     ax.axhspan(*FEW_HOURS_MIN, color="gold", alpha=0.3, label="paper: every few hours (2-6 h)")
     ax.axvline(sim.RewardConfig().alpha_h, color="grey", linestyle=":", label="paper's alpha_h = 30")
+    if alpha_h is not None and alpha_h != sim.RewardConfig().alpha_h:      # the task's own weight
+        ax.axvline(alpha_h, color="tab:red", linestyle="--", label=f"this task's alpha_h = {alpha_h:g}")
     ax.set_xscale("log"), ax.set_yscale("log")
     ax.set_xlabel("balance weight alpha_h")
     ax.set_title("best swap interval (min, log) against alpha_h\n(the run's plant)", fontsize=10)
@@ -1005,25 +1015,45 @@ def _task_name(results: dict) -> str:
     return "paper" if task == Task() else task.default_out()[len("results_"):]
 
 
-def sibling_tasks(out: str, results: dict) -> list:
+def sibling_tasks(out: str, results: dict, quiet: bool = False) -> list:
     """This run's results and those of every sibling folder of ``out`` (results/, results_*/) that holds a
-    results.json of the same profile with the fields Fig. 11 needs, sorted by the task's scripted-optimal
-    swap interval. Each entry: {"folder", "name", "results"}."""
+    results.json comparable with it, sorted by the task's scripted-optimal swap interval. Each entry:
+    {"folder", "name", "results"}.
+
+    Comparable: the same profile (its name and every field: steps, seeds, networks), the same evaluation
+    seeds and the same evaluation code hash, and the fields Fig. 11 needs. A folder that differs, or whose
+    task name is already taken (a copy of a task's folder), is skipped with a printed line naming it and why;
+    the folders used are printed too (``quiet``: print nothing)."""
+    say = (lambda text: None) if quiet else print
     out = os.path.abspath(out)
     entries = [{"folder": out, "name": _task_name(results), "results": results}]
     parent = os.path.dirname(out)
+    same = ("profile_name", "profile", "eval_seeds")
     for folder in sorted(glob.glob(os.path.join(parent, "results")) + glob.glob(os.path.join(parent, "results_*"))):
         path = os.path.join(folder, "results.json")
         if os.path.abspath(folder) == out or not os.path.isfile(path):
             continue
         try:
             other = read_json(path)
-            needed = (other["limits"]["best_schedule_return"], other["best_scripted_swap_min"],
-                      other["return_improvements"], other["summary"]["main"], other["task"])
-        except (OSError, ValueError, KeyError, TypeError):
-            continue     # an older run without the fields, or an unreadable file: not drawn
-        if other.get("profile_name") == results.get("profile_name") and needed:
-            entries.append({"folder": os.path.abspath(folder), "name": _task_name(other), "results": other})
+            for needed in (other["limits"]["best_schedule_return"], other["best_scripted_swap_min"],
+                           other["return_improvements"], other["summary"]["main"], other["task"]):
+                if needed is None:
+                    raise ValueError("a field Fig. 11 needs is null")
+            name = _task_name(other)
+        except (OSError, ValueError, KeyError, TypeError) as error:
+            say(f"Fig. 11: skipping {folder}: no comparable results.json ({type(error).__name__}: {error})")
+            continue
+        as_read = lambda v: nan_for_null(json.loads(json.dumps(hvac_hrl.strict_json(v), default=_jsonable)))
+        differs = [k for k in same if json.dumps(as_read(other.get(k))) != json.dumps(as_read(results.get(k)))]
+        if (other.get("code") or {}).get("evaluation") != (results.get("code") or {}).get("evaluation"):
+            differs.append("evaluation code hash")
+        if differs:
+            say(f"Fig. 11: skipping {folder}: its {', '.join(differs)} differ from this run's")
+        elif name in {e["name"] for e in entries}:
+            say(f"Fig. 11: skipping {folder}: task {name} is already drawn from another folder")
+        else:
+            entries.append({"folder": os.path.abspath(folder), "name": name, "results": other})
+    say("Fig. 11 / TASKS.md use: " + ", ".join(f"{e['name']} ({e['folder']})" for e in entries))
     return sorted(entries, key=lambda e: (e["results"]["best_scripted_swap_min"], e["name"]))
 
 
@@ -1054,9 +1084,11 @@ def figure11(path: str, tasks: list):
             ax.errorbar(xs, rows[:, 0], yerr=[rows[:, 0] - rows[:, 1], rows[:, 2] - rows[:, 0]], fmt="o-",
                         color=_color(agent), label=_label(agent), capsize=3, markersize=5, linewidth=1)
     x_task = [t["results"]["best_scripted_swap_min"] / 60.0 for t in tasks]
-    ax_return.axhline(1.0, color="black", linestyle="--", linewidth=1, label="best schedule (DP)")
+    kinds = ", ".join(sorted({SCHEDULE_LABELS.get(k, k) for k in
+                              (t["results"]["limits"].get("best_schedule_kind", "dp") for t in tasks)}))
+    ax_return.axhline(1.0, color="black", linestyle="--", linewidth=1, label=f"best schedule ({kinds})")
     ax_starts.plot(x_task, [t["results"]["limits"]["best_schedule_starts"] for t in tasks], "k*--", markersize=10,
-                   label="best schedule (DP)")
+                   label=f"best schedule ({kinds})")
     for ax in (ax_return, ax_starts):
         ax.set_xscale("log")
         ax.set_xlabel("the task's scripted-optimal swap interval (log scale)")
@@ -1096,7 +1128,8 @@ def tasks_markdown(tasks: list) -> str:
         r = t["results"]
         limits, main = r["limits"], r["summary"]["main"]
         head = f"| {t['name']} | {_swap_label(r['best_scripted_swap_min'])} |"
-        lines.append(f"{head} best schedule (DP) | 1 | {limits['best_schedule_starts']:.1f} | | | | |")
+        kind = SCHEDULE_LABELS.get(limits.get("best_schedule_kind", "dp"), limits.get("best_schedule_kind"))
+        lines.append(f"{head} best schedule ({kind}) | 1 | {limits['best_schedule_starts']:.1f} | | | | |")
         for agent in (a for a in hvac_hrl.learned_agents() if a in main):
             m = main[agent]
             cells = [_cell("{:.3f}", _ratio(m["task_return"], limits["best_schedule_return"]))]
@@ -1159,7 +1192,8 @@ FIGURES = {spec.name: spec for spec in (
     FigureSpec("fig8", "power", lambda p, d: figure8(p, d.first_seed), "first-seed evaluations"),
     FigureSpec("fig9", "tradeoff", lambda p, d: figure9(p, d.results["summary"]["limited"]),
                "the limited part's summary"),
-    FigureSpec("fig10", "startup_sensitivity", lambda p, d: figure10(p, d.results["reward_studies"]["sensitivity"]),
+    FigureSpec("fig10", "startup_sensitivity", lambda p, d: figure10(p, d.results["reward_studies"]["sensitivity"],
+                                                                  d.task.reward.alpha_h),
                "the start-up sensitivity study"),
     FigureSpec("fig11", "across_tasks", lambda p, d: figure11(p, sibling_tasks(d.out, d.results)),
                "this run's results and those of the sibling output folders"),
@@ -1460,7 +1494,11 @@ def physical_limits(summary: dict, bounds: list, studies: dict) -> dict:
             "best_scripted_swap_min": best["swap_every_min"], **_schedule_reference(studies, best)}
 
 
-SCHEDULE_KINDS = {"dp": "a dynamic programme over hand-over times"}    # limits["best_schedule_kind"] in words
+# limits["best_schedule_kind"] in words, and its short label in Fig. 11 and the cross-task table
+SCHEDULE_KINDS = {"dp": "per seed the best on the simulator of a dynamic programme over hand-over times and overlaps "
+                        "and of every periodic schedule of every overlap",
+                  "periodic": "periodic (the DP needs two chillers and n_d = 1)"}
+SCHEDULE_LABELS = {"dp": "DP", "periodic": "periodic"}
 
 
 def _schedule_reference(studies: dict, best: dict) -> dict:
@@ -1468,7 +1506,7 @@ def _schedule_reference(studies: dict, best: dict) -> dict:
     schedule = studies.get("best_schedule")
     if schedule is None:
         return {"best_schedule_return": best["task_return"], "best_schedule_starts": best["chiller_starts"],
-                "best_schedule_kind": "periodic (the DP needs two chillers and n_d = 1)"}
+                "best_schedule_kind": "periodic"}
     return {"best_schedule_return": schedule["task_return"], "best_schedule_starts": schedule["chiller_starts"],
             "best_schedule_kind": "dp"}
 
@@ -1601,7 +1639,7 @@ def results_markdown(results: dict, timings: dict) -> str:
         lines.append(f"| {_label(agent)} | {m['violation_steps']['mean']:.1f} | {_fmt('{:.2f}', m['avg_chiller_off_time_h']['mean'])} "
                      f"| {m['mean_power_kw']['mean']:.0f} | {m['energy_kwh']['mean'] / limits['optimal_energy_kwh']:.3f} |")
     lines += _claims_markdown(results["claims"], results.get("profile_name", "default"))
-    lines += _studies_markdown(results["reward_studies"])
+    lines += _studies_markdown(results["reward_studies"], Task(**results["task"]).reward)
     lines += ["", "## Timings", "", "Stages (s): " + ", ".join(f"{k} {v:.0f}" for k, v in timings["wall_time_s"].items()),
               "", "Mean wall time of one training, by agent and part (s, one core each):", ""]
     per = {}
@@ -1613,22 +1651,25 @@ def results_markdown(results: dict, timings: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _studies_markdown(studies: dict) -> list:
+def _studies_markdown(studies: dict, reward: sim.RewardConfig) -> list:
+    """The reward studies' sections of RESULTS.md; ``reward`` is the task's (its alpha_h, its other weights)."""
     rows = studies["swap"]
     lines = ["", "## What the task reward prefers", "",
              "One chiller on, the same feedback setpoint controller, the running chiller swapped every k minutes "
-             "(no learning; `baselines.scripted_swap_study`):", "",
-             "| swap every | task return | balance | power | temperature | energy kWh | starts | short cycles |",
-             "|---|---|---|---|---|---|---|---|"]
+             "(no learning; `baselines.scripted_swap_study`; overlap: steps both run at a swap, 0 an instant "
+             "hand-over):", "",
+             "| overlap | swap every | task return | balance | power | temperature | energy kWh | starts | short cycles |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for row in rows:
-        lines.append(f"| {_swap_label(row['swap_every_min'])} | {row['task_return']:.0f} | {row['return_balance']:.0f} "
+        lines.append(f"| {row.get('overlap_steps', '')} | {_swap_label(row['swap_every_min'])} | {row['task_return']:.0f} "
+                     f"| {row['return_balance']:.0f} "
                      f"| {row['return_power']:.0f} | {row['return_temperature']:.0f} | {row['energy_kwh']:.0f} "
                      f"| {row['chiller_starts']:.1f} | {row['short_cycles']:.1f} |")
     best = max(rows, key=lambda row: row["task_return"])
     fast, never = rows[0], rows[-1]
     per_start = (never["return_power"] - fast["return_power"]) / max(fast["chiller_starts"] - never["chiller_starts"], 1)
     lines += ["", f"R(t) is highest when the chillers swap every {_swap_label(best['swap_every_min'])}: its balance "
-              f"term (up to alpha_h = {sim.RewardConfig().alpha_h:g} a step) outweighs the power term lost to "
+              f"term (up to alpha_h = {reward.alpha_h:g} a step) outweighs the power term lost to "
               f"start-ups ({per_start:.2f} a start here)."]
     s = studies["sensitivity"]
     lines += ["", "## The reward's optimum against start-up physics and the balance weight (Fig. 10)", "",
@@ -1647,7 +1688,7 @@ def _studies_markdown(studies: dict) -> list:
         for energy, bests, returns in zip(s["startup_energies_kwh"], best_grid, return_grid):
             lines.append(f"| {energy:g} | " + " | ".join(f"{_swap_label(b)} ({r:.0f})" if np.isfinite(b) else "n/a"
                                                         for b, r in zip(bests, returns)) + " |")
-    lines += ["", "Balance weight alpha_h (other weights the paper's), base plant:", "",
+    lines += ["", "Balance weight alpha_h (other weights the task's), base plant:", "",
               "| alpha_h | best swap interval | return |", "|---|---|---|"]
     lines += [f"| {a:g} | {_swap_label(b)} | {r:.0f} |" for a, b, r in
               zip(s["alpha_h_values"], s["alpha_best_swap_min"], s["alpha_best_return"])]

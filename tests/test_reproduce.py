@@ -577,3 +577,40 @@ def test_the_default_and_paper_profiles_carry_no_smoke_test_mark():
     claims = [{"id": "C1", "claim": "x", "rule": "r", "verdict": "holds", "conditions": [], "note": ""}]
     assert not any(reproduce.SMOKE_TEST_MARK in l for l in reproduce._claims_markdown(claims, "paper"))
     assert any(reproduce.SMOKE_TEST_MARK in l for l in reproduce._claims_markdown(claims, "quick"))
+
+
+def test_reward_folder_names_round_trip_and_numpy_floats_make_flags():
+    name = lambda v: reproduce.Task(reward_changes=(("alpha_h", v),)).default_out()
+    assert name(10.0) == "results_alpha_h10" and name(0.5) == "results_alpha_h0.5"
+    assert name(10.0000001) != name(10.0)                # {v:g} gave both "alpha_h10"
+    task = reproduce.Task(reward_changes=(("alpha_h", np.float64(10)),))
+    assert task.flags() == ["--reward", "alpha_h=10.0"]  # np.float64's repr under NumPy 2 is np.float64(10.0)
+
+
+def test_results_md_speaks_of_the_task_reward_and_fig11_skips_incomparable_folders(sibling_runs, capsys):
+    realistic = sibling_runs["realistic"]
+    text = (realistic / "RESULTS.md").read_text()
+    assert "up to alpha_h = 10 a step" in text and "other weights the task's" in text
+    assert "| overlap | swap every |" in text             # the periodic family of every overlap
+    results = reproduce.read_json(str(realistic / "results.json"))
+    import shutil
+    root = sibling_runs["root"]
+    odd = root / "results_odd_seeds"                       # another evaluation: skipped, and said so
+    shutil.copytree(sibling_runs["ten"], odd, ignore=shutil.ignore_patterns("checkpoints"))
+    data = json.loads((odd / "results.json").read_text())
+    data["eval_seeds"] = [1, 2, 3]
+    (odd / "results.json").write_text(json.dumps(data))
+    twin = root / "results_twin"                           # a copy of a task already drawn: skipped
+    shutil.copytree(sibling_runs["ten"], twin, ignore=shutil.ignore_patterns("checkpoints"))
+    capsys.readouterr()
+    try:
+        tasks = reproduce.sibling_tasks(str(realistic), results)
+    finally:
+        shutil.rmtree(odd), shutil.rmtree(twin)
+    out = capsys.readouterr().out
+    assert sorted(t["name"] for t in tasks) == ["alpha_h10", "paper", "realistic_alpha_h10"]
+    assert f"skipping {odd}: its eval_seeds differ" in out
+    assert f"skipping {twin}: task alpha_h10 is already drawn" in out and "Fig. 11 / TASKS.md use:" in out
+    tasks[0]["results"]["limits"]["best_schedule_kind"] = "periodic"   # a task where the DP does not apply
+    table = reproduce.tasks_markdown(tasks)
+    assert "best schedule (periodic)" in table and "best schedule (DP)" in table
