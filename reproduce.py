@@ -90,13 +90,6 @@ def _color(agent: str) -> str:
     return hvac_hrl.spec(agent).color
 
 
-def _round_trip(value: float) -> str:
-    """The shortest text that reads back as the same float, without a trailing ".0" (10.0 -> "10",
-    10.0000001 -> "10.0000001"): folder names of different rewards never collide."""
-    text = repr(float(value))
-    return text[:-2] if text.endswith(".0") else text
-
-
 # ---------------------------------------------------------------------------
 # The task, the trainings, and the names they are saved under
 # ---------------------------------------------------------------------------
@@ -141,7 +134,7 @@ class Task:
 
     def reward_label(self) -> str:
         """The reward's changed fields, compactly (``alpha_h10``, ``alpha_h10_lambda_h3``; "" for the paper's)."""
-        return "_".join(f"{k}{_round_trip(v)}" for k, v in self.reward_changes)
+        return "_".join(f"{k}{hvac_hrl.number_label(v)}" for k, v in self.reward_changes)
 
     def default_out(self) -> str:
         """results/ for the paper's task, results_<plant>[_<n>ch_nd<k>][_<reward changes>]/ for the others
