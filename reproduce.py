@@ -552,9 +552,9 @@ def reward_studies(eval_seeds: list, task: Task, grid: str = "full") -> dict:
     """Scripted swap schedules on the task (the best one is the return reference) and the start-up study.
 
     ``swap``: one chiller on, the same feedback setpoint controller, swapped every k steps
-    (baselines.scripted_swap_study). ``best_schedule``: the best chiller schedule, a dynamic programme
-    over hand-over times (baselines.best_schedule_return; None unless two chillers and n_d = 1), the
-    return reference. ``sensitivity``: the best swap interval over start-up energy x
+    (baselines.scripted_swap_study). ``best_schedule``: the best chiller schedule, per seed the better
+    on the simulator of a dynamic programme over hand-over times and overlaps and of every periodic
+    schedule (baselines.best_schedule_return; None unless two chillers and n_d = 1), the return reference. ``sensitivity``: the best swap interval over start-up energy x
     soft-load duration, lockouts off and on, and over the balance weight alpha_h
     (baselines.startup_sensitivity), on the first SENSITIVITY_SEEDS evaluation seeds.
     """
@@ -1620,7 +1620,8 @@ def results_markdown(results: dict, timings: dict) -> str:
              f"on {profile['eval_seeds']} held-out scenario seeds ({EVAL_SEED_BASE}..). Means over episodes and "
              "training seeds. Energy / optimal: the energy as a multiple of the energy-optimal controller's "
              "(perfect knowledge, one hand-over); return / best schedule: the task return as a fraction of the "
-             "best chiller schedule's (a dynamic programme over hand-over times, `baselines.best_schedule_return`).", "",
+             "best chiller schedule's (a dynamic programme over hand-over times and overlaps, or a periodic "
+             "schedule where that is better on the simulator; `baselines.best_schedule_return`).", "",
              "| agent | " + " | ".join(t[1] for t in TABLE) + " | energy / optimal | return / best schedule |",
              "|---" * (len(TABLE) + 3) + "|"]
     lines += [_row(agent, main[agent], limits) for agent in hvac_hrl.display_order() if agent in main]
