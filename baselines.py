@@ -15,7 +15,7 @@ Read in this order:
    hand-over, a short cycle and off time are), :func:`evaluate` (both, and the means).
 7. The reference in return: :func:`scripted_swap_study`, :func:`best_scripted_return` (the best
    periodic swap), :func:`best_schedule_return` (the best chiller schedule, a dynamic programme over
-   hand-over times), and the start-up sensitivity study :func:`startup_sensitivity` (issue 8).
+   hand-over times), and the start-up sensitivity study :func:`startup_sensitivity` (README deviation 4).
 8. :class:`LookaheadReference`: a 15-minute look-ahead controller (not optimal; kept to show why).
 
 Actions follow the env (see ``sim.encode_action``): ``a[:n] > 0`` enables chiller i and
@@ -259,7 +259,7 @@ def handover_overlap_steps(plant: sim.PlantConfig) -> int:
     The new chiller runs alongside the old one for floor((prestart_s + soft_load_s) / step_s) steps:
     its pre-start (no cooling) and soft-load (capacity rising to full) fill those steps, and what
     is left of the soft-load (under one step) falls in its first step alone, as the paper plant's
-    1-minute ramp does. Our choice for scripted swaps on soft-loading plants (issue 8).
+    1-minute ramp does. Our choice for scripted swaps on soft-loading plants (README deviation 4).
     """
     prestart = getattr(plant, "prestart_s", 0.0)
     soft_load = getattr(plant, "soft_load_s", getattr(plant, "ramp_s", 0.0))
@@ -989,7 +989,7 @@ def evaluate(controller, seeds, plant=None, scenario=None, reward=None, progress
 EPISODE_STEPS = sim.ScenarioConfig().episode_steps
 SWAP_PERIODS = (1, 2, 3, 6, 12, 24, 48, 72, EPISODE_STEPS)   # steps: 5 min .. 12 h (the last: never swap)
 # The balance weight closest to a task whose scripted optimum on sim.plant_preset("realistic") is a 2-4 h swap
-# (issue 19). Once instant hand-overs (overlap 0) are in the family, NO alpha_h has a 2-4 h optimum with a clear
+# (README, "Where the hierarchy helps"). Once instant hand-overs (overlap 0) are in the family, NO alpha_h has a 2-4 h optimum with a clear
 # margin: scripted_swap_study over seeds 0-4, best over overlaps, at alpha_h 10 / 3 / 2 the optimum is 1 h; at
 # 1 it is 2 h by 1 return (507 vs 506 at 1 h); at 0.5 it is 2 h with 456 against 445 at 1 h, 447 at 4 h and 418
 # never (seeds 10000-10019: 457, 441, 449, 419); at 0.1 it moves to 4-6 h with the curve flat (416-421).
@@ -1353,7 +1353,7 @@ def startup_sensitivity(seeds, startup_energies_kwh=(5.0, 10.0, 25.0, 50.0, 100.
                         soft_loads_s=(60.0, 300.0, 600.0, 900.0), lockouts=(False, True),
                         alpha_h_values=(30.0, 10.0, 3.0, 1.0, 0.3, 0.1, 0.03, 0.01), periods=SWAP_PERIODS,
                         base_plant=None, scenario=None, reward=None) -> dict:
-    """The reward's optimum as a function of start-up physics and of the balance weight (issue 8).
+    """The reward's optimum as a function of start-up physics and of the balance weight (README deviation 4, Fig. 10).
 
     No learning. For every cell, :func:`best_scripted_return` over ``periods``:
 
@@ -1413,7 +1413,7 @@ class LookaheadReference:
 
     What it teaches: aiming at 56.5 °F, inside the reward band, is what R(t)'s temperature
     term asks for, but it is not the energy optimum. :class:`EnergyOptimalController`, which
-    only holds the 50..60 °F constraint, uses less energy (issue 9), and so does a plain
+    only holds the 50..60 °F constraint, uses less energy (README, "The physical limit"), and so does a plain
     FeedbackPolicy aimed near 60 °F. This was ``ModelPredictiveReference``.
 
     Args:

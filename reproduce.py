@@ -979,7 +979,7 @@ def figure10(path: str, sensitivity: dict, alpha_h: float | None = None):
 
 
 # ---------------------------------------------------------------------------
-# Across tasks: Fig. 11 (ours) and TASKS.md, from the runs in sibling output folders (issue 19)
+# Across tasks: Fig. 11 (ours) and TASKS.md, from the runs in sibling output folders (README, "Where the hierarchy helps")
 # ---------------------------------------------------------------------------
 RETURN_PAIRS = (("hrl", "dmpo"), ("hrl", "marl"))   # P(HRL > X in task return), in TASKS.md
 CROSS_TASK_METRICS = (("chiller_starts", "starts", "{:.1f}"), ("handovers", "hand-overs", "{:.1f}"),

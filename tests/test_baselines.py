@@ -334,7 +334,7 @@ def test_energy_optimal_where_the_constraint_binds_is_feasible_and_beats_feedbac
         assert controller.planned_energy_kwh <= feedback[:, e].min()
 
 
-# -- the bound without assumptions on the loop, the DP above 46 °F, issue 9.4 on the realistic plant -----------
+# -- the bound without assumptions on the loop, the DP above 46 °F, on the realistic plant too -----------
 BOUND_SEEDS = [10000, 10001, 10002, 10003, 10004]
 
 

@@ -420,7 +420,7 @@ def test_ctrl_c_while_the_pool_starts_prints_one_line_and_no_traceback(tmp_path,
 
 
 # ---------------------------------------------------------------------------
-# The reward as part of the task (--reward, issue 19)
+# The reward as part of the task (--reward)
 # ---------------------------------------------------------------------------
 @pytest.mark.parametrize("item,match", [("nosuch=1", "unknown RewardConfig field 'nosuch'"),
                                         ("alpha_h=nan", "RewardConfig.alpha_h must be a finite number >= 0"),
