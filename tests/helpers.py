@@ -1,4 +1,6 @@
 """Small shared helpers for the tests: run one episode of a controller and summarise it."""
+import signal
+
 import numpy as np
 
 import sim
@@ -37,3 +39,10 @@ def run_episode(controller, seed=0, options=None, env=None):
         "held_starts": held,
         "return": float(np.sum(rewards)),
     }
+
+
+def sigint_as_in_a_terminal():
+    """``preexec_fn`` for a subprocess a test sends Ctrl-C: SIGINT back to its default disposition, as a
+    terminal's foreground job has it. A shell's background job (``cmd &``, nohup) ignores SIGINT and its
+    children inherit that, so without this the Ctrl-C tests fail whenever the suite runs in the background."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)

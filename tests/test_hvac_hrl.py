@@ -8,6 +8,7 @@ import agents
 import baselines
 import hvac_hrl
 import sim
+from helpers import sigint_as_in_a_terminal
 
 GAMMA = 0.99
 
@@ -614,7 +615,7 @@ def test_ctrl_c_prints_one_line_and_exits_130(tmp_path):
                "--envs", "1", "--out", str(tmp_path)]
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
-                               cwd=os.path.dirname(hvac_hrl.__file__))
+                               cwd=os.path.dirname(hvac_hrl.__file__), preexec_fn=sigint_as_in_a_terminal)
     time.sleep(4.0)                                  # imports done, training under way
     process.send_signal(signal.SIGINT)
     _, err = process.communicate(timeout=60)

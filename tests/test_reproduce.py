@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import reproduce
+from helpers import sigint_as_in_a_terminal
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -236,7 +237,7 @@ def test_write_json_round_trips_nan_and_infinity_through_null(tmp_path):
 def test_ctrl_c_prints_one_line_and_exits_130(tmp_path):
     process = subprocess.Popen([sys.executable, "reproduce.py", "--quick", "--out", str(tmp_path), "--jobs", "1"],
                                cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                               env=dict(os.environ, OPENBLAS_NUM_THREADS="1"))
+                               env=dict(os.environ, OPENBLAS_NUM_THREADS="1"), preexec_fn=sigint_as_in_a_terminal)
     deadline = time.time() + 60
     while not list((tmp_path / "checkpoints").glob("*")) and time.time() < deadline:
         time.sleep(0.1)       # training has started once its folder fills
@@ -405,7 +406,7 @@ def test_ctrl_c_while_the_pool_starts_prints_one_line_and_no_traceback(tmp_path,
     # spawning. Send it as soon as training starts (the manager and the pool are being started then).
     process = subprocess.Popen([sys.executable, "reproduce.py", "--quick", "--out", str(tmp_path), "--jobs", "2"],
                                cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                               start_new_session=True,
+                               start_new_session=True, preexec_fn=sigint_as_in_a_terminal,
                                env=dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1"))
     for line in process.stdout:
         if line.startswith("training:"):
