@@ -1,4 +1,6 @@
 """reproduce.py end to end on its quick profile, and its statistics, claim rules, files and command line."""
+import contextlib
+import io
 import json
 import os
 import re
@@ -24,10 +26,13 @@ VERDICTS = {"holds", "does not hold", "inconclusive", "not judged"}
 def quick_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("quick")
     old = os.umask(0o022)
+    console = io.StringIO()
     try:
-        reproduce.main(["--quick", "--out", str(out), "--jobs", "1"])
+        with contextlib.redirect_stdout(console):
+            reproduce.main(["--quick", "--out", str(out), "--jobs", "2"])
     finally:
         os.umask(old)
+    (out / "console.txt").write_text(console.getvalue())   # what the run printed, for the tests that read it
     return out
 
 
@@ -105,7 +110,7 @@ def test_a_second_run_retrains_nothing_and_writes_the_same_bytes(quick_run, caps
     debris = quick_run / "eval" / "hbp_x.npz.abc123.tmp"
     debris.write_text("left by a crash")
     os.utime(debris, (time.time() - 3600, time.time() - 3600))
-    reproduce.main(["--quick", "--out", str(quick_run), "--jobs", "1"])
+    reproduce.main(["--quick", "--out", str(quick_run), "--jobs", "2"])
     out = capsys.readouterr().out
     assert "10 of 10 agents already" in out and "removed 1 temporary file" in out
     assert {p: p.stat().st_mtime_ns for p in (quick_run / "checkpoints").glob("*.npz")} == before
@@ -130,7 +135,7 @@ def test_a_corrupt_evaluation_or_checkpoint_is_reported_and_recomputed(quick_run
     evaluation.write_bytes(evaluation.read_bytes()[:100])
     checkpoint = sorted((quick_run / "checkpoints").glob("dmpo_main_*.npz"))[0]
     checkpoint.write_bytes(checkpoint.read_bytes()[:100])
-    reproduce.main(["--quick", "--out", str(quick_run), "--jobs", "1"])
+    reproduce.main(["--quick", "--out", str(quick_run), "--jobs", "2"])
     out = capsys.readouterr().out
     assert f"checkpoint {checkpoint} is unreadable" in out and f"evaluation {evaluation} is unreadable" in out
     assert "9 of 10 agents already" in out
@@ -460,6 +465,9 @@ def test_the_reward_is_in_every_name_the_folder_and_the_job_lines(capsys):
     assert parsed.task == args.task
 
 
+SIBLING_AGENTS = "dmpo,marl,hrl"
+
+
 @pytest.fixture(scope="module")
 def sibling_runs(quick_run, tmp_path_factory):
     """Two more --quick tasks beside each other: the paper plant at alpha_h = 10 in a copy of the paper
@@ -471,19 +479,21 @@ def sibling_runs(quick_run, tmp_path_factory):
     ten = root / "results_alpha_h10"
     shutil.copytree(paper / "checkpoints", ten / "checkpoints")
     before = {p.name for p in (ten / "checkpoints").glob("*.npz")}
-    reproduce.main(["--quick", "--reward", "alpha_h=10", "--out", str(ten), "--jobs", "1"])
+    # HRL and the two agents it is compared with across tasks (DMPO, MARL) are what these tests need
+    reproduce.main(["--quick", "--reward", "alpha_h=10", "--agents", SIBLING_AGENTS, "--out", str(ten), "--jobs", "2"])
     realistic = root / "results_realistic_alpha_h10"
-    reproduce.main(["--quick", "--plant", "realistic", "--reward", "alpha_h=10", "--out", str(realistic),
-                    "--jobs", "1"])
+    reproduce.main(["--quick", "--plant", "realistic", "--reward", "alpha_h=10", "--agents", SIBLING_AGENTS,
+                    "--out", str(realistic), "--jobs", "2"])
     return {"root": root, "paper": paper, "ten": ten, "realistic": realistic, "before": before}
 
 
 def test_cached_trainings_of_one_reward_are_never_reused_for_another(sibling_runs):
     ten = sibling_runs["ten"]
     timings = json.loads((ten / "timings.json").read_text())
-    assert len(timings["trained_this_run"]) == 10          # all retrained, none taken from the alpha_h = 30 runs
+    trained = 2 * len(SIBLING_AGENTS.split(","))           # main and limited part of each agent
+    assert len(timings["trained_this_run"]) == trained     # all retrained, none taken from the alpha_h = 30 runs
     after = {p.name for p in (ten / "checkpoints").glob("*.npz")}
-    assert sibling_runs["before"] < after and len(after - sibling_runs["before"]) == 10
+    assert sibling_runs["before"] < after and len(after - sibling_runs["before"]) == trained
 
 
 def test_a_quick_run_at_a_new_reward_records_it(sibling_runs):
@@ -565,8 +575,7 @@ def test_a_quick_run_says_next_to_every_verdict_that_it_is_a_smoke_test(quick_ru
     claim_lines = [l for l in text.splitlines() if re.match(r"\| C\d+:", l)]
     assert len(claim_lines) >= 8 and all(reproduce.SMOKE_TEST_MARK in l for l in claim_lines)
     assert "is a smoke test" in text
-    reproduce.main(["--quick", "--out", str(quick_run), "--jobs", "1"])     # trains nothing: checkpoints kept
-    console = capsys.readouterr().out
+    console = (quick_run / "console.txt").read_text()
     verdict_lines = [l for l in console.splitlines() if re.match(r"\s+C\d+ ", l)]
     assert len(verdict_lines) == len(claim_lines) and all(reproduce.SMOKE_TEST_MARK in l for l in verdict_lines)
     assert "smoke test" in console.split(verdict_lines[0])[0]
