@@ -508,10 +508,7 @@ DP_GRID_F = 0.05   # °F: the loop-temperature and setpoint grid of the dynamic 
 
 def _start_up_fractions(schedule: np.ndarray, plant: sim.PlantConfig):
     """Per step and chiller, (capacity fraction, compressor fraction) of the sim's start-up profile, (T, n) each."""
-    if hasattr(sim, "start_up_profile"):
-        capacity_profile, compressor_profile = (np.asarray(x, dtype=float) for x in sim.start_up_profile(plant))
-    else:   # the 1-minute ramp within the step of the start
-        capacity_profile, compressor_profile = np.array([1.0 - plant.ramp_s / (2.0 * plant.step_s), 1.0]), np.ones(2)
+    capacity_profile, compressor_profile = (np.asarray(x, dtype=float) for x in sim.start_up_profile(plant))
     T, n = schedule.shape
     last = len(capacity_profile) - 1
     since = np.zeros((T, n), dtype=int)                  # whole steps since each chiller's start
@@ -1369,21 +1366,15 @@ def startup_sensitivity(seeds, startup_energies_kwh=(5.0, 10.0, 25.0, 50.0, 100.
     """
     start = time.perf_counter()
     plant0, scenario, reward = _configs(base_plant, scenario, reward)
-    lock = {"min_start_to_start_s": 0.0, "min_stop_to_start_s": 0.0}
-    if hasattr(sim, "plant_preset") and hasattr(plant0, "min_start_to_start_s"):
-        realistic = sim.plant_preset("realistic")
-        lock = {k: getattr(realistic, k) for k in lock}
-    soft_field = "soft_load_s" if hasattr(plant0, "soft_load_s") else "ramp_s"
+    realistic = sim.plant_preset("realistic")      # the manufacturers' lockout times (docs/startup_sources.md)
+    lock = {k: getattr(realistic, k) for k in ("min_start_to_start_s", "min_stop_to_start_s")}
     shape = (len(startup_energies_kwh), len(soft_loads_s), len(lockouts))
     best_swap, best_return = np.full(shape, np.nan), np.full(shape, np.nan)
     for i, energy in enumerate(startup_energies_kwh):
         for j, soft in enumerate(soft_loads_s):
             for k, locked in enumerate(lockouts):
-                changes = {"startup_energy_kwh": energy, soft_field: soft}
-                if hasattr(plant0, "min_start_to_start_s"):
-                    changes.update({key: (value if locked else 0.0) for key, value in lock.items()})
-                elif locked:
-                    continue    # a sim without lockouts: the cell stays NaN
+                changes = {"startup_energy_kwh": energy, "soft_load_s": soft}
+                changes.update({key: (value if locked else 0.0) for key, value in lock.items()})
                 plant = dataclasses.replace(plant0, **changes)   # a bad value raises ValueError naming the field
                 row = best_scripted_return(seeds, periods, plant, scenario, reward)
                 best_swap[i, j, k], best_return[i, j, k] = row["swap_every_min"], row["task_return"]

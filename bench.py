@@ -106,10 +106,8 @@ def update_ms(kind: str, repeats: int) -> list:
 
 
 def default_training(agent: str) -> hvac_hrl.AgentConfig:
-    """The default profile's main-part AgentConfig (hvac_hrl.training_config), or its settings."""
-    if hasattr(hvac_hrl, "training_config"):
-        return hvac_hrl.training_config(agent, "default", "main")[0]
-    return hvac_hrl.AgentConfig(agent=agent, num_envs=32, updates_per_step=4.0, hla_updates_per_step=1.0)
+    """The default profile's main-part AgentConfig (hvac_hrl.training_config)."""
+    return hvac_hrl.training_config(agent, "default", "main")[0]
 
 
 def train_steps_per_s(agent: str, repeats: int) -> list:

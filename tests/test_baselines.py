@@ -507,7 +507,7 @@ def test_the_best_schedule_validates_its_plant():
 
 
 def test_the_pinned_balance_weight_puts_the_scripted_optimum_at_2_to_4_hours_on_the_realistic_plant():
-    seeds = range(5)     # scenario seeds 0-4, as the table
+    seeds = range(5)     # scenario seeds 0-4, as in the comment above baselines.LONG_SWAP_ALPHA_H
     at = lambda alpha: max(baselines.scripted_swap_study(seeds, plant=REALISTIC, reward=sim.RewardConfig(
         alpha_h=alpha)), key=lambda row: row["task_return"])
     best = at(baselines.LONG_SWAP_ALPHA_H)

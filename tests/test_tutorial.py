@@ -46,6 +46,15 @@ def test_the_tutorial_has_enough_runnable_blocks():
     assert all("assert" in source for _, source in blocks), "every block checks what its text claims"
 
 
+def test_a_block_that_ends_inside_an_indented_block_ends_with_a_blank_line():
+    """Pasted as it is, such a block leaves the prompt waiting on '...', and the next paste's first line
+    is then read as part of it (a SyntaxError); the other tests press Enter after every block, so they
+    cannot see this."""
+    for line, source in python_blocks(TUTORIAL.read_text(encoding="utf-8")):
+        last = source.rstrip("\n").split("\n")[-1]
+        assert not last[:1].isspace() or source.endswith("\n\n"), f"docs/TUTORIAL.md:{line}: add a blank line"
+
+
 def run_blocks(text: str, filename: str) -> dict:
     """Execute every python block of ``text`` in order in one namespace; returns the namespace.
 
