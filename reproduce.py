@@ -30,7 +30,9 @@ Which agents there are, their labels, colours and display order: ``hvac_hrl.REGI
 
 Trained agents are saved in OUT/checkpoints/ under a name keyed by their config, seed, task and the code of
 sim.py, agents.py and hvac_hrl.py, so a rerun retrains nothing already done and a code change retrains;
-evaluations are saved in OUT/eval/. Every file is written to a temporary name and renamed.
+evaluations, the energy bounds and the reward studies are saved in OUT/eval/ (keyed by the task, the
+evaluation seeds and the code: baselines.py too, and this file for the last two), so that a rerun that adds
+an agent computes only what is new. Every file is written to a temporary name and renamed.
 """
 from __future__ import annotations
 
@@ -76,6 +78,7 @@ SENSITIVITY_SEEDS = 5        # scenario seeds per cell of the start-up sensitivi
 BOOTSTRAP_RESAMPLES = 2000
 TRAINING_CODE = ("sim.py", "agents.py", "hvac_hrl.py")       # what determines a training
 EVALUATION_CODE = TRAINING_CODE + ("baselines.py",)          # ... and an evaluation
+STUDIES_CODE = EVALUATION_CODE + ("reproduce.py",)            # ... and the bounds and reward studies (stage 3)
 STALE_TMP_S = 60.0           # a *.tmp file older than this is debris of an interrupted run
 MAX_STEPS = hvac_hrl.MAX_STEPS                               # --steps: at most 100 x the paper's 1M steps
 
@@ -175,7 +178,8 @@ def code_hash(files=TRAINING_CODE, folder: str | None = None) -> str:
 
 # The code this process runs, hashed once when it is imported (with the project modules it imports): a file
 # edited while a run goes on must not lend its hash to results the old code computed.
-LOADED_CODE = {"training": code_hash(TRAINING_CODE), "evaluation": code_hash(EVALUATION_CODE)}
+LOADED_CODE = {"training": code_hash(TRAINING_CODE), "evaluation": code_hash(EVALUATION_CODE),
+               "studies": code_hash(STUDIES_CODE)}
 
 
 @dataclass(frozen=True)
@@ -260,6 +264,20 @@ def _discard(path: str, error: Exception, what: str):
     for stale in (path, path.replace(".npz", "_log.json")):
         if os.path.exists(stale):
             os.remove(stale)
+
+
+def cached_json(folder: str, name: str, payload: dict, compute):
+    """``compute()``, saved in ``folder`` as strict JSON under a name keyed by ``payload`` and read back, so
+    that a rerun reads the saved value (an unreadable one is reported and recomputed) and gets the same
+    value, in the same form, as the run that computed it."""
+    path = os.path.join(folder, f"{name}_{_key(payload)}.json")
+    if os.path.exists(path):
+        try:
+            return read_json(path)
+        except UNREADABLE as error:
+            _discard(path, error, f"saved {name.replace('_', ' ')}")
+    write_json(path, compute())
+    return read_json(path)
 
 
 def remove_stale_tmp(*folders) -> int:
@@ -1925,9 +1943,12 @@ def run_pipeline(args, argv):
         return value
     trained = stage("train", lambda: train_all(runs, checkpoints, args.jobs))
     evals = stage("evaluate", lambda: evaluate_all(runs, args.task, checkpoints, eval_folder, eval_seeds))
-    bounds = stage("bounds", lambda: energy_bounds(eval_seeds, args.task))
     grid = "quick" if args.profile == "quick" else "full"
-    studies = stage("reward studies", lambda: reward_studies(eval_seeds, args.task, grid))
+    saved = {"seeds": eval_seeds, "sim": args.task.configs(), "code": LOADED_CODE["studies"]}   # stage 3's key
+    bounds = stage("bounds", lambda: cached_json(eval_folder, "bounds", saved,
+                                                 lambda: energy_bounds(eval_seeds, args.task)))
+    studies = stage("reward studies", lambda: cached_json(eval_folder, "reward_studies", dict(saved, grid=grid),
+                                                          lambda: reward_studies(eval_seeds, args.task, grid)))
     logs = _logs(runs, checkpoints)
     results = stage("statistics", lambda: build_results(args, argv, profile, runs, eval_seeds, evals, bounds,
                                                          studies, logs))
