@@ -188,11 +188,20 @@ def _qualifying_energies(swap_every, seeds):
     return np.where(ok, m["energy_kwh"], np.nan).reshape(len(policies), len(seeds))
 
 
+@pytest.fixture(scope="module")
+def optimal_episodes():
+    """The energy-optimal controller's episodes (run_episode's summary) on SEEDS, with a hand-over."""
+    return {seed: run_episode(baselines.EnergyOptimalController(), seed) for seed in SEEDS}
+
+
 @pytest.mark.parametrize("handover, swap_every", [(True, 72), (False, None)])
-def test_no_controller_beats_the_energy_optimal_one_and_the_bound_is_below_it(handover, swap_every):
+def test_no_controller_beats_the_energy_optimal_one_and_the_bound_is_below_it(handover, swap_every, optimal_episodes):
     optimal = []
     for seed in SEEDS:
-        result = run_episode(baselines.EnergyOptimalController(handover=handover), seed)
+        if handover:
+            result = optimal_episodes[seed]
+        else:
+            result = run_episode(baselines.EnergyOptimalController(handover=False), seed)
         assert result["violations"] == 0 and result["starts"] == int(handover)
         optimal.append(result["energy_kwh"])
         assert baselines.energy_lower_bound_kwh(seed, handover=handover) <= result["energy_kwh"]
@@ -202,20 +211,14 @@ def test_no_controller_beats_the_energy_optimal_one_and_the_bound_is_below_it(ha
     assert (np.nan_to_num(feedback, nan=np.inf) >= optimal - 1e-9).all()
 
 
-@pytest.fixture(scope="module")
-def optimal_energy():
-    """The energy-optimal controller's energy (kWh, with a hand-over) on SEEDS."""
-    return {seed: run_episode(baselines.EnergyOptimalController(), seed)["energy_kwh"] for seed in SEEDS}
-
-
 @pytest.mark.parametrize("make", [baselines.HeuristicPolicy, baselines.LookaheadReference])
-def test_hbp_and_the_old_reference_do_not_beat_the_energy_optimal_one(make, optimal_energy):
+def test_hbp_and_the_old_reference_do_not_beat_the_energy_optimal_one(make, optimal_episodes):
     qualified = 0
     for seed in SEEDS:
         result = run_episode(make(), seed)
         if result["violations"] == 0 and result["starts"] == 1:        # zero violations, one hand-over
             qualified += 1
-            assert result["energy_kwh"] >= optimal_energy[seed] - 1e-9
+            assert result["energy_kwh"] >= optimal_episodes[seed]["energy_kwh"] - 1e-9
     assert qualified >= (0 if make is baselines.HeuristicPolicy else len(SEEDS))   # HBP violates (I7)
 
 
@@ -442,8 +445,9 @@ def test_the_hand_over_search_works_on_both_presets(preset, preset_optimal):
 REALISTIC = sim.plant_preset("realistic")
 
 
+# every task the README reports: the paper's (and at alpha_h = 10), the realistic plant's, the long-swap one
 @pytest.mark.parametrize("plant, alpha_h", [(PLANT, 30.0), (PLANT, 10.0), (REALISTIC, 30.0), (REALISTIC, 10.0),
-                                             (REALISTIC, 3.0), (REALISTIC, 1.0)])
+                                             (REALISTIC, baselines.LONG_SWAP_ALPHA_H)])
 def test_the_best_schedule_beats_every_periodic_schedule_of_every_overlap_on_the_simulator(plant, alpha_h):
     reward = sim.RewardConfig(alpha_h=alpha_h)
     seeds = range(2)

@@ -611,18 +611,24 @@ def test_ctrl_c_prints_one_line_and_exits_130(tmp_path):
     import subprocess
     import sys
     import time
+    out, stderr = tmp_path / "out", tmp_path / "stderr.txt"
     command = [sys.executable, hvac_hrl.__file__, "--agent", "dmpo", "--profile", "quick", "--steps", "10000000",
-               "--envs", "1", "--out", str(tmp_path)]
+               "--envs", "1", "--out", str(out)]
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
-                               cwd=os.path.dirname(hvac_hrl.__file__), preexec_fn=sigint_as_in_a_terminal)
-    time.sleep(4.0)                                  # imports done, training under way
-    process.send_signal(signal.SIGINT)
-    _, err = process.communicate(timeout=60)
+    with open(stderr, "w") as err_file:
+        process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=err_file, text=True, env=env,
+                                   cwd=os.path.dirname(hvac_hrl.__file__), preexec_fn=sigint_as_in_a_terminal)
+        deadline = time.time() + 60
+        while "step/s" not in stderr.read_text() and time.time() < deadline:
+            time.sleep(0.1)                          # the progress bar has a rate once training is under way
+        time.sleep(0.5)
+        process.send_signal(signal.SIGINT)
+        process.wait(timeout=60)
+    err = stderr.read_text()
     assert process.returncode == 130
     assert "Traceback" not in err and err.count("interrupted") == 1
     assert err.rstrip().endswith("interrupted; the unfinished training was not saved")
-    assert not list(tmp_path.iterdir())                # nothing half-written
+    assert not out.exists() or not list(out.iterdir())     # nothing half-written
 
 
 def test_strict_json_writes_null_for_nan_and_infinity():

@@ -5,6 +5,7 @@ import json
 import os
 import re
 import shlex
+import shutil
 import signal
 import subprocess
 import sys
@@ -34,6 +35,14 @@ def quick_run(tmp_path_factory):
         os.umask(old)
     (out / "console.txt").write_text(console.getvalue())   # what the run printed, for the tests that read it
     return out
+
+
+@contextlib.contextmanager
+def drawing_only(*names):
+    """A pipeline run under test that checks no figure draws only these (quick_run draws and checks them all)."""
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(reproduce, "FIGURES", {name: reproduce.FIGURES[name] for name in names})
+        yield
 
 
 def test_quick_run_draws_every_figure_as_a_valid_png(quick_run):
@@ -104,13 +113,17 @@ def test_files_keep_the_users_umask(quick_run):
         assert path.stat().st_mode & 0o777 == 0o644, path
 
 
-def test_a_second_run_retrains_nothing_and_writes_the_same_bytes(quick_run, capsys):
+def test_a_second_run_retrains_nothing_and_writes_the_same_bytes(quick_run, capsys, monkeypatch):
     before = {p: p.stat().st_mtime_ns for p in (quick_run / "checkpoints").glob("*.npz")}
     results = (quick_run / "results.json").read_bytes()
     debris = quick_run / "eval" / "hbp_x.npz.abc123.tmp"
     debris.write_text("left by a crash")
     os.utime(debris, (time.time() - 3600, time.time() - 3600))
-    reproduce.main(["--quick", "--out", str(quick_run), "--jobs", "2"])
+    for stage in ("energy_bounds", "reward_studies"):          # saved in eval/ by the first run: read, not rerun
+        monkeypatch.setattr(reproduce, stage, lambda *args, **kwargs: pytest.fail("recomputed a saved study"))
+    monkeypatch.setattr(reproduce.baselines, "evaluate", lambda *args, **kwargs: pytest.fail("re-evaluated"))
+    with drawing_only("fig1"):
+        reproduce.main(["--quick", "--out", str(quick_run), "--jobs", "2"])
     out = capsys.readouterr().out
     assert "10 of 10 agents already" in out and "removed 1 temporary file" in out
     assert {p: p.stat().st_mtime_ns for p in (quick_run / "checkpoints").glob("*.npz")} == before
@@ -135,9 +148,13 @@ def test_a_corrupt_evaluation_or_checkpoint_is_reported_and_recomputed(quick_run
     evaluation.write_bytes(evaluation.read_bytes()[:100])
     checkpoint = sorted((quick_run / "checkpoints").glob("dmpo_main_*.npz"))[0]
     checkpoint.write_bytes(checkpoint.read_bytes()[:100])
-    reproduce.main(["--quick", "--out", str(quick_run), "--jobs", "2"])
+    bounds = next((quick_run / "eval").glob("bounds_*.json"))      # a saved study (bounds, reward studies)
+    bounds.write_text(bounds.read_text()[:5])
+    with drawing_only("fig1"):
+        reproduce.main(["--quick", "--out", str(quick_run), "--jobs", "2"])
     out = capsys.readouterr().out
     assert f"checkpoint {checkpoint} is unreadable" in out and f"evaluation {evaluation} is unreadable" in out
+    assert f"saved bounds {bounds} is unreadable" in out
     assert "9 of 10 agents already" in out
     assert (quick_run / "results.json").read_bytes() == results     # retrained bit for bit
 
@@ -350,8 +367,10 @@ def test_claims_about_agents_not_trained_are_not_judged():
     assert claims[6].verdict == "holds"
 
 
-def test_an_agent_registered_at_run_time_is_trained_evaluated_tabled_and_plotted(tmp_path, monkeypatch):
-    """One register(...) call is the whole edit: a flat agent on the DMPO preset under a new name."""
+def test_an_agent_registered_at_run_time_is_trained_evaluated_tabled_and_plotted(quick_run, tmp_path, monkeypatch):
+    """One register(...) call is the whole edit: a flat agent on the DMPO preset under a new name, run in a
+    folder that holds another run's evaluations and studies (of HBP, the optimal controller, the rewards)."""
+    shutil.copytree(quick_run / "eval", tmp_path / "eval")
     hvac_hrl = reproduce.hvac_hrl
     monkeypatch.setattr(hvac_hrl, "REGISTRY", dict(hvac_hrl.REGISTRY))     # undone after the test
     hvac_hrl.register("dmpo_twin", "flat", "DMPO twin", "#17becf", learner="dmpo")
@@ -362,7 +381,9 @@ def test_an_agent_registered_at_run_time_is_trained_evaluated_tabled_and_plotted
         texts[os.path.basename(path).split("_")[0]] = " ".join(t.get_text() for t in fig.findobj(plt.Text))
         save(fig, path, layout)
     monkeypatch.setattr(reproduce, "_save", recording_save)
-    reproduce.main(["--quick", "--agents", "dmpo_twin", "--out", str(tmp_path), "--jobs", "1"])
+    plotted = ("fig3", "fig4", "fig5", "fig7", "fig8", "fig9")      # the figures that name the agents
+    with drawing_only(*plotted):
+        reproduce.main(["--quick", "--agents", "dmpo_twin", "--out", str(tmp_path), "--jobs", "1"])
     names = [p.name for p in (tmp_path / "checkpoints").glob("dmpo_twin_*.npz")]
     assert sorted(n.split("_seed")[0] for n in names) == ["dmpo_twin_limited", "dmpo_twin_main"]   # trained
     assert list((tmp_path / "eval").glob("dmpo_twin_main_seed0_*.npz"))                              # evaluated
@@ -373,7 +394,7 @@ def test_an_agent_registered_at_run_time_is_trained_evaluated_tabled_and_plotted
     for part in reproduce.PARTS:
         assert set(results["summary"][part]) == {"hbp", "optimal", "dmpo_twin"}
     assert "| DMPO twin |" in (tmp_path / "RESULTS.md").read_text()
-    for figure in ("fig3", "fig4", "fig5", "fig7", "fig8", "fig9"):
+    for figure in plotted:
         assert "DMPO twin" in texts[figure], figure
 
 
@@ -465,33 +486,33 @@ def test_the_reward_is_in_every_name_the_folder_and_the_job_lines(capsys):
     assert parsed.task == args.task
 
 
-SIBLING_AGENTS = "dmpo,marl,hrl"
+SIBLING_AGENTS = "dmpo,marl,hrl"     # HRL and the two agents it is compared with across tasks
 
 
 @pytest.fixture(scope="module")
 def sibling_runs(quick_run, tmp_path_factory):
-    """Two more --quick tasks beside each other: the paper plant at alpha_h = 10 in a copy of the paper
-    task's folder (its checkpoints must not be reused), and the realistic plant at alpha_h = 10."""
+    """Two more --quick tasks beside each other: the paper plant at alpha_h = 10, HRL alone, in a copy of the
+    paper task's folder (its checkpoints must not be reused), and the realistic plant at alpha_h = 10."""
     root = tmp_path_factory.mktemp("siblings")
     paper = root / "results"
-    import shutil
     shutil.copytree(quick_run, paper)
     ten = root / "results_alpha_h10"
     shutil.copytree(paper / "checkpoints", ten / "checkpoints")
     before = {p.name for p in (ten / "checkpoints").glob("*.npz")}
-    # HRL and the two agents it is compared with across tasks (DMPO, MARL) are what these tests need
-    reproduce.main(["--quick", "--reward", "alpha_h=10", "--agents", SIBLING_AGENTS, "--out", str(ten), "--jobs", "2"])
+    with drawing_only("fig1"):
+        reproduce.main(["--quick", "--reward", "alpha_h=10", "--agents", "hrl", "--out", str(ten), "--jobs", "2"])
     realistic = root / "results_realistic_alpha_h10"
-    reproduce.main(["--quick", "--plant", "realistic", "--reward", "alpha_h=10", "--agents", SIBLING_AGENTS,
-                    "--out", str(realistic), "--jobs", "2"])
+    with drawing_only("fig11"):                                # what these tests look at
+        reproduce.main(["--quick", "--plant", "realistic", "--reward", "alpha_h=10", "--agents", SIBLING_AGENTS,
+                        "--out", str(realistic), "--jobs", "2"])
     return {"root": root, "paper": paper, "ten": ten, "realistic": realistic, "before": before}
 
 
 def test_cached_trainings_of_one_reward_are_never_reused_for_another(sibling_runs):
     ten = sibling_runs["ten"]
     timings = json.loads((ten / "timings.json").read_text())
-    trained = 2 * len(SIBLING_AGENTS.split(","))           # main and limited part of each agent
-    assert len(timings["trained_this_run"]) == trained     # all retrained, none taken from the alpha_h = 30 runs
+    trained = 2                                            # HRL's main and limited parts
+    assert len(timings["trained_this_run"]) == trained     # retrained, not taken from the alpha_h = 30 runs
     after = {p.name for p in (ten / "checkpoints").glob("*.npz")}
     assert sibling_runs["before"] < after and len(after - sibling_runs["before"]) == trained
 
@@ -517,7 +538,8 @@ def test_fig11_and_tasks_md_gather_the_sibling_runs(sibling_runs):
     for t in tasks:        # what Fig. 11 needs, written by every run
         r = t["results"]
         assert r["limits"]["best_schedule_return"] >= r["limits"]["best_scripted_return"]
-        assert [(row["x"], row["y"]) for row in r["return_improvements"]] == [("hrl", "dmpo"), ("hrl", "marl")]
+        pairs = [("hrl", "dmpo"), ("hrl", "marl")] if r["agents"] != ["hrl"] else []   # alpha_h10: HRL alone
+        assert [(row["x"], row["y"]) for row in r["return_improvements"]] == pairs
         for row in r["return_improvements"]:
             assert 0.0 <= row["ci_low"] <= row["p_x_higher"] <= row["ci_high"] <= 1.0
     image = plt.imread(next(realistic.glob("fig11_*.png")))
@@ -525,6 +547,8 @@ def test_fig11_and_tasks_md_gather_the_sibling_runs(sibling_runs):
     text = (realistic / "TASKS.md").read_text()
     for name in ("paper", "alpha_h10", "realistic_alpha_h10"):
         assert f"| {name} |" in text
+    assert [l.split(" | ")[2] for l in text.splitlines() if l.startswith("| alpha_h10 |") and "schedule" not in l
+            and "P(" not in l] == ["HRL"]                 # a task run with some agents is tabled with those
     rows = [l for l in text.splitlines() if l.startswith("| realistic_alpha_h10 |")]
     assert sum("| HRL |" in l for l in rows) == 1 and sum("P(HRL > DMPO)" in l for l in rows) == 1
     hrl = next(l for l in rows if "| HRL |" in l)
@@ -603,7 +627,6 @@ def test_results_md_speaks_of_the_task_reward_and_fig11_skips_incomparable_folde
     assert "up to alpha_h = 10 a step" in text and "other weights the task's" in text
     assert "| overlap | swap every |" in text             # the periodic family of every overlap
     results = reproduce.read_json(str(realistic / "results.json"))
-    import shutil
     root = sibling_runs["root"]
     odd = root / "results_odd_seeds"                       # another evaluation: skipped, and said so
     shutil.copytree(sibling_runs["ten"], odd, ignore=shutil.ignore_patterns("checkpoints"))

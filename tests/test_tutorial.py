@@ -1,6 +1,7 @@
-"""docs/TUTORIAL.md runs: every ```python block, in order, in one namespace, from the repository root,
-both as a script and the way the standard ``python3`` prompt reads a paste (line by line, where a blank
-line ends an indented block and a top-level line needs one after a compound statement).
+"""docs/TUTORIAL.md runs: every ```python block, in order, in one session, pasted into a real ``python3``
+prompt from the repository root, the way it reads a paste (line by line, where a blank line ends an
+indented block and a top-level line needs one after a compound statement). Where that fails, the prompt's
+own reader (``code.InteractiveConsole``) in this process names the block and the line.
 
 The blocks carry their own ``assert``s (the sum of R(t)'s terms is the reward, the bandit learner finds
 the best action, ...), so a block that runs but no longer shows what its text claims fails here too.
@@ -15,9 +16,9 @@ import code  # noqa: E402
 import importlib  # noqa: E402
 import pathlib  # noqa: E402
 import re  # noqa: E402
+import resource  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
-import time  # noqa: E402
 
 import pytest  # noqa: E402
 
@@ -26,7 +27,7 @@ TUTORIAL = ROOT / "docs" / "TUTORIAL.md"
 MODULES = ("sim", "agents", "baselines", "hvac_hrl", "reproduce")
 BLOCK = re.compile(r"^```python\n(.*?)^```\s*$", re.DOTALL | re.MULTILINE)
 DOTTED = re.compile(r"`(" + "|".join(MODULES) + r")\.([A-Za-z_][\w.]*)`")
-CPU_LIMIT_S = 20.0    # CPU seconds for one of the two runs (about 8 s each), so a loaded machine does not fail it
+CPU_LIMIT_S = 20.0    # CPU seconds for the whole paste (about 7 s), so a loaded machine does not fail it
 
 
 def python_blocks(text: str) -> list:
@@ -53,30 +54,6 @@ def test_a_block_that_ends_inside_an_indented_block_ends_with_a_blank_line():
     for line, source in python_blocks(TUTORIAL.read_text(encoding="utf-8")):
         last = source.rstrip("\n").split("\n")[-1]
         assert not last[:1].isspace() or source.endswith("\n\n"), f"docs/TUTORIAL.md:{line}: add a blank line"
-
-
-def run_blocks(text: str, filename: str) -> dict:
-    """Execute every python block of ``text`` in order in one namespace; returns the namespace.
-
-    A failing block raises AssertionError naming its first line in ``filename``.
-    """
-    namespace = {"__name__": "__tutorial__"}
-    for line, source in python_blocks(text):
-        # pad with blank lines so a traceback points at the line of the markdown file
-        code = compile("\n" * (line - 1) + source, filename, "exec")
-        try:
-            exec(code, namespace)
-        except Exception as error:
-            raise AssertionError(f"the block at {filename}:{line} failed: {error!r}") from error
-    return namespace
-
-
-def test_every_block_runs_in_order_in_one_namespace(monkeypatch):
-    monkeypatch.chdir(ROOT)
-    start = time.process_time()
-    run_blocks(TUTORIAL.read_text(encoding="utf-8"), "docs/TUTORIAL.md")
-    elapsed = time.process_time() - start
-    assert elapsed < CPU_LIMIT_S, f"the tutorial took {elapsed:.1f} s of CPU time"
 
 
 class PromptConsole(code.InteractiveConsole):
@@ -111,46 +88,67 @@ def paste_blocks(text: str, filename: str) -> dict:
     return namespace
 
 
-def test_every_block_pastes_into_the_python_prompt_in_order(monkeypatch):
-    monkeypatch.chdir(ROOT)
-    start = time.process_time()
-    paste_blocks(TUTORIAL.read_text(encoding="utf-8"), "docs/TUTORIAL.md")
-    elapsed = time.process_time() - start
-    assert elapsed < CPU_LIMIT_S, f"the pasted tutorial took {elapsed:.1f} s of CPU time"
-
-
-def test_every_block_pastes_into_a_real_python3_prompt():
-    """The real thing once: all blocks, each followed by Enter, into ``python3 -q -i`` through stdin."""
-    stdin = "".join(source + "\n" for _, source in python_blocks(TUTORIAL.read_text(encoding="utf-8")))
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
+def paste_into_python3(text: str):
+    """Every python block of ``text``, each followed by Enter, pasted into a real ``python3 -q -i`` through
+    stdin in the repository root, in a clean environment as a student's shell has it (no PYTHONPATH);
+    returns (the finished process, the lines of stderr that report an error, the CPU seconds it took)."""
+    stdin = "".join(source + "\n" for _, source in python_blocks(text))
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "OPENBLAS_NUM_THREADS")}
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     done = subprocess.run([sys.executable, "-q", "-i"], input=stdin, capture_output=True, text=True, cwd=ROOT,
                           env=env, timeout=300)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
     errors = [line for line in done.stderr.splitlines() if "Traceback" in line or "Error" in line]
-    assert done.returncode == 0 and not errors, "\n".join(errors[:10])
+    cpu = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
+    return done, errors, cpu
+
+
+def test_every_block_pastes_into_a_real_python3_prompt_in_order(monkeypatch):
+    """The real prompt, once; where it reports an error, the same paste through the prompt's own reader in
+    this process names the block and the line of docs/TUTORIAL.md."""
+    text = TUTORIAL.read_text(encoding="utf-8")
+    done, errors, cpu = paste_into_python3(text)
+    if done.returncode != 0 or errors:
+        monkeypatch.chdir(ROOT)
+        paste_blocks(text, "docs/TUTORIAL.md")               # raises, naming the block and the line
+        pytest.fail("python3 reported (the in-process paste did not):\n" + "\n".join(errors[:10]))
     assert "alpha_h = 10, realistic plant" in done.stdout          # the last block ran
+    assert cpu < CPU_LIMIT_S, f"the pasted tutorial took {cpu:.1f} s of CPU time"
+
+
+def test_the_real_prompt_reports_what_the_tutorial_test_looks_for():
+    """The errors paste_into_python3 must see: a top-level line right after an indented block, a failed assert."""
+    done, errors, _ = paste_into_python3("```python\nfor i in range(2):\n    x = i\ny = x\n```\n")
+    assert any("SyntaxError" in line for line in errors)
+    done, errors, _ = paste_into_python3("```python\nx = 2\n```\n```python\nassert x == 3\nprint('on')\n```\n")
+    assert any("AssertionError" in line for line in errors) and "on" in done.stdout   # the prompt goes on
 
 
 def test_the_prompt_check_catches_what_a_script_run_does_not():
     # a top-level line right after a for block: fine in a script, a SyntaxError at the prompt
     missing_blank = "```python\nfor i in range(2):\n    x = i\ny = x\nassert y == 1\n```\n"
-    assert run_blocks(missing_blank, "t.md")["y"] == 1
+    assert run_as_a_script(missing_blank)["y"] == 1
     with pytest.raises(AssertionError, match=r"t\.md:2 .* line 4: SyntaxError"):
         paste_blocks(missing_blank, "t.md")
     # a blank line inside a def: the prompt ends the def there and the rest is an indentation error
     blank_inside = "```python\ndef f():\n    a = 1\n\n    return a\n\nassert f() == 1\n```\n"
-    assert run_blocks(blank_inside, "t.md")["f"]() == 1
+    assert run_as_a_script(blank_inside)["f"]() == 1
     with pytest.raises(AssertionError, match=r"line 5: IndentationError"):
         paste_blocks(blank_inside, "t.md")
-    # a failing assert and names shared across blocks
-    assert paste_blocks("```python\nx = 2\n```\n```python\ny = x + 1\n```\n", "t.md")["y"] == 3
-    with pytest.raises(AssertionError, match=r"line 2: AssertionError"):
-        paste_blocks("```python\nassert 1 == 2\n```\n", "t.md")
+
+
+def run_as_a_script(text: str) -> dict:
+    """Every python block of ``text`` executed in order in one namespace, as a script would (no prompt)."""
+    namespace = {}
+    for _, source in python_blocks(text):
+        exec(source, namespace)
+    return namespace
 
 
 def test_a_later_block_sees_earlier_names_and_a_failing_block_names_its_line():
-    assert run_blocks("```python\nx = 2\n```\ntext\n```python\ny = x + 1\n```\n", "t.md")["y"] == 3
-    with pytest.raises(AssertionError, match=r"t\.md:6"):
-        run_blocks("```python\nx = 2\n```\ntext\n```python\nassert x == 3\n```\n", "t.md")
+    assert paste_blocks("```python\nx = 2\n```\ntext\n```python\ny = x + 1\n```\n", "t.md")["y"] == 3
+    with pytest.raises(AssertionError, match=r"t\.md:6 .* line 6: AssertionError"):
+        paste_blocks("```python\nx = 2\n```\ntext\n```python\nassert x == 3\n```\n", "t.md")
 
 
 def test_read_next_names_exist_and_are_public():
