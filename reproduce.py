@@ -1575,26 +1575,40 @@ def _limits_and_intervals_markdown(results: dict) -> list:
     return lines
 
 
-# Profiles whose budget can support a verdict; on any other (quick) the verdicts are a smoke test.
+# Profiles whose budget can support a verdict; on any other (quick), or with --steps below the default
+# profile's, the verdicts are a smoke test. Fewer seeds only widen or thin the intervals (the claims table
+# says how to read those), so --train-seeds and --eval-seeds leave the mark alone.
 RESULT_PROFILES = ("default", "paper")
 SMOKE_TEST_MARK = "(smoke-test budget: this verdict means nothing)"
 
 
-def smoke_test_mark(profile_name: str) -> str:
-    """The warning set next to every verdict of a run on a profile outside RESULT_PROFILES, else ""."""
-    return "" if profile_name in RESULT_PROFILES else SMOKE_TEST_MARK
+def smoke_test_reason(profile_name: str, profile: hvac_hrl.Profile | None = None) -> str:
+    """Why a run's verdicts are a smoke test, or "" if they are not: its profile is outside RESULT_PROFILES,
+    or ``profile`` (the budget it ran on) trains on fewer env steps than the default profile."""
+    if profile_name not in RESULT_PROFILES:
+        return f"the `{profile_name}` profile is a smoke test"
+    floor = hvac_hrl.PROFILES["default"].steps
+    if profile is not None and profile.steps < floor:
+        return f"this run's budget, {profile.steps:,} env steps per training, is below the default profile's {floor:,}"
+    return ""
 
 
-def _claims_markdown(claims: list, profile_name: str = "default") -> list:
+def smoke_test_mark(profile_name: str, profile: hvac_hrl.Profile | None = None) -> str:
+    """SMOKE_TEST_MARK, set next to every verdict of a run that smoke_test_reason gives a reason for, else ""."""
+    return SMOKE_TEST_MARK if smoke_test_reason(profile_name, profile) else ""
+
+
+def _claims_markdown(claims: list, profile_name: str = "default", profile: hvac_hrl.Profile | None = None) -> list:
     """The claims table: verdict, rule, and each condition's estimate with its interval.
 
-    On a profile outside RESULT_PROFILES every verdict carries SMOKE_TEST_MARK and the table a line that says why.
+    On a smoke-test budget (smoke_test_reason) every verdict carries SMOKE_TEST_MARK and the table a line
+    that says why.
     """
-    mark = smoke_test_mark(profile_name)
+    mark, reason = smoke_test_mark(profile_name, profile), smoke_test_reason(profile_name, profile)
     lines = ["", "## The paper's claims", ""]
     if mark:
-        lines += [f"**The `{profile_name}` profile is a smoke test: its budget is far too small for any claim, so "
-                  "every verdict below only shows that the pipeline runs and means nothing about the paper.**", ""]
+        lines += [f"**{reason[0].upper() + reason[1:]}: its budget is too small for any claim, so every verdict "
+                  "below only shows that the pipeline runs and means nothing about the paper.**", ""]
     lines += [
               "Each rule is judged on 95% intervals: **holds** if every interval clears its threshold, **does not "
               "hold** if one lies wholly on the wrong side, **inconclusive** if one straddles it "
@@ -1650,7 +1664,8 @@ def results_markdown(results: dict, timings: dict) -> str:
         m = limited[agent]
         lines.append(f"| {_label(agent)} | {m['violation_steps']['mean']:.1f} | {_fmt('{:.2f}', m['avg_chiller_off_time_h']['mean'])} "
                      f"| {m['mean_power_kw']['mean']:.0f} | {m['energy_kwh']['mean'] / limits['optimal_energy_kwh']:.3f} |")
-    lines += _claims_markdown(results["claims"], results.get("profile_name", "default"))
+    lines += _claims_markdown(results["claims"], results.get("profile_name", "default"),
+                              hvac_hrl.Profile(**results["profile"]))
     lines += _studies_markdown(results["reward_studies"], Task(**results["task"]).reward)
     lines += ["", "## Timings", "", "Stages (s): " + ", ".join(f"{k} {v:.0f}" for k, v in timings["wall_time_s"].items()),
               "", "Mean wall time of one training, by agent and part (s, one core each):", ""]
@@ -1775,7 +1790,8 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--steps", type=int, default=None,
                         help="env steps (5-minute building-steps) per main training, the same for every agent, "
                              f"at most {MAX_STEPS:,} (100 x the paper's 1M-step budget, ~14 h of one core per "
-                             "training: more is a typo, not a plan) (default: the profile's)")
+                             "training: more is a typo, not a plan) (default: the profile's); below the default "
+                             "profile's, every verdict is marked as a smoke test")
     parser.add_argument("--train-seeds", type=int, default=None,
                         help="training seeds per learned agent, for the intervals and Fig. 3's bands "
                              "(default: the profile's)")
@@ -1968,9 +1984,9 @@ def run_pipeline(args, argv):
     print(f"figures: {os.path.dirname(paths[0])}/fig1..fig11_*.png; tables and claims: {out}/RESULTS.md "
           f"(across tasks: {out}/TASKS.md); "
           f"numbers: {out}/results.json")
-    mark = smoke_test_mark(args.profile)
+    mark, reason = smoke_test_mark(args.profile, profile), smoke_test_reason(args.profile, profile)
     if mark:
-        print(f"the {args.profile} profile is a smoke test: its verdicts show that the pipeline runs, nothing more")
+        print(f"{reason.replace('`', '')}: its verdicts show that the pipeline runs, nothing more")
     for claim in results["claims"]:
         print(f"  {claim['id']} {claim['verdict']:<14} " + (f"{mark} " if mark else "") + claim["note"])
 

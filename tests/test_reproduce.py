@@ -605,10 +605,21 @@ def test_a_quick_run_says_next_to_every_verdict_that_it_is_a_smoke_test(quick_ru
     assert "smoke test" in console.split(verdict_lines[0])[0]
 
 
-def test_the_default_and_paper_profiles_carry_no_smoke_test_mark():
+def test_the_default_and_paper_profiles_carry_no_smoke_test_mark_unless_their_budget_is_cut():
     assert reproduce.smoke_test_mark("default") == reproduce.smoke_test_mark("paper") == ""
     assert reproduce.smoke_test_mark("quick") == reproduce.SMOKE_TEST_MARK
+    profile = lambda argv: reproduce.profile_of(reproduce.parse_args(argv))
+    assert reproduce.smoke_test_mark("default", profile([])) == ""
+    assert reproduce.smoke_test_mark("paper", profile(["--profile", "paper"])) == ""
+    assert reproduce.smoke_test_mark("default", profile(["--steps", "300000"])) == ""        # more is fine
+    assert reproduce.smoke_test_mark("default", profile(["--steps", "5000"])) == reproduce.SMOKE_TEST_MARK
+    assert reproduce.smoke_test_mark("paper", profile(["--profile", "paper", "--train-seeds", "2"])) == ""
+    reason = reproduce.smoke_test_reason("default", profile(["--steps", "5000"]))
+    assert reason == "this run's budget, 5,000 env steps per training, is below the default profile's 200,000"
     claims = [{"id": "C1", "claim": "x", "rule": "r", "verdict": "holds", "conditions": [], "note": ""}]
+    text = "\n".join(reproduce._claims_markdown(claims, "default", profile(["--steps", "5000"])))
+    assert "**This run's budget, 5,000 env steps per training, is below the default profile's 200,000:" in text
+    assert reproduce.SMOKE_TEST_MARK in text
     assert not any(reproduce.SMOKE_TEST_MARK in l for l in reproduce._claims_markdown(claims, "paper"))
     assert any(reproduce.SMOKE_TEST_MARK in l for l in reproduce._claims_markdown(claims, "quick"))
 
