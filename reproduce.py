@@ -275,7 +275,7 @@ def cached_json(folder: str, name: str, payload: dict, compute):
         try:
             return read_json(path)
         except UNREADABLE as error:
-            _discard(path, error, f"saved {name.replace('_', ' ')}")
+            _discard(path, error, "saved study")
     write_json(path, compute())
     return read_json(path)
 
@@ -1589,7 +1589,8 @@ def smoke_test_reason(profile_name: str, profile: hvac_hrl.Profile | None = None
         return f"the `{profile_name}` profile is a smoke test"
     floor = hvac_hrl.PROFILES["default"].steps
     if profile is not None and profile.steps < floor:
-        return f"this run's budget, {profile.steps:,} env steps per training, is below the default profile's {floor:,}"
+        return (f"this run trains on {profile.steps:,} env steps per main training, fewer than the default "
+                f"profile's {floor:,}")
     return ""
 
 
@@ -1607,8 +1608,8 @@ def _claims_markdown(claims: list, profile_name: str = "default", profile: hvac_
     mark, reason = smoke_test_mark(profile_name, profile), smoke_test_reason(profile_name, profile)
     lines = ["", "## The paper's claims", ""]
     if mark:
-        lines += [f"**{reason[0].upper() + reason[1:]}: its budget is too small for any claim, so every verdict "
-                  "below only shows that the pipeline runs and means nothing about the paper.**", ""]
+        lines += [f"**{reason[0].upper() + reason[1:]}, a budget too small for any claim: every verdict below "
+                  "only shows that the pipeline runs and means nothing about the paper.**", ""]
     lines += [
               "Each rule is judged on 95% intervals: **holds** if every interval clears its threshold, **does not "
               "hold** if one lies wholly on the wrong side, **inconclusive** if one straddles it "
@@ -1986,7 +1987,7 @@ def run_pipeline(args, argv):
           f"numbers: {out}/results.json")
     mark, reason = smoke_test_mark(args.profile, profile), smoke_test_reason(args.profile, profile)
     if mark:
-        print(f"{reason.replace('`', '')}: its verdicts show that the pipeline runs, nothing more")
+        print(f"{reason.replace('`', '')}, a smoke-test budget: the verdicts show that the pipeline runs, nothing more")
     for claim in results["claims"]:
         print(f"  {claim['id']} {claim['verdict']:<14} " + (f"{mark} " if mark else "") + claim["note"])
 

@@ -607,6 +607,7 @@ def test_lla_returns_fit_the_support():
 
 def test_ctrl_c_prints_one_line_and_exits_130(tmp_path):
     import os
+    import re
     import signal
     import subprocess
     import sys
@@ -619,9 +620,10 @@ def test_ctrl_c_prints_one_line_and_exits_130(tmp_path):
         process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=err_file, text=True, env=env,
                                    cwd=os.path.dirname(hvac_hrl.__file__), preexec_fn=sigint_as_in_a_terminal)
         deadline = time.time() + 60
-        while "step/s" not in stderr.read_text() and time.time() < deadline:
-            time.sleep(0.1)                          # the progress bar has a rate once training is under way
-        time.sleep(0.5)
+        while not re.search(r"[1-9]\d*/\d+ \[", stderr.read_text()) and time.time() < deadline:
+            assert process.poll() is None, stderr.read_text()
+            time.sleep(0.1)                          # steps counted on the progress bar: training is under way
+        assert re.search(r"[1-9]\d*/\d+ \[", stderr.read_text()), "training did not start within 60 s"
         process.send_signal(signal.SIGINT)
         process.wait(timeout=60)
     err = stderr.read_text()

@@ -154,7 +154,7 @@ def test_a_corrupt_evaluation_or_checkpoint_is_reported_and_recomputed(quick_run
         reproduce.main(["--quick", "--out", str(quick_run), "--jobs", "2"])
     out = capsys.readouterr().out
     assert f"checkpoint {checkpoint} is unreadable" in out and f"evaluation {evaluation} is unreadable" in out
-    assert f"saved bounds {bounds} is unreadable" in out
+    assert f"saved study {bounds} is unreadable" in out
     assert "9 of 10 agents already" in out
     assert (quick_run / "results.json").read_bytes() == results     # retrained bit for bit
 
@@ -499,12 +499,12 @@ def sibling_runs(quick_run, tmp_path_factory):
     ten = root / "results_alpha_h10"
     shutil.copytree(paper / "checkpoints", ten / "checkpoints")
     before = {p.name for p in (ten / "checkpoints").glob("*.npz")}
+    shutil.copytree(paper / "eval", ten / "eval")          # nor its evaluations and studies
     with drawing_only("fig1"):
         reproduce.main(["--quick", "--reward", "alpha_h=10", "--agents", "hrl", "--out", str(ten), "--jobs", "2"])
     realistic = root / "results_realistic_alpha_h10"
-    with drawing_only("fig11"):                                # what these tests look at
-        reproduce.main(["--quick", "--plant", "realistic", "--reward", "alpha_h=10", "--agents", SIBLING_AGENTS,
-                        "--out", str(realistic), "--jobs", "2"])
+    reproduce.main(["--quick", "--plant", "realistic", "--reward", "alpha_h=10", "--agents", SIBLING_AGENTS,
+                    "--out", str(realistic), "--jobs", "2"])   # every figure, on another plant and reward
     return {"root": root, "paper": paper, "ten": ten, "realistic": realistic, "before": before}
 
 
@@ -515,6 +515,11 @@ def test_cached_trainings_of_one_reward_are_never_reused_for_another(sibling_run
     assert len(timings["trained_this_run"]) == trained     # retrained, not taken from the alpha_h = 30 runs
     after = {p.name for p in (ten / "checkpoints").glob("*.npz")}
     assert sibling_runs["before"] < after and len(after - sibling_runs["before"]) == trained
+    # nor the paper task's evaluations and reward studies, saved in the same eval/ folder
+    paper, alpha = (reproduce.read_json(str(f / "results.json")) for f in (sibling_runs["paper"], ten))
+    assert len(list((ten / "eval").glob("reward_studies_*.json"))) == 2
+    assert paper["summary"]["main"]["hbp"]["task_return"] != alpha["summary"]["main"]["hbp"]["task_return"]
+    assert paper["reward_studies"]["swap"] != alpha["reward_studies"]["swap"]
 
 
 def test_a_quick_run_at_a_new_reward_records_it(sibling_runs):
@@ -615,13 +620,36 @@ def test_the_default_and_paper_profiles_carry_no_smoke_test_mark_unless_their_bu
     assert reproduce.smoke_test_mark("default", profile(["--steps", "5000"])) == reproduce.SMOKE_TEST_MARK
     assert reproduce.smoke_test_mark("paper", profile(["--profile", "paper", "--train-seeds", "2"])) == ""
     reason = reproduce.smoke_test_reason("default", profile(["--steps", "5000"]))
-    assert reason == "this run's budget, 5,000 env steps per training, is below the default profile's 200,000"
+    assert reason == "this run trains on 5,000 env steps per main training, fewer than the default profile's 200,000"
     claims = [{"id": "C1", "claim": "x", "rule": "r", "verdict": "holds", "conditions": [], "note": ""}]
     text = "\n".join(reproduce._claims_markdown(claims, "default", profile(["--steps", "5000"])))
-    assert "**This run's budget, 5,000 env steps per training, is below the default profile's 200,000:" in text
+    assert "**This run trains on 5,000 env steps per main training, fewer than the default profile's 200,000, a" in text
     assert reproduce.SMOKE_TEST_MARK in text
     assert not any(reproduce.SMOKE_TEST_MARK in l for l in reproduce._claims_markdown(claims, "paper"))
     assert any(reproduce.SMOKE_TEST_MARK in l for l in reproduce._claims_markdown(claims, "quick"))
+
+
+def test_a_default_profile_run_cut_to_few_steps_is_marked_in_results_md(quick_run):
+    results = reproduce.read_json(str(quick_run / "results.json"))
+    timings = reproduce.read_json(str(quick_run / "timings.json"))
+    text = reproduce.results_markdown(dict(results, profile_name="default"), timings)   # as --steps 2304 would
+    assert "This run trains on 2,304 env steps per main training, fewer than the default profile's 200,000" in text
+    claim_lines = [l for l in text.splitlines() if re.match(r"\| C\d+:", l)]
+    assert claim_lines and all(reproduce.SMOKE_TEST_MARK in l for l in claim_lines)
+
+
+def test_a_saved_study_is_read_back_only_under_its_own_key(tmp_path, capsys):
+    calls = []
+    compute = lambda value: lambda: calls.append(value) or {"value": value, "missing": float("nan")}
+    first = reproduce.cached_json(str(tmp_path), "study", {"seeds": [1]}, compute(1))
+    again = reproduce.cached_json(str(tmp_path), "study", {"seeds": [1]}, compute(2))
+    other = reproduce.cached_json(str(tmp_path), "study", {"seeds": [2]}, compute(3))
+    assert calls == [1, 3] and again["value"] == first["value"] == 1 and other["value"] == 3
+    assert np.isnan(first["missing"])                     # the read-back form: null read back as NaN
+    path = next(p for p in tmp_path.glob("study_*.json") if '"value": 1' in p.read_text())
+    path.write_text("{")
+    assert reproduce.cached_json(str(tmp_path), "study", {"seeds": [1]}, compute(4))["value"] == 4
+    assert f"saved study {path} is unreadable" in capsys.readouterr().out
 
 
 def test_reward_folder_names_round_trip_and_numpy_floats_make_flags():
