@@ -18,7 +18,7 @@ Contents, in reading order:
     losses        TD, categorical projection + cross-entropy, DPG, MPO: one temperature dual
                   (``mpo_temperature``) and an M-step for each policy (Gaussian, categorical)
     Learner       act / observe / update / save, built from a LearnerConfig preset
-    files         ``atomic_write`` (every output file of the project goes through it), checkpoints
+    checkpoints   ``load_learner`` and its checks (files.py writes every file of the project)
     plumbing      ``use_fast_allocator``, a glibc setting that doubles the learner's speed
 
 Shapes: B batch, N sampled actions, A action dimensions, H heads, J joint actions, K atoms,
@@ -30,13 +30,15 @@ import dataclasses
 import json
 import math
 import os
-import secrets
 import warnings
 import zipfile
 import zlib
 from dataclasses import dataclass
 
 import numpy as np
+
+import checks
+import files
 
 
 class NonFiniteError(FloatingPointError):
@@ -188,13 +190,13 @@ class MLP:
         """y, caches = forward(x) through ``ops[start:stop]``: ``start`` skips the first ops (a first layer
         computed outside), ``stop=-1`` leaves out the head (a head computed outside)."""
         caches = []
-        for kind, i in self.ops[start:stop]:
-            if kind == "linear":
+        for layer, i in self.ops[start:stop]:
+            if layer == "linear":
                 x, cache = linear_forward(x, self.params[f"W{i}"], self.params[f"b{i}"])
-            elif kind == "layernorm":
+            elif layer == "layernorm":
                 x, cache = layernorm_forward(x, self.params["ln_g"], self.params["ln_b"])
             else:
-                x, cache = ACTIVATIONS[kind][0](x)
+                x, cache = ACTIVATIONS[layer][0](x)
             caches.append(cache)
         return x, caches
 
@@ -206,19 +208,19 @@ class MLP:
         """The output of ``forward`` without caches, in place where it can be: for target networks and
         acting, which never run backward. With ``start`` > 0, ``x`` is overwritten; ``centred`` says it is
         already centred for the layer norm."""
-        for kind, i in self.ops[start:]:
-            if kind == "linear":
+        for layer, i in self.ops[start:]:
+            if layer == "linear":
                 x = x @ self.params[f"W{i}"]
                 x += self.params[f"b{i}"]
-            elif kind == "layernorm":
+            elif layer == "layernorm":
                 if not centred:
                     x -= _mean_last(x)
                 x *= 1.0 / np.sqrt(_mean_last(x * x) + LN_EPS)
                 x *= self.params["ln_g"]
                 x += self.params["ln_b"]
-            elif kind == "tanh":
+            elif layer == "tanh":
                 np.tanh(x, out=x)
-            elif kind == "elu":
+            elif layer == "elu":
                 negative_part = np.minimum(x, shared_zeros(x))
                 np.expm1(negative_part, out=negative_part)
                 np.maximum(x, negative_part, out=x)
@@ -231,17 +233,17 @@ class MLP:
         like ``params``. ``param_grads=False`` returns only dx (grads empty), e.g. dQ/da for DPG.
         """
         grads = {}
-        for (kind, i), cache in zip(reversed(self.ops[start:stop]), reversed(caches)):
-            if kind == "linear":
+        for (layer, i), cache in zip(reversed(self.ops[start:stop]), reversed(caches)):
+            if layer == "linear":
                 dy, dW, db = linear_backward(dy, cache, self.params[f"W{i}"], param_grads)
                 if param_grads:
                     grads[f"W{i}"], grads[f"b{i}"] = dW, db
-            elif kind == "layernorm":
+            elif layer == "layernorm":
                 dy, dg, db = layernorm_backward(dy, cache, self.params["ln_g"])
                 if param_grads:
                     grads["ln_g"], grads["ln_b"] = dg, db
             else:
-                dy = ACTIVATIONS[kind][1](dy, cache)
+                dy = ACTIVATIONS[layer][1](dy, cache)
         return dy, grads
 
     def copy_from(self, other: "MLP"):
@@ -387,7 +389,8 @@ class ReplayBuffer:
                 self.next_obs[index])
 
 
-def n_step_transitions(obs, actions, rewards, n: int, gamma: float, terminated: bool = False) -> tuple:
+def n_step_transitions(obs, actions, rewards, n: int, gamma: float, terminated: bool = False,
+                       stops=None) -> tuple:
     """n-step transitions from a trajectory, one starting at every step.
 
     Args:
@@ -397,11 +400,13 @@ def n_step_transitions(obs, actions, rewards, n: int, gamma: float, terminated: 
         gamma: the discount per step.
         terminated: True if o_T is a terminal state. A time-limit truncation
             (False) bootstraps from o_T; a termination does not.
+        stops: optional, rewards' shape, bool: ``stops[t]`` True ends every transition that spans step t
+            at o_{t+1} (it bootstraps from there), e.g. where a high level decides anew.
     Returns:
         (obs, action, reward, discount, next_obs), one row per start step (time
         and batch flattened together, time first): reward = sum_{i<k} gamma^i r_{t+i}, discount = gamma^k
         (0 if the k steps reach a terminal state), next_obs = o_{t+k}, where
-        k = min(n, T - t).
+        k = min(n, T - t) (and, with ``stops``, no step past the first stop at or after t).
     """
     if n < 1:
         raise ValueError(f"n must be >= 1, got {n}")
@@ -410,6 +415,8 @@ def n_step_transitions(obs, actions, rewards, n: int, gamma: float, terminated: 
     if len(obs) != T + 1 or len(actions) != T:
         raise ValueError(f"need T+1 observations and T actions for T = {T} rewards, got {len(obs)} and "
                          f"{len(actions)}")
+    if stops is not None:
+        return _n_step_with_stops(obs, actions, rewards, n, gamma, terminated, np.asarray(stops, dtype=bool))
     out_reward = np.zeros_like(rewards)
     out_discount = np.zeros_like(rewards)
     end = np.minimum(np.arange(T) + n, T)
@@ -421,6 +428,30 @@ def n_step_transitions(obs, actions, rewards, n: int, gamma: float, terminated: 
         return obs[:-1], actions, out_reward, out_discount, obs[end]
     flat = lambda x: x.reshape((-1,) + x.shape[2:])        # (T, B, ...) -> (T * B, ...)
     return flat(obs[:-1]), flat(actions), flat(out_reward), flat(out_discount), flat(obs[end])
+
+
+def _n_step_with_stops(obs, actions, rewards, n, gamma, terminated, stops) -> tuple:
+    """n_step_transitions where ``stops`` cut the windows (see there); every array time-major."""
+    T = len(rewards)
+    if stops.shape != rewards.shape:
+        raise ValueError(f"stops must have the rewards' shape {rewards.shape}, got {stops.shape}")
+    end = np.empty(rewards.shape, dtype=np.int64)
+    after = np.full(rewards.shape[1:], T, dtype=np.int64)     # o index where the next stop ends a window
+    for t in range(T - 1, -1, -1):
+        after = np.where(stops[t], t + 1, after)
+        end[t] = np.minimum(after, t + n)
+    padded = np.concatenate([rewards, np.zeros((n,) + rewards.shape[1:])])
+    out_reward, out_discount = np.zeros_like(rewards), np.zeros_like(rewards)
+    steps = np.arange(n).reshape((n,) + (1,) * (rewards.ndim - 1))
+    for t in range(T):
+        k = end[t] - t
+        out_reward[t] = np.sum(np.where(steps < k, gamma ** steps * padded[t:t + n], 0.0), axis=0)
+        out_discount[t] = np.where(terminated & (end[t] == T), 0.0, gamma ** k)
+    if rewards.ndim == 1:
+        return obs[:-1], actions, out_reward, out_discount, obs[end]
+    next_obs = obs[end, np.arange(rewards.shape[1])[None, :]]
+    flat = lambda x: x.reshape((-1,) + x.shape[2:])
+    return flat(obs[:-1]), flat(actions), flat(out_reward), flat(out_discount), flat(next_obs)
 
 
 # ---------------------------------------------------------------------------
@@ -681,45 +712,33 @@ def categorical_mpo_loss(log_prior, q, logits_heads, target_logits_heads, heads,
 # ---------------------------------------------------------------------------
 # The learner
 # ---------------------------------------------------------------------------
-# LearnerConfig's numeric fields: (low, high, low end open); the high end is always closed.
-_NUMBER_RANGES = {
-    "obs_dim": (1, math.inf, False), "discount": (0.0, 1.0, False), "n_step": (1, math.inf, False),
-    "batch_size": (1, math.inf, False), "target_period": (1, math.inf, False),
-    "critic_lr": (0.0, math.inf, True), "policy_lr": (0.0, math.inf, True), "dual_lr": (0.0, math.inf, True),
-    "clip_norm": (0.0, math.inf, True), "num_atoms": (2, math.inf, False),
-    "v_min": (-math.inf, math.inf, False), "v_max": (-math.inf, math.inf, False),
-    "num_samples": (1, math.inf, False), "epsilon": (0.0, math.inf, True), "epsilon_mean": (0.0, math.inf, True),
+# LearnerConfig's numeric fields: (low, high, low end open); the high end is always closed. The upper bounds
+# are typo guards where a value exhausts memory or breaks the arithmetic (one update builds arrays of
+# batch x samples x atoms, the replay ring is replay_size x (2 O + A + 2) float32 numbers).
+MAX_WIDTH = 4096            # units in a hidden layer, and observation entries (ours: 64; ACME's largest: 512)
+MAX_ATOMS = 1001            # categorical critic atoms (C51 and ACME: 51)
+MAX_SAMPLES = 1024          # MPO's sampled actions per state (ACME: 20; ours 16)
+MAX_BATCH = 65_536          # transitions per update (ACME: 256)
+MAX_REPLAY = 10_000_000     # transitions in replay (ACME: 1,000,000; 10^7 of our LLA's are ~2.2 GB)
+MAX_SUPPORT = 1e6           # |v_min|, |v_max|: the support's ends (ACME: 150); our returns are scaled into +-150
+MAX_N_STEP = 1000           # steps per n-step transition (ACME: 5)
+MAX_PERIOD = 10**9          # learner steps between target-network copies (ACME: 100)
+NUMBER_RANGES = {
+    "obs_dim": (1, MAX_WIDTH, False), "discount": (0.0, 1.0, False), "n_step": (1, MAX_N_STEP, False),
+    "batch_size": (1, MAX_BATCH, False), "target_period": (1, MAX_PERIOD, False),
+    "critic_lr": (0.0, 1.0, True), "policy_lr": (0.0, 1.0, True), "dual_lr": (0.0, 1.0, True),
+    "clip_norm": (0.0, math.inf, True), "num_atoms": (2, MAX_ATOMS, False),
+    "v_min": (-MAX_SUPPORT, MAX_SUPPORT, False), "v_max": (-MAX_SUPPORT, MAX_SUPPORT, False),
+    "num_samples": (1, MAX_SAMPLES, False), "epsilon": (0.0, math.inf, True), "epsilon_mean": (0.0, math.inf, True),
     "epsilon_std": (0.0, math.inf, True), "epsilon_policy": (0.0, math.inf, True),
     "init_temperature_param": (-math.inf, math.inf, False), "init_alpha_mean_param": (-math.inf, math.inf, False),
     "init_alpha_std_param": (-math.inf, math.inf, False), "init_scale": (0.0, math.inf, True),
-    "min_scale": (0.0, math.inf, True), "sigma": (0.0, math.inf, False), "replay_size": (1, math.inf, False),
-    "min_replay": (0, math.inf, False),
+    "min_scale": (0.0, math.inf, True), "sigma": (0.0, math.inf, False), "replay_size": (1, MAX_REPLAY, False),
+    "min_replay": (0, MAX_REPLAY, False),
 }
-_INTEGER_FIELDS = {"obs_dim", "n_step", "batch_size", "target_period", "num_atoms", "num_samples", "replay_size",
-                   "min_replay"}
-
-
-def _in_range(value, low, high, low_open: bool, integer: bool) -> bool:
-    """True if ``value`` is a finite real number (an integer if asked) in the range; NaN, inf and bools fail."""
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
-        return False
-    if integer and not isinstance(value, (int, np.integer)):
-        return False
-    if not math.isfinite(value):
-        return False
-    return (low < value if low_open else low <= value) and value <= high
-
-
-def _range_text(low, high, low_open: bool, integer: bool) -> str:
-    kind = "an integer" if integer else "a finite number"
-    if high == math.inf:
-        return kind if low == -math.inf else f"{kind} {'>' if low_open else '>='} {low}"
-    interval = f"in {'(' if low_open else '['}{low}, {high}]"
-    return f"an integer {interval}" if integer else interval
-
-
-def _config_error(kind, name: str, allowed: str, value):
-    raise ValueError(f"LearnerConfig({kind}): {name} must be {allowed}, got {value!r}")
+INTEGER_FIELDS = {"obs_dim", "n_step", "batch_size", "target_period", "num_atoms", "num_samples", "replay_size",
+                  "min_replay"}
+SET_BY_THE_CALLER = ("preset", "obs_dim", "action_dim")   # make_learner's own arguments, never overrides
 
 
 @dataclass
@@ -729,7 +748,7 @@ class LearnerConfig:
     ``critic`` and ``policy`` are the two choices that make the presets differ.
     """
 
-    kind: str = "dmpo"                # preset name, used in messages and checkpoints
+    preset: str = "dmpo"              # the PRESETS entry it was made from, named in messages and checkpoints
     obs_dim: int = 1
     action_dim: object = 1            # what the policy outputs. Continuous: A, the action vector's size
                                       # (actions in [-1, 1]; the flat agents pass the env's 2n). Discrete:
@@ -771,9 +790,8 @@ class LearnerConfig:
                                       # next_obs. False leaves out those whose discount is 0: terminal or
                                       # horizon states, where the critic is never trained when they are
                                       # never a start state. The HLA (hvac_hrl.HLA_LEARNER, up to a third
-                                      # of whose next states are horizon states) sets False: HRL at the
-                                      # default profile, 2 seeds, greedy task return 3,351/1,555 ->
-                                      # 3,530/3,664 (README deviation 12). False needs non-terminal samples: on a
+                                      # of whose next states are horizon states) sets False (README deviation
+                                      # 12 has what that measured). False needs non-terminal samples: on a
                                       # one-step task (every discount 0) no row qualifies, so update()
                                       # skips the policy step, warns once and counts it (policy_skipped).
 
@@ -782,48 +800,49 @@ class LearnerConfig:
             self.action_dim = tuple(self.action_dim)
         if isinstance(self.critic_hidden, list) or isinstance(self.policy_hidden, list):
             self.critic_hidden, self.policy_hidden = tuple(self.critic_hidden), tuple(self.policy_hidden)
-        fail = lambda name, allowed: _config_error(self.kind, name, allowed, getattr(self, name))
-        for name, allowed in (("kind", None), ("critic", ("scalar", "categorical")), ("policy", ("dpg", "mpo")),
-                              ("dtype", ("float32", "float64"))):
-            value = getattr(self, name)
-            if not isinstance(value, str) or not value or (allowed and value not in allowed):
-                fail(name, f"one of {allowed}" if allowed else "a non-empty string")
-        for name in ("discrete", "policy_on_terminal"):
-            if not isinstance(getattr(self, name), (bool, np.bool_)):
-                fail(name, "True or False")
-        for name, (low, high, low_open) in _NUMBER_RANGES.items():
-            integer = name in _INTEGER_FIELDS
-            if not _in_range(getattr(self, name), low, high, low_open, integer):
-                fail(name, _range_text(low, high, low_open, integer))
-            setattr(self, name, (int if integer else float)(getattr(self, name)))   # NumPy scalars -> JSON-able
-        for name in ("critic_hidden", "policy_hidden"):
-            if not isinstance(getattr(self, name), tuple) or not all(
-                    _in_range(h, 1, math.inf, False, integer=True) for h in getattr(self, name)):
-                fail(name, "a tuple of integer layer widths >= 1")
-            setattr(self, name, tuple(int(h) for h in getattr(self, name)))
+        name = lambda field: f"LearnerConfig({self.preset}).{field}"
+        checks.check(isinstance(self.preset, str) and bool(self.preset),
+                     f"LearnerConfig.preset must be a non-empty string, got {self.preset!r}")
+        for field, allowed in (("critic", ("scalar", "categorical")), ("policy", ("dpg", "mpo")),
+                               ("dtype", ("float32", "float64"))):
+            checks.check_choice(name(field), getattr(self, field), allowed)
+        for field in ("discrete", "policy_on_terminal"):
+            checks.check_bool(name(field), getattr(self, field))
+        for field, (low, high, low_open) in NUMBER_RANGES.items():
+            if field in INTEGER_FIELDS:
+                checks.check_integer(name(field), getattr(self, field), low, high)
+            else:
+                checks.check_number(name(field), getattr(self, field), low, high, low_open)
+            setattr(self, field, (int if field in INTEGER_FIELDS else float)(getattr(self, field)))   # JSON-able
+        for field in ("critic_hidden", "policy_hidden"):
+            widths = getattr(self, field)
+            checks.check(isinstance(widths, tuple) and all(checks.is_integer(h) and 1 <= h <= MAX_WIDTH for h in widths),
+                         f"{name(field)} must be a tuple of integer layer widths in 1..{MAX_WIDTH}, got {widths!r}")
+            setattr(self, field, tuple(int(h) for h in widths))
         self.discrete, self.policy_on_terminal = bool(self.discrete), bool(self.policy_on_terminal)
-        self._check_combinations(fail)
+        self._check_combinations(name)
         if isinstance(self.action_dim, tuple):
             self.action_dim = tuple(int(h) for h in self.action_dim)
         else:
             self.action_dim = int(self.action_dim)
 
-    def _check_combinations(self, fail):
-        """The checks that relate two fields."""
+    def _check_combinations(self, name):
+        """The checks that relate two fields (``name(field)`` is the field as messages name it)."""
         heads = self.action_dim if isinstance(self.action_dim, tuple) else (self.action_dim,)
-        if not heads or not all(_in_range(h, 1, math.inf, False, integer=True) for h in heads):
-            fail("action_dim", "an integer >= 1 (or, discrete, a tuple of integer head sizes >= 1)")
-        if isinstance(self.action_dim, tuple) and not self.discrete:
-            fail("action_dim", "an integer for continuous actions (a tuple of head sizes needs discrete=True)")
-        if self.discrete and (self.policy, self.critic) != ("mpo", "categorical"):
-            fail("discrete", "False unless policy='mpo' and critic='categorical' (dmpo_discrete)")
-        if not self.v_min < self.v_max:
-            fail("v_max", f"> v_min = {self.v_min}")
-        if self.replay_size < self.batch_size:
-            fail("replay_size", f">= batch_size = {self.batch_size}")
-        if self.min_replay > self.replay_size:        # replay could never hold min_replay: no update, ever
-            _config_error(self.kind, "min_replay", f"<= replay_size = {self.replay_size} (replay never holds more)",
-                          self.min_replay)
+        checks.check(bool(heads) and all(checks.is_integer(h) and 1 <= h <= MAX_WIDTH for h in heads),
+                     f"{name('action_dim')} must be an integer in 1..{MAX_WIDTH} (or, discrete, a tuple of integer "
+                     f"head sizes in 1..{MAX_WIDTH}), got {self.action_dim!r}")
+        checks.check(not isinstance(self.action_dim, tuple) or self.discrete,
+                     f"{name('action_dim')} must be an integer for continuous actions (a tuple of head sizes needs "
+                     f"discrete=True), got {self.action_dim!r}")
+        checks.check(not self.discrete or (self.policy, self.critic) == ("mpo", "categorical"),
+                     f"{name('discrete')} must be False unless policy='mpo' and critic='categorical' (dmpo_discrete)")
+        checks.check(self.v_min < self.v_max, f"{name('v_max')} must be > v_min = {self.v_min}, got {self.v_max!r}")
+        checks.check(self.replay_size >= self.batch_size,
+                     f"{name('replay_size')} must be >= batch_size = {self.batch_size}, got {self.replay_size!r}")
+        checks.check(self.min_replay <= self.replay_size,      # replay could never hold min_replay: no update, ever
+                     f"{name('min_replay')} must be <= replay_size = {self.replay_size} (replay never holds more), "
+                     f"got {self.min_replay!r}")
 
     @property
     def heads(self) -> tuple:
@@ -853,7 +872,7 @@ class Learner:
 
     def __init__(self, config: LearnerConfig, seed: int = 0):
         if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
-            raise ValueError(f"{config.kind}: seed must be an integer >= 0, got {seed!r}")
+            raise ValueError(f"{config.preset}: seed must be an integer >= 0, got {seed!r}")
         self.config = cfg = config
         self.rng = np.random.default_rng(seed)
         self.dtype = dtype = np.dtype(cfg.dtype).type
@@ -906,9 +925,9 @@ class Learner:
     def _obs(self, obs):
         obs = np.asarray(obs, dtype=self.dtype)
         if obs.ndim != 2 or obs.shape[1] != self.obs_dim:
-            raise ValueError(f"{self.config.kind}: observations must have shape (B, {self.obs_dim}), got {obs.shape}")
+            raise ValueError(f"{self.config.preset}: observations must have shape (B, {self.obs_dim}), got {obs.shape}")
         if not np.isfinite(obs).all():
-            raise ValueError(f"{self.config.kind}: observations must be finite")
+            raise ValueError(f"{self.config.preset}: observations must be finite")
         return obs
 
     def act(self, obs, explore: bool) -> np.ndarray:
@@ -919,7 +938,7 @@ class Learner:
         (B,) for one head or (B, H) for several; sampled from pi with ``explore``, its mode without.
         """
         if not isinstance(explore, (bool, np.bool_)):
-            raise ValueError(f"{self.config.kind}: explore must be True or False, got {explore!r}")
+            raise ValueError(f"{self.config.preset}: explore must be True or False, got {explore!r}")
         obs, cfg = self._obs(obs), self.config
         raw = self.policy(obs)
         if cfg.discrete:
@@ -944,6 +963,14 @@ class Learner:
             action = mean + std * self.rng.standard_normal(mean.shape, dtype=self.dtype) if explore else mean
         return np.clip(action, -1.0, 1.0)
 
+    def q_values(self, obs) -> np.ndarray:
+        """A discrete learner's view of its choices: the online critic's expected value of every joint action,
+        (B, O) -> (B, J) (joint actions in np.ravel_multi_index order of the heads), in the critic's units."""
+        if not self.config.discrete:
+            raise ValueError(f"{self.config.preset}: q_values is for discrete learners (dmpo_discrete)")
+        obs = self._obs(obs)
+        return softmax(self.critic(obs).reshape(len(obs), self.num_joint, -1)) @ self.atoms
+
     # -- storing -------------------------------------------------------------------
     def observe(self, obs, action, reward, discount, next_obs):
         """Add a batch of B transitions to replay.
@@ -961,39 +988,39 @@ class Learner:
                 continuous preset learns worse. ``policy_on_terminal=False`` (the HLA) leaves such rows
                 out of the policy loss; they are still stored with their real next_obs.
         """
-        kind = self.config.kind
+        who = self.config.preset
         obs, next_obs = self._obs(obs), self._obs(next_obs)
         reward = np.asarray(reward, dtype=self.dtype).reshape(-1)
         discount = np.asarray(discount, dtype=self.dtype).reshape(-1)
         action = np.asarray(action)
         width = len(self.heads) if self.config.discrete else self.action_size
         if not (action.shape == (len(obs), width) or (width == 1 and action.shape == (len(obs),))):
-            raise ValueError(f"{kind}: action must have shape ({len(obs)}, {width}) for {len(obs)} observations"
+            raise ValueError(f"{who}: action must have shape ({len(obs)}, {width}) for {len(obs)} observations"
                              f"{f' (or ({len(obs)},))' if width == 1 else ''}, got {action.shape}")
         if action.dtype.kind not in "iuf":
-            raise ValueError(f"{kind}: action must be real numbers, got dtype {action.dtype}")
+            raise ValueError(f"{who}: action must be real numbers, got dtype {action.dtype}")
         if not np.isfinite(action).all():
-            raise ValueError(f"{kind}: rewards, discounts and actions must be finite")
+            raise ValueError(f"{who}: rewards, discounts and actions must be finite")
         if self.config.discrete:
             if action.dtype.kind == "f" and not (action == np.round(action)).all():
-                raise ValueError(f"{kind}: discrete actions must be integers (in 0..head size - 1 {self.heads}), "
+                raise ValueError(f"{who}: discrete actions must be integers (in 0..head size - 1 {self.heads}), "
                                  f"got {action[action != np.round(action)][:3].tolist()}")
             action = action.reshape(len(obs), width).astype(np.int64)
             if (action < 0).any() or (action >= np.array(self.heads)).any():
-                raise ValueError(f"{kind}: discrete actions must be in 0..head size - 1 {self.heads}")
+                raise ValueError(f"{who}: discrete actions must be in 0..head size - 1 {self.heads}")
         else:
             if not (np.abs(action) <= 1.0).all():
-                raise ValueError(f"{kind}: continuous actions must be in [-1, 1] (act's range), got "
+                raise ValueError(f"{who}: continuous actions must be in [-1, 1] (act's range), got "
                                  f"{action[np.abs(action) > 1.0][:3].tolist()}")
             action = action.astype(self.dtype).reshape(len(obs), width)
         if not (len(reward) == len(discount) == len(obs) == len(next_obs)):
-            raise ValueError(f"{kind}: obs, action, reward, discount, next_obs need the same batch size")
+            raise ValueError(f"{who}: obs, action, reward, discount, next_obs need the same batch size")
         if not (np.isfinite(reward).all() and np.isfinite(discount).all()):
-            raise ValueError(f"{kind}: rewards, discounts and actions must be finite")
+            raise ValueError(f"{who}: rewards, discounts and actions must be finite")
         try:
             self.replay.add(obs, action, reward, discount, next_obs)
         except ValueError as error:
-            raise ValueError(f"{self.config.kind}: {error}") from None
+            raise ValueError(f"{self.config.preset}: {error}") from None
 
     @property
     def can_update(self) -> bool:
@@ -1010,7 +1037,7 @@ class Learner:
         """
         cfg = self.config
         if not self.can_update:
-            raise RuntimeError(f"{cfg.kind}: update() needs {max(cfg.batch_size, cfg.min_replay)} transitions in "
+            raise RuntimeError(f"{cfg.preset}: update() needs {max(cfg.batch_size, cfg.min_replay)} transitions in "
                                f"replay, has {self.replay.size}")
         if self.steps % cfg.target_period == 0:
             self.critic_target.copy_from(self.critic)
@@ -1047,7 +1074,7 @@ class Learner:
         """Count an update without a policy step; warn the first time (a learner never skips silently)."""
         self.policy_skips += 1
         if self.policy_skips == 1:
-            warnings.warn(f"learner '{self.config.kind}': update {self.steps} skipped its policy step: "
+            warnings.warn(f"learner '{self.config.preset}': update {self.steps} skipped its policy step: "
                           f"policy_on_terminal=False and every sampled transition is terminal (discount 0), "
                           f"so no row qualifies for the policy loss; the policy does not learn from such "
                           f"batches (update() reports policy_skipped; this warning is given once)",
@@ -1056,14 +1083,14 @@ class Learner:
     def _check_finite(self, values: dict):
         for name, value in values.items():
             if not math.isfinite(value):
-                raise NonFiniteError(f"learner '{self.config.kind}': {name} is {value} at learner step {self.steps}")
+                raise NonFiniteError(f"learner '{self.config.preset}': {name} is {value} at learner step {self.steps}")
 
     def _check_parameters(self):
         """Every parameter finite: one sum per flat buffer; a non-finite one is named (the first found)."""
         for prefix, views in (("critic", self.critic.params), ("policy", self.policy.params), ("dual", self.duals)):
             if not math.isfinite(float(np.sum(views.flat))):
                 name, value = next((k, v) for k, v in views.items() if not np.isfinite(v).all())
-                raise NonFiniteError(f"learner '{self.config.kind}': parameter {prefix}.{name} is "
+                raise NonFiniteError(f"learner '{self.config.preset}': parameter {prefix}.{name} is "
                                      f"{float(np.sum(value))} at learner step {self.steps}")
 
     # speed: plain form net.forward(concat(obs broadcast to (N, B, O), actions))[0]; tests/test_agents_grad.py::test_infer_and_the_tiled_critic_give_forwards_numbers checks they agree
@@ -1294,71 +1321,35 @@ class Learner:
         The replay buffer is not saved: a reloaded learner acts identically, and
         learns on from whatever it observes next.
         """
-        save_npz(path, self.state_dict())
+        files.save_npz(path, self.state_dict())
 
 
-def make_learner(kind: str, obs_dim: int, action_dim, seed: int = 0, **overrides) -> Learner:
+def make_learner(preset: str, /, obs_dim: int, action_dim, seed: int = 0, **overrides) -> Learner:
     """A learner from a preset: ``ddpg``, ``d4pg``, ``dmpo`` or ``dmpo_discrete``.
 
     Args:
-        kind: the preset.
+        preset: the PRESETS entry (positional).
         obs_dim: observation size O.
         action_dim: continuous: action size A (actions in [-1, 1]); dmpo_discrete: the
             number of actions, or a tuple of head sizes (a product of categoricals).
         seed: an integer >= 0; seeds the learner's only generator (init, replay sampling, exploration).
-        overrides: any LearnerConfig field, e.g. ``critic_hidden=(32, 32)``.
+        overrides: any other LearnerConfig field, e.g. ``critic_hidden=(32, 32)``.
     """
-    if kind not in PRESETS:
-        raise ValueError(f"kind must be one of {sorted(PRESETS)}, got {kind!r}")
+    checks.check(isinstance(preset, str) and preset in PRESETS, f"preset must be one of {sorted(PRESETS)}, got {preset!r}")
+    again = sorted(set(overrides) & set(SET_BY_THE_CALLER + ("kind",)))
+    checks.check(not again, f"make_learner: {', '.join(again)} given as an override; the preset (once called kind), "
+                            f"obs_dim and action_dim are make_learner's own arguments: pass each once")
     unknown = set(overrides) - {f.name for f in dataclasses.fields(LearnerConfig)}
-    if unknown:
-        raise ValueError(f"unknown LearnerConfig fields {sorted(unknown)}")
-    settings = dict(PRESETS[kind], **overrides)
-    return Learner(LearnerConfig(kind=kind, obs_dim=obs_dim, action_dim=action_dim, **settings), seed=seed)
+    checks.check(not unknown, f"make_learner: unknown LearnerConfig fields {sorted(unknown)}")
+    settings = dict(PRESETS[preset], **overrides)
+    return Learner(LearnerConfig(preset=preset, obs_dim=obs_dim, action_dim=action_dim, **settings), seed=seed)
 
 
 # ---------------------------------------------------------------------------
-# Files: atomic writes and checkpoints
+# Checkpoints (files.py writes them atomically)
 # ---------------------------------------------------------------------------
-def atomic_write(path: str, write) -> None:
-    """Write ``path`` all at once: ``write(tmp_path)`` fills a temporary file, then it is renamed over ``path``.
-
-    A reader sees the old file or the new one, never half of one. The temporary file,
-    "<basename>.<random>.tmp" in the same folder (so the rename stays on one file system),
-    is created with mode 0o666 less the user's umask, the mode any ordinary new file gets,
-    and is removed if ``write`` or the rename raises anything, KeyboardInterrupt included.
-
-    Args:
-        path: the file to write; its folder is created if missing.
-        write: callable(tmp_path) that writes the whole content to tmp_path (it may reopen it).
-    """
-    folder, name = os.path.split(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    while True:
-        tmp = os.path.join(folder, f"{name}.{secrets.token_hex(4)}.tmp")
-        try:
-            os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))   # the umask applies here
-            break
-        except FileExistsError:
-            continue
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
-
-
-def save_npz(path: str, arrays: dict):
-    """np.savez of ``arrays`` to ``path``, written atomically (``atomic_write``)."""
-    def write(tmp):
-        with open(tmp, "wb") as f:        # a file object: np.savez would append ".npz" to a bare name
-            np.savez(f, **arrays)
-    atomic_write(path, write)
-
-
-CHECKPOINT_VERSION = 2   # the layout of saved learners and controllers; raise it when that changes
+CHECKPOINT_VERSION = 3   # the layout of saved learners and controllers; raise it when that changes (3: the
+                         # LearnerConfig field 'kind' became 'preset', the checkpoint holds its key and checksum)
 
 
 def check_checkpoint_version(stored, path: str):

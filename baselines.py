@@ -1466,15 +1466,130 @@ class LookaheadReference:
         return action
 
 
-def _demo(seeds=range(5)):
-    """Print what each non-learning controller does on a few scenario seeds."""
+# ---------------------------------------------------------------------------
+# 9. Bring your own controller: a module:factory name made into a checked controller
+# ---------------------------------------------------------------------------
+class PolicyController:
+    """A plain policy function of the observation, ``policy(obs) -> action``, as a :class:`Controller`."""
+
+    def __init__(self, policy):
+        self.policy = policy
+
+    def reset(self, seed=None):
+        pass
+
+    def act(self, obs, info) -> np.ndarray:
+        return self.policy(obs)
+
+
+def _factory_arguments(factory, plant, scenario, reward) -> dict:
+    """The task's configs among ``plant``, ``scenario``, ``reward`` that ``factory`` takes by name."""
+    import inspect
+    try:
+        parameters = inspect.signature(factory).parameters
+    except (TypeError, ValueError):
+        return {}
+    given = {"plant": plant, "scenario": scenario, "reward": reward}
+    return {name: value for name, value in given.items() if name in parameters}
+
+
+def controller_from(name: str, plant=None, scenario=None, reward=None):
+    """The controller ``module:factory`` names, checked before any work (``--controller`` of reproduce.py and
+    of this module's command line).
+
+    ``module`` is imported (the current folder first, as ``python -m`` would); ``factory`` is called with the
+    task's ``plant``, ``scenario`` and ``reward`` configs that it takes by name (none, some or all). What it
+    returns must be a controller with ``reset(seed)`` and ``act(obs, info)`` (:class:`Controller`; the batched
+    pair is used if present), or a plain policy function ``policy(obs) -> action``. One step of the task's env
+    checks that the action has the env's shape (2n,) and is finite. Raises ValueError saying what is wrong.
+    """
+    import importlib
+    import sys
+    module_name, sep, factory_name = str(name).partition(":")
+    if not sep or not module_name or not factory_name:
+        raise ValueError(f"--controller takes MODULE:FACTORY (e.g. my_controllers:make), got {name!r}")
+    if "" not in sys.path and "." not in sys.path:
+        sys.path.insert(0, "")
+    try:
+        module = importlib.import_module(module_name)
+    except Exception as error:       # an import runs the module's own code: any failure is the user's to see
+        raise ValueError(f"--controller {name}: cannot import {module_name!r} ({type(error).__name__}: {error})") \
+            from None
+    factory = getattr(module, factory_name, None)
+    if not callable(factory):
+        raise ValueError(f"--controller {name}: module {module_name!r} has no callable {factory_name!r}")
+    plant, scenario, reward = _configs(plant, scenario, reward)
+    try:
+        made = factory(**_factory_arguments(factory, plant, scenario, reward))
+    except Exception as error:
+        raise ValueError(f"--controller {name}: {factory_name}() failed ({type(error).__name__}: {error})") from None
+    if not (callable(getattr(made, "reset", None)) and callable(getattr(made, "act", None))):
+        if not callable(made):
+            raise ValueError(f"--controller {name}: {factory_name}() returned {type(made).__name__}, which has neither "
+                             "reset(seed) and act(obs, info) (a controller) nor is a policy function of the observation")
+        made = PolicyController(made)
+    _check_one_step(made, name, plant, scenario, reward)
+    return made
+
+
+def _check_one_step(controller, name: str, plant, scenario, reward):
+    """ValueError unless ``controller``'s first action in the task's env has the env's shape and is finite."""
+    env = sim.ChillerPlantEnv(plant, scenario, reward)
+    obs, info = env.reset(seed=0)
+    try:
+        controller.reset(0)
+        action = np.asarray(controller.act(obs, info), dtype=float)
+    except Exception as error:
+        raise ValueError(f"--controller {name}: its first action failed ({type(error).__name__}: {error})") from None
+    if action.shape != (env.action_dim,) or not np.isfinite(action).all():
+        raise ValueError(f"--controller {name}: its actions must be {env.action_dim} finite numbers (enable flags "
+                         f"then setpoints, sim.encode_action), got shape {action.shape}")
+
+
+def _demo(seeds, plant=None, own=None):
+    """Print what each non-learning controller (and ``own``: (name, controller)) does on a few scenario seeds."""
     print(f"{'controller':<34}{'energy kWh':>11}{'violations':>11}{'starts':>8}{'return':>9}")
-    for name, make in (("HBP (paper §5.1)", HeuristicPolicy), ("feedback, one chiller", FeedbackPolicy),
-                       ("15-min look-ahead", LookaheadReference), ("energy-optimal", EnergyOptimalController)):
-        means = evaluate(make(), seeds)["mean"]
+    made = [("HBP (paper §5.1)", HeuristicPolicy(plant)), ("feedback, one chiller", FeedbackPolicy(plant)),
+            ("15-min look-ahead", LookaheadReference(plant)), ("energy-optimal", EnergyOptimalController(plant))]
+    for name, controller in made + ([own] if own else []):
+        means = evaluate(controller, seeds, plant=plant)["mean"]
         e, v, s, r = (means[k] for k in ("energy_kwh", "violation_steps", "chiller_starts", "task_return"))
-        print(f"{name:<34}{e:>11.0f}{v:>11.1f}{s:>8.1f}{r:>9.0f}")
+        print(f"{name:<34}{e:>11.0f}{v:>11.1f}{s:>8.1f}{r:>9.0f}", flush=True)
+
+
+MAX_DEMO_SEEDS = 1000       # the demo's --seeds: a typo guard (each seed is one episode of every controller)
+
+
+def main(argv=None):
+    """``python baselines.py``: what the controllers that do not learn do (see --help)."""
+    import argparse
+    import sys
+    parser = argparse.ArgumentParser(description="Print energy, violations, starts and task return of the "
+                                                 "non-learning controllers on a few scenario seeds.")
+    parser.add_argument("--seeds", type=int, default=5, help=f"scenario seeds 0..N-1, 1..{MAX_DEMO_SEEDS} (default 5)")
+    parser.add_argument("--plant", choices=sim.PLANT_PRESETS, default="paper", help="plant preset (default paper)")
+    parser.add_argument("--controller", default=None, metavar="MODULE:FACTORY",
+                        help="also your own controller (see controller_from): MODULE is imported, FACTORY() "
+                             "returns a controller with reset(seed) and act(obs, info), or a policy function")
+    args = parser.parse_args(argv)
+    if not 1 <= args.seeds <= MAX_DEMO_SEEDS:
+        parser.error(f"--seeds must be in 1..{MAX_DEMO_SEEDS}, got {args.seeds}")
+    plant = sim.plant_preset(args.plant)
+    own = None
+    if args.controller:
+        try:
+            own = (args.controller, controller_from(args.controller, plant))
+        except ValueError as error:
+            parser.error(str(error))
+    _demo(range(args.seeds), plant, own)
+    sys.stdout.flush()
 
 
 if __name__ == "__main__":
-    _demo()
+    import os
+    import sys
+    try:
+        main()
+    except BrokenPipeError:          # the reader of stdout stopped early (| head -1): end quietly, 128 + SIGPIPE
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        sys.exit(141)

@@ -30,6 +30,8 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 
 import agents  # noqa: E402
+import checks  # noqa: E402
+import files  # noqa: E402
 import hvac_hrl  # noqa: E402
 import sim  # noqa: E402
 
@@ -139,16 +141,21 @@ FIGURES = {
 }
 
 
+MAX_REPEATS = 1000   # --repeats: a typo guard (a repeat of the training figures takes a minute or more)
+
+
 def main(argv=None):
+    files.guard_streams("exit")          # the printed lines are the result: a reader gone early ends the run
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--only", default="", help="run only the figures whose name contains this text")
-    parser.add_argument("--repeats", type=int, default=REPEATS, help=f"repeats per figure (default {REPEATS})")
+    checks.add_once(parser, "--only", default="", help="run only the figures whose name contains this text")
+    checks.add_once(parser, "--repeats", type=int, default=REPEATS,
+                    help=f"repeats per figure, 1..{MAX_REPEATS} (default {REPEATS})")
     args = parser.parse_args(argv)
     chosen = [name for name in FIGURES if args.only in name]
     if not chosen:
         parser.error(f"--only {args.only!r} matches no figure; the figures are: {', '.join(FIGURES)}")
-    if args.repeats < 1:
-        parser.error(f"--repeats must be >= 1, got {args.repeats}")
+    if not 1 <= args.repeats <= MAX_REPEATS:
+        parser.error(f"--repeats must be in 1..{MAX_REPEATS}, got {args.repeats:,}")
     agents.use_fast_allocator()
     for name in chosen:
         measure, unit = FIGURES[name]

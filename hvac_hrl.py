@@ -56,6 +56,8 @@ from tqdm import tqdm
 
 import agents
 import baselines
+import checks
+import files
 import sim
 
 STEP_GOALS = (1, 3, 6, 12, 24, 48)   # 5 min .. 4 h (paper §4.3); a coarse set that includes 1 and 48
@@ -63,79 +65,130 @@ MARL_PERIOD = 12                     # paper §5.1: the MARL high-level agent ac
 MAX_GOAL = 48                        # 4 h, the scale of the LLA's step-goal inputs
 UPDATES_PER_STEP = 4.0               # learner updates per vector step of 32 buildings (the default profile)
 HLA_UPDATES_PER_STEP = 1.0           # the HLA's: it stores one transition per decision, not per step
-# The HLA's own LearnerConfig choices, under AgentConfig.hla_learner (which may override them): up to a
-# third of its next states are horizon states, which it leaves out of its policy loss (README deviation 12; see
-# agents.LearnerConfig.policy_on_terminal). The general dmpo_discrete preset keeps ACME's choice.
+HLA_TERMS = ("balance", "onoff", "power")   # paper §4.3: R_HLA = alpha_h h^lambda_h - alpha_o 1(..) + alpha_p p^lambda_p
+LLA_TERMS = ("power", "temperature")        # paper §4.3: R_LLA = alpha_p p^lambda_p - alpha_c c^lambda_c
+TASK_TERMS = ("balance", "onoff", "power", "temperature")   # R(t), paper §3.2: the flat agents' reward
+# The HLA's own LearnerConfig choice, the lowest override after the preset (training_config says the order):
+# up to a third of its next states are horizon states, which it leaves out of its policy loss (README
+# deviation 12; agents.LearnerConfig.policy_on_terminal). The general dmpo_discrete preset keeps ACME's choice.
 HLA_LEARNER = {"policy_on_terminal": False}
 EVAL_SEED_BASE = 10_000              # evaluation scenarios are seeds 10,000.. ; training draws its own
 LIMITED_STEPS = 28 * 24 * 12         # paper §5.5: 28 simulated days of 5-minute steps = 8,064
-# An upper bound on learner updates per vector step, to catch typos (1e300 would never end): 256 x the
-# default profile's 4; a DMPO update takes ~3.5 ms here (README, Speed), so 1,024 updates ~ 3.6 s a step.
-MAX_UPDATES_PER_STEP = 1024.0
-# Command-line bounds that catch typos before any work: 100 x the paper's 1M env steps per training (Fig. 3;
-# ~14 h of one core at ~2,000 steps/s, README, Speed), and 1,024 buildings side by side (bench.py's largest
-# batch; the env and replay arrays grow with it, and 1e11 buildings end in a MemoryError).
-MAX_STEPS = 100_000_000
-MAX_ENVS = 1024
-_SET_BY_THE_AGENT = {"kind", "obs_dim", "action_dim"}   # LearnerConfig fields the agent sets, not its overrides
+# Bounds that catch typos before any work (the same for reproduce.py and the command line below):
+MAX_UPDATES_PER_STEP = 1024.0        # learner updates per vector step: 256 x the default profile's 4 (a
+                                     # DMPO update takes a few ms, README's Speed: 1,024 are seconds a step)
+MAX_STEPS = 100_000_000              # env steps per training: 100 x the paper's 1M (Fig. 3), ~14 h of one core
+MAX_ENVS = 1024                      # buildings side by side: bench.py's largest batch (the env and replay
+                                     # arrays grow with it; 1e11 buildings end in a MemoryError)
+MAX_CHILLERS = 6                     # a two-level agent enumerates the 2^n enable patterns, and its HLA critic
+                                     # outputs 2^n x goals x atoms values: 64 x 6 x 51 = 19,584 for 6 chillers
+MAX_EVAL_SEEDS = 10_000              # evaluation episodes: their traces are (E, 144, n) arrays, ~0.2 GB at 10^4
+MAX_SEED = 2**31 - 1                 # training seeds: what np.random.default_rng takes is far larger; a typo guard
+# What determines a training: the code of these files (files.code_hash; comments and docstrings left out),
+# with the agent's registry entry, its AgentConfig, the sim configs, the seed and the budget (training_key).
+TRAINING_CODE = ("sim.py", "agents.py", "hvac_hrl.py", "checks.py", "files.py")
 
 
 # ---------------------------------------------------------------------------
 # The agent registry: one entry per agent, read by training, checkpoints and reproduce.py
 # ---------------------------------------------------------------------------
-KINDS = ("flat", "two-level", "fixed")
+FAMILIES = ("fixed", "flat", "two-level")   # what kind of controller an agent is, in the order tables show them
+GROUPS = ("main", "ablation")    # main: trained by every reproduce.py run; ablation: only when --agents names it
 
 
 @dataclass(frozen=True)
 class AgentSpec:
     """One agent of the comparison. ``register`` adds one; every consumer reads :data:`REGISTRY`.
 
-    kind           "flat" (one learner sets enable flags and setpoints every step), "two-level" (an HLA
+    family         "flat" (one learner sets enable flags and setpoints every step), "two-level" (an HLA
                    and an LLA, paper §4.3) or "fixed" (a non-learning reference controller of baselines.py)
-    learner        the ``agents.make_learner`` preset of the flat agent or of the LLA (None if fixed)
-    hla_learner    the HLA's preset (two-level only)
+    label, color   how tables and figures name and draw it
+    description    one line for --help and the README's tables
+    preset         the ``agents.PRESETS`` entry of the flat agent or of the LLA (None if fixed)
+    hla_preset     the HLA's preset (two-level only)
     step_goal      two-level: True if the HLA picks a step goal k (HRL), False if it acts every
                    ``AgentConfig.marl_period`` steps (MARL)
-    label, color   how tables and figures name and draw it
-    display        its place in tables and figures (ascending)
+    config         AgentConfig fields this agent sets (a variant's goal set, its HLA reward, ...)
+    learner, hla_learner   LearnerConfig overrides of the flat agent or LLA, and of the HLA
+    measured_s     {(profile, part): core-seconds of one training} measured on this project's machine
+                   (README, "Beyond one machine"); without one, the profile's estimate is printed as such
+    display        its place among its family in tables and figures (None: after the others of its family)
+    group          "main" (every run trains it) or "ablation" (a diagnosis variant, trained when named)
     make           fixed only: callable(plant, scenario, reward) -> a controller
+    order          its registration index (set by ``register``)
+    The dict-like fields are stored as sorted tuples of pairs, so an AgentSpec is hashable; the properties
+    ``config_overrides``, ``learner_overrides``, ``hla_learner_overrides`` and ``measured`` give them as dicts.
     """
 
     name: str
-    kind: str
+    family: str
     label: str
     color: str
-    display: int
-    learner: str | None = None
-    hla_learner: str | None = None
+    description: str = ""
+    preset: str | None = None
+    hla_preset: str | None = None
     step_goal: bool = False
+    config: tuple = ()
+    learner: tuple = ()
+    hla_learner: tuple = ()
+    measured_s: tuple = ()
+    display: float | None = None
+    group: str = "main"
     make: object = None
+    order: int = 0
 
     @property
     def learned(self) -> bool:
-        return self.kind != "fixed"
+        return self.family != "fixed"
+
+    config_overrides = property(lambda self: dict(self.config))
+    learner_overrides = property(lambda self: dict(self.learner))
+    hla_learner_overrides = property(lambda self: dict(self.hla_learner))
+    measured = property(lambda self: dict(self.measured_s))
+
+    def training_facts(self) -> dict:
+        """What of this entry shapes a training beyond its AgentConfig (which holds the overrides): in every
+        training key, so that an agent registered again with other facts is trained again."""
+        return {"family": self.family, "preset": self.preset, "hla_preset": self.hla_preset,
+                "step_goal": self.step_goal}
 
 
 REGISTRY: dict = {}      # name -> AgentSpec, in registration order (the order agents are trained)
 
 
-def register(name: str, kind: str, label: str, color: str, learner: str | None = None,
-             hla_learner: str | None = None, step_goal: bool = False, make=None,
-             display: int | None = None) -> AgentSpec:
-    """Add an agent to :data:`REGISTRY` (see :class:`AgentSpec`); ``display`` defaults to after every other."""
-    if kind not in KINDS:
-        raise ValueError(f"register: kind must be one of {KINDS}, got {kind!r}")
-    if kind != "fixed" and learner not in agents.PRESETS:
-        raise ValueError(f"register: learner must be one of {sorted(agents.PRESETS)}, got {learner!r}")
-    if kind == "two-level" and hla_learner not in agents.PRESETS:
-        raise ValueError(f"register: hla_learner must be one of {sorted(agents.PRESETS)}, got {hla_learner!r}")
-    if kind == "fixed" and not callable(make):
-        raise ValueError("register: a fixed agent needs make(plant, scenario, reward) -> controller")
-    if display is None:
-        display = max((s.display for s in REGISTRY.values()), default=-1) + 1
-    spec = AgentSpec(name, kind, label, color, display, learner, hla_learner, bool(step_goal), make)
-    REGISTRY[name] = spec
-    return spec
+def _pairs(mapping, what: str) -> tuple:
+    checks.check(mapping is None or isinstance(mapping, dict), f"register: {what} must be a dict, got {mapping!r}")
+    return tuple(sorted((mapping or {}).items(), key=lambda item: str(item[0])))
+
+
+def register(name: str, family: str, label: str, color: str, description: str = "", preset: str | None = None,
+             hla_preset: str | None = None, step_goal: bool = False, config: dict | None = None,
+             learner: dict | None = None, hla_learner: dict | None = None, measured_s: dict | None = None,
+             display: float | None = None, group: str = "main", make=None) -> AgentSpec:
+    """Add an agent to :data:`REGISTRY` (the fields: :class:`AgentSpec`); every value is checked, the overrides
+    by building the agent's default AgentConfig, so a bad entry raises ValueError here, not in training."""
+    checks.check(isinstance(name, str) and name.isidentifier(), f"register: name must be an identifier, got {name!r}")
+    checks.check_choice("register: family", family, FAMILIES)
+    checks.check_choice("register: group", group, GROUPS)
+    if family != "fixed":
+        checks.check_choice("register: preset", preset, tuple(agents.PRESETS))
+    if family == "two-level":
+        checks.check_choice("register: hla_preset", hla_preset, tuple(agents.PRESETS))
+    checks.check(family != "fixed" or callable(make), "register: a fixed agent needs make(plant, scenario, reward)")
+    checks.check(display is None or checks.is_real(display), f"register: display must be a number, got {display!r}")
+    entry = AgentSpec(name, family, label, color, description, preset, hla_preset, bool(step_goal),
+                      _pairs(config, "config"), _pairs(learner, "learner"), _pairs(hla_learner, "hla_learner"),
+                      _pairs(measured_s, "measured_s"), display, group, make,
+                      REGISTRY[name].order if name in REGISTRY else len(REGISTRY))
+    previous = REGISTRY.get(name)
+    REGISTRY[name] = entry
+    try:
+        if entry.learned:
+            training_config(name, "default")          # every override checked, with the profile's in place
+    except ValueError as error:
+        REGISTRY.pop(name) if previous is None else REGISTRY.__setitem__(name, previous)
+        raise ValueError(f"register({name!r}): {error}") from None
+    return entry
 
 
 def spec(name: str) -> AgentSpec:
@@ -145,9 +198,9 @@ def spec(name: str) -> AgentSpec:
     return REGISTRY[name]
 
 
-def learned_agents() -> tuple:
-    """The learned agents (flat and two-level), in registration order."""
-    return tuple(name for name, s in REGISTRY.items() if s.learned)
+def learned_agents(group: str | None = None) -> tuple:
+    """The learned agents (flat and two-level) in registration order; ``group``: only those of that group."""
+    return tuple(name for name, s in REGISTRY.items() if s.learned and group in (None, s.group))
 
 
 def fixed_agents() -> tuple:
@@ -156,27 +209,10 @@ def fixed_agents() -> tuple:
 
 
 def display_order() -> tuple:
-    """Every agent in the order tables and figures show them."""
-    return tuple(sorted(REGISTRY, key=lambda name: REGISTRY[name].display))
-
-
-def _energy_optimal(plant, scenario, reward):
-    """The least energy with at least one hand-over, its time searched where that is defined
-    (paper §5.3: both chillers should run)."""
-    n, n_d = plant.n_chillers, reward.n_desired
-    return baselines.EnergyOptimalController(plant, scenario, reward, handover=True,
-                                             handover_search=0 < n_d < n <= 2 * n_d)
-
-
-register("hbp", "fixed", "HBP", "#7f7f7f", display=0,
-         make=lambda plant, scenario, reward: baselines.HeuristicPolicy(plant, reward))   # paper §5.1
-register("optimal", "fixed", "Energy-optimal (perfect knowledge)", "#000000", display=1, make=_energy_optimal)
-register("dmpo", "flat", "DMPO", "#1f77b4", learner="dmpo", display=4)                   # paper §5.1
-register("ddpg", "flat", "DDPG", "#8c564b", learner="ddpg", display=3)
-register("d4pg", "flat", "D4PG", "#9467bd", learner="d4pg", display=2)
-register("marl", "two-level", "MARL", "#ff7f0e", learner="dmpo", hla_learner="dmpo_discrete", display=5)
-register("hrl", "two-level", "HRL", "#2ca02c", learner="dmpo", hla_learner="dmpo_discrete", step_goal=True,
-         display=6)                                                                        # paper §4.3
+    """Every agent in the order tables and figures show them: by family (FAMILIES), then its ``display``
+    (an entry without one after those with), then registration order."""
+    key = lambda s: (FAMILIES.index(s.family), math.inf if s.display is None else s.display, s.order)
+    return tuple(s.name for s in sorted(REGISTRY.values(), key=key))
 
 
 # ---------------------------------------------------------------------------
@@ -184,7 +220,8 @@ register("hrl", "two-level", "HRL", "#2ca02c", learner="dmpo", hla_learner="dmpo
 # ---------------------------------------------------------------------------
 @dataclass
 class AgentConfig:
-    """How an agent is built and trained. Every field is saved with the controller.
+    """How an agent is built and trained. Every field is saved with the controller. ``training_config``
+    builds the one of a registered agent, profile and part (with the order in which overrides apply).
 
     Reward scales. The critics' categorical support is ACME's [v_min, v_max] = [-150, 150]
     (51 atoms, 6 apart), so rewards are scaled to fit it. The bounds per step follow from
@@ -205,84 +242,74 @@ class AgentConfig:
     num_envs: int = 32                 # buildings stepped together while training
     updates_per_step: float = UPDATES_PER_STEP          # learner updates per vector step (flat agent, LLA)
     hla_updates_per_step: float = HLA_UPDATES_PER_STEP  # HLA updates per vector step (its transitions are fewer)
+    hla_samples_per_insert: float | None = None  # if set: the HLA's updates follow what it stores instead,
+                                       # batch_size / this many transitions per update (ACME's ratio: 32)
     step_goals: tuple = STEP_GOALS     # HRL: the HLA's choices of k
     marl_period: int = MARL_PERIOD     # MARL: steps between the HLA's decisions
     reward_scale: float = 0.05         # flat agents and the HLA: 34 / step -> ~130 over an episode
     lla_reward_scale: float = 0.1      # LLA: the returns of a random LLA with a chiller running fit (above)
+    hla_terms: tuple = HLA_TERMS       # the terms of R(t) the HLA is paid (paper §4.3; TASK_TERMS: all of R(t))
+    lla_goal_inputs: bool = True       # the LLA observes the step goal and the steps left (paper §4.3)
+    lla_cut_at_decisions: bool = False  # the LLA's n-step transitions stop at the HLA's next decision
     bootstrap_at_horizon: bool = False  # see horizon_discount
     learner: dict = field(default_factory=dict)      # LearnerConfig overrides, flat agent or LLA
     hla_learner: dict = field(default_factory=dict)  # LearnerConfig overrides, HLA
 
     def __post_init__(self):
-        as_tuples = lambda d: {k: tuple(v) if isinstance(v, list) else v for k, v in dict(d).items()}
+        f = "AgentConfig."
         for name in ("learner", "hla_learner"):                         # JSON round trip: lists -> tuples
-            if not isinstance(getattr(self, name), dict):
-                raise ValueError(f"AgentConfig: {name} must be a dict of LearnerConfig overrides, got "
-                                 f"{getattr(self, name)!r}")
-            setattr(self, name, as_tuples(getattr(self, name)))
+            checks.check(isinstance(getattr(self, name), dict),
+                         f"{f}{name} must be a dict of LearnerConfig overrides, got {getattr(self, name)!r}")
+            setattr(self, name, {k: tuple(v) if isinstance(v, list) else v for k, v in getattr(self, name).items()})
         goals = self.step_goals
-        if not isinstance(goals, (tuple, list)) or not goals or not all(_is_int(k) for k in goals) \
-                or not all(1 <= k <= MAX_GOAL for k in goals) or list(goals) != sorted(set(goals)):
-            raise ValueError(f"AgentConfig: step_goals must be a non-empty tuple of distinct integers in "
-                             f"1..{MAX_GOAL}, in increasing order, got {goals!r}")
+        checks.check(isinstance(goals, (tuple, list)) and bool(goals) and all(checks.is_integer(k) for k in goals)
+                     and all(1 <= k <= MAX_GOAL for k in goals) and list(goals) == sorted(set(goals)),
+                     f"{f}step_goals must be a non-empty tuple of distinct integers in 1..{MAX_GOAL}, in "
+                     f"increasing order, got {goals!r}")
         self.step_goals = tuple(int(k) for k in goals)
-        number = lambda x: _is_real(x) and math.isfinite(x)
-        checks = [
-            (self.agent in learned_agents(), f"agent must be one of {learned_agents()}, got {self.agent!r}"),
-            (_is_int(self.num_envs) and self.num_envs >= 1,
-             f"num_envs must be an integer >= 1, got {self.num_envs!r}"),
-            (all(number(x) and 0 <= x <= MAX_UPDATES_PER_STEP for x in (self.updates_per_step,
-                                                                        self.hla_updates_per_step)),
-             f"updates_per_step and hla_updates_per_step must be numbers in [0, {MAX_UPDATES_PER_STEP:g}], got "
-             f"{self.updates_per_step!r}, {self.hla_updates_per_step!r}"),
-            (_is_int(self.marl_period) and 1 <= self.marl_period <= MAX_GOAL,
-             f"marl_period must be an integer in 1..{MAX_GOAL}, got {self.marl_period!r}"),
-            (number(self.reward_scale) and number(self.lla_reward_scale) and self.reward_scale > 0
-             and self.lla_reward_scale > 0,
-             f"reward_scale and lla_reward_scale must be finite numbers > 0, got {self.reward_scale!r}, "
-             f"{self.lla_reward_scale!r}"),
-            (isinstance(self.bootstrap_at_horizon, bool),
-             f"bootstrap_at_horizon must be True or False, got {self.bootstrap_at_horizon!r}"),
-        ]
-        for ok, message in checks:
-            if not ok:
-                raise ValueError(f"AgentConfig: {message}")
-        for name, kind in self.learner_kinds().items():   # checked now, not when training builds the learner
-            _check_learner_overrides(name, kind, getattr(self, name))
+        terms = self.hla_terms
+        checks.check(isinstance(terms, (tuple, list)) and bool(terms) and set(terms) <= set(TASK_TERMS)
+                     and len(set(terms)) == len(terms),
+                     f"{f}hla_terms must be distinct terms of {TASK_TERMS}, got {terms!r}")
+        self.hla_terms = tuple(terms)
+        checks.check_choice(f + "agent", self.agent, learned_agents())
+        checks.check_integer(f + "num_envs", self.num_envs, 1, MAX_ENVS)
+        for name in ("updates_per_step", "hla_updates_per_step"):
+            checks.check_number(f + name, getattr(self, name), 0.0, MAX_UPDATES_PER_STEP)
+        if self.hla_samples_per_insert is not None:
+            checks.check_number(f + "hla_samples_per_insert", self.hla_samples_per_insert, 0.0, agents.MAX_BATCH,
+                                low_open=True)
+        checks.check_integer(f + "marl_period", self.marl_period, 1, MAX_GOAL)
+        for name in ("reward_scale", "lla_reward_scale"):
+            checks.check_number(f + name, getattr(self, name), 0.0, low_open=True)
+        for name in ("lla_goal_inputs", "lla_cut_at_decisions", "bootstrap_at_horizon"):
+            checks.check_bool(f + name, getattr(self, name))
+        for name, preset in self.learner_presets().items():   # checked now, not when training builds the learner
+            _check_learner_overrides(name, preset, getattr(self, name))
 
-    def learner_kinds(self) -> dict:
+    def learner_presets(self) -> dict:
         """The agents.PRESETS name each override dict is applied to: {"learner": ..., "hla_learner": ...}."""
         entry = spec(self.agent)
-        return {"learner": entry.learner, "hla_learner": entry.hla_learner or "dmpo_discrete"}
+        return {"learner": entry.preset, "hla_learner": entry.hla_preset or "dmpo_discrete"}
 
 
-def _is_int(x) -> bool:
-    """An integer (Python or NumPy), not a bool: what counts and sizes take."""
-    return isinstance(x, (int, np.integer)) and not isinstance(x, (bool, np.bool_))
-
-
-def _is_real(x) -> bool:
-    """A real number (Python or NumPy), not a bool."""
-    return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, (bool, np.bool_))
-
-
-def _check_learner_overrides(name: str, kind: str, overrides: dict):
+def _check_learner_overrides(name: str, preset: str, overrides: dict):
     """Raise ValueError (naming ``AgentConfig.<name>``) unless ``overrides`` make a valid LearnerConfig of
-    preset ``kind``; agents.LearnerConfig's own checks judge the values (sizes are the agent's to set)."""
-    fields_ = {f.name for f in dataclasses.fields(agents.LearnerConfig)} - _SET_BY_THE_AGENT
+    ``preset``; agents.LearnerConfig's own checks judge the values (sizes are the agent's to set)."""
+    fields_ = {f.name for f in dataclasses.fields(agents.LearnerConfig)} - set(agents.SET_BY_THE_CALLER)
     unknown = sorted(set(overrides) - fields_, key=str)
-    if unknown:
-        raise ValueError(f"AgentConfig: {name} has keys {unknown} that are not agents.LearnerConfig fields "
-                         f"(kind, obs_dim and action_dim are set by the agent)")
+    checks.check(not unknown, f"AgentConfig.{name} has keys {unknown} that are not agents.LearnerConfig fields "
+                               f"(preset, obs_dim and action_dim are set by the agent)")
     try:
-        agents.LearnerConfig(kind=kind, **dict(agents.PRESETS[kind], **overrides))
+        agents.LearnerConfig(preset=preset, **dict(agents.PRESETS[preset], **overrides))
     except ValueError as error:
-        raise ValueError(f"AgentConfig: {name}: {error}") from None
+        raise ValueError(f"AgentConfig.{name}: {error}") from None
 
 
 def default_config(agent: str, **overrides) -> AgentConfig:
-    """An AgentConfig for ``agent``; with no overrides, the default profile's main training."""
-    return AgentConfig(agent=agent, **overrides)
+    """The default profile's main-part AgentConfig of ``agent`` (training_config), with ``overrides`` replacing
+    its fields."""
+    return dataclasses.replace(training_config(agent, "default")[0], **overrides)
 
 
 # ---------------------------------------------------------------------------
@@ -290,6 +317,7 @@ def default_config(agent: str, **overrides) -> AgentConfig:
 # ---------------------------------------------------------------------------
 QUICK_LEARNER = dict(critic_hidden=(32, 32), policy_hidden=(32, 32), batch_size=64, min_replay=256)
 LIMITED_LEARNER = dict(min_replay=256)  # 28 days hold only ~1,300 HLA decisions: start learning from 256
+MAX_TRAIN_SEEDS = 1000                  # training seeds per agent: a typo guard (ours 5; 1,000 is days of CPU)
 
 
 @dataclass(frozen=True)
@@ -310,22 +338,27 @@ class Profile:
     learner: dict = field(default_factory=dict)          # LearnerConfig overrides (both levels), main part
     limited_learner: dict = field(default_factory=dict)  # LearnerConfig overrides (both levels), limited part
     limited_steps: int | None = LIMITED_STEPS            # env steps of a limited training; None: ``steps``
+    estimate_s_per_step: float = 6e-4  # core-seconds per env step printed for an agent with no measured time
+                                       # (AgentSpec.measured_s), labelled as an estimate: the slowest
+                                       # measured agent's rate on this project's machine, rounded up
 
     def __post_init__(self):
+        f = "Profile."
         for name in ("learner", "limited_learner"):      # a JSON round trip turns tuples into lists
+            checks.check(isinstance(getattr(self, name), dict),
+                         f"{f}{name} must be a dict of LearnerConfig overrides, got {getattr(self, name)!r}")
             object.__setattr__(self, name, {k: tuple(v) if isinstance(v, list) else v
-                                            for k, v in dict(getattr(self, name)).items()})
-        for name in ("steps", "num_envs", "limited_envs", "train_seeds", "eval_seeds"):
-            value = getattr(self, name)
-            if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 1:
-                raise ValueError(f"Profile.{name} must be an integer >= 1, got {value!r}")
+                                            for k, v in getattr(self, name).items()})
+        checks.check_integer(f + "steps", self.steps, 1, MAX_STEPS)
+        for name in ("num_envs", "limited_envs"):
+            checks.check_integer(f + name, getattr(self, name), 1, MAX_ENVS)
+        checks.check_integer(f + "train_seeds", self.train_seeds, 1, MAX_TRAIN_SEEDS)
+        checks.check_integer(f + "eval_seeds", self.eval_seeds, 1, MAX_EVAL_SEEDS)
         for name in ("updates_per_step", "hla_updates_per_step", "limited_updates_per_step"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-                raise ValueError(f"Profile.{name} must be a finite number >= 0, got {value!r}")
-        if self.limited_steps is not None and (not isinstance(self.limited_steps, (int, np.integer))
-                                               or self.limited_steps < 1):
-            raise ValueError(f"Profile.limited_steps must be an integer >= 1 or None, got {self.limited_steps!r}")
+            checks.check_number(f + name, getattr(self, name), 0.0, MAX_UPDATES_PER_STEP)
+        if self.limited_steps is not None:
+            checks.check_integer(f + "limited_steps", self.limited_steps, 1, MAX_STEPS)
+        checks.check_number(f + "estimate_s_per_step", self.estimate_s_per_step, 0.0)
 
 
 _DEFAULT_PROFILE = Profile(steps=200_000, num_envs=32, updates_per_step=UPDATES_PER_STEP,
@@ -333,15 +366,15 @@ _DEFAULT_PROFILE = Profile(steps=200_000, num_envs=32, updates_per_step=UPDATES_
                            limited_updates_per_step=UPDATES_PER_STEP, train_seeds=5, eval_seeds=20,
                            learner={}, limited_learner=LIMITED_LEARNER)
 PROFILES = {
-    # 19-26 minutes on 2 cores with reproduce.py --jobs 2 (1,154 s and 1,546 s measured on two machines,
-    # README): one training seed of every agent and part costs ~450-470 core-seconds on the faster one
-    # (reproduce.py --train-seeds 1), so the default profile's 5 seeds train in ~19 minutes there
+    # what the project's results come from (README): 5 training seeds of every agent in about half an hour
+    # on 2 cores (reproduce.py prints its estimate from the agents' measured times before training)
     "default": _DEFAULT_PROFILE,
     # the same pipeline on a tiny budget, small networks, the limited part as long as the main one:
-    # a smoke test, not a result
+    # a smoke test, not a result (a training takes a second or two: 1e-3 s a step, rounded up)
     "quick": Profile(steps=2 * 8 * sim.ScenarioConfig().episode_steps, num_envs=8, updates_per_step=1.0,
                      hla_updates_per_step=1.0, limited_envs=8, limited_updates_per_step=1.0, train_seeds=1,
-                     eval_seeds=3, learner=QUICK_LEARNER, limited_learner=QUICK_LEARNER, limited_steps=None),
+                     eval_seeds=3, learner=QUICK_LEARNER, limited_learner=QUICK_LEARNER, limited_steps=None,
+                     estimate_s_per_step=1e-3),
     # the paper's budget: 1M env steps per training (paper Fig. 3), otherwise the default profile
     "paper": dataclasses.replace(_DEFAULT_PROFILE, steps=1_000_000),
 }
@@ -354,6 +387,13 @@ def training_config(agent: str, profile: str | Profile = "default", part: str = 
     This is exactly what ``reproduce.py`` trains for that agent, profile and part, and what
     ``python hvac_hrl.py --agent AGENT --profile PROFILE --part PART`` trains.
 
+    The order in which settings apply, each later one winning (the one place it is written):
+        LearnerConfig: the preset (agents.PRESETS) < the HLA's own choice (HLA_LEARNER, the HLA only)
+                       < the profile's (Profile.learner: sizes for its budget) < the agent's (AgentSpec.learner,
+                       hla_learner: what makes a variant what it is, under every profile);
+        AgentConfig:   its defaults < the profile's budget (buildings, updates per step) < the agent's
+                       (AgentSpec.config).
+
     Args:
         agent: a learned agent of REGISTRY.
         profile: a name in PROFILES, or a Profile (e.g. one with reproduce's --steps override).
@@ -361,28 +401,83 @@ def training_config(agent: str, profile: str | Profile = "default", part: str = 
             ``limited_steps`` is None).
     """
     if isinstance(profile, str):
-        if profile not in PROFILES:
-            raise ValueError(f"profile must be one of {sorted(PROFILES)}, got {profile!r}")
+        checks.check_choice("profile", profile, tuple(PROFILES))
         profile = PROFILES[profile]
-    if part not in PARTS:
-        raise ValueError(f"part must be one of {PARTS}, got {part!r}")
+    checks.check_choice("part", part, PARTS)
     if part == "main":
         steps, envs, updates, learner = profile.steps, profile.num_envs, profile.updates_per_step, profile.learner
     else:
         steps = profile.steps if profile.limited_steps is None else profile.limited_steps
         envs, updates, learner = profile.limited_envs, profile.limited_updates_per_step, profile.limited_learner
-    config = AgentConfig(agent=agent, num_envs=envs, updates_per_step=updates,
-                         hla_updates_per_step=min(updates, profile.hla_updates_per_step),
-                         learner=dict(learner), hla_learner=dict(learner))
+    entry = spec(agent)
+    budget = dict(num_envs=envs, updates_per_step=updates, hla_updates_per_step=min(updates, profile.hla_updates_per_step))
+    config = AgentConfig(agent=agent, **{**budget, **entry.config_overrides},
+                         learner={**learner, **entry.learner_overrides},
+                         hla_learner={**learner, **entry.hla_learner_overrides})
     return config, steps
+
+
+def training_key(agent: str, part: str, seed: int, steps: int, config: AgentConfig, sim_configs: dict,
+                 code: str) -> str:
+    """The name a training is saved under, ``<agent>_<part>_seed<S>_<hash>``: the hash of everything that
+    defines it (the agent's registry facts and AgentConfig, the budget, the seed, the plant, scenario and
+    reward, and ``code``, a files.code_hash of TRAINING_CODE), so that a training of other settings never
+    takes its place, and reproduce.py and the command line name the same training alike."""
+    payload = {"agent": agent, "facts": spec(agent).training_facts(), "steps": int(steps), "seed": int(seed),
+               "config": config, "sim": sim_configs, "code": code}
+    return f"{agent}_{part}_seed{seed}_{files.digest(payload)}"
+
+
+# ---------------------------------------------------------------------------
+# The agents of the comparison (paper §5.1): one register call each
+# ---------------------------------------------------------------------------
+def _energy_optimal(plant, scenario, reward):
+    """The least energy with at least one hand-over, its time searched where that is defined
+    (paper §5.3: both chillers should run)."""
+    n, n_d = plant.n_chillers, reward.n_desired
+    return baselines.EnergyOptimalController(plant, scenario, reward, handover=True,
+                                             handover_search=0 < n_d < n <= 2 * n_d)
+
+
+# Measured core-seconds of one training on one core, by (profile, part): this project's 2-core x86_64 machine,
+# the means over training seeds in the Timings of docs/RESULTS_default_run.md and docs/RESULTS_paper_budget.md.
+register("hbp", "fixed", "HBP", "#7f7f7f", "the heuristic building-operator policy (paper §5.1)", display=0,
+         make=lambda plant, scenario, reward: baselines.HeuristicPolicy(plant, reward))
+register("optimal", "fixed", "Energy-optimal (perfect knowledge)", "#000000",
+         "the least energy with no violation and n_e = n_d, by dynamic programming (ours)", display=1,
+         make=_energy_optimal)
+register("dmpo", "flat", "DMPO", "#1f77b4", "a flat DMPO agent: enable flags and setpoints every step (§5.1)",
+         preset="dmpo", display=2, measured_s={("default", "main"): 95, ("default", "limited"): 14,
+                                               ("paper", "main"): 488, ("paper", "limited"): 15})
+register("ddpg", "flat", "DDPG", "#8c564b", "a flat DDPG agent (§5.1)", preset="ddpg", display=1,
+         measured_s={("default", "main"): 34, ("default", "limited"): 5})
+register("d4pg", "flat", "D4PG", "#9467bd", "a flat D4PG agent (§5.1)", preset="d4pg", display=0,
+         measured_s={("default", "main"): 46, ("default", "limited"): 6})
+register("marl", "two-level", "MARL", "#ff7f0e",
+         "the same two agents, the chillers decided every hour (§5.1)", preset="dmpo", hla_preset="dmpo_discrete",
+         display=0, measured_s={("default", "main"): 106, ("default", "limited"): 15})
+register("hrl", "two-level", "HRL", "#2ca02c",
+         "high/low-level agents, the HLA picks chillers and a step goal (paper §4.3)", preset="dmpo",
+         hla_preset="dmpo_discrete", step_goal=True, display=1,
+         measured_s={("default", "main"): 115, ("default", "limited"): 15, ("paper", "main"): 614,
+                     ("paper", "limited"): 18})
 
 
 # ---------------------------------------------------------------------------
 # The reward split (paper §4.3) and the horizon rule
 # ---------------------------------------------------------------------------
-def hla_reward(terms: dict):
-    """R_HLA (paper §4.3) = balance + onoff + power, from the env's reward terms."""
-    return terms["balance"] + terms["onoff"] + terms["power"]
+def reward_of(terms: dict, names: tuple):
+    """The sum of the named terms of R(t), from the env's ``info["reward_terms"]``, added in the order given."""
+    total = terms[names[0]]
+    for name in names[1:]:
+        total = total + terms[name]
+    return total
+
+
+def hla_reward(terms: dict, config: AgentConfig | None = None):
+    """R_HLA (paper §4.3) = balance + onoff + power, from the env's reward terms; ``config.hla_terms`` if
+    given (an ablation that charges the HLA the temperature term too pays it R(t))."""
+    return reward_of(terms, HLA_TERMS if config is None else config.hla_terms)
 
 
 def lla_reward(terms: dict):
@@ -392,12 +487,12 @@ def lla_reward(terms: dict):
     constraint term is a penalty, as in R(t), so here it enters with its minus
     sign (the env's "temperature" term is already -alpha_c c^lambda_c).
     """
-    return terms["power"] + terms["temperature"]
+    return reward_of(terms, LLA_TERMS)
 
 
 def task_reward(terms: dict):
     """R(t), the flat agents' reward: the sum of all four terms."""
-    return terms["balance"] + terms["onoff"] + terms["power"] + terms["temperature"]
+    return reward_of(terms, TASK_TERMS)
 
 
 def horizon_discount(config: AgentConfig) -> float:
@@ -457,7 +552,11 @@ class Options:
         self.left[mask] = self.goal[mask]
 
     def lla_observation(self, obs: np.ndarray) -> np.ndarray:
-        """The LLA sees the env observation, the HLA's pattern, its step goal and the steps left (/ 48)."""
+        """The LLA sees the env observation, the HLA's pattern, its step goal and the steps left (/ 48;
+        paper §4.3: "the high level agent's action and step goal"); without the last two if the config's
+        ``lla_goal_inputs`` is False."""
+        if not self.config.lla_goal_inputs:
+            return np.concatenate([obs, self.pattern], axis=1)
         return np.concatenate([obs, self.pattern, self.goal[:, None] / MAX_GOAL, self.left[:, None] / MAX_GOAL],
                               axis=1)
 
@@ -465,9 +564,10 @@ class Options:
         self.left -= 1
 
 
-def lla_obs_dim(env_obs_dim: int, n_chillers: int) -> int:
-    """Size of the LLA's observation: the env's, the pattern (n), the step goal and the steps left."""
-    return env_obs_dim + n_chillers + 2
+def lla_obs_dim(env_obs_dim: int, n_chillers: int, config: AgentConfig | None = None) -> int:
+    """Size of the LLA's observation: the env's, the pattern (n), the step goal and the steps left (the last
+    two left out if ``config.lla_goal_inputs`` is False)."""
+    return env_obs_dim + n_chillers + (2 if config is None or config.lla_goal_inputs else 0)
 
 
 class OptionRecorder:
@@ -553,36 +653,42 @@ class _UpdateSchedule:
         return n
 
 
-def _run_updates(learner: agents.Learner, schedule: _UpdateSchedule) -> dict | None:
-    """The learner updates this vector step owes (once its replay can sample); the last one's stats, or None."""
-    last = None
+def _run_updates(learner: agents.Learner, schedule: _UpdateSchedule) -> tuple:
+    """The learner updates this vector step owes (once its replay can sample): (how many ran, the last one's
+    stats or None)."""
+    done, last = 0, None
     for _ in range(schedule.take()):
         if learner.can_update:
             last = learner.update()
-    return last
+            done += 1
+    return done, last
 
 
 class Trajectory:
     """One episode of B buildings, kept for n-step transitions (the flat agents and the LLA).
 
-    ``record`` is called once a step with o_t (B, O), a_t (B, A) and the scaled r_t (B,);
+    ``record`` is called once a step with o_t (B, O), a_t (B, A), the scaled r_t (B,) and, for the LLA
+    of a config with ``lla_cut_at_decisions``, where the high level decides anew at o_{t+1} (B,);
     ``store`` closes the episode with o_T and puts its n-step transitions into the learner's
     replay, with the horizon rule on the ones that reach the end of the episode.
     """
 
     def __init__(self):
-        self.obs, self.actions, self.rewards = [], [], []
+        self.obs, self.actions, self.rewards, self.stops = [], [], [], []
 
-    def record(self, obs: np.ndarray, action: np.ndarray, reward: np.ndarray):
+    def record(self, obs: np.ndarray, action: np.ndarray, reward: np.ndarray, stop: np.ndarray | None = None):
         self.obs.append(obs)
         self.actions.append(action)
         self.rewards.append(reward)
+        if stop is not None:
+            self.stops.append(stop)
 
     def store(self, learner: agents.Learner, last_obs: np.ndarray, config: AgentConfig):
         self.obs.append(last_obs)
+        stops = np.array(self.stops) if self.stops else None
         transitions = agents.n_step_transitions(np.array(self.obs), np.array(self.actions), np.array(self.rewards),
                                                 learner.config.n_step, learner.config.discount,
-                                                terminated=horizon_discount(config) == 0.0)
+                                                terminated=horizon_discount(config) == 0.0, stops=stops)
         learner.observe(*transitions)
 
 
@@ -592,7 +698,7 @@ def train(agent: str, env_steps: int, seed: int = 0, config: AgentConfig | None 
     """Train one agent on ``env_steps`` building-steps; returns (controller, log).
 
     Args:
-        agent: hrl, marl, dmpo, ddpg or d4pg.
+        agent: a learned agent of REGISTRY (learned_agents()).
         env_steps: building-steps of experience (5 minutes each); rounded up to
             whole episodes of ``config.num_envs`` buildings x 144 steps, the same
             for every agent that is compared.
@@ -604,13 +710,13 @@ def train(agent: str, env_steps: int, seed: int = 0, config: AgentConfig | None 
             progress bar in another process).
     Returns:
         controller, and a log dict: ``env_steps`` and ``episode_return`` (mean task return of each
-        round of episodes, for Fig. 3), the per-level returns, wall time and the last update's stats.
+        round of episodes, for Fig. 3), the per-level returns, wall time, the last update's stats and, for a
+        two-level agent, ``hla`` (what its high level did in each round: HLADiagnostics).
     """
     config = config or default_config(agent)
     if config.agent != agent:
         config = dataclasses.replace(config, agent=agent)
-    if env_steps < 1:
-        raise ValueError(f"env_steps must be >= 1, got {env_steps}")
+    checks.check_integer("env_steps", env_steps, 1, MAX_STEPS)
     env = sim.VecChillerPlantEnv(config.num_envs, plant, scenario, reward)
     B, T = config.num_envs, env.scenario.episode_steps
     rounds = math.ceil(env_steps / (B * T))
@@ -622,7 +728,7 @@ def train(agent: str, env_steps: int, seed: int = 0, config: AgentConfig | None 
     bar = tqdm(total=rounds * B * T, desc=f"train {agent} seed {seed}", unit="step", disable=not progress,
                leave=False, mininterval=1.0)
     start = time.perf_counter()
-    trainer = train_flat if spec(agent).kind == "flat" else train_two_level
+    trainer = train_flat if spec(agent).family == "flat" else train_two_level
     controller = trainer(env, config, rounds, rng, learner_seeds, log, bar, on_episode)
     bar.close()
     log["wall_time_s"] = time.perf_counter() - start
@@ -637,7 +743,7 @@ def _episode_seeds(rng: np.random.Generator, num_envs: int) -> list:
 def train_flat(env, config: AgentConfig, rounds: int, rng, learner_seeds, log, bar, on_episode):
     """A flat agent: full env action every step, task reward R(t), n-step transitions."""
     B, T = env.num_envs, env.scenario.episode_steps
-    learner = agents.make_learner(spec(config.agent).learner, env.obs_dim, env.action_dim, seed=int(learner_seeds[0]),
+    learner = agents.make_learner(spec(config.agent).preset, env.obs_dim, env.action_dim, seed=int(learner_seeds[0]),
                                   **config.learner)
     schedule, stats = _UpdateSchedule(config.updates_per_step), {}
     for episode in range(rounds):
@@ -650,7 +756,7 @@ def train_flat(env, config: AgentConfig, rounds: int, rng, learner_seeds, log, b
             trajectory.record(obs, action, config.reward_scale * r)              # store
             returns += r
             obs = next_obs
-            last = _run_updates(learner, schedule)                               # update
+            last = _run_updates(learner, schedule)[1]                            # update
             stats = stats if last is None else {"learner": last}
             bar.update(B)
         trajectory.store(learner, obs, config)     # the episode's n-step transitions (horizon rule)
@@ -664,21 +770,28 @@ def train_two_level(env, config: AgentConfig, rounds: int, rng, learner_seeds, l
     B, T, n = env.num_envs, env.scenario.episode_steps, env.n_chillers
     heads = Options(B, n, config).heads
     level = spec(config.agent)
-    hla = agents.make_learner(level.hla_learner, env.obs_dim, heads, seed=int(learner_seeds[0]),
+    hla = agents.make_learner(level.hla_preset, env.obs_dim, heads, seed=int(learner_seeds[0]),
                               **{**HLA_LEARNER, **config.hla_learner})
-    lla = agents.make_learner(level.learner, lla_obs_dim(env.obs_dim, n), n, seed=int(learner_seeds[1]), **config.learner)
-    schedules = {"lla": _UpdateSchedule(config.updates_per_step), "hla": _UpdateSchedule(config.hla_updates_per_step)}
+    lla = agents.make_learner(level.preset, lla_obs_dim(env.obs_dim, n, config), n, seed=int(learner_seeds[1]),
+                              **config.learner)
+    # The HLA's updates come per vector step, or (hla_samples_per_insert) per transition it stores.
+    per_insert = config.hla_samples_per_insert
+    schedules = {"lla": _UpdateSchedule(config.updates_per_step),
+                 "hla": _UpdateSchedule(config.hla_updates_per_step if per_insert is None else 0.0)}
+    diagnostics = HLADiagnostics(config, heads, hla_probe_states(env.plant, env.scenario, env.reward_cfg))
+    log["hla"] = {"probes": diagnostics.probe_names, "step_goals": list(config.step_goals), "rounds": []}
     stats = {}
     for episode in range(rounds):
         obs, info = env.reset(seed=_episode_seeds(rng, B))
-        returns, updated = _two_level_episode(env, config, hla, lla, obs, schedules, bar)
+        returns, updated = _two_level_episode(env, config, hla, lla, obs, schedules, bar, diagnostics)
         stats.update(updated)                      # each level's last update so far
+        log["hla"]["rounds"].append(diagnostics.end_round(hla, stats.get("hla")))
         _log_episode(log, (episode + 1) * B * T, returns["task"], returns, stats, on_episode)
         bar.set_postfix(ret=f"{returns['task'].mean():.0f}")
     return HierarchicalController(hla, lla, config, n, env.plant, env.scenario, env.reward_cfg)
 
 
-def _two_level_episode(env, config: AgentConfig, hla, lla, obs, schedules: dict, bar) -> tuple:
+def _two_level_episode(env, config: AgentConfig, hla, lla, obs, schedules: dict, bar, diagnostics=None) -> tuple:
     """One training episode of the hierarchy in B buildings.
 
     Returns (the unscaled returns per level {"task", "hla", "lla"}: (B,) each, the stats of each level's
@@ -689,32 +802,41 @@ def _two_level_episode(env, config: AgentConfig, hla, lla, obs, schedules: dict,
     recorder = OptionRecorder(obs, len(options.heads), hla.config.discount)
     trajectory = Trajectory()
     returns = {"task": np.zeros(B), "hla": np.zeros(B), "lla": np.zeros(B)}
-    stats = {}
+    stats, per_insert = {}, config.hla_samples_per_insert
     for t in range(T):
         # HIGH LEVEL: pick chillers (and a step goal) where the last decision ran out;
         # LOW LEVEL: setpoints for this step, every building
         action, lla_obs, due, hla_action = two_level_action(options, hla, lla, obs, explore=True, plant=env.plant)
         if hla_action is not None:
             recorder.open(due, obs, hla_action)
+            if diagnostics is not None:
+                diagnostics.decided(hla, obs[due], hla_action)
         next_obs, _, _, _, info = env.step(action)
         terms = info["reward_terms"]
-        r_hla, r_lla = hla_reward(terms), lla_reward(terms)
+        r_hla, r_lla = hla_reward(terms, config), lla_reward(terms)
         # STORE: the LLA's step (its next observation is known only after the next decision);
         # the HLA's options, each closed into one SMDP transition when its k steps or the episode end
-        trajectory.record(lla_obs, action[:, n:], config.lla_reward_scale * r_lla)
-        recorder.add(config.reward_scale * r_hla)
         options.advance()
         ended = options.due() | (t == T - 1)
+        trajectory.record(lla_obs, action[:, n:], config.lla_reward_scale * r_lla,
+                          options.due() if config.lla_cut_at_decisions else None)
+        recorder.add(config.reward_scale * r_hla)
         if ended.any():
+            if diagnostics is not None:
+                diagnostics.closed(recorder.steps[ended], options.goal[ended], t == T - 1)
             hla.observe(*recorder.close(ended, next_obs, horizon_discount(config) if t == T - 1 else 1.0))
+            if per_insert is not None:     # samples per insert: each stored transition owes a share of an update
+                schedules["hla"].owed += int(ended.sum()) * per_insert / hla.config.batch_size
         for key, r in (("task", task_reward(terms)), ("hla", r_hla), ("lla", r_lla)):
             returns[key] += r
         obs = next_obs
         # UPDATE both levels
         for name, learner in (("lla", lla), ("hla", hla)):
-            last = _run_updates(learner, schedules[name])
+            done, last = _run_updates(learner, schedules[name])
             if last is not None:
                 stats[name] = last
+            if name == "hla" and diagnostics is not None:
+                diagnostics.updates += done
         bar.update(B)
     # END OF THE EPISODE: the LLA's last observation. When the horizon bootstraps, it must carry the
     # option the HLA would pick next where the last one ran out (not the stale one with left = 0);
@@ -733,6 +855,94 @@ def _log_episode(log: dict, env_steps: int, task_returns, level_returns: dict, s
     log["last_update"] = {name: {k: float(v) for k, v in s.items()} for name, s in stats.items()}
     if on_episode is not None:
         on_episode(env_steps)
+
+
+# ---------------------------------------------------------------------------
+# Looking inside the high level: what it chose, ran and valued, round by round (README, "Why HRL short-cycles")
+# ---------------------------------------------------------------------------
+def hla_probe_states(plant, scenario, reward) -> tuple:
+    """(names, observations (P, O)) at which the HLA's critic is read every round: a scripted day of the
+    evaluation scenario EVAL_SEED_BASE, one feedback-controlled chiller handed over at mid-episode
+    (baselines.FeedbackPolicy swapping every 72 steps), at its start, just after its hand-over and at the
+    step of its peak demand. Deterministic, no random number of the training used."""
+    env = sim.ChillerPlantEnv(plant, scenario, reward)
+    T = env.scenario.episode_steps
+    controller = baselines.FeedbackPolicy(env.plant, n_on=env.reward_cfg.n_desired, swap_every=max(T // 2, 1),
+                                          episode_steps=T)
+    obs, info = env.reset(seed=EVAL_SEED_BASE)
+    controller.reset(EVAL_SEED_BASE)
+    observations, demand = [obs], []
+    for _ in range(T):
+        obs, _, _, _, info = env.step(controller.act(obs, info))
+        observations.append(obs)
+        demand.append(info["demand_kw"])
+    steps = {"start": 0, "after hand-over": min(T // 2 + 1, T - 1), "load peak": int(np.argmax(demand)) + 1}
+    return tuple(steps), np.array([observations[t] for t in steps.values()])
+
+
+class HLADiagnostics:
+    """What the high level did in one round of training episodes, for the log (``log["hla"]["rounds"]``):
+
+    goal_counts      decisions per step goal (index of config.step_goals; MARL: its one period)
+    pattern_counts   decisions per enable pattern (enable_patterns order)
+    run_steps        steps the closed options actually ran, summed per step goal (with goal_counts: their mean)
+    transitions      HLA transitions stored; at_horizon: of them, closed by the 12-hour horizon; cut: of those,
+                     closed before their step goal ran out
+    updates          HLA updates
+    entropy          mean entropy (nats) of each head's policy at the states it decided in
+    temperature, alpha, kl_rel   the dual temperature eta, the mean KL multiplier and KL / epsilon_policy of
+                     the round's last HLA update (None before the first)
+    q                the critic's expected value of every joint action at each probe state (hla_probe_states),
+                     (P, J) in reward units (the critic's values / reward_scale)
+    """
+
+    def __init__(self, config: AgentConfig, heads: tuple, probes: tuple):
+        self.config, self.heads, (self.probe_names, self.probes) = config, heads, probes
+        self.goals = list(config.step_goals) if spec(config.agent).step_goal else [config.marl_period]
+        self._reset()
+
+    def _reset(self):
+        G = len(self.goals)
+        self.goal_counts, self.run_steps, self.pattern_counts = np.zeros(G, int), np.zeros(G, int), None
+        self.transitions = self.at_horizon = self.cut = self.updates = 0
+        self.entropy_sum, self.decisions = None, 0
+
+    def decided(self, hla: agents.Learner, obs: np.ndarray, hla_action: np.ndarray):
+        """Decisions taken at ``obs`` (D, O) with ``hla_action`` (D, H)."""
+        counts = np.bincount(hla_action[:, 0], minlength=self.heads[0])
+        self.pattern_counts = counts if self.pattern_counts is None else self.pattern_counts + counts
+        goal_index = hla_action[:, 1] if hla_action.shape[1] > 1 else np.zeros(len(hla_action), int)
+        self.goal_counts += np.bincount(goal_index, minlength=len(self.goals))
+        logits, start, entropy = hla.policy(np.asarray(obs, dtype=np.float32)), 0, []
+        for size in self.heads:
+            log_p = agents.log_softmax(logits[:, start:start + size].astype(np.float64))
+            entropy.append(-(np.exp(log_p) * log_p).sum(axis=1).sum())
+            start += size
+        self.entropy_sum = np.array(entropy) + (0.0 if self.entropy_sum is None else self.entropy_sum)
+        self.decisions += len(obs)
+
+    def closed(self, steps: np.ndarray, goals: np.ndarray, at_horizon: bool):
+        """Options closed after ``steps`` of their step ``goals`` (both (C,)); ``at_horizon``: at the episode end."""
+        index = np.searchsorted(self.goals, goals)
+        np.add.at(self.run_steps, index, steps)
+        self.transitions += len(steps)
+        if at_horizon:
+            self.at_horizon += len(steps)
+            self.cut += int(np.sum(steps < goals))
+
+    def end_round(self, hla: agents.Learner, last_update: dict | None) -> dict:
+        """This round's record (see the class docstring); the counters start again."""
+        scale = self.config.reward_scale
+        last = last_update or {}
+        record = {"goal_counts": self.goal_counts.tolist(), "run_steps": self.run_steps.tolist(),
+                  "pattern_counts": [] if self.pattern_counts is None else self.pattern_counts.tolist(),
+                  "transitions": self.transitions, "at_horizon": self.at_horizon, "cut": self.cut,
+                  "updates": self.updates,
+                  "entropy": [] if self.entropy_sum is None else (self.entropy_sum / self.decisions).tolist(),
+                  "temperature": last.get("temperature"), "alpha": last.get("alpha"), "kl_rel": last.get("kl_rel"),
+                  "q": (hla.q_values(self.probes) / scale).tolist()}
+        self._reset()
+        return record
 
 
 # ---------------------------------------------------------------------------
@@ -807,16 +1017,17 @@ class CheckpointError(ValueError):
     """A checkpoint that cannot be loaded; the message names the file and what is wrong with it."""
 
 
-def save_controller(controller, path: str):
-    """One .npz with the agent's config, the plant, scenario and reward configs and every learner's state.
+def save_controller(controller, path: str, key: str = ""):
+    """One .npz with the agent's config, the plant, scenario and reward configs and every learner's state,
+    the ``key`` it was trained under (training_key; "" for none) and a checksum of its arrays.
 
-    Written atomically (``agents.save_npz``).
+    Written atomically (files.save_keyed_npz); load_controller checks both.
     """
     arrays = {"format_version": np.array(agents.CHECKPOINT_VERSION),
-              "agent_config": np.array(json.dumps(dataclasses.asdict(controller.config)))}
-    for key, value in (("plant_config", controller.plant), ("scenario_config", controller.scenario),
-                       ("reward_config", controller.reward)):
-        arrays[key] = np.array(json.dumps(dataclasses.asdict(value)))
+              "agent_config": np.array(json.dumps(files.strict_json(controller.config)))}
+    for name, value in (("plant_config", controller.plant), ("scenario_config", controller.scenario),
+                        ("reward_config", controller.reward)):
+        arrays[name] = np.array(json.dumps(dataclasses.asdict(value)))
     if isinstance(controller, HierarchicalController):
         arrays["n_chillers"] = np.array(controller.n_chillers)
         parts = {"hla": controller.hla, "lla": controller.lla}
@@ -824,7 +1035,7 @@ def save_controller(controller, path: str):
         parts = {"flat": controller.learner}
     for prefix, learner in parts.items():
         arrays.update({f"{prefix}/{k}": v for k, v in learner.state_dict().items()})
-    agents.save_npz(path, arrays)
+    files.save_keyed_npz(path, key, arrays)
 
 
 def _learner_from(data, prefix: str, path: str) -> agents.Learner:
@@ -863,15 +1074,9 @@ def _sim_config_from(data, key: str, path: str):
 
 
 def _controller_from(data, path: str):
-    if "agent_config" not in data.files:
-        raise CheckpointError(f"{path}: missing the array agent_config (not a hvac_hrl checkpoint?)")
-    try:
-        agents.check_checkpoint_version(data["format_version"] if "format_version" in data.files else None, path)
-    except ValueError as error:
-        raise CheckpointError(str(error)) from None
     config = AgentConfig(**json.loads(str(data["agent_config"])))
     plant, scenario, reward = (_sim_config_from(data, key, path) for key in SIM_CONFIGS)
-    if spec(config.agent).kind == "flat":
+    if spec(config.agent).family == "flat":
         return FlatController(_learner_from(data, "flat", path), config, plant, scenario, reward)
     if "n_chillers" not in data.files:
         raise CheckpointError(f"{path}: missing the array n_chillers (the plant the {config.agent} agent controls)")
@@ -880,73 +1085,53 @@ def _controller_from(data, path: str):
                                   plant, scenario, reward)
 
 
-def load_controller(path: str):
+def load_controller(path: str, key: str | None = None):
     """The controller ``save_controller`` wrote: same configs, same greedy actions.
 
+    ``key``: the training key it must have been saved under (None: any); its checksum is checked always.
     Raises:
         FileNotFoundError: no file at ``path``.
-        CheckpointError (a ValueError): the file is not an .npz, is truncated or damaged, was written
-            by another version of the code (its ``format_version``), lacks arrays, or holds arrays of
-            the wrong shape; the message names the file and the fault.
+        CheckpointError (a ValueError): the file is not an .npz, is truncated or damaged, was saved under
+            another key, was edited since (its checksum), was written by another version of the code (its
+            ``format_version``), lacks arrays, or holds arrays of the wrong shape or non-finite values; the
+            message names the file and the fault.
     """
+    if not os.path.lexists(path):
+        raise FileNotFoundError(f"no checkpoint at {path}")
+    if os.path.isdir(path):
+        raise CheckpointError(f"{path}: a folder, not a checkpoint")
     try:
-        data = np.load(path, allow_pickle=False)
-    except FileNotFoundError:
+        arrays = files.read_npz(path)
+        if "agent_config" not in arrays:
+            raise CheckpointError(f"{path}: missing the array agent_config (not a hvac_hrl checkpoint?)")
+        agents.check_checkpoint_version(arrays.get("format_version"), path)   # before the key: an old layout
+        data = _Arrays(files.check_keyed_arrays(arrays, key))
+    except files.StaleFile as error:
+        raise CheckpointError(f"{path}: {error}") from None
+    except CheckpointError:
         raise
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as error:
-        raise CheckpointError(f"{path}: not a readable .npz checkpoint (truncated, or another kind of file): "
-                              f"{type(error).__name__}: {error}") from error
-    if not isinstance(data, np.lib.npyio.NpzFile):
-        raise CheckpointError(f"{path}: a single .npy array, not an .npz checkpoint")
-    with data:
-        try:
-            return _controller_from(data, path)
-        except CheckpointError:
-            raise
-        except (OSError, ValueError, EOFError, KeyError, TypeError, zipfile.BadZipFile) as error:
-            raise CheckpointError(f"{path}: damaged checkpoint (truncated, corrupt, or from another version "
-                                  f"of the code): {type(error).__name__}: {error}") from error
+    except ValueError as error:                                                 # the version check
+        raise CheckpointError(str(error)) from None
+    try:
+        return _controller_from(data, path)
+    except CheckpointError:
+        raise
+    except (OSError, ValueError, EOFError, KeyError, TypeError, zipfile.BadZipFile) as error:
+        raise CheckpointError(f"{path}: damaged checkpoint (truncated, corrupt, or from another version "
+                              f"of the code): {type(error).__name__}: {error}") from error
+
+
+class _Arrays(dict):
+    """A loaded checkpoint's arrays with the ``files`` attribute of an NpzFile (what the readers above use)."""
+
+    @property
+    def files(self):
+        return list(self)
 
 
 # ---------------------------------------------------------------------------
 # Command line
 # ---------------------------------------------------------------------------
-def strict_json(value):
-    """``value`` made strict JSON: NaN and infinite floats become None (``null``), NumPy scalars and arrays
-    Python numbers and lists, dataclasses dicts. ``json.dump(strict_json(x), f, allow_nan=False)`` writes
-    a file that jq, JavaScript's JSON.parse and every other strict reader accept (a bare ``NaN`` is not JSON).
-    """
-    if isinstance(value, dict):
-        return {k: strict_json(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [strict_json(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return strict_json(value.tolist())
-    if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return strict_json(dataclasses.asdict(value))
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        return float(value) if math.isfinite(value) else None
-    return value
-
-
-def check_out_folder(path: str) -> str | None:
-    """None if ``path`` is (or can be made) a folder this process can write files into, else why not."""
-    if os.path.exists(path) and not os.path.isdir(path):
-        return f"--out {path!r} is a file, not a folder"
-    try:
-        os.makedirs(path, exist_ok=True)
-        handle, probe = tempfile.mkstemp(dir=path, prefix=".write_test.")
-        os.close(handle)
-        os.remove(probe)
-    except OSError as error:
-        return f"--out {path!r} is not a writable folder: {error.strerror or error}"
-    return None
-
-
 REWARD_FIELDS = tuple(f.name for f in dataclasses.fields(sim.RewardConfig) if f.name != "n_desired")  # --reward keys
 
 
@@ -985,85 +1170,78 @@ def number_label(value: float) -> str:
     return text[:-2] if text.endswith(".0") else text
 
 
-def task_suffix(plant_name: str, plant: sim.PlantConfig, reward: sim.RewardConfig) -> str:
-    """'' for the paper's task, else e.g. '_realistic_alpha_h10': what a file name needs so that trainings
-    of different tasks written into one folder never overwrite each other."""
-    default_plant, default_reward = sim.plant_preset(plant_name), sim.RewardConfig()
-    parts = [] if plant_name == "paper" else [plant_name]
-    if (plant.n_chillers, reward.n_desired) != (default_plant.n_chillers, default_reward.n_desired):
-        parts.append(f"{plant.n_chillers}ch_nd{reward.n_desired}")
-    parts += [f"{key}{number_label(getattr(reward, key))}" for key in REWARD_FIELDS
-              if getattr(reward, key) != getattr(default_reward, key)]
-    return "".join(f"_{part}" for part in parts)
+def _agent_help() -> str:
+    return "; ".join(f"{name}: {spec(name).description}" for name in learned_agents())
 
 
 def _parser() -> argparse.ArgumentParser:
     default = PROFILES["default"]
     parser = argparse.ArgumentParser(
-        description="Train one agent of Wong et al. (2022) on the chiller-plant simulator, save it and its "
-                    "training log, and evaluate it greedily. It trains exactly what reproduce.py trains for "
+        description="Train one agent of Wong et al. (2022, arXiv:2209.08112) on the chiller-plant simulator, save it "
+                    "and its training log, and evaluate it greedily. It trains exactly what reproduce.py trains for "
                     "the same --profile and --part: hvac_hrl.training_config(AGENT, PROFILE, PART) (buildings, "
-                    "updates per step, HLA updates per step, learner overrides, env steps).")
-    parser.add_argument("--agent", choices=learned_agents(), required=True,
-                        help="hrl: high/low-level agents with learned step goals (paper §4.3); marl: the same "
-                             "two agents, chillers decided every hour (§5.1); dmpo, ddpg, d4pg: flat agents")
-    parser.add_argument("--profile", choices=sorted(PROFILES), default="default",
-                        help=f"training budget of reproduce.py (default: default = {default.steps:,} env steps, "
-                             f"{default.num_envs} buildings, {default.updates_per_step:g} updates per step, HLA "
-                             f"{default.hla_updates_per_step:g}; paper = {PROFILES['paper'].steps:,} steps as in "
-                             "the paper's Fig. 3; quick = a smoke test)")
-    parser.add_argument("--part", choices=PARTS, default="main",
-                        help=f"main: the agents of paper §5.4; limited: §5.5's 28 days ({LIMITED_STEPS:,} steps, "
-                             f"{default.limited_envs} buildings) (default main)")
+                    "updates per step, HLA updates per step, learner overrides, env steps), and saves it under the "
+                    "same name (hvac_hrl.training_key), so a training of other settings never replaces it and "
+                    "--out OUT/checkpoints hands it to reproduce.py --out OUT.")
+    checks.add_once(parser, "--agent", choices=learned_agents(), required=True, help=_agent_help())
+    checks.add_once(parser, "--profile", choices=sorted(PROFILES), default="default",
+                    help=f"training budget of reproduce.py (default: default = {default.steps:,} env steps, "
+                         f"{default.num_envs} buildings, {default.updates_per_step:g} updates per step, HLA "
+                         f"{default.hla_updates_per_step:g}; paper = {PROFILES['paper'].steps:,} steps as in "
+                         "the paper's Fig. 3; quick = a smoke test)")
+    checks.add_once(parser, "--part", choices=PARTS, default="main",
+                    help=f"main: the agents of paper §5.4; limited: §5.5's 28 days ({LIMITED_STEPS:,} steps, "
+                         f"{default.limited_envs} buildings) (default main)")
     round_steps = default.num_envs * sim.ScenarioConfig().episode_steps
     trained = math.ceil(default.steps / round_steps) * round_steps     # what training really runs
-    parser.add_argument("--steps", type=int, default=None,
-                        help="override the profile's env steps (5 minutes each), rounded up to whole rounds of "
-                             f"buildings x 144 steps: the default profile's {default.steps:,} train {trained:,} "
-                             f"steps = {trained * sim.PlantConfig().step_s / 86400:,.0f} simulated days; at most "
-                             f"{MAX_STEPS:,}, 100 x the paper's 1M (~14 h of one core: more is a typo, not a plan)")
-    parser.add_argument("--seed", type=int, default=0, help="seeds the learners and the scenarios (default 0)")
-    parser.add_argument("--envs", type=int, default=None,
-                        help="override the profile's buildings simulated side by side while training, 1.."
-                             f"{MAX_ENVS:,} (bench.py's largest batch; memory grows with it)")
-    parser.add_argument("--plant", choices=sim.PLANT_PRESETS, default="paper",
-                        help="plant preset (sim.plant_preset) (default paper, "
-                             "sim.PlantConfig(): start-ups as the paper's Fig. 5 allows; realistic: manufacturers' "
-                             "soft-load and anti-recycle timers)")
-    parser.add_argument("--chillers", type=int, default=None,
-                        help="chillers in the plant, >= 1 (default: the preset's, 2 as in paper §5.2)")
-    parser.add_argument("--n-desired", type=int, default=None,
-                        help="n_d, chillers that should run at all times, 1..--chillers (default 1, paper §5.2)")
+    checks.add_once(parser, "--steps", type=int, default=None,
+                    help="override the profile's env steps (5 minutes each), rounded up to whole rounds of "
+                         f"buildings x 144 steps: the default profile's {default.steps:,} train {trained:,} "
+                         f"steps = {trained * sim.PlantConfig().step_s / 86400:,.0f} simulated days; 1.."
+                         f"{MAX_STEPS:,}, 100 x the paper's 1M (more is a typo, not a plan)")
+    checks.add_once(parser, "--seed", type=int, default=0,
+                    help=f"seeds the learners and the scenarios, 0..{MAX_SEED:,} (default 0)")
+    checks.add_once(parser, "--envs", type=int, default=None,
+                    help=f"override the profile's buildings simulated side by side while training, 1..{MAX_ENVS:,} "
+                         "(bench.py's largest batch; memory grows with it)")
+    checks.add_once(parser, "--plant", choices=sim.PLANT_PRESETS, default="paper",
+                    help="plant preset (sim.plant_preset) (default paper, sim.PlantConfig(): start-ups as the "
+                         "paper's Fig. 5 allows; realistic: manufacturers' soft-load and anti-recycle timers)")
+    checks.add_once(parser, "--chillers", type=int, default=None,
+                    help=f"chillers in the plant, 1..{MAX_CHILLERS} (a two-level agent enumerates 2^n enable "
+                         "patterns) (default: the preset's, 2 as in paper §5.2)")
+    checks.add_once(parser, "--n-desired", type=int, default=None,
+                    help="n_d, chillers that should run at all times, 0..--chillers (default 1, paper §5.2)")
     parser.add_argument("--reward", action="append", default=[], metavar="KEY=VALUE",
                         help="change a weight or constant of the task reward, a sim.RewardConfig field "
-                             f"({', '.join(REWARD_FIELDS)}), e.g. --reward alpha_h=10; repeatable (default: the "
-                             "paper's, §5.3)")
-    parser.add_argument("--out", default="runs", help="folder for <agent>[_limited]_seed<S>[_<task>].npz (the "
-                                                      "controller; <task> names a plant, size or reward other than "
-                                                      "the paper's, e.g. _realistic_alpha_h10) and its _log.json "
-                                                      "(default runs/); checked before training")
-    parser.add_argument("--eval-seeds", type=int, default=None,
-                        help=f"evaluation episodes after training, seeds {EVAL_SEED_BASE:,}.. (default: the "
-                             f"profile's, {default.eval_seeds} for default; 0 skips)")
+                             f"({', '.join(REWARD_FIELDS)}), e.g. --reward alpha_h=10; repeatable, each field "
+                             "once (default: the paper's, §5.3)")
+    checks.add_once(parser, "--out", default="runs",
+                    help="folder for <name>.npz (the controller) and <name>_log.json, <name> = hvac_hrl.training_key "
+                         "(<agent>_<part>_seed<S>_<hash of everything that defines the training>) (default runs/); "
+                         "checked before training: a folder of files this program did not write is refused")
+    checks.add_once(parser, "--eval-seeds", type=int, default=None,
+                    help=f"evaluation episodes after training, seeds {EVAL_SEED_BASE:,}.., 0..{MAX_EVAL_SEEDS:,} "
+                         f"(default: the profile's, {default.eval_seeds} for default; 0 skips)")
+    checks.add_once(parser, "--force", action="store_true",
+                    help="train even if the training is already saved in --out (it is replaced), and write into "
+                         "an --out that holds files this program did not write")
     return parser
 
 
 def _run_from_args(args, parser) -> tuple:
     """(AgentConfig, env steps, plant, reward, eval seeds) from the parsed flags; bad values exit with code 2."""
-    for name in ("steps", "envs", "chillers"):
-        if getattr(args, name) is not None and getattr(args, name) < 1:
-            parser.error(f"--{name} must be >= 1, got {getattr(args, name)}")
-    for name, most in (("steps", MAX_STEPS), ("envs", MAX_ENVS)):
-        if getattr(args, name) is not None and getattr(args, name) > most:
-            parser.error(f"--{name} must be <= {most:,} (see --help), got {getattr(args, name):,}")
-    if args.seed < 0:
-        parser.error(f"--seed must be >= 0, got {args.seed}")
+    for name, low, high in (("steps", 1, MAX_STEPS), ("envs", 1, MAX_ENVS), ("chillers", 1, MAX_CHILLERS),
+                            ("seed", 0, MAX_SEED), ("eval_seeds", 0, MAX_EVAL_SEEDS)):
+        value = getattr(args, name)
+        if value is not None and not low <= value <= high:
+            parser.error(f"--{name.replace('_', '-')} must be in {low:,}..{high:,}, got {value:,}")
     plant = sim.plant_preset(args.plant)
     if args.chillers is not None:
         plant = dataclasses.replace(plant, n_chillers=args.chillers)
     n_desired = 1 if args.n_desired is None else args.n_desired
-    if not 1 <= n_desired <= plant.n_chillers:
-        parser.error(f"--n-desired must be in 1..{plant.n_chillers} (the plant's chillers), got {n_desired}")
+    if not 0 <= n_desired <= plant.n_chillers:
+        parser.error(f"--n-desired must be in 0..{plant.n_chillers} (the plant's chillers), got {n_desired}")
     try:
         changes = reward_overrides(args.reward, n_desired)
     except ValueError as error:
@@ -1073,39 +1251,80 @@ def _run_from_args(args, parser) -> tuple:
     if args.envs is not None:
         config = dataclasses.replace(config, num_envs=args.envs)
     eval_seeds = PROFILES[args.profile].eval_seeds if args.eval_seeds is None else args.eval_seeds
-    if eval_seeds < 0:
-        parser.error(f"--eval-seeds must be >= 0, got {eval_seeds}")
     return config, steps if args.steps is None else args.steps, plant, reward, eval_seeds
 
 
+def check_log(log: dict):
+    """ValueError (or KeyError, TypeError) unless ``log`` is a training log of ``train``: per round a number of
+    env steps (increasing) and finite returns, the same number of each, a finite wall time >= 0."""
+    steps, returns = log["env_steps"], log["episode_return"]
+    checks.check(isinstance(steps, list) and isinstance(returns, list) and len(steps) == len(returns) >= 1,
+                 "env_steps and episode_return must be lists of the same length >= 1")
+    checks.check(all(checks.is_integer(s) for s in steps) and steps == sorted(set(steps)) and steps[0] >= 1,
+                 "env_steps must be increasing integers")
+    checks.check(all(checks.is_real(r) for r in returns), "episode_return must hold finite numbers")
+    checks.check_number("wall_time_s", log["wall_time_s"], 0.0)
+    checks.check_integer("total_env_steps", log["total_env_steps"], steps[-1], steps[-1])
+
+
+def save_training(controller, log: dict, folder: str, key: str):
+    """The controller (``<key>.npz``) and its log (``<key>_log.json``), each under its key, atomically; the
+    checkpoint last, so that its presence marks the training done."""
+    files.write_keyed_json(os.path.join(folder, key + "_log.json"), key, log)
+    save_controller(controller, os.path.join(folder, key + ".npz"), key)
+
+
+def load_training(folder: str, key: str) -> tuple:
+    """(controller, log) saved by save_training under ``key``; CheckpointError or files.StaleFile if either
+    is missing, damaged, of another key or of the wrong structure."""
+    controller = load_controller(os.path.join(folder, key + ".npz"), key)
+    log = files.read_keyed_json(os.path.join(folder, key + "_log.json"), key, check_log)
+    return controller, log
+
+
 def main(argv=None):
+    """The command line (see --help): train one agent, save it under its training key, evaluate it."""
+    files.guard_streams("continue")
     parser = _parser()
     args = parser.parse_args(argv)
     config, steps, plant, reward, eval_seeds = _run_from_args(args, parser)
-    problem = check_out_folder(args.out)          # before any training: a bad --out must not cost a run
-    if problem:
+    problem = files.out_folder_problem(args.out, ours=("*.npz", "*_log.json"), force=args.force)
+    if problem:                                   # before any training: a bad --out must not cost a run
         parser.error(problem)
-    agents.use_fast_allocator()
-    controller, log = train(args.agent, steps, args.seed, config, plant=plant, reward=reward)
-    stem = os.path.join(args.out, f"{args.agent}{'_limited' if args.part == 'limited' else ''}_seed{args.seed}"
-                                  + task_suffix(args.plant, plant, reward))
-    save_controller(controller, stem + ".npz")
-
-    def write_log(tmp):
-        with open(tmp, "w") as f:
-            json.dump(strict_json(log), f, allow_nan=False)
-    agents.atomic_write(stem + "_log.json", write_log)
-    print(f"trained {args.agent} on {log['total_env_steps']:,} env steps in {log['wall_time_s']:.0f} s; "
-          f"last episode return {log['episode_return'][-1]:.0f}; saved {stem}.npz")
+    sim_configs = {"plant": plant, "scenario": sim.ScenarioConfig(), "reward": reward}
+    key = training_key(args.agent, args.part, args.seed, steps, config, sim_configs,
+                       files.code_hash(TRAINING_CODE))
+    stem = os.path.join(args.out, key)
+    saved = None
+    if not args.force and os.path.lexists(stem + ".npz"):
+        try:
+            saved = load_training(args.out, key)
+            print(f"already trained: {stem}.npz (the same agent, settings, seed, task and code); --force retrains it")
+        except (CheckpointError, files.StaleFile) as error:
+            print(f"warning: {stem}.npz cannot be used ({error}); training it again")
+    if saved is None:
+        agents.use_fast_allocator()
+        saved = train(args.agent, steps, args.seed, config, plant=plant, reward=reward)
+        save_training(*saved, args.out, key)
+        print(f"trained {args.agent} on {saved[1]['total_env_steps']:,} env steps in {saved[1]['wall_time_s']:.0f} s; "
+              f"last episode return {saved[1]['episode_return'][-1]:.0f}; saved {stem}.npz")
     if eval_seeds:
-        result = baselines.evaluate(controller, range(EVAL_SEED_BASE, EVAL_SEED_BASE + eval_seeds))
-        for key, value in result["mean"].items():
-            print(f"  {key:<26} {value:10.2f}")
+        result = baselines.evaluate(saved[0], range(EVAL_SEED_BASE, EVAL_SEED_BASE + eval_seeds))
+        for name, value in result["mean"].items():
+            print(f"  {name:<26} {value:10.2f}")
+    return files.exit_status()
+
+
+def run_command_line():
+    """``python hvac_hrl.py``: main() with the registry's variants in, Ctrl-C as one line and exit code 130."""
+    import variants  # noqa: F401  (the diagnosis's agent variants register themselves: README, variants.py)
+    try:
+        sys.exit(main())
+    except KeyboardInterrupt:      # Ctrl-C: one line, not a traceback; exit code 130 as a shell gives
+        print("\ninterrupted; the unfinished training was not saved", file=sys.stderr)   # below the bar
+        sys.exit(130)
 
 
 if __name__ == "__main__":
-    try:
-        main()
-    except KeyboardInterrupt:      # Ctrl-C: one line, not a traceback; exit code 130 as a shell gives
-        print("\ninterrupted; the unfinished training was not saved", file=sys.stderr)   # below the bar
-        raise SystemExit(130) from None
+    import hvac_hrl         # the module proper, into which variants.py registers (not this __main__ copy)
+    hvac_hrl.run_command_line()

@@ -70,16 +70,13 @@ from typing import NamedTuple
 
 import numpy as np
 
+import checks
+
 F_PER_K = 1.8  # a temperature difference of 1 K is 1.8 °F
 
 
 def _f_to_c(t_f):
     return (t_f - 32.0) / F_PER_K
-
-
-def _check(condition: bool, message: str) -> None:
-    if not condition:
-        raise ValueError(message)
 
 
 # ---------------------------------------------------------------------------
@@ -100,32 +97,26 @@ MAX_LAMBDA_C = 10.0               # the temperature term's exponent (paper §5.3
 MAX_REWARD_WEIGHT = 1e6           # alpha_h, alpha_o, alpha_p, alpha_c (paper §5.3: 2..30): typo guard
 MAX_LOAD_KW = 1e5                 # kW, each of ScenarioConfig's load terms: 100 MW is beyond any building
 MAX_VELOCITY_M_S = 100.0          # m/s, load inlet velocity mean (ours 4 m/s): typo guard
-
-
-def _is_real(value) -> bool:
-    """A finite real number: int or float (NumPy's too), not a bool, a string or a complex."""
-    return (isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
-            and math.isfinite(value))
-
-
-def _is_integer(value) -> bool:
-    """An int (NumPy's too), not a bool and not a float with an integer value."""
-    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
-
-
-def _check_number(field: str, value, low: float = -math.inf, high: float = math.inf, low_open: bool = False,
-                  unit: str = "") -> None:
-    """ValueError naming ``field`` unless ``value`` is a finite real number in the range (low open or closed)."""
-    in_range = _is_real(value) and (value > low if low_open else value >= low) and value <= high
-    bounds = [f"{'>' if low_open else '>='} {low:g}{unit}"] if low > -math.inf else []
-    bounds += [f"<= {high:g}{unit}"] if high < math.inf else []
-    _check(in_range, f"{field} must be a finite number{' ' + ' and '.join(bounds) if bounds else ''}, got {value!r}")
-
-
-def _check_integer(field: str, value, low: int, high: float = math.inf) -> None:
-    """ValueError naming ``field`` unless ``value`` is an integer in low..high."""
-    bounds = f"{low}..{high}" if high < math.inf else f">= {low}"
-    _check(_is_integer(value) and low <= value <= high, f"{field} must be an integer {bounds}, got {value!r}")
+# Bounds of the plant's size and physics (values beyond them are typos that exhausted memory or made the
+# physics meaningless, e.g. a COP above Carnot's):
+MAX_CHILLERS = 64                 # chillers in one plant: the observation (11 + 6n) and the per-chiller state grow
+                                  # with n; large district plants run a few dozen (hvac_hrl.MAX_CHILLERS, lower, is
+                                  # what its agents can enumerate)
+MIN_STEP_S = 1.0                  # s: the start-up profile and lockouts are counted in steps (a 20-min lockout is
+                                  # 1,200 steps of 1 s); a shorter step asks for dynamics the lags do not model
+# The Carnot COP between the DOE-2 curves' reference temperatures (6.67 °C leaving chilled water, 29.44 °C
+# entering condenser water; the 'Centrifugal/5.50COP' curves equal 1 there): no chiller can reach it.
+CARNOT_COP_REF = (6.67 + 273.15) / (29.44 - 6.67)           # 12.3
+MAX_CAPACITY_KW = 100_000.0       # kW per chiller (28,000 tons): several times the largest chillers made
+                                  # (a few thousand tons, ~10-15 MW); ours 1,200 kW
+MAX_LOOP_HEAT_CAPACITY_KJ_PER_F = 1e9   # kJ/°F: 430,000 m³ of water, ten times a large chilled-water storage
+                                        # tank; ours 150,000 (64 m³ of water and pipe)
+MAX_LAG_S = MAX_START_UP_S        # s: the supply air's time constant; above half an episode it is a typo (ours 600)
+STARTUP_ENERGY_MAX_H = 1.0        # h: a start costs at most an hour of the chiller's rated cooling in kWh (ours:
+                                  # 50 kWh, 2.5 min of 1,200 kW)
+TEMPERATURE_RANGE_F = (32.0, RETURN_AIR_RANGE_F[1])  # °F: the reward band and the constraint lie where supply
+                                  # air can be: above freezing water, at most the hottest return air allowed
+MAX_POWER_SCALE_KW = 1e6          # kW: the power term's scale w_0 in p = (w / w_0 + 1)^-1 (paper §3.2: 1000)
 
 
 @dataclass(frozen=True)
@@ -181,36 +172,43 @@ class PlantConfig:
 
     def __post_init__(self):
         f = "PlantConfig."
-        _check_integer(f + "n_chillers", self.n_chillers, 1)
-        _check_number(f + "step_s", self.step_s, 0.0, MAX_STEP_S, low_open=True, unit=" s")
-        _check_number(f + "setpoint_min_f", self.setpoint_min_f, 32.0, unit=" °F")     # water freezes below
-        _check_number(f + "return_air_f", self.return_air_f, *RETURN_AIR_RANGE_F, unit=" °F")
-        _check(_is_real(self.setpoint_max_f) and 32.0 <= self.setpoint_max_f < self.return_air_f,
+        checks.check_integer(f + "n_chillers", self.n_chillers, 1, MAX_CHILLERS)
+        checks.check_number(f + "step_s", self.step_s, MIN_STEP_S, MAX_STEP_S, unit=" s")
+        checks.check_number(f + "setpoint_min_f", self.setpoint_min_f, 32.0, unit=" °F")     # water freezes below
+        checks.check_number(f + "return_air_f", self.return_air_f, *RETURN_AIR_RANGE_F, unit=" °F")
+        checks.check(checks.is_real(self.setpoint_max_f) and 32.0 <= self.setpoint_max_f < self.return_air_f,
                f"PlantConfig.setpoint_max_f must be a finite number >= 32 °F and < return_air_f "
                f"({self.return_air_f:g} °F), got {self.setpoint_max_f!r}")
-        _check(self.setpoint_min_f < self.setpoint_max_f,
+        checks.check(self.setpoint_min_f < self.setpoint_max_f,
                f"PlantConfig setpoint range must have setpoint_min_f < setpoint_max_f, "
                f"got {self.setpoint_min_f}..{self.setpoint_max_f}")
-        _check_number(f + "coil_full_duty_water_f", self.coil_full_duty_water_f, 32.0, unit=" °F")
-        _check(self.coil_full_duty_water_f < self.return_air_f and self.setpoint_max_f < self.return_air_f,
+        checks.check_number(f + "coil_full_duty_water_f", self.coil_full_duty_water_f, 32.0, unit=" °F")
+        checks.check(self.coil_full_duty_water_f < self.return_air_f and self.setpoint_max_f < self.return_air_f,
                f"PlantConfig.coil_full_duty_water_f ({self.coil_full_duty_water_f}) and setpoint_max_f "
                f"({self.setpoint_max_f}) must be below return_air_f ({self.return_air_f})")
-        for name in ("loop_heat_capacity_kj_per_f", "supply_lag_s", "rated_capacity_kw", "rated_cop"):
-            _check_number(f + name, getattr(self, name), 0.0, low_open=True)
-        for name in ("coil_approach_f_per_kw", "aux_kw_per_chiller", "startup_energy_kwh"):
-            _check_number(f + name, getattr(self, name), 0.0)
+        for name, most, unit in (("loop_heat_capacity_kj_per_f", MAX_LOOP_HEAT_CAPACITY_KJ_PER_F, " kJ/°F"),
+                                 ("supply_lag_s", MAX_LAG_S, " s"), ("rated_capacity_kw", MAX_CAPACITY_KW, " kW"),
+                                 ("rated_cop", CARNOT_COP_REF, "")):
+            checks.check_number(f + name, getattr(self, name), 0.0, most, low_open=True, unit=unit,
+                                why="Carnot's COP at the curves' reference temperatures" if name == "rated_cop" else "")
+        checks.check_number(f + "coil_approach_f_per_kw", self.coil_approach_f_per_kw, 0.0)   # bounded in validate_configs
+        checks.check_number(f + "aux_kw_per_chiller", self.aux_kw_per_chiller, 0.0, self.rated_capacity_kw,
+                            unit=" kW", why="at most rated_capacity_kw: pumps and fans draw less than the cooling")
+        checks.check_number(f + "startup_energy_kwh", self.startup_energy_kwh, 0.0,
+                            self.rated_capacity_kw * STARTUP_ENERGY_MAX_H, unit=" kWh",
+                            why="at most an hour of rated_capacity_kw")
         coil_span = self.return_air_f - self.coil_full_duty_water_f
-        _check(_is_real(self.coil_approach_f) and 0.0 <= self.coil_approach_f <= coil_span,
+        checks.check(checks.is_real(self.coil_approach_f) and 0.0 <= self.coil_approach_f <= coil_span,
                f"PlantConfig.coil_approach_f must be a finite number >= 0 °F and <= return_air_f - "
                f"coil_full_duty_water_f = {coil_span:g} °F (else the supply air passes the return air that bounds "
                f"it), got {self.coil_approach_f!r}")
-        _check_number(f + "condenser_offset_f", self.condenser_offset_f, 0.0, MAX_CONDENSER_OFFSET_F, unit=" °F")
-        _check_number(f + "min_unloading_kw", self.min_unloading_kw, 0.0, self.rated_capacity_kw, unit=" kW")
+        checks.check_number(f + "condenser_offset_f", self.condenser_offset_f, 0.0, MAX_CONDENSER_OFFSET_F, unit=" °F")
+        checks.check_number(f + "min_unloading_kw", self.min_unloading_kw, 0.0, self.rated_capacity_kw, unit=" kW")
         for name in START_UP_FIELDS:
-            _check_number(f + name, getattr(self, name), 0.0, MAX_START_UP_S, unit=" s")
+            checks.check_number(f + name, getattr(self, name), 0.0, MAX_START_UP_S, unit=" s")
         for name, size in (("capft", 6), ("eirft", 6), ("eirfplr", 3)):
             curve = getattr(self, name)
-            _check(isinstance(curve, (tuple, list)) and len(curve) == size and all(_is_real(c) for c in curve),
+            checks.check(isinstance(curve, (tuple, list)) and len(curve) == size and all(checks.is_real(c) for c in curve),
                    f"PlantConfig.{name} must be {size} finite curve coefficients, got {curve!r}")
             object.__setattr__(self, name, tuple(float(c) for c in curve))   # a list (e.g. from JSON) -> tuple
         check_curves(self, DEFAULT_DRY_BULB_F, "the default dry bulb")
@@ -262,11 +260,11 @@ def check_curves(plant: PlantConfig, dry_bulb_mean_f: float, where: str) -> None
     least = {}
     for name in ("capft", "eirft"):
         least[name] = biquadratic_min(getattr(plant, name), x_c, y_c)
-        _check(least[name] > 0.0, f"PlantConfig.{name} must be > 0 {span}; its least value there is "
+        checks.check(least[name] > 0.0, f"PlantConfig.{name} must be > 0 {span}; its least value there is "
                                   f"{least[name]:.4g}")
     top = max(1.0, plant.min_unloading_kw / (plant.rated_capacity_kw * least["capft"]))
     g = _quadratic_min(*plant.eirfplr, 0.0, top)
-    _check(g > 0.0, f"PlantConfig.eirfplr must be > 0 for part-load ratios 0..{top:.3g}; its least value "
+    checks.check(g > 0.0, f"PlantConfig.eirfplr must be > 0 for part-load ratios 0..{top:.3g}; its least value "
                     f"there is {g:.4g}")
 
 
@@ -289,21 +287,21 @@ class ScenarioConfig:
 
     def __post_init__(self):
         f = "ScenarioConfig."
-        _check_integer(f + "episode_steps", self.episode_steps, 1, MAX_EPISODE_STEPS)
-        _check_number(f + "velocity_amplitude_m_s", self.velocity_amplitude_m_s, 0.0, unit=" m/s")
-        _check_number(f + "velocity_mean_m_s", self.velocity_mean_m_s, high=MAX_VELOCITY_M_S, unit=" m/s")
-        _check(self.velocity_mean_m_s >= self.velocity_amplitude_m_s,
+        checks.check_integer(f + "episode_steps", self.episode_steps, 1, MAX_EPISODE_STEPS)
+        checks.check_number(f + "velocity_amplitude_m_s", self.velocity_amplitude_m_s, 0.0, unit=" m/s")
+        checks.check_number(f + "velocity_mean_m_s", self.velocity_mean_m_s, high=MAX_VELOCITY_M_S, unit=" m/s")
+        checks.check(self.velocity_mean_m_s >= self.velocity_amplitude_m_s,
                "ScenarioConfig.velocity_mean_m_s must be >= velocity_amplitude_m_s (no negative flow)")
         for name in ("velocity_period_min", "dry_bulb_period_min"):
-            _check_number(f + name, getattr(self, name), 0.0, low_open=True, unit=" min")
-        _check_number(f + "dry_bulb_mean_f", self.dry_bulb_mean_f, *DRY_BULB_RANGE_F, unit=" °F")
+            checks.check_number(f + name, getattr(self, name), 0.0, low_open=True, unit=" min")
+        checks.check_number(f + "dry_bulb_mean_f", self.dry_bulb_mean_f, *DRY_BULB_RANGE_F, unit=" °F")
         for name in ("dry_bulb_amplitude_min_f", "dry_bulb_amplitude_max_f"):
-            _check_number(f + name, getattr(self, name), 0.0, MAX_DRY_BULB_AMPLITUDE_F, unit=" °F")
-        _check(self.dry_bulb_amplitude_min_f <= self.dry_bulb_amplitude_max_f,
+            checks.check_number(f + name, getattr(self, name), 0.0, MAX_DRY_BULB_AMPLITUDE_F, unit=" °F")
+        checks.check(self.dry_bulb_amplitude_min_f <= self.dry_bulb_amplitude_max_f,
                f"ScenarioConfig dry-bulb amplitude range must satisfy 0 <= min <= max, got "
                f"{self.dry_bulb_amplitude_min_f}..{self.dry_bulb_amplitude_max_f}")
         for name in ("load_base_kw", "load_kw_per_m_s", "load_kw_per_f"):
-            _check_number(f + name, getattr(self, name), 0.0, MAX_LOAD_KW)   # kW, kW per m/s, kW per °F
+            checks.check_number(f + name, getattr(self, name), 0.0, MAX_LOAD_KW)   # kW, kW per m/s, kW per °F
 
 
 @dataclass(frozen=True)
@@ -330,16 +328,18 @@ class RewardConfig:
     def __post_init__(self):
         f = "RewardConfig."
         for name in ("alpha_h", "alpha_o", "alpha_p", "alpha_c"):
-            _check_number(f + name, getattr(self, name), 0.0, MAX_REWARD_WEIGHT)
-        for name in ("lambda_h", "lambda_p", "power_scale_kw"):   # h and p are in [0, 1]: any power is finite
-            _check_number(f + name, getattr(self, name), 0.0, low_open=True)
-        _check_number(f + "lambda_c", self.lambda_c, 0.0, MAX_LAMBDA_C, low_open=True)
-        _check_integer(f + "n_desired", self.n_desired, 0)
+            checks.check_number(f + name, getattr(self, name), 0.0, MAX_REWARD_WEIGHT)
+        for name in ("lambda_h", "lambda_p"):   # h and p are in [0, 1]: any power is finite
+            checks.check_number(f + name, getattr(self, name), 0.0, low_open=True)
+        checks.check_number(f + "power_scale_kw", self.power_scale_kw, 0.0, MAX_POWER_SCALE_KW, low_open=True,
+                            unit=" kW")
+        checks.check_number(f + "lambda_c", self.lambda_c, 0.0, MAX_LAMBDA_C, low_open=True)
+        checks.check_integer(f + "n_desired", self.n_desired, 0)
         for name in ("band_low_f", "band_high_f", "constraint_low_f", "constraint_high_f"):
-            _check_number(f + name, getattr(self, name), unit=" °F")
-        _check(self.band_low_f < self.band_high_f,
+            checks.check_number(f + name, getattr(self, name), *TEMPERATURE_RANGE_F, unit=" °F")
+        checks.check(self.band_low_f < self.band_high_f,
                f"RewardConfig reward band needs band_low_f < band_high_f, got {self.band_low_f}..{self.band_high_f}")
-        _check(self.constraint_low_f < self.constraint_high_f,
+        checks.check(self.constraint_low_f < self.constraint_high_f,
                f"RewardConfig constraint needs constraint_low_f < constraint_high_f, "
                f"got {self.constraint_low_f}..{self.constraint_high_f}")
 
@@ -1036,7 +1036,7 @@ def encode_action(enabled, setpoints_f, plant: PlantConfig) -> np.ndarray:
         from setpoint_min_f..setpoint_max_f to [-1, 1].
     """
     flags = np.where(np.asarray(enabled, dtype=bool), 1.0, -1.0)
-    _check(flags.ndim >= 1 and flags.shape[-1] == plant.n_chillers,
+    checks.check(flags.ndim >= 1 and flags.shape[-1] == plant.n_chillers,
            f"enabled must have shape (..., {plant.n_chillers}) (PlantConfig.n_chillers), got {flags.shape}")
     mid, half = setpoint_map(plant)
     setpoint_action = np.clip((np.asarray(setpoints_f, dtype=float) - mid) / half, -1.0, 1.0)
@@ -1051,7 +1051,7 @@ def decode_action(action, plant: PlantConfig) -> tuple:
     """
     a = np.asarray(action, dtype=float)
     n = plant.n_chillers
-    _check(a.ndim >= 1 and a.shape[-1] == 2 * n, f"action must have shape (..., {2 * n}) (2 PlantConfig.n_chillers), "
+    checks.check(a.ndim >= 1 and a.shape[-1] == 2 * n, f"action must have shape (..., {2 * n}) (2 PlantConfig.n_chillers), "
            f"got {a.shape}")
     mid, half = setpoint_map(plant)
     return _flag_on(a[..., :n]), _setpoint_from_action(a[..., n:], mid, half, np.minimum, np.maximum)
@@ -1062,17 +1062,17 @@ def decode_action(action, plant: PlantConfig) -> tuple:
 # ---------------------------------------------------------------------------
 def apply_reset_options(params: np.ndarray, options) -> np.ndarray:
     """Overwrite the (B, 3) scenario draws of :func:`draw_scenario` that reset's ``options`` fix by hand."""
-    _check(options is None or isinstance(options, Mapping), f"options must be None or a dict, got {options!r}")
+    checks.check(options is None or isinstance(options, Mapping), f"options must be None or a dict, got {options!r}")
     options = dict(options or {})
     unknown = sorted(set(options) - set(RESET_OPTIONS), key=repr)
-    _check(not unknown, f"unknown reset options {unknown}; allowed: {list(RESET_OPTIONS)}")
+    checks.check(not unknown, f"unknown reset options {unknown}; allowed: {list(RESET_OPTIONS)}")
     for column, key in enumerate(RESET_OPTIONS):
         if key in options:
             if key == "dry_bulb_amplitude_f":
-                _check_number("options['dry_bulb_amplitude_f']", options[key], 0.0, MAX_DRY_BULB_AMPLITUDE_F,
+                checks.check_number("options['dry_bulb_amplitude_f']", options[key], 0.0, MAX_DRY_BULB_AMPLITUDE_F,
                               unit=" °F")
             else:
-                _check_number(f"options['{key}'] (rad)", options[key])
+                checks.check_number(f"options['{key}'] (rad)", options[key])
             params[:, column] = float(options[key])
     return params
 
@@ -1081,7 +1081,7 @@ def _check_seed(seed):
     """A reset seed: None or an integer >= 0 (Python's or NumPy's), as ``np.random.default_rng`` takes it."""
     if isinstance(seed, np.ndarray) and seed.ndim == 0:
         seed = seed.item()
-    _check(seed is None or (_is_integer(seed) and seed >= 0), f"seed must be None or an integer >= 0, got {seed!r}")
+    checks.check(seed is None or (checks.is_integer(seed) and seed >= 0), f"seed must be None or an integer >= 0, got {seed!r}")
     return seed if seed is None else int(seed)
 
 
@@ -1094,8 +1094,8 @@ def validate_configs(configs) -> tuple:
     reward = reward if reward is not None else RewardConfig()
     for name, cfg, kind in (("plant", plant, PlantConfig), ("scenario", scenario, ScenarioConfig),
                             ("reward", reward, RewardConfig)):
-        _check(isinstance(cfg, kind), f"{name} must be a {kind.__name__}, got {type(cfg).__name__}")
-    _check(reward.n_desired <= plant.n_chillers, f"RewardConfig.n_desired must be in 0..{plant.n_chillers} "
+        checks.check(isinstance(cfg, kind), f"{name} must be a {kind.__name__}, got {type(cfg).__name__}")
+    checks.check(reward.n_desired <= plant.n_chillers, f"RewardConfig.n_desired must be in 0..{plant.n_chillers} "
            f"(PlantConfig.n_chillers), got {reward.n_desired}")
     check_curves(plant, scenario.dry_bulb_mean_f, "ScenarioConfig.dry_bulb_mean_f")
     # The largest demand a reset can produce (velocity at its peak, dry bulb +MAX_DRY_BULB_AMPLITUDE_F).
@@ -1104,13 +1104,13 @@ def validate_configs(configs) -> tuple:
     peak += scenario.load_kw_per_f * max(scenario.dry_bulb_amplitude_max_f, MAX_DRY_BULB_AMPLITUDE_F)
     coil_span = plant.return_air_f - plant.coil_full_duty_water_f
     approach = plant.coil_approach_f + plant.coil_approach_f_per_kw * peak
-    _check(approach <= coil_span,
+    checks.check(approach <= coil_span,
            f"PlantConfig.coil_approach_f + coil_approach_f_per_kw x the scenario's peak demand ({peak:g} kW) must be "
            f"<= return_air_f - coil_full_duty_water_f = {coil_span:g} °F (else the supply air passes the return "
            f"air that bounds it), got {approach:g} °F")
     # The loop's explicit step: one step of the peak demand must not carry the water past the return air.
     rise = peak * plant.step_s / plant.loop_heat_capacity_kj_per_f
-    _check(rise <= coil_span,
+    checks.check(rise <= coil_span,
            f"PlantConfig.loop_heat_capacity_kj_per_f must be >= peak demand x step_s / {coil_span:g} °F = "
            f"{peak * plant.step_s / coil_span:g} kJ/°F for the scenario's peak demand ({peak:g} kW; ScenarioConfig "
            f"load_*), else one step heats the loop past the return air; got {plant.loop_heat_capacity_kj_per_f:g}")
@@ -1150,7 +1150,11 @@ class _EnvBase:
             raise RuntimeError("call reset() before step()")
         if self._sim.t >= self.scenario.episode_steps:
             raise RuntimeError(f"the episode ended after {self.scenario.episode_steps} steps; call reset()")
-        a = np.asarray(action)
+        try:
+            a = np.asarray(action)
+        except ValueError:      # a ragged nest of lists: NumPy's "inhomogeneous shape" says nothing of the env
+            raise ValueError(f"action must be an array of shape {self._action_shape} (enable flags then setpoints "
+                             f"for {self.n_chillers} chillers), got a ragged sequence {action!r}") from None
         if a.dtype.kind not in "biuf":  # bool, integers, floats; not strings, complex or objects
             raise ValueError(f"action must be real numbers (values in [-1, 1]), got dtype {a.dtype}")
         a = a.astype(float, copy=False)
@@ -1183,7 +1187,7 @@ class VecChillerPlantEnv(_EnvBase):
 
     def __init__(self, num_envs: int, plant: PlantConfig | None = None,
                  scenario: ScenarioConfig | None = None, reward: RewardConfig | None = None):
-        _check_integer("num_envs", num_envs, 1)
+        checks.check_integer("num_envs", num_envs, 1)
         super().__init__(int(num_envs), True, plant, scenario, reward)
         self._false = np.zeros(self.num_envs, dtype=bool)
 
@@ -1205,7 +1209,7 @@ class VecChillerPlantEnv(_EnvBase):
             params = draw_scenario(rng, self.scenario, self.num_envs)
         else:
             seeds = [_check_seed(s) for s in seed]
-            _check(len(seeds) == self.num_envs, f"seed must be an int or {self.num_envs} ints, got {len(seeds)}")
+            checks.check(len(seeds) == self.num_envs, f"seed must be an int or {self.num_envs} ints, got {len(seeds)}")
             params = np.concatenate([draw_scenario(np.random.default_rng(s), self.scenario) for s in seeds])
         info = self._sim.reset(apply_reset_options(params, options))
         return check_observation(self._sim.observation(), self.n_chillers), info

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import agents
+import files
 
 ATOMS = np.linspace(-10.0, 10.0, 21)   # dz = 1
 
@@ -324,13 +325,13 @@ def test_a_diverging_dual_is_caught():
 
 
 def test_bad_inputs_raise_clear_errors():
-    with pytest.raises(ValueError, match="kind must be one of"):
+    with pytest.raises(ValueError, match="preset must be one of"):
         agents.make_learner("ppo", 3, 2)
     with pytest.raises(ValueError, match="unknown LearnerConfig fields"):
         agents.make_learner("dmpo", 3, 2, learning_rate=1.0)
     with pytest.raises(ValueError, match="v_max must be > v_min"):
         agents.make_learner("d4pg", 3, 2, v_min=1.0, v_max=0.0)
-    with pytest.raises(ValueError, match="discount must be in"):
+    with pytest.raises(ValueError, match=r"discount must be a finite number >= 0 and <= 1"):
         agents.make_learner("dmpo", 3, 2, discount=1.5)
     learner = agents.make_learner("dmpo", 3, 2)
     with pytest.raises(ValueError, match=r"shape \(B, 3\)"):
@@ -344,6 +345,23 @@ def test_bad_inputs_raise_clear_errors():
     discrete = agents.make_learner("dmpo_discrete", 3, (2, 3))
     with pytest.raises(ValueError, match="discrete actions must be in"):
         discrete.observe(np.zeros((1, 3)), [[0, 3]], [0.0], [0.9], np.zeros((1, 3)))
+
+
+@pytest.mark.parametrize("overrides, match", [
+    (dict(v_max=1e300), r"LearnerConfig\(dmpo\)\.v_max must be a finite number >= -1e\+06 and <= 1e\+06"),
+    (dict(num_atoms=10**12), r"num_atoms must be an integer in 2\.\.1001"),
+    (dict(num_samples=10**12), r"num_samples must be an integer in 1\.\.1024"),
+    (dict(replay_size=10**12), r"replay_size must be an integer in 1\.\.10000000"),
+    (dict(batch_size=10**9), r"batch_size must be an integer in 1\.\.65536"),
+    (dict(critic_hidden=(10**9,)), r"critic_hidden must be a tuple of integer layer widths in 1\.\.4096"),
+    (dict(preset="ddpg"), r"make_learner: preset given as an override; the preset .* own arguments"),
+    (dict(kind="ddpg"), r"make_learner: kind given as an override"),
+])
+def test_sizes_that_exhaust_memory_or_break_the_arithmetic_are_refused_by_name(overrides, match):
+    """A v_max of 1e300 crashed the first update in bincount, 10^12 atoms, samples or replay asked for TiB,
+    and a preset passed twice gave a raw TypeError: each is a ValueError naming the field and its range."""
+    with pytest.raises(ValueError, match=match):
+        agents.make_learner("dmpo", 4, 2, **overrides)
 
 
 def test_actions_have_the_documented_shapes_and_ranges():
@@ -382,8 +400,8 @@ def _write_text(text):
 def test_atomic_write_gives_the_file_the_users_umask(tmp_path, umask, mode):
     old = os.umask(umask)
     try:
-        agents.atomic_write(str(tmp_path / "out.txt"), _write_text("hello"))
-        agents.save_npz(str(tmp_path / "out.npz"), {"x": np.arange(3)})
+        files.atomic_write(str(tmp_path / "out.txt"), _write_text("hello"))
+        files.save_npz(str(tmp_path / "out.npz"), {"x": np.arange(3)})
     finally:
         os.umask(old)
     assert (tmp_path / "out.txt").read_text() == "hello"
@@ -404,8 +422,8 @@ def test_a_failed_atomic_write_leaves_the_old_file_and_no_temp_file(tmp_path, er
             f.write("half")
         raise error
     with pytest.raises(type(error)):
-        agents.atomic_write(str(path), write)
-    assert os.path.basename(seen[0]).startswith("out.txt.") and seen[0].endswith(".tmp")
+        files.atomic_write(str(path), write)
+    assert files.TMP_PATTERN.match(os.path.basename(seen[0])) and ".out.txt." in seen[0]
     assert os.path.dirname(seen[0]) == str(tmp_path)
     assert path.read_text() == "old"
     assert [p.name for p in tmp_path.iterdir()] == ["out.txt"]
@@ -422,18 +440,20 @@ NAN_FIELDS = ["policy_lr", "critic_lr", "dual_lr", "clip_norm", "epsilon", "epsi
 @pytest.mark.parametrize("name", NAN_FIELDS)
 @pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf])
 def test_config_rejects_nan_and_inf_naming_the_field(name, value):
-    with pytest.raises(ValueError, match=rf"LearnerConfig\(dmpo\): {name} must be .*got {value}"):
+    with pytest.raises(ValueError, match=rf"LearnerConfig\(dmpo\)\.{name} must be .*got {value}"):
         agents.LearnerConfig(**{name: value})
 
 
 @pytest.mark.parametrize("name,value,allowed", [
-    ("batch_size", 2.5, "an integer >= 1"), ("n_step", 5.0, "an integer >= 1"), ("num_atoms", 1, "an integer >= 2"),
-    ("obs_dim", True, "an integer >= 1"), ("min_replay", -1, "an integer >= 0"), ("target_period", 0, "an integer >= 1"),
-    ("policy_lr", 0.0, "a finite number > 0"), ("sigma", -0.1, "a finite number >= 0"), ("discount", 1.01, r"in \[0.0, 1.0\]"),
-    ("clip_norm", "40", "a finite number > 0"), ("critic_hidden", (64, 0), "a tuple of integer layer widths >= 1"),
-    ("critic_hidden", (64.5,), "a tuple of integer layer widths >= 1"), ("discrete", "yes", "True or False"),
-    ("policy_on_terminal", 1, "True or False"), ("action_dim", 2.5, "an integer >= 1"),
-    ("action_dim", 0, "an integer >= 1"), ("dtype", "float16", "one of"),
+    ("batch_size", 2.5, r"an integer in 1\.\.65536"), ("n_step", 5.0, r"an integer in 1\.\.1000"),
+    ("num_atoms", 1, r"an integer in 2\.\.1001"), ("obs_dim", True, r"an integer in 1\.\.4096"),
+    ("min_replay", -1, r"an integer in 0\.\.10000000"), ("target_period", 0, r"an integer in 1\.\."),
+    ("policy_lr", 0.0, "a finite number > 0"), ("sigma", -0.1, "a finite number >= 0"),
+    ("discount", 1.01, "a finite number >= 0 and <= 1"),
+    ("clip_norm", "40", "a finite number > 0"), ("critic_hidden", (64, 0), r"a tuple of integer layer widths in 1\.\."),
+    ("critic_hidden", (64.5,), "a tuple of integer layer widths in"), ("discrete", "yes", "True or False"),
+    ("policy_on_terminal", 1, "True or False"), ("action_dim", 2.5, r"an integer in 1\.\.4096"),
+    ("action_dim", 0, r"an integer in 1\.\.4096"), ("dtype", "float16", "one of"),
 ])
 def test_config_rejects_wrong_types_and_ranges(name, value, allowed):
     with pytest.raises(ValueError, match=rf"{name} must be {allowed}"):
@@ -505,9 +525,9 @@ def test_a_checkpoint_of_another_format_version_is_refused_by_name(tmp_path):
     assert agents.load_learner(str(tmp_path / "now.npz")).config == learner.config
     state = learner.state_dict()
     assert int(state["format_version"]) == agents.CHECKPOINT_VERSION
-    agents.save_npz(str(tmp_path / "other.npz"), dict(state, format_version=np.array(agents.CHECKPOINT_VERSION + 1)))
+    files.save_npz(str(tmp_path / "other.npz"), dict(state, format_version=np.array(agents.CHECKPOINT_VERSION + 1)))
     unversioned = {k: v for k, v in state.items() if k != "format_version"}
-    agents.save_npz(str(tmp_path / "unversioned.npz"), unversioned)
+    files.save_npz(str(tmp_path / "unversioned.npz"), unversioned)
     for name, words in (("other", f"format version {agents.CHECKPOINT_VERSION + 1}"), ("unversioned", "no format version")):
         path = str(tmp_path / f"{name}.npz")
         with pytest.raises(ValueError, match=words) as error:
@@ -647,7 +667,7 @@ def _rewritten(tmp_path, change):
         state = {key: data[key] for key in data.files}
     change(state)
     bad = tmp_path / "bad.npz"
-    agents.save_npz(str(bad), state)
+    files.save_npz(str(bad), state)
     return bad
 
 
@@ -713,7 +733,7 @@ def test_a_wrongly_shaped_weight_is_not_broadcast_even_where_it_could_be(tmp_pat
         state = {key: data[key] for key in data.files}
     assert state["policy.W0"].shape == (4, 64)
     state["policy.W0"] = state["policy.W0"][:1]
-    agents.save_npz(str(path), state)
+    files.save_npz(str(path), state)
     with pytest.raises(ValueError, match=r"policy\.W0 has shape \(1, 64\), its config needs exactly \(4, 64\)"):
         agents.load_learner(str(path))
 

@@ -6,11 +6,19 @@ import pytest
 
 import agents
 import baselines
+import files
 import hvac_hrl
 import sim
 from helpers import sigint_as_in_a_terminal
 
 GAMMA = 0.99
+
+
+def _resigned(path, arrays):
+    """Save ``arrays`` (a checkpoint's, changed) with a checksum that fits them, as a damaged file made by
+    code that still signs its files would be: the checkpoint's own checks, not the checksum, must catch it."""
+    rest = {k: v for k, v in arrays.items() if k not in (files.NPZ_KEY, files.NPZ_CHECKSUM)}
+    files.save_keyed_npz(str(path), str(arrays.get(files.NPZ_KEY, "")), rest)
 
 
 # ---------------------------------------------------------------------------
@@ -21,7 +29,7 @@ class ScriptedLearner:
 
     def __init__(self, script, discount=GAMMA, n_step=1):
         self.script, self.calls = script, 0
-        self.config = agents.LearnerConfig(kind="scripted", discount=discount, n_step=n_step)
+        self.config = agents.LearnerConfig(preset="scripted", discount=discount, n_step=n_step)
         self.stored = []
         self.can_update = False
 
@@ -32,6 +40,12 @@ class ScriptedLearner:
     def observe(self, obs, action, reward, discount, next_obs):
         self.stored.append((np.array(obs), np.array(action), np.array(reward), np.array(discount),
                             np.array(next_obs)))
+
+    def policy(self, obs):             # what the training loop's diagnostics read: uniform logits ...
+        return np.zeros((len(obs), 4 + len(hvac_hrl.STEP_GOALS)), dtype=np.float32)
+
+    def q_values(self, obs):           # ... and a critic that values everything at 0
+        return np.zeros((len(obs), 4 * len(hvac_hrl.STEP_GOALS)))
 
 
 @pytest.fixture
@@ -52,7 +66,7 @@ def _scripted_pair(monkeypatch, hla_script, n_step=1):
     hla = ScriptedLearner(hla_script)
     lla = ScriptedLearner(lambda obs, calls: np.zeros((len(obs), 2)), n_step=n_step)
     made = {"dmpo_discrete": hla, "dmpo": lla}
-    monkeypatch.setattr(hvac_hrl.agents, "make_learner", lambda kind, *a, **k: made[kind])
+    monkeypatch.setattr(hvac_hrl.agents, "make_learner", lambda preset, *a, **k: made[preset])
     return hla, lla
 
 
@@ -211,7 +225,7 @@ def test_training_smoke_run_and_checkpoint_round_trip(agent, tmp_path):
     controller, log = hvac_hrl.train(agent, 2 * 4 * 144, seed=0, config=config, progress=False)
     assert log["env_steps"] == [576, 1152] and len(log["episode_return"]) == 2
     assert np.isfinite(log["episode_return"]).all() and log["total_env_steps"] == 1152
-    if hvac_hrl.spec(agent).kind == "flat":
+    if hvac_hrl.spec(agent).family == "flat":
         assert controller.learner.steps > 0
     else:
         assert controller.lla.steps > 0 and controller.hla.steps > 0
@@ -256,28 +270,30 @@ def test_bad_agent_configs_raise():
         hvac_hrl.AgentConfig(agent="sac")
     with pytest.raises(ValueError, match="step_goals must be .* in 1..48"):
         hvac_hrl.AgentConfig(step_goals=(0, 12))
-    with pytest.raises(ValueError, match="env_steps must be >= 1"):
+    with pytest.raises(ValueError, match="env_steps must be an integer in 1"):
         hvac_hrl.train("dmpo", 0)
 
 
 @pytest.mark.parametrize("overrides, field", [
-    (dict(updates_per_step=1e300), "updates_per_step"), (dict(hla_updates_per_step=1025), "updates_per_step"),
+    (dict(updates_per_step=1e300), "updates_per_step"), (dict(hla_updates_per_step=1025), "hla_updates_per_step"),
     (dict(num_envs=True), "num_envs"), (dict(marl_period=True), "marl_period"),
-    (dict(reward_scale=True), "reward_scale"), (dict(lla_reward_scale=False), "reward_scale"),
-    (dict(updates_per_step=True), "updates_per_step"), (dict(hla_updates_per_step=True), "updates_per_step"),
+    (dict(reward_scale=True), "reward_scale"), (dict(lla_reward_scale=False), "lla_reward_scale"),
+    (dict(updates_per_step=True), "updates_per_step"), (dict(hla_updates_per_step=True), "hla_updates_per_step"),
     (dict(marl_period=2.5), "marl_period"), (dict(marl_period="x"), "marl_period"),
     (dict(step_goals=(1.9, 2.9)), "step_goals"), (dict(step_goals=("3", "6")), "step_goals"),
     (dict(step_goals=0), "step_goals"), (dict(step_goals=(3, 3)), "step_goals"),
     (dict(step_goals=(6, 3)), "step_goals"),
     (dict(step_goals=(True,)), "step_goals"), (dict(step_goals=()), "step_goals"),
     (dict(learner=0), "learner"), (dict(learner={"bogus": 1}), "learner has keys \\['bogus'\\]"),
-    (dict(learner={"batch_size": -5}), "learner: LearnerConfig\\(dmpo\\): batch_size"),
-    (dict(hla_learner={"batch_size": -5}), "hla_learner: LearnerConfig\\(dmpo_discrete\\): batch_size"),
-    (dict(agent="ddpg", learner={"critic": "nosuch"}), "learner: LearnerConfig\\(ddpg\\): critic"),
+    (dict(learner={"batch_size": -5}), "learner: LearnerConfig\\(dmpo\\).batch_size"),
+    (dict(hla_learner={"batch_size": -5}), "hla_learner: LearnerConfig\\(dmpo_discrete\\).batch_size"),
+    (dict(agent="ddpg", learner={"critic": "nosuch"}), "learner: LearnerConfig\\(ddpg\\).critic"),
     (dict(learner={"obs_dim": 3}), "learner has keys \\['obs_dim'\\]"),
+    (dict(hla_terms=("balance", "comfort")), "hla_terms"), (dict(lla_goal_inputs=1), "lla_goal_inputs"),
+    (dict(hla_samples_per_insert=0.0), "hla_samples_per_insert"), (dict(num_envs=10**9), "num_envs"),
 ])
 def test_agent_config_refuses_what_would_fail_or_lie_later(overrides, field):
-    with pytest.raises(ValueError, match=f"AgentConfig: {field}"):
+    with pytest.raises(ValueError, match=f"AgentConfig.{field}"):
         hvac_hrl.AgentConfig(**overrides)
 
 
@@ -356,7 +372,7 @@ def test_profiles_hold_reproduces_budgets():
         hvac_hrl.training_config("hrl", "fast")
     with pytest.raises(ValueError, match="part must be one of"):
         hvac_hrl.training_config("hrl", "default", "short")
-    with pytest.raises(ValueError, match="Profile.steps must be an integer >= 1"):
+    with pytest.raises(ValueError, match="Profile.steps must be an integer in 1..100000000"):
         dataclasses.replace(default, steps=0)
     # reproduce.py keeps its profile in results.json: the JSON round trip gives the same profile
     import json
@@ -433,15 +449,18 @@ def test_a_bad_out_is_reported_before_any_training(monkeypatch, tmp_path, capsys
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["--chillers", "0"], "--chillers must be >= 1"),
-    (["--chillers", "3", "--n-desired", "4"], r"--n-desired must be in 1..3"),
-    (["--n-desired", "0"], r"--n-desired must be in 1..2"),
-    (["--steps", "0"], "--steps must be >= 1"),
-    (["--steps", "100000001"], "--steps must be <= 100,000,000"),
-    (["--envs", "1025"], "--envs must be <= 1,024"),
-    (["--envs", "100000000000"], "--envs must be <= 1,024"),
-    (["--eval-seeds", "-1"], "--eval-seeds must be >= 0"),
-    (["--seed", "-1"], "--seed must be >= 0"),
+    (["--chillers", "0"], "--chillers must be in 1..6"),
+    (["--chillers", "40"], "--chillers must be in 1..6"),      # one rule with reproduce.py (was MemoryError, 119 s)
+    (["--chillers", "3", "--n-desired", "4"], r"--n-desired must be in 0..3"),
+    (["--n-desired", "-1"], r"--n-desired must be in 0..2"),
+    (["--steps", "0"], "--steps must be in 1..100,000,000"),
+    (["--steps", "100000001"], "--steps must be in 1..100,000,000"),
+    (["--envs", "1025"], "--envs must be in 1..1,024"),
+    (["--envs", "100000000000"], "--envs must be in 1..1,024"),
+    (["--eval-seeds", "-1"], "--eval-seeds must be in 0..10,000"),
+    (["--eval-seeds", "100000000000"], "--eval-seeds must be in 0..10,000"),   # was a MemoryError after training
+    (["--seed", "-1"], "--seed must be in 0..2,147,483,647"),
+    (["--agent", "dmpo"], "--agent is given twice"),
 ])
 def test_bad_command_line_values_exit_with_code_2(monkeypatch, tmp_path, capsys, argv, message):
     _no_training(monkeypatch)
@@ -482,11 +501,13 @@ def test_unreadable_checkpoints_name_the_file_and_the_fault(tiny_hrl, tmp_path):
                 "none": "missing the array agent_config"}
     for name, content in cases.items():
         (tmp_path / f"{name}.npz").write_bytes(content)
-    np.savez(tmp_path / "missing.npz", **missing)
-    np.savez(tmp_path / "wrong.npz", **wrong)
+    _resigned(tmp_path / "missing.npz", missing)
+    _resigned(tmp_path / "wrong.npz", wrong)
     np.savez(tmp_path / "none.npz", x=np.zeros(1))
     for name, content in (("other", other), ("unversioned", unversioned), ("no_plant", no_plant)):
-        np.savez(tmp_path / f"{name}.npz", **content)
+        _resigned(tmp_path / f"{name}.npz", content)
+    np.savez(tmp_path / "edited.npz", **dict(arrays, **{"hla/critic.W0": 10 * arrays["hla/critic.W0"]}))
+    messages["edited"] = "do not match their checksum"        # weights x 10, the checksum left as it was
     for name, pattern in messages.items():
         path = str(tmp_path / f"{name}.npz")
         with pytest.raises(hvac_hrl.CheckpointError, match=pattern) as error:
@@ -514,7 +535,7 @@ def test_checkpoints_with_nan_weights_or_missing_configs_are_refused(tiny_hrl, t
         key = fault
         del arrays[key]
     path = str(tmp_path / f"{fault}.npz")
-    np.savez(path, **arrays)
+    _resigned(path, arrays)
     with pytest.raises(hvac_hrl.CheckpointError) as error:
         hvac_hrl.load_controller(path)
     assert path in str(error.value) and key in str(error.value), str(error.value)
@@ -535,7 +556,8 @@ def test_three_chillers_two_desired_train_evaluate_and_keep_their_configs(tmp_pa
                    "--envs", "2", "--eval-seeds", "2", "--out", str(tmp_path)])
     text = capsys.readouterr().out
     assert "trained hrl on 288 env steps" in text and "handovers" in text
-    controller = hvac_hrl.load_controller(str(tmp_path / "hrl_seed0_3ch_nd2.npz"))     # the task in its name
+    [path] = tmp_path.glob("hrl_main_seed0_*.npz")                      # named by hvac_hrl.training_key
+    controller = hvac_hrl.load_controller(str(path))
     assert controller.plant.n_chillers == 3 and controller.reward.n_desired == 2
     assert controller.options.heads == (8, len(hvac_hrl.STEP_GOALS))       # 2^3 patterns
     result = baselines.evaluate(controller, [1, 2])                        # the checkpoint's plant and n_d
@@ -630,16 +652,16 @@ def test_ctrl_c_prints_one_line_and_exits_130(tmp_path):
     assert process.returncode == 130
     assert "Traceback" not in err and err.count("interrupted") == 1
     assert err.rstrip().endswith("interrupted; the unfinished training was not saved")
-    assert not out.exists() or not list(out.iterdir())     # nothing half-written
+    assert not out.exists() or [p.name for p in out.iterdir()] == [files.MARKER]     # nothing half-written
 
 
 def test_strict_json_writes_null_for_nan_and_infinity():
     import json
     value = {"a": float("nan"), "b": (1.0, np.inf), "c": np.array([np.nan, 2.0], np.float32), "d": np.int64(3),
              "e": np.bool_(True), "f": "text"}
-    text = json.dumps(hvac_hrl.strict_json(value), allow_nan=False)
+    text = json.dumps(files.strict_json(value), allow_nan=False)
     assert json.loads(text) == {"a": None, "b": [1.0, None], "c": [None, 2.0], "d": 3, "e": True, "f": "text"}
-    assert json.loads(json.dumps(hvac_hrl.strict_json(sim.ScenarioConfig()), allow_nan=False)) == \
+    assert json.loads(json.dumps(files.strict_json(sim.ScenarioConfig()), allow_nan=False)) == \
         json.loads(json.dumps(hvac_hrl.dataclasses.asdict(sim.ScenarioConfig())))
 
 
@@ -674,20 +696,46 @@ def test_reward_flag_sets_the_training_reward():
         hvac_hrl.reward_overrides(["alpha_h=1", "alpha_h=2"])
 
 
-def test_trainings_of_different_tasks_into_one_folder_get_different_files():
-    paper, realistic = sim.PlantConfig(), sim.plant_preset("realistic")
-    assert hvac_hrl.task_suffix("paper", paper, sim.RewardConfig()) == ""
-    assert hvac_hrl.task_suffix("realistic", realistic, sim.RewardConfig(alpha_h=10.0)) == "_realistic_alpha_h10"
-    # a name reads back as its number, so two near values never share a file
-    assert hvac_hrl.task_suffix("paper", paper, sim.RewardConfig(alpha_h=10.0000001)) == "_alpha_h10.0000001"
-    three = dataclasses.replace(paper, n_chillers=3)
-    assert hvac_hrl.task_suffix("paper", three, sim.RewardConfig(n_desired=2)) == "_3ch_nd2"
+def test_trainings_of_different_tasks_or_settings_get_different_names():
+    """hvac_hrl.py --agent dmpo --steps 3000, then --steps 1 into the same --out, replaced the first training:
+    a name is now the hash of everything that defines the training, as reproduce.py's are."""
+    config, steps = hvac_hrl.training_config("dmpo", "default")
+    paper = {"plant": sim.PlantConfig(), "scenario": sim.ScenarioConfig(), "reward": sim.RewardConfig()}
+    key = lambda **changes: hvac_hrl.training_key(**dict(dict(agent="dmpo", part="main", seed=0, steps=steps,
+                                                               config=config, sim_configs=paper, code="c"), **changes))
+    realistic = dict(paper, plant=sim.plant_preset("realistic"))
+    near = dict(paper, reward=sim.RewardConfig(alpha_h=30.0000001))
+    names = {key(), key(steps=3000), key(steps=1), key(seed=1), key(sim_configs=realistic), key(sim_configs=near),
+             key(code="d"), key(config=dataclasses.replace(config, num_envs=8))}
+    assert len(names) == 8 and all(name.startswith("dmpo_main_seed") for name in names)
+    assert key() == key()
+
+
+def test_a_second_training_of_other_settings_into_one_out_keeps_the_first(tmp_path, capsys):
+    argv = ["--agent", "dmpo", "--profile", "quick", "--envs", "1", "--eval-seeds", "0", "--out", str(tmp_path)]
+    hvac_hrl.main(argv + ["--steps", "288"])
+    first = sorted(tmp_path.glob("*.npz"))
+    hvac_hrl.main(argv + ["--steps", "144"])
+    assert len(sorted(tmp_path.glob("*.npz"))) == 2 and set(first) < set(tmp_path.glob("*.npz"))
+    hvac_hrl.main(argv + ["--steps", "288"])                    # the same training again: found, not retrained
+    assert "already trained" in capsys.readouterr().out
+
+
+def test_an_out_of_someone_elses_files_is_refused_unless_forced(tmp_path, capsys):
+    (tmp_path / "thesis.tex").write_text("mine")
+    argv = ["--agent", "dmpo", "--profile", "quick", "--steps", "144", "--envs", "1", "--eval-seeds", "0",
+            "--out", str(tmp_path)]
+    with pytest.raises(SystemExit) as stop:
+        hvac_hrl.main(argv)
+    assert stop.value.code == 2 and "holds files this program did not write ('thesis.tex')" in capsys.readouterr().err
+    hvac_hrl.main(argv + ["--force"])
+    assert (tmp_path / "thesis.tex").read_text() == "mine" and len(list(tmp_path.glob("*.npz"))) == 1
 
 
 def test_the_high_levels_flag_not_its_name_decides_step_goal_or_fixed_period(monkeypatch):
     monkeypatch.setattr(hvac_hrl, "REGISTRY", dict(hvac_hrl.REGISTRY))
-    hvac_hrl.register("hourly", "two-level", "Hourly", "#000000", learner="dmpo", hla_learner="dmpo_discrete")
-    hvac_hrl.register("goals", "two-level", "Goals", "#000000", learner="dmpo", hla_learner="dmpo_discrete",
+    hvac_hrl.register("hourly", "two-level", "Hourly", "#000000", preset="dmpo", hla_preset="dmpo_discrete")
+    hvac_hrl.register("goals", "two-level", "Goals", "#000000", preset="dmpo", hla_preset="dmpo_discrete",
                       step_goal=True)
     hourly = hvac_hrl.Options(2, 2, hvac_hrl.default_config("hourly"))
     goals = hvac_hrl.Options(2, 2, hvac_hrl.default_config("goals"))
@@ -696,7 +744,7 @@ def test_the_high_levels_flag_not_its_name_decides_step_goal_or_fixed_period(mon
     hourly.decide(mask, np.array([[1], [2]]))
     goals.decide(mask, np.array([[1, 0], [2, 5]]))
     assert hourly.goal.tolist() == [hvac_hrl.MARL_PERIOD] * 2 and goals.goal.tolist() == [1, 48]
-    with pytest.raises(ValueError, match="learner must be one of"):
-        hvac_hrl.register("bad", "flat", "Bad", "#000000", learner="ppo")
+    with pytest.raises(ValueError, match="register: preset must be one of"):
+        hvac_hrl.register("bad", "flat", "Bad", "#000000", preset="ppo")
     with pytest.raises(ValueError, match="agent must be one of"):
         hvac_hrl.default_config("nosuch")

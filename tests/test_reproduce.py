@@ -15,6 +15,11 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 
+import claims
+import figures
+import files
+import hvac_hrl
+import reports
 import reproduce
 from helpers import sigint_as_in_a_terminal
 
@@ -41,12 +46,12 @@ def quick_run(tmp_path_factory):
 def drawing_only(*names):
     """A pipeline run under test that checks no figure draws only these (quick_run draws and checks them all)."""
     with pytest.MonkeyPatch.context() as patch:
-        patch.setattr(reproduce, "FIGURES", {name: reproduce.FIGURES[name] for name in names})
+        patch.setattr(figures, "FIGURES", {name: figures.FIGURES[name] for name in names})
         yield
 
 
 def test_quick_run_draws_every_figure_as_a_valid_png(quick_run):
-    for fig in reproduce.FIGURES:
+    for fig in figures.FIGURES:
         paths = list(quick_run.glob(f"{fig}_*.png"))
         assert len(paths) == 1, fig
         assert paths[0].read_bytes()[:8] == PNG_MAGIC
@@ -76,7 +81,7 @@ def test_results_json_has_every_agent_metric_interval_and_verdict(quick_run):
         low, high = claim["interval"]
         assert low <= high
         for condition in claim["conditions"]:
-            assert condition["verdict"] in VERDICTS and condition["op"] in reproduce.OPS
+            assert condition["verdict"] in VERDICTS and condition["op"] in claims.OPS
     limits = results["limits"]
     assert limits["lower_bound_kwh"] <= limits["optimal_energy_kwh"]
     assert limits["best_scripted_return"] == max(r["task_return"] for r in results["reward_studies"]["swap"])
@@ -116,9 +121,12 @@ def test_files_keep_the_users_umask(quick_run):
 def test_a_second_run_retrains_nothing_and_writes_the_same_bytes(quick_run, capsys, monkeypatch):
     before = {p: p.stat().st_mtime_ns for p in (quick_run / "checkpoints").glob("*.npz")}
     results = (quick_run / "results.json").read_bytes()
-    debris = quick_run / "eval" / "hbp_x.npz.abc123.tmp"
+    debris = quick_run / "eval" / ".hbp_x.npz.abc12345.hvac-hrl.tmp"       # an own atomic write, interrupted
     debris.write_text("left by a crash")
-    os.utime(debris, (time.time() - 3600, time.time() - 3600))
+    precious = quick_run / "thesis_draft.tmp"                          # not ours: never touched
+    precious.write_text("precious")
+    for path in (debris, precious):
+        os.utime(path, (time.time() - 2 * 86400, time.time() - 2 * 86400))
     for stage in ("energy_bounds", "reward_studies"):          # saved in eval/ by the first run: read, not rerun
         monkeypatch.setattr(reproduce, stage, lambda *args, **kwargs: pytest.fail("recomputed a saved study"))
     monkeypatch.setattr(reproduce.baselines, "evaluate", lambda *args, **kwargs: pytest.fail("re-evaluated"))
@@ -126,6 +134,8 @@ def test_a_second_run_retrains_nothing_and_writes_the_same_bytes(quick_run, caps
         reproduce.main(["--quick", "--out", str(quick_run), "--jobs", "2"])
     out = capsys.readouterr().out
     assert "10 of 10 agents already" in out and "removed 1 temporary file" in out
+    assert precious.read_text() == "precious" and not debris.exists()
+    precious.unlink()
     assert {p: p.stat().st_mtime_ns for p in (quick_run / "checkpoints").glob("*.npz")} == before
     assert (quick_run / "results.json").read_bytes() == results
     assert json.loads((quick_run / "timings.json").read_text())["trained_this_run"] == {}
@@ -153,8 +163,8 @@ def test_a_corrupt_evaluation_or_checkpoint_is_reported_and_recomputed(quick_run
     with drawing_only("fig1"):
         reproduce.main(["--quick", "--out", str(quick_run), "--jobs", "2"])
     out = capsys.readouterr().out
-    assert f"checkpoint {checkpoint} is unreadable" in out and f"evaluation {evaluation} is unreadable" in out
-    assert f"saved study {bounds} is unreadable" in out
+    assert f"checkpoint {checkpoint} cannot be used" in out and f"evaluation {evaluation} cannot be used" in out
+    assert f"saved study {bounds} cannot be used" in out
     assert "9 of 10 agents already" in out
     assert (quick_run / "results.json").read_bytes() == results     # retrained bit for bit
 
@@ -186,7 +196,7 @@ def test_print_jobs_lines_train_exactly_what_the_pipeline_finds(tmp_path, capsys
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     assert (tmp_path / "checkpoints" / f"{runs[0].key}.npz").exists()
-    reproduce.train_all(runs[:2], str(tmp_path / "checkpoints"), jobs=1)
+    reproduce.train_all(runs[:2], str(tmp_path / "checkpoints"), 1, reproduce.profile_of(reproduce.parse_args(["--quick"])))
     out = capsys.readouterr().out
     assert "1 of 2 agents already" in out and "estimate: " in out and "core-seconds" in out
 
@@ -197,26 +207,30 @@ def test_print_jobs_into_a_closed_pipe_exits_quietly(tmp_path):
                                cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     process.stdout.close()
     err = process.stderr.read().decode()
-    assert process.wait(timeout=60) == 1, err            # 1, as the Python docs' recipe for SIGPIPE exits
+    assert process.wait(timeout=60) == files.SIGPIPE_STATUS, err     # 141, as a program stopped by SIGPIPE
     assert "Traceback" not in err and "BrokenPipeError" not in err and "Exception ignored" not in err, err
 
 
 def test_the_time_estimate_comes_from_the_measured_trainings():
-    default = reproduce.hvac_hrl.PROFILES["default"]
+    default = hvac_hrl.PROFILES["default"]
     runs = reproduce.plan_runs(default)
-    measured = sum(sum(reproduce.MEASURED_TRAINING_S[("default", part)].values()) for part in reproduce.PARTS)
-    assert sum(reproduce.estimated_core_s(r) for r in runs) == pytest.approx(default.train_seeds * measured)
-    line = reproduce.training_estimate(runs, jobs=2)
-    assert f"{default.train_seeds * measured:,.0f} core-seconds" in line
-    assert f"about {default.train_seeds * measured / 2 / 60:,.1f} min" in line and "--jobs 2" in line
+    measured = sum(hvac_hrl.spec(r.agent).measured[("default", r.part)] for r in runs)   # the registry's entries
+    assert sum(reproduce.estimated_core_s(r, default)[0] for r in runs) == pytest.approx(measured)
+    assert all(reproduce.estimated_core_s(r, default)[1] for r in runs)
+    line = reproduce.training_estimate(runs, 2, default)
+    assert f"{measured:,.0f} core-seconds" in line and "no measured time" not in line
+    assert f"about {measured / 2 / 60:,.1f} min" in line and "--jobs 2" in line
     longer = reproduce.plan_runs(reproduce.dataclasses.replace(default, steps=4 * default.steps))   # --steps
     main = [r for r in longer if r.part == "main" and r.agent == "ddpg"][0]
     trained = lambda r: reproduce._trained_steps(r.steps, r.config)
-    assert reproduce.estimated_core_s(main) == pytest.approx(
-        reproduce.MEASURED_TRAINING_S[("default", "main")]["ddpg"] * trained(main) / trained(runs[5]))
+    first = [r for r in runs if r.part == "main" and r.agent == "ddpg"][0]
+    assert reproduce.estimated_core_s(main, default)[0] == pytest.approx(
+        hvac_hrl.spec("ddpg").measured[("default", "main")] * trained(main) / trained(first))
     odd = reproduce.dataclasses.replace(runs[0], config=reproduce.dataclasses.replace(runs[0].config, num_envs=3))
-    assert reproduce.estimated_core_s(odd) is None
-    assert "1 trainings with no measured time left out" in reproduce.training_estimate([odd] + runs[1:], jobs=2)
+    seconds, measured_odd = reproduce.estimated_core_s(odd, default)
+    assert not measured_odd and seconds == pytest.approx(trained(odd) * default.estimate_s_per_step)
+    assert "1 of them with no measured time: estimated from the profile's" in \
+        reproduce.training_estimate([odd] + runs[1:], 2, default)
 
 
 def _strict_loads(text):
@@ -247,7 +261,7 @@ def test_write_json_round_trips_nan_and_infinity_through_null(tmp_path):
             "c": {"interval": [float("nan"), 3.0], "x": np.float32("nan")}, "interval": None, "limited_steps": None,
             "n": np.int64(4), "s": "text"}
     path = str(tmp_path / "x.json")
-    reproduce.write_json(path, data)
+    files.write_json(path, data)
     raw = _strict_loads(open(path).read())
     assert raw["a"] is None and raw["b"] == [1.0, None, None] and raw["arr"] == [None, 2.0]
     back = reproduce.read_json(path)
@@ -289,15 +303,15 @@ def test_help_explains_every_flag(capsys):
 
 
 @pytest.mark.parametrize("argv,match", [(["--only", "fig99"], "--only takes figure names"),
-                                        (["--jobs", "0"], "--jobs must be >= 1"),
-                                        (["--steps", "0"], "--steps must be >= 1"),
+                                        (["--jobs", "0"], "--jobs must be in 1..256"),
+                                        (["--steps", "0"], "--steps must be in 1..100,000,000"),
                                         (["--chillers", "0"], "--chillers must be in 1..6"),
                                         (["--n-desired", "3"], "--n-desired must be in 0..2"),
                                         (["--agents", "hrl,nosuch"], "--agents takes names"),
                                         (["--agents", "hrl,,dmpo"], "--agents takes names"),
                                         (["--agents", ","], "--agents takes names"),
-                                        (["--steps", "100000001"], "--steps must be <= 100,000,000"),
-                                        (["--steps", "99999999999999"], "--steps must be <= 100,000,000"),
+                                        (["--steps", "100000001"], "--steps must be in 1..100,000,000"),
+                                        (["--steps", "99999999999999"], "--steps must be in 1..100,000,000"),
                                         (["--print-jobs", "--train-run", "x"], "--print-jobs lists the trainings"),
                                         (["--quick", "--profile", "paper"], "--quick is --profile quick"),
                                         (["--plant", "nosuch"], "invalid choice")])
@@ -316,34 +330,40 @@ def test_train_run_of_an_unknown_name_says_where_names_come_from(tmp_path):
 # ---------------------------------------------------------------------------
 # Statistics and claim rules
 # ---------------------------------------------------------------------------
+def bootstrap_ci(values, rng):
+    """Mean and 95% bootstrap interval of one (training seeds, evaluation episodes) matrix (claims.Bootstrap)."""
+    values = np.atleast_2d(np.asarray(values, dtype=float))
+    return claims.Bootstrap(values.shape[1], rng).interval(claims._mean, values)
+
+
 def test_bootstrap_interval_contains_the_mean_and_shrinks_with_data():
     rng = np.random.default_rng(0)
-    small = reproduce.bootstrap_ci(rng.normal(size=(1, 10)), np.random.default_rng(1))
-    large = reproduce.bootstrap_ci(rng.normal(size=(3, 400)), np.random.default_rng(1))
+    small = bootstrap_ci(rng.normal(size=(1, 10)), np.random.default_rng(1))
+    large = bootstrap_ci(rng.normal(size=(3, 400)), np.random.default_rng(1))
     assert small[1] <= small[0] <= small[2] and large[1] <= large[0] <= large[2]
     assert large[2] - large[1] < small[2] - small[1]
-    assert reproduce.bootstrap_ci(np.full((1, 5), 3.0), np.random.default_rng(0)) == (3.0, 3.0, 3.0)
+    assert bootstrap_ci(np.full((1, 5), 3.0), np.random.default_rng(0)) == (3.0, 3.0, 3.0)
 
 
 def test_stratified_bootstrap_sees_the_spread_between_training_seeds():
     # two seeds that disagree by 10 on every episode: the interval must span most of that gap
     scores = np.stack([np.zeros(20), np.full(20, 10.0)])
-    mean, low, high = reproduce.bootstrap_ci(scores, np.random.default_rng(0))
+    mean, low, high = bootstrap_ci(scores, np.random.default_rng(0))
     assert mean == 5.0 and low < 3.0 and high > 7.0
 
 
 def test_iqm_trims_a_quarter_each_side():
-    assert reproduce.iqm([0, 1, 2, 3, 4, 5, 6, 100]) == 3.5
-    assert reproduce.iqm([1.0, np.nan, 3.0]) == 2.0
+    assert claims.iqm([0, 1, 2, 3, 4, 5, 6, 100]) == 3.5
+    assert claims.iqm([1.0, np.nan, 3.0]) == 2.0
 
 
 def test_probability_of_improvement():
     low, high = np.zeros((3, 5)), np.ones((2, 5))
-    assert reproduce.probability_of_improvement(low, high) == 1.0
-    assert reproduce.probability_of_improvement(high, low) == 0.0
-    assert reproduce.probability_of_improvement(low, low) == 0.5
+    assert claims.probability_of_improvement(low, high) == 1.0
+    assert claims.probability_of_improvement(high, low) == 0.0
+    assert claims.probability_of_improvement(low, low) == 0.5
     mixed = np.array([[0.0, 2.0, 0.0, 2.0, 0.0]])
-    assert reproduce.probability_of_improvement(mixed, np.ones((1, 5))) == 0.6
+    assert claims.probability_of_improvement(mixed, np.ones((1, 5))) == 0.6
 
 
 @pytest.mark.parametrize("low,high,op,threshold,verdict", [
@@ -351,20 +371,20 @@ def test_probability_of_improvement():
     (0.03, 0.07, ">=", 0.05, "inconclusive"), (0.0, 0.0, "<=", 0.0, "holds"), (0.0, 0.4, "<=", 0.0, "inconclusive"),
     (0.2, 0.4, "<=", 0.0, "does not hold"), (0.5, 0.5, "<", 0.5, "does not hold"), (0.1, 0.4, "<", 0.5, "holds")])
 def test_a_condition_is_judged_on_its_whole_interval(low, high, op, threshold, verdict):
-    assert reproduce.Condition("x", (low + high) / 2, low, high, op, threshold).verdict == verdict
+    assert claims.Condition("x", (low + high) / 2, low, high, op, threshold).verdict == verdict
 
 
 def test_three_valued_logic_of_claims():
-    H, F, U = reproduce.HOLDS, reproduce.FAILS, reproduce.UNSURE
-    assert reproduce.all_of([H, H]) == H and reproduce.all_of([H, U]) == U and reproduce.all_of([U, F]) == F
-    assert reproduce.negate(H) == F and reproduce.negate(U) == U
+    H, F, U = claims.HOLDS, claims.FAILS, claims.UNSURE
+    assert claims.all_of([H, H]) == H and claims.all_of([H, U]) == U and claims.all_of([U, F]) == F
+    assert claims.negate(H) == F and claims.negate(U) == U
 
 
 def test_claims_about_agents_not_trained_are_not_judged():
     scores = {metric: np.ones((1, 3)) for metric in ("energy_kwh", "violation_steps", "chiller_starts")}
-    claims = reproduce.judge_claims({"hbp": scores, "optimal": scores}, {"hbp": scores, "optimal": scores}, {})
-    assert [c.verdict for c in claims if c.id != "C7"] == ["not judged"] * 7
-    assert claims[6].verdict == "holds"
+    judged = claims.judge_claims({"hbp": scores, "optimal": scores}, {"hbp": scores, "optimal": scores}, {})
+    assert [c.verdict for c in judged if c.id != "C7"] == ["not judged"] * 7
+    assert judged[6].verdict == "holds"
 
 
 def test_an_agent_registered_at_run_time_is_trained_evaluated_tabled_and_plotted(quick_run, tmp_path, monkeypatch):
@@ -373,14 +393,14 @@ def test_an_agent_registered_at_run_time_is_trained_evaluated_tabled_and_plotted
     shutil.copytree(quick_run / "eval", tmp_path / "eval")
     hvac_hrl = reproduce.hvac_hrl
     monkeypatch.setattr(hvac_hrl, "REGISTRY", dict(hvac_hrl.REGISTRY))     # undone after the test
-    hvac_hrl.register("dmpo_twin", "flat", "DMPO twin", "#17becf", learner="dmpo")
+    hvac_hrl.register("dmpo_twin", "flat", "DMPO twin", "#17becf", preset="dmpo")   # no display order, no timing
     texts = {}
-    save = reproduce._save
+    save = figures._save
 
     def recording_save(fig, path, layout=True):
         texts[os.path.basename(path).split("_")[0]] = " ".join(t.get_text() for t in fig.findobj(plt.Text))
         save(fig, path, layout)
-    monkeypatch.setattr(reproduce, "_save", recording_save)
+    monkeypatch.setattr(figures, "_save", recording_save)
     plotted = ("fig3", "fig4", "fig5", "fig7", "fig8", "fig9")      # the figures that name the agents
     with drawing_only(*plotted):
         reproduce.main(["--quick", "--agents", "dmpo_twin", "--out", str(tmp_path), "--jobs", "1"])
@@ -388,7 +408,7 @@ def test_an_agent_registered_at_run_time_is_trained_evaluated_tabled_and_plotted
     assert sorted(n.split("_seed")[0] for n in names) == ["dmpo_twin_limited", "dmpo_twin_main"]   # trained
     assert list((tmp_path / "eval").glob("dmpo_twin_main_seed0_*.npz"))                              # evaluated
     controller = hvac_hrl.load_controller(str((tmp_path / "checkpoints") / sorted(names)[0]))
-    assert isinstance(controller, hvac_hrl.FlatController) and controller.learner.config.kind == "dmpo"
+    assert isinstance(controller, hvac_hrl.FlatController) and controller.learner.config.preset == "dmpo"
     results = json.loads((tmp_path / "results.json").read_text())
     assert results["agents"] == ["dmpo_twin"]
     for part in reproduce.PARTS:
@@ -409,13 +429,16 @@ def test_run_names_change_with_the_config_the_task_and_the_code(tmp_path, monkey
     assert len(a) == 10 and len({r.key for r in a}) == 10 and os.path.sep not in a[0].key
     assert {r.key for r in a}.isdisjoint({r.key for r in b if r.part == "main"})
     assert {r.key for r in a}.isdisjoint({r.key for r in c})
-    for name in reproduce.TRAINING_CODE:
+    for name in hvac_hrl.TRAINING_CODE:
         (tmp_path / name).write_bytes(open(os.path.join(ROOT, name), "rb").read())
-    before = reproduce.code_hash(reproduce.TRAINING_CODE, str(tmp_path))
-    assert before == reproduce.code_hash(reproduce.TRAINING_CODE)
+    before = files.code_hash(hvac_hrl.TRAINING_CODE, str(tmp_path))
+    assert before == files.code_hash(hvac_hrl.TRAINING_CODE)
     with open(tmp_path / "agents.py", "a") as f:
-        f.write("\n# a change\n")
-    assert reproduce.code_hash(reproduce.TRAINING_CODE, str(tmp_path)) != before
+        f.write("\n# a comment changes no name\n")
+    assert files.code_hash(hvac_hrl.TRAINING_CODE, str(tmp_path)) == before
+    with open(tmp_path / "agents.py", "a") as f:
+        f.write("\nA_CHANGE = 1\n")
+    assert files.code_hash(hvac_hrl.TRAINING_CODE, str(tmp_path)) != before
     monkeypatch.setitem(reproduce.LOADED_CODE, "training", "changed")
     assert {r.key for r in reproduce.plan_runs(profile)}.isdisjoint({r.key for r in a})
 
@@ -536,7 +559,7 @@ def test_a_quick_run_at_a_new_reward_records_it(sibling_runs):
 def test_fig11_and_tasks_md_gather_the_sibling_runs(sibling_runs):
     realistic = sibling_runs["realistic"]
     results = reproduce.read_json(str(realistic / "results.json"))
-    tasks = reproduce.sibling_tasks(str(realistic), results)
+    tasks = reproduce.sibling_tasks(str(realistic), results)[0]
     assert sorted(t["name"] for t in tasks) == ["alpha_h10", "paper", "realistic_alpha_h10"]
     swaps = [t["results"]["best_scripted_swap_min"] for t in tasks]
     assert swaps == sorted(swaps)
@@ -564,78 +587,78 @@ def test_fig11_and_tasks_md_gather_the_sibling_runs(sibling_runs):
 def test_p_hrl_above_x_in_return_is_the_probability_of_improvement_reversed():
     x = {"task_return": np.array([[3.0, 5.0], [4.0, 6.0]])}
     y = {"task_return": np.array([[1.0, 5.0], [2.0, 7.0]])}
-    rows = reproduce.return_improvements({"hrl": x, "dmpo": y})
+    rows = claims.return_improvements({"hrl": x, "dmpo": y})
     assert len(rows) == 1 and rows[0]["y"] == "dmpo"
     # Episode 0: HRL above DMPO in all 4 seed pairs; episode 1: (5 vs 5 tie, 5 < 7, 6 > 5, 6 < 7) = 1.5 / 4.
     assert rows[0]["p_x_higher"] == pytest.approx((1.0 + 1.5 / 4) / 2)
 
 
 def test_a_claims_rule_text_and_verdict_come_from_the_same_threshold():
-    c4 = next(s for s in reproduce.CLAIMS if s.id == "C4")
+    c4 = next(s for s in claims.CLAIMS if s.id == "C4")
     assert "energy saving of HRL vs DMPO >= 0.05" in c4.rule() and "energy saving of HRL vs HBP >= 0.085" in c4.rule()
     stricter = reproduce.dataclasses.replace(
         c4, checks=(reproduce.dataclasses.replace(c4.checks[0], threshold=0.07),) + c4.checks[1:])
     assert "HRL vs DMPO >= 0.07" in stricter.rule() and "0.05" not in stricter.rule()
     energy = {"hrl": 94.0, "dmpo": 100.0, "hbp": 200.0}          # savings: 0.06 vs DMPO, 0.53 vs HBP
     matrices = {a: {"energy_kwh": np.full((1, 4), e)} for a, e in energy.items()}
-    judge = reproduce.Judge(matrices)
-    assert reproduce.judge_claim(c4, judge).verdict == "holds"
-    assert reproduce.judge_claim(stricter, judge).verdict == "does not hold"
-    assert reproduce.judge_claim(stricter, judge).rule == stricter.rule()
+    judge = claims.Judge(matrices)
+    assert claims.judge_claim(c4, judge).verdict == "holds"
+    assert claims.judge_claim(stricter, judge).verdict == "does not hold"
+    assert claims.judge_claim(stricter, judge).rule == stricter.rule()
 
 
 def test_c8_names_the_agents_it_compares_and_judges_each():
-    c8 = next(s for s in reproduce.CLAIMS if s.id == "C8")
+    c8 = next(s for s in claims.CLAIMS if s.id == "C8")
     inside = {"violation_steps": 0.0, "avg_chiller_off_time_h": 5.0, "mean_power_kw": 50.0}
     outside = {"violation_steps": 9.0, "avg_chiller_off_time_h": 0.5, "mean_power_kw": 150.0}
     rows = {"hrl": inside, "dmpo": outside, "marl": outside, "hbp": {**outside, "mean_power_kw": 100.0}}
     matrices = {a: {m: np.full((1, 4), v) for m, v in r.items()} for a, r in rows.items()}
-    claim = reproduce.judge_claim(c8, reproduce.Judge(matrices))
+    claim = claims.judge_claim(c8, claims.Judge(matrices))
     assert claim.verdict == "holds" and "(compared with DMPO, MARL)" in claim.text
     assert claim.note == "DMPO: outside; MARL: outside; HRL: inside"
     assert "DMPO, MARL outside" in claim.rule and "<= 1" in claim.rule and ">= 2" in claim.rule
     rows["marl"] = inside
     matrices = {a: {m: np.full((1, 4), v) for m, v in r.items()} for a, r in rows.items()}
-    assert reproduce.judge_claim(c8, reproduce.Judge(matrices)).verdict == "does not hold"
+    assert claims.judge_claim(c8, claims.Judge(matrices)).verdict == "does not hold"
 
 
 def test_a_quick_run_says_next_to_every_verdict_that_it_is_a_smoke_test(quick_run, capsys):
     text = (quick_run / "RESULTS.md").read_text()
     claim_lines = [l for l in text.splitlines() if re.match(r"\| C\d+:", l)]
-    assert len(claim_lines) >= 8 and all(reproduce.SMOKE_TEST_MARK in l for l in claim_lines)
+    assert len(claim_lines) >= 8 and all(reports.SMOKE_TEST_MARK in l for l in claim_lines)
     assert "is a smoke test" in text
     console = (quick_run / "console.txt").read_text()
     verdict_lines = [l for l in console.splitlines() if re.match(r"\s+C\d+ ", l)]
-    assert len(verdict_lines) == len(claim_lines) and all(reproduce.SMOKE_TEST_MARK in l for l in verdict_lines)
+    assert len(verdict_lines) == len(claim_lines) and all(reports.SMOKE_TEST_MARK in l for l in verdict_lines)
     assert "smoke test" in console.split(verdict_lines[0])[0]
 
 
 def test_the_default_and_paper_profiles_carry_no_smoke_test_mark_unless_their_budget_is_cut():
-    assert reproduce.smoke_test_mark("default") == reproduce.smoke_test_mark("paper") == ""
-    assert reproduce.smoke_test_mark("quick") == reproduce.SMOKE_TEST_MARK
+    assert reports.smoke_test_mark("default") == reports.smoke_test_mark("paper") == ""
+    assert reports.smoke_test_mark("quick") == reports.SMOKE_TEST_MARK
     profile = lambda argv: reproduce.profile_of(reproduce.parse_args(argv))
-    assert reproduce.smoke_test_mark("default", profile([])) == ""
-    assert reproduce.smoke_test_mark("paper", profile(["--profile", "paper"])) == ""
-    assert reproduce.smoke_test_mark("default", profile(["--steps", "300000"])) == ""        # more is fine
-    assert reproduce.smoke_test_mark("default", profile(["--steps", "5000"])) == reproduce.SMOKE_TEST_MARK
-    assert reproduce.smoke_test_mark("paper", profile(["--profile", "paper", "--train-seeds", "2"])) == ""
-    reason = reproduce.smoke_test_reason("default", profile(["--steps", "5000"]))
+    assert reports.smoke_test_mark("default", profile([])) == ""
+    assert reports.smoke_test_mark("paper", profile(["--profile", "paper"])) == ""
+    assert reports.smoke_test_mark("default", profile(["--steps", "300000"])) == ""        # more is fine
+    assert reports.smoke_test_mark("default", profile(["--steps", "5000"])) == reports.SMOKE_TEST_MARK
+    assert reports.smoke_test_mark("paper", profile(["--profile", "paper", "--train-seeds", "2"])) == ""
+    reason = reports.smoke_test_reason("default", profile(["--steps", "5000"]))
     assert reason == "this run trains on 5,000 env steps per main training, fewer than the default profile's 200,000"
-    claims = [{"id": "C1", "claim": "x", "rule": "r", "verdict": "holds", "conditions": [], "note": ""}]
-    text = "\n".join(reproduce._claims_markdown(claims, "default", profile(["--steps", "5000"])))
+    judged = [{"id": "C1", "claim": "x", "rule": "r", "verdict": "holds", "conditions": [], "note": ""}]
+    text = "\n".join(reports._claims_markdown(judged, "default", profile(["--steps", "5000"])))
     assert "**This run trains on 5,000 env steps per main training, fewer than the default profile's 200,000, a" in text
-    assert reproduce.SMOKE_TEST_MARK in text
-    assert not any(reproduce.SMOKE_TEST_MARK in l for l in reproduce._claims_markdown(claims, "paper"))
-    assert any(reproduce.SMOKE_TEST_MARK in l for l in reproduce._claims_markdown(claims, "quick"))
+    assert reports.SMOKE_TEST_MARK in text
+    assert not any(reports.SMOKE_TEST_MARK in l for l in reports._claims_markdown(judged, "paper"))
+    assert any(reports.SMOKE_TEST_MARK in l for l in reports._claims_markdown(judged, "quick"))
 
 
 def test_a_default_profile_run_cut_to_few_steps_is_marked_in_results_md(quick_run):
     results = reproduce.read_json(str(quick_run / "results.json"))
     timings = reproduce.read_json(str(quick_run / "timings.json"))
-    text = reproduce.results_markdown(dict(results, profile_name="default"), timings)   # as --steps 2304 would
+    text = reports.results_markdown(dict(results, profile_name="default"), timings)   # as --steps 2304 would
     assert "This run trains on 2,304 env steps per main training, fewer than the default profile's 200,000" in text
     claim_lines = [l for l in text.splitlines() if re.match(r"\| C\d+:", l)]
-    assert claim_lines and all(reproduce.SMOKE_TEST_MARK in l for l in claim_lines)
+    assert claim_lines and all(reports.SMOKE_TEST_MARK in l for l in claim_lines)
 
 
 def test_a_saved_study_is_read_back_only_under_its_own_key(tmp_path, capsys):
@@ -649,7 +672,7 @@ def test_a_saved_study_is_read_back_only_under_its_own_key(tmp_path, capsys):
     path = next(p for p in tmp_path.glob("study_*.json") if '"value": 1' in p.read_text())
     path.write_text("{")
     assert reproduce.cached_json(str(tmp_path), "study", {"seeds": [1]}, compute(4))["value"] == 4
-    assert f"saved study {path} is unreadable" in capsys.readouterr().out
+    assert f"saved study {path} cannot be used" in capsys.readouterr().out
 
 
 def test_reward_folder_names_round_trip_and_numpy_floats_make_flags():
@@ -676,13 +699,213 @@ def test_results_md_speaks_of_the_task_reward_and_fig11_skips_incomparable_folde
     shutil.copytree(sibling_runs["ten"], twin, ignore=shutil.ignore_patterns("checkpoints"))
     capsys.readouterr()
     try:
-        tasks = reproduce.sibling_tasks(str(realistic), results)
+        tasks, lines = reproduce.sibling_tasks(str(realistic), results)
     finally:
         shutil.rmtree(odd), shutil.rmtree(twin)
-    out = capsys.readouterr().out
+    out = "\n".join(lines)
     assert sorted(t["name"] for t in tasks) == ["alpha_h10", "paper", "realistic_alpha_h10"]
     assert f"skipping {odd}: its eval_seeds differ" in out
     assert f"skipping {twin}: task alpha_h10 is already drawn" in out and "Fig. 11 / TASKS.md use:" in out
     tasks[0]["results"]["limits"]["best_schedule_kind"] = "periodic"   # a task where the DP does not apply
-    table = reproduce.tasks_markdown(tasks)
+    table = reports.tasks_markdown(tasks)
     assert "best schedule (periodic)" in table and "best schedule (DP)" in table
+
+
+# ---------------------------------------------------------------------------
+# Faults: files of someone else, files read back, pipes, flags
+# ---------------------------------------------------------------------------
+def test_an_out_holding_files_this_program_did_not_write_is_refused(tmp_path, capsys):
+    """reproduce.py --quick --out docs rewrote a tracked docs/TASKS.md: a folder of someone else's files, with no
+    marker of an earlier run, is refused before any work, unless --force."""
+    docs = tmp_path / "docs"
+    docs.mkdir()
+    (docs / "TUTORIAL.md").write_text("mine")
+    with pytest.raises(SystemExit) as stop:
+        reproduce.main(["--quick", "--agents", "ddpg", "--out", str(docs)])
+    assert "holds files this program did not write ('TUTORIAL.md')" in str(stop.value) and "--force" in str(stop.value)
+    assert sorted(p.name for p in docs.iterdir()) == ["TUTORIAL.md"]          # nothing written
+    reproduce.check_out(str(docs), force=True)                               # --force writes into it anyway
+    assert (docs / files.MARKER).exists() and (docs / "TUTORIAL.md").read_text() == "mine"
+    link = tmp_path / "gone"
+    link.symlink_to(tmp_path / "nowhere")
+    with pytest.raises(SystemExit, match="is a broken symbolic link"):
+        reproduce.check_out(str(link))
+
+
+@pytest.fixture
+def copied_run(quick_run, tmp_path):
+    out = tmp_path / "run"
+    shutil.copytree(quick_run, out)
+    return out
+
+
+def _one(folder, pattern):
+    [path] = sorted(folder.glob(pattern))
+    return path
+
+
+def _resign_npz(path, change):
+    arrays = files.read_npz(str(path))
+    key = str(arrays.pop(files.NPZ_KEY))
+    arrays.pop(files.NPZ_CHECKSUM)
+    files.save_keyed_npz(str(path), key, change(arrays) or arrays)
+
+
+def _edit_npz(path, change):                 # an edit that leaves the checksum as it was
+    arrays = files.read_npz(str(path))
+    np.savez(str(path), **(change(arrays) or arrays))
+
+
+def _edit_json(path, change):
+    data = json.loads(path.read_text())
+    path.write_text(json.dumps(change(data) or data))
+
+
+def _scaled(arrays, name, factor):
+    arrays[name] = arrays[name] * factor
+
+
+CHECKPOINT_FAULTS = {
+    "a DDPG checkpoint over DMPO's": ("written for another key", lambda c: shutil.copy(
+        _one(c, "ddpg_main_*.npz"), _one(c, "dmpo_main_*.npz"))),
+    "DMPO's weights times 10": ("checksum", lambda c: _edit_npz(
+        _one(c, "dmpo_main_*.npz"), lambda a: _scaled(a, "flat/policy.W0", 10.0))),
+    "a log that is a JSON list": ("not a keyed file", lambda c: _one(c, "dmpo_main_*_log.json").write_text("[1, 2]")),
+    "a log with one extra return": ("checksum", lambda c: _edit_json(
+        _one(c, "dmpo_main_*_log.json"), lambda d: d["episode_return"].append(1.0))),
+    "a log whose return is 1e9": ("checksum", lambda c: _edit_json(
+        _one(c, "dmpo_main_*_log.json"), lambda d: d["episode_return"].__setitem__(0, 1e9))),
+    "wall_time_s a string": ("checksum", lambda c: _edit_json(
+        _one(c, "dmpo_main_*_log.json"), lambda d: d.__setitem__("wall_time_s", "long"))),
+}
+
+
+@pytest.mark.parametrize("fault", CHECKPOINT_FAULTS)
+def test_a_checkpoint_or_log_that_is_not_this_runs_is_reported_and_trained_again(copied_run, capsys, fault):
+    words, corrupt = CHECKPOINT_FAULTS[fault]
+    corrupt(copied_run / "checkpoints")
+    run = next(r for r in reproduce.plan_runs(reproduce.profile_of(reproduce.parse_args(["--quick"])))
+               if r.agent == "dmpo" and r.part == "main")
+    assert not reproduce.is_trained(run, str(copied_run / "checkpoints"))
+    out = capsys.readouterr().out
+    assert out.count("\n") == 1 and out.startswith("warning: checkpoint ") and words in out, out
+
+
+def test_a_folder_where_a_checkpoint_belongs_stops_the_run_before_any_work(copied_run):
+    path = _one(copied_run / "checkpoints", "dmpo_main_*.npz")
+    path.unlink()
+    path.mkdir()
+    run = next(r for r in reproduce.plan_runs(reproduce.profile_of(reproduce.parse_args(["--quick"])))
+               if r.agent == "dmpo" and r.part == "main")
+    with pytest.raises(SystemExit, match="is a folder where this run writes a file"):
+        reproduce.is_trained(run, str(copied_run / "checkpoints"))
+
+
+EVALUATION_FAULTS = {
+    "HBP's evaluation over DMPO's": ("written for another key", lambda e: shutil.copy(
+        _one(e, "hbp_*.npz"), _one(e, "dmpo_main_*.npz"))),
+    "NaN episodes": ("checksum", lambda e: _edit_npz(
+        _one(e, "dmpo_main_*.npz"), lambda a: _scaled(a, "episodes/task_return", np.nan))),
+    "its seeds edited": ("checksum", lambda e: _edit_npz(
+        _one(e, "dmpo_main_*.npz"), lambda a: a.__setitem__("seeds", np.array([1, 2, 3])))),
+    "arrays cut to one episode (signed)": ("wrong structure", lambda e: _resign_npz(
+        _one(e, "dmpo_main_*.npz"), lambda a: {k: v[:1] for k, v in a.items()})),
+    "a metric missing (signed)": ("wrong structure", lambda e: _resign_npz(
+        _one(e, "dmpo_main_*.npz"), lambda a: (a.pop("episodes/energy_kwh"), None)[1])),
+    "NaN episodes (signed)": ("wrong structure", lambda e: _resign_npz(
+        _one(e, "dmpo_main_*.npz"), lambda a: _scaled(a, "episodes/task_return", np.nan))),
+}
+
+
+@pytest.mark.parametrize("fault", EVALUATION_FAULTS)
+def test_an_evaluation_that_is_not_this_runs_is_reported_not_used(copied_run, capsys, fault):
+    words, corrupt = EVALUATION_FAULTS[fault]
+    corrupt(copied_run / "eval")
+    args = reproduce.parse_args(["--quick"])
+    runs = [r for r in reproduce.plan_runs(reproduce.profile_of(args)) if r.agent == "dmpo" and r.part == "main"]
+    with pytest.raises(SystemExit, match="missing or unusable"):                    # load_only: nothing recomputed
+        reproduce.evaluate_all(runs, args.task, str(copied_run / "checkpoints"), str(copied_run / "eval"),
+                               reproduce._eval_seeds(reproduce.profile_of(args)), load_only=True)
+    out = capsys.readouterr().out
+    assert out.startswith("warning: saved evaluation ") and words in out, out
+
+
+STUDY_FAULTS = {
+    "bounds of NaN": ("bounds", "checksum", lambda d: d.__setitem__("bounds_kwh", [None] * len(d["bounds_kwh"]))),
+    "one bound (signed)": ("bounds", "wrong structure", "[1.0]"),
+    "bounds as a string (signed)": ("bounds", "wrong structure", '"many"'),
+    "reward studies {}": ("reward_studies", "another key", lambda d: d.clear()),
+    "swap rows of strings (signed)": ("reward_studies", "wrong structure", "swap"),
+}
+
+
+@pytest.mark.parametrize("fault", STUDY_FAULTS)
+def test_a_saved_study_that_is_not_this_runs_is_reported_and_recomputed(copied_run, capsys, fault):
+    name, words, change = STUDY_FAULTS[fault]
+    path = _one(copied_run / "eval", f"{name}_*.json")
+    body = json.loads(path.read_text())
+    if callable(change):
+        change(body)
+        path.write_text(json.dumps(body))
+    else:                                    # re-signed under its own key: the structure check must catch it
+        content = {k: v for k, v in body.items() if k not in (files.KEY_FIELD, files.CHECKSUM_FIELD)}
+        if name == "bounds":
+            content["bounds_kwh"] = json.loads(change)
+        else:
+            content["swap"] = [{"swap_every_min": "x"}]
+        files.write_keyed_json(str(path), body[files.KEY_FIELD], content)
+    args = reproduce.parse_args(["--quick"])
+    seeds = reproduce._eval_seeds(reproduce.profile_of(args))
+    payload = {"seeds": seeds, "sim": args.task.configs(), "code": reproduce.LOADED_CODE["studies"]}
+    check = (lambda b: reproduce.check_bounds(b, seeds)) if name == "bounds" else reproduce.check_studies
+    if name == "reward_studies":
+        payload["grid"] = "quick"
+    recomputed = []
+    fresh = {"bounds_kwh": [2000.0] * len(seeds)} if name == "bounds" else json.loads(
+        (copied_run / "results.json").read_text())["reward_studies"]
+    value = reproduce.cached_json(str(copied_run / "eval"), name, payload,
+                                  lambda: recomputed.append(1) or fresh, check)
+    out = capsys.readouterr().out
+    assert recomputed and out.startswith("warning: saved study ") and words in out, out
+    check(value)
+
+
+def _first_line_then_close(command, cwd):
+    """Run ``command``, read at most one line of its stdout, close the pipe (as ``| head -1`` does)."""
+    process = subprocess.Popen(command, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    process.stdout.readline()
+    process.stdout.close()
+    err = process.stderr.read().decode()
+    return process.wait(timeout=300), err
+
+
+def test_a_closed_stdout_loses_no_result_and_ends_every_command_quietly(tmp_path):
+    """`reproduce.py --quick | head -1` trained, evaluated and drew, then died of BrokenPipeError before writing
+    results.json; hvac_hrl.py, baselines.py and bench.py died the same way."""
+    out = tmp_path / "run"
+    status, err = _first_line_then_close([sys.executable, "reproduce.py", "--quick", "--agents", "ddpg", "--out",
+                                          str(out), "--jobs", "1"], ROOT)
+    assert status == files.SIGPIPE_STATUS and "Traceback" not in err and "BrokenPipe" not in err, err
+    for name in ("results.json", "timings.json", "RESULTS.md", "TASKS.md", "fig11_across_tasks.png"):
+        assert (out / name).exists(), name
+    for command in (["hvac_hrl.py", "--agent", "ddpg", "--profile", "quick", "--steps", "144", "--envs", "1",
+                     "--eval-seeds", "1", "--out", str(tmp_path / "one")],
+                    ["baselines.py", "--seeds", "1"], ["bench.py", "--only", "env_single", "--repeats", "1"],
+                    ["reproduce.py", "--only", "fig1", "--out", str(out)]):
+        status, err = _first_line_then_close([sys.executable] + command, ROOT)
+        assert status in (0, files.SIGPIPE_STATUS) and "Traceback" not in err and "Exception" not in err, (command, err)
+    assert list((tmp_path / "one").glob("ddpg_main_seed0_*.npz"))               # the training was saved
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["--agents", "hrl", "--agents", "dmpo"], "--agents is given twice"),
+    (["--quick", "--quick"], "--quick is given twice"),
+    (["--train-run", ""], "--train-run takes the name of one training"),
+    (["--train-seeds", "1001"], "--train-seeds must be in 1..1,000"),
+    (["--eval-seeds", "100000000000"], "--eval-seeds must be in 1..10,000"),
+    (["--chillers", "40"], "--chillers must be in 1..6"),
+])
+def test_repeated_empty_or_huge_flags_are_refused(capsys, argv, words):
+    with pytest.raises(SystemExit) as stop:
+        reproduce.parse_args(argv)
+    assert stop.value.code == 2 and words in capsys.readouterr().err

@@ -648,7 +648,8 @@ def test_realistic_vector_env_matches_single_envs():
 def _controllers(plant):
     classes = [c for _, c in inspect.getmembers(baselines, inspect.isclass)
                if c.__module__ == "baselines" and callable(getattr(c, "act", None))
-               and Protocol not in c.__mro__ and "Protocol" not in [b.__name__ for b in c.__mro__[1:]]]
+               and Protocol not in c.__mro__ and "Protocol" not in [b.__name__ for b in c.__mro__[1:]]
+               and "plant" in inspect.signature(c).parameters]       # not the wrapper of a policy function
     assert {"HeuristicPolicy", "FeedbackPolicy"} <= {c.__name__ for c in classes}
     out = [c(plant=plant) for c in classes]
     out.append(baselines.FeedbackPolicy(plant=plant, swap_every=3))
@@ -692,6 +693,38 @@ def test_integer_fields_must_be_integers(kind, name, value):
         kind(**{name: value})
 
 
+@pytest.mark.parametrize("kind,kwargs,match", [
+    (sim.PlantConfig, {"rated_cop": 1e300}, r"rated_cop must be a finite number > 0 and <= 12.\d+ \(Carnot's COP"),
+    (sim.PlantConfig, {"rated_capacity_kw": 1e300}, r"rated_capacity_kw .* <= 100000 kW"),
+    (sim.PlantConfig, {"aux_kw_per_chiller": 1e300}, r"aux_kw_per_chiller .* <= 1200 kW"),
+    (sim.PlantConfig, {"startup_energy_kwh": 1e300}, r"startup_energy_kwh .* <= 1200 kWh"),
+    (sim.PlantConfig, {"loop_heat_capacity_kj_per_f": 1e300}, r"loop_heat_capacity_kj_per_f .* <= 1e\+09"),
+    (sim.PlantConfig, {"supply_lag_s": 1e300}, r"supply_lag_s .* <= 21600 s"),
+    (sim.PlantConfig, {"n_chillers": 10**30}, r"n_chillers must be an integer in 1..64"),
+    (sim.PlantConfig, {"step_s": 1e-300}, r"step_s must be a finite number >= 1 s"),
+    (sim.RewardConfig, {"band_high_f": 1e300}, r"band_high_f must be a finite number >= 32 °F and <= 100 °F"),
+    (sim.RewardConfig, {"constraint_high_f": 1e300}, r"constraint_high_f must be a finite number >= 32 °F"),
+    (sim.RewardConfig, {"band_low_f": 1e300}, r"band_low_f must be a finite number >= 32 °F"),
+    (sim.RewardConfig, {"power_scale_kw": 1e300}, r"power_scale_kw .* <= 1e\+06 kW"),
+])
+def test_values_that_exhaust_memory_or_mean_nothing_physically_are_refused(kind, kwargs, match):
+    """Each of these was accepted (1e300 squashed the temperature observation to a constant, n_chillers=10**30
+    and step_s=1e-300 died of MemoryError, band_low_f=1e300 raised OverflowError inside step)."""
+    with pytest.raises(ValueError, match=match):
+        kind(**kwargs)
+
+
+def test_a_ragged_action_names_the_shape_the_env_expects():
+    env = sim.ChillerPlantEnv()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"action must be an array of shape \(4,\) .* ragged"):
+        env.step([[1, 2], [3]])
+    vec = sim.VecChillerPlantEnv(2)
+    vec.reset(seed=0)
+    with pytest.raises(ValueError, match=r"action must be an array of shape \(2, 4\)"):
+        vec.step([[1, 2, 3, 4], [1]])
+
+
 def test_numpy_integers_and_floats_are_accepted():
     plant = sim.PlantConfig(n_chillers=np.int64(3), rated_cop=np.float32(5.5))
     sim.ChillerPlantEnv(plant, sim.ScenarioConfig(episode_steps=np.int32(10)), sim.RewardConfig(n_desired=np.int64(2)))
@@ -703,7 +736,7 @@ def test_numpy_integers_and_floats_are_accepted():
     ({"eirfplr": (0.2, 0.3, "0.4")}, "eirfplr must be 3 finite"),
     ({"eirfplr": 0.5}, "eirfplr must be 3 finite"),
     ({"min_unloading_kw": 2000.0}, r"min_unloading_kw must be a finite number >= 0 kW and <= 1200 kW"),
-    ({"step_s": 0.0}, "step_s must be a finite number > 0"),
+    ({"step_s": 0.0}, "step_s must be a finite number >= 1 s"),
     ({"setpoint_max_f": 80.0}, "return_air_f"),
 ])
 def test_plant_curves_and_ranges(kwargs, match):

@@ -24,7 +24,7 @@ import pytest  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 TUTORIAL = ROOT / "docs" / "TUTORIAL.md"
-MODULES = ("sim", "agents", "baselines", "hvac_hrl", "reproduce")
+MODULES = ("sim", "agents", "baselines", "hvac_hrl", "reproduce", "claims", "figures", "reports", "files", "checks")
 BLOCK = re.compile(r"^```python\n(.*?)^```\s*$", re.DOTALL | re.MULTILINE)
 DOTTED = re.compile(r"`(" + "|".join(MODULES) + r")\.([A-Za-z_][\w.]*)`")
 CPU_LIMIT_S = 20.0    # CPU seconds for the whole paste (about 7 s), so a loaded machine does not fail it

@@ -1,0 +1,431 @@
+"""Every figure of a run: the paper's Figs. 1-9, and ours, Fig. 10 (what the reward prefers) and Fig. 11
+(the tasks side by side), in one registry, :data:`FIGURES`.
+
+A figure is one :class:`FigureSpec`: its name (``reproduce.py --only``), its file and how it is drawn from a
+:class:`FigureInputs` (everything a figure may read: the task, results.json's content, training logs,
+evaluations). A new figure is one function and one entry. Figures are drawn on matplotlib's object API
+(``Figure``, no global state) and saved atomically (files.atomic_write).
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.patches import FancyArrowPatch, FancyBboxPatch, Rectangle
+from tqdm import tqdm
+
+import baselines
+import claims
+import files
+import hvac_hrl
+import reports
+import sim
+
+EPISODE_STEPS = sim.ScenarioConfig().episode_steps           # 144 five-minute steps (paper §5.2: 12 hours)
+STEP_MIN = sim.PlantConfig().step_s / 60.0                   # 5 minutes a step (paper §3.2)
+LIMITED_STEPS = hvac_hrl.LIMITED_STEPS                       # paper §5.5: 28 simulated days = 8,064 steps
+PREFERENCE, EARLY_STEPS = claims.PREFERENCE, claims.EARLY_STEPS
+FEW_HOURS_MIN = reports.FEW_HOURS_MIN
+
+
+def _label(agent: str) -> str:
+    """How tables and figures name an agent (hvac_hrl.REGISTRY)."""
+    return hvac_hrl.spec(agent).label
+
+
+def _color(agent: str) -> str:
+    """The colour figures draw an agent in (hvac_hrl.REGISTRY)."""
+    return hvac_hrl.spec(agent).color
+
+
+def _save(fig: Figure, path: str, layout: bool = True):
+    if layout:
+        fig.tight_layout()
+    files.atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110))
+
+
+def _box(ax, xy, text, color, width=0.26, height=0.14):
+    x, y = xy
+    ax.add_patch(FancyBboxPatch((x - width / 2, y - height / 2), width, height, boxstyle="round,pad=0.02",
+                                facecolor=color, edgecolor="black", linewidth=1.2))
+    ax.text(x, y, text, ha="center", va="center", fontsize=10, wrap=True)
+
+
+def _arrow(ax, start, end, text="", offset=(0.0, 0.03), style="-|>", rad=0.0):
+    ax.add_patch(FancyArrowPatch(start, end, arrowstyle=style, mutation_scale=14, linewidth=1.4,
+                                 connectionstyle=f"arc3,rad={rad}", color="black"))
+    if text:
+        ax.text((start[0] + end[0]) / 2 + offset[0], (start[1] + end[1]) / 2 + offset[1], text, ha="center",
+                va="bottom", fontsize=8.5)
+
+
+def figure1(path: str, task):
+    """The agent-HVAC loop (paper Fig. 1)."""
+    plant, reward = task.plant, task.reward
+    fig = Figure(figsize=(8.5, 5))
+    ax = fig.subplots()
+    ax.set_axis_off()
+    ax.set_xlim(-0.02, 1.02), ax.set_ylim(-0.02, 1.0)
+    _box(ax, (0.17, 0.8), f"Agent\n(acts every {STEP_MIN:g} min)", "#d9ead3", width=0.28)
+    _box(ax, (0.76, 0.8), f"Chillers 1..{plant.n_chillers}\n(on/off, setpoint "
+         f"{plant.setpoint_min_f:g}-{plant.setpoint_max_f:g} °F)", "#cfe2f3", width=0.4)
+    _box(ax, (0.76, 0.22), "AHU coil: cold water cools\nthe building air (supply\ntemperature, "
+         f"{reward.constraint_low_f:g}-{reward.constraint_high_f:g} °F)", "#fce5cd", width=0.4, height=0.2)
+    _box(ax, (0.17, 0.22), "Observation: temperatures,\npower, chiller states,\non-time, time of day",
+         "#eeeeee", width=0.32, height=0.2)
+    _arrow(ax, (0.32, 0.8), (0.555, 0.8), "action: enable flags\nand setpoints", offset=(0, 0.015))
+    _arrow(ax, (0.7, 0.72), (0.7, 0.33), "chilled water", offset=(-0.07, 0.0))
+    _arrow(ax, (0.84, 0.33), (0.84, 0.72), "warm water back\n(the building's heat)", offset=(0.085, 0.0))
+    _arrow(ax, (0.555, 0.22), (0.34, 0.22), "state", offset=(0, 0.01))
+    _arrow(ax, (0.17, 0.33), (0.17, 0.72), "observation,\nreward R(t)", offset=(-0.08, 0.0))
+    _arrow(ax, (0.76, -0.01), (0.76, 0.115), "")
+    ax.text(0.79, 0.02, "building load: occupants\n(load inlet velocity), weather", fontsize=8.5, va="bottom")
+    ax.set_title("Fig. 1: agents set chiller enable states and setpoints; chillers chill the water\n"
+                 "that cools the building air", fontsize=11)
+    _save(fig, path)
+
+
+def figure2(path: str):
+    """The HRL loop (paper Fig. 2)."""
+    goals = hvac_hrl.STEP_GOALS
+    fig = Figure(figsize=(8, 4.6))
+    ax = fig.subplots()
+    ax.set_axis_off()
+    ax.set_xlim(0, 1), ax.set_ylim(0, 1)
+    _box(ax, (0.2, 0.78), "High-level agent (HLA)\nDMPO, discrete", "#d9ead3", width=0.32, height=0.16)
+    _box(ax, (0.2, 0.3), "Low-level agent (LLA)\nDMPO", "#d9ead3", width=0.32, height=0.16)
+    _box(ax, (0.78, 0.54), f"Chiller plant\n(env, {STEP_MIN:g}-min steps)", "#cfe2f3", width=0.3, height=0.18)
+    _arrow(ax, (0.2, 0.69), (0.2, 0.39), f"pattern + step goal k\n(k = {min(goals) * STEP_MIN:g} min .. "
+           f"{max(goals) * STEP_MIN / 60:g} h)", offset=(0.14, -0.04))
+    _arrow(ax, (0.37, 0.8), (0.66, 0.6), "chiller enable pattern", offset=(0.02, 0.02))
+    _arrow(ax, (0.37, 0.3), (0.66, 0.48), "setpoints, k steps", offset=(0.04, -0.08))
+    _arrow(ax, (0.7, 0.44), (0.36, 0.24), "", rad=-0.2)
+    ax.text(0.55, 0.13, "obs + R_LLA = power + temperature terms, every step", fontsize=8.5, ha="center")
+    _arrow(ax, (0.7, 0.64), (0.36, 0.86), "", rad=0.2)
+    ax.text(0.55, 0.93, "obs + R_HLA = balance + on/off + power terms, summed over the k steps", fontsize=8.5,
+            ha="center")
+    ax.set_title("Fig. 2: the HLA picks chillers and a step goal, then invokes the LLA for k steps", fontsize=11)
+    _save(fig, path)
+
+
+def figure3(path: str, logs: dict):
+    """Episode return against env steps during training, mean and range over training seeds (paper Fig. 3)."""
+    fig = Figure(figsize=(7.5, 4.5))
+    ax = fig.subplots()
+    for agent in (a for a in hvac_hrl.display_order() if logs.get(a)):     # every learned agent trained
+        curves = logs[agent]
+        steps = np.array(curves[0]["env_steps"])
+        returns = np.array([c["episode_return"] for c in curves])
+        ax.plot(steps, returns.mean(axis=0), color=_color(agent), label=f"{_label(agent)} ({len(curves)} seeds)")
+        if len(curves) > 1:
+            ax.fill_between(steps, returns.min(axis=0), returns.max(axis=0), color=_color(agent), alpha=0.2)
+    ax.axvline(EARLY_STEPS, color="grey", linestyle=":", linewidth=1)
+    ax.text(EARLY_STEPS, ax.get_ylim()[0], f" {EARLY_STEPS // 1000}k steps", color="grey", fontsize=8, va="bottom")
+    ax.set_xlabel(f"env steps ({STEP_MIN:g}-minute building-steps)")
+    ax.set_ylabel("episode return (task reward R, 12 h)")
+    ax.set_title("Fig. 3: training episode return (mean; band = range over training seeds)")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    _save(fig, path)
+
+
+def _episode(evals: dict, agent: str, index: int = 0) -> dict:
+    return {k: v[index] for k, v in evals[agent]["traces"].items()}
+
+
+def _hours(T: int) -> np.ndarray:
+    """The end of each step of an episode, in hours."""
+    return (np.arange(T) + 1) * STEP_MIN / 60.0
+
+
+def _shown(evals: dict) -> list:
+    """The agents of ``evals`` in display order (hvac_hrl.REGISTRY)."""
+    return [a for a in hvac_hrl.display_order() if a in evals]
+
+
+def figure4(path: str, evals: dict):
+    """Per-step rewards in one evaluation episode (paper Fig. 4)."""
+    fig = Figure(figsize=(11, 7))
+    axes = fig.subplots(2, 2, sharex=True)
+    panels = (("task reward R(t)", lambda e: e["reward"]),
+              ("temperature reward  -alpha_c c^lambda_c", lambda e: e["reward_temperature"]),
+              ("power reward  alpha_p p^lambda_p", lambda e: e["reward_power"]),
+              ("balance reward  alpha_h h^lambda_h - alpha_o 1(n_e != n_d)",
+               lambda e: e["reward_balance"] + e["reward_onoff"]))
+    for ax, (title, value) in zip(axes.ravel(), panels):
+        for agent in _shown(evals):
+            e = _episode(evals, agent)
+            ax.plot(_hours(len(e["reward"])), value(e), color=_color(agent), label=_label(agent), linewidth=1.1)
+        ax.set_title(title, fontsize=10)
+        ax.set_ylabel("reward per 5-min step")
+        ax.grid(alpha=0.3)
+    for ax in axes[1]:
+        ax.set_xlabel("time in episode (h)")
+    axes[0, 1].set_yscale("symlog", linthresh=1.0)
+    axes[0, 0].set_yscale("symlog", linthresh=10.0)
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(handles), fontsize=8.5, frameon=False)
+    fig.suptitle(f"Fig. 4: rewards in one evaluation episode (scenario seed {evals['hbp']['seeds'][0]}; "
+                 "symlog scales on top)")
+    fig.tight_layout(rect=(0, 0.04, 1, 1))
+    _save(fig, path, layout=False)
+
+
+def figure_chiller(path: str, evals: dict, chiller: int):
+    """Chiller on/off states over one episode, a panel per agent (paper Figs. 5 and 6)."""
+    shown = _shown(evals)
+    rows = -(-len(shown) // 2)                              # two panels a row, as many rows as agents need
+    fig = Figure(figsize=(11, 2.5 * rows))
+    axes = fig.subplots(rows, 2, sharex=True, sharey=True, squeeze=False)
+    for ax in axes.ravel()[len(shown):]:
+        ax.set_axis_off()
+    for ax, agent in zip(axes.ravel(), shown):
+        e = _episode(evals, agent)
+        on = e["enabled"][:, chiller].astype(float)
+        ax.step(_hours(len(on)), on, where="post", color=_color(agent), linewidth=1.3)
+        ax.fill_between(_hours(len(on)), on, step="post", color=_color(agent), alpha=0.25)
+        starts = int(baselines.starts_per_chiller(evals[agent]["traces"])[0, chiller])
+        ax.set_title(f"{_label(agent)}: {starts} start{'s' * (starts != 1)}", fontsize=10)
+        ax.set_yticks([0, 1], ["off", "on"])
+        ax.grid(alpha=0.3)
+    for ax in axes[-1]:
+        ax.set_xlabel("time in episode (h)")
+    fig.suptitle(f"Fig. {5 + chiller}: chiller {chiller + 1} on/off states in one evaluation episode")
+    _save(fig, path)
+
+
+def figure7(path: str, evals: dict, reward: sim.RewardConfig):
+    """The constrained temperature in one evaluation episode (paper Fig. 7)."""
+    fig = Figure(figsize=(10, 4.8))
+    ax = fig.subplots()
+    for agent in _shown(evals):
+        e = _episode(evals, agent)
+        ax.plot(_hours(len(e["temperature_f"])), e["temperature_f"], color=_color(agent), label=_label(agent),
+                linewidth=1.2)
+    for bound in (reward.constraint_low_f, reward.constraint_high_f):
+        ax.axhline(bound, color="red", linestyle="--", linewidth=1.2)
+    ax.axhspan(reward.band_low_f, reward.band_high_f, color="green", alpha=0.08,
+               label=f"reward band {reward.band_low_f:g}-{reward.band_high_f:g} °F")
+    ax.text(0.1, reward.constraint_high_f + 0.2, f"constraint {reward.constraint_high_f:g} °F", color="red", fontsize=8)
+    ax.text(0.1, reward.constraint_low_f - 0.8, f"constraint {reward.constraint_low_f:g} °F", color="red", fontsize=8)
+    ax.set_xlabel("time in episode (h)")
+    ax.set_ylabel("AHU supply temperature (°F)")
+    ax.set_title("Fig. 7: the constrained (AHU supply) temperature in one evaluation episode")
+    ax.legend(fontsize=8, ncol=4, loc="upper right")
+    ax.grid(alpha=0.3)
+    _save(fig, path)
+
+
+def figure8(path: str, evals: dict):
+    """Plant power in one evaluation episode (paper Fig. 8)."""
+    fig = Figure(figsize=(10, 4.8))
+    ax = fig.subplots()
+    for agent in _shown(evals):
+        e = _episode(evals, agent)
+        ax.plot(_hours(len(e["power_kw"])), e["power_kw"], color=_color(agent), label=_label(agent), linewidth=1.1)
+    ax.set_xlabel("time in episode (h)")
+    ax.set_ylabel("plant electric power (kW, start-ups included)")
+    ax.set_title("Fig. 8: plant power in one evaluation episode (spikes are chiller start-ups)")
+    ax.legend(fontsize=8, ncol=4)
+    ax.grid(alpha=0.3)
+    _save(fig, path)
+
+
+
+def figure9(path: str, limited: dict):
+    """The limited-data trade-off in 3-D (paper Fig. 9): violations, off time, power; the gold box."""
+    fig = Figure(figsize=(8, 6.5))
+    ax = fig.add_subplot(projection="3d")
+    hbp_power = limited["hbp"]["mean_power_kw"]["mean"]
+    points = {agent: (limited[agent]["violation_steps"]["mean"], limited[agent]["avg_chiller_off_time_h"]["mean"],
+                      limited[agent]["mean_power_kw"]["mean"]) for agent in _shown(limited)}
+    finite = np.array([p for p in points.values() if np.isfinite(p).all()])
+    off_max = max(13.0, float(finite[:, 1].max()) * 1.05)
+    v_max = max(5.0, float(finite[:, 0].max()) * 1.05)
+    p_low, p_high = float(finite[:, 2].min()) * 0.95, float(finite[:, 2].max()) * 1.05
+    for agent, (v, off, p) in points.items():
+        off = off if np.isfinite(off) else off_max          # never off: drawn at the axis end
+        ax.scatter(v, off, p, color=_color(agent), s=60, depthshade=False)
+        ax.text(v, off, p, f"  {_label(agent)}", fontsize=8)
+    box_v, box_off, box_p = (0.0, PREFERENCE["violations_max"]), (PREFERENCE["off_time_min_h"], off_max), \
+        (p_low, hbp_power)
+    for x in box_v:
+        for y in box_off:
+            ax.plot([x, x], [y, y], box_p, color="goldenrod", linewidth=1.5)
+        for z in box_p:
+            ax.plot([x, x], box_off, [z, z], color="goldenrod", linewidth=1.5)
+    for y in box_off:
+        for z in box_p:
+            ax.plot(box_v, [y, y], [z, z], color="goldenrod", linewidth=1.5)
+    ax.set_xlim(0, v_max), ax.set_ylim(0, off_max), ax.set_zlim(p_low, p_high)
+    ax.set_xlabel("avg temperature violations\n(steps per episode)")
+    ax.set_ylabel("avg chiller off time (h)")
+    ax.set_zlabel(f"avg power per {STEP_MIN:g} min (kW)")
+    ax.set_title(f"Fig. 9: agents trained on 28 days ({LIMITED_STEPS:,} steps); gold box: <= "
+                 f"{PREFERENCE['violations_max']:g} violations,\n>= {PREFERENCE['off_time_min_h']:g} h off time, "
+                 f"power below HBP's ({hbp_power:.0f} kW)", fontsize=10)
+    _save(fig, path)
+
+
+FEW_HOURS_MIN = (120.0, 360.0)   # "switches between chillers every few hours" (paper §5.3): 2-6 h, ours
+
+
+def figure10(path: str, sensitivity: dict, alpha_h: float | None = None):
+    """The reward's optimum against start-up physics and the balance weight (ours; no learning).
+
+    Heat maps: the swap interval that maximises R(t) for a scripted one-chiller schedule, over start-up
+    energy x soft-load duration, lockouts off and on; gold frames mark cells whose optimum lies in the
+    paper's "every few hours". Right: the optimum against alpha_h, the few-hours band shaded.
+    """
+    fig = Figure(figsize=(15, 5.2), layout="constrained")
+    axes = fig.subplots(1, 3, gridspec_kw={"width_ratios": [1, 1, 1.1]})
+    energies, soft = sensitivity["startup_energies_kwh"], sensitivity["soft_loads_s"]
+    periods = np.asarray(sensitivity["periods_min"], dtype=float)
+    norm = matplotlib.colors.LogNorm(vmin=periods.min(), vmax=periods.max())
+    grids = np.asarray(sensitivity["best_swap_min"], dtype=float)      # (energies, soft loads, lockouts)
+    for ax, k, lockout in zip(axes[:2], range(grids.shape[2]), sensitivity["lockouts"]):
+        best = grids[:, :, k]
+        image = ax.imshow(best, origin="lower", cmap="viridis", norm=norm, aspect="auto")
+        for i in range(best.shape[0]):
+            for j in range(best.shape[1]):
+                never = best[i, j] >= EPISODE_STEPS * STEP_MIN
+                label = "n/a" if not np.isfinite(best[i, j]) else "never" if never else f"{best[i, j]:g}"
+                ax.text(j, i, label, ha="center", va="center", fontsize=8,
+                        color="white" if best[i, j] < np.sqrt(periods.min() * periods.max()) else "black")
+                if FEW_HOURS_MIN[0] <= best[i, j] <= FEW_HOURS_MIN[1]:
+                    ax.add_patch(Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, edgecolor="gold", linewidth=2.5))
+        ax.set_xticks(range(len(soft)), [f"{s / 60:g}" for s in soft])
+        ax.set_yticks(range(len(energies)), [f"{e:g}" for e in energies])
+        ax.set_xlabel("soft-load duration (min)")
+        lock = sensitivity["lockout_s"]
+        ax.set_title(f"best swap interval (min), lockouts {'on' if lockout else 'off'}" + (
+            f"\n(start-to-start {lock['min_start_to_start_s'] / 60:g} min, stop-to-start "
+            f"{lock['min_stop_to_start_s'] / 60:g} min)" if lockout else "\n(no anti-recycle timers)"), fontsize=10)
+    axes[0].set_ylabel("start-up energy (kWh per start)")
+    fig.colorbar(image, ax=axes[:2].tolist(), label="best swap interval (min)", shrink=0.9)
+    ax = axes[2]
+    alphas = np.asarray(sensitivity["alpha_h_values"], dtype=float)
+    ax.plot(alphas, sensitivity["alpha_best_swap_min"], "o-", color="black")
+    ax.axhspan(*FEW_HOURS_MIN, color="gold", alpha=0.3, label="paper: every few hours (2-6 h)")
+    ax.axvline(sim.RewardConfig().alpha_h, color="grey", linestyle=":", label="paper's alpha_h = 30")
+    if alpha_h is not None and alpha_h != sim.RewardConfig().alpha_h:      # the task's own weight
+        ax.axvline(alpha_h, color="tab:red", linestyle="--", label=f"this task's alpha_h = {alpha_h:g}")
+    ax.set_xscale("log"), ax.set_yscale("log")
+    ax.set_xlabel("balance weight alpha_h")
+    ax.set_title("best swap interval (min, log) against alpha_h\n(the run's plant)", fontsize=10)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, which="both")
+    few = int(np.sum((grids >= FEW_HOURS_MIN[0]) & (grids <= FEW_HOURS_MIN[1])))
+    fig.suptitle("Fig. 10 (ours): the swap interval that maximises R(t) for a scripted one-chiller schedule; what "
+                 "start-up physics or balance weight would make 'every few hours' (2-6 h) the optimum?\n"
+                 f"Heat maps: gold frames mark cells whose optimum is every few hours ({few} of {grids.size} cells). "
+                 "Right: the gold band is every few hours.", fontsize=10.5)
+    _save(fig, path, layout=False)
+
+
+
+def figure11(path: str, tasks: list):
+    """Fig. 11 (ours): each learner's task return as a fraction of the best schedule's, and its starts,
+    against the task's scripted-optimal swap interval, one point per task and agent (95% intervals)."""
+    fig = Figure(figsize=(11, 4.8))
+    ax_return, ax_starts = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
+    shown = [a for a in hvac_hrl.learned_agents() if any(a in t["results"]["summary"]["main"] for t in tasks)]
+    for j, agent in enumerate(shown):
+        nudge = 1.0 + 0.06 * (j - (len(shown) - 1) / 2)          # side by side on the log axis
+        xs, ratios, starts = [], [], []
+        for t in tasks:
+            main = t["results"]["summary"]["main"]
+            if agent in main:
+                xs.append(t["results"]["best_scripted_swap_min"] / 60.0 * nudge)   # h
+                ratios.append(reports.ratio(main[agent]["task_return"], t["results"]["limits"]["best_schedule_return"]))
+                s = main[agent]["chiller_starts"]
+                starts.append((s["mean"], s["ci_low"], s["ci_high"]))
+        for ax, rows in ((ax_return, ratios), (ax_starts, starts)):
+            rows = np.array(rows, dtype=float).reshape(-1, 3)
+            ax.errorbar(xs, rows[:, 0], yerr=[rows[:, 0] - rows[:, 1], rows[:, 2] - rows[:, 0]], fmt="o-",
+                        color=_color(agent), label=_label(agent), capsize=3, markersize=5, linewidth=1)
+    x_task = [t["results"]["best_scripted_swap_min"] / 60.0 for t in tasks]
+    kinds = ", ".join(sorted({reports.SCHEDULE_LABELS.get(k, k) for k in
+                              (t["results"]["limits"].get("best_schedule_kind", "dp") for t in tasks)}))
+    ax_return.axhline(1.0, color="black", linestyle="--", linewidth=1, label=f"best schedule ({kinds})")
+    ax_starts.plot(x_task, [t["results"]["limits"]["best_schedule_starts"] for t in tasks], "k*--", markersize=10,
+                   label=f"best schedule ({kinds})")
+    for ax in (ax_return, ax_starts):
+        ax.set_xscale("log")
+        ax.set_xlabel("the task's scripted-optimal swap interval (log scale)")
+        ticks = sorted(set(x_task))
+        ax.set_xticks(ticks)
+        ax.set_xticklabels([reports.swap_label(x * 60.0) + "\n" + "\n".join(t["name"] for t, xt in zip(tasks, x_task)
+                                                                    if xt == x) for x in ticks], fontsize=7)
+        ax.minorticks_off()
+        ax.grid(alpha=0.3)
+    ax_return.set_ylabel("task return / best schedule's (1 = the optimum)")
+    ax_starts.set_ylabel("chiller starts per episode (12 h)")
+    ax_return.legend(fontsize=8, loc="best")
+    ax_starts.legend(fontsize=8, loc="best")
+    fig.suptitle(f"Fig. 11 (ours): where does the hierarchy help? {len(tasks)} task(s); means with 95% bootstrap "
+                 "intervals over training seeds and evaluation episodes", fontsize=10)
+    _save(fig, path)
+
+
+@dataclass(frozen=True)
+class FigureInputs:
+    """Everything a figure may draw from, one object handed to every figure (reproduce.py builds it).
+
+    task        the plant and task of the run (its ``plant`` and ``reward`` configs)
+    results     results.json's content (summaries per part, reward studies, claims)
+    logs        {agent: [training log of each main-part seed]}
+    first_seed  {agent: evaluation of its first training seed's main run, or of a fixed agent}: the
+                per-episode figures draw these
+    tasks       this run's results and its sibling folders' (reproduce.sibling_tasks), for Fig. 11
+    """
+
+    task: object
+    results: dict
+    logs: dict
+    first_seed: dict
+    tasks: tuple
+
+
+@dataclass(frozen=True)
+class FigureSpec:
+    """One figure: its name (``--only``), the file it is saved as, and how it is drawn from a FigureInputs."""
+
+    name: str
+    file: str
+    draw: object          # callable(path, FigureInputs)
+    needs: str            # what it draws from, in words
+
+
+FIGURES = {spec.name: spec for spec in (
+    FigureSpec("fig1", "agent_hvac_loop", lambda p, d: figure1(p, d.task), "the task"),
+    FigureSpec("fig2", "hrl_loop", lambda p, d: figure2(p), "nothing (a diagram)"),
+    FigureSpec("fig3", "episode_return", lambda p, d: figure3(p, d.logs), "training logs"),
+    FigureSpec("fig4", "rewards", lambda p, d: figure4(p, d.first_seed), "first-seed evaluations"),
+    FigureSpec("fig5", "chiller1", lambda p, d: figure_chiller(p, d.first_seed, 0), "first-seed evaluations"),
+    FigureSpec("fig6", "chiller2", lambda p, d: figure_chiller(p, d.first_seed, 1), "first-seed evaluations"),
+    FigureSpec("fig7", "temperature", lambda p, d: figure7(p, d.first_seed, d.task.reward),
+               "first-seed evaluations, the reward's constraint"),
+    FigureSpec("fig8", "power", lambda p, d: figure8(p, d.first_seed), "first-seed evaluations"),
+    FigureSpec("fig9", "tradeoff", lambda p, d: figure9(p, d.results["summary"]["limited"]),
+               "the limited part's summary"),
+    FigureSpec("fig10", "startup_sensitivity", lambda p, d: figure10(p, d.results["reward_studies"]["sensitivity"],
+                                                                  d.task.reward.alpha_h),
+               "the start-up sensitivity study"),
+    FigureSpec("fig11", "across_tasks", lambda p, d: figure11(p, list(d.tasks)),
+               "this run's results and those of the sibling output folders"),
+)}
+
+
+def draw_figures(which: list, folder: str, inputs: FigureInputs) -> list:
+    """Draw the named figures of FIGURES into ``folder``; returns their paths."""
+    paths = []
+    for name in tqdm(which, desc="figures", unit="fig"):
+        path = os.path.join(folder, f"{name}_{FIGURES[name].file}.png")
+        FIGURES[name].draw(path, inputs)
+        paths.append(path)
+    return paths
+

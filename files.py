@@ -1,0 +1,411 @@
+"""Files and streams: the one writer and reader every module of the project uses.
+
+Read in this order:
+
+1. Writing: :func:`atomic_write` (a temporary file of a name only this program makes, then a rename),
+   :func:`write_text`, :func:`write_json` (strict JSON: NaN and infinities are written as null) and
+   :func:`save_npz`; :func:`remove_stale_tmp` removes what an interrupted write left, and only that.
+2. Reading back: :func:`read_json`, and keyed files. A file the program reads back (a checkpoint, a
+   training log, an evaluation, a saved study) carries the key it was written for and a checksum of its
+   content (:func:`write_keyed_json`, :func:`save_keyed_npz`); :func:`read_keyed_json` and
+   :func:`load_keyed_npz` raise :class:`StaleFile` when the key, the checksum or the structure does not
+   match, and the caller recomputes the file with a one-line warning. Never used silently, never a traceback.
+3. Output folders: :func:`prepare_out_folder` refuses a folder that holds files this program did not
+   write, unless told to, and leaves :data:`MARKER` in the folders it writes.
+4. Closed pipes: :func:`guard_streams` lets ``python reproduce.py | head -1`` finish its work and end
+   quietly with the status of a program stopped by SIGPIPE.
+5. :func:`code_hash`: what names a training or an evaluation after the code that made it.
+
+It imports nothing of the project, so that every module (agents.py included) can use it.
+"""
+from __future__ import annotations
+
+import ast
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import re
+import secrets
+import sys
+import time
+
+import numpy as np
+
+# ---------------------------------------------------------------------------
+# 1. Writing: atomically, strictly
+# ---------------------------------------------------------------------------
+TMP_SUFFIX = ".hvac-hrl.tmp"     # atomic_write's temporaries: ".<file name>.<8 hex digits>.hvac-hrl.tmp"
+TMP_PATTERN = re.compile(r"^\..+\.[0-9a-f]{8}" + re.escape(TMP_SUFFIX) + "$")
+STALE_TMP_S = 60.0               # s: an own temporary older than this is debris of an interrupted run
+
+
+def _temporary_name(folder: str, name: str) -> str:
+    return os.path.join(folder, f".{name}.{secrets.token_hex(4)}{TMP_SUFFIX}")
+
+
+def atomic_write(path: str, write) -> None:
+    """Write ``path`` all at once: ``write(tmp_path)`` fills a temporary file, then it is renamed over ``path``.
+
+    A reader sees the old file or the new one, never half of one. The temporary file,
+    ".<basename>.<8 hex digits>.hvac-hrl.tmp" in the same folder (so the rename stays on one file system;
+    :data:`TMP_PATTERN`, a name nobody else makes, so :func:`remove_stale_tmp` never touches another
+    program's file), is created with mode 0o666 less the user's umask, the mode any ordinary new file
+    gets, and is removed if ``write`` or the rename raises anything, KeyboardInterrupt included.
+
+    Args:
+        path: the file to write; its folder is created if missing.
+        write: callable(tmp_path) that writes the whole content to tmp_path (it may reopen it).
+    """
+    folder, name = os.path.split(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    while True:
+        tmp = _temporary_name(folder, name)
+        try:
+            os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))   # the umask applies here
+            break
+        except FileExistsError:
+            continue
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
+
+
+def remove_stale_tmp(*folders) -> int:
+    """Delete the temporaries :func:`atomic_write` left in ``folders`` when a run was interrupted: only
+    files whose names match :data:`TMP_PATTERN`, older than :data:`STALE_TMP_S` (live writes are spared).
+    Returns how many were removed."""
+    removed = 0
+    for folder in folders:
+        try:
+            names = os.listdir(folder)
+        except OSError:
+            continue
+        for name in names:
+            path = os.path.join(folder, name)
+            if TMP_PATTERN.match(name) and os.path.isfile(path) and not os.path.islink(path) \
+                    and time.time() - os.path.getmtime(path) > STALE_TMP_S:
+                os.remove(path)
+                removed += 1
+    return removed
+
+
+def write_text(path: str, text: str):
+    """``text`` to ``path``, atomically."""
+    def write(tmp):
+        with open(tmp, "w", encoding="utf-8") as f:
+            f.write(text)
+    atomic_write(path, write)
+
+
+def strict_json(value):
+    """``value`` made strict JSON: NaN and infinite floats become None (``null``), NumPy scalars and arrays
+    Python numbers and lists, tuples lists, dataclasses dicts. ``json.dump(strict_json(x), f,
+    allow_nan=False)`` writes a file that jq, JavaScript's JSON.parse and every other strict reader accept
+    (a bare ``NaN`` is not JSON)."""
+    if isinstance(value, dict):
+        return {str(k): strict_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [strict_json(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return strict_json(value.tolist())
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return strict_json(dataclasses.asdict(value))
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    if value is None or isinstance(value, (str, int)):
+        return value
+    return str(value)
+
+
+def json_text(data, indent: int | None = 1) -> str:
+    """The strict JSON text :func:`write_json` writes (ends with a newline)."""
+    return json.dumps(strict_json(data), indent=indent, allow_nan=False) + "\n"
+
+
+def write_json(path: str, data, indent: int | None = 1):
+    """Strict JSON (see :func:`strict_json`), written atomically."""
+    write_text(path, json_text(data, indent))
+
+
+def nan_for_null(value, none_fields=(), key=None):
+    """What :func:`write_json` wrote, with NaN back where it wrote null for a number, except under the
+    keys of ``none_fields``, whose null means "none"."""
+    if isinstance(value, dict):
+        return {k: nan_for_null(v, none_fields, k) for k, v in value.items()}
+    if isinstance(value, list):
+        return [float("nan") if v is None else nan_for_null(v, none_fields) for v in value]
+    return float("nan") if value is None and key not in none_fields else value
+
+
+def read_json(path: str, none_fields=()):
+    """A file :func:`write_json` wrote, null read back as NaN (but under the keys of ``none_fields``)."""
+    with open(path, encoding="utf-8") as f:
+        return nan_for_null(json.load(f), none_fields)
+
+
+def save_npz(path: str, arrays: dict):
+    """np.savez of ``arrays`` to ``path``, written atomically (:func:`atomic_write`)."""
+    def write(tmp):
+        with open(tmp, "wb") as f:        # a file object: np.savez would append ".npz" to a bare name
+            np.savez(f, **arrays)
+    atomic_write(path, write)
+
+
+# ---------------------------------------------------------------------------
+# 2. Files read back: each carries its key and a checksum, and is checked on read
+# ---------------------------------------------------------------------------
+KEY_FIELD, CHECKSUM_FIELD = "key", "checksum"     # the two fields a keyed JSON file adds to its content
+NPZ_KEY, NPZ_CHECKSUM = "__key__", "__checksum__"  # ... and the two arrays a keyed .npz adds
+
+
+class StaleFile(ValueError):
+    """A file read back that cannot be used: unreadable, written for another key, edited since it was
+    written (its checksum), or of the wrong structure. The message says which."""
+
+
+def digest(payload) -> str:
+    """A short hash of a JSON-able payload (dataclasses, NumPy values and tuples included): a key."""
+    return hashlib.sha1(json.dumps(strict_json(payload), sort_keys=True).encode()).hexdigest()[:10]
+
+
+def json_checksum(content: dict) -> str:
+    """SHA-1 of a dict's strict JSON (sorted keys), the checksum field left out."""
+    rest = {k: v for k, v in content.items() if k != CHECKSUM_FIELD}
+    return hashlib.sha1(json.dumps(strict_json(rest), sort_keys=True, allow_nan=False).encode()).hexdigest()
+
+
+def array_checksum(arrays: dict) -> str:
+    """SHA-1 over every array's name, dtype, shape and bytes, in name order (the checksum array left out)."""
+    h = hashlib.sha1()
+    for name in sorted(k for k in arrays if k != NPZ_CHECKSUM):
+        a = np.ascontiguousarray(np.asarray(arrays[name]))
+        h.update(f"{name}\0{a.dtype.str}\0{a.shape}\0".encode())
+        h.update(a.tobytes() if a.dtype.kind != "U" else str(a).encode())
+    return h.hexdigest()
+
+
+def write_keyed_json(path: str, key: str, content: dict, indent: int | None = 1):
+    """``content`` (a dict) with its ``key`` and checksum fields, as strict JSON, atomically."""
+    body = dict(strict_json(content), **{KEY_FIELD: key})
+    body[CHECKSUM_FIELD] = json_checksum(body)
+    write_text(path, json.dumps(body, indent=indent, allow_nan=False) + "\n")
+
+
+def read_keyed_json(path: str, key: str, check=None, none_fields=()) -> dict:
+    """The content :func:`write_keyed_json` wrote under ``key`` (its two fields removed, null as NaN but
+    under ``none_fields``), after ``check(content)`` (which raises ValueError, KeyError, TypeError or
+    IndexError on a wrong structure). Raises :class:`StaleFile` saying what is wrong."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            body = json.load(f)
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise StaleFile(f"unreadable ({type(error).__name__}: {error})") from None
+    if not isinstance(body, dict):
+        raise StaleFile(f"not a keyed file of this program (a JSON {type(body).__name__})")
+    if body.get(KEY_FIELD) != key:
+        raise StaleFile(f"written for another key ({body.get(KEY_FIELD)!r}, this run's is {key!r})")
+    if body.get(CHECKSUM_FIELD) != json_checksum(body):
+        raise StaleFile("its content does not match its checksum (edited or damaged)")
+    content = nan_for_null({k: v for k, v in body.items() if k not in (KEY_FIELD, CHECKSUM_FIELD)}, none_fields)
+    _check_structure(check, content)
+    return content
+
+
+def save_keyed_npz(path: str, key: str, arrays: dict):
+    """``arrays`` with their key and checksum arrays, as an .npz, atomically."""
+    arrays = dict(arrays, **{NPZ_KEY: np.array(key)})
+    arrays[NPZ_CHECKSUM] = np.array(array_checksum(arrays))
+    save_npz(path, arrays)
+
+
+def load_keyed_npz(path: str, key: str, check=None) -> dict:
+    """The arrays :func:`save_keyed_npz` wrote under ``key`` (its two arrays removed), after
+    ``check(arrays)``. Raises :class:`StaleFile` saying what is wrong."""
+    return check_keyed_arrays(read_npz(path), key, check)
+
+
+def read_npz(path: str) -> dict:
+    """Every array of an .npz (no pickles), or :class:`StaleFile` saying why it cannot be read."""
+    import zipfile
+    import zlib
+    try:
+        data = np.load(path, allow_pickle=False)
+        if not isinstance(data, np.lib.npyio.NpzFile):
+            raise StaleFile("a single .npy array, not an .npz of this program")
+        with data:
+            return {name: data[name] for name in data.files}
+    except StaleFile:
+        raise
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error, AttributeError) as error:
+        raise StaleFile(f"not a readable .npz (truncated, or another kind of file: {type(error).__name__}: "
+                        f"{error})") from None
+
+
+def check_keyed_arrays(arrays: dict, key: str | None, check=None) -> dict:
+    """``arrays`` as :func:`save_keyed_npz` wrote them, checked: saved under ``key`` (None: any key), matching
+    their checksum, and passing ``check(arrays)``; returned without the two added arrays."""
+    stored = str(arrays.get(NPZ_KEY, ""))
+    if key is not None and stored != key:
+        raise StaleFile(f"written for another key ({stored or 'none'!r}, this run's is {key!r})")
+    if str(arrays.get(NPZ_CHECKSUM, "")) != array_checksum(arrays):
+        raise StaleFile("its arrays do not match their checksum (edited or damaged)")
+    arrays = {k: v for k, v in arrays.items() if k not in (NPZ_KEY, NPZ_CHECKSUM)}
+    _check_structure(check, arrays)
+    return arrays
+
+
+def _check_structure(check, content):
+    if check is None:
+        return
+    try:
+        check(content)
+    except (ValueError, KeyError, TypeError, IndexError, AttributeError) as error:
+        raise StaleFile(f"of the wrong structure ({type(error).__name__}: {error})") from None
+
+
+# ---------------------------------------------------------------------------
+# 3. Output folders: never write into a folder of someone else's files
+# ---------------------------------------------------------------------------
+MARKER = ".hvac-hrl"     # a file this program leaves in every folder it writes: "an earlier run of ours"
+
+
+def _foreign(path: str, ours) -> list:
+    """The entries of folder ``path`` that are neither the marker nor named like ``ours`` (glob-style
+    patterns of what the program writes there)."""
+    import fnmatch
+    return sorted(name for name in os.listdir(path) if name != MARKER and not TMP_PATTERN.match(name)
+                  and not any(fnmatch.fnmatch(name, pattern) for pattern in ours))
+
+
+def out_folder_problem(path: str, flag: str = "--out", ours=(), force: bool = False) -> str | None:
+    """None if ``path`` is (or can be made) a folder this process may write its files into, else why not.
+
+    Refused: a broken symbolic link, a file, a folder that cannot be written, and (unless ``force``) a
+    folder that holds files this program did not write: one with neither :data:`MARKER` nor only entries
+    named like ``ours``. A folder that passes gets the marker.
+    """
+    if os.path.islink(path) and not os.path.exists(path):
+        return f"{flag} {path!r} is a broken symbolic link (to {os.readlink(path)!r})"
+    if os.path.exists(path) and not os.path.isdir(path):
+        return f"{flag} {path!r} is a file, not a folder"
+    try:
+        if os.path.isdir(path) and not force and not os.path.exists(os.path.join(path, MARKER)):
+            foreign = _foreign(path, ours)
+            if foreign:
+                shown = ", ".join(repr(name) for name in foreign[:3]) + (", ..." if len(foreign) > 3 else "")
+                return (f"{flag} {path!r} holds files this program did not write ({shown}) and no marker of an "
+                        f"earlier run of it ({MARKER!r}); choose a new or empty folder, or add --force to write "
+                        "into it anyway (files of the names this program writes would be replaced)")
+        os.makedirs(path, exist_ok=True)
+        marker = os.path.join(path, MARKER)
+        if not os.path.exists(marker):
+            write_text(marker, "A folder hvac-hrl writes its results into (reproduce.py, hvac_hrl.py).\n")
+    except OSError as error:
+        return f"{flag} {path!r} is not a writable folder: {error.strerror or error}"
+    return None
+
+
+# ---------------------------------------------------------------------------
+# 4. Closed pipes: `python reproduce.py | head -1` finishes its work and ends quietly
+# ---------------------------------------------------------------------------
+SIGPIPE_STATUS = 128 + 13     # what a shell reports for a program stopped by SIGPIPE (signal 13)
+
+
+class _GuardedStream:
+    """A text stream that, once its reader has gone (BrokenPipeError), drops what is written to it.
+
+    ``on_close="continue"``: the program goes on (its results are files, not its output) and
+    :func:`exit_status` reports the lost stream at the end; ``"exit"``: it ends at once (the output was
+    the result), with :data:`SIGPIPE_STATUS`.
+    """
+
+    def __init__(self, stream, on_close: str):
+        self.stream, self.on_close, self.lost = stream, on_close, False
+
+    def _gone(self):
+        self.lost = True
+        try:     # point the file descriptor at devnull, so that the interpreter's last flush cannot fail
+            os.dup2(os.open(os.devnull, os.O_WRONLY), self.stream.fileno())
+        except (OSError, ValueError, AttributeError):
+            pass
+        if self.on_close == "exit":
+            os._exit(SIGPIPE_STATUS)
+
+    def write(self, text):
+        if not self.lost:
+            try:
+                return self.stream.write(text)
+            except BrokenPipeError:
+                self._gone()
+        return len(text)
+
+    def flush(self):
+        if not self.lost:
+            try:
+                self.stream.flush()
+            except BrokenPipeError:
+                self._gone()
+
+    def __getattr__(self, name):
+        return getattr(self.stream, name)
+
+
+def guard_streams(on_close: str = "continue"):
+    """Wrap sys.stdout and sys.stderr so that a reader that stops early (``| head -1``) costs nothing:
+    with ``"continue"`` the program finishes its work and writes its files, with ``"exit"`` it stops at
+    once; either way quietly (no BrokenPipeError traceback). Call :func:`exit_status` at the end."""
+    if on_close not in ("continue", "exit"):
+        raise ValueError(f"on_close must be 'continue' or 'exit', got {on_close!r}")
+    for name in ("stdout", "stderr"):
+        stream = getattr(sys, name)
+        if not isinstance(stream, _GuardedStream):
+            setattr(sys, name, _GuardedStream(stream, on_close))
+
+
+def exit_status(status: int = 0) -> int:
+    """``status``, or :data:`SIGPIPE_STATUS` if a guarded stream lost its reader."""
+    lost = any(isinstance(s, _GuardedStream) and s.lost for s in (sys.stdout, sys.stderr))
+    return SIGPIPE_STATUS if lost and status == 0 else status
+
+
+# ---------------------------------------------------------------------------
+# 5. Code hashes: a result is named after the code that made it
+# ---------------------------------------------------------------------------
+def _without_docstrings(tree: ast.AST) -> ast.AST:
+    for node in ast.walk(tree):
+        body = getattr(node, "body", None)
+        if isinstance(body, list) and body and isinstance(body[0], ast.Expr) \
+                and isinstance(body[0].value, ast.Constant) and isinstance(body[0].value.value, str):
+            node.body = body[1:] or [ast.Pass()]
+    return tree
+
+
+def code_hash(files, folder: str | None = None) -> str:
+    """A hash of the code of source files (by default the ones next to this file), so that a result named
+    by it is recomputed when the code changes. Comments, docstrings and layout are left out (the hash is
+    of each file's syntax tree without docstrings), so editing them recomputes nothing; the syntax tree's
+    form can differ between Python versions, so a new Python may recompute what an old one saved."""
+    folder = folder or os.path.dirname(os.path.abspath(__file__))
+    h = hashlib.sha1()
+    for name in files:
+        with open(os.path.join(folder, name), "rb") as f:
+            tree = _without_docstrings(ast.parse(f.read(), filename=name))
+        h.update(name.encode() + b"\0" + ast.dump(tree, include_attributes=False).encode())
+    return h.hexdigest()[:10]
+
+
+def code_hash_of_text(source: str) -> str:
+    """:func:`code_hash` of source text (a function's, say), docstrings left out: dedented and parsed."""
+    import textwrap
+    tree = _without_docstrings(ast.parse(textwrap.dedent(source)))
+    return hashlib.sha1(ast.dump(tree, include_attributes=False).encode()).hexdigest()[:10]

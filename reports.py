@@ -1,0 +1,297 @@
+"""The reports a run writes: RESULTS.md (every table of one task) and TASKS.md (the tasks side by side).
+
+Built from results.json's content and timings.json alone (reproduce.build_results makes them), so a report
+can be written again from saved results. Also the few formatting helpers that figures.py shares
+(``swap_label``, ``ratio``, ``SCHEDULE_LABELS``).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+import claims
+import hvac_hrl
+import sim
+
+EVAL_SEED_BASE = hvac_hrl.EVAL_SEED_BASE
+EPISODE_STEPS = sim.ScenarioConfig().episode_steps           # 144 five-minute steps (paper §5.2: 12 hours)
+STEP_MIN = sim.PlantConfig().step_s / 60.0                   # 5 minutes a step (paper §3.2)
+SENSITIVITY_SEEDS = 5        # scenario seeds per cell of the start-up sensitivity study (Fig. 10)
+FEW_HOURS_MIN = (120.0, 360.0)   # "switches between chillers every few hours" (paper §5.3): 2-6 h, ours
+
+
+def _label(agent: str) -> str:
+    """How tables and figures name an agent (hvac_hrl.REGISTRY)."""
+    return hvac_hrl.spec(agent).label
+
+
+CROSS_TASK_METRICS = (("chiller_starts", "starts", "{:.1f}"), ("handovers", "hand-overs", "{:.1f}"),
+                      ("short_cycles", "short cycles", "{:.1f}"), ("violation_steps", "violations", "{:.1f}"))
+
+
+TABLE = (("energy_kwh", "energy kWh", "{:.0f}"), ("mean_power_kw", "mean power kW", "{:.0f}"),
+         ("violation_steps", "violations", "{:.1f}"), ("violation_degree_hours", "viol. °F·h", "{:.2f}"),
+         ("chiller_starts", "starts", "{:.1f}"), ("handovers", "hand-overs", "{:.1f}"),
+         ("short_cycles", "short cycles", "{:.1f}"), ("avg_chiller_off_time_h", "off time h", "{:.2f}"),
+         ("zero_chiller_steps", "0-chiller steps", "{:.1f}"), ("wrong_count_steps", "n_e≠n_d steps", "{:.1f}"),
+         ("task_return", "task return", "{:.0f}"))
+INTERVALS = (("energy_kwh", "energy kWh", "{:.0f}"), ("chiller_starts", "starts", "{:.1f}"),
+             ("handovers", "hand-overs", "{:.1f}"), ("violation_steps", "violations", "{:.1f}"),
+             ("task_return", "task return", "{:.0f}"))
+METRIC_WORDS = {"energy_kwh": "energy", "chiller_starts": "starts", "violation_steps": "violations"}
+
+
+# limits["best_schedule_kind"] in words, and its short label in Fig. 11 and the cross-task table
+SCHEDULE_KINDS = {"dp": "per seed the best on the simulator of a dynamic programme over hand-over times and overlaps "
+                        "and of every periodic schedule of every overlap",
+                  "periodic": "periodic (the DP needs two chillers and n_d = 1)"}
+SCHEDULE_LABELS = {"dp": "DP", "periodic": "periodic"}
+
+
+def _fmt(fmt: str, value: float) -> str:
+    return fmt.format(value) if np.isfinite(value) else "n/a"
+
+
+def _row(agent: str, m: dict, limits: dict) -> str:
+    cells = [_fmt(fmt, m[k]["mean"]) for k, _, fmt in TABLE]
+    cells.append(f"{m['energy_kwh']['mean'] / limits['optimal_energy_kwh']:.3f}")
+    cells.append(f"{m['task_return']['mean'] / limits['best_schedule_return']:.3f}")
+    return f"| {_label(agent)} | " + " | ".join(cells) + " |"
+
+
+def swap_label(minutes: float) -> str:
+    return "never" if minutes >= EPISODE_STEPS * STEP_MIN else f"{minutes:g} min"
+
+
+def ratio(stats: dict, reference: float) -> tuple:
+    """(mean, ci_low, ci_high) of a metric's interval divided by a reference (a constant of the task)."""
+    values = [stats["mean"] / reference, stats["ci_low"] / reference, stats["ci_high"] / reference]
+    return values[0], min(values[1:]), max(values[1:])
+
+
+
+def _limits_and_intervals_markdown(results: dict) -> list:
+    """The physical limit, the interval table, per-seed rows and the probabilities of improvement."""
+    main, limits = results["summary"]["main"], results["limits"]
+    lines = ["", f"The physical limit: the energy-optimal controller uses {limits['optimal_energy_kwh']:.0f} kWh an "
+              f"episode; no controller can use less than the relaxation's bound, {limits['lower_bound_kwh']:.0f} kWh "
+              f"(optimal / bound = {limits['optimal_over_bound']:.3f}). The best scripted schedule (swap every "
+              f"{swap_label(limits['best_scripted_swap_min'])}) reaches a task return of "
+              f"{limits['best_scripted_return']:.0f}; the best schedule (`baselines.best_schedule_return`, "
+              f"{SCHEDULE_KINDS.get(limits['best_schedule_kind'], limits['best_schedule_kind'])}) reaches {limits['best_schedule_return']:.0f} with "
+              f"{limits['best_schedule_starts']:.1f} starts an episode. The optimal controller's episodes have "
+              f"{limits['optimal_violation_steps']:g} violation steps and {limits['optimal_wrong_count_steps']:g} "
+              "steps with n_e != n_d on average (both 0 when its plan is feasible).", "",
+              "## Intervals", "",
+              "Mean [95% bootstrap interval over training seeds and evaluation episodes] and interquartile mean "
+              "(IQM) of the seed x episode scores (Agarwal et al., 2021; `reproduce.Bootstrap` says how seeds and "
+              "episodes are resampled):", "",
+              "| agent | " + " | ".join(t[1] for t in INTERVALS) + " |", "|---" * (len(INTERVALS) + 1) + "|"]
+    for agent in (a for a in hvac_hrl.display_order() if a in main):
+        cells = [f"{fmt.format(main[agent][k]['mean'])} [{fmt.format(main[agent][k]['ci_low'])}, "
+                 f"{fmt.format(main[agent][k]['ci_high'])}] · IQM {fmt.format(main[agent][k]['iqm'])}"
+                 for k, _, fmt in INTERVALS]
+        lines.append(f"| {_label(agent)} | " + " | ".join(cells) + " |")
+    lines += ["", "Per training seed (means over the evaluation episodes):", "",
+              "| agent | seed | energy kWh | starts | hand-overs | violations | task return |", "|---|---|---|---|---|---|---|"]
+    for agent in (a for a in hvac_hrl.learned_agents() if a in main):
+        for seed, row in enumerate(main[agent]["per_seed"]):
+            lines.append(f"| {_label(agent)} | {seed} | {row['energy_kwh']:.0f} | {row['chiller_starts']:.1f} | "
+                         f"{row['handovers']:.1f} | {row['violation_steps']:.1f} | {row['task_return']:.0f} |")
+    lines += ["", "## Probability of improvement", "",
+              "P(X < Y): the chance that a training seed of X scores lower than one of Y on the same scenario "
+              "(rliable's probability of improvement; lower is better for each metric here):", "",
+              "| comparison | P | 95% interval |", "|---|---|---|"]
+    for row in results["improvements"]:
+        lines.append(f"| P({_label(row['x'])} < {_label(row['y'])} in {METRIC_WORDS[row['metric']]}) | "
+                     f"{row['p']:.2f} | [{row['ci_low']:.2f}, {row['ci_high']:.2f}] |")
+    return lines
+
+
+# Profiles whose budget can support a verdict; on any other (quick), or with --steps below the default
+# profile's, the verdicts are a smoke test. Fewer seeds only widen or thin the intervals (the claims table
+# says how to read those), so --train-seeds and --eval-seeds leave the mark alone.
+RESULT_PROFILES = ("default", "paper")
+SMOKE_TEST_MARK = "(smoke-test budget: this verdict means nothing)"
+
+
+def smoke_test_reason(profile_name: str, profile: hvac_hrl.Profile | None = None) -> str:
+    """Why a run's verdicts are a smoke test, or "" if they are not: its profile is outside RESULT_PROFILES,
+    or ``profile`` (the budget it ran on) trains on fewer env steps than the default profile."""
+    if profile_name not in RESULT_PROFILES:
+        return f"the `{profile_name}` profile is a smoke test"
+    floor = hvac_hrl.PROFILES["default"].steps
+    if profile is not None and profile.steps < floor:
+        return (f"this run trains on {profile.steps:,} env steps per main training, fewer than the default "
+                f"profile's {floor:,}")
+    return ""
+
+
+def smoke_test_mark(profile_name: str, profile: hvac_hrl.Profile | None = None) -> str:
+    """SMOKE_TEST_MARK, set next to every verdict of a run that smoke_test_reason gives a reason for, else ""."""
+    return SMOKE_TEST_MARK if smoke_test_reason(profile_name, profile) else ""
+
+
+def _claims_markdown(judged: list, profile_name: str = "default", profile: hvac_hrl.Profile | None = None) -> list:
+    """The claims table: verdict, rule, and each condition's estimate with its interval.
+
+    On a smoke-test budget (smoke_test_reason) every verdict carries SMOKE_TEST_MARK and the table a line
+    that says why.
+    """
+    mark, reason = smoke_test_mark(profile_name, profile), smoke_test_reason(profile_name, profile)
+    lines = ["", "## The paper's claims", ""]
+    if mark:
+        lines += [f"**{reason[0].upper() + reason[1:]}, a budget too small for any claim: every verdict below "
+                  "only shows that the pipeline runs and means nothing about the paper.**", ""]
+    lines += [
+              "Each rule is judged on 95% intervals: **holds** if every interval clears its threshold, **does not "
+              "hold** if one lies wholly on the wrong side, **inconclusive** if one straddles it "
+              "(`reproduce.judge_claims`). \"At times\" claims (C6, C7) are judged on the range over training "
+              "seeds: they hold if the event happens for every seed. With few training seeds a resample of the seeds "
+              "takes few distinct values, so an interval is close to the range of the seed means: read a verdict "
+              "that rests on the seed spread with that in mind.", "",
+              "| claim | verdict | rule | measured: estimate [95% interval] |", "|---|---|---|---|"]
+    for claim in judged:
+        shown = claim["conditions"]
+        spec = next(s for s in claims.CLAIMS if s.id == claim["id"])
+        if spec.others:          # C8: the conditions of the agent it is about; the note says where the others lie
+            own = {check.of(spec.agents[0]).quantity() for check in spec.checks}
+            shown = [c for c in shown if c["quantity"] in own]
+        measured = "; ".join(f"{c['quantity']} {c['estimate']:.3g} [{c['interval'][0]:.3g}, {c['interval'][1]:.3g}]"
+                             for c in shown)
+        measured = "; ".join(x for x in (measured, claim["note"]) if x)
+        verdict = f"**{claim['verdict']}** {mark}".rstrip()
+        lines.append(f"| {claim['id']}: {claim['claim']} | {verdict} | {claim['rule']} | {measured} |")
+    return lines
+
+
+def _reward_words(results: dict) -> str:
+    """The task's reward in words: the paper's, or the fields --reward changed."""
+    changes = dict(tuple(pair) for pair in results["task"].get("reward_changes", ()))
+    if not changes:
+        return "the paper's reward (§5.3)"
+    return "reward: the paper's (§5.3) but " + ", ".join(f"{k} = {v:g}" for k, v in changes.items())
+
+
+def results_markdown(results: dict, timings: dict) -> str:
+    """RESULTS.md: every table of a run, from results.json and timings.json."""
+    summary, limits, profile = results["summary"], results["limits"], results["profile"]
+    main, limited = summary["main"], summary["limited"]
+    lines = ["# Results", "",
+             f"Made by `{results['command']}` on {timings['machine']}, {timings['date']}; wall time "
+             f"{timings['wall_time_s']['total']:.0f} s. Plant `{results['task']['plant_name']}`, "
+             f"{results['task']['chillers']} chillers, n_d = {results['task']['n_desired']}, "
+             f"{_reward_words(results)}. Each learned agent "
+             f"trained on {profile['steps']:,} env steps with {profile['train_seeds']} training seed(s); evaluated "
+             f"on {profile['eval_seeds']} held-out scenario seeds ({EVAL_SEED_BASE}..). Means over episodes and "
+             "training seeds. Energy / optimal: the energy as a multiple of the energy-optimal controller's "
+             "(perfect knowledge, one hand-over); return / best schedule: the task return as a fraction of the "
+             "best chiller schedule's (a dynamic programme over hand-over times and overlaps, or a periodic "
+             "schedule where that is better on the simulator; `baselines.best_schedule_return`).", "",
+             "| agent | " + " | ".join(t[1] for t in TABLE) + " | energy / optimal | return / best schedule |",
+             "|---" * (len(TABLE) + 3) + "|"]
+    lines += [_row(agent, main[agent], limits) for agent in hvac_hrl.display_order() if agent in main]
+    lines += _limits_and_intervals_markdown(results)
+    lines += ["", "## Limited data (28 days of training, paper §5.5, Fig. 9)", "",
+              "| agent | violations | off time h | mean power kW | energy / optimal |", "|---|---|---|---|---|"]
+    for agent in (a for a in hvac_hrl.display_order() if a in limited):
+        m = limited[agent]
+        lines.append(f"| {_label(agent)} | {m['violation_steps']['mean']:.1f} | {_fmt('{:.2f}', m['avg_chiller_off_time_h']['mean'])} "
+                     f"| {m['mean_power_kw']['mean']:.0f} | {m['energy_kwh']['mean'] / limits['optimal_energy_kwh']:.3f} |")
+    lines += _claims_markdown(results["claims"], results.get("profile_name", "default"),
+                              hvac_hrl.Profile(**results["profile"]))
+    lines += _studies_markdown(results["reward_studies"], sim.RewardConfig(**results["reward"]))
+    lines += ["", "## Timings", "", "Stages (s): " + ", ".join(f"{k} {v:.0f}" for k, v in timings["wall_time_s"].items()),
+              "", "Mean wall time of one training, by agent and part (s, one core each):", ""]
+    per = {}
+    for key, seconds in timings["training_wall_time_s"].items():
+        agent, part = key.rsplit("_seed", 1)[0].rsplit("_", 1)     # Run.key: <agent>_<part>_seed<S>_<hash>
+        per.setdefault((agent, part), []).append(seconds)
+    lines += [f"- {_label(a)} ({p}): {np.mean(v):.0f}" for (a, p), v in
+              sorted(per.items(), key=lambda item: (hvac_hrl.PARTS.index(item[0][1]), hvac_hrl.learned_agents().index(item[0][0])))]
+    return "\n".join(lines) + "\n"
+
+
+def _studies_markdown(studies: dict, reward: sim.RewardConfig) -> list:
+    """The reward studies' sections of RESULTS.md; ``reward`` is the task's (its alpha_h, its other weights)."""
+    rows = studies["swap"]
+    lines = ["", "## What the task reward prefers", "",
+             "One chiller on, the same feedback setpoint controller, the running chiller swapped every k minutes "
+             "(no learning; `baselines.scripted_swap_study`; overlap: steps both run at a swap, 0 an instant "
+             "hand-over):", "",
+             "| overlap | swap every | task return | balance | power | temperature | energy kWh | starts | short cycles |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for row in rows:
+        lines.append(f"| {row.get('overlap_steps', '')} | {swap_label(row['swap_every_min'])} | {row['task_return']:.0f} "
+                     f"| {row['return_balance']:.0f} "
+                     f"| {row['return_power']:.0f} | {row['return_temperature']:.0f} | {row['energy_kwh']:.0f} "
+                     f"| {row['chiller_starts']:.1f} | {row['short_cycles']:.1f} |")
+    best = max(rows, key=lambda row: row["task_return"])
+    fast, never = rows[0], rows[-1]
+    per_start = (never["return_power"] - fast["return_power"]) / max(fast["chiller_starts"] - never["chiller_starts"], 1)
+    lines += ["", f"R(t) is highest when the chillers swap every {swap_label(best['swap_every_min'])}: its balance "
+              f"term (up to alpha_h = {reward.alpha_h:g} a step) outweighs the power term lost to "
+              f"start-ups ({per_start:.2f} a start here)."]
+    s = studies["sensitivity"]
+    lines += ["", "## The reward's optimum against start-up physics and the balance weight (Fig. 10)", "",
+              "The swap interval that maximises R(t) (no learning; `baselines.startup_sensitivity`, "
+              f"{SENSITIVITY_SEEDS} scenario seeds):"]
+    best_swap, best_return = np.asarray(s["best_swap_min"], dtype=float), np.asarray(s["best_return"], dtype=float)
+    for k, lockout in enumerate(s["lockouts"]):
+        best_grid, return_grid = best_swap[:, :, k], best_return[:, :, k]
+        timers = (f" (start-to-start {s['lockout_s']['min_start_to_start_s'] / 60:g} min, stop-to-start "
+                  f"{s['lockout_s']['min_stop_to_start_s'] / 60:g} min: shorter than a step, so it never binds)"
+                  if lockout else "")
+        lines += ["", f"Lockouts {'on' if lockout else 'off'}{timers}: best swap interval (return), rows start-up "
+                  "energy, columns soft-load duration:", "",
+                  "| start-up kWh | " + " | ".join(f"soft-load {x / 60:g} min" for x in s["soft_loads_s"]) + " |",
+                  "|---" * (len(s["soft_loads_s"]) + 1) + "|"]
+        for energy, bests, returns in zip(s["startup_energies_kwh"], best_grid, return_grid):
+            lines.append(f"| {energy:g} | " + " | ".join(f"{swap_label(b)} ({r:.0f})" if np.isfinite(b) else "n/a"
+                                                        for b, r in zip(bests, returns)) + " |")
+    lines += ["", "Balance weight alpha_h (other weights the task's), base plant:", "",
+              "| alpha_h | best swap interval | return |", "|---|---|---|"]
+    lines += [f"| {a:g} | {swap_label(b)} | {r:.0f} |" for a, b, r in
+              zip(s["alpha_h_values"], s["alpha_best_swap_min"], s["alpha_best_return"])]
+    few = [a for a, b in zip(s["alpha_h_values"], s["alpha_best_swap_min"]) if FEW_HOURS_MIN[0] <= b <= FEW_HOURS_MIN[1]]
+    lines += ["", "alpha_h values whose optimum is 'every few hours' (2-6 h): " + (", ".join(f"{a:g}" for a in few) or "none")
+              + "."]
+    return lines
+
+
+def _cell(fmt: str, stats) -> str:
+    mean, low, high = stats
+    return f"{_fmt(fmt, mean)} [{_fmt(fmt, low)}, {_fmt(fmt, high)}]"
+
+
+def tasks_markdown(tasks: list) -> str:
+    """TASKS.md: per task and agent, return / best schedule, starts, hand-overs, short cycles, energy / optimal
+    and violations with their intervals, and P(HRL > DMPO), P(HRL > MARL) in task return."""
+    lines = ["# Across tasks", "",
+             "One row per task and learned agent, from the runs in sibling folders (Fig. 11, ours). Means "
+             "[95% bootstrap intervals over training seeds and evaluation episodes]. Return / best schedule: the "
+             "task return over the best chiller schedule's (`baselines.best_schedule_return`); energy / optimal: "
+             "the energy over the energy-optimal controller's.", "",
+             "| task | scripted optimum | agent | return / best schedule | "
+             + " | ".join(t[1] for t in CROSS_TASK_METRICS) + " | energy / optimal |",
+             "|---" * (len(CROSS_TASK_METRICS) + 5) + "|"]
+    pairs = []
+    for t in tasks:
+        r = t["results"]
+        limits, main = r["limits"], r["summary"]["main"]
+        head = f"| {t['name']} | {swap_label(r['best_scripted_swap_min'])} |"
+        kind = SCHEDULE_LABELS.get(limits.get("best_schedule_kind", "dp"), limits.get("best_schedule_kind"))
+        lines.append(f"{head} best schedule ({kind}) | 1 | {limits['best_schedule_starts']:.1f} | | | | |")
+        for agent in (a for a in hvac_hrl.learned_agents() if a in main):
+            m = main[agent]
+            cells = [_cell("{:.3f}", ratio(m["task_return"], limits["best_schedule_return"]))]
+            cells += [_cell(fmt, (m[k]["mean"], m[k]["ci_low"], m[k]["ci_high"])) for k, _, fmt in CROSS_TASK_METRICS]
+            cells.append(_cell("{:.3f}", ratio(m["energy_kwh"], limits["optimal_energy_kwh"])))
+            lines.append(f"{head} {_label(agent)} | " + " | ".join(cells) + " |")
+        for row in r["return_improvements"]:
+            pairs.append(f"| {t['name']} | P({_label(row['x'])} > {_label(row['y'])}) | {row['p_x_higher']:.2f} "
+                         f"[{row['ci_low']:.2f}, {row['ci_high']:.2f}] |")
+    lines += ["", "Probability of improvement in task return (rliable's, `reproduce.probability_of_improvement`):", "",
+              "| task | pair | P [95% interval] |", "|---|---|---|"] + pairs
+    lines += ["", "Runs: " + "; ".join(f"{t['name']}: `{t['results']['command']}`" for t in tasks)]
+    return "\n".join(lines) + "\n"
+
