@@ -1331,3 +1331,36 @@ class ChillerPlantEnv(_EnvBase):
         reward, info = self._sim.step(*self._split_action(a.tolist()))
         return (check_observation(self._sim.observation(), self.n_chillers), float(reward), False,
                 self._sim.t >= self.scenario.episode_steps, info)
+
+
+# ---------------------------------------------------------------------------
+# An optional Gymnasium face (gym_env.py), registered on request
+# ---------------------------------------------------------------------------
+GYM_ENV_ID = "hvac-hrl/ChillerPlant-v0"   # the id of gymnasium.make and gymnasium.make_vec
+GYM_INSTALL_HINT = "pip install -r requirements-gym.txt (or: pip install gymnasium)"
+
+
+def register_gymnasium(env_id: str = GYM_ENV_ID) -> None:
+    """Register this env with Gymnasium, so that ``gymnasium.make(env_id, ...)`` and
+    ``gymnasium.make_vec(env_id, num_envs=B, vectorization_mode="vector_entry_point", ...)`` build it.
+
+    This module needs only NumPy: Gymnasium is imported here, when asked for, and the entry points are
+    strings ("gym_env:ChillerPlantGymEnv", "gym_env:VecChillerPlantGymEnv"), so nothing is imported until
+    an env is made (``gym_env`` must then be importable: run from the repository's root). Calling it again
+    is harmless: an id already registered is left as it is.
+
+    Args:
+        env_id: the id to register, "namespace/Name-vN" (default :data:`GYM_ENV_ID`).
+    Raises:
+        ImportError: Gymnasium is not installed; the message says what to install.
+    """
+    try:
+        import gymnasium
+    except ImportError as error:
+        raise ImportError(f"sim.register_gymnasium needs Gymnasium (>= 1.1): {GYM_INSTALL_HINT}") from error
+    if env_id in gymnasium.registry:
+        return
+    # No max_episode_steps: the env truncates itself after ScenarioConfig.episode_steps (a TimeLimit of a fixed
+    # 144 would cut a longer scenario short), and make_vec would hand it to the vector env as a keyword.
+    gymnasium.register(id=env_id, entry_point="gym_env:ChillerPlantGymEnv",
+                       vector_entry_point="gym_env:VecChillerPlantGymEnv")
