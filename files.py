@@ -390,16 +390,29 @@ def _without_docstrings(tree: ast.AST) -> ast.AST:
     return tree
 
 
-def code_hash(files, folder: str | None = None) -> str:
+def _without_calls(tree: ast.Module, names) -> ast.Module:
+    """The module without its top-level statements that only call one of ``names`` (``register(...)``)."""
+    def is_skipped(node):
+        return (isinstance(node, ast.Expr) and isinstance(node.value, ast.Call)
+                and isinstance(node.value.func, ast.Name) and node.value.func.id in names)
+    tree.body = [node for node in tree.body if not is_skipped(node)] or [ast.Pass()]
+    return tree
+
+
+def code_hash(files, folder: str | None = None, skip_calls=()) -> str:
     """A hash of the code of source files (by default the ones next to this file), so that a result named
     by it is recomputed when the code changes. Comments, docstrings and layout are left out (the hash is
     of each file's syntax tree without docstrings), so editing them recomputes nothing; the syntax tree's
-    form can differ between Python versions, so a new Python may recompute what an old one saved."""
+    form can differ between Python versions, so a new Python may recompute what an old one saved.
+
+    ``skip_calls``: names of functions whose top-level calls are left out too (hvac_hrl's ``register``:
+    what of an agent's entry shapes a training is in every training key, so a new or changed agent
+    retrains that agent, not every other)."""
     folder = folder or os.path.dirname(os.path.abspath(__file__))
     h = hashlib.sha1()
     for name in files:
         with open(os.path.join(folder, name), "rb") as f:
-            tree = _without_docstrings(ast.parse(f.read(), filename=name))
+            tree = _without_calls(_without_docstrings(ast.parse(f.read(), filename=name)), skip_calls)
         h.update(name.encode() + b"\0" + ast.dump(tree, include_attributes=False).encode())
     return h.hexdigest()[:10]
 

@@ -46,7 +46,6 @@ import json
 import math
 import os
 import sys
-import tempfile
 import time
 import zipfile
 from dataclasses import dataclass, field
@@ -84,9 +83,12 @@ MAX_CHILLERS = 6                     # a two-level agent enumerates the 2^n enab
                                      # outputs 2^n x goals x atoms values: 64 x 6 x 51 = 19,584 for 6 chillers
 MAX_EVAL_SEEDS = 10_000              # evaluation episodes: their traces are (E, 144, n) arrays, ~0.2 GB at 10^4
 MAX_SEED = 2**31 - 1                 # training seeds: what np.random.default_rng takes is far larger; a typo guard
-# What determines a training: the code of these files (files.code_hash; comments and docstrings left out),
-# with the agent's registry entry, its AgentConfig, the sim configs, the seed and the budget (training_key).
-TRAINING_CODE = ("sim.py", "agents.py", "hvac_hrl.py", "checks.py", "files.py")
+# What determines a training: the code of these files (files.code_hash; comments, docstrings and the
+# register(...) calls left out), with the facts of the agent's registry entry, its AgentConfig (the entry's
+# overrides in it), the sim configs, the seed and the budget (training_key). So a new or changed agent
+# retrains that agent alone. checks.py and files.py (range checks, file plumbing) change no number.
+TRAINING_CODE = ("sim.py", "agents.py", "hvac_hrl.py")
+TRAINING_CODE_SKIPS = ("register",)
 
 
 # ---------------------------------------------------------------------------
@@ -415,6 +417,11 @@ def training_config(agent: str, profile: str | Profile = "default", part: str = 
                          learner={**learner, **entry.learner_overrides},
                          hla_learner={**learner, **entry.hla_learner_overrides})
     return config, steps
+
+
+def training_code() -> str:
+    """The code hash of TRAINING_CODE that names trainings (files.code_hash, the register calls left out)."""
+    return files.code_hash(TRAINING_CODE, skip_calls=TRAINING_CODE_SKIPS)
 
 
 def training_key(agent: str, part: str, seed: int, steps: int, config: AgentConfig, sim_configs: dict,
@@ -749,7 +756,7 @@ def train_flat(env, config: AgentConfig, rounds: int, rng, learner_seeds, log, b
     for episode in range(rounds):
         obs, info = env.reset(seed=_episode_seeds(rng, B))
         trajectory, returns = Trajectory(), np.zeros(B)
-        for t in range(T):
+        for _ in range(T):
             action = learner.act(obs, explore=True)                              # act
             next_obs, _, _, _, info = env.step(action)                           # step
             r = task_reward(info["reward_terms"])
@@ -1292,8 +1299,7 @@ def main(argv=None):
     if problem:                                   # before any training: a bad --out must not cost a run
         parser.error(problem)
     sim_configs = {"plant": plant, "scenario": sim.ScenarioConfig(), "reward": reward}
-    key = training_key(args.agent, args.part, args.seed, steps, config, sim_configs,
-                       files.code_hash(TRAINING_CODE))
+    key = training_key(args.agent, args.part, args.seed, steps, config, sim_configs, training_code())
     stem = os.path.join(args.out, key)
     saved = None
     if not args.force and os.path.lexists(stem + ".npz"):
@@ -1326,5 +1332,5 @@ def run_command_line():
 
 
 if __name__ == "__main__":
-    import hvac_hrl         # the module proper, into which variants.py registers (not this __main__ copy)
+    import hvac_hrl  # the module proper, into which variants.py registers (not this __main__ copy)
     hvac_hrl.run_command_line()

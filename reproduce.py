@@ -75,7 +75,7 @@ PARTS = hvac_hrl.PARTS                       # limited: the 28-day agents of pap
 EVAL_SEED_BASE = hvac_hrl.EVAL_SEED_BASE     # evaluation scenarios are seeds 10,000.. ; training draws its own
 EPISODE_STEPS = sim.ScenarioConfig().episode_steps           # 144 five-minute steps (paper §5.2: 12 hours)
 EVALUATION_CODE = hvac_hrl.TRAINING_CODE + ("baselines.py",)   # what determines an evaluation
-STUDIES_CODE = ("sim.py", "baselines.py", "checks.py", "files.py")   # ... and the bounds and reward studies,
+STUDIES_CODE = ("sim.py", "baselines.py")                    # ... and the bounds and reward studies,
                                                              # with this file's two study functions (studies_code)
 MAX_STEPS = hvac_hrl.MAX_STEPS                               # --steps: at most 100 x the paper's 1M steps
 MAX_JOBS = 256               # --jobs: trainings side by side, one core each: a typo guard
@@ -565,7 +565,7 @@ def check_studies(saved: dict):
 
 # The code this process runs, hashed once when it is imported (with the project modules it imports): a file
 # edited while a run goes on must not lend its hash to results the old code computed.
-LOADED_CODE = {"training": files.code_hash(hvac_hrl.TRAINING_CODE), "evaluation": files.code_hash(EVALUATION_CODE),
+LOADED_CODE = {"training": hvac_hrl.training_code(), "evaluation": files.code_hash(EVALUATION_CODE),
                "studies": studies_code()}
 # ---------------------------------------------------------------------------
 # Stages 4-5: statistics, the references, and the tasks of the sibling folders

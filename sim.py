@@ -64,8 +64,8 @@ Temperatures are in °F, powers and heat flows in kW, energies in kWh.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
@@ -515,12 +515,18 @@ def part_load_power_kw(cooling_kw, capacity_kw, full_load_kw, cfg: PlantConfig, 
 
 
 def chiller_capacity_kw(setpoint_f, condenser_f, cfg: PlantConfig):
-    """Available cooling capacity of one chiller, kW (see :func:`chiller_curves`)."""
+    """Available cooling capacity of one chiller, kW (see :func:`chiller_curves`).
+
+    Kept for reference, not used by the simulator (the kernel computes both curves at once with
+    :func:`curves_at`): the calibration tests (tests/test_sim.py, invariants I1-I7) state the chiller's
+    rating in these words."""
     return chiller_curves(setpoint_f, condenser_f, cfg)[0]
 
 
 def chiller_power_kw(cooling_kw, setpoint_f, condenser_f, cfg: PlantConfig):
-    """Electric power of one running chiller delivering ``cooling_kw``, auxiliaries included, kW."""
+    """Electric power of one running chiller delivering ``cooling_kw``, auxiliaries included, kW.
+
+    Kept for reference, like :func:`chiller_capacity_kw`: the calibration tests use it."""
     capacity, full_load = chiller_curves(setpoint_f, condenser_f, cfg)
     return part_load_power_kw(cooling_kw, capacity, full_load, cfg)
 

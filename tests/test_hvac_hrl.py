@@ -1,5 +1,6 @@
 """hvac_hrl.py: the two-level mechanics, the reward split, evaluation metrics, training and checkpoints."""
 import dataclasses
+import os
 
 import numpy as np
 import pytest
@@ -748,3 +749,25 @@ def test_the_high_levels_flag_not_its_name_decides_step_goal_or_fixed_period(mon
         hvac_hrl.register("bad", "flat", "Bad", "#000000", preset="ppo")
     with pytest.raises(ValueError, match="agent must be one of"):
         hvac_hrl.default_config("nosuch")
+
+
+def test_a_new_agent_retrains_itself_not_every_other(tmp_path):
+    """The register(...) calls are left out of the training code's hash (files.code_hash's skip_calls): what
+    of an entry shapes a training is in its key (AgentSpec.training_facts, the AgentConfig it makes)."""
+    import shutil
+    for name in hvac_hrl.TRAINING_CODE:
+        shutil.copy(os.path.join(os.path.dirname(hvac_hrl.__file__), name), tmp_path / name)
+    code = lambda: files.code_hash(hvac_hrl.TRAINING_CODE, str(tmp_path), hvac_hrl.TRAINING_CODE_SKIPS)
+    before = code()
+    assert before == hvac_hrl.training_code()
+    with open(tmp_path / "hvac_hrl.py", "a") as f:
+        f.write('\nregister("dmpo_wide", "flat", "Wide", "#000000", preset="dmpo", learner={"critic_hidden": (99,)})\n')
+    assert code() == before
+    with open(tmp_path / "hvac_hrl.py", "a") as f:
+        f.write("\nHLA_LEARNER = {}\n")
+    assert code() != before
+    dmpo = hvac_hrl.training_config("dmpo", "default")[0]
+    wide = dataclasses.replace(dmpo, learner={"critic_hidden": (99,)})
+    configs = {"plant": sim.PlantConfig(), "scenario": sim.ScenarioConfig(), "reward": sim.RewardConfig()}
+    assert hvac_hrl.training_key("dmpo", "main", 0, 10, dmpo, configs, before) != \
+        hvac_hrl.training_key("dmpo", "main", 0, 10, wide, configs, before)
