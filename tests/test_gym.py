@@ -239,3 +239,25 @@ def test_render_ansi_is_one_line_of_the_state():
     quiet.reset(seed=0)
     with pytest.warns(UserWarning, match="without a render_mode"):
         assert quiet.render() is None
+
+
+def test_the_sb3_example_controller_is_a_baselines_controller():
+    """docs/sb3_controller.py's wrapper, around a stand-in for an SB3 model (no SB3 or torch needed here)."""
+    import importlib.util
+    import pathlib
+    path = pathlib.Path(__file__).resolve().parents[1] / "docs" / "sb3_controller.py"
+    spec = importlib.util.spec_from_file_location("sb3_controller", path)
+    example = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(example)
+
+    class OneChillerAtMidSetpoint:        # SB3's predict: (action, state), a float32 action in [-1, 1]
+        def predict(self, obs, deterministic=False):
+            assert deterministic and obs.shape == (23,) and obs.dtype == np.float64
+            return np.array([1.0, -1.0, 0.0, 0.0], dtype=np.float32), None
+
+    configs = gym_env.task_configs(**example.TASK)
+    controller = example.SB3Controller(OneChillerAtMidSetpoint(), *configs)
+    result = example.baselines.evaluate(controller, [10000, 10001])          # on the controller's own task
+    assert result["mean"]["chiller_starts"] == 0.0 and result["mean"]["handovers"] == 0.0
+    with pytest.raises(FileNotFoundError, match="train one with"):
+        example.make_controller(pathlib.Path("no/such/model.zip"))
