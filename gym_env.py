@@ -47,9 +47,9 @@ RENDER_FPS = 4
 SEED_BOUND = 2 ** 63
 # The observation bounds are widened by this share of (1 + |bound|): every entry is a few float64 operations
 # (sums of products, scalings), so it may pass its mathematical bound by a few units in the last place (the
-# scenario's sines come by angle addition, and sin a cos b + cos a sin b is 1 + 2.2e-16 for about 1 % of
-# phases where sin(a + b) = 1); 1e-9 is ~10^7 such units at the observation's O(1) scale and far below any
-# physical difference.
+# scenario's sines come by angle addition: sin a cos b + cos a sin b is 1 + 2.2e-16 for about 1 % of the
+# pairs of phases with a + b = pi / 2); 1e-9 is ~10^7 such units at the observation's O(1) scale and far
+# below any physical difference.
 ROUNDING_SLACK = 1e-9
 
 
