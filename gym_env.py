@@ -98,7 +98,11 @@ def reward_config(reward=None, n_desired: int | None = None) -> sim.RewardConfig
         raise ValueError(f"reward must be None, a dict {{RewardConfig field: number}}, a list of 'KEY=VALUE' "
                          f"strings or a sim.RewardConfig, got {reward!r}")
     n_d = sim.RewardConfig.n_desired if n_desired is None else n_desired
-    changes = hvac_hrl.reward_overrides(items, n_d, flag="reward", n_desired_flag="the n_desired argument")
+    try:
+        changes = hvac_hrl.reward_overrides(items, n_d)
+    except ValueError as error:     # the command line's rules, named by this face's arguments
+        raise ValueError(str(error).replace("--reward", "reward").replace("--n-desired", "the n_desired argument")) \
+            from None
     return sim.RewardConfig(n_desired=n_d, **changes)
 
 
