@@ -41,7 +41,8 @@ import files
 
 
 class NonFiniteError(FloatingPointError):
-    """A loss, gradient or parameter became NaN or inf; the message names the learner, the value and the step."""
+    """A loss, gradient or parameter became NaN or inf;
+    the message names the learner, the value and the step."""
 
 
 # ---------------------------------------------------------------------------
@@ -65,7 +66,8 @@ def linear_backward(dy, x, W, param_grads: bool = True):
 LN_EPS = 1e-5  # layer-norm variance floor (Sonnet's default is 1e-5)
 
 
-# speed: plain form x.mean(axis=-1, keepdims=True); tests/test_agents.py::test_speed_paths_equal_their_plain_forms checks they agree
+# speed: plain form x.mean(axis=-1, keepdims=True);
+# tests/test_agents.py::test_speed_paths_equal_their_plain_forms checks they agree
 def _mean_last(x):
     """Mean over the last axis, kept (a matrix-vector product: faster than .mean on 2 cores)."""
     return (x @ np.full(x.shape[-1], 1.0 / x.shape[-1], x.dtype))[..., None]
@@ -102,7 +104,8 @@ def tanh_backward(dy, y):
 _ZEROS = {}   # dtype -> one read-only buffer of zeros, grown as needed (see shared_zeros)
 
 
-# speed: plain form the scalar 0.0 (np.minimum(x, 0.0)); tests/test_agents.py::test_elu_is_its_definition_and_the_shared_zeros_stay_zero checks they agree
+# speed: plain form the scalar 0.0 (np.minimum(x, 0.0));
+# tests/test_agents.py::test_elu_is_its_definition_and_the_shared_zeros_stay_zero checks they agree
 def shared_zeros(x):
     """Zeros of x's shape and dtype: a read-only view of one buffer shared by all calls (allocated only
     when a larger size is first asked for), for use as an input, never as ``out``.
@@ -202,7 +205,8 @@ class MLP:
     def __call__(self, x):
         return self.infer(x)
 
-    # speed: plain form self.forward(x)[0]; tests/test_agents_grad.py::test_infer_and_the_tiled_critic_give_forwards_numbers checks they agree
+    # speed: plain form self.forward(x)[0];
+    # tests/test_agents_grad.py::test_infer_and_the_tiled_critic_give_forwards_numbers checks they agree
     def infer(self, x, start: int = 0, centred: bool = False):
         """The output of ``forward`` without caches, in place where it can be: for target networks and
         acting, which never run backward. With ``start`` > 0, ``x`` is overwritten; ``centred`` says it is
@@ -316,9 +320,12 @@ class Adam:
         self.t += 1
         correction = math.sqrt(1.0 - self.b2 ** self.t) / (1.0 - self.b1 ** self.t)
         step = self.lr * correction
-        m, v, g = self.m.flat, self.v.flat, flat_grads   # in place, the same arithmetic as the formula in order:
-        scratch = g - m                               # m += (1 - b1)(g - m); v += (1 - b2)(g^2 - v);
-        scratch *= 1.0 - self.b1                      # p -= (lr c) m / (sqrt(v) + eps)
+        # in place, the same arithmetic as the formula in order:
+        # m += (1 - b1)(g - m); v += (1 - b2)(g^2 - v);
+        # p -= (lr c) m / (sqrt(v) + eps)
+        m, v, g = self.m.flat, self.v.flat, flat_grads
+        scratch = g - m
+        scratch *= 1.0 - self.b1
         m += scratch
         np.multiply(g, g, out=scratch)
         scratch -= v
@@ -486,7 +493,8 @@ def softmax(logits, axis=-1):
     return exp
 
 
-# speed: plain form softmax(logits) (exp / sum); tests/test_agents_grad.py::test_softmax_last_is_softmax_even_where_exp_would_overflow checks they agree
+# speed: plain form softmax(logits) (exp / sum);
+# tests/test_agents_grad.py::test_softmax_last_is_softmax_even_where_exp_would_overflow checks they agree
 def softmax_terms(logits):
     """softmax over the last axis as (exp, total), softmax = exp / total[..., None], for the critics'
     (..., K) atom logits. Along a short last axis NumPy's max and sum are slow, so the shift is the
@@ -506,7 +514,8 @@ def softmax_terms(logits):
     return exp, total
 
 
-# speed: plain form softmax(logits); tests/test_agents_grad.py::test_softmax_last_is_softmax_even_where_exp_would_overflow checks they agree
+# speed: plain form softmax(logits);
+# tests/test_agents_grad.py::test_softmax_last_is_softmax_even_where_exp_would_overflow checks they agree
 def softmax_last(logits):
     """softmax over the last axis: the same function as ``softmax``, computed faster (softmax_terms).
     Not bit-identical to ``softmax`` (sums reordered)."""
@@ -515,7 +524,8 @@ def softmax_last(logits):
     return exp
 
 
-# speed: plain form p = softmax(logits), (p @ atoms, einsum('bm,bmk->bk', weights, p)); tests/test_agents.py::test_categorical_mixture_is_the_softmax_mixture_and_its_means checks they agree
+# speed: plain form p = softmax(logits), (p @ atoms, einsum('bm,bmk->bk', weights, p));
+# tests/test_agents.py::test_categorical_mixture_is_the_softmax_mixture_and_its_means checks they agree
 def categorical_mixture(logits, weights, atoms):
     """Expected values of M categorical distributions per row, and their weighted mixture.
 
@@ -532,7 +542,8 @@ def categorical_mixture(logits, weights, atoms):
     return (exp @ atoms) / total, mixture
 
 
-# speed: plain form rng.standard_normal(shape) (the same distribution, other draws); tests/test_agents.py::test_box_muller_normals_are_standard_normal_and_repeatable checks its moments
+# speed: plain form rng.standard_normal(shape) (the same distribution, other draws);
+# tests/test_agents.py::test_box_muller_normals_are_standard_normal_and_repeatable checks its moments
 def standard_normal(rng: np.random.Generator, shape, dtype=np.float32):
     """N(0, 1) samples by the Box-Muller transform (Box & Muller, 1958) of ``rng``'s uniforms:
     z = sqrt(-2 log u1) (cos, sin)(2 pi u2). 2-4x faster here than ``rng.standard_normal`` in float32
@@ -613,7 +624,8 @@ def mpo_temperature(q, temperature: float, epsilon: float, log_prior=None, axis:
         temperature: eta > 0; epsilon: the KL bound.
         log_prior: log pi_target(a|s), q's shape, or None for N samples of pi_target.
     Returns:
-        (weights q(a|s), q's shape; g(eta); dg/deta = epsilon + mean_b log sum_a ... - mean_b sum_a w Q / eta).
+        (weights q(a|s), q's shape; g(eta);
+        dg/deta = epsilon + mean_b log sum_a ... - mean_b sum_a w Q / eta).
     """
     scaled = q / temperature
     logits = scaled if log_prior is None else log_prior + scaled
@@ -670,7 +682,8 @@ def gaussian_mpo_loss(actions, weights, mean, std, target_mean, target_std, alph
 
 
 def kl_dual(alpha, epsilon: float, kl):
-    """Lagrange multiplier's dual: L_alpha = sum_d alpha_d (epsilon - KL_d), KL held fixed. Returns (L, dL/dalpha)."""
+    """Lagrange multiplier's dual: L_alpha = sum_d alpha_d (epsilon - KL_d), KL held fixed.
+    Returns (L, dL/dalpha)."""
     return float(np.sum(alpha * (epsilon - kl))), epsilon - kl
 
 
@@ -719,7 +732,8 @@ MAX_ATOMS = 1001            # categorical critic atoms (C51 and ACME: 51)
 MAX_SAMPLES = 1024          # MPO's sampled actions per state (ACME: 20; ours 16)
 MAX_BATCH = 65_536          # transitions per update (ACME: 256)
 MAX_REPLAY = 10_000_000     # transitions in replay (ACME: 1,000,000; 10^7 of our LLA's are ~2.2 GB)
-MAX_SUPPORT = 1e6           # |v_min|, |v_max|: the support's ends (ACME: 150); our returns are scaled into +-150
+MAX_SUPPORT = 1e6           # |v_min|, |v_max|: the support's ends (ACME: 150);
+                            # our returns are scaled into +-150
 MAX_N_STEP = 1000           # steps per n-step transition (ACME: 5)
 MAX_PERIOD = 10**9          # learner steps between target-network copies (ACME: 100)
 NUMBER_RANGES = {
@@ -728,15 +742,17 @@ NUMBER_RANGES = {
     "critic_lr": (0.0, 1.0, True), "policy_lr": (0.0, 1.0, True), "dual_lr": (0.0, 1.0, True),
     "clip_norm": (0.0, math.inf, True), "num_atoms": (2, MAX_ATOMS, False),
     "v_min": (-MAX_SUPPORT, MAX_SUPPORT, False), "v_max": (-MAX_SUPPORT, MAX_SUPPORT, False),
-    "num_samples": (1, MAX_SAMPLES, False), "epsilon": (0.0, math.inf, True), "epsilon_mean": (0.0, math.inf, True),
+    "num_samples": (1, MAX_SAMPLES, False),
+    "epsilon": (0.0, math.inf, True), "epsilon_mean": (0.0, math.inf, True),
     "epsilon_std": (0.0, math.inf, True), "epsilon_policy": (0.0, math.inf, True),
-    "init_temperature_param": (-math.inf, math.inf, False), "init_alpha_mean_param": (-math.inf, math.inf, False),
+    "init_temperature_param": (-math.inf, math.inf, False),
+    "init_alpha_mean_param": (-math.inf, math.inf, False),
     "init_alpha_std_param": (-math.inf, math.inf, False), "init_scale": (0.0, math.inf, True),
-    "min_scale": (0.0, math.inf, True), "sigma": (0.0, math.inf, False), "replay_size": (1, MAX_REPLAY, False),
-    "min_replay": (0, MAX_REPLAY, False),
+    "min_scale": (0.0, math.inf, True), "sigma": (0.0, math.inf, False),
+    "replay_size": (1, MAX_REPLAY, False), "min_replay": (0, MAX_REPLAY, False),
 }
-INTEGER_FIELDS = {"obs_dim", "n_step", "batch_size", "target_period", "num_atoms", "num_samples", "replay_size",
-                  "min_replay"}
+INTEGER_FIELDS = {"obs_dim", "n_step", "batch_size", "target_period", "num_atoms", "num_samples",
+                  "replay_size", "min_replay"}
 SET_BY_THE_CALLER = ("preset", "obs_dim", "action_dim")   # make_learner's own arguments, never overrides
 
 
@@ -778,7 +794,8 @@ class LearnerConfig:
     init_temperature_param: float = 10.0   # ACME DMPO learner: temperature eta starts at softplus(10) ~ 10
     init_alpha_mean_param: float = 10.0    # ACME: the mean's KL multipliers
     init_alpha_std_param: float = 10.0     # ours (ACME's DMPO learner: 1000, which holds the std at its
-                                           # initial value for ~1e5 steps; 10 lets it adapt within our budgets)
+                                           # initial value for ~1e5 steps;
+                                           # 10 lets it adapt within our budgets)
     init_scale: float = 0.5           # Gaussian head's initial std (ACME DMPO example: 0.7)
     min_scale: float = 1e-6           # ACME: std floor
     sigma: float = 0.3                # ACME DDPG/D4PG: Gaussian exploration noise
@@ -812,11 +829,14 @@ class LearnerConfig:
                 checks.check_integer(name(field), getattr(self, field), low, high)
             else:
                 checks.check_number(name(field), getattr(self, field), low, high, low_open)
-            setattr(self, field, (int if field in INTEGER_FIELDS else float)(getattr(self, field)))   # JSON-able
+            # JSON-able
+            setattr(self, field, (int if field in INTEGER_FIELDS else float)(getattr(self, field)))
         for field in ("critic_hidden", "policy_hidden"):
             widths = getattr(self, field)
-            checks.check(isinstance(widths, tuple) and all(checks.is_integer(h) and 1 <= h <= MAX_WIDTH for h in widths),
-                         f"{name(field)} must be a tuple of integer layer widths in 1..{MAX_WIDTH}, got {widths!r}")
+            checks.check(isinstance(widths, tuple)
+                         and all(checks.is_integer(h) and 1 <= h <= MAX_WIDTH for h in widths),
+                         f"{name(field)} must be a tuple of integer layer widths in 1..{MAX_WIDTH}, "
+                         f"got {widths!r}")
             setattr(self, field, tuple(int(h) for h in widths))
         self.discrete, self.policy_on_terminal = bool(self.discrete), bool(self.policy_on_terminal)
         self._check_combinations(name)
@@ -829,19 +849,23 @@ class LearnerConfig:
         """The checks that relate two fields (``name(field)`` is the field as messages name it)."""
         heads = self.action_dim if isinstance(self.action_dim, tuple) else (self.action_dim,)
         checks.check(bool(heads) and all(checks.is_integer(h) and 1 <= h <= MAX_WIDTH for h in heads),
-                     f"{name('action_dim')} must be an integer in 1..{MAX_WIDTH} (or, discrete, a tuple of integer "
-                     f"head sizes in 1..{MAX_WIDTH}), got {self.action_dim!r}")
+                     f"{name('action_dim')} must be an integer in 1..{MAX_WIDTH} (or, discrete, a tuple "
+                     f"of integer head sizes in 1..{MAX_WIDTH}), got {self.action_dim!r}")
         checks.check(not isinstance(self.action_dim, tuple) or self.discrete,
-                     f"{name('action_dim')} must be an integer for continuous actions (a tuple of head sizes needs "
-                     f"discrete=True), got {self.action_dim!r}")
+                     f"{name('action_dim')} must be an integer for continuous actions (a tuple of head sizes "
+                     f"needs discrete=True), got {self.action_dim!r}")
         checks.check(not self.discrete or (self.policy, self.critic) == ("mpo", "categorical"),
-                     f"{name('discrete')} must be False unless policy='mpo' and critic='categorical' (dmpo_discrete)")
-        checks.check(self.v_min < self.v_max, f"{name('v_max')} must be > v_min = {self.v_min}, got {self.v_max!r}")
+                     f"{name('discrete')} must be False unless policy='mpo' and critic='categorical' "
+                     f"(dmpo_discrete)")
+        checks.check(self.v_min < self.v_max,
+                     f"{name('v_max')} must be > v_min = {self.v_min}, got {self.v_max!r}")
         checks.check(self.replay_size >= self.batch_size,
-                     f"{name('replay_size')} must be >= batch_size = {self.batch_size}, got {self.replay_size!r}")
-        checks.check(self.min_replay <= self.replay_size,      # replay could never hold min_replay: no update, ever
-                     f"{name('min_replay')} must be <= replay_size = {self.replay_size} (replay never holds more), "
-                     f"got {self.min_replay!r}")
+                     f"{name('replay_size')} must be >= batch_size = {self.batch_size}, "
+                     f"got {self.replay_size!r}")
+        # replay could never hold min_replay: no update, ever
+        checks.check(self.min_replay <= self.replay_size,
+                     f"{name('min_replay')} must be <= replay_size = {self.replay_size} "
+                     f"(replay never holds more), got {self.min_replay!r}")
 
     @property
     def heads(self) -> tuple:
@@ -909,22 +933,26 @@ class Learner:
                 self.duals["alpha_std_param"] = np.full(self.action_size, cfg.init_alpha_std_param)
         self.duals = FlatViews(self.duals)               # views of self.duals.flat: write them in place
         self.dual_opt = Adam(self.duals, cfg.dual_lr)
-        action_shape, action_dtype = ((len(heads),), np.int64) if cfg.discrete else ((self.action_size,), dtype)
+        action_shape, action_dtype = (((len(heads),), np.int64) if cfg.discrete
+                                      else ((self.action_size,), dtype))
         self.replay = ReplayBuffer(cfg.replay_size, O, action_shape, action_dtype, dtype)
         self.steps = 0
-        self.policy_skips = 0                           # updates without a policy step (see _report_policy_skip)
+        # updates without a policy step (see _report_policy_skip)
+        self.policy_skips = 0
         self._gauss_scale = cfg.init_scale / math.log(2.0)   # std = softplus(raw) * init / softplus(0) + min
 
     # -- acting ------------------------------------------------------------------
     def gaussian_head(self, raw):
-        """Gaussian head: mean = raw[:, :A], std = softplus(raw[:, A:]) * init_scale / softplus(0) + min_scale."""
+        """Gaussian head: mean = raw[:, :A],
+        std = softplus(raw[:, A:]) * init_scale / softplus(0) + min_scale."""
         A = self.action_size
         return raw[..., :A], softplus(raw[..., A:]) * self._gauss_scale + self.config.min_scale
 
     def _obs(self, obs):
         obs = np.asarray(obs, dtype=self.dtype)
         if obs.ndim != 2 or obs.shape[1] != self.obs_dim:
-            raise ValueError(f"{self.config.preset}: observations must have shape (B, {self.obs_dim}), got {obs.shape}")
+            raise ValueError(f"{self.config.preset}: observations must have shape (B, {self.obs_dim}), "
+                             f"got {obs.shape}")
         if not np.isfinite(obs).all():
             raise ValueError(f"{self.config.preset}: observations must be finite")
         return obs
@@ -994,7 +1022,8 @@ class Learner:
         action = np.asarray(action)
         width = len(self.heads) if self.config.discrete else self.action_size
         if not (action.shape == (len(obs), width) or (width == 1 and action.shape == (len(obs),))):
-            raise ValueError(f"{who}: action must have shape ({len(obs)}, {width}) for {len(obs)} observations"
+            raise ValueError(f"{who}: action must have shape ({len(obs)}, {width}) "
+                             f"for {len(obs)} observations"
                              f"{f' (or ({len(obs)},))' if width == 1 else ''}, got {action.shape}")
         if action.dtype.kind not in "iuf":
             raise ValueError(f"{who}: action must be real numbers, got dtype {action.dtype}")
@@ -1002,8 +1031,8 @@ class Learner:
             raise ValueError(f"{who}: rewards, discounts and actions must be finite")
         if self.config.discrete:
             if action.dtype.kind == "f" and not (action == np.round(action)).all():
-                raise ValueError(f"{who}: discrete actions must be integers (in 0..head size - 1 {self.heads}), "
-                                 f"got {action[action != np.round(action)][:3].tolist()}")
+                raise ValueError(f"{who}: discrete actions must be integers (in 0..head size - 1 "
+                                 f"{self.heads}), got {action[action != np.round(action)][:3].tolist()}")
             action = action.reshape(len(obs), width).astype(np.int64)
             if (action < 0).any() or (action >= np.array(self.heads)).any():
                 raise ValueError(f"{who}: discrete actions must be in 0..head size - 1 {self.heads}")
@@ -1036,8 +1065,8 @@ class Learner:
         """
         cfg = self.config
         if not self.can_update:
-            raise RuntimeError(f"{cfg.preset}: update() needs {max(cfg.batch_size, cfg.min_replay)} transitions in "
-                               f"replay, has {self.replay.size}")
+            raise RuntimeError(f"{cfg.preset}: update() needs {max(cfg.batch_size, cfg.min_replay)} "
+                               f"transitions in replay, has {self.replay.size}")
         if self.steps % cfg.target_period == 0:
             self.critic_target.copy_from(self.critic)
             self.policy_target.copy_from(self.policy)
@@ -1050,10 +1079,12 @@ class Learner:
         self._check_finite(stats)
         critic_grads, stats["critic_grad_norm"] = clip_by_global_norm(
             flatten_like(critic_grads, self.critic.params), cfg.clip_norm)
-        policy_step = bool(policy_grads)          # no policy step when no row of the batch is kept (_policy_rows)
+        # no policy step when no row of the batch is kept (_policy_rows)
+        policy_step = bool(policy_grads)
         if not policy_step:
             self._report_policy_skip()
-        stats["policy_skipped"], stats["policy_skipped_total"] = float(not policy_step), float(self.policy_skips)
+        stats["policy_skipped"], stats["policy_skipped_total"] = (float(not policy_step),
+                                                                  float(self.policy_skips))
         stats["policy_grad_norm"] = 0.0
         if policy_step:
             policy_grads, stats["policy_grad_norm"] = clip_by_global_norm(
@@ -1082,17 +1113,20 @@ class Learner:
     def _check_finite(self, values: dict):
         for name, value in values.items():
             if not math.isfinite(value):
-                raise NonFiniteError(f"learner '{self.config.preset}': {name} is {value} at learner step {self.steps}")
+                raise NonFiniteError(f"learner '{self.config.preset}': {name} is {value} "
+                                     f"at learner step {self.steps}")
 
     def _check_parameters(self):
         """Every parameter finite: one sum per flat buffer; a non-finite one is named (the first found)."""
-        for prefix, views in (("critic", self.critic.params), ("policy", self.policy.params), ("dual", self.duals)):
+        for prefix, views in (("critic", self.critic.params), ("policy", self.policy.params),
+                              ("dual", self.duals)):
             if not math.isfinite(float(np.sum(views.flat))):
                 name, value = next((k, v) for k, v in views.items() if not np.isfinite(v).all())
                 raise NonFiniteError(f"learner '{self.config.preset}': parameter {prefix}.{name} is "
                                      f"{float(np.sum(value))} at learner step {self.steps}")
 
-    # speed: plain form net.forward(concat(obs broadcast to (N, B, O), actions))[0]; tests/test_agents_grad.py::test_infer_and_the_tiled_critic_give_forwards_numbers checks they agree
+    # speed: plain form net.forward(concat(obs broadcast to (N, B, O), actions))[0];
+    # tests/test_agents_grad.py::test_infer_and_the_tiled_critic_give_forwards_numbers checks they agree
     def _critic_tiled(self, net: MLP, obs, actions):
         """Critic outputs for N actions per state, (N, B, K), without caches (the target critic).
 
@@ -1126,14 +1160,15 @@ class Learner:
             target_mean, target_std = self.gaussian_head(target_raw)
             noise = standard_normal(self.rng, (cfg.num_samples,) + target_mean.shape, self.dtype)
             next_actions = target_mean + target_std * noise                          # (N, B, A)
-        next_out = self._critic_tiled(self.critic_target, next_obs, np.clip(next_actions, -1.0, 1.0))  # (N, B, K)
+        next_out = self._critic_tiled(self.critic_target, next_obs,
+                                      np.clip(next_actions, -1.0, 1.0))                 # (N, B, K)
         if cfg.critic == "scalar":
             next_q = next_out[..., 0]                                                 # (N, B)
             target = reward + discount * next_q.mean(axis=0)                          # y = r + d Q'(s', a')
         else:                                        # Z(s') = the mean of the N samples' distributions
             N, B = next_out.shape[:2]
-            q, mixture = categorical_mixture(next_out.transpose(1, 0, 2), np.full((B, N), 1.0 / N, self.dtype),
-                                             self.atoms)
+            q, mixture = categorical_mixture(next_out.transpose(1, 0, 2),
+                                             np.full((B, N), 1.0 / N, self.dtype), self.atoms)
             next_q = q.T                                                              # (N, B)
             target = categorical_projection(self.atoms, mixture, reward, discount)
         # CRITIC, then POLICY at next_obs as ACME (the target critic's values serve both losses)
@@ -1184,7 +1219,8 @@ class Learner:
         d_q = dpg_action_gradient(np.ones_like(q_pi), len(q_pi))                     # dL/dQ per sample
         # dQ/dlogits of sum_k softmax(logits)_k z_k is p_k (z_k - Q)
         d_q_out = d_q[:, None] if probs is None else d_q[:, None] * probs * (self.atoms - q_pi[:, None])
-        d_pi = self.critic.backward(d_q_out.astype(self.dtype), q_cache, param_grads=False)[0][:, self.obs_dim:]
+        d_pi = self.critic.backward(d_q_out.astype(self.dtype), q_cache,
+                                    param_grads=False)[0][:, self.obs_dim:]
         return -float(np.mean(q_pi)), self.policy.backward(d_pi * (1.0 - pi * pi), policy_cache)[1]
 
     def mpo_loss(self, obs, sampled_actions, q, target_mean, target_std):
@@ -1198,7 +1234,8 @@ class Learner:
         cfg, A = self.config, self.action_size
         duals = self.duals
         temperature = float(positive_dual(duals["temperature_param"][0]))
-        alpha_mean, alpha_std = positive_dual(duals["alpha_mean_param"]), positive_dual(duals["alpha_std_param"])
+        alpha_mean, alpha_std = (positive_dual(duals["alpha_mean_param"]),
+                                 positive_dual(duals["alpha_std_param"]))
         weights, temperature_loss, d_temperature = mpo_temperature(q, temperature, cfg.epsilon)
         raw, cache = self.policy.forward(obs)
         mean, std = self.gaussian_head(raw)
@@ -1231,8 +1268,8 @@ class Learner:
         # TARGET: Z(s', .) of every action, mixed by the target policy
         target_logits = self.policy_target(next_obs)
         log_prior = self.joint_log_prior(target_logits)                            # (B, J)
-        next_q, mixture = categorical_mixture(self.critic_target(next_obs).reshape(B, J, K), np.exp(log_prior),
-                                              self.atoms)                        # (B, J), (B, K)
+        next_q, mixture = categorical_mixture(self.critic_target(next_obs).reshape(B, J, K),
+                                              np.exp(log_prior), self.atoms)     # (B, J), (B, K)
         target = categorical_projection(self.atoms, mixture, reward, discount)
         # CRITIC: cross-entropy on the taken joint action's row
         critic_loss, critic_grads = self.discrete_critic_loss(obs, action, target)
@@ -1240,8 +1277,8 @@ class Learner:
         keep = self._policy_rows(discount)
         if keep is None:
             return {"critic_loss": critic_loss, "q_mean": float(np.mean(next_q))}, critic_grads, {}, {}
-        stats, policy_grads, dual_grads = self.discrete_mpo_loss(next_obs[keep], log_prior[keep], next_q[keep],
-                                                                 target_logits[keep])
+        stats, policy_grads, dual_grads = self.discrete_mpo_loss(next_obs[keep], log_prior[keep],
+                                                                 next_q[keep], target_logits[keep])
         stats.update(critic_loss=critic_loss, q_mean=float(np.mean(next_q)))
         return stats, critic_grads, policy_grads, dual_grads
 
@@ -1257,12 +1294,15 @@ class Learner:
         W = self.critic.params[f"W{last}"].reshape(-1, J, K)                      # (H, J, K)
         b = self.critic.params[f"b{last}"].reshape(J, K)
         joint_action = np.ravel_multi_index(tuple(action.T), self.heads)
-        # speed: plain form the whole head's (B, J, K) logits, then the taken action's row of each; tests/test_agents.py::test_speed_paths_equal_their_plain_forms checks they agree
+        # speed: plain form the whole head's (B, J, K) logits, then the taken action's row of each;
+        # tests/test_agents.py::test_speed_paths_equal_their_plain_forms checks they agree
         order = np.argsort(joint_action, kind="stable")
-        groups = np.split(order, np.flatnonzero(np.diff(joint_action[order])) + 1)  # rows of each joint action
+        # rows of each joint action
+        groups = np.split(order, np.flatnonzero(np.diff(joint_action[order])) + 1)
         logits = np.empty((B, K), self.dtype)
         for rows in groups:
-            logits[rows] = linear_forward(hidden[rows], W[:, joint_action[rows[0]]], b[joint_action[rows[0]]])[0]
+            logits[rows] = linear_forward(hidden[rows], W[:, joint_action[rows[0]]],
+                                          b[joint_action[rows[0]]])[0]
         loss, d_logits = categorical_cross_entropy(logits, target)
         d_logits = d_logits.astype(self.dtype)
         dW, db, d_hidden = np.zeros_like(W), np.zeros_like(b), np.empty_like(hidden)
@@ -1274,7 +1314,8 @@ class Learner:
         return loss, grads
 
     def discrete_mpo_loss(self, obs, log_prior, q, target_logits):
-        """Categorical MPO at ``obs`` given pi_target's joint log-probabilities and Q of every joint action."""
+        """Categorical MPO at ``obs`` given pi_target's joint log-probabilities
+        and Q of every joint action."""
         cfg, duals = self.config, self.duals
         temperature = float(positive_dual(duals["temperature_param"][0]))
         alpha = positive_dual(duals["alpha_param"])
@@ -1334,21 +1375,25 @@ def make_learner(preset: str, /, obs_dim: int, action_dim, seed: int = 0, **over
         seed: an integer >= 0; seeds the learner's only generator (init, replay sampling, exploration).
         overrides: any other LearnerConfig field, e.g. ``critic_hidden=(32, 32)``.
     """
-    checks.check(isinstance(preset, str) and preset in PRESETS, f"preset must be one of {sorted(PRESETS)}, got {preset!r}")
+    checks.check(isinstance(preset, str) and preset in PRESETS,
+                 f"preset must be one of {sorted(PRESETS)}, got {preset!r}")
     again = sorted(set(overrides) & set(SET_BY_THE_CALLER + ("kind",)))
-    checks.check(not again, f"make_learner: {', '.join(again)} given as an override; the preset (once called kind), "
-                            f"obs_dim and action_dim are make_learner's own arguments: pass each once")
+    checks.check(not again, f"make_learner: {', '.join(again)} given as an override; the preset "
+                            f"(once called kind), obs_dim and action_dim are make_learner's own arguments: "
+                            f"pass each once")
     unknown = set(overrides) - {f.name for f in dataclasses.fields(LearnerConfig)}
     checks.check(not unknown, f"make_learner: unknown LearnerConfig fields {sorted(unknown)}")
     settings = dict(PRESETS[preset], **overrides)
-    return Learner(LearnerConfig(preset=preset, obs_dim=obs_dim, action_dim=action_dim, **settings), seed=seed)
+    return Learner(LearnerConfig(preset=preset, obs_dim=obs_dim, action_dim=action_dim, **settings),
+                   seed=seed)
 
 
 # ---------------------------------------------------------------------------
 # Checkpoints (files.py writes them atomically)
 # ---------------------------------------------------------------------------
 CHECKPOINT_VERSION = 3   # the layout of saved learners and controllers; raise it when that changes (3: the
-                         # LearnerConfig field 'kind' became 'preset', the checkpoint holds its key and checksum)
+                         # LearnerConfig field 'kind' became 'preset',
+                         # the checkpoint holds its key and checksum)
 
 
 def check_checkpoint_version(stored, path: str):
@@ -1382,12 +1427,13 @@ def learner_from_state(state, source: str, prefix: str = "") -> Learner:
 
     The config must be the JSON ``state_dict`` stores and a valid LearnerConfig; every array that config
     needs must be present, of exactly its shape (nothing is broadcast), numeric, and finite (and the
-    ``format_version`` this code writes, ``check_checkpoint_version``); ``steps`` and the optimizers' step counts integers >= 0; the RNG
-    state one of NumPy's. Anything else raises one ValueError naming ``source`` (the file) and
-    ``prefix + key``.
+    ``format_version`` this code writes, ``check_checkpoint_version``); ``steps`` and the optimizers' step
+    counts integers >= 0; the RNG state one of NumPy's. Anything else raises one ValueError naming ``source``
+    (the file) and ``prefix + key``.
     """
     def fail(key, reason):
-        raise ValueError(f"{source}: {prefix}{key} {reason} (not a checkpoint Learner.save wrote, or damaged)")
+        raise ValueError(f"{source}: {prefix}{key} {reason} "
+                         f"(not a checkpoint Learner.save wrote, or damaged)")
 
     if "config" not in state:
         fail("config", "is missing")
@@ -1411,12 +1457,14 @@ def learner_from_state(state, source: str, prefix: str = "") -> Learner:
         if value.dtype.kind not in ("iu" if integer else "iuf"):
             fail(key, f"has dtype {value.dtype}, needs {'integers' if integer else 'real numbers'}")
         if not np.isfinite(value).all():
-            fail(key, f"holds {int(np.size(value) - np.isfinite(value).sum())} non-finite values (NaN or inf)")
+            fail(key, f"holds {int(np.size(value) - np.isfinite(value).sum())} non-finite values "
+                      f"(NaN or inf)")
         if integer and (value < 0).any():
             fail(key, f"must be an integer >= 0, got {value}")
     try:
         learner.load_state_dict(state)
-    except (ValueError, TypeError, KeyError) as error:          # the RNG state (the only array not checked above)
+    # the RNG state (the only array not checked above)
+    except (ValueError, TypeError, KeyError) as error:
         fail("rng", f"is not a NumPy bit generator's state ({type(error).__name__}: {error})")
     return learner
 

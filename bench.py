@@ -146,7 +146,8 @@ MAX_REPEATS = 1000   # --repeats: a typo guard (a repeat of the training figures
 
 def main(argv=None):
     files.guard_streams("exit")          # the printed lines are the result: a reader gone early ends the run
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     checks.add_once(parser, "--only", default="", help="run only the figures whose name contains this text")
     checks.add_once(parser, "--repeats", type=int, default=REPEATS,
                     help=f"repeats per figure, 1..{MAX_REPEATS} (default {REPEATS})")

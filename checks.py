@@ -22,7 +22,8 @@ import numpy as np
 
 def is_real(value) -> bool:
     """A finite real number: int or float (NumPy's too), not a bool, a string or a complex number."""
-    return (isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+    return (isinstance(value, (int, float, np.integer, np.floating))
+            and not isinstance(value, (bool, np.bool_))
             and math.isfinite(value))
 
 
@@ -41,7 +42,8 @@ def _number_text(x: float) -> str:
     return f"{x:g}" if isinstance(x, float) else str(x)
 
 
-def range_text(low=-math.inf, high=math.inf, low_open: bool = False, unit: str = "", integer: bool = False) -> str:
+def range_text(low=-math.inf, high=math.inf, low_open: bool = False, unit: str = "",
+               integer: bool = False) -> str:
     """How a range reads in a message: 'a finite number > 0 and <= 20 s', 'an integer in 1..6'."""
     if integer:
         if high < math.inf:
@@ -75,7 +77,8 @@ def check_bool(field: str, value) -> None:
 
 def check_choice(field: str, value, choices) -> None:
     """ValueError naming ``field`` unless ``value`` is one of ``choices``."""
-    check(isinstance(value, str) and value in choices, f"{field} must be one of {tuple(choices)}, got {value!r}")
+    check(isinstance(value, str) and value in choices,
+          f"{field} must be one of {tuple(choices)}, got {value!r}")
 
 
 # ---------------------------------------------------------------------------
@@ -95,8 +98,9 @@ def _once(base):
 
 
 def add_once(parser, *flags, **kwargs):
-    """``parser.add_argument(*flags, **kwargs)`` for a flag that may be given at most once; ``action="store_true"``
-    and the default store are supported (a flag meant to repeat, like --reward, uses action="append")."""
+    """``parser.add_argument(*flags, **kwargs)`` for a flag that may be given at most once;
+    ``action="store_true"`` and the default store are supported (a flag meant to repeat, like --reward, uses
+    action="append")."""
     import argparse
     store_true = kwargs.pop("action", None) == "store_true"
     action = _once(argparse._StoreTrueAction if store_true else argparse._StoreAction)

@@ -46,7 +46,8 @@ def _temporary_name(folder: str, name: str) -> str:
 
 
 def atomic_write(path: str, write) -> None:
-    """Write ``path`` all at once: ``write(tmp_path)`` fills a temporary file, then it is renamed over ``path``.
+    """Write ``path`` all at once: ``write(tmp_path)`` fills a temporary file, then it is renamed
+    over ``path``.
 
     A reader sees the old file or the new one, never half of one. The temporary file,
     ".<basename>.<8 hex digits>.hvac-hrl.tmp" in the same folder (so the rename stays on one file system;
@@ -216,7 +217,8 @@ def read_keyed_json(path: str, key: str, check=None, none_fields=()) -> dict:
         raise StaleFile(f"written for another key ({body.get(KEY_FIELD)!r}, this run's is {key!r})")
     if body.get(CHECKSUM_FIELD) != json_checksum(body):
         raise StaleFile("its content does not match its checksum (edited or damaged)")
-    content = nan_for_null({k: v for k, v in body.items() if k not in (KEY_FIELD, CHECKSUM_FIELD)}, none_fields)
+    content = nan_for_null({k: v for k, v in body.items() if k not in (KEY_FIELD, CHECKSUM_FIELD)},
+                           none_fields)
     _check_structure(check, content)
     return content
 
@@ -303,9 +305,9 @@ def out_folder_problem(path: str, flag: str = "--out", ours=(), force: bool = Fa
             foreign = _foreign(path, ours)
             if foreign:
                 shown = ", ".join(repr(name) for name in foreign[:3]) + (", ..." if len(foreign) > 3 else "")
-                return (f"{flag} {path!r} holds files this program did not write ({shown}) and no marker of an "
-                        f"earlier run of it ({MARKER!r}); choose a new or empty folder, or add --force to write "
-                        "into it anyway (files of the names this program writes would be replaced)")
+                return (f"{flag} {path!r} holds files this program did not write ({shown}) and no marker "
+                        f"of an earlier run of it ({MARKER!r}); choose a new or empty folder, or add --force "
+                        "to write into it anyway (files of the names this program writes would be replaced)")
         os.makedirs(path, exist_ok=True)
         marker = os.path.join(path, MARKER)
         if not os.path.exists(marker):

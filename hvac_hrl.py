@@ -64,25 +64,31 @@ MARL_PERIOD = 12                     # paper §5.1: the MARL high-level agent ac
 MAX_GOAL = 48                        # 4 h, the scale of the LLA's step-goal inputs
 UPDATES_PER_STEP = 4.0               # learner updates per vector step of 32 buildings (the default profile)
 HLA_UPDATES_PER_STEP = 1.0           # the HLA's: it stores one transition per decision, not per step
-HLA_TERMS = ("balance", "onoff", "power")   # paper §4.3: R_HLA = alpha_h h^lambda_h - alpha_o 1(..) + alpha_p p^lambda_p
+HLA_TERMS = ("balance", "onoff", "power")   # paper §4.3: R_HLA = alpha_h h^lambda_h - alpha_o 1(..)
+                                            # + alpha_p p^lambda_p
 LLA_TERMS = ("power", "temperature")        # paper §4.3: R_LLA = alpha_p p^lambda_p - alpha_c c^lambda_c
 TASK_TERMS = ("balance", "onoff", "power", "temperature")   # R(t), paper §3.2: the flat agents' reward
 # The HLA's own LearnerConfig choice, the lowest override after the preset (training_config says the order):
 # up to a third of its next states are horizon states, which it leaves out of its policy loss (README
-# deviation 12; agents.LearnerConfig.policy_on_terminal). The general dmpo_discrete preset keeps ACME's choice.
+# deviation 12; agents.LearnerConfig.policy_on_terminal).
+# The general dmpo_discrete preset keeps ACME's choice.
 HLA_LEARNER = {"policy_on_terminal": False}
 EVAL_SEED_BASE = 10_000              # evaluation scenarios are seeds 10,000.. ; training draws its own
 LIMITED_STEPS = 28 * 24 * 12         # paper §5.5: 28 simulated days of 5-minute steps = 8,064
 # Bounds that catch typos before any work (the same for reproduce.py and the command line below):
 MAX_UPDATES_PER_STEP = 1024.0        # learner updates per vector step: 256 x the default profile's 4 (a
                                      # DMPO update takes a few ms, README's Speed: 1,024 are seconds a step)
-MAX_STEPS = 100_000_000              # env steps per training: 100 x the paper's 1M (Fig. 3), ~14 h of one core
+MAX_STEPS = 100_000_000              # env steps per training: 100 x the paper's 1M (Fig. 3),
+                                     # ~14 h of one core
 MAX_ENVS = 1024                      # buildings side by side: bench.py's largest batch (the env and replay
                                      # arrays grow with it; 1e11 buildings end in a MemoryError)
-MAX_CHILLERS = 6                     # a two-level agent enumerates the 2^n enable patterns, and its HLA critic
-                                     # outputs 2^n x goals x atoms values: 64 x 6 x 51 = 19,584 for 6 chillers
-MAX_EVAL_SEEDS = 10_000              # evaluation episodes: their traces are (E, 144, n) arrays, ~0.2 GB at 10^4
-MAX_SEED = 2**31 - 1                 # training seeds: what np.random.default_rng takes is far larger; a typo guard
+MAX_CHILLERS = 6                     # a two-level agent enumerates the 2^n enable patterns, and its HLA
+                                     # critic outputs 2^n x goals x atoms values:
+                                     # 64 x 6 x 51 = 19,584 for 6 chillers
+MAX_EVAL_SEEDS = 10_000              # evaluation episodes: their traces are (E, 144, n) arrays,
+                                     # ~0.2 GB at 10^4
+MAX_SEED = 2**31 - 1                 # training seeds: what np.random.default_rng takes is far larger;
+                                     # a typo guard
 # What determines a training: the code of these files (files.code_hash; comments, docstrings and the
 # register(...) calls left out), with the facts of the agent's registry entry, its AgentConfig (the entry's
 # overrides in it), the sim configs, the seed and the budget (training_key). So a new or changed agent
@@ -94,8 +100,10 @@ TRAINING_CODE_SKIPS = ("register",)
 # ---------------------------------------------------------------------------
 # The agent registry: one entry per agent, read by training, checkpoints and reproduce.py
 # ---------------------------------------------------------------------------
-FAMILIES = ("fixed", "flat", "two-level")   # what kind of controller an agent is, in the order tables show them
-GROUPS = ("main", "ablation")    # main: trained by every reproduce.py run; ablation: only when --agents names it
+# what kind of controller an agent is, in the order tables show them
+FAMILIES = ("fixed", "flat", "two-level")
+# main: trained by every reproduce.py run; ablation: only when --agents names it
+GROUPS = ("main", "ablation")
 
 
 @dataclass(frozen=True)
@@ -119,7 +127,8 @@ class AgentSpec:
     make           fixed only: callable(plant, scenario, reward) -> a controller
     order          its registration index (set by ``register``)
     The dict-like fields are stored as sorted tuples of pairs, so an AgentSpec is hashable; the properties
-    ``config_overrides``, ``learner_overrides``, ``hla_learner_overrides`` and ``measured`` give them as dicts.
+    ``config_overrides``, ``learner_overrides``, ``hla_learner_overrides``
+    and ``measured`` give them as dicts.
     """
 
     name: str
@@ -159,7 +168,8 @@ REGISTRY: dict = {}      # name -> AgentSpec, in registration order (the order a
 
 
 def _pairs(mapping, what: str) -> tuple:
-    checks.check(mapping is None or isinstance(mapping, dict), f"register: {what} must be a dict, got {mapping!r}")
+    checks.check(mapping is None or isinstance(mapping, dict),
+                 f"register: {what} must be a dict, got {mapping!r}")
     return tuple(sorted((mapping or {}).items(), key=lambda item: str(item[0])))
 
 
@@ -167,19 +177,24 @@ def register(name: str, family: str, label: str, color: str, description: str = 
              hla_preset: str | None = None, step_goal: bool = False, config: dict | None = None,
              learner: dict | None = None, hla_learner: dict | None = None, measured_s: dict | None = None,
              display: float | None = None, group: str = "main", make=None) -> AgentSpec:
-    """Add an agent to :data:`REGISTRY` (the fields: :class:`AgentSpec`); every value is checked, the overrides
-    by building the agent's default AgentConfig, so a bad entry raises ValueError here, not in training."""
-    checks.check(isinstance(name, str) and name.isidentifier(), f"register: name must be an identifier, got {name!r}")
+    """Add an agent to :data:`REGISTRY` (the fields: :class:`AgentSpec`); every value is checked, the
+    overrides by building the agent's default AgentConfig, so a bad entry raises ValueError here, not in
+    training."""
+    checks.check(isinstance(name, str) and name.isidentifier(),
+                 f"register: name must be an identifier, got {name!r}")
     checks.check_choice("register: family", family, FAMILIES)
     checks.check_choice("register: group", group, GROUPS)
     if family != "fixed":
         checks.check_choice("register: preset", preset, tuple(agents.PRESETS))
     if family == "two-level":
         checks.check_choice("register: hla_preset", hla_preset, tuple(agents.PRESETS))
-    checks.check(family != "fixed" or callable(make), "register: a fixed agent needs make(plant, scenario, reward)")
-    checks.check(display is None or checks.is_real(display), f"register: display must be a number, got {display!r}")
+    checks.check(family != "fixed" or callable(make),
+                 "register: a fixed agent needs make(plant, scenario, reward)")
+    checks.check(display is None or checks.is_real(display),
+                 f"register: display must be a number, got {display!r}")
     entry = AgentSpec(name, family, label, color, description, preset, hla_preset, bool(step_goal),
-                      _pairs(config, "config"), _pairs(learner, "learner"), _pairs(hla_learner, "hla_learner"),
+                      _pairs(config, "config"),
+                      _pairs(learner, "learner"), _pairs(hla_learner, "hla_learner"),
                       _pairs(measured_s, "measured_s"), display, group, make,
                       REGISTRY[name].order if name in REGISTRY else len(REGISTRY))
     previous = REGISTRY.get(name)
@@ -243,14 +258,16 @@ class AgentConfig:
     agent: str = "hrl"
     num_envs: int = 32                 # buildings stepped together while training
     updates_per_step: float = UPDATES_PER_STEP          # learner updates per vector step (flat agent, LLA)
-    hla_updates_per_step: float = HLA_UPDATES_PER_STEP  # HLA updates per vector step (its transitions are fewer)
+    hla_updates_per_step: float = HLA_UPDATES_PER_STEP  # HLA updates per vector step
+                                                        # (its transitions are fewer)
     hla_samples_per_insert: float | None = None  # if set: the HLA's updates follow what it stores instead,
                                        # batch_size / this many transitions per update (ACME's ratio: 32)
     step_goals: tuple = STEP_GOALS     # HRL: the HLA's choices of k
     marl_period: int = MARL_PERIOD     # MARL: steps between the HLA's decisions
     reward_scale: float = 0.05         # flat agents and the HLA: 34 / step -> ~130 over an episode
     lla_reward_scale: float = 0.1      # LLA: the returns of a random LLA with a chiller running fit (above)
-    hla_terms: tuple = HLA_TERMS       # the terms of R(t) the HLA is paid (paper §4.3; TASK_TERMS: all of R(t))
+    hla_terms: tuple = HLA_TERMS       # the terms of R(t) the HLA is paid
+                                       # (paper §4.3; TASK_TERMS: all of R(t))
     lla_goal_inputs: bool = True       # the LLA observes the step goal and the steps left (paper §4.3)
     lla_cut_at_decisions: bool = False  # the LLA's n-step transitions stop at the HLA's next decision
     bootstrap_at_horizon: bool = False  # see horizon_discount
@@ -262,9 +279,11 @@ class AgentConfig:
         for name in ("learner", "hla_learner"):                         # JSON round trip: lists -> tuples
             checks.check(isinstance(getattr(self, name), dict),
                          f"{f}{name} must be a dict of LearnerConfig overrides, got {getattr(self, name)!r}")
-            setattr(self, name, {k: tuple(v) if isinstance(v, list) else v for k, v in getattr(self, name).items()})
+            setattr(self, name, {k: tuple(v) if isinstance(v, list) else v
+                                 for k, v in getattr(self, name).items()})
         goals = self.step_goals
-        checks.check(isinstance(goals, (tuple, list)) and bool(goals) and all(checks.is_integer(k) for k in goals)
+        checks.check(isinstance(goals, (tuple, list)) and bool(goals)
+                     and all(checks.is_integer(k) for k in goals)
                      and all(1 <= k <= MAX_GOAL for k in goals) and list(goals) == sorted(set(goals)),
                      f"{f}step_goals must be a non-empty tuple of distinct integers in 1..{MAX_GOAL}, in "
                      f"increasing order, got {goals!r}")
@@ -279,14 +298,15 @@ class AgentConfig:
         for name in ("updates_per_step", "hla_updates_per_step"):
             checks.check_number(f + name, getattr(self, name), 0.0, MAX_UPDATES_PER_STEP)
         if self.hla_samples_per_insert is not None:
-            checks.check_number(f + "hla_samples_per_insert", self.hla_samples_per_insert, 0.0, agents.MAX_BATCH,
-                                low_open=True)
+            checks.check_number(f + "hla_samples_per_insert", self.hla_samples_per_insert, 0.0,
+                                agents.MAX_BATCH, low_open=True)
         checks.check_integer(f + "marl_period", self.marl_period, 1, MAX_GOAL)
         for name in ("reward_scale", "lla_reward_scale"):
             checks.check_number(f + name, getattr(self, name), 0.0, low_open=True)
         for name in ("lla_goal_inputs", "lla_cut_at_decisions", "bootstrap_at_horizon"):
             checks.check_bool(f + name, getattr(self, name))
-        for name, preset in self.learner_presets().items():   # checked now, not when training builds the learner
+        # checked now, not when training builds the learner
+        for name, preset in self.learner_presets().items():
             _check_learner_overrides(name, preset, getattr(self, name))
 
     def learner_presets(self) -> dict:
@@ -300,8 +320,8 @@ def _check_learner_overrides(name: str, preset: str, overrides: dict):
     ``preset``; agents.LearnerConfig's own checks judge the values (sizes are the agent's to set)."""
     fields_ = {f.name for f in dataclasses.fields(agents.LearnerConfig)} - set(agents.SET_BY_THE_CALLER)
     unknown = sorted(set(overrides) - fields_, key=str)
-    checks.check(not unknown, f"AgentConfig.{name} has keys {unknown} that are not agents.LearnerConfig fields "
-                               f"(preset, obs_dim and action_dim are set by the agent)")
+    checks.check(not unknown, f"AgentConfig.{name} has keys {unknown} that are not agents.LearnerConfig "
+                               f"fields (preset, obs_dim and action_dim are set by the agent)")
     try:
         agents.LearnerConfig(preset=preset, **dict(agents.PRESETS[preset], **overrides))
     except ValueError as error:
@@ -309,8 +329,8 @@ def _check_learner_overrides(name: str, preset: str, overrides: dict):
 
 
 def default_config(agent: str, **overrides) -> AgentConfig:
-    """The default profile's main-part AgentConfig of ``agent`` (training_config), with ``overrides`` replacing
-    its fields."""
+    """The default profile's main-part AgentConfig of ``agent`` (training_config), with ``overrides``
+    replacing its fields."""
     return dataclasses.replace(training_config(agent, "default")[0], **overrides)
 
 
@@ -319,7 +339,8 @@ def default_config(agent: str, **overrides) -> AgentConfig:
 # ---------------------------------------------------------------------------
 QUICK_LEARNER = dict(critic_hidden=(32, 32), policy_hidden=(32, 32), batch_size=64, min_replay=256)
 LIMITED_LEARNER = dict(min_replay=256)  # 28 days hold only ~1,300 HLA decisions: start learning from 256
-MAX_TRAIN_SEEDS = 1000                  # training seeds per agent: a typo guard (ours 5; 1,000 is days of CPU)
+MAX_TRAIN_SEEDS = 1000                  # training seeds per agent: a typo guard
+                                        # (ours 5; 1,000 is days of CPU)
 
 
 @dataclass(frozen=True)
@@ -391,8 +412,8 @@ def training_config(agent: str, profile: str | Profile = "default", part: str = 
 
     The order in which settings apply, each later one winning (the one place it is written):
         LearnerConfig: the preset (agents.PRESETS) < the HLA's own choice (HLA_LEARNER, the HLA only)
-                       < the profile's (Profile.learner: sizes for its budget) < the agent's (AgentSpec.learner,
-                       hla_learner: what makes a variant what it is, under every profile);
+                       < the profile's (Profile.learner: sizes for its budget) < the agent's
+                       (AgentSpec.learner, hla_learner: what makes a variant what it is, under every profile);
         AgentConfig:   its defaults < the profile's budget (buildings, updates per step) < the agent's
                        (AgentSpec.config).
 
@@ -407,12 +428,15 @@ def training_config(agent: str, profile: str | Profile = "default", part: str = 
         profile = PROFILES[profile]
     checks.check_choice("part", part, PARTS)
     if part == "main":
-        steps, envs, updates, learner = profile.steps, profile.num_envs, profile.updates_per_step, profile.learner
+        steps, envs, updates, learner = (profile.steps, profile.num_envs, profile.updates_per_step,
+                                         profile.learner)
     else:
         steps = profile.steps if profile.limited_steps is None else profile.limited_steps
-        envs, updates, learner = profile.limited_envs, profile.limited_updates_per_step, profile.limited_learner
+        envs, updates, learner = (profile.limited_envs, profile.limited_updates_per_step,
+                                  profile.limited_learner)
     entry = spec(agent)
-    budget = dict(num_envs=envs, updates_per_step=updates, hla_updates_per_step=min(updates, profile.hla_updates_per_step))
+    budget = dict(num_envs=envs, updates_per_step=updates,
+                  hla_updates_per_step=min(updates, profile.hla_updates_per_step))
     config = AgentConfig(agent=agent, **{**budget, **entry.config_overrides},
                          learner={**learner, **entry.learner_overrides},
                          hla_learner={**learner, **entry.hla_learner_overrides})
@@ -447,7 +471,8 @@ def _energy_optimal(plant, scenario, reward):
 
 
 # Measured core-seconds of one training on one core, by (profile, part): this project's 2-core x86_64 machine,
-# the means over training seeds in the Timings of docs/RESULTS_default_run.md and docs/RESULTS_paper_budget.md.
+# the means over training seeds in the Timings of docs/RESULTS_default_run.md and
+# docs/RESULTS_paper_budget.md.
 register("hbp", "fixed", "HBP", "#7f7f7f", "the heuristic building-operator policy (paper §5.1)", display=0,
          make=lambda plant, scenario, reward: baselines.HeuristicPolicy(plant, reward))
 register("optimal", "fixed", "Energy-optimal (perfect knowledge)", "#000000",
@@ -461,8 +486,9 @@ register("ddpg", "flat", "DDPG", "#8c564b", "a flat DDPG agent (§5.1)", preset=
 register("d4pg", "flat", "D4PG", "#9467bd", "a flat D4PG agent (§5.1)", preset="d4pg", display=0,
          measured_s={("default", "main"): 46, ("default", "limited"): 6})
 register("marl", "two-level", "MARL", "#ff7f0e",
-         "the same two agents, the chillers decided every hour (§5.1)", preset="dmpo", hla_preset="dmpo_discrete",
-         display=0, measured_s={("default", "main"): 106, ("default", "limited"): 15})
+         "the same two agents, the chillers decided every hour (§5.1)", preset="dmpo",
+         hla_preset="dmpo_discrete", display=0,
+         measured_s={("default", "main"): 106, ("default", "limited"): 15})
 register("hrl", "two-level", "HRL", "#2ca02c",
          "high/low-level agents, the HLA picks chillers and a step goal (paper §4.3)", preset="dmpo",
          hla_preset="dmpo_discrete", step_goal=True, display=1,
@@ -474,7 +500,8 @@ register("hrl", "two-level", "HRL", "#2ca02c",
 # The reward split (paper §4.3) and the horizon rule
 # ---------------------------------------------------------------------------
 def reward_of(terms: dict, names: tuple):
-    """The sum of the named terms of R(t), from the env's ``info["reward_terms"]``, added in the order given."""
+    """The sum of the named terms of R(t), from the env's ``info["reward_terms"]``,
+    added in the order given."""
     total = terms[names[0]]
     for name in names[1:]:
         total = total + terms[name]
@@ -564,8 +591,8 @@ class Options:
         ``lla_goal_inputs`` is False."""
         if not self.config.lla_goal_inputs:
             return np.concatenate([obs, self.pattern], axis=1)
-        return np.concatenate([obs, self.pattern, self.goal[:, None] / MAX_GOAL, self.left[:, None] / MAX_GOAL],
-                              axis=1)
+        return np.concatenate([obs, self.pattern, self.goal[:, None] / MAX_GOAL,
+                               self.left[:, None] / MAX_GOAL], axis=1)
 
     def advance(self):
         self.left -= 1
@@ -595,7 +622,8 @@ class OptionRecorder:
         self.steps = np.zeros(B, dtype=np.int64)
 
     def open(self, mask: np.ndarray, obs: np.ndarray, hla_action: np.ndarray):
-        """New options in the buildings of ``mask``, chosen at ``obs`` (B, O) with ``hla_action`` (mask.sum(), H)."""
+        """New options in the buildings of ``mask``, chosen at ``obs`` (B, O)
+        with ``hla_action`` (mask.sum(), H)."""
         self.start_obs[mask], self.start_action[mask] = obs[mask], hla_action
         self.option_return[mask], self.steps[mask] = 0.0, 0
 
@@ -610,7 +638,8 @@ class OptionRecorder:
         ``horizon`` is 1.0 inside the episode and ``horizon_discount(config)`` at its end.
         """
         discount = self.gamma ** self.steps[mask] * horizon
-        return self.start_obs[mask], self.start_action[mask], self.option_return[mask], discount, next_obs[mask]
+        return (self.start_obs[mask], self.start_action[mask], self.option_return[mask], discount,
+                next_obs[mask])
 
 
 def decide_where_due(options: Options, hla: agents.Learner, obs: np.ndarray, explore: bool) -> tuple:
@@ -623,8 +652,8 @@ def decide_where_due(options: Options, hla: agents.Learner, obs: np.ndarray, exp
     return due, hla_action
 
 
-def two_level_action(options: Options, hla: agents.Learner, lla: agents.Learner, obs: np.ndarray, explore: bool,
-                     plant: sim.PlantConfig | None = None):
+def two_level_action(options: Options, hla: agents.Learner, lla: agents.Learner, obs: np.ndarray,
+                     explore: bool, plant: sim.PlantConfig | None = None):
     """One step of the hierarchy for B buildings.
 
     HIGH LEVEL, where the last decision has run out: pick chillers (and, for
@@ -636,7 +665,8 @@ def two_level_action(options: Options, hla: agents.Learner, lla: agents.Learner,
     plant = plant or sim.PlantConfig(n_chillers=n)
     due, hla_action = decide_where_due(options, hla, obs, explore)
     lla_obs = options.lla_observation(obs)
-    setpoints = lla.act(lla_obs, explore)                 # (B, n), already in the env's [-1, 1] setpoint units
+    # (B, n), already in the env's [-1, 1] setpoint units
+    setpoints = lla.act(lla_obs, explore)
     flags = sim.encode_action(options.pattern, plant.setpoint_min_f, plant)[:, :n]   # the env's enable flags
     return np.concatenate([flags, setpoints], axis=1), lla_obs, due, hla_action
 
@@ -693,7 +723,8 @@ class Trajectory:
     def store(self, learner: agents.Learner, last_obs: np.ndarray, config: AgentConfig):
         self.obs.append(last_obs)
         stops = np.array(self.stops) if self.stops else None
-        transitions = agents.n_step_transitions(np.array(self.obs), np.array(self.actions), np.array(self.rewards),
+        transitions = agents.n_step_transitions(np.array(self.obs), np.array(self.actions),
+                                                np.array(self.rewards),
                                                 learner.config.n_step, learner.config.discount,
                                                 terminated=horizon_discount(config) == 0.0, stops=stops)
         learner.observe(*transitions)
@@ -731,7 +762,8 @@ def train(agent: str, env_steps: int, seed: int = 0, config: AgentConfig | None 
     learner_seeds = rng.integers(0, 2**31, 2)
     log = {"agent": agent, "seed": seed, "env_steps": [], "episode_return": [], "episode_return_std": [],
            "level_returns": [], "config": dataclasses.asdict(config),
-           "sim": {key: dataclasses.asdict(c) for key, c in zip(SIM_CONFIGS, (env.plant, env.scenario, env.reward_cfg))}}
+           "sim": {key: dataclasses.asdict(c)
+                   for key, c in zip(SIM_CONFIGS, (env.plant, env.scenario, env.reward_cfg))}}
     bar = tqdm(total=rounds * B * T, desc=f"train {agent} seed {seed}", unit="step", disable=not progress,
                leave=False, mininterval=1.0)
     start = time.perf_counter()
@@ -750,8 +782,8 @@ def _episode_seeds(rng: np.random.Generator, num_envs: int) -> list:
 def train_flat(env, config: AgentConfig, rounds: int, rng, learner_seeds, log, bar, on_episode):
     """A flat agent: full env action every step, task reward R(t), n-step transitions."""
     B, T = env.num_envs, env.scenario.episode_steps
-    learner = agents.make_learner(spec(config.agent).preset, env.obs_dim, env.action_dim, seed=int(learner_seeds[0]),
-                                  **config.learner)
+    learner = agents.make_learner(spec(config.agent).preset, env.obs_dim, env.action_dim,
+                                  seed=int(learner_seeds[0]), **config.learner)
     schedule, stats = _UpdateSchedule(config.updates_per_step), {}
     for episode in range(rounds):
         obs, info = env.reset(seed=_episode_seeds(rng, B))
@@ -779,8 +811,8 @@ def train_two_level(env, config: AgentConfig, rounds: int, rng, learner_seeds, l
     level = spec(config.agent)
     hla = agents.make_learner(level.hla_preset, env.obs_dim, heads, seed=int(learner_seeds[0]),
                               **{**HLA_LEARNER, **config.hla_learner})
-    lla = agents.make_learner(level.preset, lla_obs_dim(env.obs_dim, n, config), n, seed=int(learner_seeds[1]),
-                              **config.learner)
+    lla = agents.make_learner(level.preset, lla_obs_dim(env.obs_dim, n, config), n,
+                              seed=int(learner_seeds[1]), **config.learner)
     # The HLA's updates come per vector step, or (hla_samples_per_insert) per transition it stores.
     per_insert = config.hla_samples_per_insert
     schedules = {"lla": _UpdateSchedule(config.updates_per_step),
@@ -798,7 +830,8 @@ def train_two_level(env, config: AgentConfig, rounds: int, rng, learner_seeds, l
     return HierarchicalController(hla, lla, config, n, env.plant, env.scenario, env.reward_cfg)
 
 
-def _two_level_episode(env, config: AgentConfig, hla, lla, obs, schedules: dict, bar, diagnostics=None) -> tuple:
+def _two_level_episode(env, config: AgentConfig, hla, lla, obs, schedules: dict, bar,
+                       diagnostics=None) -> tuple:
     """One training episode of the hierarchy in B buildings.
 
     Returns (the unscaled returns per level {"task", "hla", "lla"}: (B,) each, the stats of each level's
@@ -813,7 +846,8 @@ def _two_level_episode(env, config: AgentConfig, hla, lla, obs, schedules: dict,
     for t in range(T):
         # HIGH LEVEL: pick chillers (and a step goal) where the last decision ran out;
         # LOW LEVEL: setpoints for this step, every building
-        action, lla_obs, due, hla_action = two_level_action(options, hla, lla, obs, explore=True, plant=env.plant)
+        action, lla_obs, due, hla_action = two_level_action(options, hla, lla, obs, explore=True,
+                                                            plant=env.plant)
         if hla_action is not None:
             recorder.open(due, obs, hla_action)
             if diagnostics is not None:
@@ -832,7 +866,8 @@ def _two_level_episode(env, config: AgentConfig, hla, lla, obs, schedules: dict,
             if diagnostics is not None:
                 diagnostics.closed(recorder.steps[ended], options.goal[ended], t == T - 1)
             hla.observe(*recorder.close(ended, next_obs, horizon_discount(config) if t == T - 1 else 1.0))
-            if per_insert is not None:     # samples per insert: each stored transition owes a share of an update
+            # samples per insert: each stored transition owes a share of an update
+            if per_insert is not None:
                 schedules["hla"].owed += int(ended.sum()) * per_insert / hla.config.batch_size
         for key, r in (("task", task_reward(terms)), ("hla", r_hla), ("lla", r_lla)):
             returns[key] += r
@@ -865,7 +900,8 @@ def _log_episode(log: dict, env_steps: int, task_returns, level_returns: dict, s
 
 
 # ---------------------------------------------------------------------------
-# Looking inside the high level: what it chose, ran and valued, round by round (README, "Why HRL short-cycles")
+# Looking inside the high level: what it chose, ran and valued, round by round
+# (README, "Why HRL short-cycles")
 # ---------------------------------------------------------------------------
 def hla_probe_states(plant, scenario, reward) -> tuple:
     """(names, observations (P, O)) at which the HLA's critic is read every round: a scripted day of the
@@ -892,9 +928,10 @@ class HLADiagnostics:
 
     goal_counts      decisions per step goal (index of config.step_goals; MARL: its one period)
     pattern_counts   decisions per enable pattern (enable_patterns order)
-    run_steps        steps the closed options actually ran, summed per step goal (with goal_counts: their mean)
-    transitions      HLA transitions stored; at_horizon: of them, closed by the 12-hour horizon; cut: of those,
-                     closed before their step goal ran out
+    run_steps        steps the closed options actually ran, summed per step goal
+                     (with goal_counts: their mean)
+    transitions      HLA transitions stored; at_horizon: of them, closed by the 12-hour horizon; cut:
+                     of those, closed before their step goal ran out
     updates          HLA updates
     entropy          mean entropy (nats) of each head's policy at the states it decided in
     temperature, alpha, kl_rel   the dual temperature eta, the mean KL multiplier and KL / epsilon_policy of
@@ -929,7 +966,8 @@ class HLADiagnostics:
         self.decisions += len(obs)
 
     def closed(self, steps: np.ndarray, goals: np.ndarray, at_horizon: bool):
-        """Options closed after ``steps`` of their step ``goals`` (both (C,)); ``at_horizon``: at the episode end."""
+        """Options closed after ``steps`` of their step ``goals`` (both (C,));
+        ``at_horizon``: at the episode end."""
         index = np.searchsorted(self.goals, goals)
         np.add.at(self.run_steps, index, steps)
         self.transitions += len(steps)
@@ -946,7 +984,8 @@ class HLADiagnostics:
                   "transitions": self.transitions, "at_horizon": self.at_horizon, "cut": self.cut,
                   "updates": self.updates,
                   "entropy": [] if self.entropy_sum is None else (self.entropy_sum / self.decisions).tolist(),
-                  "temperature": last.get("temperature"), "alpha": last.get("alpha"), "kl_rel": last.get("kl_rel"),
+                  "temperature": last.get("temperature"), "alpha": last.get("alpha"),
+                  "kl_rel": last.get("kl_rel"),
                   "q": (hla.q_values(self.probes) / scale).tolist()}
         self._reset()
         return record
@@ -968,7 +1007,8 @@ class _Controller:
         obs = np.asarray(obs)
         if obs.ndim != 2 or obs.shape[1] != obs_dim:
             raise ValueError(f"observation must have shape (B, {obs_dim}), the env's observation of a "
-                             f"{self.plant.n_chillers}-chiller plant (sim.observation_names), got {obs.shape}")
+                             f"{self.plant.n_chillers}-chiller plant (sim.observation_names), "
+                             f"got {obs.shape}")
         return obs
 
     def reset(self, seed=None):
@@ -1000,7 +1040,8 @@ class HierarchicalController(_Controller):
         self.hla, self.lla, self.config, self.n_chillers = hla, lla, config, n_chillers
         self._sim_configs(plant or sim.PlantConfig(n_chillers=n_chillers), scenario, reward)
         if self.plant.n_chillers != n_chillers:
-            raise ValueError(f"n_chillers ({n_chillers}) must equal plant.n_chillers ({self.plant.n_chillers})")
+            raise ValueError(f"n_chillers ({n_chillers}) must equal "
+                             f"plant.n_chillers ({self.plant.n_chillers})")
         self.reset()
 
     def reset_batch(self, num_envs: int):
@@ -1046,7 +1087,8 @@ def save_controller(controller, path: str, key: str = ""):
 
 
 def _learner_from(data, prefix: str, path: str) -> agents.Learner:
-    """The learner stored under ``prefix/``, after checking every array its config needs is there, in shape."""
+    """The learner stored under ``prefix/``,
+    after checking every array its config needs is there, in shape."""
     state = {k[len(prefix) + 1:]: data[k] for k in data.files if k.startswith(prefix + "/")}
     if "config" not in state:
         raise CheckpointError(f"{path}: missing the array {prefix}/config (not a checkpoint of this agent?)")
@@ -1086,10 +1128,11 @@ def _controller_from(data, path: str):
     if spec(config.agent).family == "flat":
         return FlatController(_learner_from(data, "flat", path), config, plant, scenario, reward)
     if "n_chillers" not in data.files:
-        raise CheckpointError(f"{path}: missing the array n_chillers (the plant the {config.agent} agent controls)")
+        raise CheckpointError(f"{path}: missing the array n_chillers "
+                              f"(the plant the {config.agent} agent controls)")
     n = int(data["n_chillers"])
-    return HierarchicalController(_learner_from(data, "hla", path), _learner_from(data, "lla", path), config, n,
-                                  plant, scenario, reward)
+    return HierarchicalController(_learner_from(data, "hla", path), _learner_from(data, "lla", path),
+                                  config, n, plant, scenario, reward)
 
 
 def load_controller(path: str, key: str | None = None):
@@ -1129,7 +1172,8 @@ def load_controller(path: str, key: str | None = None):
 
 
 class _Arrays(dict):
-    """A loaded checkpoint's arrays with the ``files`` attribute of an NpzFile (what the readers above use)."""
+    """A loaded checkpoint's arrays with the ``files`` attribute of an NpzFile
+    (what the readers above use)."""
 
     @property
     def files(self):
@@ -1139,7 +1183,8 @@ class _Arrays(dict):
 # ---------------------------------------------------------------------------
 # Command line
 # ---------------------------------------------------------------------------
-REWARD_FIELDS = tuple(f.name for f in dataclasses.fields(sim.RewardConfig) if f.name != "n_desired")  # --reward keys
+# --reward keys
+REWARD_FIELDS = tuple(f.name for f in dataclasses.fields(sim.RewardConfig) if f.name != "n_desired")
 
 
 def reward_overrides(items, n_desired: int = 1) -> dict:
@@ -1159,8 +1204,8 @@ def reward_overrides(items, n_desired: int = 1) -> dict:
                              "(no '=')")
         if key not in REWARD_FIELDS:
             raise ValueError(f"--reward: unknown RewardConfig field {key!r}; the fields are "
-                             f"{', '.join(REWARD_FIELDS)}" + (" (n_desired: use --n-desired)" if key == "n_desired"
-                                                              else ""))
+                             f"{', '.join(REWARD_FIELDS)}"
+                             + (" (n_desired: use --n-desired)" if key == "n_desired" else ""))
         if key in changes:
             raise ValueError(f"--reward: RewardConfig.{key} is given twice")
         try:
@@ -1184,12 +1229,13 @@ def _agent_help() -> str:
 def _parser() -> argparse.ArgumentParser:
     default = PROFILES["default"]
     parser = argparse.ArgumentParser(
-        description="Train one agent of Wong et al. (2022, arXiv:2209.08112) on the chiller-plant simulator, save it "
-                    "and its training log, and evaluate it greedily. It trains exactly what reproduce.py trains for "
-                    "the same --profile and --part: hvac_hrl.training_config(AGENT, PROFILE, PART) (buildings, "
-                    "updates per step, HLA updates per step, learner overrides, env steps), and saves it under the "
-                    "same name (hvac_hrl.training_key), so a training of other settings never replaces it and "
-                    "--out OUT/checkpoints hands it to reproduce.py --out OUT.")
+        description="Train one agent of Wong et al. (2022, arXiv:2209.08112) on the chiller-plant simulator, "
+                    "save it and its training log, and evaluate it greedily. It trains exactly what "
+                    "reproduce.py trains for the same --profile and --part: hvac_hrl.training_config(AGENT, "
+                    "PROFILE, PART) (buildings, updates per step, HLA updates per step, learner overrides, "
+                    "env steps), and saves it under the same name (hvac_hrl.training_key), so a training of "
+                    "other settings never replaces it and --out OUT/checkpoints hands it to "
+                    "reproduce.py --out OUT.")
     checks.add_once(parser, "--agent", choices=learned_agents(), required=True, help=_agent_help())
     checks.add_once(parser, "--profile", choices=sorted(PROFILES), default="default",
                     help=f"training budget of reproduce.py (default: default = {default.steps:,} env steps, "
@@ -1209,11 +1255,12 @@ def _parser() -> argparse.ArgumentParser:
     checks.add_once(parser, "--seed", type=int, default=0,
                     help=f"seeds the learners and the scenarios, 0..{MAX_SEED:,} (default 0)")
     checks.add_once(parser, "--envs", type=int, default=None,
-                    help=f"override the profile's buildings simulated side by side while training, 1..{MAX_ENVS:,} "
-                         "(bench.py's largest batch; memory grows with it)")
+                    help=f"override the profile's buildings simulated side by side while training, "
+                         f"1..{MAX_ENVS:,} (bench.py's largest batch; memory grows with it)")
     checks.add_once(parser, "--plant", choices=sim.PLANT_PRESETS, default="paper",
-                    help="plant preset (sim.plant_preset) (default paper, sim.PlantConfig(): start-ups as the "
-                         "paper's Fig. 5 allows; realistic: manufacturers' soft-load and anti-recycle timers)")
+                    help="plant preset (sim.plant_preset) (default paper, sim.PlantConfig(): start-ups as "
+                         "the paper's Fig. 5 allows; "
+                         "realistic: manufacturers' soft-load and anti-recycle timers)")
     checks.add_once(parser, "--chillers", type=int, default=None,
                     help=f"chillers in the plant, 1..{MAX_CHILLERS} (a two-level agent enumerates 2^n enable "
                          "patterns) (default: the preset's, 2 as in paper §5.2)")
@@ -1221,23 +1268,26 @@ def _parser() -> argparse.ArgumentParser:
                     help="n_d, chillers that should run at all times, 0..--chillers (default 1, paper §5.2)")
     parser.add_argument("--reward", action="append", default=[], metavar="KEY=VALUE",
                         help="change a weight or constant of the task reward, a sim.RewardConfig field "
-                             f"({', '.join(REWARD_FIELDS)}), e.g. --reward alpha_h=10; repeatable, each field "
-                             "once (default: the paper's, §5.3)")
+                             f"({', '.join(REWARD_FIELDS)}), e.g. --reward alpha_h=10; repeatable, "
+                             "each field once (default: the paper's, §5.3)")
     checks.add_once(parser, "--out", default="runs",
-                    help="folder for <name>.npz (the controller) and <name>_log.json, <name> = hvac_hrl.training_key "
-                         "(<agent>_<part>_seed<S>_<hash of everything that defines the training>) (default runs/); "
-                         "checked before training: a folder of files this program did not write is refused")
+                    help="folder for <name>.npz (the controller) and <name>_log.json, <name> = "
+                         "hvac_hrl.training_key (<agent>_<part>_seed<S>_<hash of everything that defines the "
+                         "training>) (default runs/); checked before training: a folder of files this "
+                         "program did not write is refused")
     checks.add_once(parser, "--eval-seeds", type=int, default=None,
-                    help=f"evaluation episodes after training, seeds {EVAL_SEED_BASE:,}.., 0..{MAX_EVAL_SEEDS:,} "
+                    help=f"evaluation episodes after training, "
+                         f"seeds {EVAL_SEED_BASE:,}.., 0..{MAX_EVAL_SEEDS:,} "
                          f"(default: the profile's, {default.eval_seeds} for default; 0 skips)")
     checks.add_once(parser, "--force", action="store_true",
-                    help="train even if the training is already saved in --out (it is replaced), and write into "
-                         "an --out that holds files this program did not write")
+                    help="train even if the training is already saved in --out (it is replaced), and write "
+                         "into an --out that holds files this program did not write")
     return parser
 
 
 def _run_from_args(args, parser) -> tuple:
-    """(AgentConfig, env steps, plant, reward, eval seeds) from the parsed flags; bad values exit with code 2."""
+    """(AgentConfig, env steps, plant, reward, eval seeds) from the parsed flags;
+    bad values exit with code 2."""
     for name, low, high in (("steps", 1, MAX_STEPS), ("envs", 1, MAX_ENVS), ("chillers", 1, MAX_CHILLERS),
                             ("seed", 0, MAX_SEED), ("eval_seeds", 0, MAX_EVAL_SEEDS)):
         value = getattr(args, name)
@@ -1262,8 +1312,8 @@ def _run_from_args(args, parser) -> tuple:
 
 
 def check_log(log: dict):
-    """ValueError (or KeyError, TypeError) unless ``log`` is a training log of ``train``: per round a number of
-    env steps (increasing) and finite returns, the same number of each, a finite wall time >= 0."""
+    """ValueError (or KeyError, TypeError) unless ``log`` is a training log of ``train``: per round a number
+    of env steps (increasing) and finite returns, the same number of each, a finite wall time >= 0."""
     steps, returns = log["env_steps"], log["episode_return"]
     checks.check(isinstance(steps, list) and isinstance(returns, list) and len(steps) == len(returns) >= 1,
                  "env_steps and episode_return must be lists of the same length >= 1")
@@ -1305,14 +1355,16 @@ def main(argv=None):
     if not args.force and os.path.lexists(stem + ".npz"):
         try:
             saved = load_training(args.out, key)
-            print(f"already trained: {stem}.npz (the same agent, settings, seed, task and code); --force retrains it")
+            print(f"already trained: {stem}.npz (the same agent, settings, seed, task and code); "
+                  f"--force retrains it")
         except (CheckpointError, files.StaleFile) as error:
             print(f"warning: {stem}.npz cannot be used ({error}); training it again")
     if saved is None:
         agents.use_fast_allocator()
         saved = train(args.agent, steps, args.seed, config, plant=plant, reward=reward)
         save_training(*saved, args.out, key)
-        print(f"trained {args.agent} on {saved[1]['total_env_steps']:,} env steps in {saved[1]['wall_time_s']:.0f} s; "
+        print(f"trained {args.agent} on {saved[1]['total_env_steps']:,} env steps "
+              f"in {saved[1]['wall_time_s']:.0f} s; "
               f"last episode return {saved[1]['episode_return'][-1]:.0f}; saved {stem}.npz")
     if eval_seeds:
         result = baselines.evaluate(saved[0], range(EVAL_SEED_BASE, EVAL_SEED_BASE + eval_seeds))
@@ -1322,7 +1374,8 @@ def main(argv=None):
 
 
 def run_command_line():
-    """``python hvac_hrl.py``: main() with the registry's variants in, Ctrl-C as one line and exit code 130."""
+    """``python hvac_hrl.py``: main() with the registry's variants in,
+    Ctrl-C as one line and exit code 130."""
     import variants  # noqa: F401  (the diagnosis's agent variants register themselves: README, variants.py)
     try:
         sys.exit(main())

@@ -83,27 +83,33 @@ def _f_to_c(t_f):
 # Configuration
 # ---------------------------------------------------------------------------
 START_UP_FIELDS = ("prestart_s", "soft_load_s", "min_start_to_start_s", "min_stop_to_start_s")
-MAX_START_UP_S = 6 * 3600.0  # s: start-up times and lockouts above 6 h (half an episode) are rejected as typos
-MAX_STEP_S = 3600.0          # s: the first-order lags and one-step chiller response are models of minutes, not hours
+MAX_START_UP_S = 6 * 3600.0  # s: start-up times and lockouts above 6 h (half an episode)
+                             # are rejected as typos
+MAX_STEP_S = 3600.0          # s: the first-order lags and one-step chiller response are models
+                             # of minutes, not hours
 MAX_EPISODE_STEPS = 1_000_000  # the scenario's time waves are tabulated per step
-MAX_DRY_BULB_AMPLITUDE_F = 30.0  # °F: the paper draws 1..10 °F; 30 °F (a 60 °F swing in 100 min) is beyond weather
+MAX_DRY_BULB_AMPLITUDE_F = 30.0  # °F: the paper draws 1..10 °F; 30 °F (a 60 °F swing in 100 min)
+                                 # is beyond weather
 DRY_BULB_RANGE_F = (-40.0, 130.0)  # °F: outdoor air where buildings have chiller plants, coldest to hottest
 # Physical bounds of the configs (values outside them gave supply air above the return air, or
 # non-finite numbers, mid-episode). Those that relate two configs are checked in validate_configs.
 RETURN_AIR_RANGE_F = (50.0, 100.0)  # °F: a building's return air (ours 75 °F); outside it is a typo
 MAX_CONDENSER_OFFSET_F = 30.0     # °F: entering condenser water above the dry bulb (ours 5 °F); a tower's
-                                  # water is near the wet bulb, itself below the dry bulb, so 30 °F is beyond any
-MAX_LAMBDA_C = 10.0               # the temperature term's exponent (paper §5.3: 2); 20 °F ** 10 is 1e13 a step
+                                  # water is near the wet bulb, itself below the dry bulb,
+                                  # so 30 °F is beyond any
+MAX_LAMBDA_C = 10.0               # the temperature term's exponent (paper §5.3: 2);
+                                  # 20 °F ** 10 is 1e13 a step
 MAX_REWARD_WEIGHT = 1e6           # alpha_h, alpha_o, alpha_p, alpha_c (paper §5.3: 2..30): typo guard
 MAX_LOAD_KW = 1e5                 # kW, each of ScenarioConfig's load terms: 100 MW is beyond any building
 MAX_VELOCITY_M_S = 100.0          # m/s, load inlet velocity mean (ours 4 m/s): typo guard
 # Bounds of the plant's size and physics (values beyond them are typos that exhausted memory or made the
 # physics meaningless, e.g. a COP above Carnot's):
-MAX_CHILLERS = 64                 # chillers in one plant: the observation (11 + 6n) and the per-chiller state grow
-                                  # with n; large district plants run a few dozen (hvac_hrl.MAX_CHILLERS, lower, is
-                                  # what its agents can enumerate)
-MIN_STEP_S = 1.0                  # s: the start-up profile and lockouts are counted in steps (a 20-min lockout is
-                                  # 1,200 steps of 1 s); a shorter step asks for dynamics the lags do not model
+MAX_CHILLERS = 64                 # chillers in one plant: the observation (11 + 6n) and the per-chiller state
+                                  # grow with n; large district plants run a few dozen (hvac_hrl.MAX_CHILLERS,
+                                  # lower, is what its agents can enumerate)
+MIN_STEP_S = 1.0                  # s: the start-up profile and lockouts are counted in steps (a 20-min
+                                  # lockout is 1,200 steps of 1 s); a shorter step asks for dynamics the lags
+                                  # do not model
 # The Carnot COP between the DOE-2 curves' reference temperatures (6.67 °C leaving chilled water, 29.44 °C
 # entering condenser water; the 'Centrifugal/5.50COP' curves equal 1 there): no chiller can reach it.
 CARNOT_COP_REF = (6.67 + 273.15) / (29.44 - 6.67)           # 12.3
@@ -111,9 +117,10 @@ MAX_CAPACITY_KW = 100_000.0       # kW per chiller (28,000 tons): several times 
                                   # (a few thousand tons, ~10-15 MW); ours 1,200 kW
 MAX_LOOP_HEAT_CAPACITY_KJ_PER_F = 1e9   # kJ/°F: 430,000 m³ of water, ten times a large chilled-water storage
                                         # tank; ours 150,000 (64 m³ of water and pipe)
-MAX_LAG_S = MAX_START_UP_S        # s: the supply air's time constant; above half an episode it is a typo (ours 600)
-STARTUP_ENERGY_MAX_H = 1.0        # h: a start costs at most an hour of the chiller's rated cooling in kWh (ours:
-                                  # 50 kWh, 2.5 min of 1,200 kW)
+MAX_LAG_S = MAX_START_UP_S        # s: the supply air's time constant; above half an episode it is a typo
+                                  # (ours 600)
+STARTUP_ENERGY_MAX_H = 1.0        # h: a start costs at most an hour of the chiller's rated cooling in kWh
+                                  # (ours: 50 kWh, 2.5 min of 1,200 kW)
 TEMPERATURE_RANGE_F = (32.0, RETURN_AIR_RANGE_F[1])  # °F: the reward band and the constraint lie where supply
                                   # air can be: above freezing water, at most the hottest return air allowed
 MAX_POWER_SCALE_KW = 1e6          # kW: the power term's scale w_0 in p = (w / w_0 + 1)^-1 (paper §3.2: 1000)
@@ -149,23 +156,30 @@ class PlantConfig:
     # -- chillers (DOE-2 electric EIR model) ---------------------------------
     rated_capacity_kw: float = 1200.0       # Q_ref at 6.67 °C leaving water, 29.4 °C entering condenser
     rated_cop: float = 5.5                  # COP_ref of the DOE-2 Centrifugal/5.50COP curves
-    min_unloading_kw: float = 240.0         # 20 % of Q_ref (DOE-2 PLRMinUnl): below it the chiller false-loads
-    aux_kw_per_chiller: float = 45.0        # chilled- and condenser-water pumps and tower fan per running chiller
+    min_unloading_kw: float = 240.0         # 20 % of Q_ref (DOE-2 PLRMinUnl):
+                                            # below it the chiller false-loads
+    aux_kw_per_chiller: float = 45.0        # chilled- and condenser-water pumps and tower fan
+                                            # per running chiller
     # -- start-up (see plant_preset("realistic") for manufacturers' values) ----
-    startup_energy_kwh: float = 50.0        # kWh per start; >= 10 min of one chiller at its heaviest (~47 kWh)
-    prestart_s: float = 0.0                 # s after a start: pumps and oil pre-run, auxiliaries on, no cooling yet
+    startup_energy_kwh: float = 50.0        # kWh per start; >= 10 min of one chiller at its heaviest
+                                            # (~47 kWh)
+    prestart_s: float = 0.0                 # s after a start: pumps and oil pre-run, auxiliaries on,
+                                            # no cooling yet
     soft_load_s: float = 60.0               # s: capacity then rises linearly from 0 to full (may span steps);
-                                            # 60 s is our calibration (rapid cycling possible, as in paper Fig. 5)
-    min_start_to_start_s: float = 0.0       # s: anti-recycle, a start within this time of the last start is held
-    min_stop_to_start_s: float = 0.0        # s: anti-recycle, a start within this time of the last stop is held
-    condenser_offset_f: float = 5.0         # entering condenser water = outdoor dry bulb + 5 °F (85 °F at 80 °F);
-                                            # 0..MAX_CONDENSER_OFFSET_F (30 °F)
+                                            # 60 s is our calibration
+                                            # (rapid cycling possible, as in paper Fig. 5)
+    min_start_to_start_s: float = 0.0       # s: anti-recycle, a start within this time of the last start
+                                            # is held
+    min_stop_to_start_s: float = 0.0        # s: anti-recycle, a start within this time of the last stop
+                                            # is held
+    condenser_offset_f: float = 5.0         # entering condenser water = outdoor dry bulb + 5 °F
+                                            # (85 °F at 80 °F); 0..MAX_CONDENSER_OFFSET_F (30 °F)
     # DOE-2 "Centrifugal/5.50COP" curves (EnergyPlus datasets), temperatures in °C:
     # f(x, y) = c0 + c1 x + c2 x² + c3 y + c4 y² + c5 x y, x = leaving chilled water, y = entering condenser.
     # CAPFT and EIRFT must be > 0 over the operating range: setpoint_min_f..setpoint_max_f x the condenser
-    # water of the default dry bulb (80 °F) +- the largest amplitude a reset allows (30 °F) + condenser_offset_f
-    # (55..115 °F by default; validate_configs repeats the check for the scenario in use); EIRFPLR > 0 for
-    # PLR in 0..max(1, min_unloading_kw / the least capacity there) (curve_ranges).
+    # water of the default dry bulb (80 °F) +- the largest amplitude a reset allows (30 °F) +
+    # condenser_offset_f (55..115 °F by default; validate_configs repeats the check for the scenario in use);
+    # EIRFPLR > 0 for PLR in 0..max(1, min_unloading_kw / the least capacity there) (curve_ranges).
     capft: tuple = (0.257896, 0.0389016, -0.00021708, 0.0468684, -0.00094284, -0.00034344)
     eirft: tuple = (0.933884, -0.058212, 0.00450036, 0.00243, 0.000486, -0.001215)
     eirfplr: tuple = (0.222903, 0.313387, 0.463710)  # g(PLR) = c0 + c1 PLR + c2 PLR²
@@ -174,7 +188,8 @@ class PlantConfig:
         f = "PlantConfig."
         checks.check_integer(f + "n_chillers", self.n_chillers, 1, MAX_CHILLERS)
         checks.check_number(f + "step_s", self.step_s, MIN_STEP_S, MAX_STEP_S, unit=" s")
-        checks.check_number(f + "setpoint_min_f", self.setpoint_min_f, 32.0, unit=" °F")     # water freezes below
+        # water freezes below
+        checks.check_number(f + "setpoint_min_f", self.setpoint_min_f, 32.0, unit=" °F")
         checks.check_number(f + "return_air_f", self.return_air_f, *RETURN_AIR_RANGE_F, unit=" °F")
         checks.check(checks.is_real(self.setpoint_max_f) and 32.0 <= self.setpoint_max_f < self.return_air_f,
                f"PlantConfig.setpoint_max_f must be a finite number >= 32 °F and < return_air_f "
@@ -183,38 +198,48 @@ class PlantConfig:
                f"PlantConfig setpoint range must have setpoint_min_f < setpoint_max_f, "
                f"got {self.setpoint_min_f}..{self.setpoint_max_f}")
         checks.check_number(f + "coil_full_duty_water_f", self.coil_full_duty_water_f, 32.0, unit=" °F")
-        checks.check(self.coil_full_duty_water_f < self.return_air_f and self.setpoint_max_f < self.return_air_f,
+        checks.check(self.coil_full_duty_water_f < self.return_air_f
+                     and self.setpoint_max_f < self.return_air_f,
                f"PlantConfig.coil_full_duty_water_f ({self.coil_full_duty_water_f}) and setpoint_max_f "
                f"({self.setpoint_max_f}) must be below return_air_f ({self.return_air_f})")
         for name, most, unit in (("loop_heat_capacity_kj_per_f", MAX_LOOP_HEAT_CAPACITY_KJ_PER_F, " kJ/°F"),
-                                 ("supply_lag_s", MAX_LAG_S, " s"), ("rated_capacity_kw", MAX_CAPACITY_KW, " kW"),
+                                 ("supply_lag_s", MAX_LAG_S, " s"),
+                                 ("rated_capacity_kw", MAX_CAPACITY_KW, " kW"),
                                  ("rated_cop", CARNOT_COP_REF, "")):
             checks.check_number(f + name, getattr(self, name), 0.0, most, low_open=True, unit=unit,
-                                why="Carnot's COP at the curves' reference temperatures" if name == "rated_cop" else "")
-        checks.check_number(f + "coil_approach_f_per_kw", self.coil_approach_f_per_kw, 0.0)   # bounded in validate_configs
+                                why="Carnot's COP at the curves' reference temperatures"
+                                    if name == "rated_cop" else "")
+        # bounded in validate_configs
+        checks.check_number(f + "coil_approach_f_per_kw", self.coil_approach_f_per_kw, 0.0)
         checks.check_number(f + "aux_kw_per_chiller", self.aux_kw_per_chiller, 0.0, self.rated_capacity_kw,
-                            unit=" kW", why="at most rated_capacity_kw: pumps and fans draw less than the cooling")
+                            unit=" kW",
+                            why="at most rated_capacity_kw: pumps and fans draw less than the cooling")
         checks.check_number(f + "startup_energy_kwh", self.startup_energy_kwh, 0.0,
                             self.rated_capacity_kw * STARTUP_ENERGY_MAX_H, unit=" kWh",
                             why="at most an hour of rated_capacity_kw")
         coil_span = self.return_air_f - self.coil_full_duty_water_f
         checks.check(checks.is_real(self.coil_approach_f) and 0.0 <= self.coil_approach_f <= coil_span,
                f"PlantConfig.coil_approach_f must be a finite number >= 0 °F and <= return_air_f - "
-               f"coil_full_duty_water_f = {coil_span:g} °F (else the supply air passes the return air that bounds "
-               f"it), got {self.coil_approach_f!r}")
-        checks.check_number(f + "condenser_offset_f", self.condenser_offset_f, 0.0, MAX_CONDENSER_OFFSET_F, unit=" °F")
-        checks.check_number(f + "min_unloading_kw", self.min_unloading_kw, 0.0, self.rated_capacity_kw, unit=" kW")
+               f"coil_full_duty_water_f = {coil_span:g} °F (else the supply air passes the return air "
+               f"that bounds it), got {self.coil_approach_f!r}")
+        checks.check_number(f + "condenser_offset_f", self.condenser_offset_f, 0.0, MAX_CONDENSER_OFFSET_F,
+                            unit=" °F")
+        checks.check_number(f + "min_unloading_kw", self.min_unloading_kw, 0.0, self.rated_capacity_kw,
+                            unit=" kW")
         for name in START_UP_FIELDS:
             checks.check_number(f + name, getattr(self, name), 0.0, MAX_START_UP_S, unit=" s")
         for name, size in (("capft", 6), ("eirft", 6), ("eirfplr", 3)):
             curve = getattr(self, name)
-            checks.check(isinstance(curve, (tuple, list)) and len(curve) == size and all(checks.is_real(c) for c in curve),
+            checks.check(isinstance(curve, (tuple, list)) and len(curve) == size
+                         and all(checks.is_real(c) for c in curve),
                    f"PlantConfig.{name} must be {size} finite curve coefficients, got {curve!r}")
-            object.__setattr__(self, name, tuple(float(c) for c in curve))   # a list (e.g. from JSON) -> tuple
+            # a list (e.g. from JSON) -> tuple
+            object.__setattr__(self, name, tuple(float(c) for c in curve))
         check_curves(self, DEFAULT_DRY_BULB_F, "the default dry bulb")
 
 
-DEFAULT_DRY_BULB_F = 80.0   # °F, ScenarioConfig.dry_bulb_mean_f's default: PlantConfig checks its curves there
+# °F, ScenarioConfig.dry_bulb_mean_f's default: PlantConfig checks its curves there
+DEFAULT_DRY_BULB_F = 80.0
 
 
 def _quadratic_min(a, b, c, low, high) -> float:
@@ -251,12 +276,13 @@ def curve_ranges(plant: PlantConfig, dry_bulb_mean_f: float) -> tuple:
 
 def check_curves(plant: PlantConfig, dry_bulb_mean_f: float, where: str) -> None:
     """ValueError naming the curve unless CAPFT and EIRFT are > 0 over :func:`curve_ranges` and EIRFPLR over
-    PLR 0..max(1, min_unloading_kw / the least capacity): a zero or negative capacity or power is no chiller."""
+    PLR 0..max(1, min_unloading_kw / the least capacity):
+    a zero or negative capacity or power is no chiller."""
     setpoints, condenser = curve_ranges(plant, dry_bulb_mean_f)
     x_c, y_c = tuple(map(_f_to_c, setpoints)), tuple(map(_f_to_c, condenser))
     span = (f"over setpoints {setpoints[0]:g}..{setpoints[1]:g} °F x entering condenser water "
-            f"{condenser[0]:g}..{condenser[1]:g} °F ({where} {dry_bulb_mean_f:g} °F +- {MAX_DRY_BULB_AMPLITUDE_F:g} "
-            f"°F + condenser_offset_f)")
+            f"{condenser[0]:g}..{condenser[1]:g} °F ({where} {dry_bulb_mean_f:g} °F +- "
+            f"{MAX_DRY_BULB_AMPLITUDE_F:g} °F + condenser_offset_f)")
     least = {}
     for name in ("capft", "eirft"):
         least[name] = biquadratic_min(getattr(plant, name), x_c, y_c)
@@ -264,8 +290,8 @@ def check_curves(plant: PlantConfig, dry_bulb_mean_f: float, where: str) -> None
                                   f"{least[name]:.4g}")
     top = max(1.0, plant.min_unloading_kw / (plant.rated_capacity_kw * least["capft"]))
     g = _quadratic_min(*plant.eirfplr, 0.0, top)
-    checks.check(g > 0.0, f"PlantConfig.eirfplr must be > 0 for part-load ratios 0..{top:.3g}; its least value "
-                    f"there is {g:.4g}")
+    checks.check(g > 0.0, f"PlantConfig.eirfplr must be > 0 for part-load ratios 0..{top:.3g}; "
+                    f"its least value there is {g:.4g}")
 
 
 @dataclass(frozen=True)
@@ -289,7 +315,8 @@ class ScenarioConfig:
         f = "ScenarioConfig."
         checks.check_integer(f + "episode_steps", self.episode_steps, 1, MAX_EPISODE_STEPS)
         checks.check_number(f + "velocity_amplitude_m_s", self.velocity_amplitude_m_s, 0.0, unit=" m/s")
-        checks.check_number(f + "velocity_mean_m_s", self.velocity_mean_m_s, high=MAX_VELOCITY_M_S, unit=" m/s")
+        checks.check_number(f + "velocity_mean_m_s", self.velocity_mean_m_s, high=MAX_VELOCITY_M_S,
+                            unit=" m/s")
         checks.check(self.velocity_mean_m_s >= self.velocity_amplitude_m_s,
                "ScenarioConfig.velocity_mean_m_s must be >= velocity_amplitude_m_s (no negative flow)")
         for name in ("velocity_period_min", "dry_bulb_period_min"):
@@ -338,7 +365,8 @@ class RewardConfig:
         for name in ("band_low_f", "band_high_f", "constraint_low_f", "constraint_high_f"):
             checks.check_number(f + name, getattr(self, name), *TEMPERATURE_RANGE_F, unit=" °F")
         checks.check(self.band_low_f < self.band_high_f,
-               f"RewardConfig reward band needs band_low_f < band_high_f, got {self.band_low_f}..{self.band_high_f}")
+               f"RewardConfig reward band needs band_low_f < band_high_f, "
+               f"got {self.band_low_f}..{self.band_high_f}")
         checks.check(self.constraint_low_f < self.constraint_high_f,
                f"RewardConfig constraint needs constraint_low_f < constraint_high_f, "
                f"got {self.constraint_low_f}..{self.constraint_high_f}")
@@ -390,7 +418,8 @@ def plant_preset(name: str) -> PlantConfig:
 # ---------------------------------------------------------------------------
 # Scenario: load inlet velocity, dry bulb, building demand
 # ---------------------------------------------------------------------------
-RESET_OPTIONS = ("velocity_phase", "dry_bulb_amplitude_f", "dry_bulb_phase")  # the columns of the episode draws
+# the columns of the episode draws
+RESET_OPTIONS = ("velocity_phase", "dry_bulb_amplitude_f", "dry_bulb_phase")
 VELOCITY_PHASE, DRY_BULB_AMPLITUDE, DRY_BULB_PHASE = range(3)                  # their indices
 
 
@@ -564,7 +593,8 @@ def start_up_profile(cfg: PlantConfig) -> tuple:
     """
     dt = cfg.step_s
     steps = range(start_up_steps(cfg) + 1)
-    capacity = [1.0 - (_lost_capacity_s((k + 1) * dt, cfg) - _lost_capacity_s(k * dt, cfg)) / dt for k in steps]
+    capacity = [1.0 - (_lost_capacity_s((k + 1) * dt, cfg) - _lost_capacity_s(k * dt, cfg)) / dt
+                for k in steps]
     compressor = [1.0 - min(max(cfg.prestart_s - k * dt, 0.0), dt) / dt for k in steps]
     return capacity, compressor
 
@@ -595,7 +625,8 @@ def _where_float(condition, if_true, if_false):
 
 
 ARRAY_OPS = ElementwiseOps(np.minimum, np.maximum, _xlogx_array, np.where)  # building values are (B,) arrays
-FLOAT_OPS = ElementwiseOps(min, max, _xlogx_float, _where_float)            # building values are Python floats
+# building values are Python floats
+FLOAT_OPS = ElementwiseOps(min, max, _xlogx_float, _where_float)
 
 
 # ---------------------------------------------------------------------------
@@ -655,7 +686,8 @@ def reward_terms(enabled, on_time_steps, power_kw, temperature_f, cfg: RewardCon
     terms = _reward_terms(_columns(enabled), _columns(on_time_steps), np.asarray(power_kw, dtype=float),
                           np.asarray(temperature_f, dtype=float), cfg, ARRAY_OPS)
     shape = np.shape(power_kw)
-    return {key: np.broadcast_to(np.asarray(value, dtype=float), shape).copy() for key, value in terms.items()}
+    return {key: np.broadcast_to(np.asarray(value, dtype=float), shape).copy()
+            for key, value in terms.items()}
 
 
 # ---------------------------------------------------------------------------
@@ -676,14 +708,16 @@ def observation_names(n_chillers: int) -> list:
 
 def setpoint_map(plant: PlantConfig) -> tuple:
     """(midpoint, half-range) in °F of the linear map from a setpoint action in [-1, 1] to °F."""
-    return 0.5 * (plant.setpoint_min_f + plant.setpoint_max_f), 0.5 * (plant.setpoint_max_f - plant.setpoint_min_f)
+    return (0.5 * (plant.setpoint_min_f + plant.setpoint_max_f),
+            0.5 * (plant.setpoint_max_f - plant.setpoint_min_f))
 
 
 class ObservationScales(NamedTuple):
     """How each observed quantity is centred and scaled to O(1), derived from the configs."""
 
     per_step: float            # 1 / episode_steps: time_fraction and on_time_fraction
-    per_kw: float              # 1 / RewardConfig.power_scale_kw (1000 kW, paper §3.2's w / 1000): demand, power
+    per_kw: float              # 1 / RewardConfig.power_scale_kw (1000 kW, paper §3.2's w / 1000):
+                               # demand, power
     dry_bulb_mid_f: float      # ScenarioConfig.dry_bulb_mean_f (80 °F): dry_bulb is centred on it
     per_dry_bulb_f: float      # 1 / ScenarioConfig.dry_bulb_amplitude_max_f (10 °F): dry_bulb and its wave
     temperature_mid_f: float   # middle of the evaluation constraint 50..60 °F (55 °F)
@@ -691,11 +725,13 @@ class ObservationScales(NamedTuple):
     setpoint_mid_f: float      # middle of the setpoint range 38..46 °F (42 °F): chilled_water, setpoint
     per_setpoint_f: float      # 1 / half the setpoint range (4 °F): ±1 at its ends
     per_since_switch_s: float  # 1 / SINCE_SWITCH_CAP_H h
-    since_start_per_step: float  # step_s / (prestart_s + soft_load_s): since_start is 1 once the start-up is over
+    since_start_per_step: float  # step_s / (prestart_s + soft_load_s):
+                                 # since_start is 1 once the start-up is over
     per_lockout_s: float       # 1 / the longer lockout, 0 when there is none
 
 
-def observation_scales(plant: PlantConfig, scenario: ScenarioConfig, reward: RewardConfig) -> ObservationScales:
+def observation_scales(plant: PlantConfig, scenario: ScenarioConfig,
+                       reward: RewardConfig) -> ObservationScales:
     """The :class:`ObservationScales` of a plant, scenario and reward."""
     start_up_s = plant.prestart_s + plant.soft_load_s
     longest_lockout_s = max(plant.min_start_to_start_s, plant.min_stop_to_start_s)
@@ -704,7 +740,8 @@ def observation_scales(plant: PlantConfig, scenario: ScenarioConfig, reward: Rew
         per_step=1.0 / scenario.episode_steps,
         per_kw=1.0 / reward.power_scale_kw,
         dry_bulb_mid_f=scenario.dry_bulb_mean_f,
-        per_dry_bulb_f=1.0 / scenario.dry_bulb_amplitude_max_f if scenario.dry_bulb_amplitude_max_f > 0 else 1.0,
+        per_dry_bulb_f=1.0 / scenario.dry_bulb_amplitude_max_f
+                       if scenario.dry_bulb_amplitude_max_f > 0 else 1.0,
         temperature_mid_f=0.5 * (reward.constraint_low_f + reward.constraint_high_f),
         per_temperature_f=1.0 / (0.5 * (reward.constraint_high_f - reward.constraint_low_f)),
         setpoint_mid_f=setpoint_mid,
@@ -726,7 +763,8 @@ class ScenarioStep(NamedTuple):
 
 
 class Sequencing(NamedTuple):
-    """What each chiller's own controller made of the start and stop requests of one step (per-chiller lists)."""
+    """What each chiller's own controller made of the start and stop requests of one step
+    (per-chiller lists)."""
 
     running: list            # the chiller runs in this step (bool)
     held: list               # a start request held by an anti-recycle lockout (bool)
@@ -788,7 +826,8 @@ class Plant:
         # Counters saturate where nothing depends on them any more: past the start-up and both lockouts.
         self.memory_steps = max(1, self.start_up_steps, self.start_lock_steps, self.stop_lock_steps)
         # Observed columns that cannot change on this plant (a start-up inside one step; no lockouts).
-        self.since_start_constant = p.prestart_s + p.soft_load_s <= p.step_s   # since_start_i is 1 after any step
+        # since_start_i is 1 after any step
+        self.since_start_constant = p.prestart_s + p.soft_load_s <= p.step_s
         self.lockout_constant = max(p.min_start_to_start_s, p.min_stop_to_start_s) == 0.0   # lockout_i is 0
         self.zeros, self.ones = self._full(0.0), self._full(1.0)
         self.duty_per_f = 1.0 / (p.return_air_f - p.coil_full_duty_water_f)
@@ -800,7 +839,8 @@ class Plant:
     # -- the scenario, one step at a time -----------------------------------------
     def _advance_scenario(self):
         """Scenario of the coming step t (a :class:`ScenarioStep`)."""
-        velocity, dry_bulb, demand, waves = scenario_values(self.waves0, self.time_waves[self.t], self.scenario)
+        velocity, dry_bulb, demand, waves = scenario_values(self.waves0, self.time_waves[self.t],
+                                                            self.scenario)
         self.now = ScenarioStep(velocity, dry_bulb, demand,
                                 condenser_terms(dry_bulb + self.plant.condenser_offset_f, self.plant), waves)
 
@@ -837,7 +877,8 @@ class Plant:
         # The first n_d chillers on, long past their start, at the setpoint that holds
         # the supply temperature at 55 °F (mid reward band) for the initial demand.
         start_sp = ops.maximum(p.setpoint_min_f, ops.minimum(
-            p.setpoint_max_f, self.start_temperature_f - p.coil_approach_f - p.coil_approach_f_per_kw * demand))
+            p.setpoint_max_f,
+            self.start_temperature_f - p.coil_approach_f - p.coil_approach_f_per_kw * demand))
         n_d = self.reward_cfg.n_desired
         self.enabled = [self._full(i < n_d) for i in range(n)]
         self.requested, self.held = list(self.enabled), [self._full(False)] * n
@@ -856,7 +897,8 @@ class Plant:
         self.power_kw = zero
         for i in range(n_d):
             capacity, full_load = curves_at(self.setpoints[i], self.now.condenser, p)
-            self.power_kw = self.power_kw + part_load_power_kw(removed / n_d, capacity, full_load, p, ops.maximum)
+            self.power_kw = self.power_kw + part_load_power_kw(removed / n_d, capacity, full_load, p,
+                                                               ops.maximum)
         zeros = {"balance": zero, "onoff": zero, "power": zero, "temperature": zero}
         return self._info(zero, load, removed, zeros, self.now)
 
@@ -967,24 +1009,29 @@ class Plant:
 
     def _info(self, startup_kw, load_kw, removed_kw, terms, scenario_step: ScenarioStep):
         return {
-            "temperature_f": self.t_supply,                  # constrained (AHU supply) temperature, end of step
+            "temperature_f": self.t_supply,                  # constrained (AHU supply) temperature,
+                                                             # end of step
             "chilled_water_f": self.t_water,                 # chilled-water loop, end of step
-            "power_kw": self.power_kw,                       # plant electric power over the step, start-ups in
+            "power_kw": self.power_kw,                       # plant electric power over the step,
+                                                             # start-ups in
             "startup_kw": startup_kw,                        # the start-up part of power_kw
             "enabled": self._pack(self.enabled),             # (B, n) bool, what actually ran during the step
             "requested": self._pack(self.requested),         # (B, n) bool, what the action asked for
             "held_off": self._pack(self.held),               # (B, n) bool, start requests held by a lockout
-            "capacity_fraction": self._pack(self.capacity_fraction),  # (B, n) share of Q_avail over the step, 0..1
+            "capacity_fraction": self._pack(self.capacity_fraction),  # (B, n) share of Q_avail over the step,
+                                                                      # 0..1
             "setpoints_f": self._pack(self.setpoints),       # (B, n) °F, during the step
             "n_enabled": sum(self.enabled),
             "on_time_steps": self._pack(self.on_time),       # (B, n) steps each chiller has run, this one in
-            "load_kw": load_kw,                              # heat the coil moved from the building to the water
+            "load_kw": load_kw,                              # heat the coil moved from the building
+                                                             # to the water
             "heat_removed_kw": removed_kw,                   # heat the chillers removed from the water
             "demand_kw": scenario_step.demand_kw,            # building cooling demand over the step
             "velocity_m_s": scenario_step.velocity_m_s,      # load inlet velocity over the step
             "dry_bulb_f": scenario_step.dry_bulb_f,          # outdoor dry bulb over the step
             "time_step": self.t,                             # steps taken in this episode
-            "reward_terms": terms,                           # R(t)'s four weighted terms; they sum to the reward
+            "reward_terms": terms,                           # R(t)'s four weighted terms;
+                                                             # they sum to the reward
         }
 
     def observation(self) -> np.ndarray:
@@ -993,7 +1040,8 @@ class Plant:
         velocity_sin, velocity_cos, dry_bulb_sin, dry_bulb_cos = now.waves
         columns = [self.t * s.per_step + 0.0 * now.demand_kw, now.demand_kw * s.per_kw,
                    (now.dry_bulb_f - s.dry_bulb_mid_f) * s.per_dry_bulb_f,
-                   velocity_sin, velocity_cos, dry_bulb_sin * s.per_dry_bulb_f, dry_bulb_cos * s.per_dry_bulb_f,
+                   velocity_sin, velocity_cos,
+                   dry_bulb_sin * s.per_dry_bulb_f, dry_bulb_cos * s.per_dry_bulb_f,
                    (self.t_supply - s.temperature_mid_f) * s.per_temperature_f,
                    (self.t_water - s.setpoint_mid_f) * s.per_setpoint_f,
                    self.power_kw * s.per_kw, sum(self.enabled) * (1.0 / self.n_chillers)]
@@ -1009,7 +1057,8 @@ class Plant:
             columns += [self.zeros] * self.n_chillers
         else:
             columns += [ops.maximum(0.0, ops.maximum(p.min_start_to_start_s - since_start * p.step_s,
-                                                     p.min_stop_to_start_s - since_stop * p.step_s)) * s.per_lockout_s
+                                                     p.min_stop_to_start_s - since_stop * p.step_s))
+                        * s.per_lockout_s
                         for since_start, since_stop in zip(self.steps_since_start, self.steps_since_stop)]
         if not self.batched:
             return np.array(columns)
@@ -1025,7 +1074,8 @@ def _flag_on(column):
 
 
 def _setpoint_from_action(column, mid, half, minimum, maximum):
-    """A setpoint column of the action, clipped to [-1, 1], -> °F (``minimum``, ``maximum``: as in ElementwiseOps)."""
+    """A setpoint column of the action, clipped to [-1, 1], -> °F
+    (``minimum``, ``maximum``: as in ElementwiseOps)."""
     return mid + half * maximum(-1.0, minimum(1.0, column))
 
 
@@ -1057,7 +1107,8 @@ def decode_action(action, plant: PlantConfig) -> tuple:
     """
     a = np.asarray(action, dtype=float)
     n = plant.n_chillers
-    checks.check(a.ndim >= 1 and a.shape[-1] == 2 * n, f"action must have shape (..., {2 * n}) (2 PlantConfig.n_chillers), "
+    checks.check(a.ndim >= 1 and a.shape[-1] == 2 * n,
+           f"action must have shape (..., {2 * n}) (2 PlantConfig.n_chillers), "
            f"got {a.shape}")
     mid, half = setpoint_map(plant)
     return _flag_on(a[..., :n]), _setpoint_from_action(a[..., n:], mid, half, np.minimum, np.maximum)
@@ -1068,15 +1119,16 @@ def decode_action(action, plant: PlantConfig) -> tuple:
 # ---------------------------------------------------------------------------
 def apply_reset_options(params: np.ndarray, options) -> np.ndarray:
     """Overwrite the (B, 3) scenario draws of :func:`draw_scenario` that reset's ``options`` fix by hand."""
-    checks.check(options is None or isinstance(options, Mapping), f"options must be None or a dict, got {options!r}")
+    checks.check(options is None or isinstance(options, Mapping),
+           f"options must be None or a dict, got {options!r}")
     options = dict(options or {})
     unknown = sorted(set(options) - set(RESET_OPTIONS), key=repr)
     checks.check(not unknown, f"unknown reset options {unknown}; allowed: {list(RESET_OPTIONS)}")
     for column, key in enumerate(RESET_OPTIONS):
         if key in options:
             if key == "dry_bulb_amplitude_f":
-                checks.check_number("options['dry_bulb_amplitude_f']", options[key], 0.0, MAX_DRY_BULB_AMPLITUDE_F,
-                              unit=" °F")
+                checks.check_number("options['dry_bulb_amplitude_f']", options[key], 0.0,
+                                    MAX_DRY_BULB_AMPLITUDE_F, unit=" °F")
             else:
                 checks.check_number(f"options['{key}'] (rad)", options[key])
             params[:, column] = float(options[key])
@@ -1087,7 +1139,8 @@ def _check_seed(seed):
     """A reset seed: None or an integer >= 0 (Python's or NumPy's), as ``np.random.default_rng`` takes it."""
     if isinstance(seed, np.ndarray) and seed.ndim == 0:
         seed = seed.item()
-    checks.check(seed is None or (checks.is_integer(seed) and seed >= 0), f"seed must be None or an integer >= 0, got {seed!r}")
+    checks.check(seed is None or (checks.is_integer(seed) and seed >= 0),
+           f"seed must be None or an integer >= 0, got {seed!r}")
     return seed if seed is None else int(seed)
 
 
@@ -1101,7 +1154,8 @@ def validate_configs(configs) -> tuple:
     for name, cfg, kind in (("plant", plant, PlantConfig), ("scenario", scenario, ScenarioConfig),
                             ("reward", reward, RewardConfig)):
         checks.check(isinstance(cfg, kind), f"{name} must be a {kind.__name__}, got {type(cfg).__name__}")
-    checks.check(reward.n_desired <= plant.n_chillers, f"RewardConfig.n_desired must be in 0..{plant.n_chillers} "
+    checks.check(reward.n_desired <= plant.n_chillers,
+           f"RewardConfig.n_desired must be in 0..{plant.n_chillers} "
            f"(PlantConfig.n_chillers), got {reward.n_desired}")
     check_curves(plant, scenario.dry_bulb_mean_f, "ScenarioConfig.dry_bulb_mean_f")
     # The largest demand a reset can produce (velocity at its peak, dry bulb +MAX_DRY_BULB_AMPLITUDE_F).
@@ -1111,15 +1165,16 @@ def validate_configs(configs) -> tuple:
     coil_span = plant.return_air_f - plant.coil_full_duty_water_f
     approach = plant.coil_approach_f + plant.coil_approach_f_per_kw * peak
     checks.check(approach <= coil_span,
-           f"PlantConfig.coil_approach_f + coil_approach_f_per_kw x the scenario's peak demand ({peak:g} kW) must be "
-           f"<= return_air_f - coil_full_duty_water_f = {coil_span:g} °F (else the supply air passes the return "
-           f"air that bounds it), got {approach:g} °F")
+           f"PlantConfig.coil_approach_f + coil_approach_f_per_kw x the scenario's peak demand ({peak:g} kW) "
+           f"must be <= return_air_f - coil_full_duty_water_f = {coil_span:g} °F (else the supply air passes "
+           f"the return air that bounds it), got {approach:g} °F")
     # The loop's explicit step: one step of the peak demand must not carry the water past the return air.
     rise = peak * plant.step_s / plant.loop_heat_capacity_kj_per_f
     checks.check(rise <= coil_span,
            f"PlantConfig.loop_heat_capacity_kj_per_f must be >= peak demand x step_s / {coil_span:g} °F = "
-           f"{peak * plant.step_s / coil_span:g} kJ/°F for the scenario's peak demand ({peak:g} kW; ScenarioConfig "
-           f"load_*), else one step heats the loop past the return air; got {plant.loop_heat_capacity_kj_per_f:g}")
+           f"{peak * plant.step_s / coil_span:g} kJ/°F for the scenario's peak demand ({peak:g} kW; "
+           f"ScenarioConfig load_*), else one step heats the loop past the return air; "
+           f"got {plant.loop_heat_capacity_kj_per_f:g}")
     return plant, scenario, reward
 
 
@@ -1158,9 +1213,11 @@ class _EnvBase:
             raise RuntimeError(f"the episode ended after {self.scenario.episode_steps} steps; call reset()")
         try:
             a = np.asarray(action)
-        except ValueError:      # a ragged nest of lists: NumPy's "inhomogeneous shape" says nothing of the env
-            raise ValueError(f"action must be an array of shape {self._action_shape} (enable flags then setpoints "
-                             f"for {self.n_chillers} chillers), got a ragged sequence {action!r}") from None
+        # a ragged nest of lists: NumPy's "inhomogeneous shape" says nothing of the env
+        except ValueError:
+            raise ValueError(f"action must be an array of shape {self._action_shape} (enable flags then "
+                             f"setpoints for {self.n_chillers} chillers), got a ragged sequence "
+                             f"{action!r}") from None
         if a.dtype.kind not in "biuf":  # bool, integers, floats; not strings, complex or objects
             raise ValueError(f"action must be real numbers (values in [-1, 1]), got dtype {a.dtype}")
         a = a.astype(float, copy=False)
@@ -1215,7 +1272,8 @@ class VecChillerPlantEnv(_EnvBase):
             params = draw_scenario(rng, self.scenario, self.num_envs)
         else:
             seeds = [_check_seed(s) for s in seed]
-            checks.check(len(seeds) == self.num_envs, f"seed must be an int or {self.num_envs} ints, got {len(seeds)}")
+            checks.check(len(seeds) == self.num_envs,
+                   f"seed must be an int or {self.num_envs} ints, got {len(seeds)}")
             params = np.concatenate([draw_scenario(np.random.default_rng(s), self.scenario) for s in seeds])
         info = self._sim.reset(apply_reset_options(params, options))
         return check_observation(self._sim.observation(), self.n_chillers), info
@@ -1235,7 +1293,8 @@ class VecChillerPlantEnv(_EnvBase):
         a = self._check_action(action)
         reward, info = self._sim.step(*self._split_action(list(np.ascontiguousarray(a.T))))
         truncated = self._false | (self._sim.t >= self.scenario.episode_steps)
-        return check_observation(self._sim.observation(), self.n_chillers), reward, self._false.copy(), truncated, info
+        return (check_observation(self._sim.observation(), self.n_chillers), reward, self._false.copy(),
+                truncated, info)
 
 
 class ChillerPlantEnv(_EnvBase):
@@ -1332,7 +1391,8 @@ class ChillerPlantEnv(_EnvBase):
         return check_observation(self._sim.observation(), self.n_chillers), info
 
     def step(self, action):
-        """One 5-minute step; ``action`` has shape (2n,). Returns (obs, reward, terminated, truncated, info)."""
+        """One 5-minute step; ``action`` has shape (2n,).
+        Returns (obs, reward, terminated, truncated, info)."""
         a = self._check_action(action)
         reward, info = self._sim.step(*self._split_action(a.tolist()))
         return (check_observation(self._sim.observation(), self.n_chillers), float(reward), False,
@@ -1366,7 +1426,7 @@ def register_gymnasium(env_id: str = GYM_ENV_ID) -> None:
         raise ImportError(f"sim.register_gymnasium needs Gymnasium (>= 1.1): {GYM_INSTALL_HINT}") from error
     if env_id in gymnasium.registry:
         return
-    # No max_episode_steps: the env truncates itself after ScenarioConfig.episode_steps (a TimeLimit of a fixed
-    # 144 would cut a longer scenario short), and make_vec would hand it to the vector env as a keyword.
+    # No max_episode_steps: the env truncates itself after ScenarioConfig.episode_steps (a TimeLimit of a
+    # fixed 144 would cut a longer scenario short), and make_vec would hand it to the vector env as a keyword.
     gymnasium.register(id=env_id, entry_point="gym_env:ChillerPlantGymEnv",
                        vector_entry_point="gym_env:VecChillerPlantGymEnv")
