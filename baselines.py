@@ -1108,6 +1108,82 @@ def _shift(x: np.ndarray, da: int, db: int) -> np.ndarray:
     return y
 
 
+class _HandoverModes:
+    """The rules of :func:`_schedule_dp` on its modes (w, d, p) (see there): when a start is allowed, how a
+    mode moves on by one kept step, and the chain of forced keeps from a mode to the next one that may start.
+
+    Args:
+        start_lock, stop_lock: anti-recycle lockouts in steps.
+        spacing: (K+1,) steps a hand-over of overlap k must precede the next start by, or None.
+        kinds: K+1, the overlaps 0..K a hand-over may have.
+        steps: T, the episode length.
+    """
+
+    def __init__(self, start_lock: int, stop_lock: int, spacing, kinds: int, steps: int):
+        self.S, self.L, self.T, self.kinds = start_lock, max(stop_lock, 1), steps, kinds
+        self.space = [0] * kinds if spacing is None else [int(s) for s in spacing]
+        self.DC = max([self.S, self.L + kinds - 1] + self.space)   # d beyond which no rule depends on d or p
+
+    def allowed(self, w, d, p) -> bool:
+        return w >= self.S and d - max(p, 0) >= self.L and d >= (self.space[p] if p >= 0 else 0)
+
+    def norm(self, w, d, p) -> tuple:
+        S, DC = self.S, self.DC
+        d = min(d, DC)
+        w = S if d >= S else min(w, S)                            # the idle chiller started before the running one
+        if self.allowed(w, d, p) and d >= S:                      # allowed from now on whatever follows: one mode
+            return (S, DC, -1)
+        return (w, d, p)
+
+    def keep(self, m) -> tuple:
+        """The mode after one more step of the running chiller alone."""
+        return self.norm(m[0] + 1, m[1] + 1, m[2])
+
+    def entry(self, m, k: int) -> tuple:
+        """The alone mode after a hand-over of overlap k from mode m (roles swapped)."""
+        return self.norm(m[1] + k, k, k)
+
+    def first(self) -> tuple:
+        """The decision mode of the episode's start (chiller 0 alone, long past its start)."""
+        return self.chain(self.norm(self.S, self.DC, -1))[1]
+
+    def chain(self, m) -> tuple:
+        """(keep-steps from mode m to the first mode that may start, that mode); (T + 1, None) if never."""
+        for n in range(self.T + 1):
+            if self.allowed(*m):
+                return n, m
+            m = self.keep(m)
+        return self.T + 1, None
+
+    def decision_modes(self) -> tuple:
+        """(modes, index, nxt, longest): the sorted modes that may start (those between a hand-over and the next
+        allowed start are a chain of forced keeps, summed in one go, which keeps the DP fast under long
+        spacings), their index, the index of each one's kept successor, and the longest run of forced keeps + 1."""
+        modes, todo = [], [self.first()]
+        while todo:
+            m = todo.pop()
+            if m is not None and m not in modes:
+                modes.append(m)
+                todo += [self.keep(m)] + [self.chain(self.entry(m, k))[1] for k in range(self.kinds)]
+        modes.sort()
+        index = {m: j for j, m in enumerate(modes)}
+        nxt = [index[self.keep(m)] for m in modes]
+        longest = max([self.chain(self.entry(m, k))[0] for m in modes for k in range(self.kinds)] + [self.kinds]) + 1
+        return modes, index, nxt, min(longest, self.T + 1)
+
+
+def _balance_runs(reward: sim.RewardConfig, size: int, longest: int) -> tuple:
+    """(B, cum_alone, cum_both): the balance table (:func:`_balance_table`) and its sums over runs of n = 0..longest
+    steps, cum_alone[n][a, b] = sum_{i<n} B[a+i+1, b] (one chiller) and cum_both[n][a, b] = sum_{i<n}
+    B[a+i+1, b+i+1] (both), -inf off the table."""
+    B = _balance_table(reward, size)
+    cum_alone, cum_both = [np.zeros((size, size))], [np.zeros((size, size))]
+    for n in range(1, longest + 1):
+        cum_alone.append(cum_alone[-1] + _shift(B, n, 0))
+        cum_both.append(cum_both[-1] + _shift(B, n, n))
+    return B, cum_alone, cum_both
+
+
 def _schedule_dp(base_nb: np.ndarray, start_cost: np.ndarray, reward: sim.RewardConfig, start_lock: int,
                  stop_lock: int, spacing=None) -> tuple:
     """The hand-overs (start step, overlap) that maximise the modelled return of one episode.
@@ -1136,81 +1212,60 @@ def _schedule_dp(base_nb: np.ndarray, start_cost: np.ndarray, reward: sim.Reward
     Returns (start steps, overlaps (one per start), modelled return).
     """
     start_cost = np.atleast_2d(start_cost)
+    rules = _HandoverModes(start_lock, stop_lock, spacing, *start_cost.shape)
+    modes, index, nxt, longest = rules.decision_modes()
+    tables = _balance_runs(reward, rules.T + 2, longest)
+    choice, value = _schedule_backward(base_nb, start_cost, rules, (modes, index, nxt, longest), tables)
+    starts, overlaps = _schedule_forward(choice, rules, modes, index, nxt)
+    return starts, overlaps, value
+
+
+def _schedule_backward(base_nb, start_cost, rules: _HandoverModes, decision: tuple, tables: tuple) -> tuple:
+    """The backward recursion of :func:`_schedule_dp`: (choice (T, modes, M, M) int8, the overlap started at (t,
+    mode, a, b), -1 to keep; the modelled return from the episode's start)."""
+    modes, index, nxt, longest = decision
+    B, cum_alone, cum_both = tables
     kinds, T = start_cost.shape
-    S, L = start_lock, max(stop_lock, 1)
-    space = [0] * kinds if spacing is None else [int(s) for s in spacing]
-    DC = max([S, L + kinds - 1] + space)                          # d beyond which no rule depends on d or p
     M = T + 2
-    B = _balance_table(reward, M)
-
-    def allowed(w, d, p):
-        return w >= S and d - max(p, 0) >= L and d >= (space[p] if p >= 0 else 0)
-
-    def norm(w, d, p):
-        d = min(d, DC)
-        w = S if d >= S else min(w, S)                            # the idle chiller started before the running one
-        if allowed(w, d, p) and d >= S:                           # allowed from now on whatever follows: one mode
-            return (S, DC, -1)
-        return (w, d, p)
-
-    entry = lambda w, d, p, k: norm(d + k, k, k)                  # alone after a hand-over of overlap k (swapped)
-
-    def chain(m):   # keep-steps from mode m to the first mode that may start, and that mode (never: None)
-        for n in range(T + 1):
-            if allowed(*m):
-                return n, m
-            m = norm(m[0] + 1, m[1] + 1, m[2])
-        return T + 1, None
-
-    # Decision modes: the ones that may start (modes between a hand-over and the next allowed start are a
-    # chain of forced keeps, summed in one go below, which keeps the DP fast under long spacings).
-    modes, todo = [], [chain(norm(S, DC, -1))[1]]
-    while todo:
-        m = todo.pop()
-        if m is not None and m not in modes:
-            modes.append(m)
-            todo += [norm(m[0] + 1, m[1] + 1, m[2])] + [chain(entry(*m, k))[1] for k in range(kinds)]
-    modes.sort()
-    index = {m: j for j, m in enumerate(modes)}
-    nxt = [index[norm(m[0] + 1, m[1] + 1, m[2])] for m in modes]
-    # cum_alone[n][a, b] = sum_{i<n} B[a+i+1, b], cum_both[n][a, b] = sum_{i<n} B[a+i+1, b+i+1] (-inf off the table)
-    longest = max([chain(entry(*m, k))[0] for m in modes for k in range(kinds)] + [kinds]) + 1
-    longest = min(longest, T + 1)
-    cum_alone, cum_both = [np.zeros((M, M))], [np.zeros((M, M))]
-    for n in range(1, longest + 1):
-        cum_alone.append(cum_alone[-1] + _shift(B, n, 0))
-        cum_both.append(cum_both[-1] + _shift(B, n, n))
     base_sum = np.concatenate([[0.0], np.cumsum(base_nb)])
     zero = np.zeros((M, M))
+    keep_balance = _shift(B, 1, 0)
     history = {}                                                  # t -> [V_t per decision mode]
     value_at = lambda t, j: history[t][j] if t < T else zero
 
     def alone_run(t, m):
         """Value from step t in (non-decision or decision) mode m: its forced keeps, then the decision mode."""
-        n, r = chain(m)
+        n, r = rules.chain(m)
         n = min(n, T - t)
         tail = value_at(t + n, index[r]) if (t + n < T and r is not None) else zero
         return cum_alone[n] + (base_sum[t + n] - base_sum[t]) + _shift(tail, n, 0)
 
-    choice = np.full((T, len(modes), M, M), -1, dtype=np.int8)   # the overlap started at (t, mode, a, b); -1 keep
+    choice = np.full((T, len(modes), M, M), -1, dtype=np.int8)
     for t in range(T - 1, -1, -1):
-        values = []
+        values, swaps = [], {}                                    # a hand-over's value depends on m only by its entry
         for j, m in enumerate(modes):
-            best = _shift(B, 1, 0) + base_nb[t] + _shift(value_at(t + 1, nxt[j]), 1, 0)
+            best = keep_balance + base_nb[t] + _shift(value_at(t + 1, nxt[j]), 1, 0)
             pick = np.full((M, M), -1, dtype=np.int8)
             for k in range(kinds):
                 done = min(k, T - t)                                   # overlap steps inside the episode
-                after = alone_run(t + done, entry(*m, k)) if t + done < T else zero
-                swap = (start_cost[k, t] + cum_both[done] + (base_sum[t + done] - base_sum[t])
-                        + _shift(after.T, done, done))                  # roles swap after the overlap
-                better = swap > best
-                pick[better], best = k, np.where(better, swap, best)
+                key = (k, rules.entry(m, k))
+                if key not in swaps:
+                    after = alone_run(t + done, key[1]) if t + done < T else zero
+                    swaps[key] = (start_cost[k, t] + cum_both[done] + (base_sum[t + done] - base_sum[t])
+                                  + _shift(after.T, done, done))        # roles swap after the overlap
+                better = swaps[key] > best
+                pick[better], best = k, np.where(better, swaps[key], best)
             choice[t, j] = pick
             values.append(best)
         history[t] = values
         history.pop(t + longest + 1, None)
-    mode, a, b, t, starts, overlaps = chain(norm(S, DC, -1))[1], 0, 0, 0, [], []
-    value = history[0][index[mode]][0, 0]
+    return choice, float(history[0][index[rules.first()]][0, 0])
+
+
+def _schedule_forward(choice: np.ndarray, rules: _HandoverModes, modes: list, index: dict, nxt: list) -> tuple:
+    """The forward pass of :func:`_schedule_dp` from (t, a, b) = (0, 0, 0), chiller 0 alone: (starts, overlaps)."""
+    T = rules.T
+    mode, a, b, t, starts, overlaps = rules.first(), 0, 0, 0, [], []
     while t < T:
         k = int(choice[t, index[mode], a, b])
         if k < 0:
@@ -1219,10 +1274,10 @@ def _schedule_dp(base_nb: np.ndarray, start_cost: np.ndarray, reward: sim.Reward
         starts.append(t), overlaps.append(k)
         done = min(k, T - t)
         a, b, t = b + done, a + done, t + done                        # k steps of both, then the roles swap
-        n, mode = chain(entry(*mode, k))
+        n, mode = rules.chain(rules.entry(mode, k))
         n = min(n, T - t)
         a, t = a + n, t + n                                           # the forced keeps to the next decision
-    return starts, overlaps, float(value)
+    return starts, overlaps
 
 
 def schedule_model(seeds, plant, scenario, reward, transient_f: float = 0.01) -> tuple:
