@@ -1221,41 +1221,43 @@ def _schedule_dp(base_nb: np.ndarray, start_cost: np.ndarray, reward: sim.Reward
 
 
 def _schedule_backward(base_nb, start_cost, rules: _HandoverModes, decision: tuple, tables: tuple) -> tuple:
-    """The backward recursion of :func:`_schedule_dp`: (choice (T, modes, M, M) int8, the overlap started at (t,
-    mode, a, b), -1 to keep; the modelled return from the episode's start)."""
+    """The backward recursion of :func:`_schedule_dp`: (choice (T, modes, T+2, T+2) int8, the overlap started at
+    (t, mode, a, b), -1 to keep; the modelled return from the episode's start).
+
+    Fast path: V_t is held on on-times 0..t only (no chiller has run longer before step t), so a shift of the
+    table is a slice of it and never leaves it; the values there are the full table's (the brute-force tests of
+    :func:`_schedule_dp` check the schedules and values)."""
     modes, index, nxt, longest = decision
     B, cum_alone, cum_both = tables
     kinds, T = start_cost.shape
-    M = T + 2
     base_sum = np.concatenate([[0.0], np.cumsum(base_nb)])
-    zero = np.zeros((M, M))
-    keep_balance = _shift(B, 1, 0)
-    history = {}                                                  # t -> [V_t per decision mode]
-    value_at = lambda t, j: history[t][j] if t < T else zero
+    history = {}                                                  # t -> [V_t per decision mode], (t+1, t+1) each
+    value_at = lambda t, j, size: history[t][j] if t < T else np.zeros((size, size))
 
     def alone_run(t, m):
         """Value from step t in (non-decision or decision) mode m: its forced keeps, then the decision mode."""
         n, r = rules.chain(m)
         n = min(n, T - t)
-        tail = value_at(t + n, index[r]) if (t + n < T and r is not None) else zero
-        return cum_alone[n] + (base_sum[t + n] - base_sum[t]) + _shift(tail, n, 0)
+        tail = value_at(t + n, index[r], t + n + 1) if (t + n < T and r is not None) else np.zeros((t + n + 1,) * 2)
+        return cum_alone[n][:t + 1, :t + 1] + (base_sum[t + n] - base_sum[t]) + tail[n:n + t + 1, :t + 1]
 
-    choice = np.full((T, len(modes), M, M), -1, dtype=np.int8)
+    choice = np.full((T, len(modes), T + 2, T + 2), -1, dtype=np.int8)
     for t in range(T - 1, -1, -1):
+        m_ = t + 1
         values, swaps = [], {}                                    # a hand-over's value depends on m only by its entry
         for j, m in enumerate(modes):
-            best = keep_balance + base_nb[t] + _shift(value_at(t + 1, nxt[j]), 1, 0)
-            pick = np.full((M, M), -1, dtype=np.int8)
+            best = B[1:m_ + 1, :m_] + base_nb[t] + value_at(t + 1, nxt[j], m_ + 1)[1:m_ + 1, :m_]
+            pick = np.full((m_, m_), -1, dtype=np.int8)
             for k in range(kinds):
                 done = min(k, T - t)                                   # overlap steps inside the episode
                 key = (k, rules.entry(m, k))
                 if key not in swaps:
-                    after = alone_run(t + done, key[1]) if t + done < T else zero
-                    swaps[key] = (start_cost[k, t] + cum_both[done] + (base_sum[t + done] - base_sum[t])
-                                  + _shift(after.T, done, done))        # roles swap after the overlap
+                    after = alone_run(t + done, key[1]) if t + done < T else np.zeros((m_ + done,) * 2)
+                    swaps[key] = (start_cost[k, t] + cum_both[done][:m_, :m_] + (base_sum[t + done] - base_sum[t])
+                                  + after.T[done:done + m_, done:done + m_])   # roles swap after the overlap
                 better = swaps[key] > best
                 pick[better], best = k, np.where(better, swaps[key], best)
-            choice[t, j] = pick
+            choice[t, j, :m_, :m_] = pick
             values.append(best)
         history[t] = values
         history.pop(t + longest + 1, None)
