@@ -1322,6 +1322,152 @@ def schedule_model_return(starts, base_nb, start_cost, reward, overlap_steps) ->
     return float(balance.sum() + base_nb.sum() + sum(pick(u, k) for u, k in zip(starts, ks)))
 
 
+# ---------------------------------------------------------------------------
+# 6d. An upper bound on the return of any controller
+# ---------------------------------------------------------------------------
+FLOOR_GRID_F = 0.01   # °F: the setpoint sub-intervals on which compressor_floor_kw bounds the compressor's power
+
+
+def _quadratic_min_on(a, b, c, low, high):
+    """Elementwise least value of a + b x + c x² over low <= x <= high: one of the ends, or the vertex if it is
+    inside and the parabola opens upward (the array form of ``sim._quadratic_min``)."""
+    ends = np.minimum(a + (b + c * low) * low, a + (b + c * high) * high)
+    up = c > 0.0
+    vertex = -b / (2.0 * np.where(up, c, 1.0))
+    inside = up & (vertex > low) & (vertex < high)
+    return np.where(inside, np.minimum(ends, a - b * b / (4.0 * np.where(up, c, 1.0))), ends)
+
+
+def compressor_floor_kw(condenser_f, plant: sim.PlantConfig) -> np.ndarray:
+    """A lower bound on the power of a running compressor at any setpoint, kW, per condenser temperature.
+
+    A running compressor draws P_full EIRFPLR(PLR) (``sim.compressor_power_kw``) with P_full = Q_avail
+    EIRFT / COP_ref, Q_avail = Q_ref CAPFT, and PLR = max(Q / r, Q_min) / Q_avail: at least Q_min / Q_avail
+    (below the minimum unloading duty Q_min it false-loads), at most max(1, Q_min / Q_avail) (its cooling Q
+    is within the share r of the step it runs at its available capacity). On each FLOOR_GRID_F-wide
+    sub-interval of the setpoint range (38..46 °F) the three factors are bounded exactly (each is a
+    quadratic in the leaving-water temperature at a fixed condenser temperature, and all are positive there:
+    ``sim.check_curves``): CAPFT by its least and greatest value, EIRFT by its least, EIRFPLR by its least
+    over the PLR range those allow; their product bounds P_full EIRFPLR on the sub-interval from below,
+    and the least over the sub-intervals bounds it on the whole range.
+
+    Args:
+        condenser_f: entering condenser water, °F, any shape.
+        plant: the PlantConfig (curves, Q_ref, COP_ref, Q_min, setpoint range).
+    Returns:
+        kW, the shape of ``condenser_f``.
+    """
+    y = sim._f_to_c(np.asarray(condenser_f, dtype=float))[..., None]
+    edges = np.append(np.arange(plant.setpoint_min_f, plant.setpoint_max_f, FLOOR_GRID_F), plant.setpoint_max_f)
+    low, high = sim._f_to_c(edges[:-1]), sim._f_to_c(edges[1:])
+    cap, eir, q_ref = plant.capft, plant.eirft, plant.rated_capacity_kw
+    zero = 0.0 * y
+    cap_abc = (q_ref * (cap[0] + (cap[3] + cap[4] * y) * y), q_ref * (cap[1] + cap[5] * y), q_ref * cap[2] + zero)
+    least_capacity = _quadratic_min_on(*cap_abc, low, high)
+    most_capacity = -_quadratic_min_on(*(-x for x in cap_abc), low, high)
+    least_eir = _quadratic_min_on(eir[0] + (eir[3] + eir[4] * y) * y, eir[1] + eir[5] * y, eir[2] + zero, low,
+                                  high) / plant.rated_cop
+    plr_low = plant.min_unloading_kw / most_capacity
+    plr_high = np.maximum(1.0, plant.min_unloading_kw / least_capacity)
+    least_plr = _quadratic_min_on(*(c + 0.0 * plr_low for c in plant.eirfplr), plr_low, plr_high)
+    return (least_capacity * least_eir * least_plr).min(axis=-1)
+
+
+def _step_reward_bound(running: np.ndarray, shares: np.ndarray, starts, floor_kw, plant: sim.PlantConfig,
+                       reward: sim.RewardConfig) -> np.ndarray:
+    """-alpha_o 1(n_e != n_d) + an upper bound on alpha_p p^lambda_p for one step, from what runs, elementwise.
+
+    Args:
+        running: (..., n) bool, chiller i runs in the step.
+        shares: (..., n), the share of the step each one's compressor runs (``sim.start_up_profile``'s second list).
+        starts: (...), chillers started at the step's beginning (each adds its start-up energy over the step).
+        floor_kw: (...), :func:`compressor_floor_kw` at the step's condenser temperature.
+    The power is at least sum_i running_i (P_aux + r_i floor) + E_start * starts / dt, and p = (w / 1000 + 1)^-1
+    falls as w grows, so the power term at that power bounds the step's power term from above (sim's terms).
+    """
+    running = np.asarray(running, dtype=bool)
+    power = np.sum(running * (plant.aux_kw_per_chiller + shares * np.asarray(floor_kw)[..., None]), axis=-1)
+    power = power + np.asarray(starts) * (plant.startup_energy_kwh * 3600.0 / plant.step_s)
+    n = running.shape[-1]
+    terms = sim._reward_terms([running[..., i] for i in range(n)], [0] * n, power, reward.band_low_f, reward,
+                              sim.ARRAY_OPS)
+    return terms["onoff"] + terms["power"]
+
+
+def _bound_transitions(P: int) -> list:
+    """For each request pattern (q0, q1) of two chillers: (q0, q1, next stage of chiller 0 and of chiller 1 per
+    current stage (P + 2,), starts (P + 2, P + 2)). Stages 0..P: on, with that index into the start-up profile
+    in the last step (P: past the pre-start); P + 1: off."""
+    off = P + 1
+    stages = np.arange(P + 2)
+    after = lambda q: np.where(stages == off, 0, np.minimum(stages + 1, P)) if q else np.full(P + 2, off)
+    return [(q0, q1, after(q0), after(q1), q0 * (stages[:, None] == off) + q1 * (stages[None, :] == off))
+            for q0 in (0, 1) for q1 in (0, 1)]
+
+
+def _upper_bound_one(seed, plant: sim.PlantConfig, scenario: sim.ScenarioConfig, reward: sim.RewardConfig) -> float:
+    """The bound of :func:`return_upper_bound` for one scenario seed: the dynamic programme over request patterns."""
+    T = scenario.episode_steps
+    share = np.asarray(sim.start_up_profile(plant)[1], dtype=float)
+    P = int(np.argmax(share >= 1.0))                  # profile index from which the compressor runs whole steps
+    off = P + 1
+    floor = compressor_floor_kw(_scenario_steps(seed, scenario, plant)[1], plant)
+    balance = _balance_table(reward, T + 2)
+    moves = _bound_transitions(P)
+    V = np.zeros((off + 1, off + 1, T + 1, T + 1))   # V_T[stage 0, stage 1, on-time a, on-time b]
+    for t in range(T - 1, -1, -1):
+        size = t + 1                                  # on-times before step t are at most t
+        best = None
+        for q0, q1, next0, next1, starts in moves:
+            running = np.broadcast_to(np.array([q0, q1], dtype=bool), starts.shape + (2,))
+            shares = np.stack(np.broadcast_arrays(share[np.minimum(next0, P)][:, None],
+                                                  share[np.minimum(next1, P)][None, :]), axis=-1)
+            step = _step_reward_bound(running, shares, starts, floor[t], plant, reward)       # (P+2, P+2)
+            value = (V[next0[:, None], next1[None, :], q0:q0 + size, q1:q1 + size]
+                     + balance[q0:q0 + size, q1:q1 + size] + step[:, :, None, None])
+            best = value if best is None else np.maximum(best, value)
+        V = best
+    start = [P if i < reward.n_desired else off for i in range(2)]   # the env's start: chillers 0..n_d-1 on
+    return float(V[start[0], start[1], 0, 0])
+
+
+def return_upper_bound(seeds, plant=None, scenario=None, reward=None) -> dict:
+    """An upper bound on the task return R = sum_t R(t) (paper §3.2) of any controller, per scenario seed.
+
+    An exact dynamic programme over which chillers run at each step (none, chiller 0, chiller 1, both) on
+    their cumulative on-times, from the env's starting state (chillers 0..n_d-1 on, long past their start,
+    zero on-time), with each term of R(t) taken exactly or bounded from above:
+
+    * balance alpha_h h^lambda_h: exact (``sim.balance_entropy`` of the on-times, which the DP carries);
+    * on/off -alpha_o 1(n_e != n_d): exact (n_e is the pattern's count);
+    * power alpha_p p^lambda_p, p = (w / 1000 + 1)^-1: bounded from above by the power term of a lower bound
+      on the step's power w (p falls as w grows): P_aux for each running chiller, plus for each running
+      compressor its false-load floor (:func:`compressor_floor_kw`: the least P_full EIRFPLR(Q_min / Q_avail)
+      over the setpoint range at the step's condenser temperature) times the share of the step it runs
+      (below 1 only in the step of a start on a plant with a pre-start; the DP carries each chiller's place
+      on ``sim.start_up_profile``), plus startup_energy_kwh per start, spread over the step as the sim does;
+    * temperature -alpha_c c^lambda_c: at most 0.
+
+    Relaxed: the anti-recycle lockouts (every pattern is allowed at every step, so held starts are covered),
+    the soft-load and the pre-start's missing capacity, and all of the loop's and the air's physics (cooling,
+    capacity, setpoints). Why it holds for every controller: whatever it does, the chillers that ran in its
+    episode are one sequence of patterns the DP considers; along that sequence its balance and on/off terms
+    equal the DP's, its power at each step is at least the DP's lower bound (so its power term is at most
+    the DP's), and its temperature term is at most 0; the DP maximises over all sequences.
+
+    Args:
+        seeds: scenario seeds (one episode each).
+        plant, scenario, reward: the task (None: defaults). Two chillers only.
+    Returns a dict: returns (per seed), task_return (their mean), seconds (wall time).
+    """
+    started = time.perf_counter()
+    plant, scenario, reward = _configs(plant, scenario, reward)
+    if plant.n_chillers != 2:
+        raise ValueError(f"return_upper_bound needs PlantConfig.n_chillers = 2, got {plant.n_chillers}")
+    returns = [_upper_bound_one(int(seed), plant, scenario, reward) for seed in seeds]
+    return {"returns": returns, "task_return": float(np.mean(returns)), "seconds": time.perf_counter() - started}
+
+
 def best_schedule_return(seeds, plant=None, scenario=None, reward=None) -> dict:
     """The best chiller schedule for the task reward R(t), evaluated on the simulator: the return reference.
 

@@ -464,6 +464,40 @@ def test_the_best_schedule_beats_every_periodic_schedule_of_every_overlap_on_the
     np.testing.assert_array_equal(traces["reward"].sum(axis=1), best["returns"])
 
 
+REFERENCE_SEED = 10001   # where the PI setpoint law fell 306 short of a local search on the realistic plant
+
+
+@pytest.mark.parametrize("plant", [PLANT, REALISTIC])
+def test_the_return_bound_holds_for_every_chiller_pattern_and_setpoint_on_a_short_episode(plant):
+    """Brute force on a 4-step episode: every sequence of request patterns (none, 0, 1, both) at 38, 42 or 46 °F."""
+    import itertools
+    scenario, reward = sim.ScenarioConfig(episode_steps=4), sim.RewardConfig()
+    patterns = np.array(list(itertools.product([False, True], repeat=8)), dtype=bool).reshape(-1, 4, 2)
+    setpoints = np.tile([38.0, 42.0, 46.0], len(patterns))[:, None]
+    cases = np.repeat(patterns, 3, axis=0)
+    for seed in (0, REFERENCE_SEED):
+        env = sim.VecChillerPlantEnv(len(cases), plant, scenario, reward)
+        env.reset(seed=[seed] * len(cases))
+        total = sum(env.step(sim.encode_action(cases[:, t], setpoints, plant))[1] for t in range(4))
+        bound = baselines.return_upper_bound([seed], plant, scenario, reward)["returns"][0]
+        assert total.max() <= bound <= total.max() + 5.0
+
+
+def test_the_compressor_floor_is_below_every_running_compressor():
+    condenser = np.array([55.0, 85.0, 115.0])
+    setpoints = np.linspace(38.0, 46.0, 801)
+    for plant in (PLANT, REALISTIC):
+        floor = baselines.compressor_floor_kw(condenser, plant)
+        capacity, full_load = sim.chiller_curves(setpoints[None, :], condenser[:, None], plant)
+        least = sim.compressor_power_kw(0.0, capacity, full_load, plant).min(axis=1)   # any duty draws at least this
+        assert (floor <= least).all() and (floor >= 0.999 * least).all()
+
+
+def test_the_return_bound_validates_its_plant():
+    with pytest.raises(ValueError, match="PlantConfig.n_chillers = 2"):
+        baselines.return_upper_bound([0], sim.PlantConfig(n_chillers=3))
+
+
 def test_handover_schedules_takes_one_overlap_per_start():
     enabled = baselines.handover_schedules([2, 6], 9, [0, 2])
     np.testing.assert_array_equal(enabled[:, 1], [0, 0, 1, 1, 1, 1, 1, 1, 0])
