@@ -1323,6 +1323,331 @@ def schedule_model_return(starts, base_nb, start_cost, reward, overlap_steps) ->
 
 
 # ---------------------------------------------------------------------------
+# 6c. Setpoints optimised for a chiller schedule: a DP over the loop and supply temperatures
+# ---------------------------------------------------------------------------
+SUPPLY_DP_GRID_F = 0.5          # °F: the DP's loop and supply grids and its setpoint actions, for every candidate
+SUPPLY_DP_FINE_GRID_F = 0.25    # °F: the same for each seed's best schedule, kept where it does better. Measured on
+                                # the realistic plant's best schedules, seeds 10000-10004: 0.5 / 0.4 / 0.25 / 0.1 °F
+                                # give 4621.2 / 4621.7 / 4622.1 / 4622.3 (+0.3..+2.5 a seed from 0.5 to 0.1), in
+                                # 1 / 1 / 1.8 / 18 times the time
+LOOP_GRID_ABOVE_F = 4.0         # °F above setpoint_max_f where the loop grid ends (50 °F; warmer takes the edge's value)
+SUPPLY_GRID_SPAN_F = (1.0, 2.0)  # °F below band_low_f and above constraint_high_f where the supply grid ends (52..62 °F)
+SETPOINT_SEARCH_F = (0.1, 0.01)  # °F: the closed loop tries setpoints 0.1 °F apart, then 0.01 °F apart around the best
+PRECOOL_WINDOW_STEPS = 9         # steps before a hand-over whose setpoints the start-cost model re-plans (45 min): the
+                                 # loop is pre-cooled for a soft-load, longest at peak demand; with 6 steps the modelled
+                                 # cost of a hand-over there was up to 1.2 off the simulator's, with 9 up to 0.13
+                                 # (realistic plant, seed 10004, one instant hand-over at steps 20, 23, .., 38)
+PLAN_CHUNK = 48                  # schedules planned at once (the value function holds (T+1) x 48 x 25 x 21 floats on
+                                 # SUPPLY_DP_GRID_F, 29 MB; four times that on the fine grid)
+
+
+def _start_up_stages(enabled: np.ndarray, plant: sim.PlantConfig, n_desired: int) -> tuple:
+    """(stage (B, T, n) int, starts (B, T) int) of schedules as run (B, T, n) bool: whole steps since each chiller
+    started, capped at K (``sim.start_up_steps``; the index into ``sim.start_up_profile``, as ``sim.Plant.sequence``
+    counts them), and the starts in each step; the env starts with chillers 0..n_d-1 on, long past their start."""
+    B, T, n = enabled.shape
+    K = sim.start_up_steps(plant)
+    stage, starts = np.zeros((B, T, n), dtype=int), np.zeros((B, T), dtype=int)
+    since, previous = np.full((B, n), K), np.broadcast_to(np.arange(n) < n_desired, (B, n))
+    for t in range(T):
+        started = enabled[:, t] & ~previous
+        since = np.where(started, 0, np.minimum(since + 1, K))
+        stage[:, t], starts[:, t], previous = since, started.sum(axis=1), enabled[:, t]
+    return stage, starts
+
+
+class _ScheduleModel:
+    """B schedules' episodes as the setpoint DP sees them: per candidate b and step t, the scenario and what runs.
+
+    The step is the simulator's own: a ``sim.Plant`` whose state is set to the grid (``loop_heat_balance``,
+    ``coil_supply_f`` and sim's reward terms on broadcast arrays), so the model is the kernel's equations.
+
+    Args:
+        seeds: B scenario seeds; enabled: (B, T, n) bool, what runs (a lockout's held start included).
+        plant, scenario, reward: validated configs.
+    """
+
+    def __init__(self, seeds, enabled, plant, scenario, reward):
+        self.plant, self.reward = plant, reward
+        draws = {s: _scenario_steps(s, scenario, plant) for s in set(seeds)}
+        self.demand = np.array([draws[s][0] for s in seeds])                   # (B, T) kW
+        self.condenser = np.array([draws[s][1] for s in seeds])                # (B, T) °F
+        self.enabled = np.asarray(enabled, dtype=bool)
+        self.stage, starts = _start_up_stages(self.enabled, plant, reward.n_desired)
+        self.startup_kw = starts * (plant.startup_energy_kwh * 3600.0 / plant.step_s)
+        self.kernel = sim.Plant(1, True, plant, scenario, reward)
+
+    def _at(self, x, idx, dims: int):
+        return x[idx].reshape((len(idx),) + (1,) * dims)
+
+    def step(self, idx, t: int, water, setpoint, dims: int) -> tuple:
+        """(power kW with start-ups, next loop °F) of candidates ``idx`` at step t, from loop ``water`` at setpoint
+        ``setpoint`` (every running chiller's); arrays broadcast against (len(idx),) + ``dims`` axes."""
+        k, n = self.kernel, self.plant.n_chillers
+        demand = self._at(self.demand[:, t], idx, dims)
+        k.now = sim.ScenarioStep(None, None, demand, sim.condenser_terms(self._at(self.condenser[:, t], idx, dims),
+                                                                         self.plant), None)
+        k.t_water = water
+        seq = sim.Sequencing([self._at(self.enabled[:, t, i], idx, dims) for i in range(n)], None, None,
+                             [self._at(self.stage[:, t, i], idx, dims) for i in range(n)], None, None)
+        load, removed, chillers_kw, _ = k.loop_heat_balance(seq, [setpoint] * n)
+        return (chillers_kw + self._at(self.startup_kw[:, t], idx, dims),
+                water + (load - removed) * (1.0 / k.loop_kw_per_f))
+
+    def supply(self, idx, t: int, next_water, supply, dims: int):
+        """The supply temperature °F after step t (sim's first-order lag toward ``coil_supply_f``)."""
+        target = self.kernel.coil_supply_f(next_water, self._at(self.demand[:, t], idx, dims))
+        return target + (supply - target) * self.kernel.lag
+
+    def terms(self, power_kw, temperature_f):
+        """R(t)'s power and temperature terms (sim's definitions), elementwise."""
+        n = self.plant.n_chillers
+        terms = sim._reward_terms([False] * n, [0] * n, power_kw, temperature_f, self.reward, sim.ARRAY_OPS)
+        return terms["power"], terms["temperature"]
+
+
+class _SupplyGrid:
+    """The DP's grids, ``grid_f`` °F apart: loop W from setpoint_min_f (no chiller cools below its setpoint)
+    to setpoint_max_f + LOOP_GRID_ABOVE_F, supply S over the reward band widened by SUPPLY_GRID_SPAN_F, and the
+    setpoint actions: the loop grid's points up to setpoint_max_f (a chiller within its capacity brings the loop
+    to its setpoint in one step, so these actions land on the grid)."""
+
+    def __init__(self, plant: sim.PlantConfig, reward: sim.RewardConfig, grid_f: float):
+        h = self.h = grid_f
+        top = plant.setpoint_max_f + LOOP_GRID_ABOVE_F
+        self.W = plant.setpoint_min_f + h * np.arange(math.ceil((top - plant.setpoint_min_f) / h - 1e-9) + 1)
+        low, high = reward.band_low_f - SUPPLY_GRID_SPAN_F[0], reward.constraint_high_f + SUPPLY_GRID_SPAN_F[1]
+        self.S = low + h * np.arange(math.ceil((high - low) / h - 1e-9) + 1)
+        self.actions = round((plant.setpoint_max_f - plant.setpoint_min_f) / h) + 1
+        self.A = self.W[:self.actions]
+
+    def locate(self, x, grid: np.ndarray) -> tuple:
+        """(lower index, weight of the upper one) of x on ``grid`` for linear interpolation, clamped to its ends."""
+        f = np.clip((x - grid[0]) / self.h, 0.0, len(grid) - 1 - 1e-9)
+        i = f.astype(int)
+        return i, f - i
+
+
+def _supply_dp_step(V_next: np.ndarray, model: _ScheduleModel, idx, t: int, grid: _SupplyGrid) -> np.ndarray:
+    """V_t (b, GW, GS) from V_{t+1} (b, GW, GS): the best power + temperature terms to go from each (loop, supply).
+
+    Q(W', S) = temperature term of S' + V_{t+1}(W', S'), S' the supply after the step (linear in S on the grid);
+    V_t(W, S) = max over actions of the power term + Q(W'(W, sp), S). Actions on the grid land on the grid (W' =
+    sp); the two that need not are interpolated in W' (most cooling: a capacity-bound chiller leaves the loop
+    above its setpoint; least cooling: above the loop's temperature without cooling, the setpoint leaves it below).
+    """
+    rows = np.arange(len(idx))
+    power, W2 = model.step(idx, t, grid.W[None, :, None], grid.A[None, None, :], 2)      # (b, GW, GA)
+    gain = model.terms(power, 0.5 * (model.reward.band_low_f + model.reward.band_high_f))[0]
+    S2 = model.supply(idx, t, grid.W[None, :, None], grid.S[None, None, :], 2)          # (b, GW', GS)
+    i, w = grid.locate(S2, grid.S)
+    b, m = rows[:, None, None], np.arange(len(grid.W))[None, :, None]
+    Q = model.terms(0.0, S2)[1] + V_next[b, m, i] * (1 - w) + V_next[b, m, i + 1] * w    # (b, GW', GS)
+    on_grid = np.abs(W2 - grid.A) < 1e-9
+    best = (np.where(on_grid, gain, -np.inf)[..., None] + Q[:, None, :grid.actions, :]).max(axis=2)
+    for pick in (np.argmin(W2, axis=2), np.argmax(W2, axis=2)):
+        w2, g2 = (np.take_along_axis(x, pick[..., None], 2)[..., 0] for x in (W2, gain))
+        m, u = grid.locate(w2, grid.W)
+        Q_w2 = Q[rows[:, None], m] * (1 - u)[..., None] + Q[rows[:, None], m + 1] * u[..., None]
+        best = np.maximum(best, g2[..., None] + Q_w2)
+    return best
+
+
+def _supply_dp_values(model: _ScheduleModel, grid: _SupplyGrid, steps: int) -> np.ndarray:
+    """V (T+1, B, GW, GS): the DP's value to go of every candidate of ``model`` (V_T = 0)."""
+    idx = np.arange(len(model.demand))
+    V = np.zeros((steps + 1, len(idx), len(grid.W), len(grid.S)))
+    for t in range(steps - 1, -1, -1):
+        V[t] = _supply_dp_step(V[t + 1], model, idx, t, grid)
+    return V
+
+
+def _bilinear(V: np.ndarray, W, S, grid: _SupplyGrid) -> np.ndarray:
+    """V[b] (B, GW, GS) interpolated at (W[b, ...], S[b, ...]) °F, linearly in both."""
+    m, u = grid.locate(W, grid.W)
+    i, w = grid.locate(S, grid.S)
+    b = np.arange(len(V)).reshape((-1,) + (1,) * (np.ndim(W) - 1))
+    return ((V[b, m, i] * (1 - w) + V[b, m, i + 1] * w) * (1 - u)
+            + (V[b, m + 1, i] * (1 - w) + V[b, m + 1, i + 1] * w) * u)
+
+
+class _SupplyDPPolicy:
+    """The DP's setpoints in closed loop on B schedules (a :class:`BatchController` for ``run_episodes``).
+
+    Every step, from the env's loop and supply temperatures, the setpoint (every running chiller's) that
+    maximises the step's exact power and temperature terms (the sim's kernel) plus the value to go V_{t+1}
+    interpolated there, searched on SETPOINT_SEARCH_F. Records the setpoints and the states it saw.
+    """
+
+    def __init__(self, model: _ScheduleModel, schedules: np.ndarray, V: np.ndarray, grid: _SupplyGrid):
+        self.model, self.schedules, self.V, self.grid = model, schedules, V, grid
+
+    def reset_batch(self, num_envs: int):
+        self.t = 0
+        self.setpoints = np.zeros(self.schedules.shape[:2])
+        self.states = np.zeros(self.schedules.shape[:2] + (2,))       # (loop, supply) °F at each step's start
+
+    def _score(self, t, W, S, setpoints):
+        power, W2 = self.model.step(np.arange(len(W)), t, W[:, None], setpoints, 1)
+        S2 = self.model.supply(np.arange(len(W)), t, W2, S[:, None], 1)
+        gain, temperature = self.model.terms(power, S2)
+        return gain + temperature + _bilinear(self.V[t + 1], W2, S2, self.grid)
+
+    def act_batch(self, obs, info) -> np.ndarray:
+        p, t = self.model.plant, self.t
+        W, S = (np.asarray(info[key], dtype=float) for key in ("chilled_water_f", "temperature_f"))
+        self.states[:, t, 0], self.states[:, t, 1] = W, S
+        coarse, fine = SETPOINT_SEARCH_F
+        grid = np.linspace(p.setpoint_min_f, p.setpoint_max_f, round((p.setpoint_max_f - p.setpoint_min_f) / coarse)
+                           + 1)[None, :]
+        best = grid[0, np.argmax(self._score(t, W, S, grid), axis=1)]
+        near = np.clip(best[:, None] + fine * np.arange(-round(coarse / fine), round(coarse / fine) + 1),
+                       p.setpoint_min_f, p.setpoint_max_f)
+        setpoint = near[np.arange(len(W)), np.argmax(self._score(t, W, S, near), axis=1)]
+        self.setpoints[:, t] = setpoint
+        self.t += 1
+        return sim.encode_action(self.schedules[:, t], np.repeat(setpoint[:, None], p.n_chillers, axis=1), p)
+
+
+class ScheduledSetpoints:
+    """Replays chiller schedules and setpoints: the plans :func:`best_schedule_return` returns, for ``evaluate``.
+
+    Args:
+        plant: the env's PlantConfig.
+        schedules: (T, n) bool, the chillers asked to run in step t, for one env (:meth:`act`) or every building
+            alike, or (B, T, n) for B buildings (:meth:`act_batch`).
+        setpoints_f: (T,) or (B, T) °F (the shape of ``schedules`` but its last axis), every running chiller's
+            setpoint in step t.
+    """
+
+    def __init__(self, plant: sim.PlantConfig, schedules, setpoints_f):
+        self.plant = plant
+        self.schedules, self.setpoints_f = np.asarray(schedules, dtype=bool), np.asarray(setpoints_f, dtype=float)
+        if (self.schedules.ndim not in (2, 3) or self.schedules.shape[:-1] != self.setpoints_f.shape
+                or self.schedules.shape[-1] != plant.n_chillers):
+            raise ValueError(f"schedules (T, {plant.n_chillers}) or (B, T, {plant.n_chillers}) and setpoints_f (T,) "
+                             f"or (B, T) must match, got {self.schedules.shape} and {self.setpoints_f.shape}")
+
+    def reset(self, seed=None):
+        self.t = 0
+
+    def reset_batch(self, num_envs: int):
+        self.t, self.num_envs = 0, int(num_envs)
+
+    def _action(self) -> np.ndarray:
+        t, n = self.t, self.plant.n_chillers
+        self.t += 1
+        setpoints = np.repeat(self.setpoints_f[..., t, None], n, axis=-1)
+        return sim.encode_action(self.schedules[..., t, :], setpoints, self.plant)
+
+    def act(self, obs, info) -> np.ndarray:
+        if self.schedules.ndim != 2:
+            raise ValueError("act needs one schedule (T, n); use act_batch for (B, T, n)")
+        return self._action()
+
+    def act_batch(self, obs, info) -> np.ndarray:
+        return np.broadcast_to(self._action(), (self.num_envs, 2 * self.plant.n_chillers)).copy()
+
+
+def optimise_setpoints(seeds, schedules, plant, scenario, reward, enabled=None, keep_values: bool = False,
+                       grid_f: float = SUPPLY_DP_GRID_F) -> dict:
+    """Setpoints optimised for each (seed, schedule) by the supply DP, run in closed loop on the simulator.
+
+    Args:
+        seeds: B scenario seeds; schedules: (B, T, n) bool, the chillers asked to run.
+        plant, scenario, reward: validated configs.
+        enabled: (B, T, n) bool, what runs (differs from ``schedules`` where a lockout holds a start; None: the same).
+        keep_values: also return the value functions (one chunk of at most PLAN_CHUNK schedules only).
+        grid_f: °F, the DP's grid (:class:`_SupplyGrid`).
+    Returns a dict: traces (``run_episodes``'), setpoints_f (B, T) °F, states (B, T, 2) the (loop, supply) °F at
+    each step's start, and values (T+1, B, GW, GS) and grid with ``keep_values``.
+    """
+    seeds, schedules = [int(s) for s in seeds], np.asarray(schedules, dtype=bool)
+    enabled = schedules if enabled is None else np.asarray(enabled, dtype=bool)
+    grid, parts = _SupplyGrid(plant, reward, grid_f), []
+    if keep_values and len(seeds) > PLAN_CHUNK:
+        raise ValueError(f"keep_values needs at most {PLAN_CHUNK} schedules, got {len(seeds)}")
+    for c in range(0, len(seeds), PLAN_CHUNK):
+        rows = slice(c, c + PLAN_CHUNK)
+        model = _ScheduleModel(seeds[rows], enabled[rows], plant, scenario, reward)
+        V = _supply_dp_values(model, grid, scenario.episode_steps)
+        policy = _SupplyDPPolicy(model, schedules[rows], V, grid)
+        parts.append((run_episodes(policy, seeds[rows], plant, scenario, reward), policy.setpoints, policy.states))
+    out = {"traces": {key: np.concatenate([part[0][key] for part in parts]) for key in parts[0][0]},
+           "setpoints_f": np.concatenate([part[1] for part in parts]),
+           "states": np.concatenate([part[2] for part in parts])}
+    if keep_values:
+        out.update(values=V, grid=grid)
+    return out
+
+
+def _model_signature(model: _ScheduleModel) -> np.ndarray:
+    """(B, T, n): what the setpoint DP's step depends on in the schedule, with the chillers' identities dropped
+    (they are alike): each chiller's start-up stage where it runs, -1 where it is off, sorted per step."""
+    return np.sort(np.where(model.enabled, model.stage, -1), axis=2)
+
+
+def _windowed_value_changes(model: _ScheduleModel, V: np.ndarray, grid: _SupplyGrid, states: np.ndarray, begins,
+                            ends) -> np.ndarray:
+    """(C,) the change of the DP's value from step begins[c] on when candidate c's schedule replaces the base's.
+
+    Candidate c differs from the base in steps < ends[c] only, so its value function equals the base's V from
+    step ends[c] on; the DP is rerun back to begins[c] from there, and both value functions are read at the base
+    run's state there (``states`` (T, 2), its (loop, supply) °F): the base's setpoints are assumed unchanged
+    before begins[c]. All windows are run together, step by step."""
+    T, C = V.shape[0] - 1, len(begins)
+    values, change = np.zeros((C,) + V.shape[1:]), np.zeros(C)
+    for t in range(T - 1, -1, -1):
+        values[ends == t + 1] = V[t + 1]
+        active = np.flatnonzero((begins <= t) & (t < ends))
+        if len(active):
+            values[active] = _supply_dp_step(values[active], model, active, t, grid)
+        done = np.flatnonzero(begins == t)
+        if len(done):
+            W, S = np.full(len(done), states[t, 0]), np.full(len(done), states[t, 1])
+            change[done] = _bilinear(values[done], W, S, grid) - _bilinear(np.repeat(V[t][None], len(done), 0), W, S,
+                                                                           grid)
+    return change
+
+
+def setpoint_schedule_model(seed, plant, scenario, reward) -> dict:
+    """The hand-over model of :func:`_schedule_dp` for one scenario seed, under setpoints optimised by the supply DP.
+
+    The base is the schedule that never swaps (chiller 0 alone), planned by :func:`optimise_setpoints` and run
+    on the simulator: base_nb is its power, on/off and temperature terms per step. A hand-over (u, k)
+    (:func:`handover_schedules`) changes the DP's step only in steps u .. ends - 1 (the overlap and the new
+    chiller's start-up); its setpoints are re-planned from PRECOOL_WINDOW_STEPS before u (the pre-cooling of
+    the loop for the soft-load) by :func:`_windowed_value_changes`, and start_cost[k, u] is that change of the
+    power and temperature terms plus the overlap's on/off terms. Costs add as long as hand-overs are
+    ``extent + PRECOOL_WINDOW_STEPS`` steps apart (their windows do not overlap).
+
+    Args:
+        seed: the scenario seed; plant, scenario, reward: validated configs (two chillers, n_d = 1).
+    Returns a dict: base_nb (T,), start_cost (K+1, T) for k = 0..K = :func:`handover_overlap_steps`, extent
+    (K+1,) the most steps from u to the end of a hand-over's change, never_swap (:func:`optimise_setpoints`'s
+    result for the base, with its value function).
+    """
+    T, K, n_d = scenario.episode_steps, handover_overlap_steps(plant), reward.n_desired
+    base = handover_schedules([], T, 0)[None]
+    never = optimise_setpoints([seed], base, plant, scenario, reward, keep_values=True)
+    cases = [(u, k) for k in range(K + 1) for u in range(T)]
+    tables = np.stack([handover_schedules([u], T, k) for u, k in cases])
+    model = _ScheduleModel([seed] * len(cases), tables, plant, scenario, reward)
+    base_model = _ScheduleModel([seed], base, plant, scenario, reward)
+    differs = (_model_signature(model) != _model_signature(base_model)).any(axis=2)
+    differs |= model.startup_kw != base_model.startup_kw
+    starts = np.array([u for u, _ in cases])
+    ends = T - np.argmax(differs[:, ::-1], axis=1)                     # one past the last step that differs
+    begins = np.maximum(starts - PRECOOL_WINDOW_STEPS, 0)
+    change = _windowed_value_changes(model, never["values"][:, 0], never["grid"], never["states"][0], begins, ends)
+    onoff = -reward.alpha_o * (tables.sum(axis=2) != n_d).sum(axis=1)
+    traces = never["traces"]
+    return {"base_nb": (traces["reward"] - traces["reward_balance"])[0],
+            "start_cost": (change + onoff).reshape(K + 1, T),
+            "extent": (ends - starts).reshape(K + 1, T).max(axis=1), "never_swap": never}
+
+
+# ---------------------------------------------------------------------------
 # 6d. An upper bound on the return of any controller
 # ---------------------------------------------------------------------------
 FLOOR_GRID_F = 0.01   # °F: the setpoint sub-intervals on which compressor_floor_kw bounds the compressor's power

@@ -493,9 +493,17 @@ def test_the_compressor_floor_is_below_every_running_compressor():
         assert (floor <= least).all() and (floor >= 0.999 * least).all()
 
 
-def test_the_return_bound_validates_its_plant():
+def test_the_return_bound_and_the_replay_validate():
     with pytest.raises(ValueError, match="PlantConfig.n_chillers = 2"):
         baselines.return_upper_bound([0], sim.PlantConfig(n_chillers=3))
+    with pytest.raises(ValueError, match="setpoints_f"):
+        baselines.ScheduledSetpoints(PLANT, np.zeros((144, 2), dtype=bool), np.zeros(143))
+    # one schedule replays alike on a single env (act) and a vector env (act_batch)
+    schedule = baselines.handover_schedules([40, 90], 144, 0)
+    replay = baselines.ScheduledSetpoints(REALISTIC, schedule, np.linspace(40.0, 46.0, 144))
+    single = run_episode(replay, 7, env=sim.ChillerPlantEnv(REALISTIC))["return"]
+    batch = baselines.run_episodes(replay, [7, 7], REALISTIC)["reward"].sum(axis=1)
+    assert batch[0] == batch[1] and single == pytest.approx(batch[0], rel=1e-12)
 
 
 def test_handover_schedules_takes_one_overlap_per_start():
