@@ -1738,18 +1738,19 @@ def _upper_bound_one(seed, plant: sim.PlantConfig, scenario: sim.ScenarioConfig,
     off = P + 1
     floor = compressor_floor_kw(_scenario_steps(seed, scenario, plant)[1], plant)
     balance = _balance_table(reward, T + 2)
-    moves = _bound_transitions(P)
+    moves, steps = _bound_transitions(P), []
+    for q0, q1, next0, next1, starts in moves:        # each pattern's on/off and power terms, (T, P+2, P+2)
+        running = np.broadcast_to(np.array([q0, q1], dtype=bool), (T,) + starts.shape + (2,))
+        shares = np.stack(np.broadcast_arrays(share[np.minimum(next0, P)][:, None],
+                                              share[np.minimum(next1, P)][None, :]), axis=-1)
+        steps.append(_step_reward_bound(running, shares, starts, floor[:, None, None], plant, reward))
     V = np.zeros((off + 1, off + 1, T + 1, T + 1))   # V_T[stage 0, stage 1, on-time a, on-time b]
     for t in range(T - 1, -1, -1):
         size = t + 1                                  # on-times before step t are at most t
         best = None
-        for q0, q1, next0, next1, starts in moves:
-            running = np.broadcast_to(np.array([q0, q1], dtype=bool), starts.shape + (2,))
-            shares = np.stack(np.broadcast_arrays(share[np.minimum(next0, P)][:, None],
-                                                  share[np.minimum(next1, P)][None, :]), axis=-1)
-            step = _step_reward_bound(running, shares, starts, floor[t], plant, reward)       # (P+2, P+2)
+        for (q0, q1, next0, next1, _), step in zip(moves, steps):
             value = (V[next0[:, None], next1[None, :], q0:q0 + size, q1:q1 + size]
-                     + balance[q0:q0 + size, q1:q1 + size] + step[:, :, None, None])
+                     + balance[q0:q0 + size, q1:q1 + size] + step[t, :, :, None, None])
             best = value if best is None else np.maximum(best, value)
         V = best
     start = [P if i < reward.n_desired else off for i in range(2)]   # the env's start: chillers 0..n_d-1 on
