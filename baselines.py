@@ -1,4 +1,4 @@
-"""Controllers that do not learn, the physical limit, and the return reference.
+"""Controllers that do not learn, the physical limit, the return reference and an upper bound on the return.
 
 Read in this order:
 
@@ -14,8 +14,11 @@ Read in this order:
    is measured by: :func:`run_episodes` (per-step traces), :func:`episode_metrics` (what a start, a
    hand-over, a short cycle and off time are), :func:`evaluate` (both, and the means).
 7. The reference in return: :func:`scripted_swap_study`, :func:`best_scripted_return` (the best
-   periodic swap), :func:`best_schedule_return` (the best chiller schedule, a dynamic programme over
-   hand-over times), and the start-up sensitivity study :func:`startup_sensitivity` (README deviation 4).
+   periodic swap); then (6b) :func:`_schedule_dp`, a dynamic programme over hand-over times; (6c)
+   :func:`optimise_setpoints`, setpoints for a given schedule by a dynamic programme over the loop and
+   supply temperatures, replayed by :class:`ScheduledSetpoints`; (6d) :func:`return_upper_bound`, what no
+   controller can beat; (6e) :func:`best_schedule_return`, the best schedule and setpoints found, on the
+   simulator; and the start-up sensitivity study :func:`startup_sensitivity` (README deviation 4).
 8. :class:`LookaheadReference`: a 15-minute look-ahead controller (not optimal; kept to show why).
 
 Actions follow the env (see ``sim.encode_action``): ``a[:n] > 0`` enables chiller i and
@@ -1050,7 +1053,7 @@ def best_scripted_return(seeds, periods=SWAP_PERIODS, plant=None, scenario=None,
 
 
 # ---------------------------------------------------------------------------
-# 6b. The reference in return as an optimum: the best chiller schedule under R(t)
+# 6b. Hand-over times: a dynamic programme over the chiller schedule under R(t)
 # ---------------------------------------------------------------------------
 class ScheduledFeedback(FeedbackPolicy):
     """:class:`FeedbackPolicy`'s setpoint law on an explicit chiller schedule.
@@ -1191,11 +1194,12 @@ def _schedule_dp(base_nb: np.ndarray, start_cost: np.ndarray, reward: sim.Reward
     Args:
         base_nb: (T,) the non-balance reward per step of one chiller alone all episode.
         start_cost: (K+1, T): [k, u] the change of the episode's non-balance return when one hand-over
-            with an overlap of k steps starts at step u (:func:`schedule_model`); each hand-over picks its k.
+            with an overlap of k steps starts at step u (:func:`setpoint_schedule_model`, or the PI law's
+            :func:`schedule_model`); each hand-over picks its k.
         start_lock, stop_lock: anti-recycle lockouts in steps (a start within them is never chosen).
         spacing: (K+1,) steps a hand-over of overlap k must precede the next hand-over's start by (None:
-            no such rule): :func:`best_schedule_return` sets it to the measured transients, so that no
-            hand-over falls inside the previous one's transient, where costs do not add.
+            no such rule): :func:`best_schedule_return` solves it with the rules of SCHEDULE_DP_RULES, one of
+            which keeps every hand-over out of the previous one's transient, where costs do not add.
 
     Backward recursion over steps t = T-1 .. 0 on arrays indexed by the on-times (a, b) of the running and
     the idle chiller (a, b in 0..T+1; -inf where a step would leave the table), one array per mode:
@@ -1283,7 +1287,9 @@ def _schedule_forward(choice: np.ndarray, rules: _HandoverModes, modes: list, in
 
 
 def schedule_model(seeds, plant, scenario, reward, transient_f: float = 0.01) -> tuple:
-    """The DP's model of the non-balance reward (see :func:`best_schedule_return`), per seed.
+    """The schedule DP's model of the non-balance reward under :class:`FeedbackPolicy`'s PI law, per seed (what
+    :func:`best_schedule_return` used before it optimised the setpoints; :func:`setpoint_schedule_model` is the
+    model under the supply DP's setpoints).
 
     Returns (base_nb (E, T): the power, on/off and temperature terms per step of one feedback-controlled
     chiller alone all episode; start_cost (E, K+1, T): [e, k, u] the change of the episode's sum of those
@@ -1794,43 +1800,69 @@ def return_upper_bound(seeds, plant=None, scenario=None, reward=None) -> dict:
     return {"returns": returns, "task_return": float(np.mean(returns)), "seconds": time.perf_counter() - started}
 
 
+# ---------------------------------------------------------------------------
+# 6e. The return reference: the best chiller schedule and setpoints found, on the simulator
+# ---------------------------------------------------------------------------
+SCHEDULE_DP_RULES = ("dp", "dp-near", "dp-close")   # the spacing rules the schedule DP is solved with (_dp_spacing)
+
+
 def best_schedule_return(seeds, plant=None, scenario=None, reward=None) -> dict:
-    """The best chiller schedule for the task reward R(t), evaluated on the simulator: the return reference.
+    """The best chiller schedule and setpoints for the task reward R(t), evaluated on the simulator: the return
+    reference.
 
-    What it optimises: which chiller runs at each step, for a plant of two chillers and n_d = 1
-    (paper §5.2), with the setpoint from :class:`FeedbackPolicy`'s PI law. A schedule is a list of
-    hand-overs (u, k): the idle chiller is asked to start at u, both run for k steps, k in 0..K =
-    :func:`handover_overlap_steps` (K = 0 on the paper plant; on a soft-loading plant k = 0 is an instant
-    hand-over, the new chiller pre-starting and soft-loading alone), then it runs alone. The periodic
-    schedules of :func:`scripted_swap_study` of every overlap are such lists, so the space holds them.
+    What it optimises: which chiller runs at each step and every step's setpoint, for a plant of two chillers
+    and n_d = 1 (paper §5.2). A schedule is a list of hand-overs (u, k): the idle chiller is asked to start at
+    u, both run for k steps, k in 0..K = :func:`handover_overlap_steps` (K = 0 on the paper plant; on a
+    soft-loading plant k = 0 is an instant hand-over, the new chiller pre-starting and soft-loading alone),
+    then it runs alone. The periodic schedules of :func:`scripted_swap_study` of every overlap are such lists.
 
-    The dynamic programme (:func:`_schedule_dp`, one per seed): state = (t, cumulative on-times (a, b) of
-    the running and the idle chiller, steps since each last started (capped), the last hand-over's overlap,
-    overlap progress); decision = keep, or start the idle chiller now with an overlap of k steps (never
-    inside a lockout, so no start is held). Model of a step's reward: the balance term alpha_h h^lambda_h is
-    exact (the on-times are in the state, sim.balance_entropy); the other three terms are the
-    feedback-controlled run of one chiller alone (per step), plus, per hand-over (u, k), the change of the
-    episode's non-balance return that one such hand-over causes in a feedback-controlled run
-    (:func:`schedule_model`: start-up energy, the overlap's -alpha_o and power, the soft-load's temperature
-    transient, the PI controller's response). These costs add only when a hand-over starts after the
-    previous one's transient is over (the loop back on the one-chiller run; ~2 h for an instant hand-over
-    on the realistic plant, where the unserved soft-load warms the loop), so the DP is solved twice: with
-    hand-overs refused inside the measured transient (``spacing``: its model matches the simulator) and
-    without that rule (costs added, which can be wrong for close hand-overs). Both schedules, and every
-    periodic schedule of :func:`scripted_swap_study` of every overlap, are run on the simulator and each
-    seed's best is the reference (``kinds`` names it per seed: "dp", "dp-close" or "periodic"). What the
-    model does not capture: running no chiller or both outside a hand-over, and setpoints other than the
-    PI law's.
+    1. Setpoints for a given schedule (:func:`optimise_setpoints`): a dynamic programme over the loop and the
+       supply temperatures, the two states through which a setpoint acts on R(t), maximising its power and
+       temperature terms (the sim's kernel on a SUPPLY_DP_GRID_F grid), run in closed loop on the exact model.
+       Unlike :class:`FeedbackPolicy`'s PI law it never saturates at 38 °F when a chiller is capacity-bound (a
+       colder setpoint only lowers CAPFT there), stores cold in the loop ahead of peak demand and pre-cools it
+       ahead of a soft-load, and keeps the supply at the top of the reward band (57 °F) otherwise.
+    2. Hand-over times under those setpoints: the dynamic programme :func:`_schedule_dp` on the model of
+       :func:`setpoint_schedule_model` (the never-swap run, plus each hand-over's measured cost), solved with
+       three spacing rules: "dp" (hand-overs PRECOOL_WINDOW_STEPS past the last start-up, where the model's
+       costs add and match the simulator), "dp-near" (one step past it) and "dp-close" (only the lockouts;
+       near peak demand close hand-overs drain the loop's stored cold faster than one chiller restores it,
+       which the additive model does not see, so these can be far worse on the simulator), and "dp-repaired"
+       ("dp-close" re-solved with starts penalised where its run drained the loop, :func:`_repaired_schedules`).
+    3. Candidates: the four DP schedules and the periodic family, each run on the simulator with the PI law
+       (the previous reference) and with the DP's setpoints; the DP plans a periodic schedule only if an upper
+       bound on its return (:func:`_schedule_bounds`: balance and on/off exact, power bounded by the
+       compressor's floor) beats the seed's best so far, so the skipped ones cannot be the best. Each seed's
+       best schedule is planned once more on the finer SUPPLY_DP_FINE_GRID_F grid. Each seed's best run on the
+       simulator is the reference: every number returned is the simulator's for the returned schedule and
+       setpoints. Not searched: no chiller or both outside a hand-over's overlap, different setpoints for two
+       running chillers, and schedules that neither a DP rule nor the periodic family gives (no single move of
+       a hand-over by a step, deletion, or one added mid-gap, with its setpoints re-planned, did better on
+       seeds 10000-10004 of the realistic plant, alpha_h = 30 and 0.5).
 
     Args:
         seeds: scenario seeds (one episode each).
         plant, scenario, reward: the task (None: defaults). Requires n_chillers = 2 and n_desired = 1.
 
-    Returns a dict: task_return (mean over seeds), returns (per seed), kinds (per seed), starts and
-    overlaps (per seed, lists: hand-over start steps and their overlaps), swap_times_min (per seed),
-    model_returns (the chosen DP's estimates, None for a periodic seed), dp_return / dp_model_error
-    (the spaced DP alone: simulator mean and max |model - simulator|), transient_steps, chiller_starts
-    (mean), the other :data:`STUDY_METRICS` (means), held_steps, seconds (wall time).
+    Returns a dict (per seed: lists in the order of ``seeds``):
+        task_return: the mean over seeds of the best return found; returns: per seed.
+        kinds: per seed "dp", "dp-near", "dp-close", "dp-repaired" or "periodic"; setpoint_laws: per seed
+            "dp" (the supply DP's setpoints) or "pi" (FeedbackPolicy's law); starts, overlaps: per seed, the
+            hand-over start steps and their overlaps (steps); swap_times_min: the starts in minutes;
+            setpoints_f: per seed, T setpoints °F (every running chiller's): ``ScheduledSetpoints(plant,
+            handover_schedules(starts, T, overlaps), setpoints_f)`` replays the episode exactly.
+        model_returns: per seed, the schedule DP's modelled return of the chosen schedule (None if periodic).
+        dp_return, dp_model_error: the spaced DP ("dp") alone with the DP's setpoints: simulator mean, and
+            max over seeds of |model - simulator|; dp_near_return, dp_close_return, dp_repaired_return: the
+            same means for the other rules; dp_starts: the spaced DP's mean number of hand-overs.
+        never_swap_return: mean over seeds of the best return found for the schedule that never swaps (chiller 0
+            alone, its setpoints optimised alike): best / never swapping is the value of swapping.
+        transient_steps: per overlap k, the spacing "dp" uses (the longest change of a hand-over + the window).
+        chiller_starts and the other :data:`STUDY_METRICS` (means over seeds of the chosen episodes).
+        held_steps: steps (not cells) at which a lockout held a start of the chosen schedules.
+        planned: the candidate episodes whose setpoints the DP planned on SUPPLY_DP_GRID_F (of len(seeds) x
+            candidates; each seed's best is planned on SUPPLY_DP_FINE_GRID_F besides).
+        seconds: wall time.
     """
     started = time.perf_counter()
     plant, scenario, reward = _configs(plant, scenario, reward)
@@ -1838,41 +1870,211 @@ def best_schedule_return(seeds, plant=None, scenario=None, reward=None) -> dict:
         raise ValueError(f"best_schedule_return needs PlantConfig.n_chillers = 2 and RewardConfig.n_desired = 1, "
                          f"got {plant.n_chillers} and {reward.n_desired}")
     seeds = [int(s) for s in seeds]
-    E, T, K = len(seeds), scenario.episode_steps, handover_overlap_steps(plant)
+    E, T = len(seeds), scenario.episode_steps
     locks = (sim._steps_to_cover(plant.min_start_to_start_s, plant.step_s),
              sim._steps_to_cover(plant.min_stop_to_start_s, plant.step_s))
-    base_nb, start_cost, transient = schedule_model(seeds, plant, scenario, reward)
-    candidates = {"dp": [_schedule_dp(base_nb[e], start_cost[e], reward, *locks, spacing=transient) for e in range(E)],
-                  "dp-close": [_schedule_dp(base_nb[e], start_cost[e], reward, *locks) for e in range(E)]}
-    for k in range(K + 1):      # the periodic family of every overlap, as (starts, overlaps, no model value)
+    models = [setpoint_schedule_model(s, plant, scenario, reward) for s in seeds]
+    candidates, made = _schedule_candidates(seeds, models, reward, locks, scenario, plant)
+    names = list(candidates)
+    schedules = np.stack([handover_schedules(s, T, ks) for n in names for s, ks, _ in candidates[n]])
+    pi, pi_setpoints, planned, fine = _candidate_runs(seeds, names, schedules, models, made, plant, scenario,
+                                                      reward)
+    out = _best_of_runs(seeds, names, candidates, schedules, pi, pi_setpoints, (planned, fine), plant, reward)
+    dp_values = {n: np.array([planned[names.index(n) * E + e][0] for e in range(E)])
+                 for n in SCHEDULE_DP_RULES + ("dp-repaired",)}
+    model_dp = np.array([v for _, _, v in candidates["dp"]])
+    out.update(dp_return=float(dp_values["dp"].mean()), dp_model_error=float(np.abs(model_dp - dp_values["dp"]).max()),
+               dp_near_return=float(dp_values["dp-near"].mean()), dp_close_return=float(dp_values["dp-close"].mean()),
+               dp_repaired_return=float(dp_values["dp-repaired"].mean()),
+               dp_starts=float(np.mean([len(s) for s, _, _ in candidates["dp"]])),
+               transient_steps=(np.max([m["extent"] for m in models], axis=0) + PRECOOL_WINDOW_STEPS).tolist(),
+               planned=len(planned), seconds=time.perf_counter() - started)
+    return out
+
+
+class _RecordSetpoints:
+    """A :class:`FeedbackPolicy`'s batched actions, recording its commanded setpoint (°F) at every step, so that
+    :class:`ScheduledSetpoints` can replay them action for action."""
+
+    def __init__(self, controller: FeedbackPolicy, steps: int):
+        self.controller, self.steps = controller, steps
+
+    def reset_batch(self, num_envs: int):
+        self.controller.reset_batch(num_envs)
+        self.t, self.setpoints = 0, np.zeros((num_envs, self.steps))
+
+    def act_batch(self, obs, info) -> np.ndarray:
+        action = self.controller.act_batch(obs, info)
+        self.setpoints[:, self.t] = self.controller.setpoint_f
+        self.t += 1
+        return action
+
+
+def _schedule_bounds(seeds, enabled: np.ndarray, plant, scenario, reward) -> np.ndarray:
+    """(B,) an upper bound on the return of each schedule as run (B, T, n) bool, whatever the setpoints: the
+    balance and on/off terms exact, the power term bounded as in :func:`return_upper_bound`, temperature <= 0."""
+    stage, starts = _start_up_stages(enabled, plant, reward.n_desired)
+    share = np.asarray(sim.start_up_profile(plant)[1], dtype=float)[stage]
+    floors = {s: compressor_floor_kw(_scenario_steps(s, scenario, plant)[1], plant) for s in set(seeds)}
+    floor = np.array([floors[s] for s in seeds])
+    steps = _step_reward_bound(enabled, share, starts, floor, plant, reward)
+    balance = reward.alpha_h * sim.balance_entropy(np.cumsum(enabled, axis=1)) ** reward.lambda_h
+    return (steps + balance).sum(axis=1)
+
+
+def _dp_spacing(rule: str, model: dict):
+    """The schedule DP's spacing (K+1,) for a rule of SCHEDULE_DP_RULES on one seed's setpoint_schedule_model."""
+    if rule == "dp":
+        return model["extent"] + PRECOOL_WINDOW_STEPS     # windows apart: the model's costs add
+    if rule == "dp-near":
+        return model["extent"] + 1                        # one step past the last hand-over's start-up
+    return None                                           # "dp-close": any spacing the lockouts allow
+
+
+def _schedule_candidates(seeds, models: list, reward, locks: tuple, scenario, plant) -> tuple:
+    """(name -> per seed (starts, overlaps, model value or None), runs already made): the schedule DP with each
+    spacing rule on each seed's :func:`setpoint_schedule_model`, the "dp-repaired" rule
+    (:func:`_repaired_schedules`, whose runs of "dp-close" and "dp-repaired" are returned), and the periodic
+    family of every overlap (as scripted_swap_study's)."""
+    T, K = scenario.episode_steps, handover_overlap_steps(plant)
+    candidates = {name: [_schedule_dp(m["base_nb"], m["start_cost"], reward, *locks, spacing=_dp_spacing(name, m))
+                         for m in models] for name in SCHEDULE_DP_RULES}
+    candidates["dp-repaired"], runs = _repaired_schedules(seeds, models, candidates["dp-close"], locks, plant,
+                                                          scenario, reward)
+    for k in range(K + 1):
         for period in SWAP_PERIODS:
             if period > k or period >= T:
                 starts = list(range(period - k, T, period)) if period < T else []
-                candidates[("periodic", k, period)] = [(starts, [k] * len(starts), None)] * E
-    names = list(candidates)
-    schedules = np.stack([handover_schedules(s, T, ks) for n in names for s, ks, _ in candidates[n]])
-    traces = run_episodes(ScheduledFeedback(plant, schedules), seeds * len(names), plant, scenario, reward)
-    returns = traces["reward"].sum(axis=1).reshape(len(names), E)
-    best = returns.argmax(axis=0)                                   # per seed, the best candidate on the simulator
-    rows = best * E + np.arange(E)
-    pick = {key: value[rows] for key, value in traces.items()}
+                candidates[("periodic", k, period)] = [(starts, [k] * len(starts), None)] * len(models)
+    return candidates, runs
+
+
+REPAIR_TERM = 0.5      # a step whose temperature term is below -0.5 marks where close hand-overs drained the loop
+REPAIR_PENALTY = 2.0   # the return a start there is charged in the first repair round, doubled every round
+REPAIR_ROUNDS = 5      # rounds at most (penalties 2 .. 32); 1-4 cleared every such stretch of seeds 10000-10019
+                       # (realistic plant, alpha_h = 30 and 10)
+
+
+def _repaired_schedules(seeds, models: list, close: list, locks: tuple, plant, scenario, reward) -> tuple:
+    """The "dp-repaired" rule: each seed's "dp-close" schedule, re-solved where its run drained the loop.
+
+    Where the closed-loop run of a seed's "dp-close" schedule (the supply DP's setpoints) has steps whose
+    temperature term is below -REPAIR_TERM, the additive model was wrong there: close hand-overs at peak
+    demand drain the loop's stored cold faster than one chiller restores it. Every start in those steps and
+    the PRECOOL_WINDOW_STEPS before them is charged REPAIR_PENALTY, doubled each round, and the schedule DP
+    solved again, until a run has no such step or REPAIR_ROUNDS have passed; the best of the re-solved runs
+    on the simulator is the seed's "dp-repaired" schedule ("dp-close"'s where nothing failed).
+    Returns (plans per seed (starts, overlaps, the unpenalised model's return), runs {(rule, seed index):
+    (return, traces row, setpoints)} of "dp-close" and "dp-repaired")."""
+    E, T = len(seeds), scenario.episode_steps
+    region, runs, best = np.zeros((E, T), dtype=bool), {}, {}
+    current, todo = dict(enumerate(close)), list(range(E))
+    for round_ in range(REPAIR_ROUNDS + 1):
+        if not todo:
+            break
+        tables = np.stack([handover_schedules(current[e][0], T, current[e][1]) for e in todo])
+        plan = optimise_setpoints([seeds[e] for e in todo], tables, plant, scenario, reward)
+        following = []
+        for j, e in enumerate(todo):
+            run = (float(plan["traces"]["reward"][j].sum()), {k: v[j] for k, v in plan["traces"].items()},
+                   plan["setpoints_f"][j])
+            if round_ == 0:
+                runs[("dp-close", e)] = run
+            elif e not in best or run[0] > best[e][1][0]:
+                best[e] = (current[e], run)
+            failed = np.flatnonzero(run[1]["reward_temperature"] < -REPAIR_TERM)
+            if len(failed) and round_ < REPAIR_ROUNDS:
+                for t in failed:
+                    region[e, max(t - PRECOOL_WINDOW_STEPS, 0):t + 1] = True
+                cost = models[e]["start_cost"] - REPAIR_PENALTY * 2 ** round_ * region[e]
+                current[e], following = _schedule_dp(models[e]["base_nb"], cost, reward, *locks), following + [e]
+        todo = following
+    plans = list(close)
+    for e, ((starts, overlaps, _), run) in best.items():
+        plans[e] = (starts, overlaps, schedule_model_return(starts, models[e]["base_nb"], models[e]["start_cost"],
+                                                            reward, overlaps))
+    runs.update({("dp-repaired", e): best[e][1] if e in best else runs[("dp-close", e)] for e in range(E)})
+    return plans, runs
+
+
+def _planned_runs(seeds, schedules, enabled, todo, plant, scenario, reward, known=None,
+                  grid_f: float = SUPPLY_DP_GRID_F) -> dict:
+    """The supply DP's closed-loop runs of the candidates ``todo`` (indices into seeds/schedules), by
+    :func:`optimise_setpoints` on a ``grid_f`` grid; ``known`` maps a candidate to a run already made (never-swap).
+    Returns {candidate: (return, traces row dict, setpoints (T,))}."""
+    out = dict(known or {})
+    todo = [i for i in todo if i not in out]
+    if todo:
+        plan = optimise_setpoints([seeds[i] for i in todo], schedules[todo], plant, scenario, reward, enabled[todo],
+                                  grid_f=grid_f)
+        for j, i in enumerate(todo):
+            out[i] = (float(plan["traces"]["reward"][j].sum()), {k: v[j] for k, v in plan["traces"].items()},
+                      plan["setpoints_f"][j])
+    return out
+
+
+def _candidate_runs(seeds, names, schedules, models, made: dict, plant, scenario, reward) -> tuple:
+    """Every candidate (names x seeds, schedules (N*E, T, 2)) run with the PI law, and with the supply DP's
+    setpoints (``made``: {(name, seed index): run} those already run) where that can still win: the DP
+    schedules and never swapping always, the others if their
+    :func:`_schedule_bounds` beats the seed's best so far; then each seed's best schedule re-planned on the
+    SUPPLY_DP_FINE_GRID_F grid. Returns (pi traces, pi setpoints (N*E, T), the DP runs {candidate: (return,
+    traces row, setpoints)}, the re-planned runs alike)."""
+    E, T = len(seeds), schedules.shape[1]
+    cases = seeds * len(names)
+    recorder = _RecordSetpoints(ScheduledFeedback(plant, schedules), T)
+    pi = run_episodes(recorder, cases, plant, scenario, reward)
+    never = [i for i in range(len(cases)) if not schedules[i, :, 1].any()]
+    known = {i: (float(models[i % E]["never_swap"]["traces"]["reward"][0].sum()),
+                 {k: v[0] for k, v in models[i % E]["never_swap"]["traces"].items()},
+                 models[i % E]["never_swap"]["setpoints_f"][0]) for i in never}
+    known.update({names.index(name) * E + e: run for (name, e), run in made.items()})
+    first = [i for i in range(len(cases)) if isinstance(names[i // E], str)] + never
+    planned = _planned_runs(cases, schedules, pi["enabled"], first, plant, scenario, reward, known)
+    best = pi["reward"].sum(axis=1).reshape(len(names), E).max(axis=0)
+    for i, (value, _, _) in planned.items():
+        best[i % E] = max(best[i % E], value)
+    bounds = _schedule_bounds(cases, pi["enabled"], plant, scenario, reward)
+    rest = [i for i in range(len(cases)) if i not in planned and bounds[i] > best[i % E]]
+    planned = _planned_runs(cases, schedules, pi["enabled"], rest, plant, scenario, reward, planned)
+    returns = np.maximum(pi["reward"].sum(axis=1), [planned[i][0] if i in planned else -np.inf
+                                                    for i in range(len(cases))])
+    leaders = [e + E * int(np.argmax(returns[e::E])) for e in range(E)]
+    fine = _planned_runs(cases, schedules, pi["enabled"], leaders, plant, scenario, reward,
+                         grid_f=SUPPLY_DP_FINE_GRID_F)
+    return pi, recorder.setpoints, planned, fine
+
+
+def _best_of_runs(seeds, names, candidates, schedules, pi, pi_setpoints, dp_runs: tuple, plant, reward) -> dict:
+    """Each seed's best candidate and setpoint law on the simulator, of the PI runs and the DP runs (``dp_runs``:
+    :func:`_candidate_runs`' two dicts), and what :func:`best_schedule_return` reports of it (its keys but the DP
+    summaries and the timing)."""
+    E = len(seeds)
+    pi_returns = pi["reward"].sum(axis=1)
+    chosen, laws, rows, setpoints = [], [], [], []
+    for e in range(E):
+        runs = [(pi_returns[i], "pi", i, ({k: v[i] for k, v in pi.items()}, pi_setpoints[i]))
+                for i in range(e, len(pi_returns), E)]
+        runs += [(run[i][0], "dp", i, run[i][1:]) for run in dp_runs for i in range(e, len(pi_returns), E) if i in run]
+        _, law, i, (row, setpoint) = max(runs, key=lambda run: run[0])   # the first of equals: PI, DP, re-planned
+        chosen.append(i), laws.append(law), rows.append(row), setpoints.append(setpoint)
+    pick = {key: np.stack([row[key] for row in rows]) for key in rows[0]}
     m = episode_metrics(pick, plant, reward)
-    plans = [candidates[names[i]][e] for e, i in enumerate(best)]
-    held = traces["enabled"] != schedules                           # (candidates * E, T, 2)
-    dp_model = np.array([v for _, _, v in candidates["dp"]])
+    plans = [candidates[names[i // E]][i % E] for i in chosen]
+    never = [i for i in range(len(pi_returns)) if not schedules[i, :, 1].any()]
+    never_best = [max([pi_returns[i] for i in never if i % E == e]
+                      + [run[i][0] for run in dp_runs for i in never if i % E == e and i in run]) for e in range(E)]
     minutes = plant.step_s / 60.0
     return {"task_return": float(np.mean(m["task_return"])), "returns": m["task_return"].tolist(),
-            "kinds": [names[i] if isinstance(names[i], str) else "periodic" for i in best],
+            "kinds": [names[i // E] if isinstance(names[i // E], str) else "periodic" for i in chosen],
+            "setpoint_laws": laws,
+            "setpoints_f": [np.asarray(s).tolist() for s in setpoints],
             "model_returns": [value for _, _, value in plans], "starts": [s for s, _, _ in plans],
             "overlaps": [ks for _, ks, _ in plans], "swap_times_min": [[u * minutes for u in s] for s, _, _ in plans],
-            "dp_return": float(returns[0].mean()), "dp_model_error": float(np.abs(dp_model - returns[0]).max()),
-            "dp_close_return": float(returns[1].mean()),
-            "dp_starts": float(np.mean([len(s) for s, _, _ in candidates["dp"]])),
-            "transient_steps": transient.tolist(),
+            "never_swap_return": float(np.mean(never_best)),
             **{key: float(np.mean(m[key])) for key in STUDY_METRICS if key != "task_return"},
             # steps (not cells) at which a lockout changed the chosen schedule
-            "held_steps": int(held[rows].any(axis=-1).sum()),
-            "seconds": time.perf_counter() - started}
+            "held_steps": int((pick["enabled"] != schedules[chosen]).any(axis=-1).sum())}
 
 
 def startup_sensitivity(seeds, startup_energies_kwh=(5.0, 10.0, 25.0, 50.0, 100.0, 200.0),

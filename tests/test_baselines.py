@@ -342,17 +342,22 @@ BOUND_SEEDS = [10000, 10001, 10002, 10003, 10004]
 
 
 @pytest.fixture(scope="module")
-def preset_optimal():
-    """{preset: {seed: energy-optimal episode energy (kWh), a hand-over}} on BOUND_SEEDS, both presets."""
+def preset_plans():
+    """{preset: {seed: (energy-optimal episode energy (kWh), its actions (T, 2n))}}, a hand-over, on BOUND_SEEDS."""
     out = {}
     for preset in ("paper", "realistic"):
         plant, out[preset] = sim.plant_preset(preset), {}
         for seed in BOUND_SEEDS:
-            controller = baselines.EnergyOptimalController(plant)
-            controller.reset(seed)
-            assert controller.feasible
-            out[preset][seed] = controller.planned_energy_kwh
+            actions, _, energy, _, feasible = baselines.EnergyOptimalController(plant).plan(seed)
+            assert feasible
+            out[preset][seed] = (energy, actions)
     return out
+
+
+@pytest.fixture(scope="module")
+def preset_optimal(preset_plans):
+    """{preset: {seed: energy-optimal episode energy (kWh), a hand-over}} on BOUND_SEEDS, both presets."""
+    return {preset: {seed: plan[0] for seed, plan in plans.items()} for preset, plans in preset_plans.items()}
 
 
 @pytest.mark.parametrize("preset", ["paper", "realistic"])
@@ -446,25 +451,87 @@ REALISTIC = sim.plant_preset("realistic")
 
 
 # every task the README reports: the paper's (and at alpha_h = 10), the realistic plant's, the long-swap one
-@pytest.mark.parametrize("plant, alpha_h", [(PLANT, 30.0), (PLANT, 10.0), (REALISTIC, 30.0), (REALISTIC, 10.0),
-                                             (REALISTIC, baselines.LONG_SWAP_ALPHA_H)])
-def test_the_best_schedule_beats_every_periodic_schedule_of_every_overlap_on_the_simulator(plant, alpha_h):
+TASKS = [(PLANT, 30.0), (PLANT, 10.0), (REALISTIC, 30.0), (REALISTIC, 10.0), (REALISTIC, baselines.LONG_SWAP_ALPHA_H)]
+REFERENCE_SEED = 10001   # where the PI setpoint law fell 306 short of a local search on the realistic plant
+
+
+@pytest.fixture(scope="module")
+def references():
+    """task index -> (best_schedule_return, return_upper_bound, scripted_swap_study rows) on REFERENCE_SEED, each
+    task computed once for the tests that share it."""
+    cache = {}
+
+    def get(task):
+        if task not in cache:
+            plant, alpha_h = TASKS[task]
+            reward, seeds = sim.RewardConfig(alpha_h=alpha_h), [REFERENCE_SEED]
+            cache[task] = (baselines.best_schedule_return(seeds, plant=plant, reward=reward),
+                           baselines.return_upper_bound(seeds, plant, reward=reward),
+                           baselines.scripted_swap_study(seeds, plant=plant, reward=reward))
+        return cache[task]
+    return get
+
+
+@pytest.mark.parametrize("task", range(len(TASKS)))
+def test_the_best_schedule_beats_every_periodic_schedule_of_every_overlap_on_the_simulator(task, references):
+    (plant, alpha_h), (best, _, rows) = TASKS[task], references(task)
     reward = sim.RewardConfig(alpha_h=alpha_h)
-    seeds = range(2)
-    best = baselines.best_schedule_return(seeds, plant=plant, reward=reward)
-    rows = baselines.scripted_swap_study(seeds, plant=plant, reward=reward)
     K = baselines.handover_overlap_steps(plant)
     assert {row["overlap_steps"] for row in rows} == set(range(K + 1))      # every overlap 0..K is in the family
     assert best["task_return"] >= max(row["task_return"] for row in rows) - 1e-9
+    assert best["task_return"] > best["never_swap_return"] >= rows[-1]["task_return"] - 1e-9   # never: its setpoints
     assert best["held_steps"] == 0                                  # no start the DP chose was held by a lockout
     assert best["dp_model_error"] < 1.0                             # the spaced DP's model is the simulator's here
-    # The evaluated value is the simulator's: rerunning the returned schedule gives it back.
+    # The returned numbers are the simulator's: the returned schedule and setpoints, replayed, give them back.
     schedules = np.stack([baselines.handover_schedules(s, 144, ks) for s, ks in zip(best["starts"], best["overlaps"])])
-    traces = baselines.run_episodes(baselines.ScheduledFeedback(plant, schedules), list(seeds), plant, None, reward)
-    np.testing.assert_array_equal(traces["reward"].sum(axis=1), best["returns"])
+    replay = baselines.ScheduledSetpoints(plant, schedules, best["setpoints_f"])
+    result = baselines.evaluate(replay, [REFERENCE_SEED], plant, None, reward)
+    np.testing.assert_array_equal(result["episodes"]["task_return"], best["returns"])
+    assert result["mean"]["chiller_starts"] == best["chiller_starts"]
 
 
-REFERENCE_SEED = 10001   # where the PI setpoint law fell 306 short of a local search on the realistic plant
+class _Replay:
+    """One episode's env actions (T, 2n), replayed (a :class:`baselines.Controller`)."""
+
+    def __init__(self, actions):
+        self.actions = actions
+
+    def reset(self, seed=None):
+        self.t = 0
+
+    def act(self, obs, info):
+        self.t += 1
+        return self.actions[self.t - 1]
+
+
+@pytest.mark.parametrize("task", range(len(TASKS)))
+def test_no_controller_beats_the_return_bound(task, references, preset_plans):
+    (plant, alpha_h), (best, bound, rows) = TASKS[task], references(task)
+    reward, seed = sim.RewardConfig(alpha_h=alpha_h), REFERENCE_SEED
+    energy_optimal = _Replay(preset_plans["paper" if plant == PLANT else "realistic"][seed][1])
+    returns = [baselines.evaluate(controller, [seed], plant, None, reward)["mean"]["task_return"]
+               for controller in (baselines.HeuristicPolicy(plant, reward), energy_optimal)]
+    returns += [row["task_return"] for row in rows] + best["returns"]     # every periodic schedule, the best found
+    assert max(returns) <= bound["returns"][0]
+    assert bound["returns"][0] - best["returns"][0] < 0.015 * bound["returns"][0] + 50.0   # and it is not loose
+
+
+# A batched local search on the simulator (per-step setpoint moves of 1, 0.3, 0.1 and 0.03 °F, hand-over starts
+# moved by a step or deleted; 120 rounds), started from the previous reference's schedules and PI setpoints (4297.3
+# and 1678.9 there), found these returns on REFERENCE_SEED of the realistic plant, alpha_h = 30 and 10.
+LOCAL_SEARCH = {30.0: 4602.99, 10.0: 1792.42}
+
+
+@pytest.mark.parametrize("task", [2, 3])
+def test_the_best_schedule_reaches_a_local_search_from_the_previous_reference(task, references):
+    assert references(task)[0]["returns"][0] >= 0.998 * LOCAL_SEARCH[TASKS[task][1]]
+
+
+def test_the_best_schedule_is_deterministic():
+    scenario = sim.ScenarioConfig(episode_steps=36)              # 3 hours: the same code, a quarter of the time
+    first, again = (baselines.best_schedule_return([REFERENCE_SEED], REALISTIC, scenario) for _ in range(2))
+    for key in ("returns", "starts", "overlaps", "setpoints_f", "kinds", "never_swap_return", "dp_return"):
+        assert again[key] == first[key]
 
 
 @pytest.mark.parametrize("plant", [PLANT, REALISTIC])
