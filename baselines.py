@@ -1951,8 +1951,9 @@ def _schedule_candidates(seeds, models: list, reward, locks: tuple, scenario, pl
 
 REPAIR_TERM = 0.5      # a step whose temperature term is below -0.5 marks where close hand-overs drained the loop
 REPAIR_PENALTY = 2.0   # the return a start there is charged in the first repair round, doubled every round
-REPAIR_ROUNDS = 5      # rounds at most (penalties 2 .. 32); 1-4 cleared every such stretch of seeds 10000-10019
-                       # (realistic plant, alpha_h = 30 and 10)
+REPAIR_ROUNDS = 5      # rounds at most (penalties 2 .. 32). Seeds 10000-10019 of the realistic plant: alpha_h = 30,
+                       # 9 seeds re-solved in up to 4 rounds, the 8 where "dp-close" ran 1584..4477 to 4588..4622;
+                       # alpha_h = 10, 6 seeds in up to 5 rounds, from -162..1175 to 1769..1788
 
 
 def _repaired_schedules(seeds, models: list, close: list, locks: tuple, plant, scenario, reward) -> tuple:
@@ -2016,8 +2017,8 @@ def _planned_runs(seeds, schedules, enabled, todo, plant, scenario, reward, know
 def _candidate_runs(seeds, names, schedules, models, made: dict, plant, scenario, reward) -> tuple:
     """Every candidate (names x seeds, schedules (N*E, T, 2)) run with the PI law, and with the supply DP's
     setpoints (``made``: {(name, seed index): run} those already run) where that can still win: the DP
-    schedules and never swapping always, the others if their
-    :func:`_schedule_bounds` beats the seed's best so far; then each seed's best schedule re-planned on the
+    schedules and never swapping always, the others if their :func:`_schedule_bounds` beats the seed's best
+    so far; then each seed's best schedule re-planned on the
     SUPPLY_DP_FINE_GRID_F grid. Returns (pi traces, pi setpoints (N*E, T), the DP runs {candidate: (return,
     traces row, setpoints)}, the re-planned runs alike)."""
     E, T = len(seeds), schedules.shape[1]
