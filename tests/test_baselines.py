@@ -457,8 +457,8 @@ REFERENCE_SEED = 10001   # where the PI setpoint law fell 306 short of a local s
 
 @pytest.fixture(scope="module")
 def references():
-    """task index -> (best_schedule_return, return_upper_bound, scripted_swap_study rows) on REFERENCE_SEED, each
-    task computed once for the tests that share it."""
+    """task index -> (best_schedule_return, scripted_swap_study rows) on REFERENCE_SEED, each task computed once
+    for the tests that share it."""
     cache = {}
 
     def get(task):
@@ -466,7 +466,6 @@ def references():
             plant, alpha_h = TASKS[task]
             reward, seeds = sim.RewardConfig(alpha_h=alpha_h), [REFERENCE_SEED]
             cache[task] = (baselines.best_schedule_return(seeds, plant=plant, reward=reward),
-                           baselines.return_upper_bound(seeds, plant, reward=reward),
                            baselines.scripted_swap_study(seeds, plant=plant, reward=reward))
         return cache[task]
     return get
@@ -474,7 +473,7 @@ def references():
 
 @pytest.mark.parametrize("task", range(len(TASKS)))
 def test_the_best_schedule_beats_every_periodic_schedule_of_every_overlap_on_the_simulator(task, references):
-    (plant, alpha_h), (best, _, rows) = TASKS[task], references(task)
+    (plant, alpha_h), (best, rows) = TASKS[task], references(task)
     reward = sim.RewardConfig(alpha_h=alpha_h)
     K = baselines.handover_overlap_steps(plant)
     assert {row["overlap_steps"] for row in rows} == set(range(K + 1))      # every overlap 0..K is in the family
@@ -506,14 +505,20 @@ class _Replay:
 
 @pytest.mark.parametrize("task", range(len(TASKS)))
 def test_no_controller_beats_the_return_bound(task, references, preset_plans):
-    (plant, alpha_h), (best, bound, rows) = TASKS[task], references(task)
-    reward, seed = sim.RewardConfig(alpha_h=alpha_h), REFERENCE_SEED
-    energy_optimal = _Replay(preset_plans["paper" if plant == PLANT else "realistic"][seed][1])
-    returns = [baselines.evaluate(controller, [seed], plant, None, reward)["mean"]["task_return"]
-               for controller in (baselines.HeuristicPolicy(plant, reward), energy_optimal)]
-    returns += [row["task_return"] for row in rows] + best["returns"]     # every periodic schedule, the best found
-    assert max(returns) <= bound["returns"][0]
-    assert bound["returns"][0] - best["returns"][0] < 0.015 * bound["returns"][0] + 50.0   # and it is not loose
+    """HBP, the energy-optimal controller and every periodic schedule on two seeds, the best found on one."""
+    (plant, alpha_h), (best, reference_rows) = TASKS[task], references(task)
+    reward, seeds = sim.RewardConfig(alpha_h=alpha_h), [10000, REFERENCE_SEED]
+    bounds = baselines.return_upper_bound(seeds, plant, reward=reward)["returns"]
+    for seed, bound in zip(seeds, bounds):
+        energy_optimal = _Replay(preset_plans["paper" if plant == PLANT else "realistic"][seed][1])
+        returns = [baselines.evaluate(controller, [seed], plant, None, reward)["mean"]["task_return"]
+                   for controller in (baselines.HeuristicPolicy(plant, reward), energy_optimal)]
+        rows = reference_rows if seed == REFERENCE_SEED else baselines.scripted_swap_study([seed], plant=plant,
+                                                                                           reward=reward)
+        returns += [row["task_return"] for row in rows]                   # every periodic schedule of every overlap
+        returns += best["returns"] if seed == REFERENCE_SEED else []      # the best found
+        assert max(returns) <= bound
+    assert bounds[1] - best["returns"][0] < 0.015 * bounds[1] + 50.0     # and the bound is not loose
 
 
 # A batched local search on the simulator (per-step setpoint moves of 1, 0.3, 0.1 and 0.03 °F, hand-over starts
