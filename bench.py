@@ -123,7 +123,7 @@ def train_steps_per_s(agent: str, repeats: int) -> list:
     for seed in range(repeats):
         stamps = []
         hvac_hrl.train(agent, TRAIN_ROUNDS * config.num_envs * EPISODE_STEPS, seed, config, progress=False,
-                       on_episode=lambda done: stamps.append((done, time.perf_counter())))
+                       on_episode=lambda done, stamps=stamps: stamps.append((done, time.perf_counter())))
         (first_steps, first_time), (last_steps, last_time) = stamps[0], stamps[-1]
         out.append((last_steps - first_steps) / (last_time - first_time))
     return out

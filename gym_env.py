@@ -39,7 +39,8 @@ import hvac_hrl
 import sim
 
 RENDER_MODES = ("ansi",)   # render() returns one line of text per building
-# For playback only (Gymnasium asks every env that renders for a rate): 4 steps, 20 simulated minutes, a second.
+# For playback only (Gymnasium asks every env that renders for a rate): 4 steps, 20 simulated minutes, a
+# second.
 RENDER_FPS = 4
 # reset() without a seed draws the scenario seed in 0 .. 2**63 - 1 from the env's np_random: any seed
 # sim.ChillerPlantEnv takes, drawn from a range wide enough that two episodes of a long training never
@@ -73,7 +74,8 @@ def task_configs(plant="paper", reward=None, n_desired: int | None = None, scena
     if isinstance(plant, str):
         plant = sim.plant_preset(plant)               # ValueError naming the presets
     _check(isinstance(plant, sim.PlantConfig),
-           f"plant must be a sim.plant_preset name {list(sim.PLANT_PRESETS)} or a sim.PlantConfig, got {plant!r}")
+           f"plant must be a sim.plant_preset name {list(sim.PLANT_PRESETS)} or a sim.PlantConfig, "
+           f"got {plant!r}")
     configs = (plant, _scenario_config(scenario), reward_config(reward, n_desired))
     return sim.validate_configs(configs)
 
@@ -101,8 +103,8 @@ def reward_config(reward=None, n_desired: int | None = None) -> sim.RewardConfig
     try:
         changes = hvac_hrl.reward_overrides(items, n_d)
     except ValueError as error:     # the command line's rules, named by this face's arguments
-        raise ValueError(str(error).replace("--reward", "reward").replace("--n-desired", "the n_desired argument")) \
-            from None
+        raise ValueError(str(error).replace("--reward", "reward")
+                         .replace("--n-desired", "the n_desired argument")) from None
     return sim.RewardConfig(n_desired=n_d, **changes)
 
 
@@ -114,7 +116,8 @@ def _scenario_config(scenario) -> sim.ScenarioConfig:
            f"scenario must be None, a sim.ScenarioConfig or a dict of its fields, got {scenario!r}")
     fields = [f.name for f in dataclasses.fields(sim.ScenarioConfig)]
     unknown = [key for key in scenario if key not in fields]
-    _check(not unknown, f"scenario: unknown ScenarioConfig fields {unknown}; the fields are {', '.join(fields)}")
+    _check(not unknown,
+           f"scenario: unknown ScenarioConfig fields {unknown}; the fields are {', '.join(fields)}")
     return sim.ScenarioConfig(**scenario)
 
 
@@ -128,7 +131,8 @@ def check_render_mode(render_mode):
 # ---------------------------------------------------------------------------
 # The spaces: the true range of every observed quantity
 # ---------------------------------------------------------------------------
-def observation_bounds(plant: sim.PlantConfig, scenario: sim.ScenarioConfig, reward: sim.RewardConfig) -> tuple:
+def observation_bounds(plant: sim.PlantConfig, scenario: sim.ScenarioConfig,
+                       reward: sim.RewardConfig) -> tuple:
     """(low, high), float64 arrays of ``len(sim.observation_names(n))``: bounds every observation obeys.
 
     Per entry of the table in ``sim.ChillerPlantEnv`` (A = ScenarioConfig.dry_bulb_amplitude_max_f, the
@@ -189,7 +193,8 @@ def _temperature_lows_f(plant: sim.PlantConfig, least_demand_kw: float) -> tuple
     """(least chilled water, least AHU supply) in °F; -inf for both when the demand can be negative."""
     if least_demand_kw < 0.0:
         return -np.inf, -np.inf
-    duty = min(1.0, (plant.return_air_f - plant.setpoint_min_f) / (plant.return_air_f - plant.coil_full_duty_water_f))
+    duty = min(1.0, (plant.return_air_f - plant.setpoint_min_f)
+               / (plant.return_air_f - plant.coil_full_duty_water_f))
     approach = plant.coil_approach_f + plant.coil_approach_f_per_kw * least_demand_kw
     return plant.setpoint_min_f, plant.setpoint_min_f + duty * approach
 
@@ -214,7 +219,8 @@ def _max_power_kw(plant: sim.PlantConfig, scenario: sim.ScenarioConfig) -> float
     return plant.n_chillers * (per_chiller_kw + start_kw)
 
 
-def observation_space(plant: sim.PlantConfig, scenario: sim.ScenarioConfig, reward: sim.RewardConfig) -> spaces.Box:
+def observation_space(plant: sim.PlantConfig, scenario: sim.ScenarioConfig,
+                      reward: sim.RewardConfig) -> spaces.Box:
     """The Box of one building's observation: :func:`observation_bounds`, float64 as sim's envs return it
     (a float32 space would round every observation; ``gymnasium.wrappers.DtypeObservation`` does that
     for who wants it)."""
@@ -236,9 +242,11 @@ def check_reset_options(options, scenario: sim.ScenarioConfig) -> None:
     checks everything else."""
     value = options.get("dry_bulb_amplitude_f") if isinstance(options, Mapping) else None
     if _is_number(value) and value > scenario.dry_bulb_amplitude_max_f:
-        raise ValueError(f"options['dry_bulb_amplitude_f'] must be <= ScenarioConfig.dry_bulb_amplitude_max_f "
-                         f"({scenario.dry_bulb_amplitude_max_f:g} °F), the range observation_space is built for; "
-                         f"got {value!r} (make the env with scenario={{'dry_bulb_amplitude_max_f': ...}} instead)")
+        raise ValueError(f"options['dry_bulb_amplitude_f'] must be <= "
+                         f"ScenarioConfig.dry_bulb_amplitude_max_f "
+                         f"({scenario.dry_bulb_amplitude_max_f:g} °F), the range observation_space is "
+                         f"built for; got {value!r} (make the env with "
+                         f"scenario={{'dry_bulb_amplitude_max_f': ...}} instead)")
 
 
 # ---------------------------------------------------------------------------
@@ -287,7 +295,8 @@ class ChillerPlantGymEnv(gymnasium.Env):
                  render_mode: str | None = None):
         self.render_mode = check_render_mode(render_mode)
         self.native = sim.ChillerPlantEnv(*task_configs(plant, reward, n_desired, scenario))
-        self.observation_space = observation_space(self.native.plant, self.native.scenario, self.native.reward_cfg)
+        self.observation_space = observation_space(self.native.plant, self.native.scenario,
+                                                   self.native.reward_cfg)
         self.action_space = action_space(self.native.plant)
         self.scenario_seed = None   # the seed of the current episode's scenario
         self._last = None           # (info, reward) of the last reset or step, for render()
@@ -304,7 +313,8 @@ class ChillerPlantGymEnv(gymnasium.Env):
         return obs, info
 
     def step(self, action):
-        """One 5-minute step; ``action`` of shape (2n,). Returns (obs, reward, terminated, truncated, info)."""
+        """One 5-minute step; ``action`` of shape (2n,).
+        Returns (obs, reward, terminated, truncated, info)."""
         obs, reward, terminated, truncated, info = self.native.step(action)
         self._last = (info, reward)
         return obs, reward, terminated, truncated, info
@@ -312,7 +322,8 @@ class ChillerPlantGymEnv(gymnasium.Env):
     def render(self):
         """``"ansi"``: one line of text of the state after the last reset or step; None without a mode."""
         if self.render_mode is None:
-            gymnasium.logger.warn("render() was called without a render_mode; make the env with render_mode='ansi'")
+            gymnasium.logger.warn("render() was called without a render_mode; "
+                                  "make the env with render_mode='ansi'")
             return None
         _check_reset(self._last)
         info, reward = self._last
@@ -349,8 +360,8 @@ class VecChillerPlantGymEnv(VectorEnv):
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": RENDER_FPS,
                 "autoreset_mode": AutoresetMode.NEXT_STEP}
 
-    def __init__(self, num_envs: int = 1, plant="paper", reward=None, n_desired: int | None = None, scenario=None,
-                 render_mode: str | None = None):
+    def __init__(self, num_envs: int = 1, plant="paper", reward=None, n_desired: int | None = None,
+                 scenario=None, render_mode: str | None = None):
         self.render_mode = check_render_mode(render_mode)
         self.native = sim.VecChillerPlantEnv(num_envs, *task_configs(plant, reward, n_desired, scenario))
         self.num_envs = self.native.num_envs
@@ -373,13 +384,15 @@ class VecChillerPlantGymEnv(VectorEnv):
             super().reset(seed=int(seed))
         elif seed is not None:      # B seeds: Gymnasium's seeding takes one int, NumPy's takes a list
             self.np_random = np.random.default_rng([int(s) for s in seed])
-        self.scenario_seed = int(scenario_seed) if np.ndim(scenario_seed) == 0 else [int(s) for s in scenario_seed]
+        self.scenario_seed = (int(scenario_seed) if np.ndim(scenario_seed) == 0
+                              else [int(s) for s in scenario_seed])
         self._autoreset, self._last = False, (info, None)
         return obs, info
 
     def step(self, actions):
         """One 5-minute step in every building; ``actions`` of shape (B, 2n). Returns (obs, rewards,
-        terminations, truncations, info), each with a leading axis of B (next-step autoreset: see the class)."""
+        terminations, truncations, info), each with a leading axis of B (next-step autoreset: see the
+        class)."""
         if self._autoreset:     # the episodes ended last step: this one starts the next, ignoring actions
             obs, info = self.reset()
             zeros = np.zeros(self.num_envs, dtype=bool)
@@ -392,7 +405,8 @@ class VecChillerPlantGymEnv(VectorEnv):
     def render(self):
         """``"ansi"``: a tuple of B lines of text, one per building; None without a render mode."""
         if self.render_mode is None:
-            gymnasium.logger.warn("render() was called without a render_mode; make the env with render_mode='ansi'")
+            gymnasium.logger.warn("render() was called without a render_mode; "
+                                  "make the env with render_mode='ansi'")
             return None
         _check_reset(self._last)
         info, rewards = self._last
@@ -411,7 +425,8 @@ def _check(condition: bool, message: str) -> None:
 
 def _is_number(value) -> bool:
     """A real number (Python's or NumPy's), not a bool."""
-    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+    return (isinstance(value, (int, float, np.integer, np.floating))
+            and not isinstance(value, (bool, np.bool_)))
 
 
 def _number_text(value) -> str:
@@ -431,16 +446,19 @@ def _check_reset(last) -> None:
 
 
 def _building(info: dict, b: int) -> dict:
-    """Building b's entries of a vector env's info (arrays with a leading batch axis; the step count is one int)."""
+    """Building b's entries of a vector env's info (arrays with a leading batch axis; the step count is one
+    int)."""
     keys = ("temperature_f", "chilled_water_f", "power_kw", "enabled", "setpoints_f")
     return {"time_step": info["time_step"], **{key: np.asarray(info[key])[b] for key in keys}}
 
 
 def _ansi_line(info: dict, reward, episode_steps: int) -> str:
-    """One line of text of a building's state after a reset or step (its info and reward; None after a reset)."""
+    """One line of text of a building's state after a reset or step (its info and reward; None after a
+    reset)."""
     on = "".join("1" if flag else "0" for flag in np.atleast_1d(info["enabled"]))
     setpoints = " ".join(f"{sp:.1f}" for sp in np.atleast_1d(info["setpoints_f"]))
-    text = (f"step {int(info['time_step']):3d}/{episode_steps} | supply {float(info['temperature_f']):5.1f} °F"
+    text = (f"step {int(info['time_step']):3d}/{episode_steps}"
+            f" | supply {float(info['temperature_f']):5.1f} °F"
             f" | water {float(info['chilled_water_f']):5.1f} °F | power {float(info['power_kw']):6.1f} kW"
             f" | on {on} | setpoints {setpoints} °F")
     return text + ("" if reward is None else f" | reward {float(reward):+.3f}")

@@ -23,7 +23,8 @@ HRL = dict(family="two-level", preset="dmpo", hla_preset="dmpo_discrete", step_g
 
 # ACME's categorical MPO (acme/agents/jax/mpo, CategoricalPolicyLossConfig): log-temperature and log-alpha
 # parameters start at 3 and the KL bound is 0.0025 (ours: 10, 10 and 0.01; README deviations).
-ACME_CATEGORICAL_DUALS = {"init_temperature_param": 3.0, "init_alpha_mean_param": 3.0, "epsilon_policy": 0.0025}
+ACME_CATEGORICAL_DUALS = {"init_temperature_param": 3.0, "init_alpha_mean_param": 3.0,
+                          "epsilon_policy": 0.0025}
 ACME_SAMPLES_PER_INSERT = 32.0       # ACME's samples per insert (its MPO and D4PG configs)
 
 for name, label, color, description, changes in (
@@ -31,7 +32,8 @@ for name, label, color, description, changes in (
          "(a) HRL with step goals 12, 24, 48 (1, 2, 4 h): no goal shorter than MARL's hour",
          {"config": {"step_goals": (12, 24, 48)}}),
         ("hrl_goals6", "HRL, goals 30 min-4 h", "#9edae5",
-         "(a) HRL with step goals 6, 12, 24, 48 (30 min .. 4 h)", {"config": {"step_goals": (6, 12, 24, 48)}}),
+         "(a) HRL with step goals 6, 12, 24, 48 (30 min .. 4 h)",
+         {"config": {"step_goals": (6, 12, 24, 48)}}),
         ("hrl_policy_at_horizon", "HRL, policy at horizon", "#bcbd22",
          "(b) HRL whose HLA applies its policy loss at horizon states too (policy_on_terminal=True, ACME's)",
          {"hla_learner": {"policy_on_terminal": True}}),
@@ -50,5 +52,12 @@ for name, label, color, description, changes in (
         ("hrl_hla_per_insert", "HRL, HLA updates per insert", "#ffbb78",
          f"(f) HRL whose HLA updates {ACME_SAMPLES_PER_INSERT:g} samples per transition it stores",
          {"config": {"hla_samples_per_insert": ACME_SAMPLES_PER_INSERT}}),
+        # Two of the fixes the single changes found, together (README, "Why HRL short-cycles"):
+        ("hrl_paid_goals12", "HRL, paid R(t), goals 1-4 h", "#8b0000",
+         "(a + c) HRL with step goals 12, 24, 48 whose HLA is paid R(t)",
+         {"config": {"step_goals": (12, 24, 48), "hla_terms": hvac_hrl.TASK_TERMS}}),
+        ("hrl_goals12_updates4", "HRL, goals 1-4 h, 4 HLA updates", "#006d77",
+         "(a + f) HRL with step goals 12, 24, 48 whose HLA updates 4 times a step, as the LLA does",
+         {"config": {"step_goals": (12, 24, 48), "hla_updates_per_step": 4.0}}),
 ):
     hvac_hrl.register(name, label=label, color=color, description=description, **HRL, **changes)

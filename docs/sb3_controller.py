@@ -3,8 +3,10 @@
 The worked example of docs/USING_WITH_SB3.md. It needs Gymnasium, PyTorch and Stable-Baselines3, which the
 project's own files do not (see that page for the install). From the repository's root:
 
-    python docs/sb3_controller.py train --algo sac --steps 100000     # saves runs/sb3/sac_realistic_alpha_h10.zip
-    python docs/sb3_controller.py evaluate                             # seeds 10000-10019, as reproduce.py's agents
+    # saves runs/sb3/sac_realistic_alpha_h10.zip
+    python docs/sb3_controller.py train --algo sac --steps 100000
+    # seeds 10000-10019, as reproduce.py's agents
+    python docs/sb3_controller.py evaluate
 
 :func:`make_controller` is the factory for ``reproduce.py --controller docs.sb3_controller:make_controller``
 (that flag is being added): it loads the model named by the environment variable ``HVAC_SB3_MODEL`` (else
@@ -31,10 +33,13 @@ import baselines  # noqa: E402
 import hvac_hrl  # noqa: E402
 import sim  # noqa: E402
 
-MODEL_ENV = "HVAC_SB3_MODEL"                                        # the environment variable make_controller reads
-DEFAULT_MODEL = ROOT / "runs" / "sb3" / "sac_realistic_alpha_h10.zip"   # train's default output (not committed)
+# the environment variable make_controller reads
+MODEL_ENV = "HVAC_SB3_MODEL"
+# train's default output (not committed)
+DEFAULT_MODEL = ROOT / "runs" / "sb3" / "sac_realistic_alpha_h10.zip"
 TASK = {"plant": "realistic", "reward": {"alpha_h": 10.0}}          # the task of docs/USING_WITH_SB3.md
-ALGOS = ("sac", "ddpg")                                             # SB3's continuous-action off-policy learners
+# SB3's continuous-action off-policy learners
+ALGOS = ("sac", "ddpg")
 EVAL_SEEDS = range(hvac_hrl.EVAL_SEED_BASE, hvac_hrl.EVAL_SEED_BASE + 20)   # the project's evaluation seeds
 REPORTED = ("task_return", "energy_kwh", "chiller_starts", "violation_steps", "handovers", "short_cycles")
 
@@ -67,10 +72,11 @@ def make_controller(path: str | os.PathLike | None = None) -> SB3Controller:
         path: the model's .zip; None reads ``$HVAC_SB3_MODEL``, else :data:`DEFAULT_MODEL`. The .json that
             ``train`` writes beside it names the algorithm and the task (without it: SAC on :data:`TASK`).
     """
-    import gym_env                        # here, not at the top: imports Gymnasium
+    import gym_env  # here, not at the top: imports Gymnasium
     path = pathlib.Path(path or os.environ.get(MODEL_ENV) or DEFAULT_MODEL)
     if not path.exists():
-        raise FileNotFoundError(f"no SB3 model at {path}: train one with `python docs/sb3_controller.py train`, "
+        raise FileNotFoundError(f"no SB3 model at {path}: train one with "
+                                f"`python docs/sb3_controller.py train`, "
                                 f"or set {MODEL_ENV} to a model's .zip")
     meta_path = path.with_suffix(".json")
     meta = json.loads(meta_path.read_text()) if meta_path.exists() else {"algo": "sac", "task": TASK}
@@ -83,8 +89,10 @@ def train(algo: str, steps: int, seed: int, out: pathlib.Path) -> dict:
     to ``out`` and, beside it, a .json of the algorithm, task, versions and wall time (returned)."""
     import gymnasium as gym
     import torch
+
     import gym_env  # noqa: F401  (registers sim.GYM_ENV_ID)
-    torch.set_num_threads(1)              # small networks: one thread is as fast and leaves the other core free
+    # small networks: one thread is as fast and leaves the other core free
+    torch.set_num_threads(1)
     env = gym.make(sim.GYM_ENV_ID, **TASK)
     model = _algo_class(algo)("MlpPolicy", env, seed=seed, device="cpu", verbose=0)
     start = time.perf_counter()
@@ -128,8 +136,10 @@ def main(argv=None) -> None:
     learn = commands.add_parser("train", help="train an SB3 learner on the task, save the model")
     learn.add_argument("--algo", choices=ALGOS, default="sac", help="SB3 algorithm (default: sac)")
     learn.add_argument("--steps", type=int, default=100_000, help="env steps (default: 100000)")
-    learn.add_argument("--seed", type=int, default=0, help="SB3's seed: network, exploration, scenarios (default: 0)")
-    learn.add_argument("--out", type=pathlib.Path, default=DEFAULT_MODEL, help=f"model path (default: {DEFAULT_MODEL})")
+    learn.add_argument("--seed", type=int, default=0,
+                       help="SB3's seed: network, exploration, scenarios (default: 0)")
+    learn.add_argument("--out", type=pathlib.Path, default=DEFAULT_MODEL,
+                       help=f"model path (default: {DEFAULT_MODEL})")
     judge = commands.add_parser("evaluate", help="evaluate a saved model on seeds 10000-10019")
     judge.add_argument("--model", type=pathlib.Path, default=None, help=f"model path (default: ${MODEL_ENV}, "
                                                                          f"else {DEFAULT_MODEL})")
