@@ -5,9 +5,13 @@ import numpy as np
 
 import sim
 
-# Twenty scenario seeds; the last two fix the dry-bulb amplitude at the ends of its range (paper §5.2: 1..10 °F).
+# Twenty scenario seeds; the last two fix the dry-bulb amplitude at the ends of its range (paper §5.2:
+# 1..10 °F).
 SEEDS = list(range(20))
 OPTIONS = [None] * 18 + [{"dry_bulb_amplitude_f": 1.0}, {"dry_bulb_amplitude_f": 10.0}]
+# The evaluation's first five scenario seeds (reproduce.py's EVAL_SEEDS start at 10000): the energy bound's
+# and the return bound's tests run on these.
+BOUND_SEEDS = [10000, 10001, 10002, 10003, 10004]
 
 
 def run_episode(controller, seed=0, options=None, env=None):

@@ -82,7 +82,8 @@ def test_n_step_transitions_hand_computed_truncation_bootstraps():
     rewards = np.array([1.0, 2.0, 3.0, 4.0])
     o, a, r, d, o2 = agents.n_step_transitions(obs, actions, rewards, n=2, gamma=0.5)
     np.testing.assert_allclose(r, [1 + 0.5 * 2, 2 + 0.5 * 3, 3 + 0.5 * 4, 4])
-    np.testing.assert_allclose(d, [0.25, 0.25, 0.25, 0.5])       # the last one: one step left, still bootstraps
+    # the last one: one step left, still bootstraps
+    np.testing.assert_allclose(d, [0.25, 0.25, 0.25, 0.5])
     np.testing.assert_array_equal(o2[:, 0], [2, 3, 4, 4])
     np.testing.assert_array_equal(o[:, 0], [0, 1, 2, 3])
 
@@ -132,14 +133,15 @@ def test_continuous_learners_solve_a_contextual_bandit(kind):
     """One-step task: reward -||a - a*(s)||^2. Threshold: greedy mean reward >= -0.05 after 1,500 updates."""
     rng = np.random.default_rng(0)
     learner = agents.make_learner(kind, 2, 2, seed=0, **FAST, **CONTINUOUS_BANDIT[kind])
-    for step in range(300):
+    for _step in range(300):
         obs = _bandit_context(rng, 32)
         action = learner.act(obs, explore=True)
         learner.observe(obs, action, _bandit_reward(obs, action), np.zeros(32), obs)
         if learner.can_update:
             for _ in range(5):
                 stats = learner.update()
-    assert stats["policy_skipped_total"] == 0.0          # every transition is terminal, the policy still learns
+    # every transition is terminal, the policy still learns
+    assert stats["policy_skipped_total"] == 0.0
     obs = _bandit_context(rng, 1000)
     reward = float(np.mean(_bandit_reward(obs, learner.act(obs, explore=False))))
     print(f"{kind} bandit greedy reward {reward:.4f}")
@@ -170,7 +172,7 @@ def test_continuous_learners_control_a_point_mass(kind):
     """Ten steps; doing nothing returns about -3.4, the best policy about -0.14. Threshold: >= -0.8."""
     rng = np.random.default_rng(1)
     learner = agents.make_learner(kind, 2, 1, seed=1, **FAST, **POINT_MASS[kind])
-    for episode in range(60):
+    for _episode in range(60):
         obs, actions, rewards = _point_mass_episode(learner, rng, 32, explore=True)
         learner.observe(*agents.n_step_transitions(obs, actions, rewards, n=3, gamma=0.95, terminated=True))
         if learner.can_update:
@@ -193,7 +195,7 @@ def test_discrete_mpo_finds_the_best_arm_of_a_contextual_bandit():
     rng = np.random.default_rng(2)
     table = rng.uniform(0, 1, (4, 5))
     learner = agents.make_learner("dmpo_discrete", 4, 5, seed=2, **DISCRETE_FAST)
-    for step in range(150):
+    for _step in range(150):
         context = rng.integers(0, 4, 32)
         obs = np.eye(4)[context]
         arm = learner.act(obs, explore=True)
@@ -215,7 +217,8 @@ def test_a_policy_step_skipped_on_all_terminal_data_warns_once_and_shows_in_the_
     obs = rng.normal(size=(64, 3))
     learner.observe(obs, learner.act(obs, explore=True), rng.normal(size=64), np.zeros(64), obs)
     policy_before = learner.policy.flat.copy()
-    with pytest.warns(RuntimeWarning, match=r"'dmpo_discrete'.*skipped its policy step.*policy_on_terminal=False"):
+    with pytest.warns(RuntimeWarning,
+                      match=r"'dmpo_discrete'.*skipped its policy step.*policy_on_terminal=False"):
         first = learner.update()
     assert first["policy_skipped"] == 1.0 and first["policy_skipped_total"] == 1.0
     with warnings.catch_warnings():
@@ -230,7 +233,7 @@ def test_discrete_mpo_with_two_heads_finds_the_best_pair():
     rng = np.random.default_rng(3)
     r1, r2 = rng.uniform(0, 1, (3, 3)), rng.uniform(0, 1, (3, 2))
     learner = agents.make_learner("dmpo_discrete", 3, (3, 2), seed=3, **DISCRETE_FAST)
-    for step in range(150):
+    for _step in range(150):
         context = rng.integers(0, 3, 32)
         obs = np.eye(3)[context]
         a = learner.act(obs, explore=True)
@@ -249,7 +252,7 @@ def test_discrete_mpo_finds_the_best_action_of_a_chain():
     must be 'right' in all five states (it needs bootstrapping across up to four steps)."""
     rng = np.random.default_rng(4)
     learner = agents.make_learner("dmpo_discrete", 5, 2, seed=4, **DISCRETE_FAST)
-    for step in range(400):
+    for _step in range(400):
         state = rng.integers(0, 5, 32)
         action = learner.act(np.eye(5)[state], explore=True)
         right = action == 1
@@ -277,7 +280,8 @@ def _trained(kind, action_dim, seed, updates=30):
     return learner
 
 
-@pytest.mark.parametrize("kind,action_dim", [("ddpg", 2), ("d4pg", 2), ("dmpo", 2), ("dmpo_discrete", (2, 3))])
+@pytest.mark.parametrize("kind,action_dim",
+                         [("ddpg", 2), ("d4pg", 2), ("dmpo", 2), ("dmpo_discrete", (2, 3))])
 def test_same_seed_same_weights_bit_for_bit(kind, action_dim):
     a, b = _trained(kind, action_dim, 7), _trained(kind, action_dim, 7)
     for net in ("critic", "policy"):
@@ -287,7 +291,8 @@ def test_same_seed_same_weights_bit_for_bit(kind, action_dim):
     assert not np.array_equal(a.policy.params["W0"], c.policy.params["W0"])
 
 
-@pytest.mark.parametrize("kind,action_dim", [("ddpg", 2), ("d4pg", 2), ("dmpo", 2), ("dmpo_discrete", (2, 3))])
+@pytest.mark.parametrize("kind,action_dim",
+                         [("ddpg", 2), ("d4pg", 2), ("dmpo", 2), ("dmpo_discrete", (2, 3))])
 def test_save_and_load_round_trip(tmp_path, kind, action_dim):
     learner = _trained(kind, action_dim, 5)
     path = tmp_path / f"{kind}.npz"
@@ -450,7 +455,8 @@ def test_config_rejects_nan_and_inf_naming_the_field(name, value):
     ("min_replay", -1, r"an integer in 0\.\.10000000"), ("target_period", 0, r"an integer in 1\.\."),
     ("policy_lr", 0.0, "a finite number > 0"), ("sigma", -0.1, "a finite number >= 0"),
     ("discount", 1.01, "a finite number >= 0 and <= 1"),
-    ("clip_norm", "40", "a finite number > 0"), ("critic_hidden", (64, 0), r"a tuple of integer layer widths in 1\.\."),
+    ("clip_norm", "40", "a finite number > 0"),
+    ("critic_hidden", (64, 0), r"a tuple of integer layer widths in 1\.\."),
     ("critic_hidden", (64.5,), "a tuple of integer layer widths in"), ("discrete", "yes", "True or False"),
     ("policy_on_terminal", 1, "True or False"), ("action_dim", 2.5, r"an integer in 1\.\.4096"),
     ("action_dim", 0, r"an integer in 1\.\.4096"), ("dtype", "float16", "one of"),
@@ -463,7 +469,8 @@ def test_config_rejects_wrong_types_and_ranges(name, value, allowed):
 def test_config_accepts_numpy_scalars_and_json_lists():
     config = agents.LearnerConfig(batch_size=np.int64(64), critic_lr=np.float32(1e-3), critic_hidden=[8, 8])
     assert config.critic_hidden == (8, 8)
-    assert agents.config_from_json(__import__("json").dumps(__import__("dataclasses").asdict(config))) == config
+    assert agents.config_from_json(__import__("json").dumps(__import__("dataclasses").asdict(config))) \
+        == config
 
 
 def test_explore_must_be_a_bool():
@@ -496,7 +503,8 @@ def test_policy_on_terminal_false_leaves_terminal_next_states_out_of_the_policy_
                                       **dict(FAST, batch_size=32, min_replay=32))
         rng = np.random.default_rng(0)
         obs = rng.normal(size=(64, 3))
-        learner.observe(obs, learner.act(obs, explore=True), rng.normal(size=64), discount, rng.normal(size=(64, 3)))
+        learner.observe(obs, learner.act(obs, explore=True), rng.normal(size=64), discount,
+                        rng.normal(size=(64, 3)))
         critic_before = learner.critic.params["W0"].copy()
         learner.update()
         assert not np.array_equal(learner.critic.params["W0"], critic_before)   # the critic learns either way
@@ -525,14 +533,17 @@ def test_a_checkpoint_of_another_format_version_is_refused_by_name(tmp_path):
     assert agents.load_learner(str(tmp_path / "now.npz")).config == learner.config
     state = learner.state_dict()
     assert int(state["format_version"]) == agents.CHECKPOINT_VERSION
-    files.save_npz(str(tmp_path / "other.npz"), dict(state, format_version=np.array(agents.CHECKPOINT_VERSION + 1)))
+    files.save_npz(str(tmp_path / "other.npz"),
+                   dict(state, format_version=np.array(agents.CHECKPOINT_VERSION + 1)))
     unversioned = {k: v for k, v in state.items() if k != "format_version"}
     files.save_npz(str(tmp_path / "unversioned.npz"), unversioned)
-    for name, words in (("other", f"format version {agents.CHECKPOINT_VERSION + 1}"), ("unversioned", "no format version")):
+    for name, words in (("other", f"format version {agents.CHECKPOINT_VERSION + 1}"),
+                        ("unversioned", "no format version")):
         path = str(tmp_path / f"{name}.npz")
         with pytest.raises(ValueError, match=words) as error:
             agents.load_learner(path)
-        assert path in str(error.value) and f"reads format version {agents.CHECKPOINT_VERSION}" in str(error.value)
+        assert path in str(error.value) \
+            and f"reads format version {agents.CHECKPOINT_VERSION}" in str(error.value)
 
 
 def test_every_preset_keeps_acmes_policy_on_terminal():
@@ -683,21 +694,28 @@ def _inf_moment(state):
 @pytest.mark.parametrize("change,match", [
     (lambda s: s.pop("critic.W1"), r"critic\.W1 is missing"),
     (lambda s: s.pop("config"), r"config is missing"),
-    (lambda s: s.update(config=np.array("{not json")), r"config is not a LearnerConfig's JSON \(JSONDecodeError"),
-    (lambda s: s.update(config=np.array('{"bogus": 1}')), r"config is not a LearnerConfig's JSON \(TypeError"),
+    (lambda s: s.update(config=np.array("{not json")),
+     r"config is not a LearnerConfig's JSON \(JSONDecodeError"),
+    (lambda s: s.update(config=np.array('{"bogus": 1}')),
+     r"config is not a LearnerConfig's JSON \(TypeError"),
     (lambda s: s.update(config=np.array('[1, 2]')), r"config is not a LearnerConfig's JSON"),
-    (lambda s: s.update(config=np.array('{"batch_size": -5}')), r"config is not a LearnerConfig's JSON .*batch_size"),
-    (lambda s: s.update({"policy.W0": s["policy.W0"][:1]}), r"policy\.W0 has shape \(1, 32\), its config needs "
-                                                             r"exactly \(3, 32\)"),
+    (lambda s: s.update(config=np.array('{"batch_size": -5}')),
+     r"config is not a LearnerConfig's JSON .*batch_size"),
+    (lambda s: s.update({"policy.W0": s["policy.W0"][:1]}),
+     r"policy\.W0 has shape \(1, 32\), its config needs "
+     r"exactly \(3, 32\)"),
     (lambda s: s.update({"dual.temperature_param": np.zeros(())}), r"dual\.temperature_param has shape \(\)"),
     (_nan_weight, r"policy\.W0 holds 1 non-finite values"),
     (_inf_moment, r"critic_opt\.v\.b1 holds 32 non-finite values"),
     (lambda s: s.update(steps=np.array(-3)), r"steps must be an integer >= 0"),
     (lambda s: s.update(steps=np.array(2.5)), r"steps has dtype float64, needs integers"),
-    (lambda s: s.update({"critic.b0": np.array(["a"] * 32)}), r"critic\.b0 has dtype <U1, needs real numbers"),
-    (lambda s: s.update(rng=np.array('{"bit_generator": "nope"}')), r"rng is not a NumPy bit generator's state"),
+    (lambda s: s.update({"critic.b0": np.array(["a"] * 32)}),
+     r"critic\.b0 has dtype <U1, needs real numbers"),
+    (lambda s: s.update(rng=np.array('{"bit_generator": "nope"}')),
+     r"rng is not a NumPy bit generator's state"),
 ])
-def test_load_learner_turns_every_bad_array_into_one_error_naming_the_file_and_the_key(tmp_path, change, match):
+def test_load_learner_turns_every_bad_array_into_one_error_naming_the_file_and_the_key(tmp_path, change,
+                                                                                         match):
     bad = _rewritten(tmp_path, change)
     with pytest.raises(ValueError, match=rf"^{__import__('re').escape(str(bad))}: {match}"):
         agents.load_learner(str(bad))
@@ -734,15 +752,18 @@ def test_a_wrongly_shaped_weight_is_not_broadcast_even_where_it_could_be(tmp_pat
     assert state["policy.W0"].shape == (4, 64)
     state["policy.W0"] = state["policy.W0"][:1]
     files.save_npz(str(path), state)
-    with pytest.raises(ValueError, match=r"policy\.W0 has shape \(1, 64\), its config needs exactly \(4, 64\)"):
+    with pytest.raises(ValueError,
+                       match=r"policy\.W0 has shape \(1, 64\), its config needs exactly \(4, 64\)"):
         agents.load_learner(str(path))
 
 
 @pytest.mark.parametrize("kind,action_dim,action,match", [
     ("dmpo", 2, np.array([[5.0, 0.0]]), r"continuous actions must be in \[-1, 1\].*got \[5.0\]"),
     ("ddpg", 2, np.array([[0.0, -1.5]]), r"continuous actions must be in \[-1, 1\]"),
-    ("dmpo", 2, np.array([[0.1, 0.2]]).T, r"action must have shape \(1, 2\) for 1 observations, got \(2, 1\)"),
-    ("dmpo", 1, np.zeros((1, 2)), r"action must have shape \(2, 1\) for 2 observations \(or \(2,\)\), got \(1, 2\)"),
+    ("dmpo", 2, np.array([[0.1, 0.2]]).T,
+     r"action must have shape \(1, 2\) for 1 observations, got \(2, 1\)"),
+    ("dmpo", 1, np.zeros((1, 2)),
+     r"action must have shape \(2, 1\) for 2 observations \(or \(2,\)\), got \(1, 2\)"),
     ("dmpo", 2, np.array([[np.nan, 0.0]]), r"actions must be finite"),
     ("dmpo_discrete", 3, np.array([1.7]), r"discrete actions must be integers .*got \[1.7\]"),
     ("dmpo_discrete", (2, 3), np.array([[1, 2, 0]]), r"action must have shape \(1, 2\)"),
@@ -762,7 +783,8 @@ def test_observe_takes_what_act_and_the_training_loops_pass():
     integral floats for discrete actions are stored as they are."""
     rng = np.random.default_rng(0)
     obs = rng.normal(size=(64, 3))
-    for kind, action_dim in (("ddpg", 2), ("d4pg", 1), ("dmpo", 2), ("dmpo_discrete", (2, 3)), ("dmpo_discrete", 4)):
+    for kind, action_dim in (("ddpg", 2), ("d4pg", 1), ("dmpo", 2), ("dmpo_discrete", (2, 3)),
+                             ("dmpo_discrete", 4)):
         learner = agents.make_learner(kind, 3, action_dim, seed=0, sigma=5.0)   # noise far outside [-1, 1]
         action = learner.act(obs, explore=True)
         learner.observe(obs, action, np.zeros(64), np.zeros(64), obs)
@@ -774,7 +796,8 @@ def test_observe_takes_what_act_and_the_training_loops_pass():
 
 @pytest.mark.parametrize("seed", [-1, 2.5, True, "0", None])
 def test_make_learner_refuses_a_bad_seed_naming_it(seed):
-    with pytest.raises(ValueError, match=rf"seed must be an integer >= 0, got {__import__('re').escape(repr(seed))}"):
+    with pytest.raises(ValueError,
+                       match=rf"seed must be an integer >= 0, got {__import__('re').escape(repr(seed))}"):
         agents.make_learner("dmpo", 3, 2, seed=seed)
     assert agents.make_learner("dmpo", 3, 2, seed=np.int64(3)).rng.integers(100) == \
         agents.make_learner("dmpo", 3, 2, seed=3).rng.integers(100)

@@ -48,7 +48,8 @@ def test_linear_gradients_2d_and_3d():
     for shape in ((5, 4), (3, 5, 4)):
         x, W, b = RNG.normal(size=shape), RNG.normal(size=(4, 3)), RNG.normal(size=3)
         upstream = RNG.normal(size=shape[:-1] + (3,))
-        loss = lambda: float(np.sum(agents.linear_forward(x, W, b)[0] * upstream))
+        loss = lambda x=x, W=W, b=b, upstream=upstream: float(
+            np.sum(agents.linear_forward(x, W, b)[0] * upstream))
         dx, dW, db = agents.linear_backward(upstream, agents.linear_forward(x, W, b)[1], W)
         check(dx, loss, x)
         check(dW, loss, W)
@@ -173,7 +174,8 @@ def test_gaussian_kl_terms_match_their_closed_form():
                                                         np.zeros(3), np.zeros(3))
     # KL(N(m1, s1) || N(m2, s2)) = log(s2/s1) + (s1^2 + (m1 - m2)^2) / (2 s2^2) - 1/2
     kl = lambda m1, s1, m2, s2: np.log(s2 / s1) + (s1**2 + (m1 - m2) ** 2) / (2 * s2**2) - 0.5
-    np.testing.assert_allclose(kl_mean, kl(target_mean, target_std, mean, target_std).mean(axis=0), rtol=1e-12)
+    np.testing.assert_allclose(kl_mean, kl(target_mean, target_std, mean, target_std).mean(axis=0),
+                               rtol=1e-12)
     np.testing.assert_allclose(kl_std, kl(target_mean, target_std, target_mean, std).mean(axis=0), rtol=1e-12)
 
 
@@ -202,7 +204,8 @@ def test_learner_mpo_gradients_through_the_gaussian_head_and_the_duals():
     stats, policy_grads, dual_grads = run()
     for key, value in learner.policy.params.items():
         check(policy_grads[key], lambda: run()[0]["policy_loss"], value)
-    check(dual_grads["temperature_param"], lambda: run()[0]["temperature_loss"], learner.duals["temperature_param"])
+    check(dual_grads["temperature_param"], lambda: run()[0]["temperature_loss"],
+          learner.duals["temperature_param"])
     check(dual_grads["alpha_mean_param"], lambda: run()[0]["alpha_loss"], learner.duals["alpha_mean_param"])
     check(dual_grads["alpha_std_param"], lambda: run()[0]["alpha_loss"], learner.duals["alpha_std_param"])
 
@@ -215,7 +218,8 @@ def test_categorical_mpo_gradients(heads):
     log_prior = learner.joint_log_prior(target_logits)
     q = RNG.normal(size=(B, J)) * 2
     eta, alpha = np.array([1.3]), np.exp(RNG.normal(size=len(heads)))
-    run = lambda: agents.categorical_mpo_loss(log_prior, q, logits, target_logits, heads, eta[0], 0.1, alpha, 0.01)
+    run = lambda: agents.categorical_mpo_loss(log_prior, q, logits, target_logits, heads, eta[0], 0.1,
+                                              alpha, 0.01)
     loss, dual, d_dual, d_logits, _ = run()
     check(d_logits, lambda: run()[0], logits)
     check(np.array([d_dual]), lambda: run()[1], eta)
@@ -233,7 +237,8 @@ def test_learner_discrete_mpo_gradients_and_duals():
     _, policy_grads, dual_grads = run()
     for key, value in learner.policy.params.items():
         check(policy_grads[key], lambda: run()[0]["policy_loss"], value)
-    check(dual_grads["temperature_param"], lambda: run()[0]["temperature_loss"], learner.duals["temperature_param"])
+    check(dual_grads["temperature_param"], lambda: run()[0]["temperature_loss"],
+          learner.duals["temperature_param"])
     check(dual_grads["alpha_param"], lambda: run()[0]["alpha_loss"], learner.duals["alpha_param"])
 
 

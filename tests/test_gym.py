@@ -11,10 +11,11 @@ import pytest
 gym = pytest.importorskip("gymnasium", minversion="1.1",
                           reason="the Gymnasium face needs Gymnasium: pip install -r requirements-gym.txt")
 
-import gym_env  # noqa: E402  (after the skip: it imports gymnasium)
-import sim  # noqa: E402
 from gymnasium.utils.env_checker import check_env  # noqa: E402
 from gymnasium.vector import AutoresetMode  # noqa: E402
+
+import gym_env  # noqa: E402  (after the skip: it imports gymnasium)
+import sim  # noqa: E402
 
 REALISTIC_TASK = {"plant": "realistic", "reward": {"alpha_h": 10}}   # docs/USING_WITH_SB3.md's task
 EPISODE = sim.ScenarioConfig().episode_steps
@@ -38,7 +39,8 @@ def assert_same(a, b):
 
 
 def random_actions(rng, shape, p_on):
-    """Enable flags on with probability p_on, setpoints uniform in [-1, 1], float32 as a learner samples them."""
+    """Enable flags on with probability p_on, setpoints uniform in [-1, 1], float32 as a learner samples
+    them."""
     n = shape[-1] // 2
     flags = np.where(rng.uniform(size=shape[:-1] + (n,)) < p_on, 1.0, -1.0)
     return np.concatenate([flags, rng.uniform(-1.0, 1.0, size=shape[:-1] + (n,))], axis=-1).astype(np.float32)
@@ -75,7 +77,8 @@ def test_spaces_are_the_true_ones():
     assert space.dtype == np.float64 and space.shape == (env.native.obs_dim,) and space.is_bounded()
     names = sim.observation_names(n)
     bounds = dict(zip(names, zip(space.low, space.high)))
-    np.testing.assert_allclose(bounds["chilled_water"], (-1.0, 8.25), atol=1e-8)       # 38 .. 75 °F, (T - 42) / 4
+    # 38 .. 75 °F, (T - 42) / 4
+    np.testing.assert_allclose(bounds["chilled_water"], (-1.0, 8.25), atol=1e-8)
     np.testing.assert_allclose(bounds["dry_bulb"], (-1.0, 1.0), atol=1e-8)
     np.testing.assert_allclose(bounds["demand"], (0.33, 1.09), atol=1e-8)   # 150 + 140 (4 -+ 2) -+ 10 x 10 kW
     assert all(bounds[f"enabled_{i}"] == pytest.approx((0.0, 1.0), abs=1e-8) for i in range(n))
@@ -94,7 +97,8 @@ def test_make_gives_the_native_episode_bit_for_bit():
         for t in range(EPISODE):
             action = random_actions(rng, (4,), p_on)
             ours, theirs = env.step(action), native.step(action)
-            assert_same(ours, theirs)                      # obs, reward, terminated, truncated, info (reward_terms)
+            # obs, reward, terminated, truncated, info (reward_terms)
+            assert_same(ours, theirs)
             assert ours[3] is (t == EPISODE - 1) and ours[2] is False
     with pytest.raises(RuntimeError, match="episode ended"):
         env.step(np.zeros(4, dtype=np.float32))
@@ -153,8 +157,8 @@ def test_reward_overrides_take_a_dict_strings_or_a_config_alike():
     expected = sim.RewardConfig(alpha_h=10.0, alpha_c=0.5, n_desired=2)
     for reward in ({"alpha_h": 10, "alpha_c": np.float32(0.5)}, ["alpha_h=10", "alpha_c=0.5"],
                    sim.RewardConfig(alpha_h=10.0, alpha_c=0.5)):
-        env = gym_env.ChillerPlantGymEnv(plant=dataclasses.replace(sim.PlantConfig(), n_chillers=3), reward=reward,
-                                         n_desired=2)
+        env = gym_env.ChillerPlantGymEnv(plant=dataclasses.replace(sim.PlantConfig(), n_chillers=3),
+                                         reward=reward, n_desired=2)
         assert env.native.reward_cfg == expected
     assert gym_env.reward_config("alpha_h=3").alpha_h == 3.0
     env = gym_env.ChillerPlantGymEnv(scenario={"episode_steps": 2, "dry_bulb_amplitude_max_f": 5.0})
@@ -164,9 +168,11 @@ def test_reward_overrides_take_a_dict_strings_or_a_config_alike():
 @pytest.mark.parametrize("kwargs,message", [
     ({"plant": "paperr"}, r"unknown plant preset 'paperr'; the presets are \['paper', 'realistic'\]"),
     ({"plant": {"n_chillers": 2}}, "plant must be a sim.plant_preset name"),
-    ({"reward": {"alpha_hh": 10}}, r"reward: unknown RewardConfig field 'alpha_hh'; the fields are alpha_h, "),
+    ({"reward": {"alpha_hh": 10}},
+     r"reward: unknown RewardConfig field 'alpha_hh'; the fields are alpha_h, "),
     ({"reward": {"n_desired": 2}}, r"\(n_desired: use the n_desired argument\)"),
-    ({"reward": {"alpha_h": float("nan")}}, r"RewardConfig.alpha_h must be a finite number >= 0 and <= 1e\+06, got nan"),
+    ({"reward": {"alpha_h": float("nan")}},
+     r"RewardConfig.alpha_h must be a finite number >= 0 and <= 1e\+06, got nan"),
     ({"reward": {"alpha_h": True}}, r"reward: RewardConfig.alpha_h must be a number, got 'True'"),
     ({"reward": ["alpha_h"]}, r"reward takes KEY=VALUE .*\(no '='\)"),
     ({"reward": ["alpha_h=1", "alpha_h=2"]}, "RewardConfig.alpha_h is given twice"),
@@ -182,7 +188,8 @@ def test_bad_keyword_arguments_give_our_clear_value_errors(kwargs, message):
     with pytest.raises(ValueError, match=message):
         gym_env.VecChillerPlantGymEnv(num_envs=2, **kwargs)
     with warnings.catch_warnings(), pytest.raises(ValueError, match=message):
-        warnings.simplefilter("ignore")    # gym.make warns of a render_mode not in metadata, then makes our env
+        # gym.make warns of a render_mode not in metadata, then makes our env
+        warnings.simplefilter("ignore")
         gym.make(sim.GYM_ENV_ID, **kwargs)
 
 
@@ -208,7 +215,8 @@ def test_every_observation_of_many_random_episodes_lies_in_the_space(plant):
     envs = gym_env.VecChillerPlantGymEnv(num_envs=32, plant=plant)
     low, high = envs.single_observation_space.low, envs.single_observation_space.high
     rng = np.random.default_rng(3)
-    for episode, options in enumerate([None, {"dry_bulb_amplitude_f": 10.0}, {"dry_bulb_amplitude_f": 0.0}, None]):
+    for episode, options in enumerate([None, {"dry_bulb_amplitude_f": 10.0}, {"dry_bulb_amplitude_f": 0.0},
+                                       None]):
         obs, _ = envs.reset(seed=100 + episode, options=options)
         p_on = rng.uniform(size=(32, 1)) ** 2 if episode % 2 else np.linspace(0.0, 1.0, 32)[:, None]
         seen = [obs]

@@ -92,12 +92,12 @@ def test_hrl_runs_the_lla_exactly_k_steps_and_switches_only_at_decisions(monkeyp
         decision_steps.append(t)
         t += goals[i % len(goals)]
         i += 1
-    assert hla.calls == len(decision_steps)                         # one HLA call per decision
-    assert lla.calls == 144                                         # the LLA acts every step
-    flags = np.array([a[:, :2] > 0 for a, _ in recorded])           # (144, 3, 2)
+    assert hla.calls == len(decision_steps)                        # one HLA call per decision
+    assert lla.calls == 144                                        # the LLA acts every step
+    flags = np.array([a[:, :2] > 0 for a, _ in recorded])          # (144, 3, 2)
     changes = [t for t in range(1, 144) if (flags[t] != flags[t - 1]).any()]
-    assert set(changes) <= set(decision_steps)                      # enable states change only at decisions
-    assert changes == [s for s in decision_steps if s > 0]          # and this script changes them at every one
+    assert set(changes) <= set(decision_steps)                     # enable states change only at decisions
+    assert changes == [s for s in decision_steps if s > 0]         # and this script changes them at every one
 
 
 def test_hla_transition_sums_discounted_rewards_and_discounts_by_gamma_k(monkeypatch, recorded):
@@ -143,13 +143,15 @@ def test_the_episode_end_cuts_an_option_short_and_can_bootstrap(monkeypatch, rec
     config = hvac_hrl.default_config("hrl", num_envs=1)              # default: no bootstrap at the horizon
     hla, _ = _scripted_pair(monkeypatch, always(5))
     hvac_hrl.train("hrl", 144, seed=2, config=config, progress=False)
-    np.testing.assert_allclose(np.concatenate([s[3] for s in hla.stored]), [GAMMA**48, GAMMA**48, 0.0], rtol=1e-6)
+    np.testing.assert_allclose(np.concatenate([s[3] for s in hla.stored]), [GAMMA**48, GAMMA**48, 0.0],
+                               rtol=1e-6)
     assert np.isfinite(rewards).all()
 
 
 def test_an_option_longer_than_the_time_left_runs_only_the_steps_left(monkeypatch, recorded):
     # k = 48 chosen at t = 120 runs 24 steps and is stored with the 24 steps' rewards
-    script = lambda obs, calls: np.stack([np.ones(len(obs), int), np.full(len(obs), 4 if calls <= 5 else 5)], axis=1)
+    script = lambda obs, calls: np.stack([np.ones(len(obs), int), np.full(len(obs), 4 if calls <= 5 else 5)],
+                                         axis=1)
     hla, _ = _scripted_pair(monkeypatch, script)
     config = hvac_hrl.default_config("hrl", num_envs=1, bootstrap_at_horizon=True)
     hvac_hrl.train("hrl", 144, seed=3, config=config, progress=False)
@@ -263,7 +265,8 @@ def test_batched_and_single_evaluation_agree():
     batched = baselines.evaluate(controller, seeds=[7, 8])
     single = baselines.evaluate(OneAtATime(), seeds=[7, 8])
     np.testing.assert_array_equal(batched["traces"]["enabled"], single["traces"]["enabled"])
-    np.testing.assert_allclose(batched["traces"]["temperature_f"], single["traces"]["temperature_f"], rtol=1e-9)
+    np.testing.assert_allclose(batched["traces"]["temperature_f"], single["traces"]["temperature_f"],
+                               rtol=1e-9)
 
 
 def test_bad_agent_configs_raise():
@@ -276,10 +279,12 @@ def test_bad_agent_configs_raise():
 
 
 @pytest.mark.parametrize("overrides, field", [
-    (dict(updates_per_step=1e300), "updates_per_step"), (dict(hla_updates_per_step=1025), "hla_updates_per_step"),
+    (dict(updates_per_step=1e300), "updates_per_step"),
+    (dict(hla_updates_per_step=1025), "hla_updates_per_step"),
     (dict(num_envs=True), "num_envs"), (dict(marl_period=True), "marl_period"),
     (dict(reward_scale=True), "reward_scale"), (dict(lla_reward_scale=False), "lla_reward_scale"),
-    (dict(updates_per_step=True), "updates_per_step"), (dict(hla_updates_per_step=True), "hla_updates_per_step"),
+    (dict(updates_per_step=True), "updates_per_step"),
+    (dict(hla_updates_per_step=True), "hla_updates_per_step"),
     (dict(marl_period=2.5), "marl_period"), (dict(marl_period="x"), "marl_period"),
     (dict(step_goals=(1.9, 2.9)), "step_goals"), (dict(step_goals=("3", "6")), "step_goals"),
     (dict(step_goals=0), "step_goals"), (dict(step_goals=(3, 3)), "step_goals"),
@@ -300,7 +305,8 @@ def test_agent_config_refuses_what_would_fail_or_lie_later(overrides, field):
 
 def test_agent_config_still_takes_what_the_profiles_and_json_give():
     config = hvac_hrl.AgentConfig(step_goals=[1, 2], num_envs=np.int64(4), marl_period=np.int64(6),
-                                  learner={"critic_hidden": [8, 8]}, updates_per_step=hvac_hrl.MAX_UPDATES_PER_STEP)
+                                  learner={"critic_hidden": [8, 8]},
+                                  updates_per_step=hvac_hrl.MAX_UPDATES_PER_STEP)
     assert config.step_goals == (1, 2) and config.learner == {"critic_hidden": (8, 8)}
     for agent in hvac_hrl.learned_agents():
         for profile in hvac_hrl.PROFILES:
@@ -315,8 +321,8 @@ def test_command_line_help_explains_every_flag(capsys):
     for flag in ("--agent", "--profile", "--part", "--steps", "--seed", "--envs", "--plant", "--chillers",
                  "--n-desired", "--out", "--eval-seeds"):
         assert flag in text
-    assert "training_config" in " ".join(text.split())              # says what it trains: the profile's config
-    assert "694" not in text                                        # 200,000 steps are 694 days
+    assert "training_config" in " ".join(text.split())             # says what it trains: the profile's config
+    assert "694" not in text                                       # 200,000 steps are 694 days
 
 
 # ---------------------------------------------------------------------------
@@ -346,7 +352,8 @@ def test_the_command_line_trains_the_default_profile_by_default(monkeypatch, tmp
     expected = hvac_hrl.training_config(agent, "default", "main")
     assert (seen["config"], seen["steps"]) == expected
     assert expected[0].updates_per_step == 4.0 and expected[0].hla_updates_per_step == 1.0
-    assert hvac_hrl.default_config(agent) == expected[0]              # the AgentConfig defaults are the profile's
+    # the AgentConfig defaults are the profile's
+    assert hvac_hrl.default_config(agent) == expected[0]
 
 
 @pytest.mark.parametrize("profile", sorted(hvac_hrl.PROFILES))
@@ -451,7 +458,8 @@ def test_a_bad_out_is_reported_before_any_training(monkeypatch, tmp_path, capsys
 
 @pytest.mark.parametrize("argv, message", [
     (["--chillers", "0"], "--chillers must be in 1..6"),
-    (["--chillers", "40"], "--chillers must be in 1..6"),      # one rule with reproduce.py (was MemoryError, 119 s)
+    # one rule with reproduce.py (was MemoryError, 119 s)
+    (["--chillers", "40"], "--chillers must be in 1..6"),
     (["--chillers", "3", "--n-desired", "4"], r"--n-desired must be in 0..3"),
     (["--n-desired", "-1"], r"--n-desired must be in 0..2"),
     (["--steps", "0"], "--steps must be in 1..100,000,000"),
@@ -459,7 +467,8 @@ def test_a_bad_out_is_reported_before_any_training(monkeypatch, tmp_path, capsys
     (["--envs", "1025"], "--envs must be in 1..1,024"),
     (["--envs", "100000000000"], "--envs must be in 1..1,024"),
     (["--eval-seeds", "-1"], "--eval-seeds must be in 0..10,000"),
-    (["--eval-seeds", "100000000000"], "--eval-seeds must be in 0..10,000"),   # was a MemoryError after training
+    # was a MemoryError after training
+    (["--eval-seeds", "100000000000"], "--eval-seeds must be in 0..10,000"),
     (["--seed", "-1"], "--seed must be in 0..2,147,483,647"),
     (["--agent", "dmpo"], "--agent is given twice"),
 ])
@@ -491,13 +500,14 @@ def test_unreadable_checkpoints_name_the_file_and_the_fault(tiny_hrl, tmp_path):
         arrays = {k: full[k] for k in full.files}
     missing = {k: v for k, v in arrays.items() if not k.startswith("lla/critic")}
     wrong = dict(arrays, **{"hla/critic.W0": np.zeros((3, 3), np.float32)})
-    assert int(arrays["format_version"]) == agents.CHECKPOINT_VERSION        # every checkpoint says its version
+    assert int(arrays["format_version"]) == agents.CHECKPOINT_VERSION      # every checkpoint says its version
     other = dict(arrays, format_version=np.array(agents.CHECKPOINT_VERSION - 1))
     unversioned = {k: v for k, v in arrays.items() if k != "format_version"}
-    no_plant = {k: v for k, v in arrays.items() if k != "plant_config"}      # no default filled in any more
+    no_plant = {k: v for k, v in arrays.items() if k != "plant_config"}    # no default filled in any more
     messages = {"other": f"format version {agents.CHECKPOINT_VERSION - 1}; this code reads format version "
                          f"{agents.CHECKPOINT_VERSION} only", "unversioned": "no format version",
-                "no_plant": "missing the array plant_config","truncated": "not a readable .npz", "text": "not a readable .npz", "npy": "single .npy array",
+                "no_plant": "missing the array plant_config", "truncated": "not a readable .npz",
+                "text": "not a readable .npz", "npy": "single .npy array",
                 "missing": "missing arrays lla/critic", "wrong": r"hla/critic.W0 has shape \(3, 3\)",
                 "none": "missing the array agent_config"}
     for name, content in cases.items():
@@ -519,8 +529,8 @@ def test_unreadable_checkpoints_name_the_file_and_the_fault(tiny_hrl, tmp_path):
         hvac_hrl.load_controller(str(tmp_path / "absent.npz"))
 
 
-@pytest.mark.parametrize("fault", ["nan", "inf", "plant_config", "scenario_config", "reward_config", "n_chillers",
-                                   "bad_plant"])
+@pytest.mark.parametrize("fault", ["nan", "inf", "plant_config", "scenario_config", "reward_config",
+                                   "n_chillers", "bad_plant"])
 def test_checkpoints_with_nan_weights_or_missing_configs_are_refused(tiny_hrl, tmp_path, fault):
     good = tmp_path / "good.npz"
     hvac_hrl.save_controller(tiny_hrl, str(good))
@@ -553,8 +563,8 @@ def test_a_wrong_observation_size_reports_the_envs_size(tiny_hrl):
 # n chillers, n_d
 # ---------------------------------------------------------------------------
 def test_three_chillers_two_desired_train_evaluate_and_keep_their_configs(tmp_path, capsys):
-    hvac_hrl.main(["--agent", "hrl", "--chillers", "3", "--n-desired", "2", "--profile", "quick", "--steps", "288",
-                   "--envs", "2", "--eval-seeds", "2", "--out", str(tmp_path)])
+    hvac_hrl.main(["--agent", "hrl", "--chillers", "3", "--n-desired", "2", "--profile", "quick",
+                   "--steps", "288", "--envs", "2", "--eval-seeds", "2", "--out", str(tmp_path)])
     text = capsys.readouterr().out
     assert "trained hrl on 288 env steps" in text and "handovers" in text
     [path] = tmp_path.glob("hrl_main_seed0_*.npz")                      # named by hvac_hrl.training_key
@@ -636,8 +646,8 @@ def test_ctrl_c_prints_one_line_and_exits_130(tmp_path):
     import sys
     import time
     out, stderr = tmp_path / "out", tmp_path / "stderr.txt"
-    command = [sys.executable, hvac_hrl.__file__, "--agent", "dmpo", "--profile", "quick", "--steps", "10000000",
-               "--envs", "1", "--out", str(out)]
+    command = [sys.executable, hvac_hrl.__file__, "--agent", "dmpo", "--profile", "quick",
+               "--steps", "10000000", "--envs", "1", "--out", str(out)]
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     with open(stderr, "w") as err_file:
         process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=err_file, text=True, env=env,
@@ -645,7 +655,8 @@ def test_ctrl_c_prints_one_line_and_exits_130(tmp_path):
         deadline = time.time() + 60
         while not re.search(r"[1-9]\d*/\d+ \[", stderr.read_text()) and time.time() < deadline:
             assert process.poll() is None, stderr.read_text()
-            time.sleep(0.1)                          # steps counted on the progress bar: training is under way
+            # steps counted on the progress bar: training is under way
+            time.sleep(0.1)
         assert re.search(r"[1-9]\d*/\d+ \[", stderr.read_text()), "training did not start within 60 s"
         process.send_signal(signal.SIGINT)
         process.wait(timeout=60)
@@ -658,8 +669,8 @@ def test_ctrl_c_prints_one_line_and_exits_130(tmp_path):
 
 def test_strict_json_writes_null_for_nan_and_infinity():
     import json
-    value = {"a": float("nan"), "b": (1.0, np.inf), "c": np.array([np.nan, 2.0], np.float32), "d": np.int64(3),
-             "e": np.bool_(True), "f": "text"}
+    value = {"a": float("nan"), "b": (1.0, np.inf), "c": np.array([np.nan, 2.0], np.float32),
+             "d": np.int64(3), "e": np.bool_(True), "f": "text"}
     text = json.dumps(files.strict_json(value), allow_nan=False)
     assert json.loads(text) == {"a": None, "b": [1.0, None], "c": [None, 2.0], "d": 3, "e": True, "f": "text"}
     assert json.loads(json.dumps(files.strict_json(sim.ScenarioConfig()), allow_nan=False)) == \
@@ -703,22 +714,25 @@ def test_trainings_of_different_tasks_or_settings_get_different_names():
     config, steps = hvac_hrl.training_config("dmpo", "default")
     paper = {"plant": sim.PlantConfig(), "scenario": sim.ScenarioConfig(), "reward": sim.RewardConfig()}
     key = lambda **changes: hvac_hrl.training_key(**dict(dict(agent="dmpo", part="main", seed=0, steps=steps,
-                                                               config=config, sim_configs=paper, code="c"), **changes))
+                                                               config=config, sim_configs=paper, code="c"),
+                                                         **changes))
     realistic = dict(paper, plant=sim.plant_preset("realistic"))
     near = dict(paper, reward=sim.RewardConfig(alpha_h=30.0000001))
-    names = {key(), key(steps=3000), key(steps=1), key(seed=1), key(sim_configs=realistic), key(sim_configs=near),
-             key(code="d"), key(config=dataclasses.replace(config, num_envs=8))}
+    names = {key(), key(steps=3000), key(steps=1), key(seed=1), key(sim_configs=realistic),
+             key(sim_configs=near), key(code="d"), key(config=dataclasses.replace(config, num_envs=8))}
     assert len(names) == 8 and all(name.startswith("dmpo_main_seed") for name in names)
     assert key() == key()
 
 
 def test_a_second_training_of_other_settings_into_one_out_keeps_the_first(tmp_path, capsys):
-    argv = ["--agent", "dmpo", "--profile", "quick", "--envs", "1", "--eval-seeds", "0", "--out", str(tmp_path)]
+    argv = ["--agent", "dmpo", "--profile", "quick", "--envs", "1", "--eval-seeds", "0",
+            "--out", str(tmp_path)]
     hvac_hrl.main(argv + ["--steps", "288"])
     first = sorted(tmp_path.glob("*.npz"))
     hvac_hrl.main(argv + ["--steps", "144"])
     assert len(sorted(tmp_path.glob("*.npz"))) == 2 and set(first) < set(tmp_path.glob("*.npz"))
-    hvac_hrl.main(argv + ["--steps", "288"])                    # the same training again: found, not retrained
+    # the same training again: found, not retrained
+    hvac_hrl.main(argv + ["--steps", "288"])
     assert "already trained" in capsys.readouterr().out
 
 
@@ -728,7 +742,8 @@ def test_an_out_of_someone_elses_files_is_refused_unless_forced(tmp_path, capsys
             "--out", str(tmp_path)]
     with pytest.raises(SystemExit) as stop:
         hvac_hrl.main(argv)
-    assert stop.value.code == 2 and "holds files this program did not write ('thesis.tex')" in capsys.readouterr().err
+    assert stop.value.code == 2 \
+        and "holds files this program did not write ('thesis.tex')" in capsys.readouterr().err
     hvac_hrl.main(argv + ["--force"])
     assert (tmp_path / "thesis.tex").read_text() == "mine" and len(list(tmp_path.glob("*.npz"))) == 1
 
@@ -761,7 +776,8 @@ def test_a_new_agent_retrains_itself_not_every_other(tmp_path):
     before = code()
     assert before == hvac_hrl.training_code()
     with open(tmp_path / "hvac_hrl.py", "a") as f:
-        f.write('\nregister("dmpo_wide", "flat", "Wide", "#000000", preset="dmpo", learner={"critic_hidden": (99,)})\n')
+        f.write('\nregister("dmpo_wide", "flat", "Wide", "#000000", preset="dmpo", '
+                'learner={"critic_hidden": (99,)})\n')
     assert code() == before
     with open(tmp_path / "hvac_hrl.py", "a") as f:
         f.write("\nHLA_LEARNER = {}\n")

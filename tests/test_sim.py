@@ -3,10 +3,10 @@ import copy
 import dataclasses
 import inspect
 import math
+from typing import Protocol
 
 import numpy as np
 import pytest
-from typing import Protocol
 
 import baselines
 import sim
@@ -87,7 +87,8 @@ def test_i5_power_is_monotone_in_setpoint_and_condenser_at_fixed_load():
 def _steady_power(setpoint_f, dry_bulb_mean_f):
     """Power after an hour at a constant load (no waves, load independent of the dry bulb)."""
     scenario = sim.ScenarioConfig(velocity_amplitude_m_s=0.0, dry_bulb_amplitude_min_f=0.0,
-                                  dry_bulb_amplitude_max_f=0.0, dry_bulb_mean_f=dry_bulb_mean_f, load_kw_per_f=0.0)
+                                  dry_bulb_amplitude_max_f=0.0, dry_bulb_mean_f=dry_bulb_mean_f,
+                                  load_kw_per_f=0.0)
     env = sim.ChillerPlantEnv(scenario=scenario)
     env.reset(seed=0)
     action = baselines.make_action([True, False], setpoint_f, env.plant)
@@ -187,8 +188,9 @@ def test_env_reward_is_the_sum_of_its_terms_computed_from_the_state_after_the_st
         _, reward, _, _, info = env.step(rng.uniform(-1, 1, 4))
         terms = info["reward_terms"]
         assert reward == pytest.approx(sum(terms.values()), abs=1e-12)
-        again = sim.reward_terms(info["enabled"][None], info["on_time_steps"][None], np.array([info["power_kw"]]),
-                                 np.array([info["temperature_f"]]), env.reward_cfg)
+        again = sim.reward_terms(info["enabled"][None], info["on_time_steps"][None],
+                                 np.array([info["power_kw"]]), np.array([info["temperature_f"]]),
+                                 env.reward_cfg)
         for key in terms:
             assert terms[key] == pytest.approx(again[key][0], rel=1e-12, abs=1e-12)
 
@@ -251,7 +253,8 @@ def test_observation_matches_its_table():
     assert ob["on_time_fraction_1"] == pytest.approx(30 / 144)
     assert ob["since_switch_1"] == pytest.approx(30 * 5 / 240)   # switched on 30 steps ago, / 4 h
     assert ob["setpoint_0"] == pytest.approx(0.3) and ob["setpoint_1"] == pytest.approx(-0.2)
-    assert ob["since_start_0"] == 1.0 and ob["lockout_0"] == 0.0            # default plant: nothing to wait for
+    # default plant: nothing to wait for
+    assert ob["since_start_0"] == 1.0 and ob["lockout_0"] == 0.0
     assert ob["velocity_phase_sin"] ** 2 + ob["velocity_phase_cos"] ** 2 == pytest.approx(1.0)
     # the next step's demand is what the observation announced
     next_demand = env.step(np.zeros(4))[4]["demand_kw"]
@@ -264,8 +267,10 @@ def test_scenario_follows_the_paper_sines():
     assert np.all((params[:, 1] >= 1.0) & (params[:, 1] <= 10.0))
     minutes = np.arange(0, 721, 5.0)[:, None]
     velocity, dry_bulb, demand = sim.scenario_at(params, minutes, scenario)
-    np.testing.assert_allclose(velocity, 4.0 + 2.0 * np.sin(params[:, 0] + 2 * np.pi * minutes / 400.0), atol=1e-12)
-    np.testing.assert_allclose(dry_bulb, 80.0 + params[:, 1] * np.sin(params[:, 2] + 2 * np.pi * minutes / 200.0),
+    np.testing.assert_allclose(velocity, 4.0 + 2.0 * np.sin(params[:, 0] + 2 * np.pi * minutes / 400.0),
+                               atol=1e-12)
+    np.testing.assert_allclose(dry_bulb,
+                               80.0 + params[:, 1] * np.sin(params[:, 2] + 2 * np.pi * minutes / 200.0),
                                atol=1e-12)
     np.testing.assert_allclose(demand, 150.0 + 140.0 * velocity + 10.0 * (dry_bulb - 80.0), atol=1e-9)
 
@@ -317,7 +322,8 @@ def test_step_before_reset_raises():
     (lambda: sim.PlantConfig(prestart_s=float("nan")), "prestart_s"),
     (lambda: sim.PlantConfig(min_start_to_start_s=1e9), "min_start_to_start_s"),
     (lambda: sim.ScenarioConfig(dry_bulb_amplitude_min_f=-1.0), "dry_bulb_amplitude_min_f"),
-    (lambda: sim.ScenarioConfig(dry_bulb_amplitude_min_f=10.0, dry_bulb_amplitude_max_f=1.0), "dry-bulb amplitude"),
+    (lambda: sim.ScenarioConfig(dry_bulb_amplitude_min_f=10.0, dry_bulb_amplitude_max_f=1.0),
+     "dry-bulb amplitude"),
     (lambda: sim.ScenarioConfig(velocity_amplitude_m_s=-2.0), "velocity_amplitude_m_s"),
     (lambda: sim.ScenarioConfig(episode_steps=0), "episode_steps"),
     (lambda: sim.RewardConfig(band_low_f=57.0, band_high_f=53.0), "band_low_f < band_high_f"),
@@ -601,7 +607,8 @@ def _hard_swap_temperatures_f(plant, seed):
 def test_a_hard_swap_heats_the_supply_air_more_on_the_realistic_plant():
     peaks = []
     for seed in range(10):
-        warmer = _hard_swap_temperatures_f(REALISTIC, seed) - _hard_swap_temperatures_f(sim.PlantConfig(), seed)
+        warmer = (_hard_swap_temperatures_f(REALISTIC, seed)
+                  - _hard_swap_temperatures_f(sim.PlantConfig(), seed))
         assert warmer.min() > 0.0          # warmer at every step of the hour after the swap
         peaks.append(warmer.max())
     assert min(peaks) > 0.1 and np.mean(peaks) > 0.4, peaks
@@ -622,7 +629,8 @@ def test_observation_is_finite_o1_and_carries_the_start_up_state(plant):
         for i in range(2):
             start_asked = info["requested"][i] and not before[f"enabled_{i}"]
             assert info["held_off"][i] == (start_asked and before[f"lockout_{i}"] > 0.0)
-            if before[f"enabled_{i}"] and info["enabled"][i]:   # kept running: still loading iff since_start < 1
+            # kept running: still loading iff since_start < 1
+            if before[f"enabled_{i}"] and info["enabled"][i]:
                 assert (info["capacity_fraction"][i] < 1.0) == (before[f"since_start_{i}"] < 1.0)
         held_seen += int(info["held_off"].sum())
     assert held_seen > 0 if plant.min_start_to_start_s > 0 else held_seen == 0
@@ -677,14 +685,16 @@ CONFIG_FLOAT_FIELDS = [(kind, name) for kind in (sim.PlantConfig, sim.ScenarioCo
 
 
 @pytest.mark.parametrize("bad", [float("nan"), float("inf"), -float("inf"), "1.0", 1j, True])
-@pytest.mark.parametrize("kind,name", CONFIG_FLOAT_FIELDS, ids=[f"{k.__name__}.{n}" for k, n in CONFIG_FLOAT_FIELDS])
+@pytest.mark.parametrize("kind,name", CONFIG_FLOAT_FIELDS,
+                         ids=[f"{k.__name__}.{n}" for k, n in CONFIG_FLOAT_FIELDS])
 def test_every_config_number_must_be_finite_and_real(kind, name, bad):
     with pytest.raises(ValueError, match=name):
         kind(**{name: bad})
 
 
 @pytest.mark.parametrize("kind,name,value", [
-    (sim.PlantConfig, "n_chillers", 2.5), (sim.PlantConfig, "n_chillers", 2.0), (sim.PlantConfig, "n_chillers", True),
+    (sim.PlantConfig, "n_chillers", 2.5), (sim.PlantConfig, "n_chillers", 2.0),
+    (sim.PlantConfig, "n_chillers", True),
     (sim.RewardConfig, "n_desired", 1.5), (sim.RewardConfig, "n_desired", -1),
     (sim.ScenarioConfig, "episode_steps", 144.0), (sim.ScenarioConfig, "episode_steps", "144"),
 ])
@@ -694,7 +704,8 @@ def test_integer_fields_must_be_integers(kind, name, value):
 
 
 @pytest.mark.parametrize("kind,kwargs,match", [
-    (sim.PlantConfig, {"rated_cop": 1e300}, r"rated_cop must be a finite number > 0 and <= 12.\d+ \(Carnot's COP"),
+    (sim.PlantConfig, {"rated_cop": 1e300},
+     r"rated_cop must be a finite number > 0 and <= 12.\d+ \(Carnot's COP"),
     (sim.PlantConfig, {"rated_capacity_kw": 1e300}, r"rated_capacity_kw .* <= 100000 kW"),
     (sim.PlantConfig, {"aux_kw_per_chiller": 1e300}, r"aux_kw_per_chiller .* <= 1200 kW"),
     (sim.PlantConfig, {"startup_energy_kwh": 1e300}, r"startup_energy_kwh .* <= 1200 kWh"),
@@ -727,7 +738,8 @@ def test_a_ragged_action_names_the_shape_the_env_expects():
 
 def test_numpy_integers_and_floats_are_accepted():
     plant = sim.PlantConfig(n_chillers=np.int64(3), rated_cop=np.float32(5.5))
-    sim.ChillerPlantEnv(plant, sim.ScenarioConfig(episode_steps=np.int32(10)), sim.RewardConfig(n_desired=np.int64(2)))
+    sim.ChillerPlantEnv(plant, sim.ScenarioConfig(episode_steps=np.int32(10)),
+                        sim.RewardConfig(n_desired=np.int64(2)))
 
 
 @pytest.mark.parametrize("kwargs,match", [
@@ -745,7 +757,8 @@ def test_plant_curves_and_ranges(kwargs, match):
 
 
 @pytest.mark.parametrize("kwargs,match", [
-    ({"dry_bulb_amplitude_max_f": 1e6}, r"dry_bulb_amplitude_max_f must be a finite number >= 0 °F and <= 30 °F"),
+    ({"dry_bulb_amplitude_max_f": 1e6},
+     r"dry_bulb_amplitude_max_f must be a finite number >= 0 °F and <= 30 °F"),
     ({"dry_bulb_mean_f": 500.0}, "dry_bulb_mean_f"),
     ({"load_base_kw": -1.0}, "load_base_kw"),
 ])
@@ -845,14 +858,18 @@ def test_curves_given_as_lists_become_tuples_so_configs_stay_hashable_and_equal(
 @pytest.mark.parametrize("kwargs,match", [
     ({"condenser_offset_f": 100.0}, r"condenser_offset_f must be a finite number >= 0 °F and <= 30 °F"),
     ({"condenser_offset_f": 1e300}, r"condenser_offset_f must be a finite number >= 0 °F and <= 30 °F"),
-    ({"coil_approach_f": 100.0}, r"coil_approach_f must be .* <= return_air_f - coil_full_duty_water_f = 23 °F"),
-    ({"coil_approach_f": 1e300}, r"coil_approach_f must be .* <= return_air_f - coil_full_duty_water_f = 23 °F"),
-    ({"capft": (-1.0, 0.0, 0.0, 0.0, 0.0, 0.0)}, r"capft must be > 0 over setpoints 38..46 °F x entering condenser "
-                                                  r"water 55..115 °F"),
+    ({"coil_approach_f": 100.0},
+     r"coil_approach_f must be .* <= return_air_f - coil_full_duty_water_f = 23 °F"),
+    ({"coil_approach_f": 1e300},
+     r"coil_approach_f must be .* <= return_air_f - coil_full_duty_water_f = 23 °F"),
+    ({"capft": (-1.0, 0.0, 0.0, 0.0, 0.0, 0.0)},
+     r"capft must be > 0 over setpoints 38..46 °F x entering condenser "
+     r"water 55..115 °F"),
     ({"capft": (0.0,) * 6}, r"capft must be > 0 over setpoints"),
     ({"eirft": (0.0,) * 6}, r"eirft must be > 0 over setpoints"),
     ({"eirfplr": (0.2, -1.0, 0.0)}, r"eirfplr must be > 0 for part-load ratios 0..1"),
-    ({"setpoint_max_f": 1e300}, r"setpoint_max_f must be a finite number >= 32 °F and < return_air_f \(75 °F\)"),
+    ({"setpoint_max_f": 1e300},
+     r"setpoint_max_f must be a finite number >= 32 °F and < return_air_f \(75 °F\)"),
     ({"return_air_f": 1e300}, r"return_air_f must be a finite number >= 50 °F and <= 100 °F"),
     ({"coil_full_duty_water_f": 20.0}, r"coil_full_duty_water_f must be a finite number >= 32 °F"),
 ])
@@ -885,9 +902,11 @@ def test_the_curve_check_is_exact_where_the_least_value_is_inside_the_range():
      r"return_air_f - coil_full_duty_water_f = 23 °F"),
     (sim.PlantConfig(loop_heat_capacity_kj_per_f=1000.0), None, None,
      r"loop_heat_capacity_kj_per_f must be >= peak demand x step_s / 23 °F"),
-    (None, sim.ScenarioConfig(load_base_kw=5e4), None, r"coil_approach_f_per_kw x the scenario's peak demand"),
+    (None, sim.ScenarioConfig(load_base_kw=5e4), None,
+     r"coil_approach_f_per_kw x the scenario's peak demand"),
 ])
-def test_plants_that_do_not_fit_the_scenario_are_refused_when_the_env_is_built(plant, scenario, reward, match):
+def test_plants_that_do_not_fit_the_scenario_are_refused_when_the_env_is_built(plant, scenario, reward,
+                                                                                match):
     for make in (lambda: sim.ChillerPlantEnv(plant, scenario, reward),
                  lambda: sim.VecChillerPlantEnv(2, plant, scenario, reward)):
         with pytest.raises(ValueError, match=match):

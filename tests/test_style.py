@@ -1,4 +1,5 @@
-"""The project's own rules for how its code reads (README, "Reading the code"): no function over 60 code lines."""
+"""The project's own rules for how its code reads (README, "Reading the code"): no function over 60 code
+lines."""
 import ast
 import io
 import pathlib
@@ -12,8 +13,8 @@ def lines_with_code(source: str) -> set:
     """The numbers of the lines of ``source`` that hold a token of code (not only a comment or blank)."""
     code = set()
     for token in tokenize.generate_tokens(io.StringIO(source).readline):
-        if token.type not in (tokenize.COMMENT, tokenize.NL, tokenize.NEWLINE, tokenize.INDENT, tokenize.DEDENT,
-                              tokenize.ENDMARKER):
+        if token.type not in (tokenize.COMMENT, tokenize.NL, tokenize.NEWLINE, tokenize.INDENT,
+                              tokenize.DEDENT, tokenize.ENDMARKER):
             code.update(range(token.start[0], token.end[0] + 1))
     return code
 
@@ -46,5 +47,6 @@ def test_no_function_has_more_than_60_code_lines():
 
 
 def test_the_line_counter_counts_code_only():
-    source = 'def f():\n    """Doc\n    string."""\n    # a comment\n\n    x = 1\n    return (x +\n            1)\n'
-    assert code_lines(lines_with_code(source), ast.parse(source).body[0]) == 4   # def, x = 1, the return's two
+    source = ('def f():\n    """Doc\n    string."""\n    # a comment\n\n'
+              '    x = 1\n    return (x +\n            1)\n')
+    assert code_lines(lines_with_code(source), ast.parse(source).body[0]) == 4  # def, x = 1, the return's two
