@@ -31,8 +31,8 @@ PREFERENCE = {"violations_max": 1.0, "off_time_min_h": 2.0}   # the gold box of 
 
 
 def _label(agent: str) -> str:
-    """How tables and figures name an agent (hvac_hrl.REGISTRY)."""
-    return hvac_hrl.spec(agent).label
+    """How tables and figures name an agent (hvac_hrl.REGISTRY; a name a sibling run registered, as is)."""
+    return hvac_hrl.REGISTRY[agent].label if agent in hvac_hrl.REGISTRY else agent
 
 
 # ---------------------------------------------------------------------------
@@ -124,10 +124,11 @@ IMPROVEMENTS = (("hrl", "hbp", "energy_kwh"), ("hrl", "dmpo", "energy_kwh"), ("h
                 ("hrl", "dmpo", "chiller_starts"), ("hrl", "hbp", "violation_steps"))
 
 
-def improvement_table(matrices: dict, seed: int = 0) -> list:
-    """P(X < Y) in a metric, with its 95% stratified bootstrap interval, for the pairs of IMPROVEMENTS."""
+def improvement_table(matrices: dict, seed: int = 0, pairs=IMPROVEMENTS) -> list:
+    """P(X < Y) in a metric, with its 95% stratified bootstrap interval, for ``pairs`` (x, y, metric) of
+    agents both in ``matrices`` (default: IMPROVEMENTS)."""
     rows = []
-    for x, y, metric in IMPROVEMENTS:
+    for x, y, metric in pairs:
         if x in matrices and y in matrices:
             boot = Bootstrap(matrices[x][metric].shape[1], np.random.default_rng(seed))
             p, low, high = boot.interval(probability_of_improvement, matrices[x][metric], matrices[y][metric])
@@ -136,17 +137,20 @@ def improvement_table(matrices: dict, seed: int = 0) -> list:
 
 
 
-RETURN_PAIRS = (("hrl", "dmpo"), ("hrl", "marl"))   # P(HRL > X in task return), in TASKS.md
+# P(X > Y in task return), in TASKS.md: does the hierarchy beat the flat agent, does the learned step goal
+# add to the fixed hourly one, does a second level at all beat the flat agent
+RETURN_PAIRS = (("hrl", "dmpo"), ("hrl", "marl"), ("marl", "dmpo"))
 
 
-def return_improvements(matrices: dict, seed: int = 0) -> list:
-    """P(X > Y in task return) with its 95% stratified bootstrap interval, for the pairs of RETURN_PAIRS.
+def return_improvements(matrices: dict, seed: int = 0, pairs=RETURN_PAIRS) -> list:
+    """P(X > Y in task return) with its 95% stratified bootstrap interval, for ``pairs`` (x, y) of agents both
+    in ``matrices`` (default: RETURN_PAIRS).
 
     The probability of improvement of :func:`probability_of_improvement` with the roles swapped
     (higher is better for a return): P(X > Y) = P(Y < X).
     """
     rows = []
-    for x, y in RETURN_PAIRS:
+    for x, y in pairs:
         if x in matrices and y in matrices:
             boot = Bootstrap(matrices[x]["task_return"].shape[1], np.random.default_rng(seed))
             p, low, high = boot.interval(probability_of_improvement, matrices[y]["task_return"],

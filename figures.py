@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import matplotlib
 import numpy as np
 from matplotlib.figure import Figure
-from matplotlib.patches import FancyArrowPatch, FancyBboxPatch, Rectangle
+from matplotlib.patches import FancyArrowPatch, FancyBboxPatch, Patch, Rectangle
 from tqdm import tqdm
 
 import baselines
@@ -32,13 +32,13 @@ FEW_HOURS_MIN = reports.FEW_HOURS_MIN
 
 
 def _label(agent: str) -> str:
-    """How tables and figures name an agent (hvac_hrl.REGISTRY)."""
-    return hvac_hrl.spec(agent).label
+    """How tables and figures name an agent (hvac_hrl.REGISTRY; a name a sibling run registered, as is)."""
+    return hvac_hrl.REGISTRY[agent].label if agent in hvac_hrl.REGISTRY else agent
 
 
 def _color(agent: str) -> str:
-    """The colour figures draw an agent in (hvac_hrl.REGISTRY)."""
-    return hvac_hrl.spec(agent).color
+    """The colour figures draw an agent in (hvac_hrl.REGISTRY; grey for a name it does not hold)."""
+    return hvac_hrl.REGISTRY[agent].color if agent in hvac_hrl.REGISTRY else "#555555"
 
 
 def _save(fig: Figure, path: str, layout: bool = True):
@@ -115,7 +115,7 @@ def figure3(path: str, logs: dict):
     """Episode return against env steps during training, mean and range over training seeds (paper Fig. 3)."""
     fig = Figure(figsize=(7.5, 4.5))
     ax = fig.subplots()
-    for agent in (a for a in hvac_hrl.display_order() if logs.get(a)):     # every learned agent trained
+    for agent in (a for a in _shown(logs) if logs.get(a)):     # every learned agent trained (not the variants)
         curves = logs[agent]
         steps = np.array(curves[0]["env_steps"])
         returns = np.array([c["episode_return"] for c in curves])
@@ -142,8 +142,9 @@ def _hours(T: int) -> np.ndarray:
 
 
 def _shown(evals: dict) -> list:
-    """The agents of ``evals`` in display order (hvac_hrl.REGISTRY)."""
-    return [a for a in hvac_hrl.display_order() if a in evals]
+    """The agents of ``evals`` in display order (hvac_hrl.REGISTRY), but the variants of the HRL diagnosis
+    (group "ablation": Fig. 13 and the ablation table show them)."""
+    return [a for a in hvac_hrl.display_order() if a in evals and hvac_hrl.spec(a).group != "ablation"]
 
 
 def figure4(path: str, evals: dict):
@@ -328,46 +329,220 @@ def figure10(path: str, sensitivity: dict, alpha_h: float | None = None):
 
 
 def figure11(path: str, tasks: list):
-    """Fig. 11 (ours): each learner's task return as a fraction of the best schedule's, and its starts,
-    against the task's scripted-optimal swap interval, one point per task and agent (95% intervals)."""
-    fig = Figure(figsize=(11, 4.8))
+    """Fig. 11 (ours): each agent's task return as a fraction of the best found's, and its starts, against the
+    task's value of swapping (the share of the best found's return that swapping earns), one point per task
+    and agent, with 95% intervals (reports.compared_agents: the learned agents and any --controller)."""
+    fig = Figure(figsize=(12, 5))
     ax_return, ax_starts = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
-    shown = [a for a in hvac_hrl.learned_agents() if any(a in t["results"]["summary"]["main"] for t in tasks)]
+    shown = []
+    for t in tasks:
+        shown += [a for a in reports.compared_agents(t["results"], ablations=False) if a not in shown]
+    x_task = np.array([t["results"]["limits"]["swap_value"] for t in tasks])
+    width = 0.012 * max(len(shown) - 1, 1)
     for j, agent in enumerate(shown):
-        nudge = 1.0 + 0.06 * (j - (len(shown) - 1) / 2)          # side by side on the log axis
+        nudge = width * (j / max(len(shown) - 1, 1) - 0.5)           # side by side at each task
         xs, ratios, starts = [], [], []
-        for t in tasks:
-            main = t["results"]["summary"]["main"]
+        for x, t in zip(x_task, tasks):
+            main, limits = t["results"]["summary"]["main"], t["results"]["limits"]
             if agent in main:
-                xs.append(t["results"]["best_scripted_swap_min"] / 60.0 * nudge)   # h
-                ratios.append(reports.ratio(main[agent]["task_return"], t["results"]["limits"]["best_schedule_return"]))
+                xs.append(x + nudge)
+                ratios.append(reports.ratio(main[agent]["task_return"], limits["best_found_return"]))
                 s = main[agent]["chiller_starts"]
                 starts.append((s["mean"], s["ci_low"], s["ci_high"]))
         for ax, rows in ((ax_return, ratios), (ax_starts, starts)):
             rows = np.array(rows, dtype=float).reshape(-1, 3)
             ax.errorbar(xs, rows[:, 0], yerr=[rows[:, 0] - rows[:, 1], rows[:, 2] - rows[:, 0]], fmt="o-",
                         color=_color(agent), label=_label(agent), capsize=3, markersize=5, linewidth=1)
-    x_task = [t["results"]["best_scripted_swap_min"] / 60.0 for t in tasks]
-    kinds = ", ".join(sorted({reports.SCHEDULE_LABELS.get(k, k) for k in
-                              (t["results"]["limits"].get("best_schedule_kind", "dp") for t in tasks)}))
-    ax_return.axhline(1.0, color="black", linestyle="--", linewidth=1, label=f"best schedule ({kinds})")
-    ax_starts.plot(x_task, [t["results"]["limits"]["best_schedule_starts"] for t in tasks], "k*--", markersize=10,
-                   label=f"best schedule ({kinds})")
+    bounds = [t["results"]["limits"].get("best_over_bound") for t in tasks]
+    if all(b is not None for b in bounds):
+        ax_return.plot(x_task, 1.0 / np.array(bounds), "k:", marker="^", label="upper bound (any controller)")
+    ax_return.axhline(1.0, color="black", linestyle="--", linewidth=1, label="best found")
+    ax_starts.plot(x_task, [t["results"]["limits"]["best_found_starts"] for t in tasks], "k*--", markersize=10,
+                   label="best found")
     for ax in (ax_return, ax_starts):
-        ax.set_xscale("log")
-        ax.set_xlabel("the task's scripted-optimal swap interval (log scale)")
-        ticks = sorted(set(x_task))
-        ax.set_xticks(ticks)
-        ax.set_xticklabels([reports.swap_label(x * 60.0) + "\n" + "\n".join(t["name"] for t, xt in zip(tasks, x_task)
-                                                                    if xt == x) for x in ticks], fontsize=7)
-        ax.minorticks_off()
+        ax.set_xlabel("value of swapping: 1 - never swapping's return / the best found's")
+        ax.set_xticks(x_task, [f"{x:.2f}\n{t['name']}" for x, t in zip(x_task, tasks)], fontsize=7)
         ax.grid(alpha=0.3)
-    ax_return.set_ylabel("task return / best schedule's (1 = the optimum)")
+    ax_return.set_ylabel("task return / best found's (1 = the best found)")
     ax_starts.set_ylabel("chiller starts per episode (12 h)")
-    ax_return.legend(fontsize=8, loc="best")
-    ax_starts.legend(fontsize=8, loc="best")
-    fig.suptitle(f"Fig. 11 (ours): where does the hierarchy help? {len(tasks)} task(s); means with 95% bootstrap "
-                 "intervals over training seeds and evaluation episodes", fontsize=10)
+    ax_return.legend(fontsize=7, loc="best")
+    ax_starts.legend(fontsize=7, loc="best")
+    fig.suptitle(f"Fig. 11 (ours): where does a second level help? {len(tasks)} task(s) along the value of "
+                 "swapping; means with 95% bootstrap intervals over training seeds and evaluation episodes",
+                 fontsize=10)
+    _save(fig, path)
+
+
+# ---------------------------------------------------------------------------
+# Fig. 12 (ours): inside HRL's high level (README, "Why HRL short-cycles")
+# ---------------------------------------------------------------------------
+PHASES = ("first third", "second third", "last third")     # of the training rounds
+
+
+def _phases(rounds: list) -> list:
+    """The rounds of a training split into PHASES (three near-equal runs of consecutive rounds; fewer if there
+    are fewer than three rounds)."""
+    return [list(part) for part in np.array_split(np.arange(len(rounds)), len(PHASES)) if len(part)]
+
+
+def _goal_shares(ax, logs: list, goals: list):
+    """(a) the share of decisions of each step goal, by phase of training, per seed."""
+    colors = matplotlib.colormaps["viridis"](np.linspace(0.0, 0.9, len(goals)))
+    width = 0.8 / len(PHASES)
+    for s, log in enumerate(logs):
+        rounds = log["hla"]["rounds"]
+        for p, index in enumerate(_phases(rounds)):
+            counts = np.sum([rounds[i]["goal_counts"] for i in index], axis=0).astype(float)
+            shares = counts / max(counts.sum(), 1.0)
+            x = s + (p - 1) * width
+            ax.bar(x, shares, width * 0.9, bottom=np.concatenate([[0.0], np.cumsum(shares)[:-1]]), color=colors)
+    handles = [Patch(color=color, label=f"{g * STEP_MIN:g} min") for g, color in zip(goals, colors)]
+    ax.set_xticks(range(len(logs)), [f"seed {s}\n(thirds)" for s in range(len(logs))], fontsize=8)
+    ax.set_ylabel("share of the HLA's decisions")
+    ax.set_title("(a) step goals chosen, by third of training", fontsize=10)
+    ax.legend(handles=handles, fontsize=7, title="step goal", title_fontsize=7, ncol=2)
+
+
+def _run_lengths(ax, logs: list, goals: list):
+    """(b) the steps options actually ran against the step goal chosen (last third), and the horizon's cut."""
+    for s, log in enumerate(logs):
+        rounds = [log["hla"]["rounds"][i] for i in _phases(log["hla"]["rounds"])[-1]]
+        counts = np.sum([r["goal_counts"] for r in rounds], axis=0).astype(float)
+        ran = np.sum([r["run_steps"] for r in rounds], axis=0) / np.maximum(counts, 1.0)
+        cut = sum(r["cut"] for r in rounds) / max(sum(r["transitions"] for r in rounds), 1)
+        ax.plot(np.array(goals) * STEP_MIN, ran * STEP_MIN, "o-", label=f"seed {s}: {cut:.0%} cut by the horizon")
+    top = max(goals) * STEP_MIN
+    ax.plot([0, top], [0, top], "k:", linewidth=1, label="ran its whole goal")
+    ax.set_xlabel("step goal chosen (min)")
+    ax.set_ylabel("mean time the option ran (min)")
+    ax.set_title("(b) option lengths run against chosen (last third)", fontsize=10)
+    ax.legend(fontsize=7)
+
+
+def _probe_values(ax, logs: list, goals: list):
+    """(c) the HLA critic's value of each step goal (under its best pattern) at the probe states, last round."""
+    styles = ("-", "--", ":")
+    for s, log in enumerate(logs):
+        q = np.asarray(log["hla"]["rounds"][-1]["q"], dtype=float)           # (probes, patterns x goals)
+        for p, name in enumerate(log["hla"]["probes"]):
+            best = q[p].reshape(-1, len(goals)).max(axis=0)                 # the best pattern for each goal
+            ax.plot(np.array(goals) * STEP_MIN, best, styles[p % 3], marker="o", markersize=3,
+                    color=f"C{s}", label=f"seed {s}, {name}" if s == 0 or p == 0 else None)
+    ax.set_xscale("log")
+    ax.set_xlabel("step goal (min, log)")
+    ax.set_ylabel("Q(s, best pattern, goal) (reward units)")
+    ax.set_title("(c) the critic's value of each goal at probe states", fontsize=10)
+    ax.legend(fontsize=6, ncol=2)
+
+
+def _exploration(ax, logs: list):
+    """(d) the entropy of the goal head's policy and the dual temperature eta over training."""
+    twin = ax.twinx()
+    for s, log in enumerate(logs):
+        steps = np.array(log["env_steps"])
+        entropy = [r["entropy"][-1] if r["entropy"] else np.nan for r in log["hla"]["rounds"]]
+        eta = [np.nan if r["temperature"] is None else r["temperature"] for r in log["hla"]["rounds"]]
+        ax.plot(steps, entropy, color=f"C{s}", label=f"seed {s}")
+        twin.plot(steps, eta, color=f"C{s}", linestyle="--")
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("entropy of the goal head (nats; solid)")
+    twin.set_ylabel("dual temperature eta (dashed)")
+    twin.set_yscale("log")
+    ax.set_title("(d) exploration: the goal head's entropy and eta", fontsize=10)
+    ax.legend(fontsize=7)
+
+
+def _update_ratio(ax, logs: list):
+    """(e) HLA updates per stored HLA transition, and the share of transitions closed by the horizon."""
+    twin = ax.twinx()
+    for s, log in enumerate(logs):
+        steps = np.array(log["env_steps"])
+        rounds = log["hla"]["rounds"]
+        ratio = [r["updates"] / max(r["transitions"], 1) for r in rounds]
+        horizon = [r["at_horizon"] / max(r["transitions"], 1) for r in rounds]
+        ax.plot(steps, ratio, color=f"C{s}", label=f"seed {s}")
+        twin.plot(steps, horizon, color=f"C{s}", linestyle="--")
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("HLA updates per stored transition (solid)")
+    twin.set_ylabel("share of transitions at the horizon (dashed)")
+    ax.set_title("(e) how often the HLA learns from each transition", fontsize=10)
+    ax.legend(fontsize=7)
+
+
+def _violations_after_handovers(ax, seed_evals: list, reward):
+    """(f) where the evaluation episodes' violations fall: minutes since the last change of the running chillers."""
+    bins = np.arange(0, 12 * 60 + 1, 30)
+    for s, evaluation in enumerate(seed_evals):
+        traces = evaluation["traces"]
+        enabled, temperature = np.asarray(traces["enabled"]), np.asarray(traces["temperature_f"])
+        since = []
+        for e in range(len(enabled)):
+            changed = np.concatenate([[True], (enabled[e, 1:] != enabled[e, :-1]).any(axis=1)])
+            last = np.maximum.accumulate(np.where(changed, np.arange(len(changed)), 0))
+            outside = (temperature[e] > reward.constraint_high_f) | (temperature[e] < reward.constraint_low_f)
+            since += list((np.arange(len(changed)) - last)[outside] * STEP_MIN)
+        ax.hist(since, bins=bins, histtype="step", color=f"C{s}", linewidth=1.5,
+                label=f"seed {s}: {len(since) / len(enabled):.1f} violation steps an episode")
+    ax.set_xlabel("minutes since the last change of the running chillers")
+    ax.set_ylabel("violation steps (all evaluation episodes)")
+    ax.set_title("(f) where the violations fall", fontsize=10)
+    ax.legend(fontsize=7)
+
+
+def figure12(path: str, logs: dict, seed_evals: dict, reward, agent: str = "hrl"):
+    """Fig. 12 (ours): inside a two-level agent's high level, from its training logs (hvac_hrl.HLADiagnostics)
+    and the evaluations of every training seed."""
+    fig = Figure(figsize=(16, 9.5))
+    axes = fig.subplots(2, 3)
+    runs = logs.get(agent) or []
+    if not runs or "hla" not in runs[0]:
+        for ax in axes.ravel():
+            ax.set_axis_off()
+        axes[0, 0].text(0.0, 0.5, f"{_label(agent)} was not trained in this run", fontsize=12)
+        return _save(fig, path)
+    goals = runs[0]["hla"]["step_goals"] if hvac_hrl.spec(agent).step_goal else [runs[0]["config"]["marl_period"]]
+    _goal_shares(axes[0, 0], runs, goals)
+    _run_lengths(axes[0, 1], runs, goals)
+    _probe_values(axes[0, 2], runs, goals)
+    _exploration(axes[1, 0], runs)
+    _update_ratio(axes[1, 1], runs)
+    _violations_after_handovers(axes[1, 2], seed_evals.get(agent, []), reward)
+    fig.suptitle(f"Fig. 12 (ours): inside {_label(agent)}'s high level, one colour a training seed "
+                 "(training logs; (f): its greedy evaluation episodes)", fontsize=11)
+    _save(fig, path)
+
+
+def figure13(path: str, results: dict):
+    """Fig. 13 (ours): the variants of HRL (variants.py) beside HRL and MARL: return / best found, short cycles
+    and violations with 95% intervals, and each training seed's return (the collapsed ones below half)."""
+    main, limits = results["summary"]["main"], results["limits"]
+    shown = [a for a in ("marl", "hrl") + hvac_hrl.learned_agents("ablation") if a in main]
+    fig = Figure(figsize=(15, 5.5))
+    axes = fig.subplots(1, 3)
+    if not any(a in main for a in hvac_hrl.learned_agents("ablation")):
+        for ax in axes:
+            ax.set_axis_off()
+        axes[0].text(0.0, 0.5, "no variant of HRL was trained in this run (reproduce.py --agents ablation)")
+        return _save(fig, path)
+    best, y = limits["best_found_return"], np.arange(len(shown))[::-1]
+    for ax, (metric, title, scale) in zip(axes, (("task_return", "task return / best found", best),
+                                                 ("short_cycles", "short cycles per episode", 1.0),
+                                                 ("violation_steps", "violation steps per episode", 1.0))):
+        for yy, agent in zip(y, shown):
+            m, low, high = reports.ratio(main[agent][metric], scale)
+            ax.errorbar(m, yy, xerr=[[m - low], [high - m]], fmt="o", color=_color(agent), capsize=3)
+            if metric == "task_return":
+                seeds = [row["task_return"] / scale for row in main[agent]["per_seed"]]
+                ax.scatter(seeds, [yy - 0.25] * len(seeds), s=12, color=_color(agent), alpha=0.6, marker="|")
+        ax.set_yticks(y, [_label(a) for a in shown], fontsize=8)
+        ax.set_xlabel(title)
+        ax.grid(alpha=0.3)
+    axes[0].axvline(1.0, color="black", linestyle="--", linewidth=1)
+    axes[0].axvline(reports.COLLAPSED, color="tab:red", linestyle=":", linewidth=1, label="half the best found")
+    axes[0].legend(fontsize=7)
+    axes[0].set_title("mean [95% interval]; ticks below: each training seed", fontsize=9)
+    fig.suptitle("Fig. 13 (ours): the variants of HRL, each with one thing changed (variants.py), beside HRL and "
+                 "MARL", fontsize=11)
     _save(fig, path)
 
 
@@ -381,6 +556,7 @@ class FigureInputs:
     first_seed  {agent: evaluation of its first training seed's main run, or of a fixed agent}: the
                 per-episode figures draw these
     tasks       this run's results and its sibling folders' (reproduce.sibling_tasks), for Fig. 11
+    seed_evals  {learned agent: [evaluation of each training seed's main run]}, for Fig. 12
     """
 
     task: object
@@ -388,6 +564,7 @@ class FigureInputs:
     logs: dict
     first_seed: dict
     tasks: tuple
+    seed_evals: dict
 
 
 @dataclass(frozen=True)
@@ -417,6 +594,9 @@ FIGURES = {spec.name: spec for spec in (
                "the start-up sensitivity study"),
     FigureSpec("fig11", "across_tasks", lambda p, d: figure11(p, list(d.tasks)),
                "this run's results and those of the sibling output folders"),
+    FigureSpec("fig12", "inside_hrl", lambda p, d: figure12(p, d.logs, d.seed_evals, d.task.reward),
+               "HRL's training logs and the evaluations of its seeds"),
+    FigureSpec("fig13", "hrl_variants", lambda p, d: figure13(p, d.results), "the summary of HRL's variants"),
 )}
 
 

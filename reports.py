@@ -1,8 +1,13 @@
 """The reports a run writes: RESULTS.md (every table of one task) and TASKS.md (the tasks side by side).
 
 Built from results.json's content and timings.json alone (reproduce.build_results makes them), so a report
-can be written again from saved results. Also the few formatting helpers that figures.py shares
-(``swap_label``, ``ratio``, ``SCHEDULE_LABELS``).
+can be written again from saved results. Also the few formatting helpers figures.py shares (``swap_label``,
+``ratio``, ``compared_agents``, ``REFERENCE_WORDS``).
+
+One name, one denominator: "return / best found" is an agent's task return over the best chiller schedule
+and setpoints found for the task (``limits["best_found_return"]``, optimum.best_schedule_return), and
+beside it, where the task allows one, "best found / bound": how close that reference is to the upper bound
+no controller can pass (optimum.return_upper_bound). The optimum lies between the two.
 """
 from __future__ import annotations
 
@@ -17,16 +22,7 @@ EPISODE_STEPS = sim.ScenarioConfig().episode_steps           # 144 five-minute s
 STEP_MIN = sim.PlantConfig().step_s / 60.0                   # 5 minutes a step (paper §3.2)
 SENSITIVITY_SEEDS = 5        # scenario seeds per cell of the start-up sensitivity study (Fig. 10)
 FEW_HOURS_MIN = (120.0, 360.0)   # "switches between chillers every few hours" (paper §5.3): 2-6 h, ours
-
-
-def _label(agent: str) -> str:
-    """How tables and figures name an agent (hvac_hrl.REGISTRY)."""
-    return hvac_hrl.spec(agent).label
-
-
-CROSS_TASK_METRICS = (("chiller_starts", "starts", "{:.1f}"), ("handovers", "hand-overs", "{:.1f}"),
-                      ("short_cycles", "short cycles", "{:.1f}"), ("violation_steps", "violations", "{:.1f}"))
-
+COLLAPSED = 0.5              # a training seed whose return is below half the best found's has collapsed
 
 TABLE = (("energy_kwh", "energy kWh", "{:.0f}"), ("mean_power_kw", "mean power kW", "{:.0f}"),
          ("violation_steps", "violations", "{:.1f}"), ("violation_degree_hours", "viol. °F·h", "{:.2f}"),
@@ -37,25 +33,23 @@ TABLE = (("energy_kwh", "energy kWh", "{:.0f}"), ("mean_power_kw", "mean power k
 INTERVALS = (("energy_kwh", "energy kWh", "{:.0f}"), ("chiller_starts", "starts", "{:.1f}"),
              ("handovers", "hand-overs", "{:.1f}"), ("violation_steps", "violations", "{:.1f}"),
              ("task_return", "task return", "{:.0f}"))
+CROSS_TASK_METRICS = (("chiller_starts", "starts", "{:.1f}"), ("handovers", "hand-overs", "{:.1f}"),
+                      ("short_cycles", "short cycles", "{:.1f}"), ("violation_steps", "violations", "{:.1f}"))
 METRIC_WORDS = {"energy_kwh": "energy", "chiller_starts": "starts", "violation_steps": "violations"}
+# limits["best_found_kind"]: how the reference was found, in words and as a short label (Fig. 11, TASKS.md)
+REFERENCE_WORDS = {"search": "the best of a search over chiller schedules and setpoints on the simulator "
+                             "(`optimum.best_schedule_return`)",
+                   "periodic": "the best periodic schedule (the search needs two chillers and n_d = 1)"}
+REFERENCE_LABELS = {"search": "best found", "periodic": "best periodic"}
 
 
-# limits["best_schedule_kind"] in words, and its short label in Fig. 11 and the cross-task table
-SCHEDULE_KINDS = {"dp": "per seed the best on the simulator of a dynamic programme over hand-over times and overlaps "
-                        "and of every periodic schedule of every overlap",
-                  "periodic": "periodic (the DP needs two chillers and n_d = 1)"}
-SCHEDULE_LABELS = {"dp": "DP", "periodic": "periodic"}
+def _label(agent: str) -> str:
+    """How tables and figures name an agent (hvac_hrl.REGISTRY; a name a sibling run registered, as is)."""
+    return hvac_hrl.REGISTRY[agent].label if agent in hvac_hrl.REGISTRY else agent
 
 
-def _fmt(fmt: str, value: float) -> str:
-    return fmt.format(value) if np.isfinite(value) else "n/a"
-
-
-def _row(agent: str, m: dict, limits: dict) -> str:
-    cells = [_fmt(fmt, m[k]["mean"]) for k, _, fmt in TABLE]
-    cells.append(f"{m['energy_kwh']['mean'] / limits['optimal_energy_kwh']:.3f}")
-    cells.append(f"{m['task_return']['mean'] / limits['best_schedule_return']:.3f}")
-    return f"| {_label(agent)} | " + " | ".join(cells) + " |"
+def _fmt(fmt: str, value) -> str:
+    return fmt.format(value) if value is not None and np.isfinite(value) else "n/a"
 
 
 def swap_label(minutes: float) -> str:
@@ -68,42 +62,143 @@ def ratio(stats: dict, reference: float) -> tuple:
     return values[0], min(values[1:]), max(values[1:])
 
 
+def compared_agents(results: dict, ablations: bool = True) -> list:
+    """The agents a task's tables and Fig. 11 compare: its learned agents, in display order (``ablations``
+    False: not the variants of variants.py), then any --controller of its run (the references HBP and the
+    optimum have rows of their own)."""
+    main = results["summary"]["main"]
+    learned = [a for a in hvac_hrl.display_order() if a in main and hvac_hrl.spec(a).learned
+               and (ablations or hvac_hrl.spec(a).group != "ablation")]
+    controllers = [a for a in results.get("controllers", {}) if a in main]
+    learned += [a for a in main if a not in hvac_hrl.REGISTRY and a not in controllers]   # a sibling run's own
+    return learned + controllers
 
-def _limits_and_intervals_markdown(results: dict) -> list:
-    """The physical limit, the interval table, per-seed rows and the probabilities of improvement."""
-    main, limits = results["summary"]["main"], results["limits"]
-    lines = ["", f"The physical limit: the energy-optimal controller uses {limits['optimal_energy_kwh']:.0f} kWh an "
-              f"episode; no controller can use less than the relaxation's bound, {limits['lower_bound_kwh']:.0f} kWh "
-              f"(optimal / bound = {limits['optimal_over_bound']:.3f}). The best scripted schedule (swap every "
-              f"{swap_label(limits['best_scripted_swap_min'])}) reaches a task return of "
-              f"{limits['best_scripted_return']:.0f}; the best schedule (`baselines.best_schedule_return`, "
-              f"{SCHEDULE_KINDS.get(limits['best_schedule_kind'], limits['best_schedule_kind'])}) reaches {limits['best_schedule_return']:.0f} with "
-              f"{limits['best_schedule_starts']:.1f} starts an episode. The optimal controller's episodes have "
-              f"{limits['optimal_violation_steps']:g} violation steps and {limits['optimal_wrong_count_steps']:g} "
-              "steps with n_e != n_d on average (both 0 when its plan is feasible).", "",
-              "## Intervals", "",
-              "Mean [95% bootstrap interval over training seeds and evaluation episodes] and interquartile mean "
-              "(IQM) of the seed x episode scores (Agarwal et al., 2021; `reproduce.Bootstrap` says how seeds and "
-              "episodes are resampled):", "",
-              "| agent | " + " | ".join(t[1] for t in INTERVALS) + " |", "|---" * (len(INTERVALS) + 1) + "|"]
+
+def _cell(fmt: str, stats) -> str:
+    mean, low, high = stats
+    return f"{_fmt(fmt, mean)} [{_fmt(fmt, low)}, {_fmt(fmt, high)}]"
+
+
+def _bracket(limits: dict) -> str:
+    """'best found / bound 0.973' where the task has an upper bound, else ''."""
+    if limits.get("best_over_bound") is None:
+        return ""
+    return f"best found / bound {limits['best_over_bound']:.3f}"
+
+
+# ---------------------------------------------------------------------------
+# RESULTS.md
+# ---------------------------------------------------------------------------
+def _row(agent: str, m: dict, limits: dict) -> str:
+    cells = [_fmt(fmt, m[k]["mean"]) for k, _, fmt in TABLE]
+    cells.append(f"{m['energy_kwh']['mean'] / limits['optimal_energy_kwh']:.3f}")
+    cells.append(f"{m['task_return']['mean'] / limits['best_found_return']:.3f}")
+    return f"| {_label(agent)} | " + " | ".join(cells) + " |"
+
+
+def _header(results: dict, timings: dict) -> list:
+    """Which command made the report, on what, how long it took, and whether it was a rerun."""
+    profile, task = results["profile"], results["task"]
+    trained, total = len(timings["trained_this_run"]), len(timings["training_wall_time_s"])
+    rerun = "" if trained == total else (
+        f" **A rerun:** it trained {trained} of the {total} trainings and read the others from checkpoints/ "
+        "(trained earlier by the same code), so its wall time is not what a fresh run takes; the Timings "
+        "section gives each training's own time.")
+    return ["# Results", "",
+            f"Made by `{results['command']}` on {timings['machine']}, {timings['date']}; wall time "
+            f"{timings['wall_time_s']['total']:.0f} s.{rerun} Plant `{task['plant_name']}`, {task['chillers']} "
+            f"chillers, n_d = {task['n_desired']}, {_reward_words(results)}. Each learned agent trained on "
+            f"{profile['steps']:,} env steps with {profile['train_seeds']} training seed(s); evaluated on "
+            f"{profile['eval_seeds']} held-out scenario seeds ({EVAL_SEED_BASE}..). Means over episodes and "
+            "training seeds. Energy / optimal: the energy as a multiple of the energy-optimal controller's "
+            "(perfect knowledge, one hand-over). Return / best found: the task return as a fraction of the "
+            f"best found's ({REFERENCE_WORDS[results['limits']['best_found_kind']]}); "
+            f"{_bracket(results['limits']) or 'no upper bound for this plant'}.", ""]
+
+
+def _references_markdown(limits: dict) -> list:
+    """The references every agent is measured against, from both sides."""
+    bound = limits.get("return_upper_bound")
+    bracket = (f" No controller can pass {bound:.0f} (`optimum.return_upper_bound`, a relaxation), so the "
+               f"optimum lies in [{limits['best_found_return']:.0f}, {bound:.0f}]: best found / bound = "
+               f"{limits['best_over_bound']:.3f}.") if bound is not None else ""
+    return ["", "## The references", "",
+            f"Energy: the energy-optimal controller uses {limits['optimal_energy_kwh']:.0f} kWh an episode; no "
+            f"controller with zero violations and n_e = n_d can use less than the relaxation's bound, "
+            f"{limits['lower_bound_kwh']:.0f} kWh (optimal / bound = {limits['optimal_over_bound']:.3f}). Its "
+            f"episodes have {limits['optimal_violation_steps']:g} violation steps and "
+            f"{limits['optimal_wrong_count_steps']:g} steps with n_e != n_d on average (both 0 when its plan is "
+            "feasible).", "",
+            f"Return: the best found reaches {limits['best_found_return']:.0f} with {limits['best_found_starts']:.1f} "
+            f"starts an episode ({REFERENCE_WORDS[limits['best_found_kind']]}).{bracket} Never swapping the "
+            f"running chiller earns {limits['never_swap_return']:.0f}, so the value of swapping, the share of the "
+            f"best found's return that swapping earns, is {limits['swap_value']:.3f}. The best periodic schedule "
+            f"(swap every {swap_label(limits['best_scripted_swap_min'])}, the PI setpoint law) reaches "
+            f"{limits['best_scripted_return']:.0f}."]
+
+
+def _intervals_markdown(results: dict) -> list:
+    """The interval table, per-seed rows and the probabilities of improvement."""
+    main = results["summary"]["main"]
+    lines = ["", "## Intervals", "",
+             "Mean [95% bootstrap interval over training seeds and evaluation episodes] and interquartile mean "
+             "(IQM) of the seed x episode scores (Agarwal et al., 2021; `claims.Bootstrap` says how seeds and "
+             "episodes are resampled):", "",
+             "| agent | " + " | ".join(t[1] for t in INTERVALS) + " |", "|---" * (len(INTERVALS) + 1) + "|"]
     for agent in (a for a in hvac_hrl.display_order() if a in main):
         cells = [f"{fmt.format(main[agent][k]['mean'])} [{fmt.format(main[agent][k]['ci_low'])}, "
                  f"{fmt.format(main[agent][k]['ci_high'])}] · IQM {fmt.format(main[agent][k]['iqm'])}"
                  for k, _, fmt in INTERVALS]
         lines.append(f"| {_label(agent)} | " + " | ".join(cells) + " |")
     lines += ["", "Per training seed (means over the evaluation episodes):", "",
-              "| agent | seed | energy kWh | starts | hand-overs | violations | task return |", "|---|---|---|---|---|---|---|"]
+              "| agent | seed | energy kWh | starts | hand-overs | violations | task return |",
+              "|---|---|---|---|---|---|---|"]
     for agent in (a for a in hvac_hrl.learned_agents() if a in main):
         for seed, row in enumerate(main[agent]["per_seed"]):
             lines.append(f"| {_label(agent)} | {seed} | {row['energy_kwh']:.0f} | {row['chiller_starts']:.1f} | "
                          f"{row['handovers']:.1f} | {row['violation_steps']:.1f} | {row['task_return']:.0f} |")
     lines += ["", "## Probability of improvement", "",
               "P(X < Y): the chance that a training seed of X scores lower than one of Y on the same scenario "
-              "(rliable's probability of improvement; lower is better for each metric here):", "",
-              "| comparison | P | 95% interval |", "|---|---|---|"]
+              "(rliable's probability of improvement; lower is better for each metric here), and P(X > Y) in "
+              "task return (higher is better):", "", "| comparison | P | 95% interval |", "|---|---|---|"]
     for row in results["improvements"]:
         lines.append(f"| P({_label(row['x'])} < {_label(row['y'])} in {METRIC_WORDS[row['metric']]}) | "
                      f"{row['p']:.2f} | [{row['ci_low']:.2f}, {row['ci_high']:.2f}] |")
+    for row in results["return_improvements"]:
+        lines.append(f"| P({_label(row['x'])} > {_label(row['y'])} in task return) | {row['p_x_higher']:.2f} | "
+                     f"[{row['ci_low']:.2f}, {row['ci_high']:.2f}] |")
+    return lines
+
+
+def _p_higher(results: dict, x: str, y: str) -> str:
+    row = next((r for r in results["return_improvements"] if (r["x"], r["y"]) == (x, y)), None)
+    return "" if row is None else f"{row['p_x_higher']:.2f} [{row['ci_low']:.2f}, {row['ci_high']:.2f}]"
+
+
+def ablation_markdown(results: dict) -> list:
+    """The HRL variants of variants.py that the run trained: return / best found, behaviour, the per-seed
+    spread, collapsed seeds, and P(variant > MARL), P(variant > HRL) in task return."""
+    main, limits = results["summary"]["main"], results["limits"]
+    shown = [a for a in ("marl", "hrl") + hvac_hrl.learned_agents("ablation") if a in main]
+    if not any(hvac_hrl.spec(a).group == "ablation" for a in shown if a in hvac_hrl.REGISTRY):
+        return []
+    best = limits["best_found_return"]
+    lines = ["", "## Ablations of HRL (variants.py)", "",
+             f"Return / best found with its interval; per seed, the task return of each training seed (a seed below "
+             f"{COLLAPSED:g} of the best found's, {COLLAPSED * best:.0f}, has collapsed); P(X > MARL) and "
+             "P(X > HRL) in task return.", "",
+             "| agent | what changes | return / best found | starts | short cycles | violations | per seed | "
+             "collapsed | P(X > MARL) | P(X > HRL) |", "|---" * 10 + "|"]
+    for agent in shown:
+        m = main[agent]
+        seeds = [row["task_return"] for row in m["per_seed"]]
+        cells = [_cell("{:.3f}", ratio(m["task_return"], best))]
+        cells += [_cell(fmt, (m[k]["mean"], m[k]["ci_low"], m[k]["ci_high"])) for k, _, fmt in
+                  CROSS_TASK_METRICS if k != "handovers"]
+        cells += [" ".join(f"{r:.0f}" for r in seeds), str(sum(r < COLLAPSED * best for r in seeds)),
+                  _p_higher(results, agent, "marl") or "-", _p_higher(results, agent, "hrl") or "-"]
+        what = hvac_hrl.spec(agent).description if agent in hvac_hrl.REGISTRY else ""
+        lines.append(f"| {_label(agent)} | {what} | " + " | ".join(cells) + " |")
     return lines
 
 
@@ -142,22 +237,21 @@ def _claims_markdown(judged: list, profile_name: str = "default", profile: hvac_
     if mark:
         lines += [f"**{reason[0].upper() + reason[1:]}, a budget too small for any claim: every verdict below "
                   "only shows that the pipeline runs and means nothing about the paper.**", ""]
-    lines += [
-              "Each rule is judged on 95% intervals: **holds** if every interval clears its threshold, **does not "
-              "hold** if one lies wholly on the wrong side, **inconclusive** if one straddles it "
-              "(`reproduce.judge_claims`). \"At times\" claims (C6, C7) are judged on the range over training "
-              "seeds: they hold if the event happens for every seed. With few training seeds a resample of the seeds "
-              "takes few distinct values, so an interval is close to the range of the seed means: read a verdict "
-              "that rests on the seed spread with that in mind.", "",
+    lines += ["Each rule is judged on 95% intervals: **holds** if every interval clears its threshold, **does "
+              "not hold** if one lies wholly on the wrong side, **inconclusive** if one straddles it "
+              "(`claims.judge_claims`). \"At times\" claims (C6, C7) are judged on the range over training "
+              "seeds: they hold if the event happens for every seed. With few training seeds a resample of the "
+              "seeds takes few distinct values, so an interval is close to the range of the seed means: read a "
+              "verdict that rests on the seed spread with that in mind.", "",
               "| claim | verdict | rule | measured: estimate [95% interval] |", "|---|---|---|---|"]
     for claim in judged:
         shown = claim["conditions"]
         spec = next(s for s in claims.CLAIMS if s.id == claim["id"])
-        if spec.others:          # C8: the conditions of the agent it is about; the note says where the others lie
+        if spec.others:      # C8: the conditions of the agent it is about; the note says where the others lie
             own = {check.of(spec.agents[0]).quantity() for check in spec.checks}
             shown = [c for c in shown if c["quantity"] in own]
-        measured = "; ".join(f"{c['quantity']} {c['estimate']:.3g} [{c['interval'][0]:.3g}, {c['interval'][1]:.3g}]"
-                             for c in shown)
+        measured = "; ".join(f"{c['quantity']} {c['estimate']:.3g} [{c['interval'][0]:.3g}, "
+                             f"{c['interval'][1]:.3g}]" for c in shown)
         measured = "; ".join(x for x in (measured, claim["note"]) if x)
         verdict = f"**{claim['verdict']}** {mark}".rstrip()
         lines.append(f"| {claim['id']}: {claim['claim']} | {verdict} | {claim['rule']} | {measured} |")
@@ -172,43 +266,43 @@ def _reward_words(results: dict) -> str:
     return "reward: the paper's (§5.3) but " + ", ".join(f"{k} = {v:g}" for k, v in changes.items())
 
 
-def results_markdown(results: dict, timings: dict) -> str:
-    """RESULTS.md: every table of a run, from results.json and timings.json."""
-    summary, limits, profile = results["summary"], results["limits"], results["profile"]
-    main, limited = summary["main"], summary["limited"]
-    lines = ["# Results", "",
-             f"Made by `{results['command']}` on {timings['machine']}, {timings['date']}; wall time "
-             f"{timings['wall_time_s']['total']:.0f} s. Plant `{results['task']['plant_name']}`, "
-             f"{results['task']['chillers']} chillers, n_d = {results['task']['n_desired']}, "
-             f"{_reward_words(results)}. Each learned agent "
-             f"trained on {profile['steps']:,} env steps with {profile['train_seeds']} training seed(s); evaluated "
-             f"on {profile['eval_seeds']} held-out scenario seeds ({EVAL_SEED_BASE}..). Means over episodes and "
-             "training seeds. Energy / optimal: the energy as a multiple of the energy-optimal controller's "
-             "(perfect knowledge, one hand-over); return / best schedule: the task return as a fraction of the "
-             "best chiller schedule's (a dynamic programme over hand-over times and overlaps, or a periodic "
-             "schedule where that is better on the simulator; `baselines.best_schedule_return`).", "",
-             "| agent | " + " | ".join(t[1] for t in TABLE) + " | energy / optimal | return / best schedule |",
-             "|---" * (len(TABLE) + 3) + "|"]
-    lines += [_row(agent, main[agent], limits) for agent in hvac_hrl.display_order() if agent in main]
-    lines += _limits_and_intervals_markdown(results)
-    lines += ["", "## Limited data (28 days of training, paper §5.5, Fig. 9)", "",
-              "| agent | violations | off time h | mean power kW | energy / optimal |", "|---|---|---|---|---|"]
+def _limited_markdown(results: dict) -> list:
+    limited, limits = results["summary"]["limited"], results["limits"]
+    lines = ["", "## Limited data (28 days of training, paper §5.5, Fig. 9)", "",
+             "| agent | violations | off time h | mean power kW | energy / optimal |", "|---|---|---|---|---|"]
     for agent in (a for a in hvac_hrl.display_order() if a in limited):
         m = limited[agent]
-        lines.append(f"| {_label(agent)} | {m['violation_steps']['mean']:.1f} | {_fmt('{:.2f}', m['avg_chiller_off_time_h']['mean'])} "
-                     f"| {m['mean_power_kw']['mean']:.0f} | {m['energy_kwh']['mean'] / limits['optimal_energy_kwh']:.3f} |")
-    lines += _claims_markdown(results["claims"], results.get("profile_name", "default"),
-                              hvac_hrl.Profile(**results["profile"]))
-    lines += _studies_markdown(results["reward_studies"], sim.RewardConfig(**results["reward"]))
-    lines += ["", "## Timings", "", "Stages (s): " + ", ".join(f"{k} {v:.0f}" for k, v in timings["wall_time_s"].items()),
-              "", "Mean wall time of one training, by agent and part (s, one core each):", ""]
+        lines.append(f"| {_label(agent)} | {m['violation_steps']['mean']:.1f} | "
+                     f"{_fmt('{:.2f}', m['avg_chiller_off_time_h']['mean'])} | {m['mean_power_kw']['mean']:.0f} | "
+                     f"{m['energy_kwh']['mean'] / limits['optimal_energy_kwh']:.3f} |")
+    return lines
+
+
+def _timings_markdown(timings: dict) -> list:
+    lines = ["", "## Timings", "",
+             "Stages (s): " + ", ".join(f"{k} {v:.0f}" for k, v in timings["wall_time_s"].items()), "",
+             "Mean wall time of one training, by agent and part (s, one core each, when it was trained):", ""]
     per = {}
     for key, seconds in timings["training_wall_time_s"].items():
         agent, part = key.rsplit("_seed", 1)[0].rsplit("_", 1)     # Run.key: <agent>_<part>_seed<S>_<hash>
         per.setdefault((agent, part), []).append(seconds)
-    lines += [f"- {_label(a)} ({p}): {np.mean(v):.0f}" for (a, p), v in
-              sorted(per.items(), key=lambda item: (hvac_hrl.PARTS.index(item[0][1]), hvac_hrl.learned_agents().index(item[0][0])))]
-    return "\n".join(lines) + "\n"
+    order = lambda item: (hvac_hrl.PARTS.index(item[0][1]), hvac_hrl.learned_agents().index(item[0][0]))
+    return lines + [f"- {_label(a)} ({p}): {np.mean(v):.0f}" for (a, p), v in sorted(per.items(), key=order)]
+
+
+def results_markdown(results: dict, timings: dict) -> str:
+    """RESULTS.md: every table of a run, from results.json and timings.json."""
+    main, limits = results["summary"]["main"], results["limits"]
+    lines = _header(results, timings)
+    lines += ["| agent | " + " | ".join(t[1] for t in TABLE) + " | energy / optimal | return / best found |",
+              "|---" * (len(TABLE) + 3) + "|"]
+    lines += [_row(agent, main[agent], limits) for agent in hvac_hrl.display_order() if agent in main]
+    lines += _references_markdown(limits) + _intervals_markdown(results) + ablation_markdown(results)
+    lines += _limited_markdown(results)
+    lines += _claims_markdown(results["claims"], results.get("profile_name", "default"),
+                              hvac_hrl.Profile(**results["profile"]))
+    lines += _studies_markdown(results["reward_studies"], sim.RewardConfig(**results["reward"]))
+    return "\n".join(lines + _timings_markdown(timings)) + "\n"
 
 
 def _studies_markdown(studies: dict, reward: sim.RewardConfig) -> list:
@@ -218,23 +312,26 @@ def _studies_markdown(studies: dict, reward: sim.RewardConfig) -> list:
              "One chiller on, the same feedback setpoint controller, the running chiller swapped every k minutes "
              "(no learning; `baselines.scripted_swap_study`; overlap: steps both run at a swap, 0 an instant "
              "hand-over):", "",
-             "| overlap | swap every | task return | balance | power | temperature | energy kWh | starts | short cycles |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "| overlap | swap every | task return | balance | power | temperature | energy kWh | starts | "
+             "short cycles |", "|---|---|---|---|---|---|---|---|---|"]
     for row in rows:
-        lines.append(f"| {row.get('overlap_steps', '')} | {swap_label(row['swap_every_min'])} | {row['task_return']:.0f} "
-                     f"| {row['return_balance']:.0f} "
-                     f"| {row['return_power']:.0f} | {row['return_temperature']:.0f} | {row['energy_kwh']:.0f} "
-                     f"| {row['chiller_starts']:.1f} | {row['short_cycles']:.1f} |")
+        lines.append(f"| {row.get('overlap_steps', '')} | {swap_label(row['swap_every_min'])} | "
+                     f"{row['task_return']:.0f} | {row['return_balance']:.0f} | {row['return_power']:.0f} | "
+                     f"{row['return_temperature']:.0f} | {row['energy_kwh']:.0f} | {row['chiller_starts']:.1f} | "
+                     f"{row['short_cycles']:.1f} |")
     best = max(rows, key=lambda row: row["task_return"])
     fast, never = rows[0], rows[-1]
     per_start = (never["return_power"] - fast["return_power"]) / max(fast["chiller_starts"] - never["chiller_starts"], 1)
     lines += ["", f"R(t) is highest when the chillers swap every {swap_label(best['swap_every_min'])}: its balance "
               f"term (up to alpha_h = {reward.alpha_h:g} a step) outweighs the power term lost to "
               f"start-ups ({per_start:.2f} a start here)."]
-    s = studies["sensitivity"]
-    lines += ["", "## The reward's optimum against start-up physics and the balance weight (Fig. 10)", "",
-              "The swap interval that maximises R(t) (no learning; `baselines.startup_sensitivity`, "
-              f"{SENSITIVITY_SEEDS} scenario seeds):"]
+    return lines + _sensitivity_markdown(studies["sensitivity"])
+
+
+def _sensitivity_markdown(s: dict) -> list:
+    lines = ["", "## The reward's optimum against start-up physics and the balance weight (Fig. 10)", "",
+             "The swap interval that maximises R(t) (no learning; `baselines.startup_sensitivity`, "
+             f"{SENSITIVITY_SEEDS} scenario seeds):"]
     best_swap, best_return = np.asarray(s["best_swap_min"], dtype=float), np.asarray(s["best_return"], dtype=float)
     for k, lockout in enumerate(s["lockouts"]):
         best_grid, return_grid = best_swap[:, :, k], best_return[:, :, k]
@@ -252,46 +349,48 @@ def _studies_markdown(studies: dict, reward: sim.RewardConfig) -> list:
               "| alpha_h | best swap interval | return |", "|---|---|---|"]
     lines += [f"| {a:g} | {swap_label(b)} | {r:.0f} |" for a, b, r in
               zip(s["alpha_h_values"], s["alpha_best_swap_min"], s["alpha_best_return"])]
-    few = [a for a, b in zip(s["alpha_h_values"], s["alpha_best_swap_min"]) if FEW_HOURS_MIN[0] <= b <= FEW_HOURS_MIN[1]]
-    lines += ["", "alpha_h values whose optimum is 'every few hours' (2-6 h): " + (", ".join(f"{a:g}" for a in few) or "none")
-              + "."]
-    return lines
+    few = [a for a, b in zip(s["alpha_h_values"], s["alpha_best_swap_min"])
+           if FEW_HOURS_MIN[0] <= b <= FEW_HOURS_MIN[1]]
+    return lines + ["", "alpha_h values whose optimum is 'every few hours' (2-6 h): "
+                    + (", ".join(f"{a:g}" for a in few) or "none") + "."]
 
 
-def _cell(fmt: str, stats) -> str:
-    mean, low, high = stats
-    return f"{_fmt(fmt, mean)} [{_fmt(fmt, low)}, {_fmt(fmt, high)}]"
-
-
+# ---------------------------------------------------------------------------
+# TASKS.md
+# ---------------------------------------------------------------------------
 def tasks_markdown(tasks: list) -> str:
-    """TASKS.md: per task and agent, return / best schedule, starts, hand-overs, short cycles, energy / optimal
-    and violations with their intervals, and P(HRL > DMPO), P(HRL > MARL) in task return."""
+    """TASKS.md: per task (ordered by the value of swapping) its references, and per agent return / best found,
+    starts, hand-overs, short cycles, violations and energy / optimal with their intervals; then every
+    probability of improvement in task return the tasks' runs hold."""
     lines = ["# Across tasks", "",
-             "One row per task and learned agent, from the runs in sibling folders (Fig. 11, ours). Means "
-             "[95% bootstrap intervals over training seeds and evaluation episodes]. Return / best schedule: the "
-             "task return over the best chiller schedule's (`baselines.best_schedule_return`); energy / optimal: "
-             "the energy over the energy-optimal controller's.", "",
-             "| task | scripted optimum | agent | return / best schedule | "
+             "One row per task and agent, from the runs in sibling folders (Fig. 11, ours), the tasks ordered by "
+             "the value of swapping (the share of the best found's return that swapping the running chiller "
+             "earns: 1 - never swapping's return / the best found's). Means [95% bootstrap intervals over "
+             "training seeds and evaluation episodes]. Return / best found: the task return over the best "
+             "found's (`optimum.best_schedule_return`); beside the task, how close that reference is to the "
+             "upper bound no controller can pass (best found / bound). Energy / optimal: the energy over the "
+             "energy-optimal controller's.", "",
+             "| task | value of swapping | agent | return / best found | "
              + " | ".join(t[1] for t in CROSS_TASK_METRICS) + " | energy / optimal |",
              "|---" * (len(CROSS_TASK_METRICS) + 5) + "|"]
     pairs = []
     for t in tasks:
         r = t["results"]
         limits, main = r["limits"], r["summary"]["main"]
-        head = f"| {t['name']} | {swap_label(r['best_scripted_swap_min'])} |"
-        kind = SCHEDULE_LABELS.get(limits.get("best_schedule_kind", "dp"), limits.get("best_schedule_kind"))
-        lines.append(f"{head} best schedule ({kind}) | 1 | {limits['best_schedule_starts']:.1f} | | | | |")
-        for agent in (a for a in hvac_hrl.learned_agents() if a in main):
+        head = f"| {t['name']} | {limits['swap_value']:.3f} |"
+        reference = REFERENCE_LABELS[limits["best_found_kind"]]
+        lines.append(f"{head} {reference}: {limits['best_found_return']:.0f} ({_bracket(limits) or 'no bound'}) | 1 | "
+                     f"{limits['best_found_starts']:.1f} | | | | |")
+        for agent in compared_agents(r):
             m = main[agent]
-            cells = [_cell("{:.3f}", ratio(m["task_return"], limits["best_schedule_return"]))]
+            cells = [_cell("{:.3f}", ratio(m["task_return"], limits["best_found_return"]))]
             cells += [_cell(fmt, (m[k]["mean"], m[k]["ci_low"], m[k]["ci_high"])) for k, _, fmt in CROSS_TASK_METRICS]
             cells.append(_cell("{:.3f}", ratio(m["energy_kwh"], limits["optimal_energy_kwh"])))
             lines.append(f"{head} {_label(agent)} | " + " | ".join(cells) + " |")
         for row in r["return_improvements"]:
             pairs.append(f"| {t['name']} | P({_label(row['x'])} > {_label(row['y'])}) | {row['p_x_higher']:.2f} "
                          f"[{row['ci_low']:.2f}, {row['ci_high']:.2f}] |")
-    lines += ["", "Probability of improvement in task return (rliable's, `reproduce.probability_of_improvement`):", "",
+    lines += ["", "Probability of improvement in task return (rliable's, `claims.probability_of_improvement`):", "",
               "| task | pair | P [95% interval] |", "|---|---|---|"] + pairs
     lines += ["", "Runs: " + "; ".join(f"{t['name']}: `{t['results']['command']}`" for t in tasks)]
     return "\n".join(lines) + "\n"
-

@@ -20,7 +20,7 @@ the reports (reports.py: RESULTS.md, TASKS.md). What main() does, in the order t
     (2) evaluate each, the fixed agents (HBP, the energy-optimal controller) and any --controller on
         held-out scenario seeds; the energy lower bound of each seed;
     (3) reward studies, no learning: scripted swap schedules, the best chiller schedule and the upper bound
-        on any controller's return (baselines.best_schedule_return, return_upper_bound), and the sensitivity
+        on any controller's return (optimum.best_schedule_return, return_upper_bound), and the sensitivity
         of the scripted optimum to start-up physics and to the balance weight (Fig. 10);
     (4) statistics (claims.py): means, interquartile means and stratified bootstrap intervals over training
         seeds and evaluation episodes; probabilities of improvement;
@@ -67,6 +67,7 @@ import claims
 import figures
 import files
 import hvac_hrl
+import optimum
 import reports
 import sim
 import variants  # noqa: F401  (the HRL diagnosis's agent variants register themselves)
@@ -75,7 +76,7 @@ PARTS = hvac_hrl.PARTS                       # limited: the 28-day agents of pap
 EVAL_SEED_BASE = hvac_hrl.EVAL_SEED_BASE     # evaluation scenarios are seeds 10,000.. ; training draws its own
 EPISODE_STEPS = sim.ScenarioConfig().episode_steps           # 144 five-minute steps (paper §5.2: 12 hours)
 EVALUATION_CODE = hvac_hrl.TRAINING_CODE + ("baselines.py",)   # what determines an evaluation
-STUDIES_CODE = ("sim.py", "baselines.py")                    # ... and the bounds and reward studies,
+STUDIES_CODE = ("sim.py", "baselines.py", "optimum.py")   # ... and the bounds and reward studies,
                                                              # with this file's two study functions (studies_code)
 MAX_STEPS = hvac_hrl.MAX_STEPS                               # --steps: at most 100 x the paper's 1M steps
 MAX_JOBS = 256               # --jobs: trainings side by side, one core each: a typo guard
@@ -423,8 +424,34 @@ def train_one(run: Run, folder: str) -> dict:
 # Stage 2: evaluation
 # ---------------------------------------------------------------------------
 def _fixed_controller(name: str, task: Task):
-    """A reference controller of the registry (HBP, the energy-optimal controller) for this task."""
+    """A reference controller of the registry (HBP, the energy-optimal controller, a --controller) for this task."""
     return hvac_hrl.spec(name).make(task.plant, task.scenario, task.reward)
+
+
+EXTERNAL = {}            # the --controller of this run: registry name -> {"controller": MODULE:FACTORY, "source"}
+EXTERNAL_COLOR = "#e41a1c"
+
+
+def _source_hash(module_name: str) -> str | None:
+    """A hash of the source file of an imported module (its code names its saved evaluation), or None."""
+    try:
+        path = inspect.getsourcefile(sys.modules[module_name])
+        with open(path, "rb") as f:
+            return files.digest(f.read().decode("utf-8", "replace"))
+    except (TypeError, OSError, KeyError):
+        return None
+
+
+def register_controller(name: str, task: Task) -> str:
+    """--controller MODULE:FACTORY: checked on the task before any work (baselines.controller_from: a ValueError
+    says what is wrong) and registered as a fixed agent of the registry, so that it is evaluated, tabled and
+    drawn beside the others; returns its registry name. Its saved evaluation is keyed by its module's source."""
+    baselines.controller_from(name, task.plant, task.scenario, task.reward)
+    entry = "controller_" + "".join(ch if ch.isalnum() else "_" for ch in name)
+    hvac_hrl.register(entry, "fixed", name, EXTERNAL_COLOR, f"your controller {name} (--controller)",
+                      make=lambda plant, scenario, reward: baselines.controller_from(name, plant, scenario, reward))
+    EXTERNAL[entry] = {"controller": name, "source": _source_hash(name.partition(":")[0])}
+    return entry
 
 
 def metric_names() -> tuple:
@@ -466,10 +493,12 @@ def evaluate_all(runs: list, task: Task, checkpoints: str, folder: str, eval_see
     items = [(r.key, r) for r in runs] + [(name, None) for name in hvac_hrl.fixed_agents()]
     results, code = {}, LOADED_CODE["evaluation"]
     for name, run in tqdm(items, desc="evaluate", unit="agent", disable=load_only):
-        key = files.digest({"name": name, "seeds": eval_seeds, "sim": task.configs(), "code": code})
+        external = EXTERNAL.get(name, {})
+        key = files.digest({"name": name, "seeds": eval_seeds, "sim": task.configs(), "code": code,
+                            **({"source": external["source"]} if external else {})})
         path = os.path.join(folder, f"{name}_{key}.npz")
         _refuse_folder_at(path)
-        if os.path.lexists(path):
+        if os.path.lexists(path) and (not external or external["source"] is not None):
             try:
                 results[name] = _as_evaluation(files.load_keyed_npz(path, key,
                                                                     lambda a: check_evaluation(a, eval_seeds)))
@@ -518,31 +547,36 @@ SENSITIVITY_GRIDS = {
 
 
 def reward_studies(eval_seeds: list, task: Task, grid: str = "full") -> dict:
-    """Scripted swap schedules on the task (the best one is the return reference) and the start-up study.
+    """What the task's reward prefers, and the return from both sides (no learning).
 
     ``swap``: one chiller on, the same feedback setpoint controller, swapped every k steps
-    (baselines.scripted_swap_study). ``best_schedule``: the best chiller schedule, per seed the better
-    on the simulator of a dynamic programme over hand-over times and overlaps and of every periodic
-    schedule (baselines.best_schedule_return; None unless two chillers and n_d = 1), the return reference. ``sensitivity``: the best swap interval over start-up energy x
-    soft-load duration, lockouts off and on, and over the balance weight alpha_h
-    (baselines.startup_sensitivity), on the first reports.SENSITIVITY_SEEDS evaluation seeds.
+    (baselines.scripted_swap_study). ``best_schedule``: the best chiller schedule and setpoints found for the
+    task, per seed the best on the simulator of a search over hand-over times and setpoints
+    (optimum.best_schedule_return; None unless two chillers and n_d = 1): the return reference.
+    ``upper_bound``: a return no controller can pass, per seed (optimum.return_upper_bound; None unless two
+    chillers). ``sensitivity``: the best swap interval over start-up energy x soft-load duration, lockouts off
+    and on, and over the balance weight alpha_h (baselines.startup_sensitivity), on the first
+    reports.SENSITIVITY_SEEDS evaluation seeds.
     """
-    with tqdm(total=3, desc="reward studies", unit="study") as bar:
+    with tqdm(total=4, desc="reward studies", unit="study") as bar:
         swap = baselines.scripted_swap_study(eval_seeds, **task.configs())
         bar.update()
-        schedule = None     # the DP needs two chillers, n_d = 1 (baselines.best_schedule_return)
+        schedule = bound = None
         if (task.chillers, task.n_desired) == (2, 1):
-            schedule = baselines.best_schedule_return(eval_seeds, **task.configs())
-            schedule.pop("seconds", None)       # a timing: timings.json has the stage's wall time
+            schedule = optimum.best_schedule_return(eval_seeds, **task.configs())
+            for name in ("seconds", "setpoints_f", "planned"):     # a timing, and what only a replay needs
+                schedule.pop(name, None)
+        bar.update()
+        if task.chillers == 2:
+            bound = optimum.return_upper_bound(eval_seeds, **task.configs())
+            bound.pop("seconds", None)
         bar.update()
         sensitivity = baselines.startup_sensitivity(eval_seeds[:reports.SENSITIVITY_SEEDS], base_plant=task.plant,
                                                     scenario=task.scenario, reward=task.reward,
                                                     **SENSITIVITY_GRIDS[grid])
         sensitivity.pop("seconds", None)        # a timing: timings.json has the stage's wall time
         bar.update()
-    return {"swap": swap, "best_schedule": schedule, "sensitivity": sensitivity}
-
-
+    return {"swap": swap, "best_schedule": schedule, "upper_bound": bound, "sensitivity": sensitivity}
 
 
 def check_studies(saved: dict):
@@ -554,8 +588,10 @@ def check_studies(saved: dict):
         for name in ("swap_every_min",) + baselines.STUDY_METRICS:
             checks.check(checks.is_real(row[name]), f"swap row {name} must be a finite number, got {row[name]!r}")
     if saved["best_schedule"] is not None:
-        for name in ("task_return", "chiller_starts"):
+        for name in ("task_return", "chiller_starts", "never_swap_return"):
             checks.check(checks.is_real(saved["best_schedule"][name]), f"best_schedule.{name} must be finite")
+    if saved["upper_bound"] is not None:
+        checks.check(checks.is_real(saved["upper_bound"]["task_return"]), "upper_bound.task_return must be finite")
     s = saved["sensitivity"]
     grid = np.asarray(s["best_swap_min"], dtype=float)
     checks.check(grid.shape == (len(s["startup_energies_kwh"]), len(s["soft_loads_s"]), len(s["lockouts"])),
@@ -588,7 +624,7 @@ def _task_name(results: dict) -> str:
 
 def sibling_tasks(out: str, results: dict) -> tuple:
     """This run's results and those of every sibling folder of ``out`` (results/, results_*/) that holds a
-    results.json comparable with it, sorted by the task's scripted-optimal swap interval. Each entry:
+    results.json comparable with it, sorted by the task's value of swapping (limits["swap_value"]). Each entry:
     {"folder", "name", "results"}.
 
     Comparable: the same profile (its name and every field: steps, seeds, networks), the same evaluation
@@ -608,7 +644,7 @@ def sibling_tasks(out: str, results: dict) -> tuple:
             continue
         try:
             other = read_json(path)
-            for needed in (other["limits"]["best_schedule_return"], other["best_scripted_swap_min"],
+            for needed in (other["limits"]["best_found_return"], other["limits"]["swap_value"],
                            other["return_improvements"], other["summary"]["main"], other["task"]):
                 if needed is None:
                     raise ValueError("a field Fig. 11 needs is null")
@@ -627,31 +663,32 @@ def sibling_tasks(out: str, results: dict) -> tuple:
         else:
             entries.append({"folder": os.path.abspath(folder), "name": name, "results": other})
     say("Fig. 11 / TASKS.md use: " + ", ".join(f"{e['name']} ({e['folder']})" for e in entries))
-    return sorted(entries, key=lambda e: (e["results"]["best_scripted_swap_min"], e["name"])), lines
+    return sorted(entries, key=lambda e: (e["results"]["limits"]["swap_value"], e["name"])), lines
 
 
 def physical_limits(summary: dict, bounds: list, studies: dict) -> dict:
-    """The references every agent is measured against: optimal energy, its lower bound, the best return."""
+    """The references every agent is measured against: the optimal energy and its lower bound; the best return
+    found, the upper bound above it, never swapping's return and the value of swapping (reports.py says how
+    each is read)."""
     best = max(studies["swap"], key=lambda row: row["task_return"])
+    never = max((row for row in studies["swap"] if row["swap_every_min"] >= EPISODE_STEPS * reports.STEP_MIN),
+                key=lambda row: row["task_return"])
     optimal = summary["optimal"]["energy_kwh"]["mean"]
     bound = float(np.mean(bounds))
+    schedule, upper = studies.get("best_schedule"), studies.get("upper_bound")
+    found = {"best_found_return": best["task_return"], "best_found_starts": best["chiller_starts"],
+             "best_found_kind": "periodic", "never_swap_return": never["task_return"]}
+    if schedule is not None:
+        found = {"best_found_return": schedule["task_return"], "best_found_starts": schedule["chiller_starts"],
+                 "best_found_kind": "search", "never_swap_return": schedule["never_swap_return"]}
+    found["return_upper_bound"] = upper["task_return"] if upper is not None else None
+    found["best_over_bound"] = found["best_found_return"] / upper["task_return"] if upper is not None else None
+    found["swap_value"] = 1.0 - found["never_swap_return"] / found["best_found_return"]
     return {"optimal_energy_kwh": optimal, "lower_bound_kwh": bound, "bound_per_seed_kwh": bounds,
             "optimal_violation_steps": summary["optimal"]["violation_steps"]["mean"],
             "optimal_wrong_count_steps": summary["optimal"]["wrong_count_steps"]["mean"],
             "optimal_over_bound": optimal / bound, "best_scripted_return": best["task_return"],
-            "best_scripted_swap_min": best["swap_every_min"], **_schedule_reference(studies, best)}
-
-
-
-def _schedule_reference(studies: dict, best: dict) -> dict:
-    """The return reference: the best schedule (DP), or the best periodic one where the DP does not apply."""
-    schedule = studies.get("best_schedule")
-    if schedule is None:
-        return {"best_schedule_return": best["task_return"], "best_schedule_starts": best["chiller_starts"],
-                "best_schedule_kind": "periodic"}
-    return {"best_schedule_return": schedule["task_return"], "best_schedule_starts": schedule["chiller_starts"],
-            "best_schedule_kind": "dp"}
-
+            "best_scripted_swap_min": best["swap_every_min"], **found}
 
 
 def _versions() -> dict:
@@ -666,6 +703,14 @@ def _logs(runs: list, checkpoints: str, part: str = "main") -> dict:
             path = os.path.join(checkpoints, run.key + "_log.json")
             logs.setdefault(run.agent, []).append(files.read_keyed_json(path, run.key, hvac_hrl.check_log))
     return logs
+
+
+def _seed_evals(evals: dict, runs: list) -> dict:
+    """Per learned agent, the evaluations of its main runs in training-seed order (Fig. 12)."""
+    out = {}
+    for run in sorted((r for r in runs if r.part == "main"), key=lambda r: r.seed):
+        out.setdefault(run.agent, []).append(evals[run.key])
+    return out
 
 
 def _first_seed_evals(evals: dict, runs: list) -> dict:
@@ -694,9 +739,25 @@ def build_results(args, argv, profile, runs, eval_seeds, evals, bounds, studies,
             "reward": dataclasses.asdict(args.task.reward), "reward_changes": dict(args.task.reward_changes),
             "best_scripted_swap_min": max(studies["swap"], key=lambda row: row["task_return"])["swap_every_min"],
             "summary": summary, "limits": physical_limits(summary["main"], bounds["bounds_kwh"], studies),
-            "improvements": claims.improvement_table(matrices["main"]), "return_improvements":
-                claims.return_improvements(matrices["main"]), "reward_studies": studies,
-            "claims": [c.as_dict() for c in judged]}
+            "improvements": claims.improvement_table(matrices["main"], pairs=_energy_pairs()),
+            "return_improvements": claims.return_improvements(matrices["main"], pairs=_return_pairs()),
+            "reward_studies": studies, "claims": [c.as_dict() for c in judged],
+            "controllers": {name: entry["controller"] for name, entry in EXTERNAL.items()}}
+
+
+COMPARED_WITH = ("hrl", "marl", "dmpo")     # a --controller's place: P(it > each of these), P(it < them in energy)
+
+
+def _energy_pairs() -> tuple:
+    """claims.IMPROVEMENTS, and for each --controller P(it < X in energy) for COMPARED_WITH and HBP."""
+    return claims.IMPROVEMENTS + tuple((name, y, "energy_kwh") for name in EXTERNAL for y in COMPARED_WITH + ("hbp",))
+
+
+def _return_pairs() -> tuple:
+    """claims.RETURN_PAIRS; for each --controller P(it > X in task return) for COMPARED_WITH; and for each
+    variant of HRL (variants.py) P(it > MARL) and P(it > HRL)."""
+    variants_ = tuple((name, y) for name in hvac_hrl.learned_agents("ablation") for y in ("marl", "hrl"))
+    return claims.RETURN_PAIRS + tuple((name, y) for name in EXTERNAL for y in COMPARED_WITH) + variants_
 
 
 def _stage(wall: dict, name: str, work):
@@ -731,7 +792,8 @@ def run_pipeline(args, argv):
                                                                 studies, logs))
     tasks, sibling_lines = sibling_tasks(out, results)
     files.write_json(os.path.join(out, "results.json"), results)
-    inputs = figures.FigureInputs(args.task, results, logs, _first_seed_evals(evals, runs), tuple(tasks))
+    inputs = figures.FigureInputs(args.task, results, logs, _first_seed_evals(evals, runs), tuple(tasks),
+                                  _seed_evals(evals, runs))
     paths = _stage(wall, "figures", lambda: figures.draw_figures(list(figures.FIGURES), out, inputs))
     wall["total"] = time.perf_counter() - start
     timings = {"date": time.strftime("%Y-%m-%d"), "machine": f"{platform.machine()}, {os.cpu_count()} cores, "
@@ -817,16 +879,27 @@ def _parser() -> argparse.ArgumentParser:
              "bands (default: the profile's)")
     add("--jobs", type=int, default=2, help=f"trainings run in parallel processes, one core each, 1..{MAX_JOBS} "
                                             "(default 2)")
+    _add_job_flags(add)
+    return parser
+
+
+def _add_job_flags(add):
+    """The flags that pick the job rather than the task: redraw, your own controller, a cluster's lines."""
     add("--only", default=None,
         help=f"comma-separated figures to redraw ({', '.join(figures.FIGURES)}) from the saved results and "
              "checkpoints in --out, without training or evaluating; takes no other flag but --out")
+    add("--controller", default=None, metavar="MODULE:FACTORY",
+        help="evaluate your own controller beside the agents, on the same scenario seeds, references and "
+             "comparisons: MODULE is imported (from the current folder first), FACTORY called with the task's "
+             "plant, scenario and reward configs it names, and must return a controller with reset(seed) and "
+             "act(obs, info) (as baselines' controllers have) or a policy function of the observation; "
+             "checked on one step before any work (baselines.controller_from)")
     add("--print-jobs", action="store_true",
         help="print one shell command per training of this profile and task, and exit: run the lines anywhere "
              "that shares --out (a SLURM array, GNU parallel), then run this command without --print-jobs to "
              "evaluate and plot")
     add("--train-run", default=None, metavar="NAME",
         help="train only the training of this name (a line of --print-jobs) into --out, and exit")
-    return parser
 
 
 def _refuse_with_only(parser, args):
@@ -837,6 +910,7 @@ def _refuse_with_only(parser, args):
                                       ("--n-desired", None if args.n_desired == Task.n_desired else 1),
                                       ("--agents", None if args.agents == "main" else 1),
                                       ("--reward", args.reward or None), ("--force", args.force or None),
+                                      ("--controller", args.controller),
                                       ("--eval-seeds", args.eval_seeds), ("--steps", args.steps),
                                       ("--train-seeds", args.train_seeds), ("--print-jobs", args.print_jobs or None),
                                       ("--train-run", args.train_run)) if value is not None]
@@ -889,6 +963,11 @@ def parse_args(argv=None):
         parser.error(str(error))
     args.task = Task(args.plant, args.chillers, args.n_desired, tuple(changes.items()))
     args.out = args.out if args.out is not None else args.task.default_out()
+    if args.controller is not None:
+        try:
+            register_controller(args.controller, args.task)
+        except ValueError as error:
+            parser.error(str(error))
     return args
 
 
@@ -932,9 +1011,15 @@ def redraw(args):
         results = read_json(path)
         task, profile = Task(**results["task"]), hvac_hrl.Profile(**results["profile"])
         runs = plan_runs(profile, task, tuple(results["agents"]))
+        controllers = dict(results["controllers"])
     except (OSError, ValueError, KeyError, TypeError) as error:
         sys.exit(f"--only: {path} is not a results.json of this program's version ({type(error).__name__}: "
                  f"{error}): run without --only first")
+    for name in controllers.values():       # a --controller of the run: registered again to be drawn
+        try:
+            register_controller(name, task)
+        except ValueError as error:
+            sys.exit(f"--only: the run's {error}")
     checkpoints = os.path.join(args.out, "checkpoints")
     try:
         logs = _logs(runs, checkpoints)
@@ -942,7 +1027,8 @@ def redraw(args):
         sys.exit(f"--only: a saved training log is missing or unusable ({error}): run without --only first")
     evals = evaluate_all(runs, task, checkpoints, os.path.join(args.out, "eval"), results["eval_seeds"], load_only=True)
     tasks = sibling_tasks(args.out, results)[0] if "fig11" in args.only else [{"name": task.name, "results": results}]
-    inputs = figures.FigureInputs(task, results, logs, _first_seed_evals(evals, runs), tuple(tasks))
+    inputs = figures.FigureInputs(task, results, logs, _first_seed_evals(evals, runs), tuple(tasks),
+                                  _seed_evals(evals, runs))
     paths = figures.draw_figures(args.only, args.out, inputs)
     print("redrew " + ", ".join(paths))
 

@@ -66,7 +66,9 @@ def test_results_json_has_every_agent_metric_interval_and_verdict(quick_run):
                 "handovers", "avg_chiller_off_time_h", "short_cycles", "zero_chiller_steps", "wrong_count_steps",
                 "task_return", "return_balance", "return_onoff", "return_power", "return_temperature"}
     for part in reproduce.PARTS:
-        assert set(results["summary"][part]) == set(reproduce.hvac_hrl.display_order())
+        main = [name for name in reproduce.hvac_hrl.display_order()                  # the ablation variants of
+                if reproduce.hvac_hrl.REGISTRY[name].group == "main"]                # variants.py train when named
+        assert set(results["summary"][part]) == set(main)
         for agent, values in results["summary"][part].items():
             assert set(values) == expected | {"per_seed"}, agent
             for metric in expected:
@@ -85,9 +87,13 @@ def test_results_json_has_every_agent_metric_interval_and_verdict(quick_run):
     limits = results["limits"]
     assert limits["lower_bound_kwh"] <= limits["optimal_energy_kwh"]
     assert limits["best_scripted_return"] == max(r["task_return"] for r in results["reward_studies"]["swap"])
-    assert limits["best_schedule_kind"] == "dp"     # the return reference is the DP's best schedule, not a period
-    assert limits["best_schedule_return"] == results["reward_studies"]["best_schedule"]["task_return"]
-    assert limits["best_schedule_return"] >= limits["best_scripted_return"]
+    assert limits["best_found_kind"] == "search"     # the return reference is the search's best, not a period
+    assert limits["best_found_return"] == results["reward_studies"]["best_schedule"]["task_return"]
+    assert limits["best_found_return"] >= limits["best_scripted_return"]
+    bound = results["reward_studies"]["upper_bound"]["task_return"]           # from both sides
+    assert limits["return_upper_bound"] == bound >= limits["best_found_return"]
+    assert limits["best_over_bound"] == pytest.approx(limits["best_found_return"] / bound)
+    assert limits["swap_value"] == pytest.approx(1 - limits["never_swap_return"] / limits["best_found_return"])
     assert {row["metric"] for row in results["improvements"]} >= {"energy_kwh"}
     for row in results["improvements"]:
         assert 0.0 <= row["ci_low"] <= row["p"] <= row["ci_high"] <= 1.0
@@ -100,15 +106,16 @@ def test_results_json_has_every_agent_metric_interval_and_verdict(quick_run):
 def test_results_md_has_every_table_and_a_three_way_verdict_for_each_claim(quick_run):
     text = (quick_run / "RESULTS.md").read_text()
     for i in range(1, 9):
-        line = next(l for l in text.splitlines() if l.startswith(f"| C{i}:"))
+        line = next(row for row in text.splitlines() if row.startswith(f"| C{i}:"))
         assert any(f"**{v}**" in line for v in VERDICTS - {"not judged"}), line
         assert line.count("|") >= 5 and "[" in line      # judged on an interval
-    for label in (s.label for s in reproduce.hvac_hrl.REGISTRY.values()):
+    for label in (s.label for s in reproduce.hvac_hrl.REGISTRY.values() if s.group == "main"):
         assert f"| {label} |" in text
     for heading in ("## Intervals", "## Probability of improvement", "## What the task reward prefers",
                     "## The reward's optimum against start-up physics", "## Timings"):
         assert heading in text
-    assert "energy / optimal" in text and "return / best schedule" in text and "return / best scripted" not in text
+    assert "energy / optimal" in text and "return / best found" in text and "best found / bound" in text
+    assert "return / best schedule" not in text and "return / best scripted" not in text
     assert "| 5 min |" in text and "| never |" in text
 
 
@@ -281,7 +288,7 @@ def test_ctrl_c_prints_one_line_and_exits_130(tmp_path):
     process.send_signal(signal.SIGINT)
     _, err = process.communicate(timeout=60)
     assert process.returncode == 130
-    lines = [l for l in err.splitlines() if l.strip() and "it/s]" not in l and "step/s]" not in l]
+    lines = [row for row in err.splitlines() if row.strip() and "it/s]" not in row and "step/s]" not in row]
     assert lines[-1] == "interrupted; rerun the same command to resume"
     assert "Traceback" not in err and "leaked" not in err
 
@@ -387,7 +394,8 @@ def test_claims_about_agents_not_trained_are_not_judged():
     assert judged[6].verdict == "holds"
 
 
-def test_an_agent_registered_at_run_time_is_trained_evaluated_tabled_and_plotted(quick_run, tmp_path, monkeypatch):
+def test_an_agent_registered_at_run_time_is_trained_evaluated_tabled_and_plotted(quick_run, tmp_path, monkeypatch,
+                                                                                   capsys):
     """One register(...) call is the whole edit: a flat agent on the DMPO preset under a new name, run in a
     folder that holds another run's evaluations and studies (of HBP, the optimal controller, the rewards)."""
     shutil.copytree(quick_run / "eval", tmp_path / "eval")
@@ -404,6 +412,8 @@ def test_an_agent_registered_at_run_time_is_trained_evaluated_tabled_and_plotted
     plotted = ("fig3", "fig4", "fig5", "fig7", "fig8", "fig9")      # the figures that name the agents
     with drawing_only(*plotted):
         reproduce.main(["--quick", "--agents", "dmpo_twin", "--out", str(tmp_path), "--jobs", "1"])
+    assert "2 of them with no measured time: estimated from the profile's" in capsys.readouterr().out
+    assert hvac_hrl.display_order().index("dmpo_twin") == hvac_hrl.display_order().index("dmpo") + 1   # its family
     names = [p.name for p in (tmp_path / "checkpoints").glob("dmpo_twin_*.npz")]
     assert sorted(n.split("_seed")[0] for n in names) == ["dmpo_twin_limited", "dmpo_twin_main"]   # trained
     assert list((tmp_path / "eval").glob("dmpo_twin_main_seed0_*.npz"))                              # evaluated
@@ -416,6 +426,23 @@ def test_an_agent_registered_at_run_time_is_trained_evaluated_tabled_and_plotted
     assert "| DMPO twin |" in (tmp_path / "RESULTS.md").read_text()
     for figure in plotted:
         assert "DMPO twin" in texts[figure], figure
+
+
+def test_no_claims_verdict_or_text_changes_when_an_agent_is_added(quick_run, monkeypatch):
+    """Every claim names the agents it compares (C8 too), so a new agent in the run leaves each verdict alone."""
+    args = reproduce.parse_args(["--quick"])
+    runs = reproduce.plan_runs(reproduce.profile_of(args))
+    evals = reproduce.evaluate_all(runs, args.task, str(quick_run / "checkpoints"), str(quick_run / "eval"),
+                                   reproduce._eval_seeds(reproduce.profile_of(args)), load_only=True)
+    matrices = {part: reproduce.score_matrices(evals, runs, part) for part in reproduce.PARTS}
+    logs = reproduce._logs(runs, str(quick_run / "checkpoints"))
+    before = [c.as_dict() for c in claims.judge_claims(matrices["main"], matrices["limited"], logs)]
+    monkeypatch.setattr(hvac_hrl, "REGISTRY", dict(hvac_hrl.REGISTRY))
+    hvac_hrl.register("dmpo_twin", "flat", "DMPO twin", "#17becf", preset="dmpo")
+    for part in reproduce.PARTS:
+        matrices[part]["dmpo_twin"] = matrices[part]["dmpo"]          # a new agent, trained: in the run
+    after = [c.as_dict() for c in claims.judge_claims(matrices["main"], matrices["limited"], logs)]
+    assert json.dumps(after, default=str) == json.dumps(before, default=str)
 
 
 # ---------------------------------------------------------------------------
@@ -464,7 +491,7 @@ def test_ctrl_c_while_the_pool_starts_prints_one_line_and_no_traceback(tmp_path,
     os.killpg(process.pid, signal.SIGINT)
     _, err = process.communicate(timeout=60)
     assert process.returncode == 130, err
-    lines = [l for l in err.splitlines() if l.strip() and "it/s]" not in l and "step/s]" not in l]
+    lines = [row for row in err.splitlines() if row.strip() and "it/s]" not in row and "step/s]" not in row]
     assert lines[-1] == "interrupted; rerun the same command to resume", err
     assert "Traceback" not in err and "Error" not in err and "leaked" not in err, err
 
@@ -561,12 +588,12 @@ def test_fig11_and_tasks_md_gather_the_sibling_runs(sibling_runs):
     results = reproduce.read_json(str(realistic / "results.json"))
     tasks = reproduce.sibling_tasks(str(realistic), results)[0]
     assert sorted(t["name"] for t in tasks) == ["alpha_h10", "paper", "realistic_alpha_h10"]
-    swaps = [t["results"]["best_scripted_swap_min"] for t in tasks]
-    assert swaps == sorted(swaps)
+    values = [t["results"]["limits"]["swap_value"] for t in tasks]          # along the value of swapping
+    assert values == sorted(values) and all(0.0 <= v <= 1.0 for v in values)
     for t in tasks:        # what Fig. 11 needs, written by every run
         r = t["results"]
-        assert r["limits"]["best_schedule_return"] >= r["limits"]["best_scripted_return"]
-        pairs = [("hrl", "dmpo"), ("hrl", "marl")] if r["agents"] != ["hrl"] else []   # alpha_h10: HRL alone
+        assert r["limits"]["best_found_return"] >= r["limits"]["best_scripted_return"]
+        pairs = [("hrl", "dmpo"), ("hrl", "marl"), ("marl", "dmpo")] if r["agents"] != ["hrl"] else []   # HRL alone
         assert [(row["x"], row["y"]) for row in r["return_improvements"]] == pairs
         for row in r["return_improvements"]:
             assert 0.0 <= row["ci_low"] <= row["p_x_higher"] <= row["ci_high"] <= 1.0
@@ -575,12 +602,12 @@ def test_fig11_and_tasks_md_gather_the_sibling_runs(sibling_runs):
     text = (realistic / "TASKS.md").read_text()
     for name in ("paper", "alpha_h10", "realistic_alpha_h10"):
         assert f"| {name} |" in text
-    assert [l.split(" | ")[2] for l in text.splitlines() if l.startswith("| alpha_h10 |") and "schedule" not in l
-            and "P(" not in l] == ["HRL"]                 # a task run with some agents is tabled with those
-    rows = [l for l in text.splitlines() if l.startswith("| realistic_alpha_h10 |")]
-    assert sum("| HRL |" in l for l in rows) == 1 and sum("P(HRL > DMPO)" in l for l in rows) == 1
-    hrl = next(l for l in rows if "| HRL |" in l)
-    ratio = results["summary"]["main"]["hrl"]["task_return"]["mean"] / results["limits"]["best_schedule_return"]
+    assert [row.split(" | ")[2] for row in text.splitlines() if row.startswith("| alpha_h10 |") and "best found" not in row
+            and "P(" not in row] == ["HRL"]                 # a task run with some agents is tabled with those
+    rows = [row for row in text.splitlines() if row.startswith("| realistic_alpha_h10 |")]
+    assert sum("| HRL |" in row for row in rows) == 1 and sum("P(HRL > DMPO)" in row for row in rows) == 1
+    hrl = next(row for row in rows if "| HRL |" in row)
+    ratio = results["summary"]["main"]["hrl"]["task_return"]["mean"] / results["limits"]["best_found_return"]
     assert f"| {ratio:.3f} [" in hrl and hrl.count("[") == 6          # every cell with its interval
 
 
@@ -624,12 +651,12 @@ def test_c8_names_the_agents_it_compares_and_judges_each():
 
 def test_a_quick_run_says_next_to_every_verdict_that_it_is_a_smoke_test(quick_run, capsys):
     text = (quick_run / "RESULTS.md").read_text()
-    claim_lines = [l for l in text.splitlines() if re.match(r"\| C\d+:", l)]
-    assert len(claim_lines) >= 8 and all(reports.SMOKE_TEST_MARK in l for l in claim_lines)
+    claim_lines = [row for row in text.splitlines() if re.match(r"\| C\d+:", row)]
+    assert len(claim_lines) >= 8 and all(reports.SMOKE_TEST_MARK in row for row in claim_lines)
     assert "is a smoke test" in text
     console = (quick_run / "console.txt").read_text()
-    verdict_lines = [l for l in console.splitlines() if re.match(r"\s+C\d+ ", l)]
-    assert len(verdict_lines) == len(claim_lines) and all(reports.SMOKE_TEST_MARK in l for l in verdict_lines)
+    verdict_lines = [row for row in console.splitlines() if re.match(r"\s+C\d+ ", row)]
+    assert len(verdict_lines) == len(claim_lines) and all(reports.SMOKE_TEST_MARK in row for row in verdict_lines)
     assert "smoke test" in console.split(verdict_lines[0])[0]
 
 
@@ -648,8 +675,8 @@ def test_the_default_and_paper_profiles_carry_no_smoke_test_mark_unless_their_bu
     text = "\n".join(reports._claims_markdown(judged, "default", profile(["--steps", "5000"])))
     assert "**This run trains on 5,000 env steps per main training, fewer than the default profile's 200,000, a" in text
     assert reports.SMOKE_TEST_MARK in text
-    assert not any(reports.SMOKE_TEST_MARK in l for l in reports._claims_markdown(judged, "paper"))
-    assert any(reports.SMOKE_TEST_MARK in l for l in reports._claims_markdown(judged, "quick"))
+    assert not any(reports.SMOKE_TEST_MARK in row for row in reports._claims_markdown(judged, "paper"))
+    assert any(reports.SMOKE_TEST_MARK in row for row in reports._claims_markdown(judged, "quick"))
 
 
 def test_a_default_profile_run_cut_to_few_steps_is_marked_in_results_md(quick_run):
@@ -657,8 +684,8 @@ def test_a_default_profile_run_cut_to_few_steps_is_marked_in_results_md(quick_ru
     timings = reproduce.read_json(str(quick_run / "timings.json"))
     text = reports.results_markdown(dict(results, profile_name="default"), timings)   # as --steps 2304 would
     assert "This run trains on 2,304 env steps per main training, fewer than the default profile's 200,000" in text
-    claim_lines = [l for l in text.splitlines() if re.match(r"\| C\d+:", l)]
-    assert claim_lines and all(reports.SMOKE_TEST_MARK in l for l in claim_lines)
+    claim_lines = [row for row in text.splitlines() if re.match(r"\| C\d+:", row)]
+    assert claim_lines and all(reports.SMOKE_TEST_MARK in row for row in claim_lines)
 
 
 def test_a_saved_study_is_read_back_only_under_its_own_key(tmp_path, capsys):
@@ -706,9 +733,9 @@ def test_results_md_speaks_of_the_task_reward_and_fig11_skips_incomparable_folde
     assert sorted(t["name"] for t in tasks) == ["alpha_h10", "paper", "realistic_alpha_h10"]
     assert f"skipping {odd}: its eval_seeds differ" in out
     assert f"skipping {twin}: task alpha_h10 is already drawn" in out and "Fig. 11 / TASKS.md use:" in out
-    tasks[0]["results"]["limits"]["best_schedule_kind"] = "periodic"   # a task where the DP does not apply
+    tasks[0]["results"]["limits"]["best_found_kind"] = "periodic"   # a task where the search does not apply
     table = reports.tasks_markdown(tasks)
-    assert "best schedule (periodic)" in table and "best schedule (DP)" in table
+    assert "best periodic: " in table and "best found: " in table and "best found / bound 0." in table
 
 
 # ---------------------------------------------------------------------------
@@ -908,4 +935,40 @@ def test_a_closed_stdout_loses_no_result_and_ends_every_command_quietly(tmp_path
 def test_repeated_empty_or_huge_flags_are_refused(capsys, argv, words):
     with pytest.raises(SystemExit) as stop:
         reproduce.parse_args(argv)
+    assert stop.value.code == 2 and words in capsys.readouterr().err
+
+
+def test_your_own_controller_gets_its_row_beside_ours(quick_run, tmp_path, monkeypatch):
+    """--controller MODULE:FACTORY: evaluated on the run's seeds, its row in results.json, RESULTS.md and
+    TASKS.md, its place in the probabilities of improvement, drawn in Figs. 9 and 11."""
+    run = tmp_path / "run"
+    shutil.copytree(quick_run, run, ignore=shutil.ignore_patterns("fig*.png"))
+    monkeypatch.syspath_prepend(os.path.join(ROOT, "tests"))
+    monkeypatch.setattr(hvac_hrl, "REGISTRY", dict(hvac_hrl.REGISTRY))
+    monkeypatch.setattr(reproduce, "EXTERNAL", {})
+    with drawing_only("fig9", "fig11"):
+        reproduce.main(["--quick", "--controller", "tiny_controllers:feedback", "--out", str(run)])
+    name = "controller_tiny_controllers_feedback"
+    results = json.loads((run / "results.json").read_text())
+    assert results["controllers"] == {name: "tiny_controllers:feedback"}
+    for part in reproduce.PARTS:
+        assert set(results["summary"][part][name]) >= {"energy_kwh", "task_return", "violation_steps"}
+    assert {r["y"] for r in results["return_improvements"] if r["x"] == name} == {"hrl", "marl", "dmpo"}
+    assert {r["y"] for r in results["improvements"] if r["x"] == name} == {"hrl", "marl", "dmpo", "hbp"}
+    assert "| tiny_controllers:feedback |" in (run / "RESULTS.md").read_text()
+    assert "tiny_controllers:feedback" in (run / "TASKS.md").read_text()
+    assert (run / "fig9_tradeoff.png").exists() and (run / "fig11_across_tasks.png").exists()
+
+
+@pytest.mark.parametrize("controller, words", [
+    ("tiny_controllers:wrong_shape", "its actions must be 4 finite numbers"),
+    ("tiny_controllers:nothing", "has no callable 'nothing'"),
+    ("no_such_module:make", "cannot import 'no_such_module'"),
+    ("tiny_controllers", "takes MODULE:FACTORY"),
+])
+def test_a_bad_controller_exits_2_before_any_work(monkeypatch, capsys, controller, words):
+    monkeypatch.syspath_prepend(os.path.join(ROOT, "tests"))
+    monkeypatch.setattr(hvac_hrl, "REGISTRY", dict(hvac_hrl.REGISTRY))
+    with pytest.raises(SystemExit) as stop:
+        reproduce.parse_args(["--quick", "--controller", controller])
     assert stop.value.code == 2 and words in capsys.readouterr().err
