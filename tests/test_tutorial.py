@@ -24,7 +24,8 @@ import pytest  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 TUTORIAL = ROOT / "docs" / "TUTORIAL.md"
-MODULES = ("sim", "agents", "baselines", "hvac_hrl", "reproduce", "claims", "figures", "reports", "files", "checks")
+MODULES = ("sim", "agents", "baselines", "hvac_hrl", "reproduce", "claims", "figures", "reports", "files",
+           "checks", "variants")
 BLOCK = re.compile(r"^```python\n(.*?)^```\s*$", re.DOTALL | re.MULTILINE)
 DOTTED = re.compile(r"`(" + "|".join(MODULES) + r")\.([A-Za-z_][\w.]*)`")
 CPU_LIMIT_S = 20.0    # CPU seconds for the whole paste (about 7 s), so a loaded machine does not fail it
@@ -88,11 +89,29 @@ def paste_blocks(text: str, filename: str) -> dict:
     return namespace
 
 
-def paste_into_python3(text: str):
+MARK = "@@ end of block @@"     # printed after each block by the test (not by the tutorial), to split stdout
+EXTRA_LINES = 20                # what a block may print beyond the output its text shows (a flood is hundreds)
+TEXT_AFTER = re.compile(r"^```python\n.*?^```\s*\n+```text\n(.*?)^```", re.DOTALL | re.MULTILINE)
+
+
+def shown_output_lines(text: str) -> list:
+    """Per python block, the lines of the ```text block right after it (what the tutorial shows it prints), or 0."""
+    shown = {m.start(): m.group(1).count("\n") for m in TEXT_AFTER.finditer(text)}
+    return [shown.get(m.start(), 0) for m in BLOCK.finditer(text)]
+
+
+def printed_lines(stdout: str) -> list:
+    """Per block, the lines it printed (stdout split at MARK)."""
+    return [part.strip("\n").count("\n") + 1 if part.strip() else 0 for part in stdout.split(MARK)[:-1]]
+
+
+def paste_into_python3(text: str, marks: bool = False):
     """Every python block of ``text``, each followed by Enter, pasted into a real ``python3 -q -i`` through
     stdin in the repository root, in a clean environment as a student's shell has it (no PYTHONPATH);
-    returns (the finished process, the lines of stderr that report an error, the CPU seconds it took)."""
-    stdin = "".join(source + "\n" for _, source in python_blocks(text))
+    returns (the finished process, the lines of stderr that report an error, the CPU seconds it took).
+    ``marks``: after each block the test prints MARK, so that what each block printed can be counted."""
+    after = f"print({MARK!r})\n" if marks else ""
+    stdin = "".join(source + "\n" + after for _, source in python_blocks(text))
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "OPENBLAS_NUM_THREADS")}
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     done = subprocess.run([sys.executable, "-q", "-i"], input=stdin, capture_output=True, text=True, cwd=ROOT,
@@ -107,13 +126,26 @@ def test_every_block_pastes_into_a_real_python3_prompt_in_order(monkeypatch):
     """The real prompt, once; where it reports an error, the same paste through the prompt's own reader in
     this process names the block and the line of docs/TUTORIAL.md."""
     text = TUTORIAL.read_text(encoding="utf-8")
-    done, errors, cpu = paste_into_python3(text)
+    done, errors, cpu = paste_into_python3(text, marks=True)
     if done.returncode != 0 or errors:
         monkeypatch.chdir(ROOT)
         paste_blocks(text, "docs/TUTORIAL.md")               # raises, naming the block and the line
         pytest.fail("python3 reported (the in-process paste did not):\n" + "\n".join(errors[:10]))
     assert "alpha_h = 10, realistic plant" in done.stdout          # the last block ran
     assert cpu < CPU_LIMIT_S, f"the pasted tutorial took {cpu:.1f} s of CPU time"
+    blocks, printed, shown = python_blocks(text), printed_lines(done.stdout), shown_output_lines(text)
+    assert len(printed) == len(blocks)
+    floods = [f"docs/TUTORIAL.md:{line} printed {n} lines" for (line, _), n, s in zip(blocks, printed, shown)
+              if n > s + EXTRA_LINES]
+    assert not floods, "a block floods the prompt (a bare call in a loop echoes its value?): " + "; ".join(floods)
+
+
+def test_the_line_count_sees_a_flood():
+    flood = "```python\nfor i in range(30):\n    i\n\n```\n```python\nx = 1\n```\n"
+    done, errors, _ = paste_into_python3(flood, marks=True)
+    assert printed_lines(done.stdout) == [30, 0] and shown_output_lines(flood) == [0, 0]
+    shown = "```python\nprint(1)\n```\n\n```text\n1\n```\n"
+    assert shown_output_lines(shown) == [1]
 
 
 def test_the_real_prompt_reports_what_the_tutorial_test_looks_for():
@@ -165,3 +197,22 @@ def test_read_next_names_exist_and_are_public():
 def test_the_block_finder_sees_blocks_and_only_python_ones():
     text = "a\n```python\nx = 1\n```\n```bash\nls\n```\n```python\ny = x\n```\n"
     assert python_blocks(text) == [(3, "x = 1\n"), (9, "y = x\n")]
+
+
+PAPER_TO_CODE = ROOT / "docs" / "PAPER_TO_CODE.md"
+NAME = re.compile(r"\b(" + "|".join(MODULES) + r")\.([A-Za-z_][\w]*(?:\.[A-Za-z_]\w*)*)")
+
+
+def test_every_name_the_symbol_table_and_the_pseudocode_cite_exists():
+    """docs/PAPER_TO_CODE.md maps the paper's symbols and three algorithms to names; each must exist."""
+    text = PAPER_TO_CODE.read_text(encoding="utf-8")
+    cited = {(m.group(1), m.group(2)) for m in NAME.finditer(text) if not m.group(2).endswith("md")}
+    assert len(cited) >= 60
+    agents = importlib.import_module("agents")
+    instances = {agents.Learner: agents.make_learner("dmpo", 3, 2)}    # attributes a learner sets in __init__
+    for module_name, path in sorted(cited):
+        target = importlib.import_module(module_name)
+        for part in path.split("."):
+            target = instances.get(target, target) if not hasattr(target, part) else target
+            assert hasattr(target, part), f"docs/PAPER_TO_CODE.md cites {module_name}.{path}, which does not exist"
+            target = getattr(target, part)
