@@ -74,7 +74,8 @@ class BatchController(Protocol):
 
 
 def make_action(enabled, setpoints_f, plant: sim.PlantConfig) -> np.ndarray:
-    """Env action from enable flags (..., n) and setpoints (..., n) or a scalar in °F (= ``sim.encode_action``)."""
+    """Env action from enable flags (..., n) and setpoints (..., n) or a scalar in °F
+    (= ``sim.encode_action``)."""
     return sim.encode_action(enabled, setpoints_f, plant)
 
 
@@ -190,7 +191,8 @@ class FeedbackPolicy:
                  target_f: float = 55.0, gain: float = 1.0, proportional: float = 1.0, overlap_steps: int = 0,
                  episode_steps: int | None = None):
         self.plant = plant or sim.PlantConfig()
-        self.episode_steps = sim.ScenarioConfig().episode_steps if episode_steps is None else int(episode_steps)
+        self.episode_steps = (sim.ScenarioConfig().episode_steps if episode_steps is None
+                              else int(episode_steps))
         if not (isinstance(n_on, (int, np.integer)) and 0 <= n_on <= self.plant.n_chillers):
             raise ValueError(f"n_on must be in 0..{self.plant.n_chillers}, got {n_on}")
         if swap_every is not None and not (isinstance(swap_every, (int, np.integer)) and swap_every >= 1):
@@ -201,7 +203,8 @@ class FeedbackPolicy:
             raise ValueError(f"overlap_steps must be < swap_every ({swap_every}), got {overlap_steps}")
         for name, value in (("target_f", target_f), ("gain", gain), ("proportional", proportional)):
             if not (math.isfinite(value) and (name == "target_f" or value >= 0)):
-                raise ValueError(f"{name} must be finite{'' if name == 'target_f' else ' and >= 0'}, got {value}")
+                raise ValueError(f"{name} must be finite{'' if name == 'target_f' else ' and >= 0'}, "
+                                 f"got {value}")
         self.n_on, self.swap_every, self.target_f = n_on, swap_every, target_f
         self.gain, self.proportional, self.overlap_steps = gain, proportional, int(overlap_steps)
         self.reset()
@@ -235,7 +238,8 @@ class FeedbackPolicy:
             self.setpoint_f = float(np.max(info["setpoints_f"]))  # bumpless start from the plant's setpoint
             self.last_error = 0.0
         _, step = self._pi_step(info["temperature_f"])
-        self.setpoint_f = float(np.clip(self.setpoint_f - step, self.plant.setpoint_min_f, self.plant.setpoint_max_f))
+        self.setpoint_f = float(np.clip(self.setpoint_f - step, self.plant.setpoint_min_f,
+                                        self.plant.setpoint_max_f))
         enabled = self.enabled_at(self.t)
         self.t += 1
         return make_action(enabled, self.setpoint_f, self.plant)
@@ -250,10 +254,12 @@ class FeedbackPolicy:
             self.setpoint_f = np.max(np.asarray(info["setpoints_f"], dtype=float), axis=1)
             self.last_error = np.zeros(len(self.setpoint_f))
         _, step = self._pi_step(np.asarray(info["temperature_f"], dtype=float))
-        self.setpoint_f = np.clip(self.setpoint_f - step, self.plant.setpoint_min_f, self.plant.setpoint_max_f)
+        self.setpoint_f = np.clip(self.setpoint_f - step, self.plant.setpoint_min_f,
+                                  self.plant.setpoint_max_f)
         enabled = np.broadcast_to(self.enabled_at(self.t), (len(self.setpoint_f), self.plant.n_chillers))
         self.t += 1
-        return make_action(enabled, np.repeat(self.setpoint_f[:, None], self.plant.n_chillers, axis=1), self.plant)
+        return make_action(enabled, np.repeat(self.setpoint_f[:, None], self.plant.n_chillers, axis=1),
+                           self.plant)
 
 
 def handover_overlap_steps(plant: sim.PlantConfig) -> int:
@@ -299,7 +305,8 @@ def rotation_schedule(n_chillers: int, n_desired: int, steps: int, handover: boo
     ends = np.cumsum(lengths)
     heads = [int(np.searchsorted(ends, j * steps, side="right")) for j in range(n_desired)]  # at row starts
     others = iter(range(n_desired, n_chillers))
-    order = [heads.index(k) if k in heads else next(others) for k in range(n_chillers)]  # line position -> chiller
+    # line position -> chiller
+    order = [heads.index(k) if k in heads else next(others) for k in range(n_chillers)]
     line = np.concatenate([np.full(lengths[k], order[k]) for k in range(n_chillers)])
     rows = line.reshape(n_desired, steps)
     for j in range(n_desired):
@@ -312,8 +319,10 @@ def rotation_schedule(n_chillers: int, n_desired: int, steps: int, handover: boo
     return enabled
 
 
-def _group_handover(n_chillers: int, n_desired: int, steps: int, at: int, overlap_steps: int = 0) -> np.ndarray:
-    """(steps, n) bool: chillers 0..n_d-1 until step ``at``, then the next n_d (mod n); overlap as in rotation_schedule."""
+def _group_handover(n_chillers: int, n_desired: int, steps: int, at: int,
+                    overlap_steps: int = 0) -> np.ndarray:
+    """(steps, n) bool: chillers 0..n_d-1 until step ``at``, then the next n_d (mod n); overlap as in
+    rotation_schedule."""
     enabled = np.zeros((steps, n_chillers), dtype=bool)
     enabled[:at, :n_desired] = True
     enabled[at:, (np.arange(n_desired) + n_desired) % n_chillers] = True
@@ -326,7 +335,8 @@ def _group_handover(n_chillers: int, n_desired: int, steps: int, at: int, overla
 # 5. The physical limit in energy
 # ---------------------------------------------------------------------------
 SETPOINT_REPAIR_F = 0.01    # °F: the margin the constraint repair adds to each correction (see _repair)
-REPAIR_WINDOW_STEPS = 3     # steps before a violation whose setpoint cap is lowered: 15 min, 1.5 supply-lag constants
+REPAIR_WINDOW_STEPS = 3     # steps before a violation whose setpoint cap is lowered:
+                            # 15 min, 1.5 supply-lag constants
 HANDOVER_REFINE = 3         # hand-over times refined by the DP after screening (handover_search)
 REPAIR_STEP = 0.5           # share of the estimated correction applied per pass (under-correct, then iterate)
 MAX_REPAIRS = 40            # repair passes before a candidate schedule is given up as infeasible
@@ -339,7 +349,8 @@ def _configs(plant, scenario, reward) -> tuple:
 
 
 def scenario_steps(seed, scenario: sim.ScenarioConfig, plant: sim.PlantConfig, options=None):
-    """The episode's demand (kW) and condenser temperature (°F) of every step, (T,) each, as the env draws them."""
+    """The episode's demand (kW) and condenser temperature (°F) of every step, (T,) each, as the env draws
+    them."""
     params = sim.draw_scenario(np.random.default_rng(seed), scenario)
     for column, key in enumerate(sim.RESET_OPTIONS):      # the draws ``options`` fixes (checked by env.reset)
         if key in (options or {}):
@@ -393,8 +404,8 @@ def loop_temperature_caps(seed, plant=None, scenario=None, reward=None, options=
     duty_per_f = 1.0 / (plant.return_air_f - plant.coil_full_duty_water_f)
 
     def supply(w, d):   # sim.Plant.coil_supply_f
-        return w + np.clip((plant.return_air_f - w) * duty_per_f, 0.0, 1.0) * (plant.coil_approach_f
-                                                                             + plant.coil_approach_f_per_kw * d)
+        return w + (np.clip((plant.return_air_f - w) * duty_per_f, 0.0, 1.0)
+                    * (plant.coil_approach_f + plant.coil_approach_f_per_kw * d))
 
     caps = np.empty(T + 1)
     caps[0] = w0
@@ -402,7 +413,8 @@ def loop_temperature_caps(seed, plant=None, scenario=None, reward=None, options=
         ok = np.ones(len(grid), dtype=bool)
         lhs, drop = np.zeros(len(grid)), 0.0
         for k in range(1, min(t, LOOP_CAP_WINDOW_STEPS) + 1):
-            j = k - 1                                   # W_{t-j}: the water after step t-j-1, demand of that step
+            # W_{t-j}: the water after step t-j-1, demand of that step
+            j = k - 1
             lhs += (1.0 - a) * a ** j * supply(np.maximum(grid - drop, w_min), demand[t - j - 1])
             before = s0 if k == t else reward.constraint_low_f
             ok &= lhs + a ** k * before <= reward.constraint_high_f
@@ -438,7 +450,8 @@ def _water_filling(heat: float, capacity, full_load, n_d: int, plant: sim.PlantC
     return duty(high)
 
 
-def energy_lower_bound_kwh(seed, plant=None, scenario=None, reward=None, handover: bool = True, options=None) -> float:
+def energy_lower_bound_kwh(seed, plant=None, scenario=None, reward=None, handover: bool = True,
+                           options=None) -> float:
     """A lower bound on the episode energy (kWh) of any controller with zero violations of the
     supply constraint (reward's 50..60 °F) and n_e = n_d at every step.
 
@@ -492,8 +505,8 @@ def energy_lower_bound_kwh(seed, plant=None, scenario=None, reward=None, handove
     demand, condenser = scenario_steps(seed, scenario, plant, options)
     caps = loop_temperature_caps(seed, plant, scenario, reward, options)
     loop_kw_per_f = plant.loop_heat_capacity_kj_per_f / plant.step_s
-    duty_at_cap = np.clip((plant.return_air_f - caps[:-1]) / (plant.return_air_f - plant.coil_full_duty_water_f),
-                          0.0, 1.0)
+    duty_at_cap = np.clip((plant.return_air_f - caps[:-1])
+                          / (plant.return_air_f - plant.coil_full_duty_water_f), 0.0, 1.0)
     heat = float(np.sum(demand * duty_at_cap)) + loop_kw_per_f * (caps[0] - caps[-1])
     capacity, full_load = sim.chiller_curves(plant.setpoint_max_f, condenser, plant)   # (T,) each
     cooling = _water_filling(heat, capacity, full_load, n_d, plant)
@@ -510,7 +523,8 @@ DP_GRID_F = 0.05   # °F: the loop-temperature and setpoint grid of the dynamic 
 
 
 def _start_up_fractions(schedule: np.ndarray, plant: sim.PlantConfig):
-    """Per step and chiller, (capacity fraction, compressor fraction) of the sim's start-up profile, (T, n) each."""
+    """Per step and chiller, (capacity fraction, compressor fraction) of the sim's start-up profile, (T, n)
+    each."""
     capacity_profile, compressor_profile = (np.asarray(x, dtype=float) for x in sim.start_up_profile(plant))
     T, n = schedule.shape
     last = len(capacity_profile) - 1
@@ -535,13 +549,15 @@ def _dp_values(seed, options, schedule, floors, caps, plant, scenario):
     """
     demand, condenser = scenario_steps(seed, scenario, plant, options)
     capacity_fraction, compressor_fraction = _start_up_fractions(schedule, plant)
-    water0 = float(sim.ChillerPlantEnv(plant, scenario).reset(seed=seed, options=options)[1]["chilled_water_f"])
-    setpoints, states = _dp_grids(demand, condenser, schedule, capacity_fraction, compressor_fraction, plant, water0)
+    water0 = float(
+        sim.ChillerPlantEnv(plant, scenario).reset(seed=seed, options=options)[1]["chilled_water_f"])
+    setpoints, states = _dp_grids(demand, condenser, schedule, capacity_fraction, compressor_fraction, plant,
+                                  water0)
     T = len(demand)
     V = np.zeros((T + 1, len(states)))
     for t in range(T - 1, -1, -1):
-        cost = _step_cost(states[:, None], setpoints[None, :], t, demand, condenser, schedule, capacity_fraction,
-                          compressor_fraction, plant)
+        cost = _step_cost(states[:, None], setpoints[None, :], t, demand, condenser, schedule,
+                          capacity_fraction, compressor_fraction, plant)
         cost = cost[0] + np.interp(cost[1], states, V[t + 1], right=np.inf)
         cost[:, (setpoints > caps[t] + 1e-9) | (setpoints < floors[t] - 1e-9)] = np.inf
         V[t] = cost.min(axis=1)
@@ -572,10 +588,12 @@ def _dp_grids(demand, condenser, schedule, capacity_fraction, compressor_fractio
     return setpoints, states
 
 
-def _step_cost(water, setpoint, t, demand, condenser, schedule, capacity_fraction, compressor_fraction, plant):
+def _step_cost(water, setpoint, t, demand, condenser, schedule, capacity_fraction, compressor_fraction,
+               plant):
     """(power kWh of the step, next loop temperature °F) for loop ``water`` and ``setpoint`` (broadcast)."""
     loop_kw_per_f = plant.loop_heat_capacity_kj_per_f / plant.step_s
-    duty = np.clip((plant.return_air_f - water) / (plant.return_air_f - plant.coil_full_duty_water_f), 0.0, 1.0)
+    duty = np.clip((plant.return_air_f - water) / (plant.return_air_f - plant.coil_full_duty_water_f),
+                   0.0, 1.0)
     load = demand[t] * duty
     terms = sim.condenser_terms(condenser[t], plant)
     capacity, full_load = sim.curves_at(setpoint, terms, plant)
@@ -585,11 +603,12 @@ def _step_cost(water, setpoint, t, demand, condenser, schedule, capacity_fractio
     for i in on:
         cooling = np.minimum(np.maximum(wanted, 0.0), capacity * capacity_fraction[t, i])
         r = compressor_fraction[t, i]
-        compressor = sim.part_load_power_kw(cooling / r, capacity, full_load, plant) - plant.aux_kw_per_chiller \
-            if r > 0 else 0.0 * cooling
+        compressor = (sim.part_load_power_kw(cooling / r, capacity, full_load, plant)
+                      - plant.aux_kw_per_chiller) if r > 0 else 0.0 * cooling
         power = power + r * compressor + plant.aux_kw_per_chiller
         removed = removed + cooling
-    infeasible = wanted < 0.0            # the chillers would heat the loop: clipped in the sim, off the grid here
+    # the chillers would heat the loop: clipped in the sim, off the grid here
+    infeasible = wanted < 0.0
     power = np.where(infeasible, np.inf, power)
     return power * (plant.step_s / 3600.0), water + (load - removed) / loop_kw_per_f
 
@@ -640,7 +659,8 @@ def _run_plan(seed, options, schedules, floors, caps, store, plant, scenario, re
 
 
 def _repair(plan: dict, floors, caps, plant, reward) -> np.ndarray:
-    """Tighten the setpoint bounds where the supply temperature left the constraint; which candidates changed (B,).
+    """Tighten the setpoint bounds where the supply temperature left the constraint; which candidates
+    changed (B,).
 
     For a violation of e °F at the end of step v, the setpoints of steps v-2..v move by
     e / (1 - lag^3) + SETPOINT_REPAIR_F below (too warm) or above (too cold) what they
@@ -655,11 +675,11 @@ def _repair(plan: dict, floors, caps, plant, reward) -> np.ndarray:
     for b, v in zip(*np.nonzero((warm > 0) | (cold > 0))):
         window = slice(max(0, v - REPAIR_WINDOW_STEPS + 1), v + 1)
         if warm[b, v] > 0:
-            caps[b, window] = np.minimum(caps[b, window], plan["setpoints"][b, window] - REPAIR_STEP * warm[b, v]
-                                         / gain - SETPOINT_REPAIR_F)
+            caps[b, window] = np.minimum(caps[b, window], plan["setpoints"][b, window]
+                                         - REPAIR_STEP * warm[b, v] / gain - SETPOINT_REPAIR_F)
         else:
-            floors[b, window] = np.maximum(floors[b, window], plan["setpoints"][b, window] + REPAIR_STEP * cold[b, v]
-                                           / gain + SETPOINT_REPAIR_F)
+            floors[b, window] = np.maximum(floors[b, window], plan["setpoints"][b, window]
+                                           + REPAIR_STEP * cold[b, v] / gain + SETPOINT_REPAIR_F)
         changed[b] = True
     np.clip(caps, plant.setpoint_min_f, plant.setpoint_max_f, out=caps)
     np.clip(floors, plant.setpoint_min_f, caps, out=floors)
@@ -756,23 +776,27 @@ class EnergyOptimalController:
         self._plan = None
 
     def plan(self, seed, options=None):
-        """Plan one episode: (actions (T, 2n), observations (T+1, obs_dim), energy kWh, overlap steps, feasible)."""
+        """Plan one episode: (actions (T, 2n), observations (T+1, obs_dim), energy kWh, overlap steps,
+        feasible)."""
         p, T = self.plant, self.scenario.episode_steps
         n, n_d = p.n_chillers, self.reward.n_desired
         overlaps = [0]
         if self.handover and 0 < n_d < n:
             overlaps = list(range(handover_overlap_steps(p) + 2))
         if not self.handover_search:
-            return self._best_plan(seed, options, [rotation_schedule(n, n_d, T, True, k) if self.handover
-                                                   else rotation_schedule(n, n_d, T, False) for k in overlaps])
+            return self._best_plan(seed, options,
+                                   [rotation_schedule(n, n_d, T, True, k) if self.handover
+                                    else rotation_schedule(n, n_d, T, False) for k in overlaps])
         # screen every hand-over step and overlap with the simplest plan (46 °F), refine the best few
         candidates = [_group_handover(n, n_d, T, h, k) for h in range(1, T) for k in overlaps]
         schedules = np.stack(candidates)
         plan = _run_plan(seed, options, schedules, np.full(schedules.shape[:2], p.setpoint_min_f),
-                         np.full(schedules.shape[:2], p.setpoint_max_f), np.zeros(len(schedules), dtype=bool), p,
-                         self.scenario, self.reward)
-        outside = (plan["temperature"] > self.reward.constraint_high_f) | (plan["temperature"] < self.reward.constraint_low_f)
-        order = np.argsort(np.where((outside | plan["held"]).any(axis=1), np.inf, plan["energy"]))[:HANDOVER_REFINE]
+                         np.full(schedules.shape[:2], p.setpoint_max_f), np.zeros(len(schedules), dtype=bool),
+                         p, self.scenario, self.reward)
+        outside = ((plan["temperature"] > self.reward.constraint_high_f)
+                   | (plan["temperature"] < self.reward.constraint_low_f))
+        order = np.argsort(np.where((outside | plan["held"]).any(axis=1), np.inf,
+                                    plan["energy"]))[:HANDOVER_REFINE]
         equal = [rotation_schedule(n, n_d, T, True, k) for k in overlaps]     # so the search never does worse
         return self._best_plan(seed, options, [candidates[i] for i in order] + equal)
 
@@ -786,13 +810,15 @@ class EnergyOptimalController:
         floors = np.full(schedules.shape[:2], p.setpoint_min_f)
         values, changed = [None] * len(schedules), dp.copy()
         for _ in range(MAX_REPAIRS):
-            values = [_dp_values(seed, options, schedules[b], floors[b], caps[b], p, self.scenario) if changed[b]
-                      else values[b] for b in range(len(schedules))]
-            plan = _run_plan(seed, options, schedules, floors, caps, store, p, self.scenario, self.reward, values)
+            values = [_dp_values(seed, options, schedules[b], floors[b], caps[b], p, self.scenario)
+                      if changed[b] else values[b] for b in range(len(schedules))]
+            plan = _run_plan(seed, options, schedules, floors, caps, store, p, self.scenario, self.reward,
+                             values)
             changed = _repair(plan, floors, caps, p, self.reward) & dp
             if not changed.any():
                 break
-        outside = (plan["temperature"] > self.reward.constraint_high_f) | (plan["temperature"] < self.reward.constraint_low_f)
+        outside = ((plan["temperature"] > self.reward.constraint_high_f)
+                   | (plan["temperature"] < self.reward.constraint_low_f))
         feasible = ~(outside | plan["held"]).any(axis=1)
         energy = plan["energy"]
         cost = np.where(feasible, energy, np.inf)
@@ -811,7 +837,8 @@ class EnergyOptimalController:
     def act(self, obs, info) -> np.ndarray:
         if self._plan is None:
             raise RuntimeError("EnergyOptimalController.reset(seed) must be called with the env's seed")
-        if self.t >= len(self._actions) or not np.allclose(self._observations[self.t], obs, rtol=0.0, atol=1e-9):
+        if (self.t >= len(self._actions)
+                or not np.allclose(self._observations[self.t], obs, rtol=0.0, atol=1e-9)):
             raise RuntimeError("EnergyOptimalController is out of sync with the env: reset it with the env's "
                                "seed and options, and feed every step through act()")
         action = self._actions[self.t]
@@ -871,10 +898,12 @@ def run_episodes(controller, seeds, plant=None, scenario=None, reward=None, prog
             episodes.append(episode)
         # the same layout as the vector env's: per step, every key with a leading axis of episodes
         steps = [({key: np.array([e[t][0][key] for e in episodes]) for key in TRACED}
-                  | {"reward_terms": {k: np.array([e[t][0]["reward_terms"][k] for e in episodes]) for k in TERMS}},
+                  | {"reward_terms": {k: np.array([e[t][0]["reward_terms"][k] for e in episodes])
+                                      for k in TERMS}},
                   np.array([e[t][1] for e in episodes])) for t in range(len(episodes[0]))]
     traces = {key: np.stack([info[key] for info, _ in steps], axis=1) for key in TRACED}
-    traces.update({f"reward_{k}": np.stack([info["reward_terms"][k] for info, _ in steps], axis=1) for k in TERMS})
+    traces.update({f"reward_{k}": np.stack([info["reward_terms"][k] for info, _ in steps], axis=1)
+                   for k in TERMS})
     traces["reward"] = np.stack([r for _, r in steps], axis=1)
     traces["initial_enabled"] = np.asarray(initial)
     traces["enabled"] = traces["enabled"].astype(bool)
@@ -916,7 +945,8 @@ def _switching_metrics(with_start: np.ndarray, step_h: float, hour: int, n_desir
 def starts_per_chiller(traces: dict) -> np.ndarray:
     """(E, n) off -> on switches of each chiller per episode: the one definition of a start (the
     starting state ``initial_enabled`` counts as the step before the first)."""
-    with_start = np.concatenate([traces["initial_enabled"][:, None, :], traces["enabled"]], axis=1)   # (E, T+1, n)
+    # (E, T+1, n)
+    with_start = np.concatenate([traces["initial_enabled"][:, None, :], traces["enabled"]], axis=1)
     return (with_start[:, 1:] & ~with_start[:, :-1]).sum(axis=1)
 
 
@@ -947,7 +977,8 @@ def episode_metrics(traces: dict, plant: sim.PlantConfig | None = None,
     step_h = plant.step_s / 3600.0
     temperature, power, enabled = traces["temperature_f"], traces["power_kw"], traces["enabled"]
     E = enabled.shape[0]
-    excess = np.maximum(0.0, np.maximum(temperature - reward.constraint_high_f, reward.constraint_low_f - temperature))
+    excess = np.maximum(0.0, np.maximum(temperature - reward.constraint_high_f,
+                                        reward.constraint_low_f - temperature))
     with_start = np.concatenate([traces["initial_enabled"][:, None, :], enabled], axis=1)    # (E, T+1, n)
     out = {
         "energy_kwh": power.sum(axis=1) * step_h,
@@ -989,11 +1020,12 @@ def evaluate(controller, seeds, plant=None, scenario=None, reward=None, progress
 EPISODE_STEPS = sim.ScenarioConfig().episode_steps
 SWAP_PERIODS = (1, 2, 3, 6, 12, 24, 48, 72, EPISODE_STEPS)   # steps: 5 min .. 12 h (the last: never swap)
 # The balance weight closest to a task whose scripted optimum on sim.plant_preset("realistic") is a 2-4 h swap
-# (README, "Where the hierarchy helps"). Once instant hand-overs (overlap 0) are in the family, NO alpha_h has a 2-4 h optimum with a clear
-# margin: scripted_swap_study over seeds 0-4, best over overlaps, at alpha_h 10 / 3 / 2 the optimum is 1 h; at
-# 1 it is 2 h by 1 return (507 vs 506 at 1 h); at 0.5 it is 2 h with 456 against 445 at 1 h, 447 at 4 h and 418
-# never (seeds 10000-10019: 457, 441, 449, 419); at 0.1 it moves to 4-6 h with the curve flat (416-421).
-# 0.5 is the pinned value (tests/test_baselines.py); `reproduce.py --plant realistic --reward alpha_h=0.5`.
+# (README, "Where the hierarchy helps"). Once instant hand-overs (overlap 0) are in the family, NO alpha_h has
+# a 2-4 h optimum with a clear margin: scripted_swap_study over seeds 0-4, best over overlaps, at alpha_h 10 /
+# 3 / 2 the optimum is 1 h; at 1 it is 2 h by 1 return (507 vs 506 at 1 h); at 0.5 it is 2 h with 456 against
+# 445 at 1 h, 447 at 4 h and 418 never (seeds 10000-10019: 457, 441, 449, 419); at 0.1 it moves to 4-6 h with
+# the curve flat (416-421). 0.5 is the pinned value (tests/test_baselines.py);
+# `reproduce.py --plant realistic --reward alpha_h=0.5`.
 LONG_SWAP_ALPHA_H = 0.5
 STUDY_METRICS = ("task_return", "return_balance", "return_power", "return_temperature", "energy_kwh",
                  "chiller_starts", "short_cycles", "violation_steps")
@@ -1017,8 +1049,8 @@ def scripted_swap_study(seeds, periods=SWAP_PERIODS, plant=None, scenario=None, 
     policies = [FeedbackPolicy(plant, n_on=reward.n_desired, swap_every=k, overlap_steps=o if k > o else 0,
                                episode_steps=scenario.episode_steps) for o, k in cases]
     seeds = [int(s) for s in seeds]
-    m = episode_metrics(run_episodes(StackedBatch(policies, len(seeds)), seeds * len(cases), plant, scenario, reward),
-                     plant, reward)
+    m = episode_metrics(run_episodes(StackedBatch(policies, len(seeds)), seeds * len(cases), plant, scenario,
+                                     reward), plant, reward)
     E = len(seeds)
     return [{"overlap_steps": o, "swap_every_min": k * plant.step_s / 60.0,
              **{key: float(np.mean(m[key][i * E:(i + 1) * E])) for key in STUDY_METRICS}}
@@ -1085,7 +1117,8 @@ def handover_schedules(starts: list, steps: int, overlap_steps) -> np.ndarray:
 
     ``overlap_steps`` is k for every hand-over (an int) or one k per start (a list as long as ``starts``,
     in the order of ``starts``): the DP chooses each hand-over's overlap."""
-    ks = [int(overlap_steps)] * len(starts) if np.ndim(overlap_steps) == 0 else [int(k) for k in overlap_steps]
+    ks = ([int(overlap_steps)] * len(starts) if np.ndim(overlap_steps) == 0
+          else [int(k) for k in overlap_steps])
     if len(ks) != len(starts):
         raise ValueError(f"overlap_steps must be an int or one per start ({len(starts)}), got {len(ks)}")
     pairs = sorted(zip((int(u) for u in starts), ks))
@@ -1101,7 +1134,8 @@ def startup_sensitivity(seeds, startup_energies_kwh=(5.0, 10.0, 25.0, 50.0, 100.
                         soft_loads_s=(60.0, 300.0, 600.0, 900.0), lockouts=(False, True),
                         alpha_h_values=(30.0, 10.0, 3.0, 1.0, 0.3, 0.1, 0.03, 0.01), periods=SWAP_PERIODS,
                         base_plant=None, scenario=None, reward=None) -> dict:
-    """The reward's optimum as a function of start-up physics and of the balance weight (README deviation 4, Fig. 10).
+    """The reward's optimum as a function of start-up physics and of the balance weight (README deviation 4,
+    Fig. 10).
 
     No learning. For every cell, :func:`best_scripted_return` over ``periods``:
 
@@ -1117,7 +1151,8 @@ def startup_sensitivity(seeds, startup_energies_kwh=(5.0, 10.0, 25.0, 50.0, 100.
     """
     start = time.perf_counter()
     plant0, scenario, reward = _configs(base_plant, scenario, reward)
-    realistic = sim.plant_preset("realistic")      # the manufacturers' lockout times (docs/startup_sources.md)
+    # the manufacturers' lockout times (docs/startup_sources.md)
+    realistic = sim.plant_preset("realistic")
     lock = {k: getattr(realistic, k) for k in ("min_start_to_start_s", "min_stop_to_start_s")}
     shape = (len(startup_energies_kwh), len(soft_loads_s), len(lockouts))
     best_swap, best_return = np.full(shape, np.nan), np.full(shape, np.nan)
@@ -1126,12 +1161,14 @@ def startup_sensitivity(seeds, startup_energies_kwh=(5.0, 10.0, 25.0, 50.0, 100.
             for k, locked in enumerate(lockouts):
                 changes = {"startup_energy_kwh": energy, "soft_load_s": soft}
                 changes.update({key: (value if locked else 0.0) for key, value in lock.items()})
-                plant = dataclasses.replace(plant0, **changes)   # a bad value raises ValueError naming the field
+                # a bad value raises ValueError naming the field
+                plant = dataclasses.replace(plant0, **changes)
                 row = best_scripted_return(seeds, periods, plant, scenario, reward)
                 best_swap[i, j, k], best_return[i, j, k] = row["swap_every_min"], row["task_return"]
     alpha_swap, alpha_return = np.full(len(alpha_h_values), np.nan), np.full(len(alpha_h_values), np.nan)
     for a, alpha in enumerate(alpha_h_values):
-        row = best_scripted_return(seeds, periods, plant0, scenario, dataclasses.replace(reward, alpha_h=alpha))
+        row = best_scripted_return(seeds, periods, plant0, scenario,
+                                   dataclasses.replace(reward, alpha_h=alpha))
         alpha_swap[a], alpha_return[a] = row["swap_every_min"], row["task_return"]
     return {"startup_energies_kwh": list(startup_energies_kwh), "soft_loads_s": list(soft_loads_s),
             "lockouts": list(lockouts), "alpha_h_values": list(alpha_h_values),
@@ -1264,8 +1301,8 @@ def controller_from(name: str, plant=None, scenario=None, reward=None):
     try:
         module = importlib.import_module(module_name)
     except Exception as error:       # an import runs the module's own code: any failure is the user's to see
-        raise ValueError(f"--controller {name}: cannot import {module_name!r} ({type(error).__name__}: {error})") \
-            from None
+        raise ValueError(f"--controller {name}: cannot import {module_name!r} "
+                         f"({type(error).__name__}: {error})") from None
     factory = getattr(module, factory_name, None)
     if not callable(factory):
         raise ValueError(f"--controller {name}: module {module_name!r} has no callable {factory_name!r}")
@@ -1273,11 +1310,13 @@ def controller_from(name: str, plant=None, scenario=None, reward=None):
     try:
         made = factory(**_factory_arguments(factory, plant, scenario, reward))
     except Exception as error:
-        raise ValueError(f"--controller {name}: {factory_name}() failed ({type(error).__name__}: {error})") from None
+        raise ValueError(f"--controller {name}: {factory_name}() failed "
+                         f"({type(error).__name__}: {error})") from None
     if not (callable(getattr(made, "reset", None)) and callable(getattr(made, "act", None))):
         if not callable(made):
-            raise ValueError(f"--controller {name}: {factory_name}() returned {type(made).__name__}, which has neither "
-                             "reset(seed) and act(obs, info) (a controller) nor is a policy function of the observation")
+            raise ValueError(f"--controller {name}: {factory_name}() returned {type(made).__name__}, which "
+                             "has neither reset(seed) and act(obs, info) (a controller) nor is a policy "
+                             "function of the observation")
         made = PolicyController(made)
     _check_one_step(made, name, plant, scenario, reward)
     return made
@@ -1291,17 +1330,20 @@ def _check_one_step(controller, name: str, plant, scenario, reward):
         controller.reset(0)
         action = np.asarray(controller.act(obs, info), dtype=float)
     except Exception as error:
-        raise ValueError(f"--controller {name}: its first action failed ({type(error).__name__}: {error})") from None
+        raise ValueError(f"--controller {name}: its first action failed "
+                         f"({type(error).__name__}: {error})") from None
     if action.shape != (env.action_dim,) or not np.isfinite(action).all():
-        raise ValueError(f"--controller {name}: its actions must be {env.action_dim} finite numbers (enable flags "
-                         f"then setpoints, sim.encode_action), got shape {action.shape}")
+        raise ValueError(f"--controller {name}: its actions must be {env.action_dim} finite numbers (enable "
+                         f"flags then setpoints, sim.encode_action), got shape {action.shape}")
 
 
 def _demo(seeds, plant=None, own=None):
-    """Print what each non-learning controller (and ``own``: (name, controller)) does on a few scenario seeds."""
+    """Print what each non-learning controller (and ``own``: (name, controller)) does on a few scenario
+    seeds."""
     print(f"{'controller':<34}{'energy kWh':>11}{'violations':>11}{'starts':>8}{'return':>9}")
     made = [("HBP (paper §5.1)", HeuristicPolicy(plant)), ("feedback, one chiller", FeedbackPolicy(plant)),
-            ("15-min look-ahead", LookaheadReference(plant)), ("energy-optimal", EnergyOptimalController(plant))]
+            ("15-min look-ahead", LookaheadReference(plant)),
+            ("energy-optimal", EnergyOptimalController(plant))]
     for name, controller in made + ([own] if own else []):
         means = evaluate(controller, seeds, plant=plant)["mean"]
         e, v, s, r = (means[k] for k in ("energy_kwh", "violation_steps", "chiller_starts", "task_return"))
@@ -1317,8 +1359,10 @@ def main(argv=None):
     import sys
     parser = argparse.ArgumentParser(description="Print energy, violations, starts and task return of the "
                                                  "non-learning controllers on a few scenario seeds.")
-    parser.add_argument("--seeds", type=int, default=5, help=f"scenario seeds 0..N-1, 1..{MAX_DEMO_SEEDS} (default 5)")
-    parser.add_argument("--plant", choices=sim.PLANT_PRESETS, default="paper", help="plant preset (default paper)")
+    parser.add_argument("--seeds", type=int, default=5,
+                        help=f"scenario seeds 0..N-1, 1..{MAX_DEMO_SEEDS} (default 5)")
+    parser.add_argument("--plant", choices=sim.PLANT_PRESETS, default="paper",
+                        help="plant preset (default paper)")
     parser.add_argument("--controller", default=None, metavar="MODULE:FACTORY",
                         help="also your own controller (see controller_from): MODULE is imported, FACTORY() "
                              "returns a controller with reset(seed) and act(obs, info), or a policy function")
@@ -1341,6 +1385,7 @@ if __name__ == "__main__":
     import sys
     try:
         main()
-    except BrokenPipeError:          # the reader of stdout stopped early (| head -1): end quietly, 128 + SIGPIPE
+    except BrokenPipeError:
+        # the reader of stdout stopped early (| head -1): end quietly, 128 + SIGPIPE
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         sys.exit(141)

@@ -27,7 +27,8 @@ import sim
 
 BOOTSTRAP_RESAMPLES = 2000
 EPISODE_STEPS = sim.ScenarioConfig().episode_steps           # 144 five-minute steps (paper §5.2: 12 hours)
-PREFERENCE = {"violations_max": 1.0, "off_time_min_h": 2.0}   # the gold box of Fig. 9 (ours; the paper gives none)
+# the gold box of Fig. 9 (ours; the paper gives none)
+PREFERENCE = {"violations_max": 1.0, "off_time_min_h": 2.0}
 
 
 def _label(agent: str) -> str:
@@ -49,7 +50,8 @@ def _label(agent: str) -> str:
 # (the same draw for every agent, so that comparisons stay paired on the scenario). HBP and the optimal
 # controller do not learn: their matrices have one row, and only the episodes vary.
 def iqm(values) -> float:
-    """Interquartile mean: the mean of the middle 50% of the finite values (rliable's IQM, trim 25% a side)."""
+    """Interquartile mean: the mean of the middle 50% of the finite values (rliable's IQM, trim 25% a
+    side)."""
     v = np.sort(np.asarray(values, dtype=float)[np.isfinite(values)])
     if v.size == 0:
         return float("nan")
@@ -155,7 +157,8 @@ def return_improvements(matrices: dict, seed: int = 0, pairs=RETURN_PAIRS) -> li
             boot = Bootstrap(matrices[x]["task_return"].shape[1], np.random.default_rng(seed))
             p, low, high = boot.interval(probability_of_improvement, matrices[y]["task_return"],
                                          matrices[x]["task_return"])
-            rows.append({"x": x, "y": y, "metric": "task_return", "p_x_higher": p, "ci_low": low, "ci_high": high})
+            rows.append({"x": x, "y": y, "metric": "task_return", "p_x_higher": p, "ci_low": low,
+                         "ci_high": high})
     return rows
 
 
@@ -264,7 +267,8 @@ class Judge:
         return self._interval(_mean, self.m[agent][metric])
 
     def difference(self, a, b, metric, times: float = 1.0) -> tuple:
-        """mean(a) - times * mean(b) (a difference, not a ratio, so that mean(b) = 0 is no division by zero)."""
+        """mean(a) - times * mean(b) (a difference, not a ratio, so that mean(b) = 0 is no division by
+        zero)."""
         return self._interval(lambda x, y: _mean(x) - times * _mean(y), self.m[a][metric], self.m[b][metric])
 
     def in_every_seed(self, agent, metric) -> tuple:
@@ -282,17 +286,19 @@ class Judge:
 
     def training_return(self, a, b, metric=None) -> tuple:
         """Training return at EARLY_STEPS, a - b over training seeds (paper Fig. 3)."""
-        return _difference_over_seeds(returns_at(self.logs, a, EARLY_STEPS), returns_at(self.logs, b, EARLY_STEPS))
+        return _difference_over_seeds(returns_at(self.logs, a, EARLY_STEPS),
+                                      returns_at(self.logs, b, EARLY_STEPS))
 
 
 @dataclass(frozen=True)
 class Check:
     """One condition of a claim's rule, as data: what is measured, the inequality and its threshold.
 
-    statistic: the method of :class:`Judge` it is judged by -- "mean" (of ``agent``'s ``metric``), "difference" (``agent`` -
-    ``times`` x ``other``), "saving" (1 - energy of ``agent`` / energy of ``other``), "in_every_seed"
-    (the range over training seeds of ``agent``'s ``metric``) or "training_return" (``agent`` - ``other``
-    at EARLY_STEPS). The threshold is written here once; the rule text of RESULTS.md is built from it.
+    statistic: the method of :class:`Judge` it is judged by -- "mean" (of ``agent``'s ``metric``),
+    "difference" (``agent`` - ``times`` x ``other``), "saving" (1 - energy of ``agent`` / energy of
+    ``other``), "in_every_seed" (the range over training seeds of ``agent``'s ``metric``) or
+    "training_return" (``agent`` - ``other`` at EARLY_STEPS). The threshold is written here once; the rule
+    text of RESULTS.md is built from it.
     """
 
     statistic: str
@@ -327,10 +333,10 @@ class Check:
 
 @dataclass(frozen=True)
 class ClaimSpec:
-    """One claim of the paper: its id, its words, the part whose runs judge it, the agents it is about, and its
-    conditions. ``others``: the conditions describe a region that ``agents[0]`` must lie in and each of these
-    agents outside (C8); without them every condition must hold. A claim names every agent it compares, so
-    registering a new agent never changes a verdict or its text."""
+    """One claim of the paper: its id, its words, the part whose runs judge it, the agents it is about, and
+    its conditions. ``others``: the conditions describe a region that ``agents[0]`` must lie in and each of
+    these agents outside (C8); without them every condition must hold. A claim names every agent it compares,
+    so registering a new agent never changes a verdict or its text."""
 
     id: str
     text: str
@@ -352,28 +358,34 @@ BOX = (Check("mean", "hrl", "violation_steps", "<=", PREFERENCE["violations_max"
        Check("mean", "hrl", "avg_chiller_off_time_h", ">=", PREFERENCE["off_time_min_h"]),
        Check("difference", "hrl", "mean_power_kw", "<", 0.0, other="hbp"))
 CLAIMS = (
-    ClaimSpec("C1", f"HRL reaches a higher return than DMPO within the first {EARLY_STEPS // 1000}k steps (Fig. 3)",
+    ClaimSpec("C1", f"HRL reaches a higher return than DMPO within the first {EARLY_STEPS // 1000}k steps "
+                    "(Fig. 3)",
               "main", ("hrl", "dmpo"), (Check("training_return", "hrl", None, ">", 0.0, other="dmpo"),),
               words="mean over training seeds"),
     ClaimSpec("C2", "DMPO cycles chillers far more often than HRL", "main", ("hrl", "dmpo"),
               (Check("difference", "dmpo", "chiller_starts", ">=", 0.0, other="hrl", times=2.0),
                Check("difference", "dmpo", "short_cycles", ">", 0.0, other="hrl"))),
-    ClaimSpec("C3", "HRL alternates its chillers every few hours with n_d chillers on and keeps the temperature "
-                    "inside the constraints", "main", ("hrl",),
+    ClaimSpec("C3", "HRL alternates its chillers every few hours with n_d chillers on and keeps the "
+                    "temperature inside the constraints", "main", ("hrl",),
               (Check("mean", "hrl", "handovers", ">=", 1.0), Check("mean", "hrl", "short_cycles", "<", 0.5),
                Check("mean", "hrl", "wrong_count_steps", "<=", 0.02 * EPISODE_STEPS),
                Check("mean", "hrl", "violation_steps", "<=", 0.0)),
               words="n_e != n_d on at most 2% of the steps"),
-    ClaimSpec("C4", "HRL uses about 10% less energy than DMPO and 17% less than HBP (§5.4)", "main", ("hrl", "dmpo"),
+    ClaimSpec("C4", "HRL uses about 10% less energy than DMPO and 17% less than HBP (§5.4)",
+              "main", ("hrl", "dmpo"),
               (Check("saving", "hrl", "energy_kwh", ">=", 0.05, other="dmpo"),
                Check("saving", "hrl", "energy_kwh", ">=", 0.085, other="hbp")), words="half the paper's"),
-    ClaimSpec("C5", "DDPG and D4PG do not alternate: one chiller, or both, all episode", "main", ("ddpg", "d4pg"),
+    ClaimSpec("C5", "DDPG and D4PG do not alternate: one chiller, or both, all episode",
+              "main", ("ddpg", "d4pg"),
               tuple(Check("mean", a, "handovers", "<", 0.5) for a in ("ddpg", "d4pg"))),
     ClaimSpec("C6", "MARL at times runs zero chillers and violates the constraints", "main", ("marl",),
-              tuple(Check("in_every_seed", "marl", m, ">", 0.0) for m in ("zero_chiller_steps", "violation_steps"))),
+              tuple(Check("in_every_seed", "marl", m, ">", 0.0)
+                    for m in ("zero_chiller_steps", "violation_steps"))),
     ClaimSpec("C7", "HBP violates the constraints and cycles chillers when the temperature drops", "main", (),
-              tuple(Check("in_every_seed", "hbp", m, ">", 0.0) for m in ("violation_steps", "chiller_starts"))),
-    ClaimSpec("C8", "In Fig. 9 (28 days of training), HRL alone lies in the preference box", "limited", ("hrl",),
+              tuple(Check("in_every_seed", "hbp", m, ">", 0.0)
+                    for m in ("violation_steps", "chiller_starts"))),
+    ClaimSpec("C8", "In Fig. 9 (28 days of training), HRL alone lies in the preference box",
+              "limited", ("hrl",),
               BOX, others=("dmpo", "ddpg", "d4pg", "marl")),
 )
 
@@ -393,8 +405,10 @@ def judge_claim(spec: ClaimSpec, judge: Judge) -> Claim:
         conditions = [c.judge(judge) for c in spec.checks]
         note = ""
         if any(c.statistic == "training_return" for c in spec.checks):
-            note = ", ".join(f"{_label(a)} {np.mean(returns_at(judge.logs, a, EARLY_STEPS)):.0f}" for a in spec.agents)
-        return Claim(spec.id, spec.text, spec.rule(), all_of(c.verdict for c in conditions), tuple(conditions), note)
+            note = ", ".join(f"{_label(a)} {np.mean(returns_at(judge.logs, a, EARLY_STEPS)):.0f}"
+                             for a in spec.agents)
+        return Claim(spec.id, spec.text, spec.rule(), all_of(c.verdict for c in conditions),
+                     tuple(conditions), note)
     alone = spec.agents[0]                # C8: inside, and each of spec.others trained in this run outside
     others = tuple(a for a in spec.others if a in have)
     text = f"{spec.text} (compared with {', '.join(_label(a) for a in others) or 'no other learned agent'})"
@@ -413,7 +427,8 @@ def judge_claim(spec: ClaimSpec, judge: Judge) -> Claim:
 
 
 def judge_claims(main: dict, limited: dict, logs: dict) -> list:
-    """The paper's claims (CLAIMS) on this run; ``main``/``limited`` are score matrices (see score_matrices)."""
+    """The paper's claims (CLAIMS) on this run; ``main``/``limited`` are score matrices (see
+    score_matrices)."""
     judges = {"main": Judge(main, logs), "limited": Judge(limited, logs)}
     return [judge_claim(spec, judges[spec.part]) for spec in CLAIMS]
 

@@ -107,7 +107,8 @@ def figure2(path: str):
     _arrow(ax, (0.7, 0.64), (0.36, 0.86), "", rad=0.2)
     ax.text(0.55, 0.93, "obs + R_HLA = balance + on/off + power terms, summed over the k steps", fontsize=8.5,
             ha="center")
-    ax.set_title("Fig. 2: the HLA picks chillers and a step goal, then invokes the LLA for k steps", fontsize=11)
+    ax.set_title("Fig. 2: the HLA picks chillers and a step goal, then invokes the LLA for k steps",
+                 fontsize=11)
     _save(fig, path)
 
 
@@ -115,15 +116,18 @@ def figure3(path: str, logs: dict):
     """Episode return against env steps during training, mean and range over training seeds (paper Fig. 3)."""
     fig = Figure(figsize=(7.5, 4.5))
     ax = fig.subplots()
-    for agent in (a for a in _shown(logs) if logs.get(a)):     # every learned agent trained (not the variants)
+    # every learned agent trained (not the variants)
+    for agent in (a for a in _shown(logs) if logs.get(a)):
         curves = logs[agent]
         steps = np.array(curves[0]["env_steps"])
         returns = np.array([c["episode_return"] for c in curves])
-        ax.plot(steps, returns.mean(axis=0), color=_color(agent), label=f"{_label(agent)} ({len(curves)} seeds)")
+        ax.plot(steps, returns.mean(axis=0), color=_color(agent),
+                label=f"{_label(agent)} ({len(curves)} seeds)")
         if len(curves) > 1:
             ax.fill_between(steps, returns.min(axis=0), returns.max(axis=0), color=_color(agent), alpha=0.2)
     ax.axvline(EARLY_STEPS, color="grey", linestyle=":", linewidth=1)
-    ax.text(EARLY_STEPS, ax.get_ylim()[0], f" {EARLY_STEPS // 1000}k steps", color="grey", fontsize=8, va="bottom")
+    ax.text(EARLY_STEPS, ax.get_ylim()[0], f" {EARLY_STEPS // 1000}k steps", color="grey", fontsize=8,
+            va="bottom")
     ax.set_xlabel(f"env steps ({STEP_MIN:g}-minute building-steps)")
     ax.set_ylabel("episode return (task reward R, 12 h)")
     ax.set_title("Fig. 3: training episode return (mean; band = range over training seeds)")
@@ -159,7 +163,8 @@ def figure4(path: str, evals: dict):
     for ax, (title, value) in zip(axes.ravel(), panels):
         for agent in _shown(evals):
             e = _episode(evals, agent)
-            ax.plot(_hours(len(e["reward"])), value(e), color=_color(agent), label=_label(agent), linewidth=1.1)
+            ax.plot(_hours(len(e["reward"])), value(e), color=_color(agent), label=_label(agent),
+                    linewidth=1.1)
         ax.set_title(title, fontsize=10)
         ax.set_ylabel("reward per 5-min step")
         ax.grid(alpha=0.3)
@@ -210,8 +215,10 @@ def figure7(path: str, evals: dict, reward: sim.RewardConfig):
         ax.axhline(bound, color="red", linestyle="--", linewidth=1.2)
     ax.axhspan(reward.band_low_f, reward.band_high_f, color="green", alpha=0.08,
                label=f"reward band {reward.band_low_f:g}-{reward.band_high_f:g} °F")
-    ax.text(0.1, reward.constraint_high_f + 0.2, f"constraint {reward.constraint_high_f:g} °F", color="red", fontsize=8)
-    ax.text(0.1, reward.constraint_low_f - 0.8, f"constraint {reward.constraint_low_f:g} °F", color="red", fontsize=8)
+    ax.text(0.1, reward.constraint_high_f + 0.2, f"constraint {reward.constraint_high_f:g} °F", color="red",
+            fontsize=8)
+    ax.text(0.1, reward.constraint_low_f - 0.8, f"constraint {reward.constraint_low_f:g} °F", color="red",
+            fontsize=8)
     ax.set_xlabel("time in episode (h)")
     ax.set_ylabel("AHU supply temperature (°F)")
     ax.set_title("Fig. 7: the constrained (AHU supply) temperature in one evaluation episode")
@@ -226,7 +233,8 @@ def figure8(path: str, evals: dict):
     ax = fig.subplots()
     for agent in _shown(evals):
         e = _episode(evals, agent)
-        ax.plot(_hours(len(e["power_kw"])), e["power_kw"], color=_color(agent), label=_label(agent), linewidth=1.1)
+        ax.plot(_hours(len(e["power_kw"])), e["power_kw"], color=_color(agent), label=_label(agent),
+                linewidth=1.1)
     ax.set_xlabel("time in episode (h)")
     ax.set_ylabel("plant electric power (kW, start-ups included)")
     ax.set_title("Fig. 8: plant power in one evaluation episode (spikes are chiller start-ups)")
@@ -241,7 +249,8 @@ def figure9(path: str, limited: dict):
     fig = Figure(figsize=(8, 6.5))
     ax = fig.add_subplot(projection="3d")
     hbp_power = limited["hbp"]["mean_power_kw"]["mean"]
-    points = {agent: (limited[agent]["violation_steps"]["mean"], limited[agent]["avg_chiller_off_time_h"]["mean"],
+    points = {agent: (limited[agent]["violation_steps"]["mean"],
+                      limited[agent]["avg_chiller_off_time_h"]["mean"],
                       limited[agent]["mean_power_kw"]["mean"]) for agent in _shown(limited)}
     finite = np.array([p for p in points.values() if np.isfinite(p).all()])
     off_max = max(13.0, float(finite[:, 1].max()) * 1.05)
@@ -266,8 +275,8 @@ def figure9(path: str, limited: dict):
     ax.set_ylabel("avg chiller off time (h)")
     ax.set_zlabel(f"avg power per {STEP_MIN:g} min (kW)")
     ax.set_title(f"Fig. 9: agents trained on 28 days ({LIMITED_STEPS:,} steps); gold box: <= "
-                 f"{PREFERENCE['violations_max']:g} violations,\n>= {PREFERENCE['off_time_min_h']:g} h off time, "
-                 f"power below HBP's ({hbp_power:.0f} kW)", fontsize=10)
+                 f"{PREFERENCE['violations_max']:g} violations,\n>= {PREFERENCE['off_time_min_h']:g} h off "
+                 f"time, power below HBP's ({hbp_power:.0f} kW)", fontsize=10)
     _save(fig, path)
 
 
@@ -297,14 +306,16 @@ def figure10(path: str, sensitivity: dict, alpha_h: float | None = None):
                 ax.text(j, i, label, ha="center", va="center", fontsize=8,
                         color="white" if best[i, j] < np.sqrt(periods.min() * periods.max()) else "black")
                 if FEW_HOURS_MIN[0] <= best[i, j] <= FEW_HOURS_MIN[1]:
-                    ax.add_patch(Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, edgecolor="gold", linewidth=2.5))
+                    ax.add_patch(Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, edgecolor="gold",
+                                           linewidth=2.5))
         ax.set_xticks(range(len(soft)), [f"{s / 60:g}" for s in soft])
         ax.set_yticks(range(len(energies)), [f"{e:g}" for e in energies])
         ax.set_xlabel("soft-load duration (min)")
         lock = sensitivity["lockout_s"]
         ax.set_title(f"best swap interval (min), lockouts {'on' if lockout else 'off'}" + (
             f"\n(start-to-start {lock['min_start_to_start_s'] / 60:g} min, stop-to-start "
-            f"{lock['min_stop_to_start_s'] / 60:g} min)" if lockout else "\n(no anti-recycle timers)"), fontsize=10)
+            f"{lock['min_stop_to_start_s'] / 60:g} min)" if lockout else "\n(no anti-recycle timers)"),
+            fontsize=10)
     axes[0].set_ylabel("start-up energy (kWh per start)")
     fig.colorbar(image, ax=axes[:2].tolist(), label="best swap interval (min)", shrink=0.9)
     ax = axes[2]
@@ -320,10 +331,10 @@ def figure10(path: str, sensitivity: dict, alpha_h: float | None = None):
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3, which="both")
     few = int(np.sum((grids >= FEW_HOURS_MIN[0]) & (grids <= FEW_HOURS_MIN[1])))
-    fig.suptitle("Fig. 10 (ours): the swap interval that maximises R(t) for a scripted one-chiller schedule; what "
-                 "start-up physics or balance weight would make 'every few hours' (2-6 h) the optimum?\n"
-                 f"Heat maps: gold frames mark cells whose optimum is every few hours ({few} of {grids.size} cells). "
-                 "Right: the gold band is every few hours.", fontsize=10.5)
+    fig.suptitle("Fig. 10 (ours): the swap interval that maximises R(t) for a scripted one-chiller schedule; "
+                 "what start-up physics or balance weight would make 'every few hours' (2-6 h) the optimum?\n"
+                 f"Heat maps: gold frames mark cells whose optimum is every few hours ({few} of {grids.size} "
+                 "cells). Right: the gold band is every few hours.", fontsize=10.5)
     _save(fig, path, layout=False)
 
 
@@ -357,8 +368,8 @@ def figure11(path: str, tasks: list):
     if all(b is not None for b in bounds):
         ax_return.plot(x_task, 1.0 / np.array(bounds), "k:", marker="^", label="upper bound (any controller)")
     ax_return.axhline(1.0, color="black", linestyle="--", linewidth=1, label="best found")
-    ax_starts.plot(x_task, [t["results"]["limits"]["best_found_starts"] for t in tasks], "k*--", markersize=10,
-                   label="best found")
+    ax_starts.plot(x_task, [t["results"]["limits"]["best_found_starts"] for t in tasks], "k*--",
+                   markersize=10, label="best found")
     for ax in (ax_return, ax_starts):
         ax.set_xlabel("value of swapping: 1 - never swapping's return / the best found's")
         ax.set_xticks(x_task, [f"{x:.2f}\n{t['name']}" for x, t in zip(x_task, tasks)], fontsize=7)
@@ -395,7 +406,8 @@ def _goal_shares(ax, logs: list, goals: list):
             counts = np.sum([rounds[i]["goal_counts"] for i in index], axis=0).astype(float)
             shares = counts / max(counts.sum(), 1.0)
             x = s + (p - 1) * width
-            ax.bar(x, shares, width * 0.9, bottom=np.concatenate([[0.0], np.cumsum(shares)[:-1]]), color=colors)
+            ax.bar(x, shares, width * 0.9, bottom=np.concatenate([[0.0], np.cumsum(shares)[:-1]]),
+                   color=colors)
     handles = [Patch(color=color, label=f"{g * STEP_MIN:g} min") for g, color in zip(goals, colors)]
     ax.set_xticks(range(len(logs)), [f"seed {s}\n(thirds)" for s in range(len(logs))], fontsize=8)
     ax.set_ylabel("share of the HLA's decisions")
@@ -410,7 +422,8 @@ def _run_lengths(ax, logs: list, goals: list):
         counts = np.sum([r["goal_counts"] for r in rounds], axis=0).astype(float)
         ran = np.sum([r["run_steps"] for r in rounds], axis=0) / np.maximum(counts, 1.0)
         cut = sum(r["cut"] for r in rounds) / max(sum(r["transitions"] for r in rounds), 1)
-        ax.plot(np.array(goals) * STEP_MIN, ran * STEP_MIN, "o-", label=f"seed {s}: {cut:.0%} cut by the horizon")
+        ax.plot(np.array(goals) * STEP_MIN, ran * STEP_MIN, "o-",
+                label=f"seed {s}: {cut:.0%} cut by the horizon")
     top = max(goals) * STEP_MIN
     ax.plot([0, top], [0, top], "k:", linewidth=1, label="ran its whole goal")
     ax.set_xlabel("step goal chosen (min)")
@@ -420,7 +433,8 @@ def _run_lengths(ax, logs: list, goals: list):
 
 
 def _probe_values(ax, logs: list, goals: list):
-    """(c) the HLA critic's value of each step goal (under its best pattern) at the probe states, last round."""
+    """(c) the HLA critic's value of each step goal (under its best pattern) at the probe states, last
+    round."""
     styles = ("-", "--", ":")
     for s, log in enumerate(logs):
         q = np.asarray(log["hla"]["rounds"][-1]["q"], dtype=float)           # (probes, patterns x goals)
@@ -470,7 +484,8 @@ def _update_ratio(ax, logs: list):
 
 
 def _violations_after_handovers(ax, seed_evals: list, reward):
-    """(f) where the evaluation episodes' violations fall: minutes since the last change of the running chillers."""
+    """(f) where the evaluation episodes' violations fall: minutes since the last change of the running
+    chillers."""
     bins = np.arange(0, 12 * 60 + 1, 30)
     for s, evaluation in enumerate(seed_evals):
         traces = evaluation["traces"]
@@ -500,7 +515,8 @@ def figure12(path: str, logs: dict, seed_evals: dict, reward, agent: str = "hrl"
             ax.set_axis_off()
         axes[0, 0].text(0.0, 0.5, f"{_label(agent)} was not trained in this run", fontsize=12)
         return _save(fig, path)
-    goals = runs[0]["hla"]["step_goals"] if hvac_hrl.spec(agent).step_goal else [runs[0]["config"]["marl_period"]]
+    goals = (runs[0]["hla"]["step_goals"] if hvac_hrl.spec(agent).step_goal
+             else [runs[0]["config"]["marl_period"]])
     _goal_shares(axes[0, 0], runs, goals)
     _run_lengths(axes[0, 1], runs, goals)
     _probe_values(axes[0, 2], runs, goals)
@@ -513,8 +529,9 @@ def figure12(path: str, logs: dict, seed_evals: dict, reward, agent: str = "hrl"
 
 
 def figure13(path: str, results: dict):
-    """Fig. 13 (ours): the variants of HRL (variants.py) beside HRL and MARL: return / best found, short cycles
-    and violations with 95% intervals, and each training seed's return (the collapsed ones below half)."""
+    """Fig. 13 (ours): the variants of HRL (variants.py) beside HRL and MARL: return / best found, short
+    cycles and violations with 95% intervals, and each training seed's return (the collapsed ones below
+    half)."""
     main, limits = results["summary"]["main"], results["limits"]
     shown = [a for a in ("marl", "hrl") + hvac_hrl.learned_agents("ablation") if a in main]
     fig = Figure(figsize=(15, 5.5))
@@ -538,11 +555,12 @@ def figure13(path: str, results: dict):
         ax.set_xlabel(title)
         ax.grid(alpha=0.3)
     axes[0].axvline(1.0, color="black", linestyle="--", linewidth=1)
-    axes[0].axvline(reports.COLLAPSED, color="tab:red", linestyle=":", linewidth=1, label="half the best found")
+    axes[0].axvline(reports.COLLAPSED, color="tab:red", linestyle=":", linewidth=1,
+                    label="half the best found")
     axes[0].legend(fontsize=7)
     axes[0].set_title("mean [95% interval]; ticks below: each training seed", fontsize=9)
-    fig.suptitle("Fig. 13 (ours): the variants of HRL, each with one thing changed (variants.py), beside HRL and "
-                 "MARL", fontsize=11)
+    fig.suptitle("Fig. 13 (ours): the variants of HRL, each with one thing changed (variants.py), beside HRL "
+                 "and MARL", fontsize=11)
     _save(fig, path)
 
 
@@ -589,8 +607,8 @@ FIGURES = {spec.name: spec for spec in (
     FigureSpec("fig8", "power", lambda p, d: figure8(p, d.first_seed), "first-seed evaluations"),
     FigureSpec("fig9", "tradeoff", lambda p, d: figure9(p, d.results["summary"]["limited"]),
                "the limited part's summary"),
-    FigureSpec("fig10", "startup_sensitivity", lambda p, d: figure10(p, d.results["reward_studies"]["sensitivity"],
-                                                                  d.task.reward.alpha_h),
+    FigureSpec("fig10", "startup_sensitivity",
+               lambda p, d: figure10(p, d.results["reward_studies"]["sensitivity"], d.task.reward.alpha_h),
                "the start-up sensitivity study"),
     FigureSpec("fig11", "across_tasks", lambda p, d: figure11(p, list(d.tasks)),
                "this run's results and those of the sibling output folders"),

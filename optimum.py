@@ -70,8 +70,8 @@ class _HandoverModes:
     def norm(self, w, d, p) -> tuple:
         S, DC = self.S, self.DC
         d = min(d, DC)
-        w = S if d >= S else min(w, S)                            # the idle chiller started before the running one
-        if self.allowed(w, d, p) and d >= S:                      # allowed from now on whatever follows: one mode
+        w = S if d >= S else min(w, S)        # the idle chiller started before the running one
+        if self.allowed(w, d, p) and d >= S:  # allowed from now on whatever follows: one mode
             return (S, DC, -1)
         return (w, d, p)
 
@@ -96,9 +96,10 @@ class _HandoverModes:
         return self.T + 1, None
 
     def decision_modes(self) -> tuple:
-        """(modes, index, nxt, longest): the sorted modes that may start (those between a hand-over and the next
-        allowed start are a chain of forced keeps, summed in one go, which keeps the DP fast under long
-        spacings), their index, the index of each one's kept successor, and the longest run of forced keeps + 1."""
+        """(modes, index, nxt, longest): the sorted modes that may start (those between a hand-over and the
+        next allowed start are a chain of forced keeps, summed in one go, which keeps the DP fast under long
+        spacings), their index, the index of each one's kept successor, and the longest run of forced
+        keeps + 1."""
         modes, todo = [], [self.first()]
         while todo:
             m = todo.pop()
@@ -108,14 +109,15 @@ class _HandoverModes:
         modes.sort()
         index = {m: j for j, m in enumerate(modes)}
         nxt = [index[self.keep(m)] for m in modes]
-        longest = max([self.chain(self.entry(m, k))[0] for m in modes for k in range(self.kinds)] + [self.kinds]) + 1
+        longest = max([self.chain(self.entry(m, k))[0] for m in modes for k in range(self.kinds)]
+                      + [self.kinds]) + 1
         return modes, index, nxt, min(longest, self.T + 1)
 
 
 def _balance_runs(reward: sim.RewardConfig, size: int, longest: int) -> tuple:
-    """(B, cum_alone, cum_both): the balance table (:func:`_balance_table`) and its sums over runs of n = 0..longest
-    steps, cum_alone[n][a, b] = sum_{i<n} B[a+i+1, b] (one chiller) and cum_both[n][a, b] = sum_{i<n}
-    B[a+i+1, b+i+1] (both), -inf off the table."""
+    """(B, cum_alone, cum_both): the balance table (:func:`_balance_table`) and its sums over runs of
+    n = 0..longest steps, cum_alone[n][a, b] = sum_{i<n} B[a+i+1, b] (one chiller) and
+    cum_both[n][a, b] = sum_{i<n} B[a+i+1, b+i+1] (both), -inf off the table."""
     B = _balance_table(reward, size)
     cum_alone, cum_both = [np.zeros((size, size))], [np.zeros((size, size))]
     for n in range(1, longest + 1):
@@ -162,30 +164,34 @@ def _schedule_dp(base_nb: np.ndarray, start_cost: np.ndarray, reward: sim.Reward
 
 
 def _schedule_backward(base_nb, start_cost, rules: _HandoverModes, decision: tuple, tables: tuple) -> tuple:
-    """The backward recursion of :func:`_schedule_dp`: (choice (T, modes, T+2, T+2) int8, the overlap started at
-    (t, mode, a, b), -1 to keep; the modelled return from the episode's start).
+    """The backward recursion of :func:`_schedule_dp`: (choice (T, modes, T+2, T+2) int8, the overlap started
+    at (t, mode, a, b), -1 to keep; the modelled return from the episode's start).
 
     Fast path: V_t is held on on-times 0..t only (no chiller has run longer before step t), so a shift of the
-    table is a slice of it and never leaves it; the values there are the full table's (the brute-force tests of
-    :func:`_schedule_dp` check the schedules and values)."""
+    table is a slice of it and never leaves it; the values there are the full table's (the brute-force tests
+    of :func:`_schedule_dp` check the schedules and values)."""
     modes, index, nxt, longest = decision
     B, cum_alone, cum_both = tables
     kinds, T = start_cost.shape
     base_sum = np.concatenate([[0.0], np.cumsum(base_nb)])
-    history = {}                                                  # t -> [V_t per decision mode], (t+1, t+1) each
+    # t -> [V_t per decision mode], (t+1, t+1) each
+    history = {}
     value_at = lambda t, j, size: history[t][j] if t < T else np.zeros((size, size))
 
     def alone_run(t, m):
-        """Value from step t in (non-decision or decision) mode m: its forced keeps, then the decision mode."""
+        """Value from step t in (non-decision or decision) mode m: its forced keeps, then the decision
+        mode."""
         n, r = rules.chain(m)
         n = min(n, T - t)
-        tail = value_at(t + n, index[r], t + n + 1) if (t + n < T and r is not None) else np.zeros((t + n + 1,) * 2)
+        tail = (value_at(t + n, index[r], t + n + 1) if (t + n < T and r is not None)
+                else np.zeros((t + n + 1,) * 2))
         return cum_alone[n][:t + 1, :t + 1] + (base_sum[t + n] - base_sum[t]) + tail[n:n + t + 1, :t + 1]
 
     choice = np.full((T, len(modes), T + 2, T + 2), -1, dtype=np.int8)
     for t in range(T - 1, -1, -1):
         m_ = t + 1
-        values, swaps = [], {}                                    # a hand-over's value depends on m only by its entry
+        # a hand-over's value depends on m only by its entry
+        values, swaps = [], {}
         for j, m in enumerate(modes):
             best = B[1:m_ + 1, :m_] + base_nb[t] + value_at(t + 1, nxt[j], m_ + 1)[1:m_ + 1, :m_]
             pick = np.full((m_, m_), -1, dtype=np.int8)
@@ -194,7 +200,8 @@ def _schedule_backward(base_nb, start_cost, rules: _HandoverModes, decision: tup
                 key = (k, rules.entry(m, k))
                 if key not in swaps:
                     after = alone_run(t + done, key[1]) if t + done < T else np.zeros((m_ + done,) * 2)
-                    swaps[key] = (start_cost[k, t] + cum_both[done][:m_, :m_] + (base_sum[t + done] - base_sum[t])
+                    swaps[key] = (start_cost[k, t] + cum_both[done][:m_, :m_]
+                                  + (base_sum[t + done] - base_sum[t])
                                   + after.T[done:done + m_, done:done + m_])   # roles swap after the overlap
                 better = swaps[key] > best
                 pick[better], best = k, np.where(better, swaps[key], best)
@@ -205,8 +212,10 @@ def _schedule_backward(base_nb, start_cost, rules: _HandoverModes, decision: tup
     return choice, float(history[0][index[rules.first()]][0, 0])
 
 
-def _schedule_forward(choice: np.ndarray, rules: _HandoverModes, modes: list, index: dict, nxt: list) -> tuple:
-    """The forward pass of :func:`_schedule_dp` from (t, a, b) = (0, 0, 0), chiller 0 alone: (starts, overlaps)."""
+def _schedule_forward(choice: np.ndarray, rules: _HandoverModes, modes: list, index: dict,
+                      nxt: list) -> tuple:
+    """The forward pass of :func:`_schedule_dp` from (t, a, b) = (0, 0, 0), chiller 0 alone: (starts,
+    overlaps)."""
     T = rules.T
     mode, a, b, t, starts, overlaps = rules.first(), 0, 0, 0, [], []
     while t < T:
@@ -224,26 +233,27 @@ def _schedule_forward(choice: np.ndarray, rules: _HandoverModes, modes: list, in
 
 
 def schedule_model(seeds, plant, scenario, reward, transient_f: float = 0.01) -> tuple:
-    """The schedule DP's model of the non-balance reward under :class:`baselines.FeedbackPolicy`'s PI law, per seed (what
-    :func:`best_schedule_return` used before it optimised the setpoints; :func:`setpoint_schedule_model` is the
-    model under the supply DP's setpoints).
+    """The schedule DP's model of the non-balance reward under :class:`baselines.FeedbackPolicy`'s PI law, per
+    seed (what :func:`best_schedule_return` used before it optimised the setpoints;
+    :func:`setpoint_schedule_model` is the model under the supply DP's setpoints).
 
     Returns (base_nb (E, T): the power, on/off and temperature terms per step of one feedback-controlled
     chiller alone all episode; start_cost (E, K+1, T): [e, k, u] the change of the episode's sum of those
-    terms when one hand-over (:func:`baselines.handover_schedules`) with an overlap of k steps starts at step u, k in
-    0..K = :func:`baselines.handover_overlap_steps`; transient (K+1,) steps: the longest time, over seeds and start
-    steps, from a hand-over's start to the last step whose temperature or setpoint differs from the
-    one-chiller run's by more than ``transient_f`` °F). Configs must be validated already.
+    terms when one hand-over (:func:`baselines.handover_schedules`) with an overlap of k steps starts at step
+    u, k in 0..K = :func:`baselines.handover_overlap_steps`; transient (K+1,) steps: the longest time, over
+    seeds and start steps, from a hand-over's start to the last step whose temperature or setpoint differs
+    from the one-chiller run's by more than ``transient_f`` °F). Configs must be validated already.
     """
     seeds = [int(s) for s in seeds]
     E, T, K = len(seeds), scenario.episode_steps, baselines.handover_overlap_steps(plant)
     tables = np.stack([baselines.handover_schedules([], T, 0)] + [baselines.handover_schedules([u], T, k)
                                                         for k in range(K + 1) for u in range(T)])
-    runs = baselines.run_episodes(baselines.ScheduledFeedback(plant, np.repeat(tables, E, axis=0)), seeds * len(tables), plant, scenario,
-                     reward)
+    runs = baselines.run_episodes(baselines.ScheduledFeedback(plant, np.repeat(tables, E, axis=0)),
+                                  seeds * len(tables), plant, scenario, reward)
     nb = (runs["reward"] - runs["reward_balance"]).reshape(len(tables), E, T)
     cost = (nb[1:].sum(axis=2) - nb[0].sum(axis=1)[None, :]).reshape(K + 1, T, E).transpose(2, 0, 1)
-    state = np.stack([runs["temperature_f"], runs["setpoints_f"].max(axis=-1)], axis=-1).reshape(len(tables), E, T, 2)
+    state = np.stack([runs["temperature_f"], runs["setpoints_f"].max(axis=-1)],
+                     axis=-1).reshape(len(tables), E, T, 2)
     off = (np.abs(state[1:] - state[:1]) > transient_f).any(axis=-1).reshape(K + 1, T, E, T)   # [k, u, e, t]
     steps = np.arange(T)
     last = np.where(off, steps, -1).max(axis=(2, 3))                                        # [k, u]
@@ -256,7 +266,8 @@ def schedule_model_return(starts, base_nb, start_cost, reward, overlap_steps) ->
 
     ``start_cost`` (K+1, T) as :func:`schedule_model`'s (a (T,) row: k = overlap_steps for every start);
     ``overlap_steps``: an int or one per start."""
-    ks = [int(overlap_steps)] * len(starts) if np.ndim(overlap_steps) == 0 else [int(k) for k in overlap_steps]
+    ks = ([int(overlap_steps)] * len(starts) if np.ndim(overlap_steps) == 0
+          else [int(k) for k in overlap_steps])
     cost = np.asarray(start_cost)
     schedule = baselines.handover_schedules(starts, len(base_nb), ks)
     on_time = np.cumsum(schedule, axis=0)
@@ -268,26 +279,32 @@ def schedule_model_return(starts, base_nb, start_cost, reward, overlap_steps) ->
 # ---------------------------------------------------------------------------
 # 2. Setpoints optimised for a chiller schedule: a DP over the loop and supply temperatures
 # ---------------------------------------------------------------------------
-SUPPLY_DP_GRID_F = 0.5          # °F: the DP's loop and supply grids and its setpoint actions, for every candidate
-SUPPLY_DP_FINE_GRID_F = 0.25    # °F: the same for each seed's best schedule, kept where it does better. Measured on
-                                # the realistic plant's best schedules, seeds 10000-10004: 0.5 / 0.4 / 0.25 / 0.1 °F
-                                # give 4621.2 / 4621.7 / 4622.1 / 4622.3 (+0.3..+2.5 a seed from 0.5 to 0.1), in
-                                # 1 / 1 / 1.8 / 18 times the time
-LOOP_GRID_ABOVE_F = 4.0         # °F above setpoint_max_f where the loop grid ends (50 °F; warmer takes the edge's value)
-SUPPLY_GRID_SPAN_F = (1.0, 2.0)  # °F below band_low_f and above constraint_high_f where the supply grid ends (52..62 °F)
-SETPOINT_SEARCH_F = (0.1, 0.01)  # °F: the closed loop tries setpoints 0.1 °F apart, then 0.01 °F apart around the best
-PRECOOL_WINDOW_STEPS = 9         # steps before a hand-over whose setpoints the start-cost model re-plans (45 min): the
-                                 # loop is pre-cooled for a soft-load, longest at peak demand; with 6 steps the modelled
-                                 # cost of a hand-over there was up to 1.2 off the simulator's, with 9 up to 0.13
-                                 # (realistic plant, seed 10004, one instant hand-over at steps 20, 23, .., 38)
-PLAN_CHUNK = 48                  # schedules planned at once (the value function holds (T+1) x 48 x 25 x 21 floats on
-                                 # SUPPLY_DP_GRID_F, 29 MB; four times that on the fine grid)
+SUPPLY_DP_GRID_F = 0.5          # °F: the DP's loop and supply grids and its setpoint actions, for every
+                                # candidate
+SUPPLY_DP_FINE_GRID_F = 0.25    # °F: the same for each seed's best schedule, kept where it does better.
+                                # Measured on the realistic plant's best schedules, seeds 10000-10004:
+                                # 0.5 / 0.4 / 0.25 / 0.1 °F give 4621.2 / 4621.7 / 4622.1 / 4622.3
+                                # (+0.3..+2.5 a seed from 0.5 to 0.1), in 1 / 1 / 1.8 / 18 times the time
+LOOP_GRID_ABOVE_F = 4.0         # °F above setpoint_max_f where the loop grid ends (50 °F; warmer takes the
+                                # edge's value)
+SUPPLY_GRID_SPAN_F = (1.0, 2.0)  # °F below band_low_f and above constraint_high_f where the supply grid ends
+                                 # (52..62 °F)
+SETPOINT_SEARCH_F = (0.1, 0.01)  # °F: the closed loop tries setpoints 0.1 °F apart, then 0.01 °F apart around
+                                 # the best
+PRECOOL_WINDOW_STEPS = 9         # steps before a hand-over whose setpoints the start-cost model re-plans
+                                 # (45 min): the loop is pre-cooled for a soft-load, longest at peak demand;
+                                 # with 6 steps the modelled cost of a hand-over there was up to 1.2 off the
+                                 # simulator's, with 9 up to 0.13 (realistic plant, seed 10004, one instant
+                                 # hand-over at steps 20, 23, .., 38)
+PLAN_CHUNK = 48                  # schedules planned at once (the value function holds (T+1) x 48 x 25 x 21
+                                 # floats on SUPPLY_DP_GRID_F, 29 MB; four times that on the fine grid)
 
 
 def _start_up_stages(enabled: np.ndarray, plant: sim.PlantConfig, n_desired: int) -> tuple:
-    """(stage (B, T, n) int, starts (B, T) int) of schedules as run (B, T, n) bool: whole steps since each chiller
-    started, capped at K (``sim.start_up_steps``; the index into ``sim.start_up_profile``, as ``sim.Plant.sequence``
-    counts them), and the starts in each step; the env starts with chillers 0..n_d-1 on, long past their start."""
+    """(stage (B, T, n) int, starts (B, T) int) of schedules as run (B, T, n) bool: whole steps since each
+    chiller started, capped at K (``sim.start_up_steps``; the index into ``sim.start_up_profile``, as
+    ``sim.Plant.sequence`` counts them), and the starts in each step; the env starts with chillers 0..n_d-1
+    on, long past their start."""
     B, T, n = enabled.shape
     K = sim.start_up_steps(plant)
     stage, starts = np.zeros((B, T, n), dtype=int), np.zeros((B, T), dtype=int)
@@ -300,7 +317,8 @@ def _start_up_stages(enabled: np.ndarray, plant: sim.PlantConfig, n_desired: int
 
 
 class _ScheduleModel:
-    """B schedules' episodes as the setpoint DP sees them: per candidate b and step t, the scenario and what runs.
+    """B schedules' episodes as the setpoint DP sees them: per candidate b and step t, the scenario and what
+    runs.
 
     The step is the simulator's own: a ``sim.Plant`` whose state is set to the grid (``loop_heat_balance``,
     ``coil_supply_f`` and sim's reward terms on broadcast arrays), so the model is the kernel's equations.
@@ -324,12 +342,14 @@ class _ScheduleModel:
         return x[idx].reshape((len(idx),) + (1,) * dims)
 
     def step(self, idx, t: int, water, setpoint, dims: int) -> tuple:
-        """(power kW with start-ups, next loop °F) of candidates ``idx`` at step t, from loop ``water`` at setpoint
-        ``setpoint`` (every running chiller's); arrays broadcast against (len(idx),) + ``dims`` axes."""
+        """(power kW with start-ups, next loop °F) of candidates ``idx`` at step t, from loop ``water`` at
+        setpoint ``setpoint`` (every running chiller's); arrays broadcast against (len(idx),) + ``dims``
+        axes."""
         k, n = self.kernel, self.plant.n_chillers
         demand = self._at(self.demand[:, t], idx, dims)
-        k.now = sim.ScenarioStep(None, None, demand, sim.condenser_terms(self._at(self.condenser[:, t], idx, dims),
-                                                                         self.plant), None)
+        k.now = sim.ScenarioStep(None, None, demand,
+                                 sim.condenser_terms(self._at(self.condenser[:, t], idx, dims), self.plant),
+                                 None)
         k.t_water = water
         seq = sim.Sequencing([self._at(self.enabled[:, t, i], idx, dims) for i in range(n)], None, None,
                              [self._at(self.stage[:, t, i], idx, dims) for i in range(n)], None, None)
@@ -351,33 +371,37 @@ class _ScheduleModel:
 
 class _SupplyGrid:
     """The DP's grids, ``grid_f`` °F apart: loop W from setpoint_min_f (no chiller cools below its setpoint)
-    to setpoint_max_f + LOOP_GRID_ABOVE_F, supply S over the reward band widened by SUPPLY_GRID_SPAN_F, and the
-    setpoint actions: the loop grid's points up to setpoint_max_f (a chiller within its capacity brings the loop
-    to its setpoint in one step, so these actions land on the grid)."""
+    to setpoint_max_f + LOOP_GRID_ABOVE_F, supply S over the reward band widened by SUPPLY_GRID_SPAN_F, and
+    the setpoint actions: the loop grid's points up to setpoint_max_f (a chiller within its capacity brings
+    the loop to its setpoint in one step, so these actions land on the grid)."""
 
     def __init__(self, plant: sim.PlantConfig, reward: sim.RewardConfig, grid_f: float):
         h = self.h = grid_f
         top = plant.setpoint_max_f + LOOP_GRID_ABOVE_F
         self.W = plant.setpoint_min_f + h * np.arange(math.ceil((top - plant.setpoint_min_f) / h - 1e-9) + 1)
-        low, high = reward.band_low_f - SUPPLY_GRID_SPAN_F[0], reward.constraint_high_f + SUPPLY_GRID_SPAN_F[1]
+        low, high = (reward.band_low_f - SUPPLY_GRID_SPAN_F[0],
+                     reward.constraint_high_f + SUPPLY_GRID_SPAN_F[1])
         self.S = low + h * np.arange(math.ceil((high - low) / h - 1e-9) + 1)
         self.actions = round((plant.setpoint_max_f - plant.setpoint_min_f) / h) + 1
         self.A = self.W[:self.actions]
 
     def locate(self, x, grid: np.ndarray) -> tuple:
-        """(lower index, weight of the upper one) of x on ``grid`` for linear interpolation, clamped to its ends."""
+        """(lower index, weight of the upper one) of x on ``grid`` for linear interpolation, clamped to its
+        ends."""
         f = np.clip((x - grid[0]) / self.h, 0.0, len(grid) - 1 - 1e-9)
         i = f.astype(int)
         return i, f - i
 
 
 def _supply_dp_step(V_next: np.ndarray, model: _ScheduleModel, idx, t: int, grid: _SupplyGrid) -> np.ndarray:
-    """V_t (b, GW, GS) from V_{t+1} (b, GW, GS): the best power + temperature terms to go from each (loop, supply).
+    """V_t (b, GW, GS) from V_{t+1} (b, GW, GS): the best power + temperature terms to go from each (loop,
+    supply).
 
-    Q(W', S) = temperature term of S' + V_{t+1}(W', S'), S' the supply after the step (linear in S on the grid);
-    V_t(W, S) = max over actions of the power term + Q(W'(W, sp), S). Actions on the grid land on the grid (W' =
-    sp); the two that need not are interpolated in W' (most cooling: a capacity-bound chiller leaves the loop
-    above its setpoint; least cooling: above the loop's temperature without cooling, the setpoint leaves it below).
+    Q(W', S) = temperature term of S' + V_{t+1}(W', S'), S' the supply after the step (linear in S on the
+    grid); V_t(W, S) = max over actions of the power term + Q(W'(W, sp), S). Actions on the grid land on the
+    grid (W' = sp); the two that need not are interpolated in W' (most cooling: a capacity-bound chiller
+    leaves the loop above its setpoint; least cooling: above the loop's temperature without cooling, the
+    setpoint leaves it below).
     """
     rows = np.arange(len(idx))
     power, W2 = model.step(idx, t, grid.W[None, :, None], grid.A[None, None, :], 2)      # (b, GW, GA)
@@ -415,7 +439,8 @@ def _bilinear(V: np.ndarray, W, S, grid: _SupplyGrid) -> np.ndarray:
 
 
 class _SupplyDPPolicy:
-    """The DP's setpoints in closed loop on B schedules (a :class:`baselines.BatchController` for ``run_episodes``).
+    """The DP's setpoints in closed loop on B schedules (a :class:`baselines.BatchController` for
+    ``run_episodes``).
 
     Every step, from the env's loop and supply temperatures, the setpoint (every running chiller's) that
     maximises the step's exact power and temperature terms (the sim's kernel) plus the value to go V_{t+1}
@@ -441,8 +466,8 @@ class _SupplyDPPolicy:
         W, S = (np.asarray(info[key], dtype=float) for key in ("chilled_water_f", "temperature_f"))
         self.states[:, t, 0], self.states[:, t, 1] = W, S
         coarse, fine = SETPOINT_SEARCH_F
-        grid = np.linspace(p.setpoint_min_f, p.setpoint_max_f, round((p.setpoint_max_f - p.setpoint_min_f) / coarse)
-                           + 1)[None, :]
+        grid = np.linspace(p.setpoint_min_f, p.setpoint_max_f,
+                           round((p.setpoint_max_f - p.setpoint_min_f) / coarse) + 1)[None, :]
         best = grid[0, np.argmax(self._score(t, W, S, grid), axis=1)]
         near = np.clip(best[:, None] + fine * np.arange(-round(coarse / fine), round(coarse / fine) + 1),
                        p.setpoint_min_f, p.setpoint_max_f)
@@ -453,23 +478,26 @@ class _SupplyDPPolicy:
 
 
 class ScheduledSetpoints:
-    """Replays chiller schedules and setpoints: the plans :func:`best_schedule_return` returns, for ``evaluate``.
+    """Replays chiller schedules and setpoints: the plans :func:`best_schedule_return` returns, for
+    ``evaluate``.
 
     Args:
         plant: the env's PlantConfig.
-        schedules: (T, n) bool, the chillers asked to run in step t, for one env (:meth:`act`) or every building
-            alike, or (B, T, n) for B buildings (:meth:`act_batch`).
+        schedules: (T, n) bool, the chillers asked to run in step t, for one env (:meth:`act`) or every
+            building alike, or (B, T, n) for B buildings (:meth:`act_batch`).
         setpoints_f: (T,) or (B, T) °F (the shape of ``schedules`` but its last axis), every running chiller's
             setpoint in step t.
     """
 
     def __init__(self, plant: sim.PlantConfig, schedules, setpoints_f):
         self.plant = plant
-        self.schedules, self.setpoints_f = np.asarray(schedules, dtype=bool), np.asarray(setpoints_f, dtype=float)
+        self.schedules, self.setpoints_f = (np.asarray(schedules, dtype=bool),
+                                            np.asarray(setpoints_f, dtype=float))
         if (self.schedules.ndim not in (2, 3) or self.schedules.shape[:-1] != self.setpoints_f.shape
                 or self.schedules.shape[-1] != plant.n_chillers):
-            raise ValueError(f"schedules (T, {plant.n_chillers}) or (B, T, {plant.n_chillers}) and setpoints_f (T,) "
-                             f"or (B, T) must match, got {self.schedules.shape} and {self.setpoints_f.shape}")
+            raise ValueError(f"schedules (T, {plant.n_chillers}) or (B, T, {plant.n_chillers}) and "
+                             f"setpoints_f (T,) or (B, T) must match, got {self.schedules.shape} and "
+                             f"{self.setpoints_f.shape}")
 
     def reset(self, seed=None):
         self.t = 0
@@ -499,11 +527,12 @@ def optimise_setpoints(seeds, schedules, plant, scenario, reward, enabled=None, 
     Args:
         seeds: B scenario seeds; schedules: (B, T, n) bool, the chillers asked to run.
         plant, scenario, reward: validated configs.
-        enabled: (B, T, n) bool, what runs (differs from ``schedules`` where a lockout holds a start; None: the same).
+        enabled: (B, T, n) bool, what runs (differs from ``schedules`` where a lockout holds a start; None:
+            the same).
         keep_values: also return the value functions (one chunk of at most PLAN_CHUNK schedules only).
         grid_f: °F, the DP's grid (:class:`_SupplyGrid`).
-    Returns a dict: traces (``run_episodes``'), setpoints_f (B, T) °F, states (B, T, 2) the (loop, supply) °F at
-    each step's start, and values (T+1, B, GW, GS) and grid with ``keep_values``.
+    Returns a dict: traces (``run_episodes``'), setpoints_f (B, T) °F, states (B, T, 2) the (loop, supply) °F
+    at each step's start, and values (T+1, B, GW, GS) and grid with ``keep_values``.
     """
     seeds, schedules = [int(s) for s in seeds], np.asarray(schedules, dtype=bool)
     enabled = schedules if enabled is None else np.asarray(enabled, dtype=bool)
@@ -515,7 +544,8 @@ def optimise_setpoints(seeds, schedules, plant, scenario, reward, enabled=None, 
         model = _ScheduleModel(seeds[rows], enabled[rows], plant, scenario, reward)
         V = _supply_dp_values(model, grid, scenario.episode_steps)
         policy = _SupplyDPPolicy(model, schedules[rows], V, grid)
-        parts.append((baselines.run_episodes(policy, seeds[rows], plant, scenario, reward), policy.setpoints, policy.states))
+        parts.append((baselines.run_episodes(policy, seeds[rows], plant, scenario, reward), policy.setpoints,
+                      policy.states))
     out = {"traces": {key: np.concatenate([part[0][key] for part in parts]) for key in parts[0][0]},
            "setpoints_f": np.concatenate([part[1] for part in parts]),
            "states": np.concatenate([part[2] for part in parts])}
@@ -525,19 +555,21 @@ def optimise_setpoints(seeds, schedules, plant, scenario, reward, enabled=None, 
 
 
 def _model_signature(model: _ScheduleModel) -> np.ndarray:
-    """(B, T, n): what the setpoint DP's step depends on in the schedule, with the chillers' identities dropped
-    (they are alike): each chiller's start-up stage where it runs, -1 where it is off, sorted per step."""
+    """(B, T, n): what the setpoint DP's step depends on in the schedule, with the chillers' identities
+    dropped (they are alike): each chiller's start-up stage where it runs, -1 where it is off, sorted per
+    step."""
     return np.sort(np.where(model.enabled, model.stage, -1), axis=2)
 
 
-def _windowed_value_changes(model: _ScheduleModel, V: np.ndarray, grid: _SupplyGrid, states: np.ndarray, begins,
-                            ends) -> np.ndarray:
-    """(C,) the change of the DP's value from step begins[c] on when candidate c's schedule replaces the base's.
+def _windowed_value_changes(model: _ScheduleModel, V: np.ndarray, grid: _SupplyGrid, states: np.ndarray,
+                            begins, ends) -> np.ndarray:
+    """(C,) the change of the DP's value from step begins[c] on when candidate c's schedule replaces the
+    base's.
 
     Candidate c differs from the base in steps < ends[c] only, so its value function equals the base's V from
-    step ends[c] on; the DP is rerun back to begins[c] from there, and both value functions are read at the base
-    run's state there (``states`` (T, 2), its (loop, supply) °F): the base's setpoints are assumed unchanged
-    before begins[c]. All windows are run together, step by step."""
+    step ends[c] on; the DP is rerun back to begins[c] from there, and both value functions are read at the
+    base run's state there (``states`` (T, 2), its (loop, supply) °F): the base's setpoints are assumed
+    unchanged before begins[c]. All windows are run together, step by step."""
     T, C = V.shape[0] - 1, len(begins)
     values, change = np.zeros((C,) + V.shape[1:]), np.zeros(C)
     for t in range(T - 1, -1, -1):
@@ -548,27 +580,28 @@ def _windowed_value_changes(model: _ScheduleModel, V: np.ndarray, grid: _SupplyG
         done = np.flatnonzero(begins == t)
         if len(done):
             W, S = np.full(len(done), states[t, 0]), np.full(len(done), states[t, 1])
-            change[done] = _bilinear(values[done], W, S, grid) - _bilinear(np.repeat(V[t][None], len(done), 0), W, S,
-                                                                           grid)
+            change[done] = (_bilinear(values[done], W, S, grid)
+                            - _bilinear(np.repeat(V[t][None], len(done), 0), W, S, grid))
     return change
 
 
 def setpoint_schedule_model(seed, plant, scenario, reward) -> dict:
-    """The hand-over model of :func:`_schedule_dp` for one scenario seed, under setpoints optimised by the supply DP.
+    """The hand-over model of :func:`_schedule_dp` for one scenario seed, under setpoints optimised by the
+    supply DP.
 
     The base is the schedule that never swaps (chiller 0 alone), planned by :func:`optimise_setpoints` and run
     on the simulator: base_nb is its power, on/off and temperature terms per step. A hand-over (u, k)
-    (:func:`baselines.handover_schedules`) changes the DP's step only in steps u .. ends - 1 (the overlap and the new
-    chiller's start-up); its setpoints are re-planned from PRECOOL_WINDOW_STEPS before u (the pre-cooling of
-    the loop for the soft-load) by :func:`_windowed_value_changes`, and start_cost[k, u] is that change of the
-    power and temperature terms plus the overlap's on/off terms. Costs add as long as hand-overs are
-    ``extent + PRECOOL_WINDOW_STEPS`` steps apart (their windows do not overlap).
+    (:func:`baselines.handover_schedules`) changes the DP's step only in steps u .. ends - 1 (the overlap and
+    the new chiller's start-up); its setpoints are re-planned from PRECOOL_WINDOW_STEPS before u (the
+    pre-cooling of the loop for the soft-load) by :func:`_windowed_value_changes`, and start_cost[k, u] is
+    that change of the power and temperature terms plus the overlap's on/off terms. Costs add as long as
+    hand-overs are ``extent + PRECOOL_WINDOW_STEPS`` steps apart (their windows do not overlap).
 
     Args:
         seed: the scenario seed; plant, scenario, reward: validated configs (two chillers, n_d = 1).
-    Returns a dict: base_nb (T,), start_cost (K+1, T) for k = 0..K = :func:`baselines.handover_overlap_steps`, extent
-    (K+1,) the most steps from u to the end of a hand-over's change, never_swap (:func:`optimise_setpoints`'s
-    result for the base, with its value function).
+    Returns a dict: base_nb (T,), start_cost (K+1, T) for k = 0..K = :func:`baselines.handover_overlap_steps`,
+    extent (K+1,) the most steps from u to the end of a hand-over's change, never_swap
+    (:func:`optimise_setpoints`'s result for the base, with its value function).
     """
     T, K, n_d = scenario.episode_steps, baselines.handover_overlap_steps(plant), reward.n_desired
     base = baselines.handover_schedules([], T, 0)[None]
@@ -582,7 +615,8 @@ def setpoint_schedule_model(seed, plant, scenario, reward) -> dict:
     starts = np.array([u for u, _ in cases])
     ends = T - np.argmax(differs[:, ::-1], axis=1)                     # one past the last step that differs
     begins = np.maximum(starts - PRECOOL_WINDOW_STEPS, 0)
-    change = _windowed_value_changes(model, never["values"][:, 0], never["grid"], never["states"][0], begins, ends)
+    change = _windowed_value_changes(model, never["values"][:, 0], never["grid"], never["states"][0], begins,
+                                     ends)
     onoff = -reward.alpha_o * (tables.sum(axis=2) != n_d).sum(axis=1)
     traces = never["traces"]
     return {"base_nb": (traces["reward"] - traces["reward_balance"])[0],
@@ -593,12 +627,13 @@ def setpoint_schedule_model(seed, plant, scenario, reward) -> dict:
 # ---------------------------------------------------------------------------
 # 3. An upper bound on the return of any controller
 # ---------------------------------------------------------------------------
-FLOOR_GRID_F = 0.01   # °F: the setpoint sub-intervals on which compressor_floor_kw bounds the compressor's power
+# °F: the setpoint sub-intervals on which compressor_floor_kw bounds the compressor's power
+FLOOR_GRID_F = 0.01
 
 
 def _quadratic_min_on(a, b, c, low, high):
-    """Elementwise least value of a + b x + c x² over low <= x <= high: one of the ends, or the vertex if it is
-    inside and the parabola opens upward (the array form of ``sim._quadratic_min``)."""
+    """Elementwise least value of a + b x + c x² over low <= x <= high: one of the ends, or the vertex if it
+    is inside and the parabola opens upward (the array form of ``sim._quadratic_min``)."""
     ends = np.minimum(a + (b + c * low) * low, a + (b + c * high) * high)
     up = c > 0.0
     vertex = -b / (2.0 * np.where(up, c, 1.0))
@@ -626,11 +661,13 @@ def compressor_floor_kw(condenser_f, plant: sim.PlantConfig) -> np.ndarray:
         kW, the shape of ``condenser_f``.
     """
     y = sim._f_to_c(np.asarray(condenser_f, dtype=float))[..., None]
-    edges = np.append(np.arange(plant.setpoint_min_f, plant.setpoint_max_f, FLOOR_GRID_F), plant.setpoint_max_f)
+    edges = np.append(np.arange(plant.setpoint_min_f, plant.setpoint_max_f, FLOOR_GRID_F),
+                      plant.setpoint_max_f)
     low, high = sim._f_to_c(edges[:-1]), sim._f_to_c(edges[1:])
     cap, eir, q_ref = plant.capft, plant.eirft, plant.rated_capacity_kw
     zero = 0.0 * y
-    cap_abc = (q_ref * (cap[0] + (cap[3] + cap[4] * y) * y), q_ref * (cap[1] + cap[5] * y), q_ref * cap[2] + zero)
+    cap_abc = (q_ref * (cap[0] + (cap[3] + cap[4] * y) * y), q_ref * (cap[1] + cap[5] * y),
+               q_ref * cap[2] + zero)
     least_capacity = _quadratic_min_on(*cap_abc, low, high)
     most_capacity = -_quadratic_min_on(*(-x for x in cap_abc), low, high)
     least_eir = _quadratic_min_on(eir[0] + (eir[3] + eir[4] * y) * y, eir[1] + eir[5] * y, eir[2] + zero, low,
@@ -643,15 +680,18 @@ def compressor_floor_kw(condenser_f, plant: sim.PlantConfig) -> np.ndarray:
 
 def _step_reward_bound(running: np.ndarray, shares: np.ndarray, starts, floor_kw, plant: sim.PlantConfig,
                        reward: sim.RewardConfig) -> np.ndarray:
-    """-alpha_o 1(n_e != n_d) + an upper bound on alpha_p p^lambda_p for one step, from what runs, elementwise.
+    """-alpha_o 1(n_e != n_d) + an upper bound on alpha_p p^lambda_p for one step, from what runs,
+    elementwise.
 
     Args:
         running: (..., n) bool, chiller i runs in the step.
-        shares: (..., n), the share of the step each one's compressor runs (``sim.start_up_profile``'s second list).
+        shares: (..., n), the share of the step each one's compressor runs (``sim.start_up_profile``'s second
+            list).
         starts: (...), chillers started at the step's beginning (each adds its start-up energy over the step).
         floor_kw: (...), :func:`compressor_floor_kw` at the step's condenser temperature.
-    The power is at least sum_i running_i (P_aux + r_i floor) + E_start * starts / dt, and p = (w / 1000 + 1)^-1
-    falls as w grows, so the power term at that power bounds the step's power term from above (sim's terms).
+    The power is at least sum_i running_i (P_aux + r_i floor) + E_start * starts / dt, and
+    p = (w / 1000 + 1)^-1 falls as w grows, so the power term at that power bounds the step's power term from
+    above (sim's terms).
     """
     running = np.asarray(running, dtype=bool)
     power = np.sum(running * (plant.aux_kw_per_chiller + shares * np.asarray(floor_kw)[..., None]), axis=-1)
@@ -663,9 +703,9 @@ def _step_reward_bound(running: np.ndarray, shares: np.ndarray, starts, floor_kw
 
 
 def _bound_transitions(P: int) -> list:
-    """For each request pattern (q0, q1) of two chillers: (q0, q1, next stage of chiller 0 and of chiller 1 per
-    current stage (P + 2,), starts (P + 2, P + 2)). Stages 0..P: on, with that index into the start-up profile
-    in the last step (P: past the pre-start); P + 1: off."""
+    """For each request pattern (q0, q1) of two chillers: (q0, q1, next stage of chiller 0 and of chiller 1
+    per current stage (P + 2,), starts (P + 2, P + 2)). Stages 0..P: on, with that index into the start-up
+    profile in the last step (P: past the pre-start); P + 1: off."""
     off = P + 1
     stages = np.arange(P + 2)
     after = lambda q: np.where(stages == off, 0, np.minimum(stages + 1, P)) if q else np.full(P + 2, off)
@@ -673,11 +713,14 @@ def _bound_transitions(P: int) -> list:
             for q0 in (0, 1) for q1 in (0, 1)]
 
 
-def _upper_bound_one(seed, plant: sim.PlantConfig, scenario: sim.ScenarioConfig, reward: sim.RewardConfig) -> float:
-    """The bound of :func:`return_upper_bound` for one scenario seed: the dynamic programme over request patterns."""
+def _upper_bound_one(seed, plant: sim.PlantConfig, scenario: sim.ScenarioConfig,
+                     reward: sim.RewardConfig) -> float:
+    """The bound of :func:`return_upper_bound` for one scenario seed: the dynamic programme over request
+    patterns."""
     T = scenario.episode_steps
     share = np.asarray(sim.start_up_profile(plant)[1], dtype=float)
-    P = int(np.argmax(share >= 1.0))                  # profile index from which the compressor runs whole steps
+    # profile index from which the compressor runs whole steps
+    P = int(np.argmax(share >= 1.0))
     off = P + 1
     floor = compressor_floor_kw(baselines.scenario_steps(seed, scenario, plant)[1], plant)
     balance = _balance_table(reward, T + 2)
@@ -734,38 +777,43 @@ def return_upper_bound(seeds, plant=None, scenario=None, reward=None) -> dict:
     if plant.n_chillers != 2:
         raise ValueError(f"return_upper_bound needs PlantConfig.n_chillers = 2, got {plant.n_chillers}")
     returns = [_upper_bound_one(int(seed), plant, scenario, reward) for seed in seeds]
-    return {"returns": returns, "task_return": float(np.mean(returns)), "seconds": time.perf_counter() - started}
+    return {"returns": returns, "task_return": float(np.mean(returns)),
+            "seconds": time.perf_counter() - started}
 
 
 # ---------------------------------------------------------------------------
 # 4. The return reference: the best chiller schedule and setpoints found, on the simulator
 # ---------------------------------------------------------------------------
-SCHEDULE_DP_RULES = ("dp", "dp-near", "dp-close")   # the spacing rules the schedule DP is solved with (_dp_spacing)
+# the spacing rules the schedule DP is solved with (_dp_spacing)
+SCHEDULE_DP_RULES = ("dp", "dp-near", "dp-close")
 
 
 def best_schedule_return(seeds, plant=None, scenario=None, reward=None) -> dict:
-    """The best chiller schedule and setpoints for the task reward R(t), evaluated on the simulator: the return
-    reference.
+    """The best chiller schedule and setpoints for the task reward R(t), evaluated on the simulator: the
+    return reference.
 
     What it optimises: which chiller runs at each step and every step's setpoint, for a plant of two chillers
     and n_d = 1 (paper §5.2). A schedule is a list of hand-overs (u, k): the idle chiller is asked to start at
-    u, both run for k steps, k in 0..K = :func:`baselines.handover_overlap_steps` (K = 0 on the paper plant; on a
-    soft-loading plant k = 0 is an instant hand-over, the new chiller pre-starting and soft-loading alone),
-    then it runs alone. The periodic schedules of :func:`baselines.scripted_swap_study` of every overlap are such lists.
+    u, both run for k steps, k in 0..K = :func:`baselines.handover_overlap_steps` (K = 0 on the paper plant;
+    on a soft-loading plant k = 0 is an instant hand-over, the new chiller pre-starting and soft-loading
+    alone), then it runs alone. The periodic schedules of :func:`baselines.scripted_swap_study` of every
+    overlap are such lists.
 
     1. Setpoints for a given schedule (:func:`optimise_setpoints`): a dynamic programme over the loop and the
        supply temperatures, the two states through which a setpoint acts on R(t), maximising its power and
        temperature terms (the sim's kernel on a SUPPLY_DP_GRID_F grid), run in closed loop on the exact model.
-       Unlike :class:`baselines.FeedbackPolicy`'s PI law it never saturates at 38 °F when a chiller is capacity-bound (a
-       colder setpoint only lowers CAPFT there), stores cold in the loop ahead of peak demand and pre-cools it
-       ahead of a soft-load, and keeps the supply at the top of the reward band (57 °F) otherwise.
+       Unlike :class:`baselines.FeedbackPolicy`'s PI law it never saturates at 38 °F when a chiller is
+       capacity-bound (a colder setpoint only lowers CAPFT there), stores cold in the loop ahead of peak
+       demand and pre-cools it ahead of a soft-load, and keeps the supply at the top of the reward band
+       (57 °F) otherwise.
     2. Hand-over times under those setpoints: the dynamic programme :func:`_schedule_dp` on the model of
        :func:`setpoint_schedule_model` (the never-swap run, plus each hand-over's measured cost), solved with
        three spacing rules: "dp" (hand-overs PRECOOL_WINDOW_STEPS past the last start-up, where the model's
        costs add and match the simulator), "dp-near" (one step past it) and "dp-close" (only the lockouts;
        near peak demand close hand-overs drain the loop's stored cold faster than one chiller restores it,
        which the additive model does not see, so these can be far worse on the simulator), and "dp-repaired"
-       ("dp-close" re-solved with starts penalised where its run drained the loop, :func:`_repaired_schedules`).
+       ("dp-close" re-solved with starts penalised where its run drained the loop,
+       :func:`_repaired_schedules`).
     3. Candidates: the four DP schedules and the periodic family, each run on the simulator with the PI law
        (the previous reference) and with the DP's setpoints; the DP plans a periodic schedule only if an upper
        bound on its return (:func:`_schedule_bounds`: balance and on/off exact, power bounded by the
@@ -792,9 +840,10 @@ def best_schedule_return(seeds, plant=None, scenario=None, reward=None) -> dict:
         dp_return, dp_model_error: the spaced DP ("dp") alone with the DP's setpoints: simulator mean, and
             max over seeds of |model - simulator|; dp_near_return, dp_close_return, dp_repaired_return: the
             same means for the other rules; dp_starts: the spaced DP's mean number of hand-overs.
-        never_swap_return: mean over seeds of the best return found for the schedule that never swaps (chiller 0
-            alone, its setpoints optimised alike): best / never swapping is the value of swapping.
-        transient_steps: per overlap k, the spacing "dp" uses (the longest change of a hand-over + the window).
+        never_swap_return: mean over seeds of the best return found for the schedule that never swaps
+            (chiller 0 alone, its setpoints optimised alike): best / never swapping is the value of swapping.
+        transient_steps: per overlap k, the spacing "dp" uses (the longest change of a hand-over + the
+            window).
         chiller_starts and the other :data:`STUDY_METRICS` (means over seeds of the chosen episodes).
         held_steps: steps (not cells) at which a lockout held a start of the chosen schedules.
         planned: the candidate episodes whose setpoints the DP planned on SUPPLY_DP_GRID_F (of len(seeds) x
@@ -804,8 +853,8 @@ def best_schedule_return(seeds, plant=None, scenario=None, reward=None) -> dict:
     started = time.perf_counter()
     plant, scenario, reward = sim.validate_configs((plant, scenario, reward))
     if plant.n_chillers != 2 or reward.n_desired != 1:
-        raise ValueError(f"best_schedule_return needs PlantConfig.n_chillers = 2 and RewardConfig.n_desired = 1, "
-                         f"got {plant.n_chillers} and {reward.n_desired}")
+        raise ValueError("best_schedule_return needs PlantConfig.n_chillers = 2 and "
+                         f"RewardConfig.n_desired = 1, got {plant.n_chillers} and {reward.n_desired}")
     seeds = [int(s) for s in seeds]
     E, T = len(seeds), scenario.episode_steps
     locks = (sim._steps_to_cover(plant.min_start_to_start_s, plant.step_s),
@@ -813,25 +862,29 @@ def best_schedule_return(seeds, plant=None, scenario=None, reward=None) -> dict:
     models = [setpoint_schedule_model(s, plant, scenario, reward) for s in seeds]
     candidates, made = _schedule_candidates(seeds, models, reward, locks, scenario, plant)
     names = list(candidates)
-    schedules = np.stack([baselines.handover_schedules(s, T, ks) for n in names for s, ks, _ in candidates[n]])
+    schedules = np.stack([baselines.handover_schedules(s, T, ks)
+                          for n in names for s, ks, _ in candidates[n]])
     pi, pi_setpoints, planned, fine = _candidate_runs(seeds, names, schedules, models, made, plant, scenario,
                                                       reward)
     out = _best_of_runs(seeds, names, candidates, schedules, pi, pi_setpoints, (planned, fine), plant, reward)
     dp_values = {n: np.array([planned[names.index(n) * E + e][0] for e in range(E)])
                  for n in SCHEDULE_DP_RULES + ("dp-repaired",)}
     model_dp = np.array([v for _, _, v in candidates["dp"]])
-    out.update(dp_return=float(dp_values["dp"].mean()), dp_model_error=float(np.abs(model_dp - dp_values["dp"]).max()),
-               dp_near_return=float(dp_values["dp-near"].mean()), dp_close_return=float(dp_values["dp-close"].mean()),
+    out.update(dp_return=float(dp_values["dp"].mean()),
+               dp_model_error=float(np.abs(model_dp - dp_values["dp"]).max()),
+               dp_near_return=float(dp_values["dp-near"].mean()),
+               dp_close_return=float(dp_values["dp-close"].mean()),
                dp_repaired_return=float(dp_values["dp-repaired"].mean()),
                dp_starts=float(np.mean([len(s) for s, _, _ in candidates["dp"]])),
-               transient_steps=(np.max([m["extent"] for m in models], axis=0) + PRECOOL_WINDOW_STEPS).tolist(),
+               transient_steps=(np.max([m["extent"] for m in models], axis=0)
+                                + PRECOOL_WINDOW_STEPS).tolist(),
                planned=len(planned), seconds=time.perf_counter() - started)
     return out
 
 
 class _RecordSetpoints:
-    """A :class:`baselines.FeedbackPolicy`'s batched actions, recording its commanded setpoint (°F) at every step, so that
-    :class:`ScheduledSetpoints` can replay them action for action."""
+    """A :class:`baselines.FeedbackPolicy`'s batched actions, recording its commanded setpoint (°F) at every
+    step, so that :class:`ScheduledSetpoints` can replay them action for action."""
 
     def __init__(self, controller: baselines.FeedbackPolicy, steps: int):
         self.controller, self.steps = controller, steps
@@ -849,10 +902,12 @@ class _RecordSetpoints:
 
 def _schedule_bounds(seeds, enabled: np.ndarray, plant, scenario, reward) -> np.ndarray:
     """(B,) an upper bound on the return of each schedule as run (B, T, n) bool, whatever the setpoints: the
-    balance and on/off terms exact, the power term bounded as in :func:`return_upper_bound`, temperature <= 0."""
+    balance and on/off terms exact, the power term bounded as in :func:`return_upper_bound`, temperature
+    <= 0."""
     stage, starts = _start_up_stages(enabled, plant, reward.n_desired)
     share = np.asarray(sim.start_up_profile(plant)[1], dtype=float)[stage]
-    floors = {s: compressor_floor_kw(baselines.scenario_steps(s, scenario, plant)[1], plant) for s in set(seeds)}
+    floors = {s: compressor_floor_kw(baselines.scenario_steps(s, scenario, plant)[1], plant)
+              for s in set(seeds)}
     floor = np.array([floors[s] for s in seeds])
     steps = _step_reward_bound(enabled, share, starts, floor, plant, reward)
     balance = reward.alpha_h * sim.balance_entropy(np.cumsum(enabled, axis=1)) ** reward.lambda_h
@@ -860,7 +915,8 @@ def _schedule_bounds(seeds, enabled: np.ndarray, plant, scenario, reward) -> np.
 
 
 def _dp_spacing(rule: str, model: dict):
-    """The schedule DP's spacing (K+1,) for a rule of SCHEDULE_DP_RULES on one seed's setpoint_schedule_model."""
+    """The schedule DP's spacing (K+1,) for a rule of SCHEDULE_DP_RULES on one seed's
+    setpoint_schedule_model."""
     if rule == "dp":
         return model["extent"] + PRECOOL_WINDOW_STEPS     # windows apart: the model's costs add
     if rule == "dp-near":
@@ -869,12 +925,13 @@ def _dp_spacing(rule: str, model: dict):
 
 
 def _schedule_candidates(seeds, models: list, reward, locks: tuple, scenario, plant) -> tuple:
-    """(name -> per seed (starts, overlaps, model value or None), runs already made): the schedule DP with each
-    spacing rule on each seed's :func:`setpoint_schedule_model`, the "dp-repaired" rule
+    """(name -> per seed (starts, overlaps, model value or None), runs already made): the schedule DP with
+    each spacing rule on each seed's :func:`setpoint_schedule_model`, the "dp-repaired" rule
     (:func:`_repaired_schedules`, whose runs of "dp-close" and "dp-repaired" are returned), and the periodic
     family of every overlap (as scripted_swap_study's)."""
     T, K = scenario.episode_steps, baselines.handover_overlap_steps(plant)
-    candidates = {name: [_schedule_dp(m["base_nb"], m["start_cost"], reward, *locks, spacing=_dp_spacing(name, m))
+    candidates = {name: [_schedule_dp(m["base_nb"], m["start_cost"], reward, *locks,
+                                      spacing=_dp_spacing(name, m))
                          for m in models] for name in SCHEDULE_DP_RULES}
     candidates["dp-repaired"], runs = _repaired_schedules(seeds, models, candidates["dp-close"], locks, plant,
                                                           scenario, reward)
@@ -886,11 +943,13 @@ def _schedule_candidates(seeds, models: list, reward, locks: tuple, scenario, pl
     return candidates, runs
 
 
-REPAIR_TERM = 0.5      # a step whose temperature term is below -0.5 marks where close hand-overs drained the loop
+REPAIR_TERM = 0.5      # a step whose temperature term is below -0.5 marks where close hand-overs
+                       # drained the loop
 REPAIR_PENALTY = 2.0   # the return a start there is charged in the first repair round, doubled every round
-REPAIR_ROUNDS = 5      # rounds at most (penalties 2 .. 32). Seeds 10000-10019 of the realistic plant: alpha_h = 30,
-                       # 9 seeds re-solved in up to 4 rounds, the 8 where "dp-close" ran 1584..4477 to 4588..4622;
-                       # alpha_h = 10, 6 seeds in up to 5 rounds, from -162..1175 to 1769..1788
+REPAIR_ROUNDS = 5      # rounds at most (penalties 2 .. 32). Seeds 10000-10019 of the realistic plant:
+                       # alpha_h = 30, 9 seeds re-solved in up to 4 rounds, the 8 where "dp-close" ran
+                       # 1584..4477 to 4588..4622; alpha_h = 10, 6 seeds in up to 5 rounds,
+                       # from -162..1175 to 1769..1788
 
 
 def _repaired_schedules(seeds, models: list, close: list, locks: tuple, plant, scenario, reward) -> tuple:
@@ -925,12 +984,13 @@ def _repaired_schedules(seeds, models: list, close: list, locks: tuple, plant, s
                 for t in failed:
                     region[e, max(t - PRECOOL_WINDOW_STEPS, 0):t + 1] = True
                 cost = models[e]["start_cost"] - REPAIR_PENALTY * 2 ** round_ * region[e]
-                current[e], following = _schedule_dp(models[e]["base_nb"], cost, reward, *locks), following + [e]
+                current[e], following = (_schedule_dp(models[e]["base_nb"], cost, reward, *locks),
+                                         following + [e])
         todo = following
     plans = list(close)
-    for e, ((starts, overlaps, _), run) in best.items():
-        plans[e] = (starts, overlaps, schedule_model_return(starts, models[e]["base_nb"], models[e]["start_cost"],
-                                                            reward, overlaps))
+    for e, ((starts, overlaps, _), _run) in best.items():
+        plans[e] = (starts, overlaps, schedule_model_return(starts, models[e]["base_nb"],
+                                                            models[e]["start_cost"], reward, overlaps))
     runs.update({("dp-repaired", e): best[e][1] if e in best else runs[("dp-close", e)] for e in range(E)})
     return plans, runs
 
@@ -938,13 +998,13 @@ def _repaired_schedules(seeds, models: list, close: list, locks: tuple, plant, s
 def _planned_runs(seeds, schedules, enabled, todo, plant, scenario, reward, known=None,
                   grid_f: float = SUPPLY_DP_GRID_F) -> dict:
     """The supply DP's closed-loop runs of the candidates ``todo`` (indices into seeds/schedules), by
-    :func:`optimise_setpoints` on a ``grid_f`` grid; ``known`` maps a candidate to a run already made (never-swap).
-    Returns {candidate: (return, traces row dict, setpoints (T,))}."""
+    :func:`optimise_setpoints` on a ``grid_f`` grid; ``known`` maps a candidate to a run already made
+    (never-swap). Returns {candidate: (return, traces row dict, setpoints (T,))}."""
     out = dict(known or {})
     todo = [i for i in todo if i not in out]
     if todo:
-        plan = optimise_setpoints([seeds[i] for i in todo], schedules[todo], plant, scenario, reward, enabled[todo],
-                                  grid_f=grid_f)
+        plan = optimise_setpoints([seeds[i] for i in todo], schedules[todo], plant, scenario, reward,
+                                  enabled[todo], grid_f=grid_f)
         for j, i in enumerate(todo):
             out[i] = (float(plan["traces"]["reward"][j].sum()), {k: v[j] for k, v in plan["traces"].items()},
                       plan["setpoints_f"][j])
@@ -983,32 +1043,37 @@ def _candidate_runs(seeds, names, schedules, models, made: dict, plant, scenario
     return pi, recorder.setpoints, planned, fine
 
 
-def _best_of_runs(seeds, names, candidates, schedules, pi, pi_setpoints, dp_runs: tuple, plant, reward) -> dict:
-    """Each seed's best candidate and setpoint law on the simulator, of the PI runs and the DP runs (``dp_runs``:
-    :func:`_candidate_runs`' two dicts), and what :func:`best_schedule_return` reports of it (its keys but the DP
-    summaries and the timing)."""
+def _best_of_runs(seeds, names, candidates, schedules, pi, pi_setpoints, dp_runs: tuple, plant,
+                  reward) -> dict:
+    """Each seed's best candidate and setpoint law on the simulator, of the PI runs and the DP runs
+    (``dp_runs``: :func:`_candidate_runs`' two dicts), and what :func:`best_schedule_return` reports of it
+    (its keys but the DP summaries and the timing)."""
     E = len(seeds)
     pi_returns = pi["reward"].sum(axis=1)
     chosen, laws, rows, setpoints = [], [], [], []
     for e in range(E):
         runs = [(pi_returns[i], "pi", i, ({k: v[i] for k, v in pi.items()}, pi_setpoints[i]))
                 for i in range(e, len(pi_returns), E)]
-        runs += [(run[i][0], "dp", i, run[i][1:]) for run in dp_runs for i in range(e, len(pi_returns), E) if i in run]
-        _, law, i, (row, setpoint) = max(runs, key=lambda run: run[0])   # the first of equals: PI, DP, re-planned
+        runs += [(run[i][0], "dp", i, run[i][1:]) for run in dp_runs for i in range(e, len(pi_returns), E)
+                 if i in run]
+        # the first of equals: PI, DP, re-planned
+        _, law, i, (row, setpoint) = max(runs, key=lambda run: run[0])
         chosen.append(i), laws.append(law), rows.append(row), setpoints.append(setpoint)
     pick = {key: np.stack([row[key] for row in rows]) for key in rows[0]}
     m = baselines.episode_metrics(pick, plant, reward)
     plans = [candidates[names[i // E]][i % E] for i in chosen]
     never = [i for i in range(len(pi_returns)) if not schedules[i, :, 1].any()]
     never_best = [max([pi_returns[i] for i in never if i % E == e]
-                      + [run[i][0] for run in dp_runs for i in never if i % E == e and i in run]) for e in range(E)]
+                      + [run[i][0] for run in dp_runs for i in never if i % E == e and i in run])
+                  for e in range(E)]
     minutes = plant.step_s / 60.0
     return {"task_return": float(np.mean(m["task_return"])), "returns": m["task_return"].tolist(),
             "kinds": [names[i // E] if isinstance(names[i // E], str) else "periodic" for i in chosen],
             "setpoint_laws": laws,
             "setpoints_f": [np.asarray(s).tolist() for s in setpoints],
             "model_returns": [value for _, _, value in plans], "starts": [s for s, _, _ in plans],
-            "overlaps": [ks for _, ks, _ in plans], "swap_times_min": [[u * minutes for u in s] for s, _, _ in plans],
+            "overlaps": [ks for _, ks, _ in plans],
+            "swap_times_min": [[u * minutes for u in s] for s, _, _ in plans],
             "never_swap_return": float(np.mean(never_best)),
             **{key: float(np.mean(m[key])) for key in baselines.STUDY_METRICS if key != "task_return"},
             # steps (not cells) at which a lockout changed the chosen schedule

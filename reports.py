@@ -28,8 +28,8 @@ TABLE = (("energy_kwh", "energy kWh", "{:.0f}"), ("mean_power_kw", "mean power k
          ("violation_steps", "violations", "{:.1f}"), ("violation_degree_hours", "viol. °F·h", "{:.2f}"),
          ("chiller_starts", "starts", "{:.1f}"), ("handovers", "hand-overs", "{:.1f}"),
          ("short_cycles", "short cycles", "{:.1f}"), ("avg_chiller_off_time_h", "off time h", "{:.2f}"),
-         ("zero_chiller_steps", "0-chiller steps", "{:.1f}"), ("wrong_count_steps", "n_e≠n_d steps", "{:.1f}"),
-         ("task_return", "task return", "{:.0f}"))
+         ("zero_chiller_steps", "0-chiller steps", "{:.1f}"),
+         ("wrong_count_steps", "n_e≠n_d steps", "{:.1f}"), ("task_return", "task return", "{:.0f}"))
 INTERVALS = (("energy_kwh", "energy kWh", "{:.0f}"), ("chiller_starts", "starts", "{:.1f}"),
              ("handovers", "hand-overs", "{:.1f}"), ("violation_steps", "violations", "{:.1f}"),
              ("task_return", "task return", "{:.0f}"))
@@ -70,7 +70,8 @@ def compared_agents(results: dict, ablations: bool = True) -> list:
     learned = [a for a in hvac_hrl.display_order() if a in main and hvac_hrl.spec(a).learned
                and (ablations or hvac_hrl.spec(a).group != "ablation")]
     controllers = [a for a in results.get("controllers", {}) if a in main]
-    learned += [a for a in main if a not in hvac_hrl.REGISTRY and a not in controllers]   # a sibling run's own
+    # a sibling run's own
+    learned += [a for a in main if a not in hvac_hrl.REGISTRY and a not in controllers]
     return learned + controllers
 
 
@@ -106,13 +107,14 @@ def _header(results: dict, timings: dict) -> list:
         "section gives each training's own time.")
     return ["# Results", "",
             f"Made by `{results['command']}` on {timings['machine']}, {timings['date']}; wall time "
-            f"{timings['wall_time_s']['total']:.0f} s.{rerun} Plant `{task['plant_name']}`, {task['chillers']} "
-            f"chillers, n_d = {task['n_desired']}, {_reward_words(results)}. Each learned agent trained on "
-            f"{profile['steps']:,} env steps with {profile['train_seeds']} training seed(s); evaluated on "
-            f"{profile['eval_seeds']} held-out scenario seeds ({EVAL_SEED_BASE}..). Means over episodes and "
-            "training seeds. Energy / optimal: the energy as a multiple of the energy-optimal controller's "
-            "(perfect knowledge, one hand-over). Return / best found: the task return as a fraction of the "
-            f"best found's ({REFERENCE_WORDS[results['limits']['best_found_kind']]}); "
+            f"{timings['wall_time_s']['total']:.0f} s.{rerun} Plant `{task['plant_name']}`, "
+            f"{task['chillers']} chillers, n_d = {task['n_desired']}, {_reward_words(results)}. Each learned "
+            f"agent trained on {profile['steps']:,} env steps with {profile['train_seeds']} training "
+            f"seed(s); evaluated on {profile['eval_seeds']} held-out scenario seeds ({EVAL_SEED_BASE}..). "
+            "Means over episodes and training seeds. Energy / optimal: the energy as a multiple of the "
+            "energy-optimal controller's (perfect knowledge, one hand-over). Return / best found: the task "
+            "return as a fraction of the best found's "
+            f"({REFERENCE_WORDS[results['limits']['best_found_kind']]}); "
             f"{_bracket(results['limits']) or 'no upper bound for this plant'}.", ""]
 
 
@@ -123,16 +125,17 @@ def _references_markdown(limits: dict) -> list:
                f"optimum lies in [{limits['best_found_return']:.0f}, {bound:.0f}]: best found / bound = "
                f"{limits['best_over_bound']:.3f}.") if bound is not None else ""
     return ["", "## The references", "",
-            f"Energy: the energy-optimal controller uses {limits['optimal_energy_kwh']:.0f} kWh an episode; no "
-            f"controller with zero violations and n_e = n_d can use less than the relaxation's bound, "
-            f"{limits['lower_bound_kwh']:.0f} kWh (optimal / bound = {limits['optimal_over_bound']:.3f}). Its "
-            f"episodes have {limits['optimal_violation_steps']:g} violation steps and "
-            f"{limits['optimal_wrong_count_steps']:g} steps with n_e != n_d on average (both 0 when its plan is "
-            "feasible).", "",
-            f"Return: the best found reaches {limits['best_found_return']:.0f} with {limits['best_found_starts']:.1f} "
-            f"starts an episode ({REFERENCE_WORDS[limits['best_found_kind']]}).{bracket} Never swapping the "
-            f"running chiller earns {limits['never_swap_return']:.0f}, so the value of swapping, the share of the "
-            f"best found's return that swapping earns, is {limits['swap_value']:.3f}. The best periodic schedule "
+            f"Energy: the energy-optimal controller uses {limits['optimal_energy_kwh']:.0f} kWh an episode; "
+            "no controller with zero violations and n_e = n_d can use less than the relaxation's bound, "
+            f"{limits['lower_bound_kwh']:.0f} kWh (optimal / bound = {limits['optimal_over_bound']:.3f}). "
+            f"Its episodes have {limits['optimal_violation_steps']:g} violation steps and "
+            f"{limits['optimal_wrong_count_steps']:g} steps with n_e != n_d on average (both 0 when its plan "
+            "is feasible).", "",
+            f"Return: the best found reaches {limits['best_found_return']:.0f} with "
+            f"{limits['best_found_starts']:.1f} starts an episode "
+            f"({REFERENCE_WORDS[limits['best_found_kind']]}).{bracket} Never swapping the running chiller "
+            f"earns {limits['never_swap_return']:.0f}, so the value of swapping, the share of the best "
+            f"found's return that swapping earns, is {limits['swap_value']:.3f}. The best periodic schedule "
             f"(swap every {swap_label(limits['best_scripted_swap_min'])}, the PI setpoint law) reaches "
             f"{limits['best_scripted_return']:.0f}."]
 
@@ -141,9 +144,9 @@ def _intervals_markdown(results: dict) -> list:
     """The interval table, per-seed rows and the probabilities of improvement."""
     main = results["summary"]["main"]
     lines = ["", "## Intervals", "",
-             "Mean [95% bootstrap interval over training seeds and evaluation episodes] and interquartile mean "
-             "(IQM) of the seed x episode scores (Agarwal et al., 2021; `claims.Bootstrap` says how seeds and "
-             "episodes are resampled):", "",
+             "Mean [95% bootstrap interval over training seeds and evaluation episodes] and interquartile "
+             "mean (IQM) of the seed x episode scores (Agarwal et al., 2021; `claims.Bootstrap` says how "
+             "seeds and episodes are resampled):", "",
              "| agent | " + " | ".join(t[1] for t in INTERVALS) + " |", "|---" * (len(INTERVALS) + 1) + "|"]
     for agent in (a for a in hvac_hrl.display_order() if a in main):
         cells = [f"{fmt.format(main[agent][k]['mean'])} [{fmt.format(main[agent][k]['ci_low'])}, "
@@ -155,18 +158,20 @@ def _intervals_markdown(results: dict) -> list:
               "|---|---|---|---|---|---|---|"]
     for agent in (a for a in hvac_hrl.learned_agents() if a in main):
         for seed, row in enumerate(main[agent]["per_seed"]):
-            lines.append(f"| {_label(agent)} | {seed} | {row['energy_kwh']:.0f} | {row['chiller_starts']:.1f} | "
-                         f"{row['handovers']:.1f} | {row['violation_steps']:.1f} | {row['task_return']:.0f} |")
+            lines.append(f"| {_label(agent)} | {seed} | {row['energy_kwh']:.0f} | "
+                         f"{row['chiller_starts']:.1f} | {row['handovers']:.1f} | "
+                         f"{row['violation_steps']:.1f} | {row['task_return']:.0f} |")
     lines += ["", "## Probability of improvement", "",
-              "P(X < Y): the chance that a training seed of X scores lower than one of Y on the same scenario "
-              "(rliable's probability of improvement; lower is better for each metric here), and P(X > Y) in "
-              "task return (higher is better):", "", "| comparison | P | 95% interval |", "|---|---|---|"]
+              "P(X < Y): the chance that a training seed of X scores lower than one of Y on the same "
+              "scenario (rliable's probability of improvement; lower is better for each metric here), and "
+              "P(X > Y) in task return (higher is better):", "", "| comparison | P | 95% interval |",
+              "|---|---|---|"]
     for row in results["improvements"]:
         lines.append(f"| P({_label(row['x'])} < {_label(row['y'])} in {METRIC_WORDS[row['metric']]}) | "
                      f"{row['p']:.2f} | [{row['ci_low']:.2f}, {row['ci_high']:.2f}] |")
     for row in results["return_improvements"]:
-        lines.append(f"| P({_label(row['x'])} > {_label(row['y'])} in task return) | {row['p_x_higher']:.2f} | "
-                     f"[{row['ci_low']:.2f}, {row['ci_high']:.2f}] |")
+        lines.append(f"| P({_label(row['x'])} > {_label(row['y'])} in task return) | {row['p_x_higher']:.2f} "
+                     f"| [{row['ci_low']:.2f}, {row['ci_high']:.2f}] |")
     return lines
 
 
@@ -184,9 +189,9 @@ def ablation_markdown(results: dict) -> list:
         return []
     best = limits["best_found_return"]
     lines = ["", "## Ablations of HRL (variants.py)", "",
-             f"Return / best found with its interval; per seed, the task return of each training seed (a seed below "
-             f"{COLLAPSED:g} of the best found's, {COLLAPSED * best:.0f}, has collapsed); P(X > MARL) and "
-             "P(X > HRL) in task return.", "",
+             "Return / best found with its interval; per seed, the task return of each training seed (a seed "
+             f"below {COLLAPSED:g} of the best found's, {COLLAPSED * best:.0f}, has collapsed); P(X > MARL) "
+             "and P(X > HRL) in task return.", "",
              "| agent | what changes | return / best found | starts | short cycles | violations | per seed | "
              "collapsed | P(X > MARL) | P(X > HRL) |", "|---" * 10 + "|"]
     for agent in shown:
@@ -222,11 +227,13 @@ def smoke_test_reason(profile_name: str, profile: hvac_hrl.Profile | None = None
 
 
 def smoke_test_mark(profile_name: str, profile: hvac_hrl.Profile | None = None) -> str:
-    """SMOKE_TEST_MARK, set next to every verdict of a run that smoke_test_reason gives a reason for, else ""."""
+    """SMOKE_TEST_MARK, set next to every verdict of a run that smoke_test_reason gives a reason for,
+    else ""."""
     return SMOKE_TEST_MARK if smoke_test_reason(profile_name, profile) else ""
 
 
-def _claims_markdown(judged: list, profile_name: str = "default", profile: hvac_hrl.Profile | None = None) -> list:
+def _claims_markdown(judged: list, profile_name: str = "default",
+                     profile: hvac_hrl.Profile | None = None) -> list:
     """The claims table: verdict, rule, and each condition's estimate with its interval.
 
     On a smoke-test budget (smoke_test_reason) every verdict carries SMOKE_TEST_MARK and the table a line
@@ -235,14 +242,14 @@ def _claims_markdown(judged: list, profile_name: str = "default", profile: hvac_
     mark, reason = smoke_test_mark(profile_name, profile), smoke_test_reason(profile_name, profile)
     lines = ["", "## The paper's claims", ""]
     if mark:
-        lines += [f"**{reason[0].upper() + reason[1:]}, a budget too small for any claim: every verdict below "
-                  "only shows that the pipeline runs and means nothing about the paper.**", ""]
-    lines += ["Each rule is judged on 95% intervals: **holds** if every interval clears its threshold, **does "
-              "not hold** if one lies wholly on the wrong side, **inconclusive** if one straddles it "
+        lines += [f"**{reason[0].upper() + reason[1:]}, a budget too small for any claim: every verdict "
+                  "below only shows that the pipeline runs and means nothing about the paper.**", ""]
+    lines += ["Each rule is judged on 95% intervals: **holds** if every interval clears its threshold, "
+              "**does not hold** if one lies wholly on the wrong side, **inconclusive** if one straddles it "
               "(`claims.judge_claims`). \"At times\" claims (C6, C7) are judged on the range over training "
-              "seeds: they hold if the event happens for every seed. With few training seeds a resample of the "
-              "seeds takes few distinct values, so an interval is close to the range of the seed means: read a "
-              "verdict that rests on the seed spread with that in mind.", "",
+              "seeds: they hold if the event happens for every seed. With few training seeds a resample of "
+              "the seeds takes few distinct values, so an interval is close to the range of the seed means: "
+              "read a verdict that rests on the seed spread with that in mind.", "",
               "| claim | verdict | rule | measured: estimate [95% interval] |", "|---|---|---|---|"]
     for claim in judged:
         shown = claim["conditions"]
@@ -269,11 +276,13 @@ def _reward_words(results: dict) -> str:
 def _limited_markdown(results: dict) -> list:
     limited, limits = results["summary"]["limited"], results["limits"]
     lines = ["", "## Limited data (28 days of training, paper §5.5, Fig. 9)", "",
-             "| agent | violations | off time h | mean power kW | energy / optimal |", "|---|---|---|---|---|"]
+             "| agent | violations | off time h | mean power kW | energy / optimal |",
+             "|---|---|---|---|---|"]
     for agent in (a for a in hvac_hrl.display_order() if a in limited):
         m = limited[agent]
         lines.append(f"| {_label(agent)} | {m['violation_steps']['mean']:.1f} | "
-                     f"{_fmt('{:.2f}', m['avg_chiller_off_time_h']['mean'])} | {m['mean_power_kw']['mean']:.0f} | "
+                     f"{_fmt('{:.2f}', m['avg_chiller_off_time_h']['mean'])} | "
+                     f"{m['mean_power_kw']['mean']:.0f} | "
                      f"{m['energy_kwh']['mean'] / limits['optimal_energy_kwh']:.3f} |")
     return lines
 
@@ -306,24 +315,26 @@ def results_markdown(results: dict, timings: dict) -> str:
 
 
 def _studies_markdown(studies: dict, reward: sim.RewardConfig) -> list:
-    """The reward studies' sections of RESULTS.md; ``reward`` is the task's (its alpha_h, its other weights)."""
+    """The reward studies' sections of RESULTS.md; ``reward`` is the task's (its alpha_h, its other
+    weights)."""
     rows = studies["swap"]
     lines = ["", "## What the task reward prefers", "",
-             "One chiller on, the same feedback setpoint controller, the running chiller swapped every k minutes "
-             "(no learning; `baselines.scripted_swap_study`; overlap: steps both run at a swap, 0 an instant "
-             "hand-over):", "",
+             "One chiller on, the same feedback setpoint controller, the running chiller swapped every k "
+             "minutes (no learning; `baselines.scripted_swap_study`; overlap: steps both run at a swap, 0 an "
+             "instant hand-over):", "",
              "| overlap | swap every | task return | balance | power | temperature | energy kWh | starts | "
              "short cycles |", "|---|---|---|---|---|---|---|---|---|"]
     for row in rows:
         lines.append(f"| {row.get('overlap_steps', '')} | {swap_label(row['swap_every_min'])} | "
                      f"{row['task_return']:.0f} | {row['return_balance']:.0f} | {row['return_power']:.0f} | "
-                     f"{row['return_temperature']:.0f} | {row['energy_kwh']:.0f} | {row['chiller_starts']:.1f} | "
-                     f"{row['short_cycles']:.1f} |")
+                     f"{row['return_temperature']:.0f} | {row['energy_kwh']:.0f} | "
+                     f"{row['chiller_starts']:.1f} | {row['short_cycles']:.1f} |")
     best = max(rows, key=lambda row: row["task_return"])
     fast, never = rows[0], rows[-1]
-    per_start = (never["return_power"] - fast["return_power"]) / max(fast["chiller_starts"] - never["chiller_starts"], 1)
-    lines += ["", f"R(t) is highest when the chillers swap every {swap_label(best['swap_every_min'])}: its balance "
-              f"term (up to alpha_h = {reward.alpha_h:g} a step) outweighs the power term lost to "
+    per_start = ((never["return_power"] - fast["return_power"])
+                 / max(fast["chiller_starts"] - never["chiller_starts"], 1))
+    lines += ["", f"R(t) is highest when the chillers swap every {swap_label(best['swap_every_min'])}: its "
+              f"balance term (up to alpha_h = {reward.alpha_h:g} a step) outweighs the power term lost to "
               f"start-ups ({per_start:.2f} a start here)."]
     return lines + _sensitivity_markdown(studies["sensitivity"])
 
@@ -332,19 +343,22 @@ def _sensitivity_markdown(s: dict) -> list:
     lines = ["", "## The reward's optimum against start-up physics and the balance weight (Fig. 10)", "",
              "The swap interval that maximises R(t) (no learning; `baselines.startup_sensitivity`, "
              f"{SENSITIVITY_SEEDS} scenario seeds):"]
-    best_swap, best_return = np.asarray(s["best_swap_min"], dtype=float), np.asarray(s["best_return"], dtype=float)
+    best_swap, best_return = (np.asarray(s["best_swap_min"], dtype=float),
+                              np.asarray(s["best_return"], dtype=float))
     for k, lockout in enumerate(s["lockouts"]):
         best_grid, return_grid = best_swap[:, :, k], best_return[:, :, k]
         timers = (f" (start-to-start {s['lockout_s']['min_start_to_start_s'] / 60:g} min, stop-to-start "
-                  f"{s['lockout_s']['min_stop_to_start_s'] / 60:g} min: shorter than a step, so it never binds)"
-                  if lockout else "")
-        lines += ["", f"Lockouts {'on' if lockout else 'off'}{timers}: best swap interval (return), rows start-up "
-                  "energy, columns soft-load duration:", "",
-                  "| start-up kWh | " + " | ".join(f"soft-load {x / 60:g} min" for x in s["soft_loads_s"]) + " |",
+                  f"{s['lockout_s']['min_stop_to_start_s'] / 60:g} min: shorter than a step, so it never "
+                  "binds)" if lockout else "")
+        lines += ["", f"Lockouts {'on' if lockout else 'off'}{timers}: best swap interval (return), rows "
+                  "start-up energy, columns soft-load duration:", "",
+                  "| start-up kWh | " + " | ".join(f"soft-load {x / 60:g} min" for x in s["soft_loads_s"])
+                  + " |",
                   "|---" * (len(s["soft_loads_s"]) + 1) + "|"]
         for energy, bests, returns in zip(s["startup_energies_kwh"], best_grid, return_grid):
-            lines.append(f"| {energy:g} | " + " | ".join(f"{swap_label(b)} ({r:.0f})" if np.isfinite(b) else "n/a"
-                                                        for b, r in zip(bests, returns)) + " |")
+            lines.append(f"| {energy:g} | "
+                         + " | ".join(f"{swap_label(b)} ({r:.0f})" if np.isfinite(b) else "n/a"
+                                      for b, r in zip(bests, returns)) + " |")
     lines += ["", "Balance weight alpha_h (other weights the task's), base plant:", "",
               "| alpha_h | best swap interval | return |", "|---|---|---|"]
     lines += [f"| {a:g} | {swap_label(b)} | {r:.0f} |" for a, b, r in
@@ -359,17 +373,17 @@ def _sensitivity_markdown(s: dict) -> list:
 # TASKS.md
 # ---------------------------------------------------------------------------
 def tasks_markdown(tasks: list) -> str:
-    """TASKS.md: per task (ordered by the value of swapping) its references, and per agent return / best found,
-    starts, hand-overs, short cycles, violations and energy / optimal with their intervals; then every
+    """TASKS.md: per task (ordered by the value of swapping) its references, and per agent return / best
+    found, starts, hand-overs, short cycles, violations and energy / optimal with their intervals; then every
     probability of improvement in task return the tasks' runs hold."""
     lines = ["# Across tasks", "",
-             "One row per task and agent, from the runs in sibling folders (Fig. 11, ours), the tasks ordered by "
-             "the value of swapping (the share of the best found's return that swapping the running chiller "
-             "earns: 1 - never swapping's return / the best found's). Means [95% bootstrap intervals over "
-             "training seeds and evaluation episodes]. Return / best found: the task return over the best "
-             "found's (`optimum.best_schedule_return`); beside the task, how close that reference is to the "
-             "upper bound no controller can pass (best found / bound). Energy / optimal: the energy over the "
-             "energy-optimal controller's.", "",
+             "One row per task and agent, from the runs in sibling folders (Fig. 11, ours), the tasks "
+             "ordered by the value of swapping (the share of the best found's return that swapping the "
+             "running chiller earns: 1 - never swapping's return / the best found's). Means [95% bootstrap "
+             "intervals over training seeds and evaluation episodes]. Return / best found: the task return "
+             "over the best found's (`optimum.best_schedule_return`); beside the task, how close that "
+             "reference is to the upper bound no controller can pass (best found / bound). Energy / optimal: "
+             "the energy over the energy-optimal controller's.", "",
              "| task | value of swapping | agent | return / best found | "
              + " | ".join(t[1] for t in CROSS_TASK_METRICS) + " | energy / optimal |",
              "|---" * (len(CROSS_TASK_METRICS) + 5) + "|"]
@@ -379,18 +393,20 @@ def tasks_markdown(tasks: list) -> str:
         limits, main = r["limits"], r["summary"]["main"]
         head = f"| {t['name']} | {limits['swap_value']:.3f} |"
         reference = REFERENCE_LABELS[limits["best_found_kind"]]
-        lines.append(f"{head} {reference}: {limits['best_found_return']:.0f} ({_bracket(limits) or 'no bound'}) | 1 | "
-                     f"{limits['best_found_starts']:.1f} | | | | |")
+        lines.append(f"{head} {reference}: {limits['best_found_return']:.0f} "
+                     f"({_bracket(limits) or 'no bound'}) | 1 | {limits['best_found_starts']:.1f} | | | | |")
         for agent in compared_agents(r):
             m = main[agent]
             cells = [_cell("{:.3f}", ratio(m["task_return"], limits["best_found_return"]))]
-            cells += [_cell(fmt, (m[k]["mean"], m[k]["ci_low"], m[k]["ci_high"])) for k, _, fmt in CROSS_TASK_METRICS]
+            cells += [_cell(fmt, (m[k]["mean"], m[k]["ci_low"], m[k]["ci_high"]))
+                      for k, _, fmt in CROSS_TASK_METRICS]
             cells.append(_cell("{:.3f}", ratio(m["energy_kwh"], limits["optimal_energy_kwh"])))
             lines.append(f"{head} {_label(agent)} | " + " | ".join(cells) + " |")
         for row in r["return_improvements"]:
-            pairs.append(f"| {t['name']} | P({_label(row['x'])} > {_label(row['y'])}) | {row['p_x_higher']:.2f} "
-                         f"[{row['ci_low']:.2f}, {row['ci_high']:.2f}] |")
-    lines += ["", "Probability of improvement in task return (rliable's, `claims.probability_of_improvement`):", "",
+            pairs.append(f"| {t['name']} | P({_label(row['x'])} > {_label(row['y'])}) | "
+                         f"{row['p_x_higher']:.2f} [{row['ci_low']:.2f}, {row['ci_high']:.2f}] |")
+    lines += ["", "Probability of improvement in task return (rliable's, "
+                  "`claims.probability_of_improvement`):", "",
               "| task | pair | P [95% interval] |", "|---|---|---|"] + pairs
     lines += ["", "Runs: " + "; ".join(f"{t['name']}: `{t['results']['command']}`" for t in tasks)]
     return "\n".join(lines) + "\n"

@@ -1,4 +1,5 @@
-"""Regenerate every figure of Wong et al. (2022, arXiv:2209.08112) and a results table whose verdicts survive noise.
+"""Regenerate every figure of Wong et al. (2022, arXiv:2209.08112) and a results table whose verdicts
+survive noise.
 
     python reproduce.py                           # the default profile (README: how long, on which machine)
     python reproduce.py --quick                   # = --profile quick: the same pipeline in about a minute
@@ -73,24 +74,27 @@ import sim
 import variants  # noqa: F401  (the HRL diagnosis's agent variants register themselves)
 
 PARTS = hvac_hrl.PARTS                       # limited: the 28-day agents of paper §5.5
-EVAL_SEED_BASE = hvac_hrl.EVAL_SEED_BASE     # evaluation scenarios are seeds 10,000.. ; training draws its own
+EVAL_SEED_BASE = hvac_hrl.EVAL_SEED_BASE     # evaluation scenarios are seeds 10,000.. ;
+                                             # training draws its own
 EPISODE_STEPS = sim.ScenarioConfig().episode_steps           # 144 five-minute steps (paper §5.2: 12 hours)
 EVALUATION_CODE = hvac_hrl.TRAINING_CODE + ("baselines.py",)   # what determines an evaluation
-STUDIES_CODE = ("sim.py", "baselines.py", "optimum.py")   # ... and the bounds and reward studies,
-                                                             # with this file's two study functions (studies_code)
+STUDIES_CODE = ("sim.py", "baselines.py", "optimum.py")   # ... and the bounds and reward studies, with
+                                                             # this file's two study functions (studies_code)
 MAX_STEPS = hvac_hrl.MAX_STEPS                               # --steps: at most 100 x the paper's 1M steps
 MAX_JOBS = 256               # --jobs: trainings side by side, one core each: a typo guard
 # What this program writes into --out (and its two folders): a folder holding anything else is refused.
 OUT_FILES = ("results.json", "timings.json", "RESULTS.md", "TASKS.md", "fig*.png", "checkpoints", "eval")
 CACHE_FILES = ("*.npz", "*_log.json", "*.json")
 # Null in results.json means "none", not an undefined number, under these keys: a profile's limited_steps
-# (None: the main part's steps), the interval of a claim that was not judged, the reward studies' best_schedule
-# (None: the DP does not apply to the task) and a claim-free controller's place. Every other null reads as NaN.
+# (None: the main part's steps), the interval of a claim that was not judged, the reward studies'
+# best_schedule (None: the DP does not apply to the task) and a claim-free controller's place. Every other
+# null reads as NaN.
 NULL_MEANS_NONE = ("limited_steps", "interval", "best_schedule", "upper_bound", "hla")
 
 
 def read_json(path: str):
-    """A results.json or timings.json this program wrote (null back as NaN for a number, see NULL_MEANS_NONE)."""
+    """A results.json or timings.json this program wrote (null back as NaN for a number, see
+    NULL_MEANS_NONE)."""
     return files.read_json(path, NULL_MEANS_NONE)
 
 
@@ -99,17 +103,22 @@ def read_json(path: str):
 # ---------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Task:
-    """The plant and task every agent trains and is evaluated on (--plant, --chillers, --n-desired, --reward)."""
+    """The plant and task every agent trains and is evaluated on (--plant, --chillers, --n-desired,
+    --reward)."""
 
     plant_name: str = "paper"    # a sim.plant_preset name
     chillers: int = 2            # paper §5.2: two chillers
     n_desired: int = 1           # paper §5.2: n_d = 1
-    reward_changes: tuple = ()   # ((RewardConfig field, value), ...) from --reward; () is the paper's reward (§5.3)
+    reward_changes: tuple = ()   # ((RewardConfig field, value), ...) from --reward;
+                                 # () is the paper's reward (§5.3)
 
-    def __post_init__(self):     # canonical order and floats, so that equal rewards give equal tasks and names
+    # canonical order and floats, so that equal rewards give equal tasks and names
+    def __post_init__(self):
         changes = dict(tuple(pair) for pair in self.reward_changes)
-        text = lambda v: repr(float(v)) if isinstance(v, (int, float, np.number)) else repr(v)   # NumPy 2 reprs
-        hvac_hrl.reward_overrides([f"{k}={text(v)}" for k, v in changes.items()], self.n_desired)  # ValueError if bad
+        # NumPy 2 reprs
+        text = lambda v: repr(float(v)) if isinstance(v, (int, float, np.number)) else repr(v)
+        # ValueError if bad
+        hvac_hrl.reward_overrides([f"{k}={text(v)}" for k, v in changes.items()], self.n_desired)
         ordered = tuple((k, float(changes[k])) for k in hvac_hrl.REWARD_FIELDS if k in changes
                         and float(changes[k]) != getattr(sim.RewardConfig, k))
         object.__setattr__(self, "reward_changes", ordered)
@@ -137,7 +146,8 @@ class Task:
         return out + [x for k, v in self.reward_changes for x in ("--reward", f"{k}={float(v)!r}")]
 
     def reward_label(self) -> str:
-        """The reward's changed fields, compactly (``alpha_h10``, ``alpha_h10_lambda_h3``; "" for the paper's)."""
+        """The reward's changed fields, compactly (``alpha_h10``, ``alpha_h10_lambda_h3``; "" for the
+        paper's)."""
         return "_".join(f"{k}{hvac_hrl.number_label(v)}" for k, v in self.reward_changes)
 
     def default_out(self) -> str:
@@ -151,7 +161,8 @@ class Task:
 
     @property
     def name(self) -> str:
-        """A short name: "paper" for the paper's task, else its default folder's suffix (realistic_alpha_h10)."""
+        """A short name: "paper" for the paper's task, else its default folder's suffix
+        (realistic_alpha_h10)."""
         return "paper" if self == Task() else self.default_out()[len("results_"):]
 
 
@@ -206,9 +217,9 @@ def _refuse_folder_at(path: str):
 
 
 def cached_json(folder: str, name: str, payload: dict, compute, check=None):
-    """``compute()`` (a dict), saved in ``folder`` under a name and key made from ``payload`` and read back, so
-    that a rerun reads the saved value and gets it in the same form as the run that computed it. A saved file
-    of another key, edited since (its checksum) or failing ``check`` is reported and recomputed."""
+    """``compute()`` (a dict), saved in ``folder`` under a name and key made from ``payload`` and read back,
+    so that a rerun reads the saved value and gets it in the same form as the run that computed it. A saved
+    file of another key, edited since (its checksum) or failing ``check`` is reported and recomputed."""
     key = files.digest(payload)
     path = os.path.join(folder, f"{name}_{key}.json")
     _refuse_folder_at(path)
@@ -226,7 +237,8 @@ def check_out(out: str, force: bool = False):
     this program did not write (unless ``force``)."""
     for folder, ours in ((out, OUT_FILES), (os.path.join(out, "checkpoints"), CACHE_FILES),
                          (os.path.join(out, "eval"), CACHE_FILES)):
-        problem = files.out_folder_problem(folder, "--out" if folder == out else "--out's folder", ours, force)
+        problem = files.out_folder_problem(folder, "--out" if folder == out else "--out's folder", ours,
+                                           force)
         if problem:
             sys.exit(f"error: {problem}")
 # ---------------------------------------------------------------------------
@@ -283,7 +295,8 @@ def _init_worker():
 def _train_worker(run: Run, folder: str, progress) -> tuple:
     """Train one run in a worker process and save it; ``progress.put(n)`` after every round of episodes."""
     agents.use_fast_allocator()
-    hvac_hrl.REGISTRY.setdefault(run.agent, run.spec)   # a spawned process knows only the agents registered on import
+    # a spawned process knows only the agents registered on import
+    hvac_hrl.REGISTRY.setdefault(run.agent, run.spec)
     round_steps = run.config.num_envs * EPISODE_STEPS
     controller, log = hvac_hrl.train(run.agent, run.steps, run.seed, run.config, progress=False,
                                      on_episode=lambda done: progress.put(round_steps), **run.task.configs())
@@ -322,9 +335,9 @@ def _trained_steps(steps: int, config: hvac_hrl.AgentConfig) -> int:
 
 
 def estimated_core_s(run: Run, profile: hvac_hrl.Profile) -> tuple:
-    """(core-seconds of ``run`` on one core, measured?): the agent's measured training (AgentSpec.measured_s) of
-    the same part and config (any plant), scaled by env steps (--steps), the nearest in steps if several fit;
-    else ``profile``'s estimate per step (Profile.estimate_s_per_step), and False."""
+    """(core-seconds of ``run`` on one core, measured?): the agent's measured training (AgentSpec.measured_s)
+    of the same part and config (any plant), scaled by env steps (--steps), the nearest in steps if several
+    fit; else ``profile``'s estimate per step (Profile.estimate_s_per_step), and False."""
     fits = []
     for (name, part), seconds in hvac_hrl.spec(run.agent).measured.items():
         if part == run.part and name in hvac_hrl.PROFILES:
@@ -345,12 +358,13 @@ def training_estimate(runs: list, jobs: int, profile: hvac_hrl.Profile) -> str:
     guessed = sum(1 for _, measured in times if not measured)
     unmeasured = (f" ({guessed} of them with no measured time: estimated from the profile's "
                   f"{profile.estimate_s_per_step:g} s per env step)") if guessed else ""
-    return (f"estimate: {total:,.0f} core-seconds, about {wall / 60:,.1f} min of wall time with --jobs {jobs} "
-            f"on this project's 2-core machine{unmeasured}")
+    return (f"estimate: {total:,.0f} core-seconds, about {wall / 60:,.1f} min of wall time "
+            f"with --jobs {jobs} on this project's 2-core machine{unmeasured}")
 
 
 def train_all(runs: list, folder: str, jobs: int, profile: hvac_hrl.Profile) -> dict:
-    """Train every run not yet in ``folder``, ``jobs`` at a time; returns {key: wall seconds} of those trained.
+    """Train every run not yet in ``folder``, ``jobs`` at a time; returns {key: wall seconds} of those
+    trained.
 
     Trainings always run in worker processes started with one BLAS thread each (OPENBLAS_NUM_THREADS is
     read when a process imports NumPy), so ``jobs`` trainings use ``jobs`` cores.
@@ -358,11 +372,13 @@ def train_all(runs: list, folder: str, jobs: int, profile: hvac_hrl.Profile) -> 
     todo = [r for r in runs if not is_trained(r, folder)]
     stale = _stale(runs, folder)
     note = f" ({stale} older checkpoints of other code or configs are not used)" if stale else ""
-    print(f"training: {len(runs) - len(todo)} of {len(runs)} agents already in {folder}, {len(todo)} to train{note}")
+    print(f"training: {len(runs) - len(todo)} of {len(runs)} agents already in {folder}, "
+          f"{len(todo)} to train{note}")
     if not todo:
         return {}
     print(training_estimate(todo, jobs, profile))
-    total = sum(-(-r.steps // (r.config.num_envs * EPISODE_STEPS)) * r.config.num_envs * EPISODE_STEPS for r in todo)
+    total = sum(-(-r.steps // (r.config.num_envs * EPISODE_STEPS)) * r.config.num_envs * EPISODE_STEPS
+                for r in todo)
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")   # inherited by the workers
     context = multiprocessing.get_context("spawn")
     manager = pool = bar = None
@@ -374,7 +390,8 @@ def train_all(runs: list, folder: str, jobs: int, profile: hvac_hrl.Profile) -> 
             starting.start(_ignore_sigint)
             manager = starting
             pool = context.Pool(min(jobs, len(todo)), initializer=_init_worker)
-        bar = tqdm(total=total, desc=f"train {len(todo)} agents", unit="step", unit_scale=True, mininterval=1.0)
+        bar = tqdm(total=total, desc=f"train {len(todo)} agents", unit="step", unit_scale=True,
+                   mininterval=1.0)
         progress = manager.Queue()
         pending = [pool.apply_async(_train_worker, (run, folder, progress)) for run in todo]
         while pending:
@@ -413,7 +430,8 @@ def train_one(run: Run, folder: str) -> dict:
     if is_trained(run, folder):
         print(f"{run.key} is already trained in {folder}")
         return {}
-    with tqdm(total=-(-run.steps // (run.config.num_envs * EPISODE_STEPS)) * run.config.num_envs * EPISODE_STEPS,
+    with tqdm(total=(-(-run.steps // (run.config.num_envs * EPISODE_STEPS))
+                     * run.config.num_envs * EPISODE_STEPS),
               desc=f"train {run.agent} ({run.part}) seed {run.seed}", unit="step", unit_scale=True) as bar:
         key, seconds = _train_worker(run, folder, _BarProgress(bar))
     print(f"trained {key} in {seconds:.0f} s")
@@ -424,11 +442,13 @@ def train_one(run: Run, folder: str) -> dict:
 # Stage 2: evaluation
 # ---------------------------------------------------------------------------
 def _fixed_controller(name: str, task: Task):
-    """A reference controller of the registry (HBP, the energy-optimal controller, a --controller) for this task."""
+    """A reference controller of the registry (HBP, the energy-optimal controller, a --controller) for this
+    task."""
     return hvac_hrl.spec(name).make(task.plant, task.scenario, task.reward)
 
 
-EXTERNAL = {}            # the --controller of this run: registry name -> {"controller": MODULE:FACTORY, "source"}
+# the --controller of this run: registry name -> {"controller": MODULE:FACTORY, "source"}
+EXTERNAL = {}
 EXTERNAL_COLOR = "#e41a1c"
 
 
@@ -443,13 +463,15 @@ def _source_hash(module_name: str) -> str | None:
 
 
 def register_controller(name: str, task: Task) -> str:
-    """--controller MODULE:FACTORY: checked on the task before any work (baselines.controller_from: a ValueError
-    says what is wrong) and registered as a fixed agent of the registry, so that it is evaluated, tabled and
-    drawn beside the others; returns its registry name. Its saved evaluation is keyed by its module's source."""
+    """--controller MODULE:FACTORY: checked on the task before any work (baselines.controller_from: a
+    ValueError says what is wrong) and registered as a fixed agent of the registry, so that it is evaluated,
+    tabled and drawn beside the others; returns its registry name. Its saved evaluation is keyed by its
+    module's source."""
     baselines.controller_from(name, task.plant, task.scenario, task.reward)
     entry = "controller_" + "".join(ch if ch.isalnum() else "_" for ch in name)
     hvac_hrl.register(entry, "fixed", name, EXTERNAL_COLOR, f"your controller {name} (--controller)",
-                      make=lambda plant, scenario, reward: baselines.controller_from(name, plant, scenario, reward))
+                      make=lambda plant, scenario, reward: baselines.controller_from(
+                          name, plant, scenario, reward))
     EXTERNAL[entry] = {"controller": name, "source": _source_hash(name.partition(":")[0])}
     return entry
 
@@ -465,10 +487,12 @@ def metric_names() -> tuple:
 def check_evaluation(arrays: dict, seeds: list, steps: int = EPISODE_STEPS):
     """ValueError unless ``arrays`` are an evaluation of ``seeds``: every metric one finite value per episode
     (the off time may be NaN: no off period), every trace (episodes, steps, ...)."""
-    checks.check(arrays["seeds"].tolist() == list(seeds), f"its seeds are not this run's ({len(seeds)} from {seeds[0]})")
+    checks.check(arrays["seeds"].tolist() == list(seeds),
+                 f"its seeds are not this run's ({len(seeds)} from {seeds[0]})")
     for name in metric_names():
         values = arrays[f"episodes/{name}"]
-        checks.check(values.shape == (len(seeds),), f"episodes/{name} has shape {values.shape}, not ({len(seeds)},)")
+        checks.check(values.shape == (len(seeds),),
+                     f"episodes/{name} has shape {values.shape}, not ({len(seeds)},)")
         finite = np.isfinite(values) | (np.isnan(values) if name == "avg_chiller_off_time_h" else False)
         checks.check(bool(np.all(finite)), f"episodes/{name} holds non-finite values")
     for name in baselines.TRACED:
@@ -500,8 +524,8 @@ def evaluate_all(runs: list, task: Task, checkpoints: str, folder: str, eval_see
         _refuse_folder_at(path)
         if os.path.lexists(path) and (not external or external["source"] is not None):
             try:
-                results[name] = _as_evaluation(files.load_keyed_npz(path, key,
-                                                                    lambda a: check_evaluation(a, eval_seeds)))
+                results[name] = _as_evaluation(files.load_keyed_npz(
+                    path, key, lambda a: check_evaluation(a, eval_seeds)))
                 continue
             except files.StaleFile as error:
                 _warn_stale(path, error, "saved evaluation")
@@ -521,7 +545,8 @@ def evaluate_all(runs: list, task: Task, checkpoints: str, folder: str, eval_see
 
 
 def energy_bounds(eval_seeds: list, task: Task) -> dict:
-    """The relaxation's lower bound on each evaluation episode's energy, kWh (baselines.energy_lower_bound_kwh)."""
+    """The relaxation's lower bound on each evaluation episode's energy, kWh
+    (baselines.energy_lower_bound_kwh)."""
     return {"bounds_kwh": [float(baselines.energy_lower_bound_kwh(seed, handover=True, **task.configs()))
                            for seed in eval_seeds]}
 
@@ -540,7 +565,8 @@ def check_bounds(saved: dict, seeds: list):
 # paper preset's 60, Trane's default soft-load of 600, docs/startup_sources.md) and the balance weight
 # alpha_h (the paper's 30 down to 0.01). The quick profile's smaller grids only check that the study runs.
 SENSITIVITY_GRIDS = {
-    "full": dict(startup_energies_kwh=(5.0, 25.0, 50.0, 100.0, 200.0), soft_loads_s=(60.0, 300.0, 600.0, 900.0),
+    "full": dict(startup_energies_kwh=(5.0, 25.0, 50.0, 100.0, 200.0),
+                 soft_loads_s=(60.0, 300.0, 600.0, 900.0),
                  alpha_h_values=(30.0, 10.0, 3.0, 1.0, 0.3, 0.1, 0.03, 0.01)),
     "quick": dict(startup_energies_kwh=(10.0, 50.0), soft_loads_s=(60.0, 600.0), alpha_h_values=(30.0, 0.3)),
 }
@@ -571,9 +597,9 @@ def reward_studies(eval_seeds: list, task: Task, grid: str = "full") -> dict:
             bound = optimum.return_upper_bound(eval_seeds, **task.configs())
             bound.pop("seconds", None)
         bar.update()
-        sensitivity = baselines.startup_sensitivity(eval_seeds[:reports.SENSITIVITY_SEEDS], base_plant=task.plant,
-                                                    scenario=task.scenario, reward=task.reward,
-                                                    **SENSITIVITY_GRIDS[grid])
+        sensitivity = baselines.startup_sensitivity(eval_seeds[:reports.SENSITIVITY_SEEDS],
+                                                    base_plant=task.plant, scenario=task.scenario,
+                                                    reward=task.reward, **SENSITIVITY_GRIDS[grid])
         sensitivity.pop("seconds", None)        # a timing: timings.json has the stage's wall time
         bar.update()
     return {"swap": swap, "best_schedule": schedule, "upper_bound": bound, "sensitivity": sensitivity}
@@ -586,17 +612,20 @@ def check_studies(saved: dict):
     checks.check(isinstance(saved["swap"], list) and len(saved["swap"]) >= 1, "swap must be a list of rows")
     for row in saved["swap"]:
         for name in ("swap_every_min",) + baselines.STUDY_METRICS:
-            checks.check(checks.is_real(row[name]), f"swap row {name} must be a finite number, got {row[name]!r}")
+            checks.check(checks.is_real(row[name]),
+                         f"swap row {name} must be a finite number, got {row[name]!r}")
     if saved["best_schedule"] is not None:
         for name in ("task_return", "chiller_starts", "never_swap_return"):
             checks.check(checks.is_real(saved["best_schedule"][name]), f"best_schedule.{name} must be finite")
     if saved["upper_bound"] is not None:
-        checks.check(checks.is_real(saved["upper_bound"]["task_return"]), "upper_bound.task_return must be finite")
+        checks.check(checks.is_real(saved["upper_bound"]["task_return"]),
+                     "upper_bound.task_return must be finite")
     s = saved["sensitivity"]
     grid = np.asarray(s["best_swap_min"], dtype=float)
     checks.check(grid.shape == (len(s["startup_energies_kwh"]), len(s["soft_loads_s"]), len(s["lockouts"])),
                  "sensitivity.best_swap_min does not match its grids")
-    checks.check(len(s["alpha_best_swap_min"]) == len(s["alpha_h_values"]), "sensitivity's alpha_h rows do not match")
+    checks.check(len(s["alpha_best_swap_min"]) == len(s["alpha_h_values"]),
+                 "sensitivity's alpha_h rows do not match")
 
 
 # The code this process runs, hashed once when it is imported (with the project modules it imports): a file
@@ -607,7 +636,8 @@ LOADED_CODE = {"training": hvac_hrl.training_code(), "evaluation": files.code_ha
 # Stages 4-5: statistics, the references, and the tasks of the sibling folders
 # ---------------------------------------------------------------------------
 def score_matrices(evals: dict, runs: list, part: str) -> dict:
-    """{agent: {metric: (S, E) array}}, rows in training-seed order; HBP and the optimal controller one row."""
+    """{agent: {metric: (S, E) array}}, rows in training-seed order; HBP and the optimal controller one
+    row."""
     groups = {name: [evals[name]] for name in hvac_hrl.fixed_agents()}
     for agent in hvac_hrl.learned_agents():
         members = sorted((r for r in runs if r.agent == agent and r.part == part), key=lambda r: r.seed)
@@ -624,8 +654,8 @@ def _task_name(results: dict) -> str:
 
 def sibling_tasks(out: str, results: dict) -> tuple:
     """This run's results and those of every sibling folder of ``out`` (results/, results_*/) that holds a
-    results.json comparable with it, sorted by the task's value of swapping (limits["swap_value"]). Each entry:
-    {"folder", "name", "results"}.
+    results.json comparable with it, sorted by the task's value of swapping (limits["swap_value"]). Each
+    entry: {"folder", "name", "results"}.
 
     Comparable: the same profile (its name and every field: steps, seeds, networks), the same evaluation
     seeds and the same evaluation code hash, and the fields Fig. 11 needs. A folder that differs, or whose
@@ -638,7 +668,8 @@ def sibling_tasks(out: str, results: dict) -> tuple:
     entries = [{"folder": out, "name": _task_name(results), "results": results}]
     parent = os.path.dirname(out)
     same = ("profile_name", "profile", "eval_seeds")
-    for folder in sorted(glob.glob(os.path.join(parent, "results")) + glob.glob(os.path.join(parent, "results_*"))):
+    for folder in sorted(glob.glob(os.path.join(parent, "results"))
+                         + glob.glob(os.path.join(parent, "results_*"))):
         path = os.path.join(folder, "results.json")
         if os.path.abspath(folder) == out or not os.path.isfile(path):
             continue
@@ -653,7 +684,8 @@ def sibling_tasks(out: str, results: dict) -> tuple:
             say(f"Fig. 11: skipping {folder}: no comparable results.json ({type(error).__name__}: {error})")
             continue
         as_read = lambda v: files.nan_for_null(json.loads(files.json_text(v)), NULL_MEANS_NONE)
-        differs = [k for k in same if json.dumps(as_read(other.get(k))) != json.dumps(as_read(results.get(k)))]
+        differs = [k for k in same
+                   if json.dumps(as_read(other.get(k))) != json.dumps(as_read(results.get(k)))]
         if (other.get("code") or {}).get("evaluation") != (results.get("code") or {}).get("evaluation"):
             differs.append("evaluation code hash")
         if differs:
@@ -679,10 +711,12 @@ def physical_limits(summary: dict, bounds: list, studies: dict) -> dict:
     found = {"best_found_return": best["task_return"], "best_found_starts": best["chiller_starts"],
              "best_found_kind": "periodic", "never_swap_return": never["task_return"]}
     if schedule is not None:
-        found = {"best_found_return": schedule["task_return"], "best_found_starts": schedule["chiller_starts"],
+        found = {"best_found_return": schedule["task_return"],
+                 "best_found_starts": schedule["chiller_starts"],
                  "best_found_kind": "search", "never_swap_return": schedule["never_swap_return"]}
     found["return_upper_bound"] = upper["task_return"] if upper is not None else None
-    found["best_over_bound"] = found["best_found_return"] / upper["task_return"] if upper is not None else None
+    found["best_over_bound"] = (found["best_found_return"] / upper["task_return"] if upper is not None
+                                else None)
     found["swap_value"] = 1.0 - found["never_swap_return"] / found["best_found_return"]
     return {"optimal_energy_kwh": optimal, "lower_bound_kwh": bound, "bound_per_seed_kwh": bounds,
             "optimal_violation_steps": summary["optimal"]["violation_steps"]["mean"],
@@ -692,8 +726,8 @@ def physical_limits(summary: dict, bounds: list, studies: dict) -> dict:
 
 
 def _versions() -> dict:
-    return {"python": platform.python_version(), "numpy": np.__version__, "matplotlib": matplotlib.__version__,
-            "tqdm": tqdm_module.__version__}
+    return {"python": platform.python_version(), "numpy": np.__version__,
+            "matplotlib": matplotlib.__version__, "tqdm": tqdm_module.__version__}
 
 
 def _logs(runs: list, checkpoints: str, part: str = "main") -> dict:
@@ -737,7 +771,8 @@ def build_results(args, argv, profile, runs, eval_seeds, evals, bounds, studies,
             "code": dict(LOADED_CODE),
             "sim": args.task.configs(), "configs": {r.key: r.config for r in runs},
             "reward": dataclasses.asdict(args.task.reward), "reward_changes": dict(args.task.reward_changes),
-            "best_scripted_swap_min": max(studies["swap"], key=lambda row: row["task_return"])["swap_every_min"],
+            "best_scripted_swap_min": max(studies["swap"],
+                                          key=lambda row: row["task_return"])["swap_every_min"],
             "summary": summary, "limits": physical_limits(summary["main"], bounds["bounds_kwh"], studies),
             "improvements": claims.improvement_table(matrices["main"], pairs=_energy_pairs()),
             "return_improvements": claims.return_improvements(matrices["main"], pairs=_return_pairs()),
@@ -745,12 +780,14 @@ def build_results(args, argv, profile, runs, eval_seeds, evals, bounds, studies,
             "controllers": {name: entry["controller"] for name, entry in EXTERNAL.items()}}
 
 
-COMPARED_WITH = ("hrl", "marl", "dmpo")     # a --controller's place: P(it > each of these), P(it < them in energy)
+# a --controller's place: P(it > each of these), P(it < them in energy)
+COMPARED_WITH = ("hrl", "marl", "dmpo")
 
 
 def _energy_pairs() -> tuple:
     """claims.IMPROVEMENTS, and for each --controller P(it < X in energy) for COMPARED_WITH and HBP."""
-    return claims.IMPROVEMENTS + tuple((name, y, "energy_kwh") for name in EXTERNAL for y in COMPARED_WITH + ("hbp",))
+    return claims.IMPROVEMENTS + tuple((name, y, "energy_kwh") for name in EXTERNAL
+                                       for y in COMPARED_WITH + ("hbp",))
 
 
 def _return_pairs() -> tuple:
@@ -778,26 +815,29 @@ def run_pipeline(args, argv):
         print(f"removed {removed} temporary file(s) an interrupted run of this program left in {out}")
     runs, eval_seeds, wall = plan_runs(profile, args.task, args.agents), _eval_seeds(profile), {}
     trained = _stage(wall, "train", lambda: train_all(runs, checkpoints, args.jobs, profile))
-    evals = _stage(wall, "evaluate", lambda: evaluate_all(runs, args.task, checkpoints, eval_folder, eval_seeds))
+    evals = _stage(wall, "evaluate",
+                   lambda: evaluate_all(runs, args.task, checkpoints, eval_folder, eval_seeds))
     grid = "quick" if args.profile == "quick" else "full"
-    saved = {"seeds": eval_seeds, "sim": args.task.configs(), "code": LOADED_CODE["studies"]}   # stage 3's key
+    # stage 3's key
+    saved = {"seeds": eval_seeds, "sim": args.task.configs(), "code": LOADED_CODE["studies"]}
     bounds = _stage(wall, "bounds", lambda: cached_json(eval_folder, "bounds", saved,
                                                          lambda: energy_bounds(eval_seeds, args.task),
                                                          lambda b: check_bounds(b, eval_seeds)))
     studies = _stage(wall, "reward studies", lambda: cached_json(
-        eval_folder, "reward_studies", dict(saved, grid=grid), lambda: reward_studies(eval_seeds, args.task, grid),
-        check_studies))
+        eval_folder, "reward_studies", dict(saved, grid=grid),
+        lambda: reward_studies(eval_seeds, args.task, grid), check_studies))
     logs = _logs(runs, checkpoints)
-    results = _stage(wall, "statistics", lambda: build_results(args, argv, profile, runs, eval_seeds, evals, bounds,
-                                                                studies, logs))
+    results = _stage(wall, "statistics", lambda: build_results(args, argv, profile, runs, eval_seeds, evals,
+                                                                bounds, studies, logs))
     tasks, sibling_lines = sibling_tasks(out, results)
     files.write_json(os.path.join(out, "results.json"), results)
     inputs = figures.FigureInputs(args.task, results, logs, _first_seed_evals(evals, runs), tuple(tasks),
                                   _seed_evals(evals, runs))
     paths = _stage(wall, "figures", lambda: figures.draw_figures(list(figures.FIGURES), out, inputs))
     wall["total"] = time.perf_counter() - start
-    timings = {"date": time.strftime("%Y-%m-%d"), "machine": f"{platform.machine()}, {os.cpu_count()} cores, "
-               f"{platform.system()}", "versions": _versions(), "wall_time_s": wall, "trained_this_run": trained,
+    timings = {"date": time.strftime("%Y-%m-%d"),
+               "machine": f"{platform.machine()}, {os.cpu_count()} cores, {platform.system()}",
+               "versions": _versions(), "wall_time_s": wall, "trained_this_run": trained,
                "training_wall_time_s": {r.key: read_json(os.path.join(checkpoints, r.key + "_log.json"))[
                    "wall_time_s"] for r in runs}}
     files.write_json(os.path.join(out, "timings.json"), timings)
@@ -810,14 +850,16 @@ def _print_summary(args, profile, results: dict, wall: dict, paths: list, siblin
     """What a finished run prints: where its files are, and each claim's verdict."""
     for line in sibling_lines:
         print(line)
-    print(f"\ndone in {wall['total']:.0f} s (" + ", ".join(f"{k} {v:.0f} s" for k, v in wall.items() if k != "total")
-          + ")")
+    print(f"\ndone in {wall['total']:.0f} s ("
+          + ", ".join(f"{k} {v:.0f} s" for k, v in wall.items() if k != "total") + ")")
     names = [os.path.basename(p) for p in paths]
     print(f"figures: {os.path.dirname(paths[0])}/ ({names[0]} .. {names[-1]}); tables and claims: "
           f"{args.out}/RESULTS.md (across tasks: {args.out}/TASKS.md); numbers: {args.out}/results.json")
-    mark, reason = reports.smoke_test_mark(args.profile, profile), reports.smoke_test_reason(args.profile, profile)
+    mark, reason = (reports.smoke_test_mark(args.profile, profile),
+                    reports.smoke_test_reason(args.profile, profile))
     if mark:
-        print(f"{reason.replace('`', '')}, a smoke-test budget: the verdicts show that the pipeline runs, nothing more")
+        print(f"{reason.replace('`', '')}, a smoke-test budget: the verdicts show that the pipeline runs, "
+              "nothing more")
     for claim in results["claims"]:
         print(f"  {claim['id']} {claim['verdict']:<14} " + (f"{mark} " if mark else "") + claim["note"])
 
@@ -833,52 +875,53 @@ def _parser() -> argparse.ArgumentParser:
     profiles = ", ".join(f"{name} ({p.steps:,} steps, {p.train_seeds} training seeds)"
                          for name, p in hvac_hrl.PROFILES.items())
     parser = argparse.ArgumentParser(
-        description="Reproduce every figure of Wong et al. (2022, arXiv:2209.08112), 'Optimizing Industrial HVAC "
-                    "Systems with Hierarchical Reinforcement Learning', and a table of its claims judged on "
-                    "intervals, on our simulator.",
+        description="Reproduce every figure of Wong et al. (2022, arXiv:2209.08112), "
+                    "'Optimizing Industrial HVAC Systems with Hierarchical Reinforcement Learning', and a "
+                    "table of its claims judged on intervals, on our simulator.",
         epilog="Before training, the run prints how many trainings it will run and its estimate of the time "
-               "(from the agents' measured trainings, hvac_hrl.REGISTRY). Rerunning with the same --out retrains "
-               "nothing already trained; Ctrl-C stops cleanly and the same command resumes.")
+               "(from the agents' measured trainings, hvac_hrl.REGISTRY). Rerunning with the same --out "
+               "retrains nothing already trained; Ctrl-C stops cleanly and the same command resumes.")
     add = lambda *a, **k: checks.add_once(parser, *a, **k)
     add("--profile", choices=sorted(hvac_hrl.PROFILES), default=None,
         help=f"the budget: {profiles} (default: default; the configs are hvac_hrl.PROFILES)")
-    add("--quick", action="store_true", help="short for --profile quick: the same pipeline on a tiny budget (about "
-                                             "a minute); checks that everything runs, its numbers mean nothing")
+    add("--quick", action="store_true",
+        help="short for --profile quick: the same pipeline on a tiny budget (about a minute); checks that "
+             "everything runs, its numbers mean nothing")
     add("--plant", choices=sim.PLANT_PRESETS, default="paper",
-        help="the plant's start-up physics, a sim.plant_preset: paper (today's calibration, rapid cycling possible "
-             "as in the paper's Fig. 5) or realistic (pre-start, soft-loading and anti-recycle timers from "
-             "manufacturers' manuals) (default: paper)")
+        help="the plant's start-up physics, a sim.plant_preset: paper (today's calibration, rapid cycling "
+             "possible as in the paper's Fig. 5) or realistic (pre-start, soft-loading and anti-recycle "
+             "timers from manufacturers' manuals) (default: paper)")
     add("--chillers", type=int, default=Task.chillers,
         help=f"chillers in the plant, 1..{hvac_hrl.MAX_CHILLERS} (default {Task.chillers}, paper §5.2)")
     add("--n-desired", type=int, default=Task.n_desired,
         help=f"n_d, chillers that should run at all times, 0..--chillers (default {Task.n_desired})")
     parser.add_argument("--reward", action="append", default=[], metavar="KEY=VALUE",
                         help="change a weight or constant of the task reward, a sim.RewardConfig field "
-                             f"({', '.join(hvac_hrl.REWARD_FIELDS)}), e.g. --reward alpha_h=10; repeatable, each "
-                             "field once. The reward is part of the task: in every cache key, results.json, "
-                             "RESULTS.md and the default --out (default: the paper's, §5.3)")
+                             f"({', '.join(hvac_hrl.REWARD_FIELDS)}), e.g. --reward alpha_h=10; repeatable, "
+                             "each field once. The reward is part of the task: in every cache key, "
+                             "results.json, RESULTS.md and the default --out (default: the paper's, §5.3)")
     add("--out", default=None,
-        help="output folder for figures, results.json, timings.json, RESULTS.md, checkpoints/ and eval/ (default: "
-             "results/ for the paper's plant and task, results_<plant>[_<n>ch_nd<k>][_<reward>]/ otherwise); a "
-             "folder holding files this program did not write is refused (see --force)")
+        help="output folder for figures, results.json, timings.json, RESULTS.md, checkpoints/ and eval/ "
+             "(default: results/ for the paper's plant and task, results_<plant>[_<n>ch_nd<k>][_<reward>]/ "
+             "otherwise); a folder holding files this program did not write is refused (see --force)")
     add("--force", action="store_true",
         help="write into an --out that holds files this program did not write (files of the names it writes "
              "are replaced)")
     add("--agents", default="main",
-        help=f"comma-separated learned agents to train and evaluate, from {_agent_groups()} (default: main, the "
-             "paper's agents); claims about missing agents are 'not judged'")
+        help=f"comma-separated learned agents to train and evaluate, from {_agent_groups()} (default: main, "
+             "the paper's agents); claims about missing agents are 'not judged'")
     add("--eval-seeds", type=int, default=None,
-        help=f"evaluation episodes per agent, scenario seeds {EVAL_SEED_BASE:,}.., 1..{hvac_hrl.MAX_EVAL_SEEDS:,} "
-             "(default: the profile's)")
+        help=f"evaluation episodes per agent, scenario seeds {EVAL_SEED_BASE:,}.., "
+             f"1..{hvac_hrl.MAX_EVAL_SEEDS:,} (default: the profile's)")
     add("--steps", type=int, default=None,
-        help=f"env steps (5-minute building-steps) per main training, the same for every agent, 1..{MAX_STEPS:,} "
-             "(100 x the paper's 1M-step budget: more is a typo, not a plan) (default: the profile's); below the "
-             "default profile's, every verdict is marked as a smoke test")
+        help="env steps (5-minute building-steps) per main training, the same for every agent, "
+             f"1..{MAX_STEPS:,} (100 x the paper's 1M-step budget: more is a typo, not a plan) (default: the "
+             "profile's); below the default profile's, every verdict is marked as a smoke test")
     add("--train-seeds", type=int, default=None,
-        help=f"training seeds per learned agent, 1..{hvac_hrl.MAX_TRAIN_SEEDS:,}, for the intervals and Fig. 3's "
-             "bands (default: the profile's)")
-    add("--jobs", type=int, default=2, help=f"trainings run in parallel processes, one core each, 1..{MAX_JOBS} "
-                                            "(default 2)")
+        help=f"training seeds per learned agent, 1..{hvac_hrl.MAX_TRAIN_SEEDS:,}, for the intervals and "
+             "Fig. 3's bands (default: the profile's)")
+    add("--jobs", type=int, default=2,
+        help=f"trainings run in parallel processes, one core each, 1..{MAX_JOBS} (default 2)")
     _add_job_flags(add)
     return parser
 
@@ -890,14 +933,14 @@ def _add_job_flags(add):
              "checkpoints in --out, without training or evaluating; takes no other flag but --out")
     add("--controller", default=None, metavar="MODULE:FACTORY",
         help="evaluate your own controller beside the agents, on the same scenario seeds, references and "
-             "comparisons: MODULE is imported (from the current folder first), FACTORY called with the task's "
-             "plant, scenario and reward configs it names, and must return a controller with reset(seed) and "
-             "act(obs, info) (as baselines' controllers have) or a policy function of the observation; "
-             "checked on one step before any work (baselines.controller_from)")
+             "comparisons: MODULE is imported (from the current folder first), FACTORY called with the "
+             "task's plant, scenario and reward configs it names, and must return a controller with "
+             "reset(seed) and act(obs, info) (as baselines' controllers have) or a policy function of the "
+             "observation; checked on one step before any work (baselines.controller_from)")
     add("--print-jobs", action="store_true",
-        help="print one shell command per training of this profile and task, and exit: run the lines anywhere "
-             "that shares --out (a SLURM array, GNU parallel), then run this command without --print-jobs to "
-             "evaluate and plot")
+        help="print one shell command per training of this profile and task, and exit: run the lines "
+             "anywhere that shares --out (a SLURM array, GNU parallel), then run this command without "
+             "--print-jobs to evaluate and plot")
     add("--train-run", default=None, metavar="NAME",
         help="train only the training of this name (a line of --print-jobs) into --out, and exit")
 
@@ -912,7 +955,8 @@ def _refuse_with_only(parser, args):
                                       ("--reward", args.reward or None), ("--force", args.force or None),
                                       ("--controller", args.controller),
                                       ("--eval-seeds", args.eval_seeds), ("--steps", args.steps),
-                                      ("--train-seeds", args.train_seeds), ("--print-jobs", args.print_jobs or None),
+                                      ("--train-seeds", args.train_seeds),
+                                      ("--print-jobs", args.print_jobs or None),
                                       ("--train-run", args.train_run)) if value is not None]
     if given:
         parser.error(f"--only redraws from the saved results in --out and takes no {', '.join(given)}")
@@ -973,7 +1017,8 @@ def parse_args(argv=None):
 
 def profile_of(args) -> hvac_hrl.Profile:
     """The named profile with the budget flags (--steps, --train-seeds, --eval-seeds) applied."""
-    overrides = {k: getattr(args, k) for k in ("steps", "train_seeds", "eval_seeds") if getattr(args, k) is not None}
+    overrides = {k: getattr(args, k) for k in ("steps", "train_seeds", "eval_seeds")
+                 if getattr(args, k) is not None}
     return dataclasses.replace(hvac_hrl.PROFILES[args.profile], **overrides)
 
 
@@ -1025,8 +1070,10 @@ def redraw(args):
         logs = _logs(runs, checkpoints)
     except files.StaleFile as error:
         sys.exit(f"--only: a saved training log is missing or unusable ({error}): run without --only first")
-    evals = evaluate_all(runs, task, checkpoints, os.path.join(args.out, "eval"), results["eval_seeds"], load_only=True)
-    tasks = sibling_tasks(args.out, results)[0] if "fig11" in args.only else [{"name": task.name, "results": results}]
+    evals = evaluate_all(runs, task, checkpoints, os.path.join(args.out, "eval"), results["eval_seeds"],
+                         load_only=True)
+    tasks = (sibling_tasks(args.out, results)[0] if "fig11" in args.only
+             else [{"name": task.name, "results": results}])
     inputs = figures.FigureInputs(task, results, logs, _first_seed_evals(evals, runs), tuple(tasks),
                                   _seed_evals(evals, runs))
     paths = figures.draw_figures(args.only, args.out, inputs)

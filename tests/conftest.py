@@ -1,4 +1,5 @@
-"""Make the flat top-level modules (sim, agents, ...) importable from tests/; the fixtures two test modules share."""
+"""Make the flat top-level modules (sim, agents, ...) importable from tests/; the fixtures two test modules
+share."""
 import pathlib
 import sys
 
@@ -13,7 +14,8 @@ from helpers import BOUND_SEEDS  # noqa: E402
 
 @pytest.fixture(scope="session")
 def preset_plans():
-    """{preset: {seed: (energy-optimal episode energy (kWh), its actions (T, 2n))}}, a hand-over, on BOUND_SEEDS."""
+    """{preset: {seed: (energy-optimal episode energy (kWh), its actions (T, 2n))}}, a hand-over, on
+    BOUND_SEEDS."""
     out = {}
     for preset in ("paper", "realistic"):
         plant, out[preset] = sim.plant_preset(preset), {}

@@ -195,7 +195,8 @@ def optimal_episodes():
 
 
 @pytest.mark.parametrize("handover, swap_every", [(True, 72), (False, None)])
-def test_no_controller_beats_the_energy_optimal_one_and_the_bound_is_below_it(handover, swap_every, optimal_episodes):
+def test_no_controller_beats_the_energy_optimal_one_and_the_bound_is_below_it(handover, swap_every,
+                                                                               optimal_episodes):
     optimal = []
     for seed in SEEDS:
         if handover:
@@ -260,7 +261,8 @@ def test_energy_optimal_on_the_realistic_plant_holds_the_constraint():
     controller = baselines.EnergyOptimalController(plant)
     result = run_episode(controller, 0, env=sim.ChillerPlantEnv(plant))
     assert controller.feasible and result["violations"] == 0
-    assert controller.overlap_steps >= 0 and result["energy_kwh"] == pytest.approx(controller.planned_energy_kwh)
+    assert controller.overlap_steps >= 0 \
+        and result["energy_kwh"] == pytest.approx(controller.planned_energy_kwh)
     assert baselines.energy_lower_bound_kwh(0, plant) <= result["energy_kwh"]
 
 
@@ -276,8 +278,8 @@ def test_energy_optimal_detects_a_different_plant():
 
 
 def test_controllers_follow_the_protocol():
-    for controller in (baselines.HeuristicPolicy(), baselines.FeedbackPolicy(), baselines.LookaheadReference(),
-                       baselines.EnergyOptimalController()):
+    for controller in (baselines.HeuristicPolicy(), baselines.FeedbackPolicy(),
+                       baselines.LookaheadReference(), baselines.EnergyOptimalController()):
         assert isinstance(controller, baselines.Controller)
     assert isinstance(baselines.FeedbackPolicy(), baselines.BatchController)
     assert not isinstance(baselines.HeuristicPolicy(), baselines.BatchController)
@@ -288,11 +290,13 @@ def test_startup_sensitivity_grids_and_best_cells():
                                         lockouts=(False,), alpha_h_values=(30.0, 0.01))
     assert out["best_swap_min"].shape == (2, 1, 1)
     assert out["best_swap_min"][0, 0, 0] <= out["best_swap_min"][1, 0, 0]        # dearer starts, rarer swaps
-    assert out["alpha_best_swap_min"][0] < out["alpha_best_swap_min"][1] == 720.0  # no balance weight: never swap
+    # no balance weight: never swap
+    assert out["alpha_best_swap_min"][0] < out["alpha_best_swap_min"][1] == 720.0
 
 
 def test_feedback_overlap_starts_the_next_group_early_but_not_past_the_episode():
-    schedule = np.array([baselines.FeedbackPolicy(swap_every=72, overlap_steps=2).enabled_at(t) for t in range(144)])
+    schedule = np.array([baselines.FeedbackPolicy(swap_every=72, overlap_steps=2).enabled_at(t)
+                         for t in range(144)])
     assert np.flatnonzero(schedule.sum(axis=1) == 2).tolist() == [70, 71]    # no restart for a swap at 144
     np.testing.assert_array_equal(schedule.sum(axis=0), [72, 74])
 
@@ -326,7 +330,8 @@ def test_energy_optimal_where_the_constraint_binds_is_feasible_and_beats_feedbac
     seeds = [0, 2]
     policies = [baselines.FeedbackPolicy(swap_every=72, target_f=target, gain=gain)
                 for target in (55.0, 56.0, 56.5, 57.0, 57.3) for gain in (0.5, 1.0, 2.0)]
-    traces = baselines.run_episodes(baselines.StackedBatch(policies, len(seeds)), seeds * len(policies), reward=reward)
+    traces = baselines.run_episodes(baselines.StackedBatch(policies, len(seeds)), seeds * len(policies),
+                                    reward=reward)
     m = baselines.episode_metrics(traces, PLANT, reward)
     feedback = np.where(m["violation_steps"] == 0, m["energy_kwh"], np.inf).reshape(len(policies), len(seeds))
     assert np.isfinite(feedback).any(axis=0).all()                          # some qualify on every seed
@@ -338,8 +343,8 @@ def test_energy_optimal_where_the_constraint_binds_is_feasible_and_beats_feedbac
 
 
 # -- the bound without assumptions on the loop, the DP above 46 °F, on the realistic plant too -----------
-# (BOUND_SEEDS and the fixtures preset_plans and preset_optimal are in helpers.py and conftest.py: test_optimum
-# uses them too)
+# (BOUND_SEEDS and the fixtures preset_plans and preset_optimal are in helpers.py and conftest.py:
+# test_optimum uses them too)
 
 
 @pytest.mark.parametrize("preset", ["paper", "realistic"])
@@ -365,7 +370,8 @@ def test_the_bound_holds_when_a_late_hand_over_leaves_the_loop_above_46F():
             temperatures.append(info["temperature_f"])
         assert controller.feasible and 50.0 <= min(temperatures) and max(temperatures) <= 60.0
         assert baselines.energy_lower_bound_kwh(seed, plant, scenario) <= energy
-        assert plant.setpoint_max_f < info["chilled_water_f"] <= baselines.loop_temperature_caps(seed, plant, scenario)[-1]
+        assert plant.setpoint_max_f < info["chilled_water_f"] \
+            <= baselines.loop_temperature_caps(seed, plant, scenario)[-1]
 
 
 def test_loop_caps_cover_the_loop_of_feasible_controllers():
@@ -399,12 +405,13 @@ def test_no_controller_beats_the_energy_optimal_one_on_the_realistic_plant(prese
         no_handover[seed] = controller.planned_energy_kwh
         assert baselines.energy_lower_bound_kwh(seed, plant, handover=False) <= no_handover[seed]
     compared = 0
-    for swap_every, overlap, optimal in ((72, 0, preset_optimal["realistic"]), (72, 2, preset_optimal["realistic"]),
-                                         (None, 0, no_handover)):
+    for swap_every, overlap, optimal in ((72, 0, preset_optimal["realistic"]),
+                                         (72, 2, preset_optimal["realistic"]), (None, 0, no_handover)):
         policies = [baselines.FeedbackPolicy(plant, swap_every=swap_every, target_f=target, gain=gain,
                                              overlap_steps=overlap)
                     for target in (57.0, 59.0, 59.5) for gain in (0.5, 1.0)]
-        traces = baselines.run_episodes(baselines.StackedBatch(policies, len(seeds)), seeds * len(policies), plant)
+        traces = baselines.run_episodes(baselines.StackedBatch(policies, len(seeds)), seeds * len(policies),
+                                        plant)
         m = baselines.episode_metrics(traces, plant, reward)
         ok = (m["violation_steps"] == 0) & (traces["enabled"].sum(axis=2) == 1).all(axis=1)   # n_e = n_d
         energy = np.where(ok, m["energy_kwh"], np.inf).reshape(len(policies), len(seeds))
@@ -461,7 +468,8 @@ def _traces(enabled, temperature=None, initial=(True, False)):
     zeros = np.zeros((1, T))
     traces = {"enabled": enabled, "temperature_f": np.full((1, T), 55.0) if temperature is None else
               np.asarray(temperature, dtype=float)[None],
-              "power_kw": np.full((1, T), 100.0), "reward": np.ones((1, T)), "initial_enabled": np.array([initial])}
+              "power_kw": np.full((1, T), 100.0), "reward": np.ones((1, T)),
+              "initial_enabled": np.array([initial])}
     traces.update({f"reward_{k}": zeros + i for i, k in enumerate(baselines.TERMS)})
     return traces
 

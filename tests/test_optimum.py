@@ -1,6 +1,6 @@
-"""The optimum from both sides (optimum.py): the best schedule and setpoints found beat every fixed schedule and
-reach a local search; the return bound holds for every controller, every chiller pattern and setpoint of a short
-episode, and is not loose; the schedule DP maximises its model by brute force."""
+"""The optimum from both sides (optimum.py): the best schedule and setpoints found beat every fixed schedule
+and reach a local search; the return bound holds for every controller, every chiller pattern and setpoint of a
+short episode, and is not loose; the schedule DP maximises its model by brute force."""
 import numpy as np
 import pytest
 
@@ -13,14 +13,15 @@ PLANT = sim.PlantConfig()
 REALISTIC = sim.plant_preset("realistic")
 
 # every task the README reports: the paper's (and at alpha_h = 10), the realistic plant's, the long-swap one
-TASKS = [(PLANT, 30.0), (PLANT, 10.0), (REALISTIC, 30.0), (REALISTIC, 10.0), (REALISTIC, baselines.LONG_SWAP_ALPHA_H)]
+TASKS = [(PLANT, 30.0), (PLANT, 10.0), (REALISTIC, 30.0), (REALISTIC, 10.0),
+         (REALISTIC, baselines.LONG_SWAP_ALPHA_H)]
 REFERENCE_SEED = 10001   # where the PI setpoint law fell 306 short of a local search on the realistic plant
 
 
 @pytest.fixture(scope="module")
 def references():
-    """task index -> (best_schedule_return, scripted_swap_study rows) on REFERENCE_SEED, each task computed once
-    for the tests that share it."""
+    """task index -> (best_schedule_return, scripted_swap_study rows) on REFERENCE_SEED, each task computed
+    once for the tests that share it."""
     cache = {}
 
     def get(task):
@@ -38,13 +39,16 @@ def test_the_best_schedule_beats_every_periodic_schedule_of_every_overlap_on_the
     (plant, alpha_h), (best, rows) = TASKS[task], references(task)
     reward = sim.RewardConfig(alpha_h=alpha_h)
     K = baselines.handover_overlap_steps(plant)
-    assert {row["overlap_steps"] for row in rows} == set(range(K + 1))      # every overlap 0..K is in the family
+    # every overlap 0..K is in the family
+    assert {row["overlap_steps"] for row in rows} == set(range(K + 1))
     assert best["task_return"] >= max(row["task_return"] for row in rows) - 1e-9
-    assert best["task_return"] > best["never_swap_return"] >= rows[-1]["task_return"] - 1e-9   # never: its setpoints
-    assert best["held_steps"] == 0                                  # no start the DP chose was held by a lockout
-    assert best["dp_model_error"] < 1.0                             # the spaced DP's model is the simulator's here
+    # never: its setpoints
+    assert best["task_return"] > best["never_swap_return"] >= rows[-1]["task_return"] - 1e-9
+    assert best["held_steps"] == 0                             # no start the DP chose was held by a lockout
+    assert best["dp_model_error"] < 1.0                        # the spaced DP's model is the simulator's here
     # The returned numbers are the simulator's: the returned schedule and setpoints, replayed, give them back.
-    schedules = np.stack([baselines.handover_schedules(s, 144, ks) for s, ks in zip(best["starts"], best["overlaps"])])
+    schedules = np.stack([baselines.handover_schedules(s, 144, ks)
+                          for s, ks in zip(best["starts"], best["overlaps"])])
     replay = optimum.ScheduledSetpoints(plant, schedules, best["setpoints_f"])
     result = baselines.evaluate(replay, [REFERENCE_SEED], plant, None, reward)
     np.testing.assert_array_equal(result["episodes"]["task_return"], best["returns"])
@@ -75,17 +79,19 @@ def test_no_controller_beats_the_return_bound(task, references, preset_plans):
         energy_optimal = _Replay(preset_plans["paper" if plant == PLANT else "realistic"][seed][1])
         returns = [baselines.evaluate(controller, [seed], plant, None, reward)["mean"]["task_return"]
                    for controller in (baselines.HeuristicPolicy(plant, reward), energy_optimal)]
-        rows = reference_rows if seed == REFERENCE_SEED else baselines.scripted_swap_study([seed], plant=plant,
-                                                                                           reward=reward)
-        returns += [row["task_return"] for row in rows]                   # every periodic schedule of every overlap
+        rows = (reference_rows if seed == REFERENCE_SEED
+                else baselines.scripted_swap_study([seed], plant=plant, reward=reward))
+        # every periodic schedule of every overlap
+        returns += [row["task_return"] for row in rows]
         returns += best["returns"] if seed == REFERENCE_SEED else []      # the best found
         assert max(returns) <= bound
     assert bounds[1] - best["returns"][0] < 0.015 * bounds[1] + 50.0     # and the bound is not loose
 
 
-# A batched local search on the simulator (per-step setpoint moves of 1, 0.3, 0.1 and 0.03 °F, hand-over starts
-# moved by a step or deleted; 120 rounds), started from the previous reference's schedules and PI setpoints (4297.3
-# and 1678.9 there), found these returns on REFERENCE_SEED of the realistic plant, alpha_h = 30 and 10.
+# A batched local search on the simulator (per-step setpoint moves of 1, 0.3, 0.1 and 0.03 °F, hand-over
+# starts moved by a step or deleted; 120 rounds), started from the previous reference's schedules and PI
+# setpoints (4297.3 and 1678.9 there), found these returns on REFERENCE_SEED of the realistic plant,
+# alpha_h = 30 and 10.
 LOCAL_SEARCH = {30.0: 4602.99, 10.0: 1792.42}
 
 
@@ -95,7 +101,8 @@ def test_the_best_schedule_reaches_a_local_search_from_the_previous_reference(ta
 
 
 def test_the_best_schedule_is_deterministic():
-    scenario = sim.ScenarioConfig(episode_steps=36)              # 3 hours: the same code, a quarter of the time
+    # 3 hours: the same code, a quarter of the time
+    scenario = sim.ScenarioConfig(episode_steps=36)
     first, again = (optimum.best_schedule_return([REFERENCE_SEED], REALISTIC, scenario) for _ in range(2))
     for key in ("returns", "starts", "overlaps", "setpoints_f", "kinds", "never_swap_return", "dp_return"):
         assert again[key] == first[key]
@@ -103,7 +110,8 @@ def test_the_best_schedule_is_deterministic():
 
 @pytest.mark.parametrize("plant", [PLANT, REALISTIC])
 def test_the_return_bound_holds_for_every_chiller_pattern_and_setpoint_on_a_short_episode(plant):
-    """Brute force on a 4-step episode: every sequence of request patterns (none, 0, 1, both) at 38, 42 or 46 °F."""
+    """Brute force on a 4-step episode: every sequence of request patterns (none, 0, 1, both) at 38, 42
+    or 46 °F."""
     import itertools
     scenario, reward = sim.ScenarioConfig(episode_steps=4), sim.RewardConfig()
     patterns = np.array(list(itertools.product([False, True], repeat=8)), dtype=bool).reshape(-1, 4, 2)
@@ -123,7 +131,8 @@ def test_the_compressor_floor_is_below_every_running_compressor():
     for plant in (PLANT, REALISTIC):
         floor = optimum.compressor_floor_kw(condenser, plant)
         capacity, full_load = sim.chiller_curves(setpoints[None, :], condenser[:, None], plant)
-        least = sim.compressor_power_kw(0.0, capacity, full_load, plant).min(axis=1)   # any duty draws at least this
+        # any duty draws at least this
+        least = sim.compressor_power_kw(0.0, capacity, full_load, plant).min(axis=1)
         assert (floor <= least).all() and (floor >= 0.999 * least).all()
 
 
@@ -150,12 +159,14 @@ def test_the_schedule_dp_maximises_its_model_over_every_schedule_and_overlap_the
     plans = [(s, list(ks)) for mask in range(2 ** T) for s in [[u for u in range(T) if mask >> u & 1]]
              for ks in itertools.product(range(K + 1), repeat=len(s))]
     schedules = np.stack([baselines.handover_schedules(s, T, ks) for s, ks in plans])
-    traces = baselines.run_episodes(baselines.ScheduledFeedback(plant, schedules), [3] * len(plans), plant, scenario,
-                                 reward)
+    traces = baselines.run_episodes(baselines.ScheduledFeedback(plant, schedules), [3] * len(plans), plant,
+                                    scenario, reward)
     initial = np.array([[True, False]])
-    real_starts = lambda s, asked: all(not np.concatenate([initial, asked])[u, (j + 1) % 2] for j, u in enumerate(s))
+    real_starts = lambda s, asked: all(not np.concatenate([initial, asked])[u, (j + 1) % 2]
+                                       for j, u in enumerate(s))
+    # as the plant was asked, and every start a start of an idle chiller
     runnable = [p for p, ran, asked in zip(plans, traces["enabled"], schedules) if (ran == asked).all()
-                and real_starts(p[0], asked)]   # as the plant was asked, and every start a start of an idle chiller
+                and real_starts(p[0], asked)]
     base_nb, start_cost, _ = optimum.schedule_model([3], plant, scenario, reward)
     values = [optimum.schedule_model_return(s, base_nb[0], start_cost[0], reward, ks) for s, ks in runnable]
     locks = [sim._steps_to_cover(getattr(plant, f), plant.step_s) for f in ("min_start_to_start_s",
@@ -163,7 +174,8 @@ def test_the_schedule_dp_maximises_its_model_over_every_schedule_and_overlap_the
     starts, overlaps, value = optimum._schedule_dp(base_nb[0], start_cost[0], reward, *locks)
     assert (starts, overlaps) in runnable
     assert value == pytest.approx(max(values), abs=1e-9)
-    assert value == pytest.approx(optimum.schedule_model_return(starts, base_nb[0], start_cost[0], reward, overlaps))
+    assert value == pytest.approx(optimum.schedule_model_return(starts, base_nb[0], start_cost[0], reward,
+                                                                overlaps))
     # With a spacing rule (here 3, 2, 1 steps after a hand-over of overlap 0, 1, 2): the best spaced plan.
     spacing = [3, 2, 1][:K + 1]
     spaced = [i for i, (s, ks) in enumerate(runnable)
