@@ -806,10 +806,11 @@ class LearnerConfig:
                                       # next_obs. False leaves out those whose discount is 0: terminal or
                                       # horizon states, where the critic is never trained when they are
                                       # never a start state. The HLA (hvac_hrl.HLA_LEARNER, up to a third
-                                      # of whose next states are horizon states) sets False (README deviation
-                                      # 12 has what that measured). False needs non-terminal samples: on a
-                                      # one-step task (every discount 0) no row qualifies, so update()
-                                      # skips the policy step, warns once and counts it (policy_skipped).
+                                      # of whose next states are horizon states) sets False
+                                      # (docs/DEVIATIONS.md, deviation 12, has what that measured).
+                                      # False needs non-terminal samples: on a one-step task (every
+                                      # discount 0) no row qualifies, so update() skips the policy
+                                      # step, warns once and counts it (policy_skipped).
 
     def __post_init__(self):
         if isinstance(self.action_dim, list):

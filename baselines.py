@@ -268,7 +268,8 @@ def handover_overlap_steps(plant: sim.PlantConfig) -> int:
     The new chiller runs alongside the old one for floor((prestart_s + soft_load_s) / step_s) steps:
     its pre-start (no cooling) and soft-load (capacity rising to full) fill those steps, and what
     is left of the soft-load (under one step) falls in its first step alone, as the paper plant's
-    1-minute ramp does. Our choice for scripted swaps on soft-loading plants (README deviation 4).
+    1-minute ramp does. Our choice for scripted swaps on soft-loading plants (docs/DEVIATIONS.md,
+    deviation 4).
     """
     prestart = getattr(plant, "prestart_s", 0.0)
     soft_load = getattr(plant, "soft_load_s", getattr(plant, "ramp_s", 0.0))
@@ -1134,8 +1135,8 @@ def startup_sensitivity(seeds, startup_energies_kwh=(5.0, 10.0, 25.0, 50.0, 100.
                         soft_loads_s=(60.0, 300.0, 600.0, 900.0), lockouts=(False, True),
                         alpha_h_values=(30.0, 10.0, 3.0, 1.0, 0.3, 0.1, 0.03, 0.01), periods=SWAP_PERIODS,
                         base_plant=None, scenario=None, reward=None) -> dict:
-    """The reward's optimum as a function of start-up physics and of the balance weight (README deviation 4,
-    Fig. 10).
+    """The reward's optimum as a function of start-up physics and of the balance weight
+    (docs/DEVIATIONS.md, deviation 4, Fig. 10).
 
     No learning. For every cell, :func:`best_scripted_return` over ``periods``:
 

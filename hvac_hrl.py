@@ -1,6 +1,7 @@
 """The paper's method (§4.3) and its learned comparisons (§5.1) on our simulator: train and evaluate.
 
-Agents (``--agent``):
+The paper's agents (``--agent``; ``--help`` lists every registered name, the diagnosis's variants of
+``variants.py`` included):
     hrl    a high-level agent (HLA, discrete MPO) picks the chillers' enable pattern and a step goal k,
            the number of 5-minute steps the low-level agent (LLA, DMPO) then sets the setpoints for;
     marl   the same two agents, but the HLA picks the pattern on a fixed cadence of 12 steps (1 hour);
@@ -12,9 +13,9 @@ Rewards (paper §4.3, built from the env's ``info["reward_terms"]``, never recom
     flat agents: the task reward R(t), all four terms.
 
 What is inside, in reading order (the order of paper §4.3):
-    1. The agent registry (``AgentSpec``, ``register``, ``REGISTRY``): per agent its kind (flat, two-level,
-       fixed), learner presets, whether the HLA picks a step goal (HRL) or acts every hour (MARL), label
-       and colour. A new agent is one ``register`` call.
+    1. The agent registry (``AgentSpec``, ``register``, ``REGISTRY``): per agent its family (flat,
+       two-level, fixed), learner presets, whether the HLA picks a step goal (HRL) or acts every hour
+       (MARL), label and colour. A new agent is one ``register`` call.
     2. ``AgentConfig``: how an agent is built and trained, with the reward scales and their derivation;
        ``Profile``, ``PROFILES``, ``training_config``: the budgets of ``reproduce.py`` and of the command
        line, one source of truth.
@@ -250,7 +251,7 @@ class AgentConfig:
     sum_{j<144} 0.99^j = 76.5 steps' worth.
 
     ``lla_reward_scale`` = 0.1 was chosen from the discounted returns of R_LLA that scripted controllers
-    earn; README's deviation 11 has the measured table and the short trainings behind it
+    earn; docs/DEVIATIONS.md, deviation 11, has the measured table and the short trainings behind it
     (``tests/test_hvac_hrl.py::test_lla_returns_fit_the_support`` checks that they fit the support).
     The flat agents and the HLA use 0.05 (R(t): ~34 per step, ~130 over an episode at most).
     """

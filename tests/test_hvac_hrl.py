@@ -617,7 +617,7 @@ def test_the_last_lla_observation_carries_the_next_option_when_the_horizon_boots
 
 def test_lla_returns_fit_the_support():
     # The discounted R_LLA returns of controllers that run a chiller, scaled by lla_reward_scale,
-    # fit the critic's support [-150, 150] (README's deviation 11 has the full table).
+    # fit the critic's support [-150, 150] (docs/DEVIATIONS.md, deviation 11, has the full table).
     class RandomSetpoints:
         def reset(self, seed=None):
             self.rng = np.random.default_rng(seed)
@@ -679,7 +679,8 @@ def test_strict_json_writes_null_for_nan_and_infinity():
 
 def test_the_hla_keeps_its_own_policy_on_terminal_through_its_configuration(monkeypatch):
     """The general dmpo_discrete preset keeps ACME's policy_on_terminal=True; the HLA is built
-    with hvac_hrl.HLA_LEARNER (False, README deviation 12) unless AgentConfig.hla_learner overrides it."""
+    with hvac_hrl.HLA_LEARNER (False, docs/DEVIATIONS.md, deviation 12) unless AgentConfig.hla_learner
+    overrides it."""
     assert hvac_hrl.HLA_LEARNER == {"policy_on_terminal": False}
     built = {}
     real = agents.make_learner
