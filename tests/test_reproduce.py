@@ -44,7 +44,8 @@ def quick_run(tmp_path_factory):
 
 @contextlib.contextmanager
 def drawing_only(*names):
-    """A pipeline run under test that checks no figure draws only these (quick_run draws and checks them all)."""
+    """A pipeline run under test that checks no figure draws only these (quick_run draws and checks them
+    all)."""
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(figures, "FIGURES", {name: figures.FIGURES[name] for name in names})
         yield
@@ -63,11 +64,12 @@ def test_quick_run_draws_every_figure_as_a_valid_png(quick_run):
 def test_results_json_has_every_agent_metric_interval_and_verdict(quick_run):
     results = reproduce.read_json(str(quick_run / "results.json"))      # null read back as NaN
     expected = {"energy_kwh", "mean_power_kw", "violation_steps", "violation_degree_hours", "chiller_starts",
-                "handovers", "avg_chiller_off_time_h", "short_cycles", "zero_chiller_steps", "wrong_count_steps",
-                "task_return", "return_balance", "return_onoff", "return_power", "return_temperature"}
+                "handovers", "avg_chiller_off_time_h", "short_cycles", "zero_chiller_steps",
+                "wrong_count_steps", "task_return", "return_balance", "return_onoff", "return_power",
+                "return_temperature"}
     for part in reproduce.PARTS:
-        main = [name for name in reproduce.hvac_hrl.display_order()                  # the ablation variants of
-                if reproduce.hvac_hrl.REGISTRY[name].group == "main"]                # variants.py train when named
+        main = [name for name in reproduce.hvac_hrl.display_order()          # the ablation variants of
+                if reproduce.hvac_hrl.REGISTRY[name].group == "main"]        # variants.py train when named
         assert set(results["summary"][part]) == set(main)
         for agent, values in results["summary"][part].items():
             assert set(values) == expected | {"per_seed"}, agent
@@ -76,7 +78,8 @@ def test_results_json_has_every_agent_metric_interval_and_verdict(quick_run):
                 assert set(stats) == {"mean", "iqm", "ci_low", "ci_high"}
                 if np.isfinite(stats["mean"]):
                     assert stats["ci_low"] - 1e-9 <= stats["mean"] <= stats["ci_high"] + 1e-9, (agent, metric)
-            assert len(values["per_seed"]) == (1 if agent in reproduce.hvac_hrl.fixed_agents() else results["profile"]["train_seeds"])
+            assert len(values["per_seed"]) == (1 if agent in reproduce.hvac_hrl.fixed_agents()
+                                               else results["profile"]["train_seeds"])
     assert [c["id"] for c in results["claims"]] == [f"C{i}" for i in range(1, 9)]
     for claim in results["claims"]:
         assert claim["verdict"] in VERDICTS - {"not judged"}
@@ -93,7 +96,8 @@ def test_results_json_has_every_agent_metric_interval_and_verdict(quick_run):
     bound = results["reward_studies"]["upper_bound"]["task_return"]           # from both sides
     assert limits["return_upper_bound"] == bound >= limits["best_found_return"]
     assert limits["best_over_bound"] == pytest.approx(limits["best_found_return"] / bound)
-    assert limits["swap_value"] == pytest.approx(1 - limits["never_swap_return"] / limits["best_found_return"])
+    assert limits["swap_value"] == pytest.approx(
+        1 - limits["never_swap_return"] / limits["best_found_return"])
     assert {row["metric"] for row in results["improvements"]} >= {"energy_kwh"}
     for row in results["improvements"]:
         assert 0.0 <= row["ci_low"] <= row["p"] <= row["ci_high"] <= 1.0
@@ -134,7 +138,7 @@ def test_a_second_run_retrains_nothing_and_writes_the_same_bytes(quick_run, caps
     precious.write_text("precious")
     for path in (debris, precious):
         os.utime(path, (time.time() - 2 * 86400, time.time() - 2 * 86400))
-    for stage in ("energy_bounds", "reward_studies"):          # saved in eval/ by the first run: read, not rerun
+    for stage in ("energy_bounds", "reward_studies"):      # saved in eval/ by the first run: read, not rerun
         monkeypatch.setattr(reproduce, stage, lambda *args, **kwargs: pytest.fail("recomputed a saved study"))
     monkeypatch.setattr(reproduce.baselines, "evaluate", lambda *args, **kwargs: pytest.fail("re-evaluated"))
     with drawing_only("fig1"):
@@ -170,7 +174,8 @@ def test_a_corrupt_evaluation_or_checkpoint_is_reported_and_recomputed(quick_run
     with drawing_only("fig1"):
         reproduce.main(["--quick", "--out", str(quick_run), "--jobs", "2"])
     out = capsys.readouterr().out
-    assert f"checkpoint {checkpoint} cannot be used" in out and f"evaluation {evaluation} cannot be used" in out
+    assert (f"checkpoint {checkpoint} cannot be used" in out
+            and f"evaluation {evaluation} cannot be used" in out)
     assert f"saved study {bounds} cannot be used" in out
     assert "9 of 10 agents already" in out
     assert (quick_run / "results.json").read_bytes() == results     # retrained bit for bit
@@ -203,14 +208,16 @@ def test_print_jobs_lines_train_exactly_what_the_pipeline_finds(tmp_path, capsys
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     assert (tmp_path / "checkpoints" / f"{runs[0].key}.npz").exists()
-    reproduce.train_all(runs[:2], str(tmp_path / "checkpoints"), 1, reproduce.profile_of(reproduce.parse_args(["--quick"])))
+    reproduce.train_all(runs[:2], str(tmp_path / "checkpoints"), 1,
+                        reproduce.profile_of(reproduce.parse_args(["--quick"])))
     out = capsys.readouterr().out
     assert "1 of 2 agents already" in out and "estimate: " in out and "core-seconds" in out
 
 
 def test_print_jobs_into_a_closed_pipe_exits_quietly(tmp_path):
     # the reader is gone before the first line is written (as `| head -1` is, by the last ones)
-    process = subprocess.Popen([sys.executable, "reproduce.py", "--quick", "--out", str(tmp_path), "--print-jobs"],
+    process = subprocess.Popen([sys.executable, "reproduce.py", "--quick", "--out", str(tmp_path),
+                                "--print-jobs"],
                                cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     process.stdout.close()
     err = process.stderr.read().decode()
@@ -221,7 +228,8 @@ def test_print_jobs_into_a_closed_pipe_exits_quietly(tmp_path):
 def test_the_time_estimate_comes_from_the_measured_trainings():
     default = hvac_hrl.PROFILES["default"]
     runs = reproduce.plan_runs(default)
-    measured = sum(hvac_hrl.spec(r.agent).measured[("default", r.part)] for r in runs)   # the registry's entries
+    measured = sum(hvac_hrl.spec(r.agent).measured[("default", r.part)]      # the registry's entries
+                   for r in runs)
     assert sum(reproduce.estimated_core_s(r, default)[0] for r in runs) == pytest.approx(measured)
     assert all(reproduce.estimated_core_s(r, default)[1] for r in runs)
     line = reproduce.training_estimate(runs, 2, default)
@@ -233,7 +241,8 @@ def test_the_time_estimate_comes_from_the_measured_trainings():
     first = [r for r in runs if r.part == "main" and r.agent == "ddpg"][0]
     assert reproduce.estimated_core_s(main, default)[0] == pytest.approx(
         hvac_hrl.spec("ddpg").measured[("default", "main")] * trained(main) / trained(first))
-    odd = reproduce.dataclasses.replace(runs[0], config=reproduce.dataclasses.replace(runs[0].config, num_envs=3))
+    odd = reproduce.dataclasses.replace(runs[0],
+                                        config=reproduce.dataclasses.replace(runs[0].config, num_envs=3))
     seconds, measured_odd = reproduce.estimated_core_s(odd, default)
     assert not measured_odd and seconds == pytest.approx(trained(odd) * default.estimate_s_per_step)
     assert "1 of them with no measured time: estimated from the profile's" in \
@@ -253,7 +262,8 @@ def test_results_timings_and_logs_are_strict_json(quick_run):
         _strict_loads(path.read_text())
     results = reproduce.read_json(str(quick_run / "results.json"))
     raw = _strict_loads((quick_run / "results.json").read_text())
-    assert raw["profile"]["limited_steps"] is None and results["profile"]["limited_steps"] is None   # None: none
+    assert (raw["profile"]["limited_steps"] is None
+            and results["profile"]["limited_steps"] is None)   # None: none
     for part in reproduce.PARTS:       # an undefined statistic is null in the file and NaN when read back
         for agent, values in raw["summary"][part].items():
             for metric, stats in values.items():
@@ -265,8 +275,8 @@ def test_results_timings_and_logs_are_strict_json(quick_run):
 
 def test_write_json_round_trips_nan_and_infinity_through_null(tmp_path):
     data = {"a": float("nan"), "b": [1.0, float("inf"), -float("inf")], "arr": np.array([np.nan, 2.0]),
-            "c": {"interval": [float("nan"), 3.0], "x": np.float32("nan")}, "interval": None, "limited_steps": None,
-            "n": np.int64(4), "s": "text"}
+            "c": {"interval": [float("nan"), 3.0], "x": np.float32("nan")}, "interval": None,
+            "limited_steps": None, "n": np.int64(4), "s": "text"}
     path = str(tmp_path / "x.json")
     files.write_json(path, data)
     raw = _strict_loads(open(path).read())
@@ -274,13 +284,16 @@ def test_write_json_round_trips_nan_and_infinity_through_null(tmp_path):
     back = reproduce.read_json(path)
     assert np.isnan(back["a"]) and back["b"][0] == 1.0 and np.isnan(back["b"][1]) and np.isnan(back["b"][2])
     assert np.isnan(back["arr"][0]) and np.isnan(back["c"]["interval"][0]) and np.isnan(back["c"]["x"])
-    assert back["interval"] is None and back["limited_steps"] is None and back["n"] == 4 and back["s"] == "text"
+    assert (back["interval"] is None and back["limited_steps"] is None and back["n"] == 4
+            and back["s"] == "text")
 
 
 def test_ctrl_c_prints_one_line_and_exits_130(tmp_path):
-    process = subprocess.Popen([sys.executable, "reproduce.py", "--quick", "--out", str(tmp_path), "--jobs", "1"],
+    process = subprocess.Popen([sys.executable, "reproduce.py", "--quick", "--out", str(tmp_path),
+                                "--jobs", "1"],
                                cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                               env=dict(os.environ, OPENBLAS_NUM_THREADS="1"), preexec_fn=sigint_as_in_a_terminal)
+                               env=dict(os.environ, OPENBLAS_NUM_THREADS="1"),
+                               preexec_fn=sigint_as_in_a_terminal)
     deadline = time.time() + 60
     while not list((tmp_path / "checkpoints").glob("*")) and time.time() < deadline:
         time.sleep(0.1)       # training has started once its folder fills
@@ -304,8 +317,9 @@ def test_help_explains_every_flag(capsys):
     with pytest.raises(SystemExit):
         reproduce.main(["--help"])
     text = capsys.readouterr().out
-    for flag in ("--profile", "--quick", "--plant", "--chillers", "--n-desired", "--reward", "--out", "--agents",
-                 "--eval-seeds", "--steps", "--train-seeds", "--jobs", "--only", "--print-jobs", "--train-run"):
+    for flag in ("--profile", "--quick", "--plant", "--chillers", "--n-desired", "--reward", "--out",
+                 "--agents", "--eval-seeds", "--steps", "--train-seeds", "--jobs", "--only", "--print-jobs",
+                 "--train-run"):
         assert flag in text
 
 
@@ -319,7 +333,8 @@ def test_help_explains_every_flag(capsys):
                                         (["--agents", ","], "--agents takes names"),
                                         (["--steps", "100000001"], "--steps must be in 1..100,000,000"),
                                         (["--steps", "99999999999999"], "--steps must be in 1..100,000,000"),
-                                        (["--print-jobs", "--train-run", "x"], "--print-jobs lists the trainings"),
+                                        (["--print-jobs", "--train-run", "x"],
+                                         "--print-jobs lists the trainings"),
                                         (["--quick", "--profile", "paper"], "--quick is --profile quick"),
                                         (["--plant", "nosuch"], "invalid choice")])
 def test_bad_flags_are_refused(argv, match, capsys):
@@ -338,7 +353,8 @@ def test_train_run_of_an_unknown_name_says_where_names_come_from(tmp_path):
 # Statistics and claim rules
 # ---------------------------------------------------------------------------
 def bootstrap_ci(values, rng):
-    """Mean and 95% bootstrap interval of one (training seeds, evaluation episodes) matrix (claims.Bootstrap)."""
+    """Mean and 95% bootstrap interval of one (training seeds, evaluation episodes) matrix
+    (claims.Bootstrap)."""
     values = np.atleast_2d(np.asarray(values, dtype=float))
     return claims.Bootstrap(values.shape[1], rng).interval(claims._mean, values)
 
@@ -375,8 +391,9 @@ def test_probability_of_improvement():
 
 @pytest.mark.parametrize("low,high,op,threshold,verdict", [
     (0.06, 0.09, ">=", 0.05, "holds"), (0.01, 0.04, ">=", 0.05, "does not hold"),
-    (0.03, 0.07, ">=", 0.05, "inconclusive"), (0.0, 0.0, "<=", 0.0, "holds"), (0.0, 0.4, "<=", 0.0, "inconclusive"),
-    (0.2, 0.4, "<=", 0.0, "does not hold"), (0.5, 0.5, "<", 0.5, "does not hold"), (0.1, 0.4, "<", 0.5, "holds")])
+    (0.03, 0.07, ">=", 0.05, "inconclusive"), (0.0, 0.0, "<=", 0.0, "holds"),
+    (0.0, 0.4, "<=", 0.0, "inconclusive"), (0.2, 0.4, "<=", 0.0, "does not hold"),
+    (0.5, 0.5, "<", 0.5, "does not hold"), (0.1, 0.4, "<", 0.5, "holds")])
 def test_a_condition_is_judged_on_its_whole_interval(low, high, op, threshold, verdict):
     assert claims.Condition("x", (low + high) / 2, low, high, op, threshold).verdict == verdict
 
@@ -394,14 +411,15 @@ def test_claims_about_agents_not_trained_are_not_judged():
     assert judged[6].verdict == "holds"
 
 
-def test_an_agent_registered_at_run_time_is_trained_evaluated_tabled_and_plotted(quick_run, tmp_path, monkeypatch,
-                                                                                   capsys):
+def test_an_agent_registered_at_run_time_is_trained_evaluated_tabled_and_plotted(quick_run, tmp_path,
+                                                                                   monkeypatch, capsys):
     """One register(...) call is the whole edit: a flat agent on the DMPO preset under a new name, run in a
     folder that holds another run's evaluations and studies (of HBP, the optimal controller, the rewards)."""
     shutil.copytree(quick_run / "eval", tmp_path / "eval")
     hvac_hrl = reproduce.hvac_hrl
     monkeypatch.setattr(hvac_hrl, "REGISTRY", dict(hvac_hrl.REGISTRY))     # undone after the test
-    hvac_hrl.register("dmpo_twin", "flat", "DMPO twin", "#17becf", preset="dmpo")   # no display order, no timing
+    hvac_hrl.register("dmpo_twin", "flat", "DMPO twin", "#17becf",
+                      preset="dmpo")                                    # no display order, no timing
     texts = {}
     save = figures._save
 
@@ -413,10 +431,11 @@ def test_an_agent_registered_at_run_time_is_trained_evaluated_tabled_and_plotted
     with drawing_only(*plotted):
         reproduce.main(["--quick", "--agents", "dmpo_twin", "--out", str(tmp_path), "--jobs", "1"])
     assert "2 of them with no measured time: estimated from the profile's" in capsys.readouterr().out
-    assert hvac_hrl.display_order().index("dmpo_twin") == hvac_hrl.display_order().index("dmpo") + 1   # its family
+    assert (hvac_hrl.display_order().index("dmpo_twin")
+            == hvac_hrl.display_order().index("dmpo") + 1)                                   # its family
     names = [p.name for p in (tmp_path / "checkpoints").glob("dmpo_twin_*.npz")]
     assert sorted(n.split("_seed")[0] for n in names) == ["dmpo_twin_limited", "dmpo_twin_main"]   # trained
-    assert list((tmp_path / "eval").glob("dmpo_twin_main_seed0_*.npz"))                              # evaluated
+    assert list((tmp_path / "eval").glob("dmpo_twin_main_seed0_*.npz"))                            # evaluated
     controller = hvac_hrl.load_controller(str((tmp_path / "checkpoints") / sorted(names)[0]))
     assert isinstance(controller, hvac_hrl.FlatController) and controller.learner.config.preset == "dmpo"
     results = json.loads((tmp_path / "results.json").read_text())
@@ -429,7 +448,8 @@ def test_an_agent_registered_at_run_time_is_trained_evaluated_tabled_and_plotted
 
 
 def test_no_claims_verdict_or_text_changes_when_an_agent_is_added(quick_run, monkeypatch):
-    """Every claim names the agents it compares (C8 too), so a new agent in the run leaves each verdict alone."""
+    """Every claim names the agents it compares (C8 too), so a new agent in the run leaves each verdict
+    alone."""
     args = reproduce.parse_args(["--quick"])
     runs = reproduce.plan_runs(reproduce.profile_of(args))
     evals = reproduce.evaluate_all(runs, args.task, str(quick_run / "checkpoints"), str(quick_run / "eval"),
@@ -480,7 +500,8 @@ def test_the_task_selects_its_own_output_folder():
 def test_ctrl_c_while_the_pool_starts_prints_one_line_and_no_traceback(tmp_path, delay_s):
     # A terminal's Ctrl-C reaches the whole process group: the main process and the manager and workers it is
     # spawning. Send it as soon as training starts (the manager and the pool are being started then).
-    process = subprocess.Popen([sys.executable, "reproduce.py", "--quick", "--out", str(tmp_path), "--jobs", "2"],
+    process = subprocess.Popen([sys.executable, "reproduce.py", "--quick", "--out", str(tmp_path),
+                                "--jobs", "2"],
                                cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                start_new_session=True, preexec_fn=sigint_as_in_a_terminal,
                                env=dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1"))
@@ -513,7 +534,8 @@ def test_a_bad_reward_exits_2_naming_it_before_any_work(item, match, tmp_path, c
     assert not (tmp_path / "x").exists()
     import hvac_hrl
     with pytest.raises(SystemExit) as exit_:
-        hvac_hrl.main(["--agent", "hrl", "--profile", "quick", "--reward", item, "--out", str(tmp_path / "y")])
+        hvac_hrl.main(["--agent", "hrl", "--profile", "quick", "--reward", item, "--out",
+                       str(tmp_path / "y")])
     assert exit_.value.code == 2 and match in capsys.readouterr().err
 
 
@@ -522,7 +544,7 @@ def test_the_reward_is_in_every_name_the_folder_and_the_job_lines(capsys):
     paper = reproduce.plan_runs(profile, reproduce.Task())
     ten = reproduce.plan_runs(profile, reproduce.Task(reward_changes=(("alpha_h", 10.0),)))
     assert {r.key for r in paper}.isdisjoint({r.key for r in ten})
-    assert reproduce.Task(reward_changes=(("alpha_h", 30),)) == reproduce.Task()     # the default is no change
+    assert reproduce.Task(reward_changes=(("alpha_h", 30),)) == reproduce.Task()    # the default is no change
     args = reproduce.parse_args(["--plant", "realistic", "--reward", "alpha_h=10"])
     assert args.out == "results_realistic_alpha_h10" and args.task.reward.alpha_h == 10.0
     assert reproduce.parse_args(["--reward", "lambda_h=3", "--reward", "alpha_h=10"]).out == \
@@ -551,7 +573,8 @@ def sibling_runs(quick_run, tmp_path_factory):
     before = {p.name for p in (ten / "checkpoints").glob("*.npz")}
     shutil.copytree(paper / "eval", ten / "eval")          # nor its evaluations and studies
     with drawing_only("fig1"):
-        reproduce.main(["--quick", "--reward", "alpha_h=10", "--agents", "hrl", "--out", str(ten), "--jobs", "2"])
+        reproduce.main(["--quick", "--reward", "alpha_h=10", "--agents", "hrl", "--out", str(ten),
+                        "--jobs", "2"])
     realistic = root / "results_realistic_alpha_h10"
     reproduce.main(["--quick", "--plant", "realistic", "--reward", "alpha_h=10", "--agents", SIBLING_AGENTS,
                     "--out", str(realistic), "--jobs", "2"])   # every figure, on another plant and reward
@@ -578,7 +601,7 @@ def test_a_quick_run_at_a_new_reward_records_it(sibling_runs):
     assert results["reward_changes"] == {"alpha_h": 10.0}
     swap = results["reward_studies"]["swap"]
     assert results["best_scripted_swap_min"] == max(swap, key=lambda r: r["task_return"])["swap_every_min"]
-    assert results["best_scripted_swap_min"] >= 60.0         # on this task the scripted optimum is not cycling
+    assert results["best_scripted_swap_min"] >= 60.0        # on this task the scripted optimum is not cycling
     text = (sibling_runs["realistic"] / "RESULTS.md").read_text()
     assert "but alpha_h = 10" in text.split("\n")[2]
 
@@ -593,7 +616,8 @@ def test_fig11_and_tasks_md_gather_the_sibling_runs(sibling_runs):
     for t in tasks:        # what Fig. 11 needs, written by every run
         r = t["results"]
         assert r["limits"]["best_found_return"] >= r["limits"]["best_scripted_return"]
-        pairs = [("hrl", "dmpo"), ("hrl", "marl"), ("marl", "dmpo")] if r["agents"] != ["hrl"] else []   # HRL alone
+        pairs = ([("hrl", "dmpo"), ("hrl", "marl"), ("marl", "dmpo")] if r["agents"] != ["hrl"]
+                 else [])                                                                   # HRL alone
         assert [(row["x"], row["y"]) for row in r["return_improvements"]] == pairs
         for row in r["return_improvements"]:
             assert 0.0 <= row["ci_low"] <= row["p_x_higher"] <= row["ci_high"] <= 1.0
@@ -602,7 +626,8 @@ def test_fig11_and_tasks_md_gather_the_sibling_runs(sibling_runs):
     text = (realistic / "TASKS.md").read_text()
     for name in ("paper", "alpha_h10", "realistic_alpha_h10"):
         assert f"| {name} |" in text
-    assert [row.split(" | ")[2] for row in text.splitlines() if row.startswith("| alpha_h10 |") and "best found" not in row
+    assert [row.split(" | ")[2] for row in text.splitlines() if row.startswith("| alpha_h10 |")
+            and "best found" not in row
             and "P(" not in row] == ["HRL"]                 # a task run with some agents is tabled with those
     rows = [row for row in text.splitlines() if row.startswith("| realistic_alpha_h10 |")]
     assert sum("| HRL |" in row for row in rows) == 1 and sum("P(HRL > DMPO)" in row for row in rows) == 1
@@ -622,7 +647,8 @@ def test_p_hrl_above_x_in_return_is_the_probability_of_improvement_reversed():
 
 def test_a_claims_rule_text_and_verdict_come_from_the_same_threshold():
     c4 = next(s for s in claims.CLAIMS if s.id == "C4")
-    assert "energy saving of HRL vs DMPO >= 0.05" in c4.rule() and "energy saving of HRL vs HBP >= 0.085" in c4.rule()
+    assert ("energy saving of HRL vs DMPO >= 0.05" in c4.rule()
+            and "energy saving of HRL vs HBP >= 0.085" in c4.rule())
     stricter = reproduce.dataclasses.replace(
         c4, checks=(reproduce.dataclasses.replace(c4.checks[0], threshold=0.07),) + c4.checks[1:])
     assert "HRL vs DMPO >= 0.07" in stricter.rule() and "0.05" not in stricter.rule()
@@ -656,7 +682,8 @@ def test_a_quick_run_says_next_to_every_verdict_that_it_is_a_smoke_test(quick_ru
     assert "is a smoke test" in text
     console = (quick_run / "console.txt").read_text()
     verdict_lines = [row for row in console.splitlines() if re.match(r"\s+C\d+ ", row)]
-    assert len(verdict_lines) == len(claim_lines) and all(reports.SMOKE_TEST_MARK in row for row in verdict_lines)
+    assert (len(verdict_lines) == len(claim_lines)
+            and all(reports.SMOKE_TEST_MARK in row for row in verdict_lines))
     assert "smoke test" in console.split(verdict_lines[0])[0]
 
 
@@ -670,10 +697,12 @@ def test_the_default_and_paper_profiles_carry_no_smoke_test_mark_unless_their_bu
     assert reports.smoke_test_mark("default", profile(["--steps", "5000"])) == reports.SMOKE_TEST_MARK
     assert reports.smoke_test_mark("paper", profile(["--profile", "paper", "--train-seeds", "2"])) == ""
     reason = reports.smoke_test_reason("default", profile(["--steps", "5000"]))
-    assert reason == "this run trains on 5,000 env steps per main training, fewer than the default profile's 200,000"
+    assert reason == ("this run trains on 5,000 env steps per main training, fewer than the default "
+                      "profile's 200,000")
     judged = [{"id": "C1", "claim": "x", "rule": "r", "verdict": "holds", "conditions": [], "note": ""}]
     text = "\n".join(reports._claims_markdown(judged, "default", profile(["--steps", "5000"])))
-    assert "**This run trains on 5,000 env steps per main training, fewer than the default profile's 200,000, a" in text
+    assert ("**This run trains on 5,000 env steps per main training, fewer than the default profile's "
+            "200,000, a") in text
     assert reports.SMOKE_TEST_MARK in text
     assert not any(reports.SMOKE_TEST_MARK in row for row in reports._claims_markdown(judged, "paper"))
     assert any(reports.SMOKE_TEST_MARK in row for row in reports._claims_markdown(judged, "quick"))
@@ -683,7 +712,8 @@ def test_a_default_profile_run_cut_to_few_steps_is_marked_in_results_md(quick_ru
     results = reproduce.read_json(str(quick_run / "results.json"))
     timings = reproduce.read_json(str(quick_run / "timings.json"))
     text = reports.results_markdown(dict(results, profile_name="default"), timings)   # as --steps 2304 would
-    assert "This run trains on 2,304 env steps per main training, fewer than the default profile's 200,000" in text
+    assert ("This run trains on 2,304 env steps per main training, fewer than the default profile's "
+            "200,000") in text
     claim_lines = [row for row in text.splitlines() if re.match(r"\| C\d+:", row)]
     assert claim_lines and all(reports.SMOKE_TEST_MARK in row for row in claim_lines)
 
@@ -742,14 +772,15 @@ def test_results_md_speaks_of_the_task_reward_and_fig11_skips_incomparable_folde
 # Faults: files of someone else, files read back, pipes, flags
 # ---------------------------------------------------------------------------
 def test_an_out_holding_files_this_program_did_not_write_is_refused(tmp_path, capsys):
-    """reproduce.py --quick --out docs rewrote a tracked docs/TASKS.md: a folder of someone else's files, with no
-    marker of an earlier run, is refused before any work, unless --force."""
+    """reproduce.py --quick --out docs rewrote a tracked docs/TASKS.md: a folder of someone else's files, with
+    no marker of an earlier run, is refused before any work, unless --force."""
     docs = tmp_path / "docs"
     docs.mkdir()
     (docs / "TUTORIAL.md").write_text("mine")
     with pytest.raises(SystemExit) as stop:
         reproduce.main(["--quick", "--agents", "ddpg", "--out", str(docs)])
-    assert "holds files this program did not write ('TUTORIAL.md')" in str(stop.value) and "--force" in str(stop.value)
+    assert ("holds files this program did not write ('TUTORIAL.md')" in str(stop.value)
+            and "--force" in str(stop.value))
     assert sorted(p.name for p in docs.iterdir()) == ["TUTORIAL.md"]          # nothing written
     reproduce.check_out(str(docs), force=True)                               # --force writes into it anyway
     assert (docs / files.MARKER).exists() and (docs / "TUTORIAL.md").read_text() == "mine"
@@ -797,7 +828,8 @@ CHECKPOINT_FAULTS = {
         _one(c, "ddpg_main_*.npz"), _one(c, "dmpo_main_*.npz"))),
     "DMPO's weights times 10": ("checksum", lambda c: _edit_npz(
         _one(c, "dmpo_main_*.npz"), lambda a: _scaled(a, "flat/policy.W0", 10.0))),
-    "a log that is a JSON list": ("not a keyed file", lambda c: _one(c, "dmpo_main_*_log.json").write_text("[1, 2]")),
+    "a log that is a JSON list": ("not a keyed file",
+                                  lambda c: _one(c, "dmpo_main_*_log.json").write_text("[1, 2]")),
     "a log with one extra return": ("checksum", lambda c: _edit_json(
         _one(c, "dmpo_main_*_log.json"), lambda d: d["episode_return"].append(1.0))),
     "a log whose return is 1e9": ("checksum", lambda c: _edit_json(
@@ -849,8 +881,9 @@ def test_an_evaluation_that_is_not_this_runs_is_reported_not_used(copied_run, ca
     words, corrupt = EVALUATION_FAULTS[fault]
     corrupt(copied_run / "eval")
     args = reproduce.parse_args(["--quick"])
-    runs = [r for r in reproduce.plan_runs(reproduce.profile_of(args)) if r.agent == "dmpo" and r.part == "main"]
-    with pytest.raises(SystemExit, match="missing or unusable"):                    # load_only: nothing recomputed
+    runs = [r for r in reproduce.plan_runs(reproduce.profile_of(args))
+            if r.agent == "dmpo" and r.part == "main"]
+    with pytest.raises(SystemExit, match="missing or unusable"):            # load_only: nothing recomputed
         reproduce.evaluate_all(runs, args.task, str(copied_run / "checkpoints"), str(copied_run / "eval"),
                                reproduce._eval_seeds(reproduce.profile_of(args)), load_only=True)
     out = capsys.readouterr().out
@@ -858,7 +891,8 @@ def test_an_evaluation_that_is_not_this_runs_is_reported_not_used(copied_run, ca
 
 
 STUDY_FAULTS = {
-    "bounds of NaN": ("bounds", "checksum", lambda d: d.__setitem__("bounds_kwh", [None] * len(d["bounds_kwh"]))),
+    "bounds of NaN": ("bounds", "checksum",
+                      lambda d: d.__setitem__("bounds_kwh", [None] * len(d["bounds_kwh"]))),
     "one bound (signed)": ("bounds", "wrong structure", "[1.0]"),
     "bounds as a string (signed)": ("bounds", "wrong structure", '"many"'),
     "reward studies {}": ("reward_studies", "another key", lambda d: d.clear()),
@@ -906,12 +940,13 @@ def _first_line_then_close(command, cwd):
     return process.wait(timeout=300), err
 
 
-def test_a_closed_stdout_loses_no_result_and_ends_every_command_quietly(tmp_path):
-    """`reproduce.py --quick | head -1` trained, evaluated and drew, then died of BrokenPipeError before writing
-    results.json; hvac_hrl.py, baselines.py and bench.py died the same way."""
+def test_a_closed_stdout_loses_no_result_and_ends_every_command_quietly(quick_run, tmp_path):
+    """`reproduce.py --quick | head -1` trained, evaluated and drew, then died of BrokenPipeError before
+    writing results.json; hvac_hrl.py, baselines.py and bench.py died the same way."""
     out = tmp_path / "run"
-    status, err = _first_line_then_close([sys.executable, "reproduce.py", "--quick", "--agents", "ddpg", "--out",
-                                          str(out), "--jobs", "1"], ROOT)
+    shutil.copytree(quick_run / "eval", out / "eval")   # the same task's bounds and studies: only DDPG is new
+    status, err = _first_line_then_close([sys.executable, "reproduce.py", "--quick", "--agents", "ddpg",
+                                          "--out", str(out), "--jobs", "1"], ROOT)
     assert status == files.SIGPIPE_STATUS and "Traceback" not in err and "BrokenPipe" not in err, err
     for name in ("results.json", "timings.json", "RESULTS.md", "TASKS.md", "fig11_across_tasks.png"):
         assert (out / name).exists(), name
@@ -920,7 +955,8 @@ def test_a_closed_stdout_loses_no_result_and_ends_every_command_quietly(tmp_path
                     ["baselines.py", "--seeds", "1"], ["bench.py", "--only", "env_single", "--repeats", "1"],
                     ["reproduce.py", "--only", "fig1", "--out", str(out)]):
         status, err = _first_line_then_close([sys.executable] + command, ROOT)
-        assert status in (0, files.SIGPIPE_STATUS) and "Traceback" not in err and "Exception" not in err, (command, err)
+        assert (status in (0, files.SIGPIPE_STATUS) and "Traceback" not in err
+                and "Exception" not in err), (command, err)
     assert list((tmp_path / "one").glob("ddpg_main_seed0_*.npz"))               # the training was saved
 
 

@@ -58,7 +58,8 @@ def test_a_block_that_ends_inside_an_indented_block_ends_with_a_blank_line():
 
 
 class PromptConsole(code.InteractiveConsole):
-    """The standard prompt's reader (``code.InteractiveConsole``) that records errors instead of printing them."""
+    """The standard prompt's reader (``code.InteractiveConsole``) that records errors instead of printing
+    them."""
 
     def __init__(self, namespace: dict):
         super().__init__(locals=namespace)
@@ -90,12 +91,14 @@ def paste_blocks(text: str, filename: str) -> dict:
 
 
 MARK = "@@ end of block @@"     # printed after each block by the test (not by the tutorial), to split stdout
-EXTRA_LINES = 20                # what a block may print beyond the output its text shows (a flood is hundreds)
+EXTRA_LINES = 20                # what a block may print beyond the output its text shows (a flood is
+                                # hundreds)
 TEXT_AFTER = re.compile(r"^```python\n.*?^```\s*\n+```text\n(.*?)^```", re.DOTALL | re.MULTILINE)
 
 
 def shown_output_lines(text: str) -> list:
-    """Per python block, the lines of the ```text block right after it (what the tutorial shows it prints), or 0."""
+    """Per python block, the lines of the ```text block right after it (what the tutorial shows it
+    prints), or 0."""
     shown = {m.start(): m.group(1).count("\n") for m in TEXT_AFTER.finditer(text)}
     return [shown.get(m.start(), 0) for m in BLOCK.finditer(text)]
 
@@ -137,7 +140,8 @@ def test_every_block_pastes_into_a_real_python3_prompt_in_order(monkeypatch):
     assert len(printed) == len(blocks)
     floods = [f"docs/TUTORIAL.md:{line} printed {n} lines" for (line, _), n, s in zip(blocks, printed, shown)
               if n > s + EXTRA_LINES]
-    assert not floods, "a block floods the prompt (a bare call in a loop echoes its value?): " + "; ".join(floods)
+    assert not floods, ("a block floods the prompt (a bare call in a loop echoes its value?): "
+                        + "; ".join(floods))
 
 
 def test_the_line_count_sees_a_flood():
@@ -149,10 +153,12 @@ def test_the_line_count_sees_a_flood():
 
 
 def test_the_real_prompt_reports_what_the_tutorial_test_looks_for():
-    """The errors paste_into_python3 must see: a top-level line right after an indented block, a failed assert."""
+    """The errors paste_into_python3 must see: a top-level line right after an indented block, a failed
+    assert."""
     done, errors, _ = paste_into_python3("```python\nfor i in range(2):\n    x = i\ny = x\n```\n")
     assert any("SyntaxError" in line for line in errors)
-    done, errors, _ = paste_into_python3("```python\nx = 2\n```\n```python\nassert x == 3\nprint('on')\n```\n")
+    done, errors, _ = paste_into_python3("```python\nx = 2\n```\n"
+                                         "```python\nassert x == 3\nprint('on')\n```\n")
     assert any("AssertionError" in line for line in errors) and "on" in done.stdout   # the prompt goes on
 
 
@@ -190,7 +196,8 @@ def test_read_next_names_exist_and_are_public():
         target = importlib.import_module(module_name)
         for part in path.split("."):
             assert not part.startswith("_"), f"{module_name}.{path}: send the reader to public names"
-            assert hasattr(target, part), f"docs/TUTORIAL.md points at {module_name}.{path}, which does not exist"
+            assert hasattr(target, part), (f"docs/TUTORIAL.md points at {module_name}.{path}, "
+                                           "which does not exist")
             target = getattr(target, part)
 
 
@@ -214,5 +221,6 @@ def test_every_name_the_symbol_table_and_the_pseudocode_cite_exists():
         target = importlib.import_module(module_name)
         for part in path.split("."):
             target = instances.get(target, target) if not hasattr(target, part) else target
-            assert hasattr(target, part), f"docs/PAPER_TO_CODE.md cites {module_name}.{path}, which does not exist"
+            assert hasattr(target, part), (f"docs/PAPER_TO_CODE.md cites {module_name}.{path}, "
+                                           "which does not exist")
             target = getattr(target, part)
