@@ -281,20 +281,30 @@ def _check_structure(check, content):
 MARKER = ".hvac-hrl"     # a file this program leaves in every folder it writes: "an earlier run of ours"
 
 
-def _foreign(path: str, ours) -> list:
-    """The entries of folder ``path`` that are neither the marker nor named like ``ours`` (glob-style
-    patterns of what the program writes there)."""
+def _entries(path: str, ours) -> tuple:
+    """(the entries of folder ``path`` this program did not write, those of them named like ``ours``:
+    glob-style patterns of what the program writes there, which a write would replace). Written by it: the
+    marker, its temporaries, and folders named like ``ours`` that hold a marker (a copied checkpoints/)."""
     import fnmatch
-    return sorted(name for name in os.listdir(path) if name != MARKER and not TMP_PATTERN.match(name)
-                  and not any(fnmatch.fnmatch(name, pattern) for pattern in ours))
+
+    def named_ours(name):
+        return any(fnmatch.fnmatch(name, pattern) for pattern in ours)
+    names = sorted(name for name in os.listdir(path) if name != MARKER and not TMP_PATTERN.match(name)
+                   and not (named_ours(name) and os.path.isfile(os.path.join(path, name, MARKER))))
+    return names, [name for name in names if named_ours(name)]
+
+
+def _shown(names: list) -> str:
+    return ", ".join(repr(name) for name in names[:3]) + (", ..." if len(names) > 3 else "")
 
 
 def out_folder_problem(path: str, flag: str = "--out", ours=(), force: bool = False) -> str | None:
     """None if ``path`` is (or can be made) a folder this process may write its files into, else why not.
 
     Refused: a broken symbolic link, a file, a folder that cannot be written, and (unless ``force``) a
-    folder that holds files this program did not write: one with neither :data:`MARKER` nor only entries
-    named like ``ours``. A folder that passes gets the marker.
+    folder without :data:`MARKER` that holds anything: without the marker nothing in it was written by
+    this program, even a file named like ``ours`` (a user's own RESULTS.md, say), so the message names
+    those that a write would replace. A folder that passes gets the marker.
     """
     if os.path.islink(path) and not os.path.exists(path):
         return f"{flag} {path!r} is a broken symbolic link (to {os.readlink(path)!r})"
@@ -302,12 +312,13 @@ def out_folder_problem(path: str, flag: str = "--out", ours=(), force: bool = Fa
         return f"{flag} {path!r} is a file, not a folder"
     try:
         if os.path.isdir(path) and not force and not os.path.exists(os.path.join(path, MARKER)):
-            foreign = _foreign(path, ours)
+            foreign, replaced = _entries(path, ours)
             if foreign:
-                shown = ", ".join(repr(name) for name in foreign[:3]) + (", ..." if len(foreign) > 3 else "")
-                return (f"{flag} {path!r} holds files this program did not write ({shown}) and no marker "
-                        f"of an earlier run of it ({MARKER!r}); choose a new or empty folder, or add --force "
-                        "to write into it anyway (files of the names this program writes would be replaced)")
+                would = (f": it would write over {_shown(replaced)}" if replaced
+                         else "; files of the names this program writes would be replaced")
+                return (f"{flag} {path!r} holds files this program did not write ({_shown(foreign)}) and no "
+                        f"marker of an earlier run of it ({MARKER!r}); choose a new or empty folder, or add "
+                        f"--force to write into it anyway{would}")
         os.makedirs(path, exist_ok=True)
         marker = os.path.join(path, MARKER)
         if not os.path.exists(marker):
@@ -365,11 +376,14 @@ class _GuardedStream:
 def guard_streams(on_close: str = "continue"):
     """Wrap sys.stdout and sys.stderr so that a reader that stops early (``| head -1``) costs nothing:
     with ``"continue"`` the program finishes its work and writes its files, with ``"exit"`` it stops at
-    once; either way quietly (no BrokenPipeError traceback). Call :func:`exit_status` at the end."""
+    once; either way quietly (no BrokenPipeError traceback). A stream closed before the program started
+    (``>&-``, which leaves it None) writes to the null device. Call :func:`exit_status` at the end."""
     if on_close not in ("continue", "exit"):
         raise ValueError(f"on_close must be 'continue' or 'exit', got {on_close!r}")
     for name in ("stdout", "stderr"):
         stream = getattr(sys, name)
+        if stream is None:        # started with the stream closed (`>&-`): what it prints goes nowhere
+            stream = open(os.devnull, "w", encoding="utf-8")
         if not isinstance(stream, _GuardedStream):
             setattr(sys, name, _GuardedStream(stream, on_close))
 

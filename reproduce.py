@@ -233,14 +233,18 @@ def cached_json(folder: str, name: str, payload: dict, compute, check=None):
 
 
 def check_out(out: str, force: bool = False):
-    """Fail at once, before any work, if ``out`` or its two subfolders cannot hold the results, or hold files
-    this program did not write (unless ``force``)."""
+    """Fail at once, before any work, if ``out`` or its two subfolders cannot hold the results, hold files
+    this program did not write (unless ``force``), or hold a folder where a result file goes."""
     for folder, ours in ((out, OUT_FILES), (os.path.join(out, "checkpoints"), CACHE_FILES),
                          (os.path.join(out, "eval"), CACHE_FILES)):
         problem = files.out_folder_problem(folder, "--out" if folder == out else "--out's folder", ours,
                                            force)
         if problem:
             sys.exit(f"error: {problem}")
+    for pattern in OUT_FILES:
+        if pattern not in ("checkpoints", "eval"):
+            for path in glob.glob(os.path.join(glob.escape(out), pattern)):
+                _refuse_folder_at(path)
 # ---------------------------------------------------------------------------
 # Stage 1: training (in parallel processes, resumable). First the process plumbing: how Ctrl-C and the
 # worker processes are handled, so that an interrupted run stops with one line and resumes.
@@ -316,7 +320,7 @@ def is_trained(run: Run, folder: str) -> bool:
         hvac_hrl.load_training(folder, run.key)
         return True
     except (hvac_hrl.CheckpointError, files.StaleFile, FileNotFoundError) as error:
-        _warn_stale(path, error, "checkpoint")
+        _warn_stale(f"{path} (or its log {run.key}_log.json)", error, "training")
         return False
 
 
@@ -465,8 +469,9 @@ def _source_hash(module_name: str) -> str | None:
 def register_controller(name: str, task: Task) -> str:
     """--controller MODULE:FACTORY: checked on the task before any work (baselines.controller_from: a
     ValueError says what is wrong) and registered as a fixed agent of the registry, so that it is evaluated,
-    tabled and drawn beside the others; returns its registry name. Its saved evaluation is keyed by its
-    module's source."""
+    tabled and drawn beside the others; returns its registry name. Its evaluation is named by its module's
+    source but run again by every run: what a controller does can depend on more than its source (a model
+    file, an environment variable), which no key of ours can see."""
     baselines.controller_from(name, task.plant, task.scenario, task.reward)
     entry = "controller_" + "".join(ch if ch.isalnum() else "_" for ch in name)
     hvac_hrl.register(entry, "fixed", name, EXTERNAL_COLOR, f"your controller {name} (--controller)",
@@ -506,6 +511,24 @@ def _as_evaluation(arrays: dict) -> dict:
             "seeds": arrays["seeds"].tolist()}
 
 
+def _evaluate(name: str, run, task: Task, checkpoints: str, eval_seeds: list) -> dict:
+    """baselines.evaluate of a trained agent (``run``) or a fixed one (``name``). A --controller that fails on
+    a later step than the one it was checked on (an action of the wrong shape or NaN) stops the run with a
+    message naming it; the evaluations saved before it are kept."""
+    if run is not None:
+        controller = hvac_hrl.load_controller(os.path.join(checkpoints, run.key + ".npz"), run.key)
+    else:
+        controller = _fixed_controller(name, task)
+    try:
+        return baselines.evaluate(controller, eval_seeds, **task.configs())
+    except (ValueError, TypeError, ArithmeticError, IndexError, AttributeError) as error:
+        if name not in EXTERNAL:
+            raise
+        sys.exit(f"error: --controller {EXTERNAL[name]['controller']} failed during its evaluation on the "
+                 f"scenario seeds {eval_seeds[0]}..{eval_seeds[-1]} ({type(error).__name__}: {error}); the "
+                 "evaluations saved before it are kept, so a rerun after the fix starts from them")
+
+
 def evaluate_all(runs: list, task: Task, checkpoints: str, folder: str, eval_seeds: list,
                  load_only: bool = False) -> dict:
     """Evaluate every trained controller and the fixed agents; their episodes and traces saved in ``folder``.
@@ -522,7 +545,7 @@ def evaluate_all(runs: list, task: Task, checkpoints: str, folder: str, eval_see
                             **({"source": external["source"]} if external else {})})
         path = os.path.join(folder, f"{name}_{key}.npz")
         _refuse_folder_at(path)
-        if os.path.lexists(path) and (not external or external["source"] is not None):
+        if os.path.lexists(path) and not external:
             try:
                 results[name] = _as_evaluation(files.load_keyed_npz(
                     path, key, lambda a: check_evaluation(a, eval_seeds)))
@@ -531,11 +554,7 @@ def evaluate_all(runs: list, task: Task, checkpoints: str, folder: str, eval_see
                 _warn_stale(path, error, "saved evaluation")
         if load_only:
             sys.exit(f"--only: the saved evaluation {path} is missing or unusable: run without --only first")
-        if run is None:
-            controller = _fixed_controller(name, task)
-        else:
-            controller = hvac_hrl.load_controller(os.path.join(checkpoints, run.key + ".npz"), run.key)
-        result = baselines.evaluate(controller, eval_seeds, **task.configs())
+        result = _evaluate(name, run, task, checkpoints, eval_seeds)
         arrays = {f"episodes/{k}": v for k, v in result["episodes"].items()}
         arrays.update({f"traces/{k}": v for k, v in result["traces"].items()})
         arrays["seeds"] = np.array(eval_seeds)
@@ -1076,7 +1095,11 @@ def redraw(args):
              else [{"name": task.name, "results": results}])
     inputs = figures.FigureInputs(task, results, logs, _first_seed_evals(evals, runs), tuple(tasks),
                                   _seed_evals(evals, runs))
-    paths = figures.draw_figures(args.only, args.out, inputs)
+    try:
+        paths = figures.draw_figures(args.only, args.out, inputs)
+    except (KeyError, TypeError, ValueError, IndexError) as error:      # valid JSON of another structure
+        sys.exit(f"--only: {path} lacks what the figures need ({type(error).__name__}: {error}): run without "
+                 "--only first")
     print("redrew " + ", ".join(paths))
 
 

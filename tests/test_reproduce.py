@@ -174,7 +174,7 @@ def test_a_corrupt_evaluation_or_checkpoint_is_reported_and_recomputed(quick_run
     with drawing_only("fig1"):
         reproduce.main(["--quick", "--out", str(quick_run), "--jobs", "2"])
     out = capsys.readouterr().out
-    assert (f"checkpoint {checkpoint} cannot be used" in out
+    assert (f"training {checkpoint} (or its log {checkpoint.stem}_log.json) cannot be used" in out
             and f"evaluation {evaluation} cannot be used" in out)
     assert f"saved study {bounds} cannot be used" in out
     assert "9 of 10 agents already" in out
@@ -788,6 +788,33 @@ def test_an_out_holding_files_this_program_did_not_write_is_refused(tmp_path, ca
     link.symlink_to(tmp_path / "nowhere")
     with pytest.raises(SystemExit, match="is a broken symbolic link"):
         reproduce.check_out(str(link))
+    notes = tmp_path / "notes"                  # a file of the name the program writes is not its file
+    notes.mkdir()
+    (notes / "RESULTS.md").write_text("my notes")
+    with pytest.raises(SystemExit, match="it would write over 'RESULTS.md'"):
+        reproduce.check_out(str(notes))
+    assert (notes / "RESULTS.md").read_text() == "my notes" and not (notes / files.MARKER).exists()
+
+
+def test_a_folder_where_a_result_file_goes_is_refused_before_any_work(copied_run):
+    """A folder named results.json in --out: the run trained, evaluated and drew, then failed to write."""
+    (copied_run / "results.json").unlink()
+    (copied_run / "results.json").mkdir()
+    with pytest.raises(SystemExit, match="results.json is a folder where this run writes a file"):
+        reproduce.check_out(str(copied_run))
+
+
+def test_a_command_started_with_a_closed_stdout_or_stderr_does_its_work(tmp_path):
+    """`bench.py >&-` and `hvac_hrl.py ... 2>&-` died at their first print or progress bar (sys.stdout or
+    sys.stderr is None), before any work was saved."""
+    one = tmp_path / "one"
+    commands = {f"{sys.executable} bench.py --only env_single --repeats 1 >&-": "Traceback",
+                f"{sys.executable} hvac_hrl.py --agent ddpg --profile quick --steps 144 --envs 1 "
+                f"--eval-seeds 1 --out {one} 2>&-": ""}
+    for command, absent in commands.items():
+        done = subprocess.run(["bash", "-c", command], cwd=ROOT, capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0 and (not absent or absent not in done.stderr), (command, done)
+    assert list(one.glob("ddpg_main_seed0_*.npz"))               # the training was saved
 
 
 @pytest.fixture
@@ -847,7 +874,8 @@ def test_a_checkpoint_or_log_that_is_not_this_runs_is_reported_and_trained_again
                if r.agent == "dmpo" and r.part == "main")
     assert not reproduce.is_trained(run, str(copied_run / "checkpoints"))
     out = capsys.readouterr().out
-    assert out.count("\n") == 1 and out.startswith("warning: checkpoint ") and words in out, out
+    assert out.count("\n") == 1 and out.startswith("warning: training ") and words in out, out
+    assert f"(or its log {run.key}_log.json)" in out
 
 
 def test_a_folder_where_a_checkpoint_belongs_stops_the_run_before_any_work(copied_run):
@@ -994,6 +1022,33 @@ def test_your_own_controller_gets_its_row_beside_ours(quick_run, tmp_path, monke
     assert "| tiny_controllers:feedback |" in (run / "RESULTS.md").read_text()
     assert "tiny_controllers:feedback" in (run / "TASKS.md").read_text()
     assert (run / "fig9_tradeoff.png").exists() and (run / "fig11_across_tasks.png").exists()
+
+
+def test_a_controller_is_evaluated_by_every_run_and_one_that_fails_late_is_named(quick_run, tmp_path,
+                                                                                 monkeypatch):
+    """A controller's actions can depend on more than its source (SB3's model file): a saved evaluation keyed
+    by the source gave the first run's numbers for a changed controller. And one that passes the one-step
+    check, then returns NaN, ended the run in a traceback."""
+    run = tmp_path / "run"
+    shutil.copytree(quick_run, run, ignore=shutil.ignore_patterns("fig*.png"))
+    monkeypatch.syspath_prepend(os.path.join(ROOT, "tests"))
+    name = "controller_tiny_controllers_from_environment"
+    energies = []
+    for setpoint in ("-1", "1"):
+        monkeypatch.setenv("TINY_SETPOINT", setpoint)
+        monkeypatch.setattr(hvac_hrl, "REGISTRY", dict(hvac_hrl.REGISTRY))
+        monkeypatch.setattr(reproduce, "EXTERNAL", {})
+        with drawing_only("fig1"):
+            reproduce.main(["--quick", "--controller", "tiny_controllers:from_environment",
+                            "--out", str(run)])
+        energies.append(json.loads((run / "results.json").read_text())["summary"]["main"][name]["energy_kwh"])
+    assert energies[0] != energies[1]
+    monkeypatch.setattr(hvac_hrl, "REGISTRY", dict(hvac_hrl.REGISTRY))
+    monkeypatch.setattr(reproduce, "EXTERNAL", {})
+    with drawing_only("fig1"), pytest.raises(SystemExit) as stop:
+        reproduce.main(["--quick", "--controller", "tiny_controllers:late_nan", "--out", str(run)])
+    assert ("--controller tiny_controllers:late_nan failed during its evaluation" in str(stop.value)
+            and "finite" in str(stop.value)), stop.value
 
 
 @pytest.mark.parametrize("controller, words", [

@@ -1,4 +1,6 @@
 """Controllers from outside the project, for the tests of --controller (reproduce.py, baselines.py)."""
+import os
+
 import numpy as np
 
 import baselines
@@ -19,3 +21,27 @@ def wrong_shape():
 
 
 NOT_CALLABLE = 3
+
+
+class LateNaN:
+    """Good actions for five steps, then NaN: it passes the check on one step and fails in the evaluation."""
+
+    def __init__(self):
+        self.steps = 0
+
+    def reset(self, seed=None):
+        self.steps = 0
+
+    def act(self, obs, info):
+        self.steps += 1
+        return np.full(4, np.nan) if self.steps > 5 else np.array([1.0, -1.0, 0.0, 0.0])
+
+
+def late_nan():
+    return LateNaN()
+
+
+def from_environment():
+    """A policy whose setpoints come from $TINY_SETPOINT, from outside its source (as a model file is)."""
+    value = float(os.environ.get("TINY_SETPOINT", "0"))
+    return lambda obs: np.array([1.0, -1.0, value, value])
