@@ -112,7 +112,7 @@ def shared_zeros(x):
 
     ``np.minimum(x, shared_zeros(x))`` is the same as ``np.minimum(x, 0.0)`` and about 3x faster:
     NumPy 2's minimum and maximum with a scalar take a slower loop than with an array of the same
-    shape (measured in README's Speed section: 100 vs 35 us on a (4096, 64) float32 array).
+    shape (measured in docs/HISTORY.md, "Speed": 100 vs 35 us on a (4096, 64) float32 array).
     """
     buffer = _ZEROS.get(x.dtype)
     if buffer is None or buffer.size < x.size:
@@ -259,9 +259,9 @@ class FlatViews(dict):
     Code that reads or writes one array uses its view, in place (``params["W0"][...] = ...``; binding a
     new array to a key would detach it from the buffer); the optimizer, the gradient clipping, the
     finiteness check and the target copy then run once over the whole buffer, not once per array (a
-    network has 8-10 small arrays; README's Speed section: per-call overhead, not arithmetic). Copies made by
-    ``copy.deepcopy`` or ``pickle`` are views of one new buffer too (NumPy alone would copy each view
-    into an array of its own).
+    network has 8-10 small arrays; docs/HISTORY.md, "Speed": per-call overhead, not arithmetic).
+    Copies made by ``copy.deepcopy`` or ``pickle`` are views of one new buffer too (NumPy alone would
+    copy each view into an array of its own).
     """
 
     def __init__(self, arrays: dict):

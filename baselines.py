@@ -1021,9 +1021,9 @@ def evaluate(controller, seeds, plant=None, scenario=None, reward=None, progress
 EPISODE_STEPS = sim.ScenarioConfig().episode_steps
 SWAP_PERIODS = (1, 2, 3, 6, 12, 24, 48, 72, EPISODE_STEPS)   # steps: 5 min .. 12 h (the last: never swap)
 # The balance weight closest to a task whose scripted optimum on sim.plant_preset("realistic") is a 2-4 h swap
-# (README, "Where the hierarchy helps"). Once instant hand-overs (overlap 0) are in the family, NO alpha_h has
-# a 2-4 h optimum with a clear margin: scripted_swap_study over seeds 0-4, best over overlaps, at alpha_h 10 /
-# 3 / 2 the optimum is 1 h; at 1 it is 2 h by 1 return (507 vs 506 at 1 h); at 0.5 it is 2 h with 456 against
+# (docs/HISTORY.md, "Where the hierarchy helps"). Once instant hand-overs (overlap 0) are in the family, NO
+# alpha_h has a 2-4 h optimum with a clear margin: scripted_swap_study over seeds 0-4, best over overlaps, at
+# alpha_h 10 / 3 / 2 the optimum is 1 h; at 1 it is 2 h by 1 return (507 vs 506 at 1 h); at 0.5 it is 2 h with 456 against
 # 445 at 1 h, 447 at 4 h and 418 never (seeds 10000-10019: 457, 441, 449, 419); at 0.1 it moves to 4-6 h with
 # the curve flat (416-421). 0.5 is the pinned value (tests/test_baselines.py);
 # `reproduce.py --plant realistic --reward alpha_h=0.5`.
@@ -1193,8 +1193,8 @@ class LookaheadReference:
 
     What it teaches: aiming at 56.5 °F, inside the reward band, is what R(t)'s temperature
     term asks for, but it is not the energy optimum. :class:`EnergyOptimalController`, which
-    only holds the 50..60 °F constraint, uses less energy (README, "The physical limit"), and so does a plain
-    FeedbackPolicy aimed near 60 °F. This was ``ModelPredictiveReference``.
+    only holds the 50..60 °F constraint, uses less energy (docs/HISTORY.md, "What we found"), and so does
+    a plain FeedbackPolicy aimed near 60 °F. This was ``ModelPredictiveReference``.
 
     Args:
         plant, scenario, reward: configs of the env it will control.

@@ -78,7 +78,7 @@ EVAL_SEED_BASE = 10_000              # evaluation scenarios are seeds 10,000.. ;
 LIMITED_STEPS = 28 * 24 * 12         # paper §5.5: 28 simulated days of 5-minute steps = 8,064
 # Bounds that catch typos before any work (the same for reproduce.py and the command line below):
 MAX_UPDATES_PER_STEP = 1024.0        # learner updates per vector step: 256 x the default profile's 4 (a
-                                     # DMPO update takes a few ms, README's Speed: 1,024 are seconds a step)
+                                     # DMPO update takes a few ms: 1,024 are seconds a step)
 MAX_STEPS = 100_000_000              # env steps per training: 100 x the paper's 1M (Fig. 3),
                                      # ~14 h of one core
 MAX_ENVS = 1024                      # buildings side by side: bench.py's largest batch (the env and replay
