@@ -1023,9 +1023,9 @@ SWAP_PERIODS = (1, 2, 3, 6, 12, 24, 48, 72, EPISODE_STEPS)   # steps: 5 min .. 1
 # The balance weight closest to a task whose scripted optimum on sim.plant_preset("realistic") is a 2-4 h swap
 # (docs/HISTORY.md, "Where the hierarchy helps"). Once instant hand-overs (overlap 0) are in the family, NO
 # alpha_h has a 2-4 h optimum with a clear margin: scripted_swap_study over seeds 0-4, best over overlaps, at
-# alpha_h 10 / 3 / 2 the optimum is 1 h; at 1 it is 2 h by 1 return (507 vs 506 at 1 h); at 0.5 it is 2 h with 456 against
-# 445 at 1 h, 447 at 4 h and 418 never (seeds 10000-10019: 457, 441, 449, 419); at 0.1 it moves to 4-6 h with
-# the curve flat (416-421). 0.5 is the pinned value (tests/test_baselines.py);
+# alpha_h 10 / 3 / 2 the optimum is 1 h; at 1 it is 2 h by 1 return (507 vs 506 at 1 h); at 0.5 it is 2 h with
+# 456 against 445 at 1 h, 447 at 4 h and 418 never (seeds 10000-10019: 457, 441, 449, 419); at 0.1 it moves to
+# 4-6 h with the curve flat (416-421). 0.5 is the pinned value (tests/test_baselines.py);
 # `reproduce.py --plant realistic --reward alpha_h=0.5`.
 LONG_SWAP_ALPHA_H = 0.5
 STUDY_METRICS = ("task_return", "return_balance", "return_power", "return_temperature", "energy_kwh",
