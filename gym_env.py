@@ -465,3 +465,11 @@ def _ansi_line(info: dict, reward, episode_steps: int) -> str:
 
 
 sim.register_gymnasium()   # importing this module makes gymnasium.make("hvac-hrl/ChillerPlant-v0") work
+
+
+if __name__ == "__main__":      # a module, not a command: say how to use it instead of exiting silently
+    import sys
+    sys.exit(f"gym_env.py is a module, not a command: import it (it registers {sim.GYM_ENV_ID!r}), e.g.\n"
+             f"    import gymnasium as gym, gym_env\n"
+             f"    env = gym.make({sim.GYM_ENV_ID!r}, plant='realistic', reward={{'alpha_h': 10}})\n"
+             "docs/USING_WITH_SB3.md trains Stable-Baselines3 on it.")
