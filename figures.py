@@ -339,49 +339,83 @@ def figure10(path: str, sensitivity: dict, alpha_h: float | None = None):
 
 
 
+def _task_positions(tasks: list, apart: float = 0.06) -> np.ndarray:
+    """Each task's x in Fig. 11, its value of swapping; tasks of (nearly) the same value, such as the paper
+    task on both plants, side by side ``apart`` from each other so that neither hides the other."""
+    x = np.array([t["results"]["limits"]["swap_value"] for t in tasks], dtype=float)
+    order = np.argsort(x, kind="stable")
+    start = 0
+    while start < len(order):
+        end = start + 1
+        while end < len(order) and x[order[end]] - x[order[end - 1]] < apart / 2:
+            end += 1
+        group = order[start:end]
+        x[group] = x[group].mean() + apart * (np.arange(len(group)) - (len(group) - 1) / 2)
+        start = end
+    return x
+
+
+def _plant(task: dict) -> str:
+    return task["results"]["task"]["plant_name"]
+
+
 def figure11(path: str, tasks: list):
     """Fig. 11 (ours): each agent's task return as a fraction of the best found's, and its starts, against the
     task's value of swapping (the share of the best found's return that swapping earns), one point per task
-    and agent, with 95% intervals (reports.compared_agents: the learned agents and any --controller)."""
-    fig = Figure(figsize=(12, 5))
+    and agent, with 95% intervals (reports.compared_agents: the learned agents and any --controller). Lines
+    join the tasks of one plant; the paper plant's points are hollow."""
+    fig = Figure(figsize=(12, 5.5))
     ax_return, ax_starts = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
     shown = []
     for t in tasks:
         shown += [a for a in reports.compared_agents(t["results"], ablations=False) if a not in shown]
-    x_task = np.array([t["results"]["limits"]["swap_value"] for t in tasks])
-    width = 0.012 * max(len(shown) - 1, 1)
+    x_task = _task_positions(tasks)
+    width = 0.006 * max(len(shown) - 1, 1)
     for j, agent in enumerate(shown):
         nudge = width * (j / max(len(shown) - 1, 1) - 0.5)           # side by side at each task
-        xs, ratios, starts = [], [], []
-        for x, t in zip(x_task, tasks):
-            main, limits = t["results"]["summary"]["main"], t["results"]["limits"]
-            if agent in main:
-                xs.append(x + nudge)
-                ratios.append(reports.ratio(main[agent]["task_return"], limits["best_found_return"]))
-                s = main[agent]["chiller_starts"]
-                starts.append((s["mean"], s["ci_low"], s["ci_high"]))
-        for ax, rows in ((ax_return, ratios), (ax_starts, starts)):
-            rows = np.array(rows, dtype=float).reshape(-1, 3)
-            ax.errorbar(xs, rows[:, 0], yerr=[rows[:, 0] - rows[:, 1], rows[:, 2] - rows[:, 0]], fmt="o-",
-                        color=_color(agent), label=_label(agent), capsize=3, markersize=5, linewidth=1)
-    bounds = [t["results"]["limits"].get("best_over_bound") for t in tasks]
-    if all(b is not None for b in bounds):
-        ax_return.plot(x_task, 1.0 / np.array(bounds), "k:", marker="^", label="upper bound (any controller)")
-    ax_return.axhline(1.0, color="black", linestyle="--", linewidth=1, label="best found")
-    ax_starts.plot(x_task, [t["results"]["limits"]["best_found_starts"] for t in tasks], "k*--",
-                   markersize=10, label="best found")
-    for ax in (ax_return, ax_starts):
-        ax.set_xlabel("value of swapping: 1 - never swapping's return / the best found's")
-        ax.set_xticks(x_task, [f"{x:.2f}\n{t['name']}" for x, t in zip(x_task, tasks)], fontsize=7)
-        ax.grid(alpha=0.3)
-    ax_return.set_ylabel("task return / best found's (1 = the best found)")
-    ax_starts.set_ylabel("chiller starts per episode (12 h)")
-    ax_return.legend(fontsize=7, loc="best")
-    ax_starts.legend(fontsize=7, loc="best")
+        label = _label(agent)                                         # in the legend once
+        for plant in dict.fromkeys(_plant(t) for t in tasks):
+            xs, ratios, starts = [], [], []
+            for x, t in zip(x_task, tasks):
+                main, limits = t["results"]["summary"]["main"], t["results"]["limits"]
+                if agent in main and _plant(t) == plant:
+                    xs.append(x + nudge)
+                    ratios.append(reports.ratio(main[agent]["task_return"], limits["best_found_return"]))
+                    s = main[agent]["chiller_starts"]
+                    starts.append((s["mean"], s["ci_low"], s["ci_high"]))
+            for ax, rows in ((ax_return, ratios), (ax_starts, starts)):
+                rows = np.array(rows, dtype=float).reshape(-1, 3)
+                ax.errorbar(xs, rows[:, 0], yerr=[rows[:, 0] - rows[:, 1], rows[:, 2] - rows[:, 0]], fmt="o-",
+                            color=_color(agent), capsize=3, markersize=5, linewidth=1,
+                            markerfacecolor="white" if plant == "paper" else _color(agent),
+                            label=label if xs else None)
+            label = None if xs else label
+    _figure11_references(ax_return, ax_starts, tasks, x_task)
     fig.suptitle(f"Fig. 11 (ours): where does a second level help? {len(tasks)} task(s) along the value of "
                  "swapping; means with 95% bootstrap intervals over training seeds and evaluation episodes",
                  fontsize=10)
     _save(fig, path)
+
+
+def _figure11_references(ax_return, ax_starts, tasks: list, x_task):
+    """Fig. 11's references (the best found, the bound, the best found's starts), axes and legends."""
+    order = np.argsort(x_task)
+    bounds = [t["results"]["limits"].get("best_over_bound") for t in tasks]
+    if all(b is not None for b in bounds):
+        ax_return.plot(x_task[order], 1.0 / np.array(bounds)[order], "k:", marker="^",
+                       label="upper bound (any controller)")
+    ax_return.axhline(1.0, color="black", linestyle="--", linewidth=1, label="best found")
+    best_starts = np.array([t["results"]["limits"]["best_found_starts"] for t in tasks])
+    ax_starts.plot(x_task[order], best_starts[order], "k*", markersize=10, label="best found")
+    labels = [f"{t['name']} ({t['results']['limits']['swap_value']:.2f})" for t in tasks]
+    for ax in (ax_return, ax_starts):
+        ax.set_xlabel("value of swapping: 1 - never swapping's return / the best found's")
+        ax.set_xticks(x_task, labels, fontsize=7, rotation=30, ha="right")
+        ax.grid(alpha=0.3)
+    ax_return.set_ylabel("task return / best found's (1 = the best found)")
+    ax_starts.set_ylabel("chiller starts per episode (12 h)")
+    ax_return.legend(fontsize=7, loc="best", title="hollow: paper plant", title_fontsize=7)
+    ax_starts.legend(fontsize=7, loc="best")
 
 
 # ---------------------------------------------------------------------------
