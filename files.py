@@ -294,6 +294,17 @@ def _entries(path: str, ours) -> tuple:
     return names, [name for name in names if named_ours(name)]
 
 
+def _folders_named_like_files(path: str, ours) -> list:
+    """The folders in ``path`` named like one of the files of ``ours`` (the patterns with a suffix, such as
+    "*.npz"; "checkpoints" names a folder): a write of that name would fail after the work is done."""
+    import fnmatch
+    if not os.path.isdir(path):
+        return []
+    patterns = [pattern for pattern in ours if "." in pattern]
+    return sorted(name for name in os.listdir(path) if os.path.isdir(os.path.join(path, name))
+                  and any(fnmatch.fnmatch(name, pattern) for pattern in patterns))
+
+
 def _shown(names: list) -> str:
     return ", ".join(repr(name) for name in names[:3]) + (", ..." if len(names) > 3 else "")
 
@@ -301,7 +312,8 @@ def _shown(names: list) -> str:
 def out_folder_problem(path: str, flag: str = "--out", ours=(), force: bool = False) -> str | None:
     """None if ``path`` is (or can be made) a folder this process may write its files into, else why not.
 
-    Refused: a broken symbolic link, a file, a folder that cannot be written, and (unless ``force``) a
+    Refused: a broken symbolic link, a file, a folder that cannot be written, one holding a folder named like
+    a file it writes (a checkpoint's name: the save would fail after the training), and (unless ``force``) a
     folder without :data:`MARKER` that holds anything: without the marker nothing in it was written by
     this program, even a file named like ``ours`` (a user's own RESULTS.md, say), so the message names
     those that a write would replace. A folder that passes gets the marker.
@@ -310,6 +322,10 @@ def out_folder_problem(path: str, flag: str = "--out", ours=(), force: bool = Fa
         return f"{flag} {path!r} is a broken symbolic link (to {os.readlink(path)!r})"
     if os.path.exists(path) and not os.path.isdir(path):
         return f"{flag} {path!r} is a file, not a folder"
+    in_the_way = _folders_named_like_files(path, ours)
+    if in_the_way:           # refused even with force: no write can replace a folder
+        return (f"{flag} {path!r} holds a folder where this program writes a file ({_shown(in_the_way)}); "
+                "move or rename it and run again")
     try:
         if os.path.isdir(path) and not force and not os.path.exists(os.path.join(path, MARKER)):
             foreign, replaced = _entries(path, ours)

@@ -241,10 +241,6 @@ def check_out(out: str, force: bool = False):
                                            force)
         if problem:
             sys.exit(f"error: {problem}")
-    for pattern in OUT_FILES:
-        if pattern not in ("checkpoints", "eval"):
-            for path in glob.glob(os.path.join(glob.escape(out), pattern)):
-                _refuse_folder_at(path)
 # ---------------------------------------------------------------------------
 # Stage 1: training (in parallel processes, resumable). First the process plumbing: how Ctrl-C and the
 # worker processes are handled, so that an interrupted run stops with one line and resumes.

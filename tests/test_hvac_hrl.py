@@ -454,6 +454,12 @@ def test_a_bad_out_is_reported_before_any_training(monkeypatch, tmp_path, capsys
         with pytest.raises(SystemExit) as stop:
             hvac_hrl.main(["--agent", "dmpo", "--out", str(locked)])
         assert stop.value.code == 2 and "not a writable folder" in capsys.readouterr().err
+    # a folder where a checkpoint goes: it trained, then lost the training to IsADirectoryError at the save
+    (tmp_path / "runs" / "dmpo_main_seed0_cb7e2b85e2.npz").mkdir(parents=True)
+    with pytest.raises(SystemExit) as stop:
+        hvac_hrl.main(["--agent", "dmpo", "--out", str(tmp_path / "runs")])
+    err = capsys.readouterr().err
+    assert stop.value.code == 2 and "holds a folder where this program writes a file" in err
 
 
 @pytest.mark.parametrize("argv, message", [

@@ -800,7 +800,8 @@ def test_a_folder_where_a_result_file_goes_is_refused_before_any_work(copied_run
     """A folder named results.json in --out: the run trained, evaluated and drew, then failed to write."""
     (copied_run / "results.json").unlink()
     (copied_run / "results.json").mkdir()
-    with pytest.raises(SystemExit, match="results.json is a folder where this run writes a file"):
+    in_the_way = r"holds a folder where this program writes a file \('results\.json'\)"
+    with pytest.raises(SystemExit, match=in_the_way):
         reproduce.check_out(str(copied_run))
 
 
