@@ -245,40 +245,52 @@ def check_out(out: str, force: bool = False):
 # Stage 1: training (in parallel processes, resumable). First the process plumbing: how Ctrl-C and the
 # worker processes are handled, so that an interrupted run stops with one line and resumes.
 # ---------------------------------------------------------------------------
+HELD = (signal.SIGINT, signal.SIGTERM)     # the signals held while the run's processes are spawned
+
+
 def _ignore_sigint():
-    """The manager process leaves Ctrl-C to the main process, which stops everything and prints one line."""
+    """A manager or worker process leaves Ctrl-C to the main process, which stops everything and prints one
+    line; SIGTERM, held while it was spawned, reaches it again (``pool.terminate()`` stops it with that)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM})
 
 
 class _sigint_held:
-    """Hold Ctrl-C while child processes are spawned; one pressed meanwhile is raised when they are all up.
+    """Hold Ctrl-C and SIGTERM while child processes are spawned; one received meanwhile is raised when they
+    are all up.
 
     A terminal's Ctrl-C goes to the whole process group. A child still importing its modules (before its
     initializer ignores SIGINT) would die with a KeyboardInterrupt traceback, and a parent interrupted halfway
     through spawning leaves a child without its start-up data, or a pool half built. So while spawning, this
-    thread blocks SIGINT (a blocked signal stays blocked across fork and exec: the children are born deaf to
-    it, and they never need it, the main process stops them), and a Python handler only notes a SIGINT that
-    another thread (OpenBLAS's) received. On exit the old handler is back, and a noted Ctrl-C is raised.
+    thread blocks both signals (a blocked signal stays blocked across fork and exec: the children are born
+    deaf to them; they never need SIGINT, the main process stops them, and their initializer unblocks
+    SIGTERM), and a Python handler only notes one that another thread (OpenBLAS's) received. On exit the old
+    handlers are back, and a noted signal is raised: SIGTERM as :class:`_Terminated`, Ctrl-C as
+    KeyboardInterrupt.
     """
 
     def __enter__(self):
-        self.pressed = False
+        self.noted = set()
         self.active = threading.current_thread() is threading.main_thread()   # signals are the main thread's
         if self.active:
-            self.previous = signal.signal(signal.SIGINT, self._note)
+            self.previous = {signum: signal.signal(signum, self._note) for signum in HELD}
             if hasattr(signal, "pthread_sigmask"):            # POSIX
-                signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+                signal.pthread_sigmask(signal.SIG_BLOCK, set(HELD))
 
     def _note(self, signum, frame):
-        self.pressed = True
+        self.noted.add(signum)
 
     def __exit__(self, *exc):
         if not self.active:
             return
         if hasattr(signal, "pthread_sigmask"):
-            signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})   # a pending Ctrl-C is noted now
-        signal.signal(signal.SIGINT, self.previous)
-        if self.pressed and exc[0] is None:
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, set(HELD))   # a pending signal is noted now
+        for signum, handler in self.previous.items():
+            signal.signal(signum, handler)
+        if exc[0] is None and signal.SIGTERM in self.noted:
+            raise _Terminated
+        if exc[0] is None and signal.SIGINT in self.noted:
             raise KeyboardInterrupt
 
 
@@ -1099,12 +1111,23 @@ def redraw(args):
     print("redrew " + ", ".join(paths))
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM (``kill``, a batch system's stop) handled as Ctrl-C is: the training pool's workers stop with
+    the run, where the default action left them training on, orphaned."""
+
+
+def _on_sigterm(signum, frame):
+    raise _Terminated
+
+
 def main(argv=None):
     """``python reproduce.py``: parse, check --out, then run the pipeline (or one of --only, --print-jobs,
-    --train-run). A closed stdout (``| head -1``) loses nothing: the run finishes and writes its files."""
+    --train-run). A closed stdout (``| head -1``) loses nothing: the run finishes and writes its files.
+    Ctrl-C (exit status 130) and SIGTERM (143) stop every process of the run and keep what was saved."""
     args = parse_args(argv)
     files.guard_streams("exit" if args.print_jobs else "continue")   # the printed lines are the result
     interrupted = False
+    old_sigterm = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         if args.only:
             redraw(args)
@@ -1116,14 +1139,16 @@ def main(argv=None):
                 train_named_run(args)
             else:
                 run_pipeline(args, argv)
-    except KeyboardInterrupt:
-        interrupted = True
+    except KeyboardInterrupt as stop:
+        interrupted = 143 if isinstance(stop, _Terminated) else 130
+    finally:
+        signal.signal(signal.SIGTERM, old_sigterm)
     if interrupted:
         # Outside the except block the traceback is gone, so the stopped pool and its queues are collected
         # now and release their semaphores (otherwise multiprocessing warns of "leaked semaphore objects").
         gc.collect()
         print("\ninterrupted; rerun the same command to resume", file=sys.stderr)
-        sys.exit(130)
+        sys.exit(interrupted)
     sys.stdout.flush()
     return files.exit_status()
 

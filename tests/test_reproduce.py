@@ -288,22 +288,34 @@ def test_write_json_round_trips_nan_and_infinity_through_null(tmp_path):
             and back["s"] == "text")
 
 
-def test_ctrl_c_prints_one_line_and_exits_130(tmp_path):
+@pytest.mark.parametrize("stop, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_ctrl_c_or_sigterm_prints_one_line_and_leaves_no_process(tmp_path, stop, status):
+    """Ctrl-C goes to the main process (its workers ignore it); SIGTERM (kill) did too, and killed it alone:
+    its pool's workers trained on, orphaned. Either now stops every process of the run."""
     process = subprocess.Popen([sys.executable, "reproduce.py", "--quick", "--out", str(tmp_path),
                                 "--jobs", "1"],
                                cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                               env=dict(os.environ, OPENBLAS_NUM_THREADS="1"),
+                               env=dict(os.environ, OPENBLAS_NUM_THREADS="1"), start_new_session=True,
                                preexec_fn=sigint_as_in_a_terminal)
     deadline = time.time() + 60
     while not list((tmp_path / "checkpoints").glob("*")) and time.time() < deadline:
         time.sleep(0.1)       # training has started once its folder fills
     time.sleep(1.0)
-    process.send_signal(signal.SIGINT)
+    process.send_signal(stop)
     _, err = process.communicate(timeout=60)
-    assert process.returncode == 130
+    assert process.returncode == status
     lines = [row for row in err.splitlines() if row.strip() and "it/s]" not in row and "step/s]" not in row]
     assert lines[-1] == "interrupted; rerun the same command to resume"
     assert "Traceback" not in err and "leaked" not in err
+    deadline = time.time() + 10
+    while time.time() < deadline:         # the run's process group (its own session) empties
+        try:
+            os.killpg(process.pid, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.2)
+    else:
+        raise AssertionError("a process of the stopped run is still alive")
 
 
 def test_an_unusable_out_fails_before_any_work(tmp_path):
