@@ -10,11 +10,13 @@ Read in this order:
    content (:func:`write_keyed_json`, :func:`save_keyed_npz`); :func:`read_keyed_json` and
    :func:`load_keyed_npz` raise :class:`StaleFile` when the key, the checksum or the structure does not
    match, and the caller recomputes the file with a one-line warning. Never used silently, never a traceback.
-3. Output folders: :func:`prepare_out_folder` refuses a folder that holds files this program did not
+3. Output folders: :func:`out_folder_problem` refuses a folder that holds files this program did not
    write, unless told to, and leaves :data:`MARKER` in the folders it writes.
 4. Closed pipes: :func:`guard_streams` lets ``python reproduce.py | head -1`` finish its work and end
    quietly with the status of a program stopped by SIGPIPE.
-5. :func:`code_hash`: what names a training or an evaluation after the code that made it.
+5. Stops: :class:`signals_held` holds Ctrl-C and SIGTERM while a run spawns its processes, and
+   :func:`raise_terminated` makes SIGTERM stop a run as Ctrl-C does (:class:`Terminated`).
+6. :func:`code_hash`: what names a training or an evaluation after the code that made it.
 
 It imports nothing of the project, so that every module (agents.py included) can use it.
 """
@@ -28,7 +30,9 @@ import math
 import os
 import re
 import secrets
+import signal
 import sys
+import threading
 import time
 
 import numpy as np
@@ -411,7 +415,68 @@ def exit_status(status: int = 0) -> int:
 
 
 # ---------------------------------------------------------------------------
-# 5. Code hashes: a result is named after the code that made it
+# 5. Stops: Ctrl-C and SIGTERM stop a run's processes together, and nothing saved is lost
+# ---------------------------------------------------------------------------
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (``kill``, a batch system's stop) handled as Ctrl-C is: the training pool's workers stop with
+    the run, where the default action left them training on, orphaned."""
+
+
+def raise_terminated(signum, frame):
+    raise Terminated
+
+
+HELD_SIGNALS = (signal.SIGINT, signal.SIGTERM)     # the signals held while the run's processes are spawned
+
+
+def ignore_sigint():
+    """A manager or worker process leaves Ctrl-C to the main process, which stops everything and prints one
+    line; SIGTERM, held while it was spawned, reaches it again (``pool.terminate()`` stops it with that)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM})
+
+
+class signals_held:
+    """Hold Ctrl-C and SIGTERM while child processes are spawned; one received meanwhile is raised when they
+    are all up.
+
+    A terminal's Ctrl-C goes to the whole process group. A child still importing its modules (before its
+    initializer ignores SIGINT) would die with a KeyboardInterrupt traceback, and a parent interrupted halfway
+    through spawning leaves a child without its start-up data, or a pool half built. So while spawning, this
+    thread blocks both signals (a blocked signal stays blocked across fork and exec: the children are born
+    deaf to them; they never need SIGINT, the main process stops them, and their initializer unblocks
+    SIGTERM), and a Python handler only notes one that another thread (OpenBLAS's) received. On exit the old
+    handlers are back, and a noted signal is raised: SIGTERM as :class:`Terminated`, Ctrl-C as
+    KeyboardInterrupt.
+    """
+
+    def __enter__(self):
+        self.noted = set()
+        self.active = threading.current_thread() is threading.main_thread()   # signals are the main thread's
+        if self.active:
+            self.previous = {signum: signal.signal(signum, self._note) for signum in HELD_SIGNALS}
+            if hasattr(signal, "pthread_sigmask"):            # POSIX
+                signal.pthread_sigmask(signal.SIG_BLOCK, set(HELD_SIGNALS))
+
+    def _note(self, signum, frame):
+        self.noted.add(signum)
+
+    def __exit__(self, *exc):
+        if not self.active:
+            return
+        if hasattr(signal, "pthread_sigmask"):
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, set(HELD_SIGNALS))   # a pending signal is noted now
+        for signum, handler in self.previous.items():
+            signal.signal(signum, handler)
+        if exc[0] is None and signal.SIGTERM in self.noted:
+            raise Terminated
+        if exc[0] is None and signal.SIGINT in self.noted:
+            raise KeyboardInterrupt
+
+
+# ---------------------------------------------------------------------------
+# 6. Code hashes: a result is named after the code that made it
 # ---------------------------------------------------------------------------
 def _without_docstrings(tree: ast.AST) -> ast.AST:
     for node in ast.walk(tree):

@@ -241,66 +241,19 @@ def check_out(out: str, force: bool = False):
                                            force)
         if problem:
             sys.exit(f"error: {problem}")
+
+
 # ---------------------------------------------------------------------------
-# Stage 1: training (in parallel processes, resumable). First the process plumbing: how Ctrl-C and the
-# worker processes are handled, so that an interrupted run stops with one line and resumes.
+# Stage 1: training (in parallel processes, resumable; how Ctrl-C and SIGTERM stop them: files.py, "Stops",
+# so that an interrupted run stops with one line and resumes).
 # ---------------------------------------------------------------------------
-HELD = (signal.SIGINT, signal.SIGTERM)     # the signals held while the run's processes are spawned
-
-
-def _ignore_sigint():
-    """A manager or worker process leaves Ctrl-C to the main process, which stops everything and prints one
-    line; SIGTERM, held while it was spawned, reaches it again (``pool.terminate()`` stops it with that)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    if hasattr(signal, "pthread_sigmask"):
-        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM})
-
-
-class _sigint_held:
-    """Hold Ctrl-C and SIGTERM while child processes are spawned; one received meanwhile is raised when they
-    are all up.
-
-    A terminal's Ctrl-C goes to the whole process group. A child still importing its modules (before its
-    initializer ignores SIGINT) would die with a KeyboardInterrupt traceback, and a parent interrupted halfway
-    through spawning leaves a child without its start-up data, or a pool half built. So while spawning, this
-    thread blocks both signals (a blocked signal stays blocked across fork and exec: the children are born
-    deaf to them; they never need SIGINT, the main process stops them, and their initializer unblocks
-    SIGTERM), and a Python handler only notes one that another thread (OpenBLAS's) received. On exit the old
-    handlers are back, and a noted signal is raised: SIGTERM as :class:`_Terminated`, Ctrl-C as
-    KeyboardInterrupt.
-    """
-
-    def __enter__(self):
-        self.noted = set()
-        self.active = threading.current_thread() is threading.main_thread()   # signals are the main thread's
-        if self.active:
-            self.previous = {signum: signal.signal(signum, self._note) for signum in HELD}
-            if hasattr(signal, "pthread_sigmask"):            # POSIX
-                signal.pthread_sigmask(signal.SIG_BLOCK, set(HELD))
-
-    def _note(self, signum, frame):
-        self.noted.add(signum)
-
-    def __exit__(self, *exc):
-        if not self.active:
-            return
-        if hasattr(signal, "pthread_sigmask"):
-            signal.pthread_sigmask(signal.SIG_UNBLOCK, set(HELD))   # a pending signal is noted now
-        for signum, handler in self.previous.items():
-            signal.signal(signum, handler)
-        if exc[0] is None and signal.SIGTERM in self.noted:
-            raise _Terminated
-        if exc[0] is None and signal.SIGINT in self.noted:
-            raise KeyboardInterrupt
-
-
 def _init_worker():
     """A training process: Ctrl-C is the main process's to handle, and tqdm gets a thread lock.
 
     Training makes a (disabled) tqdm bar, and tqdm's default lock is a multiprocessing semaphore; a worker
     stopped by Ctrl-C could not release it, and Python would warn of a "leaked semaphore" at exit.
     """
-    _ignore_sigint()
+    files.ignore_sigint()
     tqdm.set_lock(threading.RLock())
 
 
@@ -397,9 +350,9 @@ def train_all(runs: list, folder: str, jobs: int, profile: hvac_hrl.Profile) -> 
     times = {}
     try:
         multiprocessing.resource_tracker.ensure_running()   # first: starting it unblocks SIGINT again
-        with _sigint_held():        # the manager and the workers start with Ctrl-C blocked (see _sigint_held)
+        with files.signals_held():     # the manager and the workers start with Ctrl-C and SIGTERM held
             starting = multiprocessing.managers.SyncManager(ctx=context)
-            starting.start(_ignore_sigint)
+            starting.start(files.ignore_sigint)
             manager = starting
             pool = context.Pool(min(jobs, len(todo)), initializer=_init_worker)
         bar = tqdm(total=total, desc=f"train {len(todo)} agents", unit="step", unit_scale=True,
@@ -1111,15 +1064,6 @@ def redraw(args):
     print("redrew " + ", ".join(paths))
 
 
-class _Terminated(KeyboardInterrupt):
-    """SIGTERM (``kill``, a batch system's stop) handled as Ctrl-C is: the training pool's workers stop with
-    the run, where the default action left them training on, orphaned."""
-
-
-def _on_sigterm(signum, frame):
-    raise _Terminated
-
-
 def main(argv=None):
     """``python reproduce.py``: parse, check --out, then run the pipeline (or one of --only, --print-jobs,
     --train-run). A closed stdout (``| head -1``) loses nothing: the run finishes and writes its files.
@@ -1127,7 +1071,7 @@ def main(argv=None):
     args = parse_args(argv)
     files.guard_streams("exit" if args.print_jobs else "continue")   # the printed lines are the result
     interrupted = False
-    old_sigterm = signal.signal(signal.SIGTERM, _on_sigterm)
+    old_sigterm = signal.signal(signal.SIGTERM, files.raise_terminated)
     try:
         if args.only:
             redraw(args)
@@ -1140,7 +1084,7 @@ def main(argv=None):
             else:
                 run_pipeline(args, argv)
     except KeyboardInterrupt as stop:
-        interrupted = 143 if isinstance(stop, _Terminated) else 130
+        interrupted = 143 if isinstance(stop, files.Terminated) else 130
     finally:
         signal.signal(signal.SIGTERM, old_sigterm)
     if interrupted:
