@@ -24,8 +24,8 @@ import pytest  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 TUTORIAL = ROOT / "docs" / "TUTORIAL.md"
-MODULES = ("sim", "agents", "baselines", "hvac_hrl", "reproduce", "claims", "figures", "reports", "files",
-           "checks", "variants")
+MODULES = ("sim", "agents", "baselines", "optimum", "hvac_hrl", "reproduce", "claims", "figures", "reports",
+           "files", "checks", "variants")
 BLOCK = re.compile(r"^```python\n(.*?)^```\s*$", re.DOTALL | re.MULTILINE)
 DOTTED = re.compile(r"`(" + "|".join(MODULES) + r")\.([A-Za-z_][\w.]*)`")
 CPU_LIMIT_S = 20.0    # CPU seconds for the whole paste (about 7 s), so a loaded machine does not fail it
@@ -210,17 +210,20 @@ PAPER_TO_CODE = ROOT / "docs" / "PAPER_TO_CODE.md"
 NAME = re.compile(r"\b(" + "|".join(MODULES) + r")\.([A-Za-z_][\w]*(?:\.[A-Za-z_]\w*)*)")
 
 
-def test_every_name_the_symbol_table_and_the_pseudocode_cite_exists():
-    """docs/PAPER_TO_CODE.md maps the paper's symbols and three algorithms to names; each must exist."""
-    text = PAPER_TO_CODE.read_text(encoding="utf-8")
-    cited = {(m.group(1), m.group(2)) for m in NAME.finditer(text) if not m.group(2).endswith("md")}
-    assert len(cited) >= 60
+@pytest.mark.parametrize("document, at_least", [(PAPER_TO_CODE, 60), (ROOT / "README.md", 20),
+                                                (ROOT / "docs" / "DEVIATIONS.md", 10)])
+def test_every_name_the_symbol_table_the_readme_and_the_deviations_cite_exists(document, at_least):
+    """docs/PAPER_TO_CODE.md maps the paper's symbols and three algorithms to names, README's "Reading the
+    code next to the paper" and the deviations point at them; each must exist."""
+    text = document.read_text(encoding="utf-8")
+    cited = {(m.group(1), m.group(2)) for m in NAME.finditer(text) if not m.group(2).endswith(("md", "py"))}
+    assert len(cited) >= at_least
     agents = importlib.import_module("agents")
     instances = {agents.Learner: agents.make_learner("dmpo", 3, 2)}    # attributes a learner sets in __init__
     for module_name, path in sorted(cited):
         target = importlib.import_module(module_name)
         for part in path.split("."):
             target = instances.get(target, target) if not hasattr(target, part) else target
-            assert hasattr(target, part), (f"docs/PAPER_TO_CODE.md cites {module_name}.{path}, "
+            assert hasattr(target, part), (f"{document.name} cites {module_name}.{path}, "
                                            "which does not exist")
             target = getattr(target, part)
