@@ -122,7 +122,7 @@ class AgentSpec:
     config         AgentConfig fields this agent sets (a variant's goal set, its HLA reward, ...)
     learner, hla_learner   LearnerConfig overrides of the flat agent or LLA, and of the HLA
     measured_s     {(profile, part): core-seconds of one training} measured on this project's machine
-                   (README, "Beyond one machine"); without one, the profile's estimate is printed as such
+                   (docs/RESULTS_default_run.md, Timings); without one, the estimate is printed as such
     display        its place among its family in tables and figures (None: after the others of its family)
     group          "main" (every run trains it) or "ablation" (a diagnosis variant, trained when named)
     make           fixed only: callable(plant, scenario, reward) -> a controller
