@@ -203,14 +203,19 @@ def figure_chiller(path: str, evals: dict, chiller: int):
     _save(fig, path)
 
 
+def _plot_traces(ax, evals: dict, key: str, linewidth: float):
+    """One line per shown agent: trace ``key`` of its first evaluation episode against the hour (Figs. 7 and
+    8)."""
+    for agent in _shown(evals):
+        e = _episode(evals, agent)
+        ax.plot(_hours(len(e[key])), e[key], color=_color(agent), label=_label(agent), linewidth=linewidth)
+
+
 def figure7(path: str, evals: dict, reward: sim.RewardConfig):
     """The constrained temperature in one evaluation episode (paper Fig. 7)."""
     fig = Figure(figsize=(10, 4.8))
     ax = fig.subplots()
-    for agent in _shown(evals):
-        e = _episode(evals, agent)
-        ax.plot(_hours(len(e["temperature_f"])), e["temperature_f"], color=_color(agent), label=_label(agent),
-                linewidth=1.2)
+    _plot_traces(ax, evals, "temperature_f", linewidth=1.2)
     for bound in (reward.constraint_low_f, reward.constraint_high_f):
         ax.axhline(bound, color="red", linestyle="--", linewidth=1.2)
     ax.axhspan(reward.band_low_f, reward.band_high_f, color="green", alpha=0.08,
@@ -231,10 +236,7 @@ def figure8(path: str, evals: dict):
     """Plant power in one evaluation episode (paper Fig. 8)."""
     fig = Figure(figsize=(10, 4.8))
     ax = fig.subplots()
-    for agent in _shown(evals):
-        e = _episode(evals, agent)
-        ax.plot(_hours(len(e["power_kw"])), e["power_kw"], color=_color(agent), label=_label(agent),
-                linewidth=1.1)
+    _plot_traces(ax, evals, "power_kw", linewidth=1.1)
     ax.set_xlabel("time in episode (h)")
     ax.set_ylabel("plant electric power (kW, start-ups included)")
     ax.set_title("Fig. 8: plant power in one evaluation episode (spikes are chiller start-ups)")

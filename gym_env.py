@@ -321,11 +321,8 @@ class ChillerPlantGymEnv(gymnasium.Env):
 
     def render(self):
         """``"ansi"``: one line of text of the state after the last reset or step; None without a mode."""
-        if self.render_mode is None:
-            gymnasium.logger.warn("render() was called without a render_mode; "
-                                  "make the env with render_mode='ansi'")
+        if not _can_render(self.render_mode, self._last):
             return None
-        _check_reset(self._last)
         info, reward = self._last
         return _ansi_line(info, reward, self.native.scenario.episode_steps)
 
@@ -404,11 +401,8 @@ class VecChillerPlantGymEnv(VectorEnv):
 
     def render(self):
         """``"ansi"``: a tuple of B lines of text, one per building; None without a render mode."""
-        if self.render_mode is None:
-            gymnasium.logger.warn("render() was called without a render_mode; "
-                                  "make the env with render_mode='ansi'")
+        if not _can_render(self.render_mode, self._last):
             return None
-        _check_reset(self._last)
         info, rewards = self._last
         steps = self.native.scenario.episode_steps
         return tuple(_ansi_line(_building(info, b), None if rewards is None else float(rewards[b]), steps)
@@ -440,9 +434,16 @@ def _draw_seed(rng: np.random.Generator) -> int:
     return int(rng.integers(SEED_BOUND))
 
 
-def _check_reset(last) -> None:
+def _can_render(render_mode, last) -> bool:
+    """render()'s checks, one for both envs: False (with Gymnasium's warning) without a render mode; a
+    render before the first reset raises."""
+    if render_mode is None:
+        gymnasium.logger.warn("render() was called without a render_mode; "
+                              "make the env with render_mode='ansi'")
+        return False
     if last is None:
         raise RuntimeError("call reset() before render()")
+    return True
 
 
 def _building(info: dict, b: int) -> dict:
