@@ -1,7 +1,14 @@
 """Make the flat top-level modules (sim, agents, ...) importable from tests/; the fixtures two test modules
-share."""
+share; the one pipeline run that starts with the session."""
+import os
 import pathlib
+import shutil
 import sys
+
+# One BLAS thread, as every command of the project runs its NumPy (reproduce.py's workers, hvac_hrl.py,
+# bench.py, the tutorial's first line). With OpenBLAS's default of a thread a core, its threads spin against
+# any other load on the machine: a learning test took 50 s instead of 5 beside a training run.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")   # before anything below imports NumPy
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
@@ -9,7 +16,7 @@ import pytest  # noqa: E402  (after the path: the fixtures below import the proj
 
 import baselines  # noqa: E402
 import sim  # noqa: E402
-from helpers import BOUND_SEEDS  # noqa: E402
+from helpers import BOUND_SEEDS, PipelineQueue  # noqa: E402
 
 
 @pytest.fixture(scope="session")
@@ -30,3 +37,39 @@ def preset_plans():
 def preset_optimal(preset_plans):
     """{preset: {seed: energy-optimal episode energy (kWh), a hand-over}} on BOUND_SEEDS, both presets."""
     return {preset: {seed: plan[0] for seed, plan in plans.items()} for preset, plans in preset_plans.items()}
+
+
+SIBLING_AGENTS = "dmpo,marl,hrl"     # HRL and the two agents it is compared with across tasks
+
+
+@pytest.fixture(scope="session", autouse=True)
+def pipelines(request, tmp_path_factory):
+    """The --quick runs test_reproduce reads, queued at the session's first test if a collected test will
+    need them. "quick": ``python reproduce.py --quick``, the paper task, every agent and figure (its
+    quick_run). For sibling_runs, three tasks in sibling folders: a copy of "quick" as the paper task;
+    "realistic", the realistic plant at alpha_h = 10 (HRL, MARL, DMPO); and last, so that its Fig. 11 and
+    TASKS.md gather the other two, "alpha_h10", the paper plant at alpha_h = 10, HRL alone, run in a folder
+    that holds the paper task's checkpoints, evaluations and studies (none of which it may reuse)."""
+    needed = {name for item in request.session.items for name in item.fixturenames}
+    queue, logs = PipelineQueue(), tmp_path_factory.mktemp("logs")
+    siblings = tmp_path_factory.mktemp("siblings")
+    ten = siblings / "results_alpha_h10"
+
+    def copy_for_the_siblings(run):
+        shutil.copytree(run["out"], siblings / "results")
+        for saved in ("checkpoints", "eval"):
+            shutil.copytree(run["out"] / saved, ten / saved)
+        run["copied_checkpoints"] = {p.name for p in (ten / "checkpoints").glob("*.npz")}
+
+    if needed & {"quick_run", "sibling_runs"}:
+        queue.add("quick", ["--quick", "--out", tmp_path_factory.mktemp("quick") / "results", "--jobs", "1"],
+                  logs / "quick.txt", copy_for_the_siblings if "sibling_runs" in needed else None)
+    if "sibling_runs" in needed:
+        realistic = siblings / "results_realistic_alpha_h10"
+        queue.add("realistic", ["--quick", "--plant", "realistic", "--reward", "alpha_h=10", "--agents",
+                                SIBLING_AGENTS, "--out", realistic, "--jobs", "1"], logs / "realistic.txt")
+        queue.add("alpha_h10", ["--quick", "--reward", "alpha_h=10", "--agents", "hrl", "--out", ten,
+                                "--jobs", "1"], logs / "alpha_h10.txt")
+    queue.start()
+    yield queue
+    queue.stop()

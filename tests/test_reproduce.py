@@ -1,6 +1,5 @@
 """reproduce.py end to end on its quick profile, and its statistics, claim rules, files and command line."""
 import contextlib
-import io
 import json
 import os
 import re
@@ -29,17 +28,13 @@ VERDICTS = {"holds", "does not hold", "inconclusive", "not judged"}
 
 
 @pytest.fixture(scope="module")
-def quick_run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("quick")
-    old = os.umask(0o022)
-    console = io.StringIO()
-    try:
-        with contextlib.redirect_stdout(console):
-            reproduce.main(["--quick", "--out", str(out), "--jobs", "2"])
-    finally:
-        os.umask(old)
-    (out / "console.txt").write_text(console.getvalue())   # what the run printed, for the tests that read it
-    return out
+def quick_run(pipelines):
+    """The folder of ``python reproduce.py --quick`` (conftest's pipelines), with what it printed in
+    console.txt for the tests that read it."""
+    run = pipelines.finished("quick")
+    if not (run["out"] / "console.txt").exists():
+        (run["out"] / "console.txt").write_text(run["log"].read_text())
+    return run["out"]
 
 
 @contextlib.contextmanager
@@ -142,7 +137,7 @@ def test_a_second_run_retrains_nothing_and_writes_the_same_bytes(quick_run, caps
         monkeypatch.setattr(reproduce, stage, lambda *args, **kwargs: pytest.fail("recomputed a saved study"))
     monkeypatch.setattr(reproduce.baselines, "evaluate", lambda *args, **kwargs: pytest.fail("re-evaluated"))
     with drawing_only("fig1"):
-        reproduce.main(["--quick", "--out", str(quick_run), "--jobs", "2"])
+        reproduce.main(["--quick", "--out", str(quick_run), "--jobs", "1"])
     out = capsys.readouterr().out
     assert "10 of 10 agents already" in out and "removed 1 temporary file" in out
     assert precious.read_text() == "precious" and not debris.exists()
@@ -172,7 +167,7 @@ def test_a_corrupt_evaluation_or_checkpoint_is_reported_and_recomputed(quick_run
     bounds = next((quick_run / "eval").glob("bounds_*.json"))      # a saved study (bounds, reward studies)
     bounds.write_text(bounds.read_text()[:5])
     with drawing_only("fig1"):
-        reproduce.main(["--quick", "--out", str(quick_run), "--jobs", "2"])
+        reproduce.main(["--quick", "--out", str(quick_run), "--jobs", "1"])
     out = capsys.readouterr().out
     assert (f"training {checkpoint} (or its log {checkpoint.stem}_log.json) cannot be used" in out
             and f"evaluation {evaluation} cannot be used" in out)
@@ -570,27 +565,15 @@ def test_the_reward_is_in_every_name_the_folder_and_the_job_lines(capsys):
     assert parsed.task == args.task
 
 
-SIBLING_AGENTS = "dmpo,marl,hrl"     # HRL and the two agents it is compared with across tasks
-
-
 @pytest.fixture(scope="module")
-def sibling_runs(quick_run, tmp_path_factory):
-    """Two more --quick tasks beside each other: the paper plant at alpha_h = 10, HRL alone, in a copy of the
-    paper task's folder (its checkpoints must not be reused), and the realistic plant at alpha_h = 10."""
-    root = tmp_path_factory.mktemp("siblings")
-    paper = root / "results"
-    shutil.copytree(quick_run, paper)
-    ten = root / "results_alpha_h10"
-    shutil.copytree(paper / "checkpoints", ten / "checkpoints")
-    before = {p.name for p in (ten / "checkpoints").glob("*.npz")}
-    shutil.copytree(paper / "eval", ten / "eval")          # nor its evaluations and studies
-    with drawing_only("fig1"):
-        reproduce.main(["--quick", "--reward", "alpha_h=10", "--agents", "hrl", "--out", str(ten),
-                        "--jobs", "2"])
-    realistic = root / "results_realistic_alpha_h10"
-    reproduce.main(["--quick", "--plant", "realistic", "--reward", "alpha_h=10", "--agents", SIBLING_AGENTS,
-                    "--out", str(realistic), "--jobs", "2"])   # every figure, on another plant and reward
-    return {"root": root, "paper": paper, "ten": ten, "realistic": realistic, "before": before}
+def sibling_runs(pipelines):
+    """Three --quick tasks beside each other (conftest's pipelines): the paper task, the realistic plant at
+    alpha_h = 10, and the paper plant at alpha_h = 10, HRL alone, run last in a folder that held the paper
+    task's checkpoints, evaluations and studies."""
+    quick, ten = pipelines.finished("quick"), pipelines.finished("alpha_h10")["out"]
+    realistic = pipelines.finished("realistic")["out"]
+    return {"root": ten.parent, "paper": ten.parent / "results", "ten": ten, "realistic": realistic,
+            "before": quick["copied_checkpoints"]}
 
 
 def test_cached_trainings_of_one_reward_are_never_reused_for_another(sibling_runs):
@@ -633,9 +616,11 @@ def test_fig11_and_tasks_md_gather_the_sibling_runs(sibling_runs):
         assert [(row["x"], row["y"]) for row in r["return_improvements"]] == pairs
         for row in r["return_improvements"]:
             assert 0.0 <= row["ci_low"] <= row["p_x_higher"] <= row["ci_high"] <= 1.0
-    image = plt.imread(next(realistic.glob("fig11_*.png")))
+    assert len(list(realistic.glob("fig*.png"))) == len(figures.FIGURES)   # every figure, on this plant
+    ten = sibling_runs["ten"]                              # the run that came last: it gathered the others
+    image = plt.imread(next(ten.glob("fig11_*.png")))
     assert image.shape[0] > 300 and image[..., :3].std() > 0.01
-    text = (realistic / "TASKS.md").read_text()
+    text = (ten / "TASKS.md").read_text()
     for name in ("paper", "alpha_h10", "realistic_alpha_h10"):
         assert f"| {name} |" in text
     assert [row.split(" | ")[2] for row in text.splitlines() if row.startswith("| alpha_h10 |")
@@ -985,7 +970,8 @@ def test_a_closed_stdout_loses_no_result_and_ends_every_command_quietly(quick_ru
     """`reproduce.py --quick | head -1` trained, evaluated and drew, then died of BrokenPipeError before
     writing results.json; hvac_hrl.py, baselines.py and bench.py died the same way."""
     out = tmp_path / "run"
-    shutil.copytree(quick_run / "eval", out / "eval")   # the same task's bounds and studies: only DDPG is new
+    for saved in ("checkpoints", "eval"):      # the same task's trainings, bounds and studies: nothing is new
+        shutil.copytree(quick_run / saved, out / saved)   # but the files the run writes at its end
     status, err = _first_line_then_close([sys.executable, "reproduce.py", "--quick", "--agents", "ddpg",
                                           "--out", str(out), "--jobs", "1"], ROOT)
     assert status == files.SIGPIPE_STATUS and "Traceback" not in err and "BrokenPipe" not in err, err

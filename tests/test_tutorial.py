@@ -8,19 +8,16 @@ the best action, ...), so a block that runs but no longer shows what its text cl
 Each "Read next" line names code as ``module.attribute``; those names must exist, so a rename in the
 code that the tutorial does not follow fails this test rather than leaving the reader at a dead end.
 """
+import code
+import importlib
 import os
+import pathlib
+import re
+import resource
+import subprocess
+import sys
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")   # the tutorial's own first line; set before numpy loads
-
-import code  # noqa: E402
-import importlib  # noqa: E402
-import pathlib  # noqa: E402
-import re  # noqa: E402
-import resource  # noqa: E402
-import subprocess  # noqa: E402
-import sys  # noqa: E402
-
-import pytest  # noqa: E402
+import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 TUTORIAL = ROOT / "docs" / "TUTORIAL.md"
