@@ -287,15 +287,14 @@ def test_write_json_round_trips_nan_and_infinity_through_null(tmp_path):
 def test_ctrl_c_or_sigterm_prints_one_line_and_leaves_no_process(tmp_path, stop, status):
     """Ctrl-C goes to the main process (its workers ignore it); SIGTERM (kill) did too, and killed it alone:
     its pool's workers trained on, orphaned. Either now stops every process of the run."""
-    process = subprocess.Popen([sys.executable, "reproduce.py", "--quick", "--out", str(tmp_path),
-                                "--jobs", "1"],
+    process = subprocess.Popen([sys.executable, "reproduce.py", "--quick", "--agents", "ddpg,dmpo",
+                                "--out", str(tmp_path), "--jobs", "1"],
                                cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                env=dict(os.environ, OPENBLAS_NUM_THREADS="1"), start_new_session=True,
                                preexec_fn=sigint_as_in_a_terminal)
     deadline = time.time() + 60
-    while not list((tmp_path / "checkpoints").glob("*")) and time.time() < deadline:
-        time.sleep(0.1)       # training has started once its folder fills
-    time.sleep(1.0)
+    while not list((tmp_path / "checkpoints").glob("*.npz")) and time.time() < deadline:
+        time.sleep(0.1)       # the first training is saved: the signal comes in the middle of the second
     process.send_signal(stop)
     _, err = process.communicate(timeout=60)
     assert process.returncode == status
