@@ -29,12 +29,14 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
+import sys
 import time
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 from tqdm import tqdm
 
+import checks
 import sim
 
 
@@ -1293,7 +1295,6 @@ def controller_from(name: str, plant=None, scenario=None, reward=None):
     checks that the action has the env's shape (2n,) and is finite. Raises ValueError saying what is wrong.
     """
     import importlib
-    import sys
     module_name, sep, factory_name = str(name).partition(":")
     if not sep or not module_name or not factory_name:
         raise ValueError(f"--controller takes MODULE:FACTORY (e.g. my_controllers:make), got {name!r}")
@@ -1333,9 +1334,12 @@ def _check_one_step(controller, name: str, plant, scenario, reward):
     except Exception as error:
         raise ValueError(f"--controller {name}: its first action failed "
                          f"({type(error).__name__}: {error})") from None
-    if action.shape != (env.action_dim,) or not np.isfinite(action).all():
-        raise ValueError(f"--controller {name}: its actions must be {env.action_dim} finite numbers (enable "
-                         f"flags then setpoints, sim.encode_action), got shape {action.shape}")
+    must = (f"--controller {name}: its actions must be {env.action_dim} finite numbers (enable flags then "
+            "setpoints, sim.encode_action), got")
+    if action.shape != (env.action_dim,):
+        raise ValueError(f"{must} shape {action.shape}")
+    if not np.isfinite(action).all():
+        raise ValueError(f"{must} {action.tolist()} on the first step")
 
 
 def _demo(seeds, plant=None, own=None):
@@ -1346,7 +1350,13 @@ def _demo(seeds, plant=None, own=None):
             ("15-min look-ahead", LookaheadReference(plant)),
             ("energy-optimal", EnergyOptimalController(plant))]
     for name, controller in made + ([own] if own else []):
-        means = evaluate(controller, seeds, plant=plant)["mean"]
+        try:
+            means = evaluate(controller, seeds, plant=plant)["mean"]
+        except (ValueError, TypeError, ArithmeticError, IndexError, AttributeError) as error:
+            if own is None or controller is not own[1]:
+                raise
+            sys.exit(f"baselines.py: error: --controller {name} failed during its evaluation on the scenario "
+                     f"seeds 0..{max(seeds)} after its first step passed ({type(error).__name__}: {error})")
         e, v, s, r = (means[k] for k in ("energy_kwh", "violation_steps", "chiller_starts", "task_return"))
         print(f"{name:<34}{e:>11.0f}{v:>11.1f}{s:>8.1f}{r:>9.0f}", flush=True)
 
@@ -1357,16 +1367,15 @@ MAX_DEMO_SEEDS = 1000       # the demo's --seeds: a typo guard (each seed is one
 def main(argv=None):
     """``python baselines.py``: what the controllers that do not learn do (see --help)."""
     import argparse
-    import sys
     parser = argparse.ArgumentParser(description="Print energy, violations, starts and task return of the "
                                                  "non-learning controllers on a few scenario seeds.")
-    parser.add_argument("--seeds", type=int, default=5,
-                        help=f"scenario seeds 0..N-1, 1..{MAX_DEMO_SEEDS} (default 5)")
-    parser.add_argument("--plant", choices=sim.PLANT_PRESETS, default="paper",
-                        help="plant preset (default paper)")
-    parser.add_argument("--controller", default=None, metavar="MODULE:FACTORY",
-                        help="also your own controller (see controller_from): MODULE is imported, FACTORY() "
-                             "returns a controller with reset(seed) and act(obs, info), or a policy function")
+    checks.add_once(parser, "--seeds", type=int, default=5,
+                    help=f"scenario seeds 0..N-1, 1..{MAX_DEMO_SEEDS} (default 5)")
+    checks.add_once(parser, "--plant", choices=sim.PLANT_PRESETS, default="paper",
+                    help="plant preset (default paper)")
+    checks.add_once(parser, "--controller", default=None, metavar="MODULE:FACTORY",
+                    help="also your own controller (see controller_from): MODULE is imported, FACTORY() "
+                         "returns a controller with reset(seed) and act(obs, info), or a policy function")
     args = parser.parse_args(argv)
     if not 1 <= args.seeds <= MAX_DEMO_SEEDS:
         parser.error(f"--seeds must be in 1..{MAX_DEMO_SEEDS}, got {args.seeds}")
@@ -1383,7 +1392,6 @@ def main(argv=None):
 
 if __name__ == "__main__":
     import os
-    import sys
     try:
         main()
     except BrokenPipeError:

@@ -364,13 +364,11 @@ def _plant(task: dict) -> str:
 def figure11(path: str, tasks: list):
     """Fig. 11 (ours): each agent's task return as a fraction of the best found's, and its starts, against the
     task's value of swapping (the share of the best found's return that swapping earns), one point per task
-    and agent, with 95% intervals (reports.compared_agents: the learned agents and any --controller). Lines
-    join the tasks of one plant; the paper plant's points are hollow."""
+    and agent, with 95% intervals (_figure11_agents). Lines join the tasks of one plant (dashed: a variant of
+    HRL); the paper plant's points are hollow."""
     fig = Figure(figsize=(12, 5.5))
     ax_return, ax_starts = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
-    shown = []
-    for t in tasks:
-        shown += [a for a in reports.compared_agents(t["results"], ablations=False) if a not in shown]
+    shown = _figure11_agents(tasks)
     x_task = _task_positions(tasks)
     width = 0.006 * max(len(shown) - 1, 1)
     for j, agent in enumerate(shown):
@@ -387,8 +385,9 @@ def figure11(path: str, tasks: list):
                     starts.append((s["mean"], s["ci_low"], s["ci_high"]))
             for ax, rows in ((ax_return, ratios), (ax_starts, starts)):
                 rows = np.array(rows, dtype=float).reshape(-1, 3)
-                ax.errorbar(xs, rows[:, 0], yerr=[rows[:, 0] - rows[:, 1], rows[:, 2] - rows[:, 0]], fmt="o-",
-                            color=_color(agent), capsize=3, markersize=5, linewidth=1,
+                ax.errorbar(xs, rows[:, 0], yerr=[rows[:, 0] - rows[:, 1], rows[:, 2] - rows[:, 0]],
+                            fmt="o--" if _is_variant(agent) else "o-", color=_color(agent), capsize=3,
+                            markersize=5, linewidth=1,
                             markerfacecolor="white" if plant == "paper" else _color(agent),
                             label=label if xs else None)
             label = None if xs else label
@@ -397,6 +396,20 @@ def figure11(path: str, tasks: list):
                  "swapping; means with 95% bootstrap intervals over training seeds and evaluation episodes",
                  fontsize=10)
     _save(fig, path)
+
+
+def _is_variant(agent: str) -> bool:
+    return agent in hvac_hrl.REGISTRY and hvac_hrl.spec(agent).group == "ablation"
+
+
+def _figure11_agents(tasks: list) -> list:
+    """Fig. 11's agents: those the tasks' tables compare (reports.compared_agents: the learned agents and any
+    --controller), of the variants of HRL (variants.py) only those trained on every task drawn."""
+    shown = []
+    for t in tasks:
+        shown += [a for a in reports.compared_agents(t["results"]) if a not in shown]
+    return [a for a in shown if not _is_variant(a)
+            or all(a in t["results"]["summary"]["main"] for t in tasks)]
 
 
 def _figure11_references(ax_return, ax_starts, tasks: list, x_task):

@@ -1,5 +1,7 @@
 """The heuristic policy's rules on scripted traces, the feedback controller, the rotation, the energy-optimal
 controller and its lower bound, the scripted swap study and the look-ahead reference."""
+import os
+
 import numpy as np
 import pytest
 
@@ -568,3 +570,31 @@ def test_metrics_of_a_hand_built_rotation_with_exact_counts():
     assert m["short_cycles"][0] == 0
     # off periods: chiller 1 20 steps; chiller 2 10 steps (from the start) and 114 (to the end)
     assert m["avg_chiller_off_time_h"][0] == pytest.approx((20 + 10 + 114) / 3 * 5 / 60)
+
+
+@pytest.mark.parametrize("argv, status, words", [
+    (["--seeds", "1", "--seeds", "2"], 2, "--seeds is given twice; give it once"),      # was: the last kept
+    (["--plant", "paper", "--plant", "realistic"], 2, "--plant is given twice"),
+    (["--seeds", "0"], 2, "--seeds must be in 1..1000"),
+    (["--controller", "tiny_controllers:nan_at_once"], 2, "got [nan, nan, nan, nan] on the first step"),
+])
+def test_the_demo_refuses_a_repeated_flag_and_a_bad_controller_before_any_work(monkeypatch, capsys, argv,
+                                                                                status, words):
+    monkeypatch.syspath_prepend(os.path.dirname(os.path.abspath(__file__)))
+    monkeypatch.setattr(baselines, "evaluate", lambda *a, **k: pytest.fail("evaluated"))
+    with pytest.raises(SystemExit) as stop:
+        baselines.main(argv)
+    assert stop.value.code == status and words in capsys.readouterr().err
+
+
+def test_the_demo_names_a_controller_that_fails_after_its_first_step(monkeypatch, capsys):
+    """A controller whose sixth action is NaN passes the one-step check; the sim's ValueError in its
+    evaluation ended the demo in a traceback."""
+    monkeypatch.syspath_prepend(os.path.dirname(os.path.abspath(__file__)))
+    with pytest.raises(SystemExit) as stop:
+        baselines.main(["--seeds", "1", "--controller", "tiny_controllers:late_nan"])
+    message = str(stop.value.code)
+    assert message.startswith("baselines.py: error: --controller tiny_controllers:late_nan failed during its "
+                              "evaluation on the scenario seeds 0..0 after its first step passed")
+    assert "action must be finite" in message
+    assert "energy-optimal" in capsys.readouterr().out     # the controllers before it were printed

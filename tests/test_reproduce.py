@@ -632,6 +632,17 @@ def test_fig11_and_tasks_md_gather_the_sibling_runs(sibling_runs):
     assert f"| {ratio:.3f} [" in hrl and hrl.count("[") == 6          # every cell with its interval
 
 
+def test_fig11_draws_a_variant_of_hrl_only_where_every_task_has_it():
+    def task(*agents):
+        return {"results": {"summary": {"main": {a: {} for a in agents}}}}
+    two = [task("hrl", "marl", "dmpo", "hrl_goals12_updates4"),
+           task("hrl", "marl", "hrl_goals12_updates4", "hrl_goals6")]
+    agents = figures._figure11_agents(two)
+    assert set(agents) == {"hrl", "marl", "dmpo", "hrl_goals12_updates4"}      # not hrl_goals6: on one task
+    assert figures._figure11_agents(two[:1] + [task("hrl", "marl")]) == [
+        a for a in hvac_hrl.display_order() if a in ("hrl", "marl", "dmpo")]
+
+
 def test_p_hrl_above_x_in_return_is_the_probability_of_improvement_reversed():
     x = {"task_return": np.array([[3.0, 5.0], [4.0, 6.0]])}
     y = {"task_return": np.array([[1.0, 5.0], [2.0, 7.0]])}
@@ -1050,7 +1061,10 @@ def test_a_controller_is_evaluated_by_every_run_and_one_that_fails_late_is_named
 
 
 @pytest.mark.parametrize("controller, words", [
-    ("tiny_controllers:wrong_shape", "its actions must be 4 finite numbers"),
+    ("tiny_controllers:wrong_shape", "its actions must be 4 finite numbers (enable flags then setpoints, "
+                                     "sim.encode_action), got shape (3,)"),
+    ("tiny_controllers:nan_at_once", "finite numbers (enable flags then setpoints, sim.encode_action), got "
+                                     "[nan, nan, nan, nan] on the first step"),   # not "got shape (4,)"
     ("tiny_controllers:nothing", "has no callable 'nothing'"),
     ("no_such_module:make", "cannot import 'no_such_module'"),
     ("tiny_controllers", "takes MODULE:FACTORY"),

@@ -20,6 +20,11 @@ def wrong_shape():
     return lambda obs: np.zeros(3)
 
 
+def nan_at_once():
+    """The right shape, NaN from the first step."""
+    return lambda obs: np.full(4, np.nan)
+
+
 NOT_CALLABLE = 3
 
 
