@@ -10,6 +10,8 @@ Read in this order:
    content (:func:`write_keyed_json`, :func:`save_keyed_npz`); :func:`read_keyed_json` and
    :func:`load_keyed_npz` raise :class:`StaleFile` when the key, the checksum or the structure does not
    match, and the caller recomputes the file with a one-line warning. Never used silently, never a traceback.
+   The checksum catches damage, a file copied over another and an edit by hand; not a forgery: whoever edits a
+   file and writes its checksum again (these functions are public) is not detected. It is not a signature.
 3. Output folders: :func:`out_folder_problem` refuses a folder that holds files this program did not
    write, unless told to, and leaves :data:`MARKER` in the folders it writes.
 4. Closed pipes: :func:`guard_streams` lets ``python reproduce.py | head -1`` finish its work and end
