@@ -763,7 +763,10 @@ class LearnerConfig:
     ``critic`` and ``policy`` are the two choices that make the presets differ.
     """
 
-    preset: str = "dmpo"              # the PRESETS entry it was made from, named in messages and checkpoints
+    # A name, named in messages and checkpoints: the PRESETS entry it was made from (make_learner accepts only
+    # those), or any name for a config built by hand; what the learner does is the fields below, all of them
+    # saved in its checkpoints, so a name outside PRESETS changes nothing.
+    preset: str = "dmpo"
     obs_dim: int = 1
     action_dim: object = 1            # what the policy outputs. Continuous: A, the action vector's size
                                       # (actions in [-1, 1]; the flat agents pass the env's 2n). Discrete:
