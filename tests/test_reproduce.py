@@ -302,14 +302,17 @@ def test_ctrl_c_or_sigterm_prints_one_line_and_leaves_no_process(tmp_path, stop,
     assert lines[-1] == "interrupted; rerun the same command to resume"
     assert "Traceback" not in err and "leaked" not in err
     deadline = time.time() + 10
-    while time.time() < deadline:         # the run's process group (its own session) empties
-        try:
-            os.killpg(process.pid, 0)
-        except ProcessLookupError:
-            break
-        time.sleep(0.2)
-    else:
-        raise AssertionError("a process of the stopped run is still alive")
+    while _running_in_group(process.pid) and time.time() < deadline:   # the run's own session and group
+        time.sleep(0.1)
+    assert not _running_in_group(process.pid), "a process of the stopped run is still alive"
+
+
+def _running_in_group(group: int) -> list:
+    """The processes of process group ``group`` that have not exited: a zombie (exited, waiting to be reaped
+    by the process that inherited it, which here takes about 2 s) is not running."""
+    listed = subprocess.run(["ps", "-A", "-o", "pgid=,stat="], capture_output=True, text=True, check=True)
+    rows = [row.split() for row in listed.stdout.splitlines() if row.strip()]
+    return [row for row in rows if int(row[0]) == group and not row[1].startswith("Z")]
 
 
 def test_an_unusable_out_fails_before_any_work(tmp_path):
