@@ -1,5 +1,6 @@
 """Small shared helpers for the tests: run one episode of a controller and summarise it; run the pipeline
 in a process of its own."""
+import os
 import pathlib
 import signal
 import subprocess
@@ -59,6 +60,9 @@ def sigint_as_in_a_terminal():
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
+WAIT_S = 1200     # for the queue's runs (51 s in all on an idle 2-core machine)
+
+
 class PipelineQueue:
     """``python reproduce.py <argv>`` runs, as a user runs them (their own process, umask 022 so that the
     files they write have a known mode, their console into a log), one after another in a thread: started
@@ -72,40 +76,57 @@ class PipelineQueue:
         """Queues run ``name``; ``then(run)``, if given, is called in the thread once it has succeeded,
         before anyone waiting for it goes on (so it sees the run's files as the run left them)."""
         self.runs[name] = {"argv": [str(a) for a in argv], "out": argv[argv.index("--out") + 1], "log": log,
-                           "done": threading.Event(), "status": None, "process": None, "then": then}
+                           "done": threading.Event(), "status": None, "process": None, "then": then,
+                           "error": None}
 
     def start(self):
         self._thread.start()
 
     def _work(self):
+        error = None
         for run in self.runs.values():
-            with self._lock, open(run["log"], "w") as console:
-                if self._stopped:
-                    break
-                run["process"] = subprocess.Popen([sys.executable, "reproduce.py"] + run["argv"], cwd=ROOT,
-                                                  stdout=console, stderr=subprocess.STDOUT, umask=0o022)
-            run["status"] = run["process"].wait()
             try:
-                if run["status"] == 0 and run["then"] is not None:
-                    run["then"](run)
-            finally:
-                run["done"].set()
+                if error is None:
+                    self._run(run)
+            except Exception as failure:       # told to whoever waits, for this run and every later one
+                error = failure
+            run["error"] = error
+            run["done"].set()
+
+    def _run(self, run: dict):
+        with self._lock, open(run["log"], "w") as console:
+            if self._stopped:
+                raise RuntimeError("the session ended before this run started")
+            run["process"] = subprocess.Popen([sys.executable, "reproduce.py"] + run["argv"], cwd=ROOT,
+                                              stdout=console, stderr=subprocess.STDOUT, umask=0o022,
+                                              start_new_session=True)
+        run["status"] = run["process"].wait()
+        if run["status"] == 0 and run["then"] is not None:
+            run["then"](run)
 
     def finished(self, name: str) -> dict:
-        """Waits for run ``name``; returns it (its "out" folder, its "log"), after checking it succeeded."""
+        """Waits for run ``name`` (the runs before it first); returns it (its "out" folder, its "log"), after
+        checking that it and what came after it succeeded."""
         run = self.runs[name]
-        assert run["done"].wait(timeout=600), f"{name} did not finish in 600 s"
+        assert run["done"].wait(timeout=WAIT_S), f"{name} and the runs before it did not finish in {WAIT_S} s"
+        if run["error"] is not None:
+            raise AssertionError(f"the queue failed before {name} could be used") from run["error"]
         console = run["log"].read_text()
         assert run["status"] == 0 and "Traceback" not in console, console
         return run
 
     def stop(self):
-        """Stops what still runs (the session ended first: -x, a -k selection); reproduce.py stops its
-        workers too."""
+        """Stops what still runs (the session ended first: -x, a -k selection): SIGTERM, which reproduce.py
+        passes on to its workers, then SIGKILL to the run's process group if it is still there after 60 s."""
         with self._lock:
             self._stopped = True
         for run in self.runs.values():
-            if run["process"] is not None and run["process"].poll() is None:
-                run["process"].terminate()
-                run["process"].wait(timeout=60)
+            process = run["process"]
+            if process is not None and process.poll() is None:
+                process.terminate()
+                try:
+                    process.wait(timeout=60)
+                except subprocess.TimeoutExpired:
+                    os.killpg(process.pid, signal.SIGKILL)
+                    process.wait()
         self._thread.join(timeout=60)

@@ -295,6 +295,7 @@ def test_ctrl_c_or_sigterm_prints_one_line_and_leaves_no_process(tmp_path, stop,
     deadline = time.time() + 60
     while not list((tmp_path / "checkpoints").glob("*.npz")) and time.time() < deadline:
         time.sleep(0.1)       # the first training is saved: the signal comes in the middle of the second
+    assert list((tmp_path / "checkpoints").glob("*.npz")), "no training was saved in 60 s"
     process.send_signal(stop)
     _, err = process.communicate(timeout=60)
     assert process.returncode == status
@@ -983,13 +984,15 @@ def test_a_closed_stdout_loses_no_result_and_ends_every_command_quietly(quick_ru
     """`reproduce.py --quick | head -1` trained, evaluated and drew, then died of BrokenPipeError before
     writing results.json; hvac_hrl.py, baselines.py and bench.py died the same way."""
     out = tmp_path / "run"
-    for saved in ("checkpoints", "eval"):      # the same task's trainings, bounds and studies: nothing is new
-        shutil.copytree(quick_run / saved, out / saved)   # but the files the run writes at its end
+    shutil.copytree(quick_run / "eval", out / "eval")       # the same task's bounds and studies, and its
+    shutil.copytree(quick_run / "checkpoints", out / "checkpoints",    # trainings but one, which then trains
+                    ignore=shutil.ignore_patterns("ddpg_limited_*"))   # after the pipe has closed
     status, err = _first_line_then_close([sys.executable, "reproduce.py", "--quick", "--agents", "ddpg",
                                           "--out", str(out), "--jobs", "1"], ROOT)
     assert status == files.SIGPIPE_STATUS and "Traceback" not in err and "BrokenPipe" not in err, err
     for name in ("results.json", "timings.json", "RESULTS.md", "TASKS.md", "fig11_across_tasks.png"):
         assert (out / name).exists(), name
+    assert list((out / "checkpoints").glob("ddpg_limited_*.npz"))        # trained with its stdout closed
     for command in (["hvac_hrl.py", "--agent", "ddpg", "--profile", "quick", "--steps", "144", "--envs", "1",
                      "--eval-seeds", "1", "--out", str(tmp_path / "one")],
                     ["baselines.py", "--seeds", "1"], ["bench.py", "--only", "env_single", "--repeats", "1"],
