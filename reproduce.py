@@ -1070,7 +1070,7 @@ def main(argv=None):
     Ctrl-C (exit status 130) and SIGTERM (143) stop every process of the run and keep what was saved."""
     args = parse_args(argv)
     files.guard_streams("exit" if args.print_jobs else "continue")   # the printed lines are the result
-    interrupted = False
+    stopped = None      # the exit status of a run stopped by Ctrl-C (130) or SIGTERM (143)
     old_sigterm = signal.signal(signal.SIGTERM, files.raise_terminated)
     try:
         if args.only:
@@ -1084,15 +1084,15 @@ def main(argv=None):
             else:
                 run_pipeline(args, argv)
     except KeyboardInterrupt as stop:
-        interrupted = 143 if isinstance(stop, files.Terminated) else 130
+        stopped = 143 if isinstance(stop, files.Terminated) else 130
     finally:
         signal.signal(signal.SIGTERM, old_sigterm)
-    if interrupted:
+    if stopped is not None:
         # Outside the except block the traceback is gone, so the stopped pool and its queues are collected
         # now and release their semaphores (otherwise multiprocessing warns of "leaked semaphore objects").
         gc.collect()
         print("\ninterrupted; rerun the same command to resume", file=sys.stderr)
-        sys.exit(interrupted)
+        sys.exit(stopped)
     sys.stdout.flush()
     return files.exit_status()
 

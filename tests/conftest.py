@@ -1,5 +1,5 @@
 """Make the flat top-level modules (sim, agents, ...) importable from tests/; the fixtures two test modules
-share; the one pipeline run that starts with the session."""
+share; the pipeline runs queued at the session's start."""
 import os
 import pathlib
 import shutil
