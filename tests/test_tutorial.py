@@ -7,6 +7,8 @@ The blocks carry their own ``assert``s (the sum of R(t)'s terms is the reward, t
 the best action, ...), so a block that runs but no longer shows what its text claims fails here too.
 Each "Read next" line names code as ``module.attribute``; those names must exist, so a rename in the
 code that the tutorial does not follow fails this test rather than leaving the reader at a dead end.
+What the tutorial states about other files has one source it is checked against: the figures the run
+writes (``figures.FIGURES``), the run's time (README's), the CPU time of the paste (measured here).
 """
 import code
 import importlib
@@ -25,7 +27,9 @@ MODULES = ("sim", "agents", "baselines", "optimum", "hvac_hrl", "reproduce", "cl
            "files", "checks", "variants")
 BLOCK = re.compile(r"^```python\n(.*?)^```\s*$", re.DOTALL | re.MULTILINE)
 DOTTED = re.compile(r"`(" + "|".join(MODULES) + r")\.([A-Za-z_][\w.]*)`")
-CPU_LIMIT_S = 20.0    # CPU seconds for the whole paste (about 7 s), so a loaded machine does not fail it
+STATED_CPU = re.compile(r"about (\d+) s of CPU time")      # the tutorial's figure for the whole paste
+CPU_MARGIN = 2.0      # the paste may take this many times the stated CPU time, so a loaded machine does not
+                      # fail it, while a tutorial that states a third of what it takes does
 
 
 def python_blocks(text: str) -> list:
@@ -132,13 +136,28 @@ def test_every_block_pastes_into_a_real_python3_prompt_in_order(monkeypatch):
         paste_blocks(text, "docs/TUTORIAL.md")               # raises, naming the block and the line
         pytest.fail("python3 reported (the in-process paste did not):\n" + "\n".join(errors[:10]))
     assert "alpha_h = 10, realistic plant" in done.stdout          # the last block ran
-    assert cpu < CPU_LIMIT_S, f"the pasted tutorial took {cpu:.1f} s of CPU time"
+    stated = stated_cpu_s(text)
+    assert cpu < CPU_MARGIN * stated, (f"the pasted tutorial took {cpu:.1f} s of CPU time; docs/TUTORIAL.md "
+                                       f"says about {stated:.0f} s: measure it again and say so")
     blocks, printed, shown = python_blocks(text), printed_lines(done.stdout), shown_output_lines(text)
     assert len(printed) == len(blocks)
     floods = [f"docs/TUTORIAL.md:{line} printed {n} lines" for (line, _), n, s in zip(blocks, printed, shown)
               if n > s + EXTRA_LINES]
     assert not floods, ("a block floods the prompt (a bare call in a loop echoes its value?): "
                         + "; ".join(floods))
+
+
+def stated_cpu_s(text: str) -> float:
+    """The CPU seconds the tutorial says the whole paste takes ("about N s of CPU time"), stated once."""
+    found = STATED_CPU.findall(text)
+    assert len(found) == 1, f"docs/TUTORIAL.md should state the paste's CPU time once, found {found}"
+    return float(found[0])
+
+
+def test_the_stated_cpu_time_is_read_from_the_text():
+    assert stated_cpu_s("runs (about 12 s of CPU time in all, measured)") == 12.0
+    with pytest.raises(AssertionError, match="once"):
+        stated_cpu_s("about seven seconds")
 
 
 def test_the_line_count_sees_a_flood():
@@ -205,6 +224,7 @@ def test_the_block_finder_sees_blocks_and_only_python_ones():
 
 PAPER_TO_CODE = ROOT / "docs" / "PAPER_TO_CODE.md"
 NAME = re.compile(r"\b(" + "|".join(MODULES) + r")\.([A-Za-z_][\w]*(?:\.[A-Za-z_]\w*)*)")
+INSTANCE_NAME = re.compile(r"\blearner\.([A-Za-z_]\w*)")   # an attribute only an agents.Learner instance has
 
 
 @pytest.mark.parametrize("document, at_least", [(PAPER_TO_CODE, 60), (ROOT / "README.md", 20),
@@ -215,12 +235,79 @@ def test_every_name_the_symbol_table_the_readme_and_the_deviations_cite_exists(d
     text = document.read_text(encoding="utf-8")
     cited = {(m.group(1), m.group(2)) for m in NAME.finditer(text) if not m.group(2).endswith(("md", "py"))}
     assert len(cited) >= at_least
-    agents = importlib.import_module("agents")
-    instances = {agents.Learner: agents.make_learner("dmpo", 3, 2)}    # attributes a learner sets in __init__
-    for module_name, path in sorted(cited):
+    missing = unresolved(text)
+    assert not missing, f"{document.name} cites names that do not resolve as written: {missing}"
+
+
+def unresolved(text: str) -> list:
+    """The names ``text`` cites that do not resolve as written: a ``module.a.b`` by import and getattr (so
+    ``agents.Learner.critic``, which only an instance has, does not), a ``learner.a`` on a freshly made
+    learner of a small DMPO preset."""
+    missing = []
+    for module_name, path in sorted({m.groups() for m in NAME.finditer(text)}):
+        if path.endswith(("md", "py")):
+            continue
         target = importlib.import_module(module_name)
         for part in path.split("."):
-            target = instances.get(target, target) if not hasattr(target, part) else target
-            assert hasattr(target, part), (f"{document.name} cites {module_name}.{path}, "
-                                           "which does not exist")
+            if not hasattr(target, part):
+                missing.append(f"{module_name}.{path}")
+                break
             target = getattr(target, part)
+    agents = importlib.import_module("agents")
+    learner = agents.make_learner("dmpo", 3, 2, critic_hidden=(8,), policy_hidden=(8,), batch_size=16,
+                                  replay_size=100, min_replay=16)
+    missing += [f"learner.{name}" for name in sorted(set(INSTANCE_NAME.findall(text)))
+                if not hasattr(learner, name)]
+    return missing
+
+
+def test_the_symbol_table_writes_instance_attributes_on_an_instance():
+    """PAPER_TO_CODE writes the learner's networks as ``learner.critic`` (an instance's), and the check
+    refuses them written on the class."""
+    text = PAPER_TO_CODE.read_text(encoding="utf-8")
+    assert {"critic", "policy", "critic_target", "atoms"} <= set(INSTANCE_NAME.findall(text))
+    assert unresolved("`agents.Learner.critic`, `learner.no_such_net`, `agents.Learner.update`") == [
+        "agents.Learner.critic", "learner.no_such_net"]
+
+
+FIGURE_FILE = re.compile(r"\bfig\d+_\w+?\.png")
+
+
+def figure_list(text: str) -> list:
+    """The figure files named in the tutorial's bullet of what ``reproduce.py`` writes (the bullet that cites
+    ``figures.FIGURES``), in order."""
+    bullets = [b.split("\n\n")[0] for b in re.split(r"\n(?=\* )", text)]
+    bullets = [b for b in bullets if b.startswith("* ") and "`figures.FIGURES`" in b]
+    assert len(bullets) == 1, "docs/TUTORIAL.md lists the run's figures in one bullet citing figures.FIGURES"
+    return FIGURE_FILE.findall(bullets[0])
+
+
+def test_the_tutorial_lists_the_figures_the_run_writes():
+    """The list of what ``python reproduce.py`` writes names every figure of figures.FIGURES, in its order
+    and as ``figures.draw_figures`` names the file; every other figure file the tutorial names is one of
+    them (docs/figures/ holds copies under the same names)."""
+    figures = importlib.import_module("figures")
+    written = [f"{name}_{spec.file}.png" for name, spec in figures.FIGURES.items()]
+    text = TUTORIAL.read_text(encoding="utf-8")
+    assert figure_list(text) == written
+    assert set(FIGURE_FILE.findall(text)) <= set(written)
+
+
+def test_the_figure_list_check_sees_a_missing_figure():
+    text = "* the figures of `figures.FIGURES`: `fig1_a.png` and `fig2_b.png`;\n* `results.json`\n"
+    assert figure_list(text) == ["fig1_a.png", "fig2_b.png"]
+    assert figure_list(text.replace(" and `fig2_b.png`", "")) == ["fig1_a.png"]
+
+
+RUN_TIME = re.compile(r"(\d+)\s*[-\u2013]\s*(\d+) minutes")
+
+
+def test_the_tutorial_states_the_run_time_the_readme_measured():
+    """The run time of ``python reproduce.py`` has one source, README's first statement of it; the
+    tutorial repeats it (same range) and says whose it is."""
+    readme = RUN_TIME.search((ROOT / "README.md").read_text(encoding="utf-8"))
+    assert readme, "README.md states the run's time as 'N-M minutes'"
+    text = TUTORIAL.read_text(encoding="utf-8")
+    stated = [m.groups() for m in RUN_TIME.finditer(text)]
+    assert stated == [readme.groups()], (f"docs/TUTORIAL.md states {stated} minutes for the run, README.md "
+                                         f"{readme.groups()}")
