@@ -29,7 +29,7 @@ BLOCK = re.compile(r"^```python\n(.*?)^```\s*$", re.DOTALL | re.MULTILINE)
 DOTTED = re.compile(r"`(" + "|".join(MODULES) + r")\.([A-Za-z_][\w.]*)`")
 STATED_CPU = re.compile(r"about (\d+) s of CPU time")      # the tutorial's figure for the whole paste
 CPU_MARGIN = 2.0      # the paste may take this many times the stated CPU time, so a loaded machine does not
-                      # fail it, while a tutorial that states a third of what it takes does
+                      # fail it, while a tutorial that states less than half of what it takes does
 
 
 def python_blocks(text: str) -> list:
