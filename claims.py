@@ -11,7 +11,7 @@ Read in this order:
    :data:`CLAIMS` (C1-C8 of the paper, arXiv:2209.08112), and :func:`judge_claims`, which gives each one
    "holds", "does not hold", "inconclusive" or "not judged" by three-valued logic over its conditions.
 
-Agents are named by hvac_hrl.REGISTRY; a score matrix is (training seeds, evaluation episodes) of one
+Agents are named by registry.REGISTRY; a score matrix is (training seeds, evaluation episodes) of one
 metric, as reproduce.score_matrices builds them.
 """
 from __future__ import annotations
@@ -22,18 +22,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-import hvac_hrl
-import sim
+import registry
 
 BOOTSTRAP_RESAMPLES = 2000
-EPISODE_STEPS = sim.ScenarioConfig().episode_steps           # 144 five-minute steps (paper §5.2: 12 hours)
+EPISODE_STEPS = registry.EPISODE_STEPS                       # 144 five-minute steps (paper §5.2: 12 hours)
+_label = registry.label                                      # how tables and figures name an agent
 # the gold box of Fig. 9 (ours; the paper gives none)
 PREFERENCE = {"violations_max": 1.0, "off_time_min_h": 2.0}
-
-
-def _label(agent: str) -> str:
-    """How tables and figures name an agent (hvac_hrl.REGISTRY; a name a sibling run registered, as is)."""
-    return hvac_hrl.REGISTRY[agent].label if agent in hvac_hrl.REGISTRY else agent
 
 
 # ---------------------------------------------------------------------------

@@ -21,24 +21,21 @@ import baselines
 import claims
 import files
 import hvac_hrl
+import registry
 import reports
 import sim
 
-EPISODE_STEPS = sim.ScenarioConfig().episode_steps           # 144 five-minute steps (paper §5.2: 12 hours)
+EPISODE_STEPS = registry.EPISODE_STEPS                       # 144 five-minute steps (paper §5.2: 12 hours)
+_label = registry.label                                      # how tables and figures name an agent
 STEP_MIN = sim.PlantConfig().step_s / 60.0                   # 5 minutes a step (paper §3.2)
-LIMITED_STEPS = hvac_hrl.LIMITED_STEPS                       # paper §5.5: 28 simulated days = 8,064 steps
+LIMITED_STEPS = registry.LIMITED_STEPS                       # paper §5.5: 28 simulated days = 8,064 steps
 PREFERENCE, EARLY_STEPS = claims.PREFERENCE, claims.EARLY_STEPS
 FEW_HOURS_MIN = reports.FEW_HOURS_MIN
 
 
-def _label(agent: str) -> str:
-    """How tables and figures name an agent (hvac_hrl.REGISTRY; a name a sibling run registered, as is)."""
-    return hvac_hrl.REGISTRY[agent].label if agent in hvac_hrl.REGISTRY else agent
-
-
 def _color(agent: str) -> str:
-    """The colour figures draw an agent in (hvac_hrl.REGISTRY; grey for a name it does not hold)."""
-    return hvac_hrl.REGISTRY[agent].color if agent in hvac_hrl.REGISTRY else "#555555"
+    """The colour figures draw an agent in (registry.REGISTRY; grey for a name it does not hold)."""
+    return registry.REGISTRY[agent].color if agent in registry.REGISTRY else "#555555"
 
 
 def _save(fig: Figure, path: str, layout: bool = True):
@@ -146,9 +143,9 @@ def _hours(T: int) -> np.ndarray:
 
 
 def _shown(evals: dict) -> list:
-    """The agents of ``evals`` in display order (hvac_hrl.REGISTRY), but the variants of the HRL diagnosis
+    """The agents of ``evals`` in display order (registry.REGISTRY), but the variants of the HRL diagnosis
     (group "ablation": Fig. 13 and the ablation table show them)."""
-    return [a for a in hvac_hrl.display_order() if a in evals and hvac_hrl.spec(a).group != "ablation"]
+    return [a for a in registry.display_order() if a in evals and registry.spec(a).group != "ablation"]
 
 
 def figure4(path: str, evals: dict):
@@ -399,7 +396,7 @@ def figure11(path: str, tasks: list):
 
 
 def _is_variant(agent: str) -> bool:
-    return agent in hvac_hrl.REGISTRY and hvac_hrl.spec(agent).group == "ablation"
+    return agent in registry.REGISTRY and registry.spec(agent).group == "ablation"
 
 
 def _figure11_agents(tasks: list) -> list:
@@ -564,7 +561,7 @@ def figure12(path: str, logs: dict, seed_evals: dict, reward, agent: str = "hrl"
             ax.set_axis_off()
         axes[0, 0].text(0.0, 0.5, f"{_label(agent)} was not trained in this run", fontsize=12)
         return _save(fig, path)
-    goals = (runs[0]["hla"]["step_goals"] if hvac_hrl.spec(agent).step_goal
+    goals = (runs[0]["hla"]["step_goals"] if registry.spec(agent).step_goal
              else [runs[0]["config"]["marl_period"]])
     _goal_shares(axes[0, 0], runs, goals)
     _run_lengths(axes[0, 1], runs, goals)
@@ -582,10 +579,10 @@ def figure13(path: str, results: dict):
     cycles and violations with 95% intervals, and each training seed's return (the collapsed ones below
     half)."""
     main, limits = results["summary"]["main"], results["limits"]
-    shown = [a for a in ("marl", "hrl") + hvac_hrl.learned_agents("ablation") if a in main]
+    shown = [a for a in ("marl", "hrl") + registry.learned_agents("ablation") if a in main]
     fig = Figure(figsize=(15, 5.5))
     axes = fig.subplots(1, 3)
-    if not any(a in main for a in hvac_hrl.learned_agents("ablation")):
+    if not any(a in main for a in registry.learned_agents("ablation")):
         for ax in axes:
             ax.set_axis_off()
         axes[0].text(0.0, 0.5, "no variant of HRL was trained in this run (reproduce.py --agents ablation)")

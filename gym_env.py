@@ -35,7 +35,6 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-import hvac_hrl
 import sim
 
 RENDER_MODES = ("ansi",)   # render() returns one line of text per building
@@ -83,7 +82,7 @@ def task_configs(plant="paper", reward=None, n_desired: int | None = None, scena
 def reward_config(reward=None, n_desired: int | None = None) -> sim.RewardConfig:
     """The ``reward`` and ``n_desired`` arguments of :func:`task_configs` -> a ``sim.RewardConfig``.
 
-    Overrides follow the rules of ``hvac_hrl.reward_overrides``, the one parser of ``--reward``: a field of
+    Overrides follow the rules of ``sim.reward_overrides``, the one parser of ``--reward``: a field of
     RewardConfig other than n_desired, a number, each key once, then the config's own range checks.
     """
     if isinstance(reward, sim.RewardConfig):
@@ -101,7 +100,7 @@ def reward_config(reward=None, n_desired: int | None = None) -> sim.RewardConfig
                          f"strings or a sim.RewardConfig, got {reward!r}")
     n_d = sim.RewardConfig.n_desired if n_desired is None else n_desired
     try:
-        changes = hvac_hrl.reward_overrides(items, n_d)
+        changes = sim.reward_overrides(items, n_d)
     except ValueError as error:     # the command line's rules, named by this face's arguments
         raise ValueError(str(error).replace("--reward", "reward")
                          .replace("--n-desired", "the n_desired argument")) from None

@@ -1,7 +1,7 @@
 """The paper's method (§4.3) and its learned comparisons (§5.1) on our simulator: train and evaluate.
 
-The paper's agents (``--agent``; ``--help`` lists every registered name, the diagnosis's variants of
-``variants.py`` included):
+The paper's agents (``--agent``; ``--help`` lists every agent of ``registry.py``, the diagnosis's variants
+included):
     hrl    a high-level agent (HLA, discrete MPO) picks the chillers' enable pattern and a step goal k,
            the number of 5-minute steps the low-level agent (LLA, DMPO) then sets the setpoints for;
     marl   the same two agents, but the HLA picks the pattern on a fixed cadence of 12 steps (1 hour);
@@ -13,19 +13,16 @@ Rewards (paper §4.3, built from the env's ``info["reward_terms"]``, never recom
     flat agents: the task reward R(t), all four terms.
 
 What is inside, in reading order (the order of paper §4.3):
-    1. The agent registry (``AgentSpec``, ``register``, ``REGISTRY``): per agent its family (flat,
-       two-level, fixed), learner presets, whether the HLA picks a step goal (HRL) or acts every hour
-       (MARL), label and colour. A new agent is one ``register`` call.
-    2. ``AgentConfig``: how an agent is built and trained, with the reward scales and their derivation;
-       ``Profile``, ``PROFILES``, ``training_config``: the budgets of ``reproduce.py`` and of the command
-       line, one source of truth.
-    3. The reward split (``hla_reward``, ``lla_reward``, ``task_reward``) and the horizon rule
+    1. ``AgentConfig``: how an agent is built and trained, with the reward scales and their derivation;
+       ``training_config``: the one of a registered agent and budget (the agents, their budgets and the
+       names of their trainings are ``registry.py``'s).
+    2. The reward split (``hla_reward``, ``lla_reward``, ``task_reward``) and the horizon rule
        (``horizon_discount``), said once for every agent.
-    4. The two-level decision: ``Options`` (what each building's HLA decided), ``OptionRecorder`` (an open
+    3. The two-level decision: ``Options`` (what each building's HLA decided), ``OptionRecorder`` (an open
        option closed into one SMDP transition), ``two_level_action`` (one step of the hierarchy).
-    5. Training, one block: the update schedule and ``Trajectory`` (the n-step block of the flat agents
+    4. Training, one block: the update schedule and ``Trajectory`` (the n-step block of the flat agents
        and the LLA), then ``train`` -> ``train_flat`` or ``train_two_level`` (-> ``_two_level_episode``).
-    6. After the method: controllers (``FlatController``, ``HierarchicalController``), checkpoints
+    5. After the method: controllers (``FlatController``, ``HierarchicalController``), checkpoints
        (``save_controller``, ``load_controller``) and the command line (``main``).
     Evaluation (episodes, traces, every metric) is ``baselines.evaluate``: one definition for learned and
     fixed controllers.
@@ -44,7 +41,6 @@ if __name__ == "__main__":
 import argparse
 import dataclasses
 import json
-import math
 import os
 import sys
 import time
@@ -58,13 +54,12 @@ import agents
 import baselines
 import checks
 import files
+import registry
 import sim
 
 STEP_GOALS = (1, 3, 6, 12, 24, 48)   # 5 min .. 4 h (paper §4.3); a coarse set that includes 1 and 48
 MARL_PERIOD = 12                     # paper §5.1: the MARL high-level agent acts every hour
 MAX_GOAL = 48                        # 4 h, the scale of the LLA's step-goal inputs
-UPDATES_PER_STEP = 4.0               # learner updates per vector step of 32 buildings (the default profile)
-HLA_UPDATES_PER_STEP = 1.0           # the HLA's: it stores one transition per decision, not per step
 HLA_TERMS = ("balance", "onoff", "power")   # paper §4.3: R_HLA = alpha_h h^lambda_h - alpha_o 1(..)
                                             # + alpha_p p^lambda_p
 LLA_TERMS = ("power", "temperature")        # paper §4.3: R_LLA = alpha_p p^lambda_p - alpha_c c^lambda_c
@@ -75,162 +70,12 @@ TASK_TERMS = ("balance", "onoff", "power", "temperature")   # R(t), paper §3.2:
 # The general dmpo_discrete preset keeps ACME's choice.
 HLA_LEARNER = {"policy_on_terminal": False}
 EVAL_SEED_BASE = 10_000              # evaluation scenarios are seeds 10,000.. ; training draws its own
-LIMITED_STEPS = 28 * 24 * 12         # paper §5.5: 28 simulated days of 5-minute steps = 8,064
-# Bounds that catch typos before any work (the same for reproduce.py and the command line below):
-MAX_UPDATES_PER_STEP = 1024.0        # learner updates per vector step: 256 x the default profile's 4 (a
-                                     # DMPO update takes a few ms: 1,024 are seconds a step)
-MAX_STEPS = 100_000_000              # env steps per training: 100 x the paper's 1M (Fig. 3),
-                                     # ~14 h of one core
-MAX_ENVS = 1024                      # buildings side by side: bench.py's largest batch (the env and replay
-                                     # arrays grow with it; 1e11 buildings end in a MemoryError)
-MAX_CHILLERS = 6                     # a two-level agent enumerates the 2^n enable patterns, and its HLA
-                                     # critic outputs 2^n x goals x atoms values:
-                                     # 64 x 6 x 51 = 19,584 for 6 chillers
-MAX_EVAL_SEEDS = 10_000              # evaluation episodes: their traces are (E, 144, n) arrays,
-                                     # ~0.2 GB at 10^4
+# Bounds that catch typos before any work (the budgets' own are registry.py's: MAX_STEPS, MAX_ENVS, ...):
+MAX_PATTERN_CHILLERS = 6             # chillers whose 2^n enable patterns a two-level agent enumerates (its
+                                     # HLA critic outputs 2^n x goals x atoms values: 64 x 6 x 51 = 19,584
+                                     # for 6); the plant's own bound, sim.MAX_CHILLERS, is far larger
 MAX_SEED = 2**31 - 1                 # training seeds: what np.random.default_rng takes is far larger;
                                      # a typo guard
-# What determines a training: the code of these files (files.code_hash; comments, docstrings and the
-# register(...) calls left out), with the facts of the agent's registry entry, its AgentConfig (the entry's
-# overrides in it), the sim configs, the seed and the budget (training_key). So a new or changed agent
-# retrains that agent alone. checks.py and files.py (range checks, file plumbing) change no number.
-TRAINING_CODE = ("sim.py", "agents.py", "hvac_hrl.py")
-TRAINING_CODE_SKIPS = ("register",)
-
-
-# ---------------------------------------------------------------------------
-# The agent registry: one entry per agent, read by training, checkpoints and reproduce.py
-# ---------------------------------------------------------------------------
-# what kind of controller an agent is, in the order tables show them
-FAMILIES = ("fixed", "flat", "two-level")
-# main: trained by every reproduce.py run; ablation: only when --agents names it
-GROUPS = ("main", "ablation")
-
-
-@dataclass(frozen=True)
-class AgentSpec:
-    """One agent of the comparison. ``register`` adds one; every consumer reads :data:`REGISTRY`.
-
-    family         "flat" (one learner sets enable flags and setpoints every step), "two-level" (an HLA
-                   and an LLA, paper §4.3) or "fixed" (a non-learning reference controller of baselines.py)
-    label, color   how tables and figures name and draw it
-    description    one line for --help and the README's tables
-    preset         the ``agents.PRESETS`` entry of the flat agent or of the LLA (None if fixed)
-    hla_preset     the HLA's preset (two-level only)
-    step_goal      two-level: True if the HLA picks a step goal k (HRL), False if it acts every
-                   ``AgentConfig.marl_period`` steps (MARL)
-    config         AgentConfig fields this agent sets (a variant's goal set, its HLA reward, ...)
-    learner, hla_learner   LearnerConfig overrides of the flat agent or LLA, and of the HLA
-    measured_s     {(profile, part): core-seconds of one training} measured on this project's machine
-                   (docs/RESULTS_default_run.md, Timings); without one, the estimate is printed as such
-    display        its place among its family in tables and figures (None: after the others of its family)
-    group          "main" (every run trains it) or "ablation" (a diagnosis variant, trained when named)
-    make           fixed only: callable(plant, scenario, reward) -> a controller
-    order          its registration index (set by ``register``)
-    The dict-like fields are stored as sorted tuples of pairs, so an AgentSpec is hashable; the properties
-    ``config_overrides``, ``learner_overrides``, ``hla_learner_overrides``
-    and ``measured`` give them as dicts.
-    """
-
-    name: str
-    family: str
-    label: str
-    color: str
-    description: str = ""
-    preset: str | None = None
-    hla_preset: str | None = None
-    step_goal: bool = False
-    config: tuple = ()
-    learner: tuple = ()
-    hla_learner: tuple = ()
-    measured_s: tuple = ()
-    display: float | None = None
-    group: str = "main"
-    make: object = None
-    order: int = 0
-
-    @property
-    def learned(self) -> bool:
-        return self.family != "fixed"
-
-    config_overrides = property(lambda self: dict(self.config))
-    learner_overrides = property(lambda self: dict(self.learner))
-    hla_learner_overrides = property(lambda self: dict(self.hla_learner))
-    measured = property(lambda self: dict(self.measured_s))
-
-    def training_facts(self) -> dict:
-        """What of this entry shapes a training beyond its AgentConfig (which holds the overrides): in every
-        training key, so that an agent registered again with other facts is trained again."""
-        return {"family": self.family, "preset": self.preset, "hla_preset": self.hla_preset,
-                "step_goal": self.step_goal}
-
-
-REGISTRY: dict = {}      # name -> AgentSpec, in registration order (the order agents are trained)
-
-
-def _pairs(mapping, what: str) -> tuple:
-    checks.check(mapping is None or isinstance(mapping, dict),
-                 f"register: {what} must be a dict, got {mapping!r}")
-    return tuple(sorted((mapping or {}).items(), key=lambda item: str(item[0])))
-
-
-def register(name: str, family: str, label: str, color: str, description: str = "", preset: str | None = None,
-             hla_preset: str | None = None, step_goal: bool = False, config: dict | None = None,
-             learner: dict | None = None, hla_learner: dict | None = None, measured_s: dict | None = None,
-             display: float | None = None, group: str = "main", make=None) -> AgentSpec:
-    """Add an agent to :data:`REGISTRY` (the fields: :class:`AgentSpec`); every value is checked, the
-    overrides by building the agent's default AgentConfig, so a bad entry raises ValueError here, not in
-    training."""
-    checks.check(isinstance(name, str) and name.isidentifier(),
-                 f"register: name must be an identifier, got {name!r}")
-    checks.check_choice("register: family", family, FAMILIES)
-    checks.check_choice("register: group", group, GROUPS)
-    if family != "fixed":
-        checks.check_choice("register: preset", preset, tuple(agents.PRESETS))
-    if family == "two-level":
-        checks.check_choice("register: hla_preset", hla_preset, tuple(agents.PRESETS))
-    checks.check(family != "fixed" or callable(make),
-                 "register: a fixed agent needs make(plant, scenario, reward)")
-    checks.check(display is None or checks.is_real(display),
-                 f"register: display must be a number, got {display!r}")
-    entry = AgentSpec(name, family, label, color, description, preset, hla_preset, bool(step_goal),
-                      _pairs(config, "config"),
-                      _pairs(learner, "learner"), _pairs(hla_learner, "hla_learner"),
-                      _pairs(measured_s, "measured_s"), display, group, make,
-                      REGISTRY[name].order if name in REGISTRY else len(REGISTRY))
-    previous = REGISTRY.get(name)
-    REGISTRY[name] = entry
-    try:
-        if entry.learned:
-            training_config(name, "default")          # every override checked, with the profile's in place
-    except ValueError as error:
-        REGISTRY.pop(name) if previous is None else REGISTRY.__setitem__(name, previous)
-        raise ValueError(f"register({name!r}): {error}") from None
-    return entry
-
-
-def spec(name: str) -> AgentSpec:
-    """The registry entry of ``name``; a ValueError names the registered agents otherwise."""
-    if name not in REGISTRY:
-        raise ValueError(f"agent must be one of {tuple(REGISTRY)}, got {name!r}")
-    return REGISTRY[name]
-
-
-def learned_agents(group: str | None = None) -> tuple:
-    """The learned agents (flat and two-level) in registration order; ``group``: only those of that group."""
-    return tuple(name for name, s in REGISTRY.items() if s.learned and group in (None, s.group))
-
-
-def fixed_agents() -> tuple:
-    """The reference controllers that do not learn, in registration order."""
-    return tuple(name for name, s in REGISTRY.items() if not s.learned)
-
-
-def display_order() -> tuple:
-    """Every agent in the order tables and figures show them: by family (FAMILIES), then its ``display``
-    (an entry without one after those with), then registration order."""
-    key = lambda s: (FAMILIES.index(s.family), math.inf if s.display is None else s.display, s.order)
-    return tuple(s.name for s in sorted(REGISTRY.values(), key=key))
 
 
 # ---------------------------------------------------------------------------
@@ -254,12 +99,20 @@ class AgentConfig:
     earn; docs/DEVIATIONS.md, deviation 11, has the measured table and the short trainings behind it
     (``tests/test_hvac_hrl.py::test_lla_returns_fit_the_support`` checks that they fit the support).
     The flat agents and the HLA use 0.05 (R(t): ~34 per step, ~130 over an episode at most).
+
+    What the agent is comes from its registry entry (registry.spec(agent)), read once here, when the config
+    is built, into attributes that are not fields (each is in every training key through
+    ``registry.AgentSpec.training_facts``): ``family`` ("flat" or "two-level"), ``preset`` (the flat
+    agent's or the LLA's agents.PRESETS name), ``hla_preset`` (the HLA's) and ``goals``, the HLA's goal
+    set: the step goals it picks from (HRL; then ``picks_goal`` is True), or the one fixed period (MARL).
+    The loops read these; none of them looks an agent up by name.
     """
 
     agent: str = "hrl"
     num_envs: int = 32                 # buildings stepped together while training
-    updates_per_step: float = UPDATES_PER_STEP          # learner updates per vector step (flat agent, LLA)
-    hla_updates_per_step: float = HLA_UPDATES_PER_STEP  # HLA updates per vector step
+    updates_per_step: float = registry.UPDATES_PER_STEP          # learner updates per vector step
+                                                                 # (flat agent, LLA)
+    hla_updates_per_step: float = registry.HLA_UPDATES_PER_STEP  # HLA updates per vector step
                                                         # (its transitions are fewer)
     hla_samples_per_insert: float | None = None  # if set: the HLA's updates follow what it stores instead,
                                        # batch_size / this many transitions per update (ACME's ratio: 32)
@@ -294,10 +147,10 @@ class AgentConfig:
                      and len(set(terms)) == len(terms),
                      f"{f}hla_terms must be distinct terms of {TASK_TERMS}, got {terms!r}")
         self.hla_terms = tuple(terms)
-        checks.check_choice(f + "agent", self.agent, learned_agents())
-        checks.check_integer(f + "num_envs", self.num_envs, 1, MAX_ENVS)
+        checks.check_choice(f + "agent", self.agent, registry.learned_agents())
+        checks.check_integer(f + "num_envs", self.num_envs, 1, registry.MAX_ENVS)
         for name in ("updates_per_step", "hla_updates_per_step"):
-            checks.check_number(f + name, getattr(self, name), 0.0, MAX_UPDATES_PER_STEP)
+            checks.check_number(f + name, getattr(self, name), 0.0, registry.MAX_UPDATES_PER_STEP)
         if self.hla_samples_per_insert is not None:
             checks.check_number(f + "hla_samples_per_insert", self.hla_samples_per_insert, 0.0,
                                 agents.MAX_BATCH, low_open=True)
@@ -306,195 +159,39 @@ class AgentConfig:
             checks.check_number(f + name, getattr(self, name), 0.0, low_open=True)
         for name in ("lla_goal_inputs", "lla_cut_at_decisions", "bootstrap_at_horizon"):
             checks.check_bool(f + name, getattr(self, name))
+        entry = registry.spec(self.agent)                # what the agent is: read once (class docstring)
+        self.family, self.preset = entry.family, entry.preset
+        self.hla_preset = entry.hla_preset or "dmpo_discrete"
+        self.picks_goal = entry.step_goal
+        self.goals = self.step_goals if self.picks_goal else (self.marl_period,)
         # checked now, not when training builds the learner
-        for name, preset in self.learner_presets().items():
-            _check_learner_overrides(name, preset, getattr(self, name))
-
-    def learner_presets(self) -> dict:
-        """The agents.PRESETS name each override dict is applied to: {"learner": ..., "hla_learner": ...}."""
-        entry = spec(self.agent)
-        return {"learner": entry.preset, "hla_learner": entry.hla_preset or "dmpo_discrete"}
+        for name, preset in (("learner", self.preset), ("hla_learner", self.hla_preset)):
+            registry.check_learner_overrides(name, preset, getattr(self, name))
 
 
-def _check_learner_overrides(name: str, preset: str, overrides: dict):
-    """Raise ValueError (naming ``AgentConfig.<name>``) unless ``overrides`` make a valid LearnerConfig of
-    ``preset``; agents.LearnerConfig's own checks judge the values (sizes are the agent's to set)."""
-    fields_ = {f.name for f in dataclasses.fields(agents.LearnerConfig)} - set(agents.SET_BY_THE_CALLER)
-    unknown = sorted(set(overrides) - fields_, key=str)
-    checks.check(not unknown, f"AgentConfig.{name} has keys {unknown} that are not agents.LearnerConfig "
-                               f"fields (preset, obs_dim and action_dim are set by the agent)")
-    try:
-        agents.LearnerConfig(preset=preset, **dict(agents.PRESETS[preset], **overrides))
-    except ValueError as error:
-        raise ValueError(f"AgentConfig.{name}: {error}") from None
+def training_config(agent: str, profile: str | registry.Profile = "default", part: str = "main") -> tuple:
+    """The AgentConfig and env-step budget of one training of a profile; returns (AgentConfig, env_steps).
+
+    This is exactly what ``reproduce.py`` trains for that agent, profile and part, and what
+    ``python hvac_hrl.py --agent AGENT --profile PROFILE --part PART`` trains: the fields of
+    ``registry.training_settings`` (which says the order in which a profile's and an entry's settings apply).
+
+    Args:
+        agent: a learned agent of the registry (registry.learned_agents()).
+        profile: a name in registry.PROFILES, or a registry.Profile (e.g. one with reproduce's --steps).
+        part: "main" (paper §5.4) or "limited" (§5.5: 28 days, or the profile's steps if its
+            ``limited_steps`` is None).
+    Raises:
+        ValueError naming the argument and its allowed values.
+    """
+    fields_, steps = registry.training_settings(agent, profile, part)
+    return AgentConfig(**fields_), steps
 
 
 def default_config(agent: str, **overrides) -> AgentConfig:
     """The default profile's main-part AgentConfig of ``agent`` (training_config), with ``overrides``
     replacing its fields."""
     return dataclasses.replace(training_config(agent, "default")[0], **overrides)
-
-
-# ---------------------------------------------------------------------------
-# Training profiles: the one source of truth for what reproduce.py and the command line train
-# ---------------------------------------------------------------------------
-QUICK_LEARNER = dict(critic_hidden=(32, 32), policy_hidden=(32, 32), batch_size=64, min_replay=256)
-LIMITED_LEARNER = dict(min_replay=256)  # 28 days hold only ~1,300 HLA decisions: start learning from 256
-MAX_TRAIN_SEEDS = 1000                  # training seeds per agent: a typo guard
-                                        # (ours 5; 1,000 is days of CPU)
-
-
-@dataclass(frozen=True)
-class Profile:
-    """A training budget for every agent of the pipeline; ``training_config`` turns it into one training.
-
-    Two parts: "main" (the agents of paper §5.4, Fig. 3-8) and "limited" (§5.5, Fig. 9: 28 days).
-    """
-
-    steps: int                       # env steps per main training (every agent the same)
-    num_envs: int                    # buildings per training round, main part
-    updates_per_step: float          # learner updates per vector step (flat agent, LLA), main part
-    hla_updates_per_step: float      # HLA updates per vector step (capped at the part's updates_per_step)
-    limited_envs: int                # buildings per round, limited part
-    limited_updates_per_step: float  # learner updates per vector step, limited part
-    train_seeds: int                 # training seeds per agent and part (0, 1, ...)
-    eval_seeds: int                  # evaluation episodes, seeds EVAL_SEED_BASE, EVAL_SEED_BASE + 1, ...
-    learner: dict = field(default_factory=dict)          # LearnerConfig overrides (both levels), main part
-    limited_learner: dict = field(default_factory=dict)  # LearnerConfig overrides (both levels), limited part
-    limited_steps: int | None = LIMITED_STEPS            # env steps of a limited training; None: ``steps``
-    estimate_s_per_step: float = 6e-4  # core-seconds per env step printed for an agent with no measured time
-                                       # (AgentSpec.measured_s), labelled as an estimate: the slowest
-                                       # measured agent's rate on this project's machine, rounded up
-
-    def __post_init__(self):
-        f = "Profile."
-        for name in ("learner", "limited_learner"):      # a JSON round trip turns tuples into lists
-            checks.check(isinstance(getattr(self, name), dict),
-                         f"{f}{name} must be a dict of LearnerConfig overrides, got {getattr(self, name)!r}")
-            object.__setattr__(self, name, {k: tuple(v) if isinstance(v, list) else v
-                                            for k, v in getattr(self, name).items()})
-        checks.check_integer(f + "steps", self.steps, 1, MAX_STEPS)
-        for name in ("num_envs", "limited_envs"):
-            checks.check_integer(f + name, getattr(self, name), 1, MAX_ENVS)
-        checks.check_integer(f + "train_seeds", self.train_seeds, 1, MAX_TRAIN_SEEDS)
-        checks.check_integer(f + "eval_seeds", self.eval_seeds, 1, MAX_EVAL_SEEDS)
-        for name in ("updates_per_step", "hla_updates_per_step", "limited_updates_per_step"):
-            checks.check_number(f + name, getattr(self, name), 0.0, MAX_UPDATES_PER_STEP)
-        if self.limited_steps is not None:
-            checks.check_integer(f + "limited_steps", self.limited_steps, 1, MAX_STEPS)
-        checks.check_number(f + "estimate_s_per_step", self.estimate_s_per_step, 0.0)
-
-
-_DEFAULT_PROFILE = Profile(steps=200_000, num_envs=32, updates_per_step=UPDATES_PER_STEP,
-                           hla_updates_per_step=HLA_UPDATES_PER_STEP, limited_envs=8,
-                           limited_updates_per_step=UPDATES_PER_STEP, train_seeds=5, eval_seeds=20,
-                           learner={}, limited_learner=LIMITED_LEARNER)
-PROFILES = {
-    # what the project's results come from (README): 5 training seeds of every agent in about half an hour
-    # on 2 cores (reproduce.py prints its estimate from the agents' measured times before training)
-    "default": _DEFAULT_PROFILE,
-    # the same pipeline on a tiny budget, small networks, the limited part as long as the main one:
-    # a smoke test, not a result (a training takes a second or two: 1e-3 s a step, rounded up)
-    "quick": Profile(steps=2 * 8 * sim.ScenarioConfig().episode_steps, num_envs=8, updates_per_step=1.0,
-                     hla_updates_per_step=1.0, limited_envs=8, limited_updates_per_step=1.0, train_seeds=1,
-                     eval_seeds=3, learner=QUICK_LEARNER, limited_learner=QUICK_LEARNER, limited_steps=None,
-                     estimate_s_per_step=1e-3),
-    # the paper's budget: 1M env steps per training (paper Fig. 3), otherwise the default profile
-    "paper": dataclasses.replace(_DEFAULT_PROFILE, steps=1_000_000),
-}
-PARTS = ("main", "limited")
-
-
-def training_config(agent: str, profile: str | Profile = "default", part: str = "main") -> tuple:
-    """The AgentConfig and env-step budget of one training of a profile; returns (AgentConfig, env_steps).
-
-    This is exactly what ``reproduce.py`` trains for that agent, profile and part, and what
-    ``python hvac_hrl.py --agent AGENT --profile PROFILE --part PART`` trains.
-
-    The order in which settings apply, each later one winning (the one place it is written):
-        LearnerConfig: the preset (agents.PRESETS) < the HLA's own choice (HLA_LEARNER, the HLA only)
-                       < the profile's (Profile.learner: sizes for its budget) < the agent's
-                       (AgentSpec.learner, hla_learner: what makes a variant what it is, under every profile);
-        AgentConfig:   its defaults < the profile's budget (buildings, updates per step) < the agent's
-                       (AgentSpec.config).
-
-    Args:
-        agent: a learned agent of REGISTRY.
-        profile: a name in PROFILES, or a Profile (e.g. one with reproduce's --steps override).
-        part: "main" (paper §5.4) or "limited" (§5.5: 28 days, or the profile's steps if its
-            ``limited_steps`` is None).
-    """
-    if isinstance(profile, str):
-        checks.check_choice("profile", profile, tuple(PROFILES))
-        profile = PROFILES[profile]
-    checks.check_choice("part", part, PARTS)
-    if part == "main":
-        steps, envs, updates, learner = (profile.steps, profile.num_envs, profile.updates_per_step,
-                                         profile.learner)
-    else:
-        steps = profile.steps if profile.limited_steps is None else profile.limited_steps
-        envs, updates, learner = (profile.limited_envs, profile.limited_updates_per_step,
-                                  profile.limited_learner)
-    entry = spec(agent)
-    budget = dict(num_envs=envs, updates_per_step=updates,
-                  hla_updates_per_step=min(updates, profile.hla_updates_per_step))
-    config = AgentConfig(agent=agent, **{**budget, **entry.config_overrides},
-                         learner={**learner, **entry.learner_overrides},
-                         hla_learner={**learner, **entry.hla_learner_overrides})
-    return config, steps
-
-
-def training_code() -> str:
-    """The code hash of TRAINING_CODE that names trainings (files.code_hash, the register calls left out)."""
-    return files.code_hash(TRAINING_CODE, skip_calls=TRAINING_CODE_SKIPS)
-
-
-def training_key(agent: str, part: str, seed: int, steps: int, config: AgentConfig, sim_configs: dict,
-                 code: str) -> str:
-    """The name a training is saved under, ``<agent>_<part>_seed<S>_<hash>``: the hash of everything that
-    defines it (the agent's registry facts and AgentConfig, the budget, the seed, the plant, scenario and
-    reward, and ``code``, a files.code_hash of TRAINING_CODE), so that a training of other settings never
-    takes its place, and reproduce.py and the command line name the same training alike."""
-    payload = {"agent": agent, "facts": spec(agent).training_facts(), "steps": int(steps), "seed": int(seed),
-               "config": config, "sim": sim_configs, "code": code}
-    return f"{agent}_{part}_seed{seed}_{files.digest(payload)}"
-
-
-# ---------------------------------------------------------------------------
-# The agents of the comparison (paper §5.1): one register call each
-# ---------------------------------------------------------------------------
-def _energy_optimal(plant, scenario, reward):
-    """The least energy with at least one hand-over, its time searched where that is defined
-    (paper §5.3: both chillers should run)."""
-    n, n_d = plant.n_chillers, reward.n_desired
-    return baselines.EnergyOptimalController(plant, scenario, reward, handover=True,
-                                             handover_search=0 < n_d < n <= 2 * n_d)
-
-
-# Measured core-seconds of one training on one core, by (profile, part): this project's 2-core x86_64 machine,
-# the means over training seeds in the Timings of docs/RESULTS_default_run.md and
-# docs/RESULTS_paper_budget.md.
-register("hbp", "fixed", "HBP", "#7f7f7f", "the heuristic building-operator policy (paper §5.1)", display=0,
-         make=lambda plant, scenario, reward: baselines.HeuristicPolicy(plant, reward))
-register("optimal", "fixed", "Energy-optimal (perfect knowledge)", "#000000",
-         "the least energy with no violation and n_e = n_d, by dynamic programming (ours)", display=1,
-         make=_energy_optimal)
-register("dmpo", "flat", "DMPO", "#1f77b4", "a flat DMPO agent: enable flags and setpoints every step (§5.1)",
-         preset="dmpo", display=2, measured_s={("default", "main"): 95, ("default", "limited"): 14,
-                                               ("paper", "main"): 488, ("paper", "limited"): 15})
-register("ddpg", "flat", "DDPG", "#8c564b", "a flat DDPG agent (§5.1)", preset="ddpg", display=1,
-         measured_s={("default", "main"): 34, ("default", "limited"): 5})
-register("d4pg", "flat", "D4PG", "#9467bd", "a flat D4PG agent (§5.1)", preset="d4pg", display=0,
-         measured_s={("default", "main"): 46, ("default", "limited"): 6})
-register("marl", "two-level", "MARL", "#ff7f0e",
-         "the same two agents, the chillers decided every hour (§5.1)", preset="dmpo",
-         hla_preset="dmpo_discrete", display=0,
-         measured_s={("default", "main"): 106, ("default", "limited"): 15})
-register("hrl", "two-level", "HRL", "#2ca02c",
-         "high/low-level agents, the HLA picks chillers and a step goal (paper §4.3)", preset="dmpo",
-         hla_preset="dmpo_discrete", step_goal=True, display=1,
-         measured_s={("default", "main"): 115, ("default", "limited"): 15, ("paper", "main"): 614,
-                     ("paper", "limited"): 18})
 
 
 # ---------------------------------------------------------------------------
@@ -545,7 +242,9 @@ def horizon_discount(config: AgentConfig) -> float:
 
 
 def enable_patterns(n_chillers: int) -> np.ndarray:
-    """Every on/off pattern of n chillers, (2^n, n) bool; pattern i has chiller j on if bit j of i is 1."""
+    """Every on/off pattern of n chillers (1..MAX_PATTERN_CHILLERS), (2^n, n) bool; pattern i has chiller j
+    on if bit j of i is 1."""
+    checks.check_integer("n_chillers", n_chillers, 1, MAX_PATTERN_CHILLERS)
     return np.array([[(i >> j) & 1 for j in range(n_chillers)] for i in range(2 ** n_chillers)], dtype=bool)
 
 
@@ -563,27 +262,21 @@ class Options:
     def __init__(self, num_envs: int, n_chillers: int, config: AgentConfig):
         self.config, self.num_envs = config, num_envs
         self.patterns = enable_patterns(n_chillers)
+        self.goals = np.asarray(config.goals)          # the goal set: HRL's step goals, or MARL's one period
+        # The HLA's action heads: (patterns, step goals) for HRL, (patterns,) for MARL
+        self.heads = (len(self.patterns), len(self.goals)) if config.picks_goal else (len(self.patterns),)
         self.pattern = np.zeros((num_envs, n_chillers), dtype=bool)
         self.goal = np.zeros(num_envs, dtype=np.int64)
         self.left = np.zeros(num_envs, dtype=np.int64)
-
-    @property
-    def heads(self) -> tuple:
-        """The HLA's action heads: (patterns, step goals) for HRL, (patterns,) for MARL."""
-        if spec(self.config.agent).step_goal:
-            return (len(self.patterns), len(self.config.step_goals))
-        return (len(self.patterns),)
 
     def due(self) -> np.ndarray:
         return self.left == 0
 
     def decide(self, mask: np.ndarray, hla_action: np.ndarray):
-        """Start new decisions in the buildings of ``mask`` from HLA actions (mask.sum(), H)."""
+        """Start new decisions in the buildings of ``mask`` from HLA actions (mask.sum(), H): the pattern of
+        head 0 and the goal of head 1 (MARL, one head: its one period)."""
         self.pattern[mask] = self.patterns[hla_action[:, 0]]
-        if spec(self.config.agent).step_goal:
-            self.goal[mask] = np.asarray(self.config.step_goals)[hla_action[:, 1]]
-        else:
-            self.goal[mask] = self.config.marl_period
+        self.goal[mask] = self.goals[hla_action[:, 1] if hla_action.shape[1] > 1 else 0]
         self.left[mask] = self.goal[mask]
 
     def lla_observation(self, obs: np.ndarray) -> np.ndarray:
@@ -676,19 +369,34 @@ def two_level_action(options: Options, hla: agents.Learner, lla: agents.Learner,
 # Training
 # ---------------------------------------------------------------------------
 class _UpdateSchedule:
-    """Fractional learner updates per vector step (e.g. 2.5 -> 2, 3, 2, 3, ...).
+    """Fractional learner updates per vector step (e.g. 2.5 -> 2, 3, 2, 3, ...), and per transition stored.
 
-    The ratio of env steps to learner updates stays ``per_step`` whatever the fraction.
+    ``per_step`` updates are owed every vector step, and ``per_insert / batch_size`` for each transition the
+    learner stores (ACME's samples per insert: each update samples ``batch_size`` transitions). The ratio of
+    env steps (or of stored transitions) to learner updates stays fixed whatever the fraction.
     """
 
-    def __init__(self, per_step: float):
-        self.per_step, self.owed = per_step, 0.0
+    def __init__(self, per_step: float, per_insert: float = 0.0, batch_size: int = 1):
+        self.per_step, self.per_insert, self.batch_size, self.owed = per_step, per_insert, batch_size, 0.0
+
+    def stored(self, transitions: int):
+        """``transitions`` were stored: each owes its share of an update."""
+        self.owed += transitions * self.per_insert / self.batch_size
 
     def take(self) -> int:
+        """The whole updates owed now (one vector step's included); the fraction left is owed on."""
         self.owed += self.per_step
         n = int(self.owed)
         self.owed -= n
         return n
+
+
+def hla_schedule(config: AgentConfig, batch_size: int) -> _UpdateSchedule:
+    """The HLA's updates: ``config.hla_updates_per_step`` per vector step, or, if the config sets
+    ``hla_samples_per_insert``, that many samples per transition it stores instead."""
+    if config.hla_samples_per_insert is None:
+        return _UpdateSchedule(config.hla_updates_per_step)
+    return _UpdateSchedule(0.0, config.hla_samples_per_insert, batch_size)
 
 
 def _run_updates(learner: agents.Learner, schedule: _UpdateSchedule) -> tuple:
@@ -705,21 +413,24 @@ def _run_updates(learner: agents.Learner, schedule: _UpdateSchedule) -> tuple:
 class Trajectory:
     """One episode of B buildings, kept for n-step transitions (the flat agents and the LLA).
 
-    ``record`` is called once a step with o_t (B, O), a_t (B, A), the scaled r_t (B,) and, for the LLA
-    of a config with ``lla_cut_at_decisions``, where the high level decides anew at o_{t+1} (B,);
-    ``store`` closes the episode with o_T and puts its n-step transitions into the learner's
-    replay, with the horizon rule on the ones that reach the end of the episode.
+    ``record`` is called once a step with o_t (B, O), a_t (B, A), the scaled r_t (B,) and, for the LLA,
+    where the high level decides anew at o_{t+1} (B,); with ``cut_at_decisions`` (the config's
+    ``lla_cut_at_decisions``) an n-step transition stops there. ``store`` closes the episode with o_T and
+    puts its n-step transitions into the learner's replay, with the horizon rule on the ones that reach the
+    end of the episode.
     """
 
-    def __init__(self):
+    def __init__(self, cut_at_decisions: bool = False):
+        self.cut_at_decisions = cut_at_decisions
         self.obs, self.actions, self.rewards, self.stops = [], [], [], []
 
-    def record(self, obs: np.ndarray, action: np.ndarray, reward: np.ndarray, stop: np.ndarray | None = None):
+    def record(self, obs: np.ndarray, action: np.ndarray, reward: np.ndarray,
+               decided: np.ndarray | None = None):
         self.obs.append(obs)
         self.actions.append(action)
         self.rewards.append(reward)
-        if stop is not None:
-            self.stops.append(stop)
+        if self.cut_at_decisions:
+            self.stops.append(decided)
 
     def store(self, learner: agents.Learner, last_obs: np.ndarray, config: AgentConfig):
         self.obs.append(last_obs)
@@ -737,12 +448,12 @@ def train(agent: str, env_steps: int, seed: int = 0, config: AgentConfig | None 
     """Train one agent on ``env_steps`` building-steps; returns (controller, log).
 
     Args:
-        agent: a learned agent of REGISTRY (learned_agents()).
-        env_steps: building-steps of experience (5 minutes each); rounded up to
-            whole episodes of ``config.num_envs`` buildings x 144 steps, the same
+        agent: a learned agent of the registry (registry.learned_agents()).
+        env_steps: building-steps of experience (5 minutes each), 1..registry.MAX_STEPS; rounded up to
+            whole episodes of ``config.num_envs`` buildings x 144 steps (registry.training_rounds), the same
             for every agent that is compared.
         seed: seeds everything (learners, scenario draws); the same seed gives the same controller.
-        config: AgentConfig (default: ``default_config(agent)``, the default profile's main training).
+        config: an AgentConfig (default: ``default_config(agent)``, the default profile's main training).
         plant, scenario, reward: simulator configs (default: the paper's task); the controller keeps them.
         progress: show a tqdm bar.
         on_episode: optional callable(env_steps_done) after each round of episodes (e.g. for a
@@ -751,14 +462,19 @@ def train(agent: str, env_steps: int, seed: int = 0, config: AgentConfig | None 
         controller, and a log dict: ``env_steps`` and ``episode_return`` (mean task return of each
         round of episodes, for Fig. 3), the per-level returns, wall time, the last update's stats and, for a
         two-level agent, ``hla`` (what its high level did in each round: HLADiagnostics).
+    Raises:
+        ValueError naming the argument (agent, config, env_steps) and its allowed values.
     """
+    checks.check_choice("agent", agent, registry.learned_agents())
+    checks.check(config is None or isinstance(config, AgentConfig),
+                 f"config must be an AgentConfig (training_config builds one) or None, got {config!r}")
     config = config or default_config(agent)
     if config.agent != agent:
         config = dataclasses.replace(config, agent=agent)
-    checks.check_integer("env_steps", env_steps, 1, MAX_STEPS)
+    checks.check_integer("env_steps", env_steps, 1, registry.MAX_STEPS)
     env = sim.VecChillerPlantEnv(config.num_envs, plant, scenario, reward)
     B, T = config.num_envs, env.scenario.episode_steps
-    rounds = math.ceil(env_steps / (B * T))
+    rounds = registry.training_rounds(env_steps, B, T)
     rng = np.random.default_rng(seed)
     learner_seeds = rng.integers(0, 2**31, 2)
     log = {"agent": agent, "seed": seed, "env_steps": [], "episode_return": [], "episode_return_std": [],
@@ -768,7 +484,7 @@ def train(agent: str, env_steps: int, seed: int = 0, config: AgentConfig | None 
     bar = tqdm(total=rounds * B * T, desc=f"train {agent} seed {seed}", unit="step", disable=not progress,
                leave=False, mininterval=1.0)
     start = time.perf_counter()
-    trainer = train_flat if spec(agent).family == "flat" else train_two_level
+    trainer = train_flat if config.family == "flat" else train_two_level
     controller = trainer(env, config, rounds, rng, learner_seeds, log, bar, on_episode)
     bar.close()
     log["wall_time_s"] = time.perf_counter() - start
@@ -783,7 +499,7 @@ def _episode_seeds(rng: np.random.Generator, num_envs: int) -> list:
 def train_flat(env, config: AgentConfig, rounds: int, rng, learner_seeds, log, bar, on_episode):
     """A flat agent: full env action every step, task reward R(t), n-step transitions."""
     B, T = env.num_envs, env.scenario.episode_steps
-    learner = agents.make_learner(spec(config.agent).preset, env.obs_dim, env.action_dim,
+    learner = agents.make_learner(config.preset, env.obs_dim, env.action_dim,
                                   seed=int(learner_seeds[0]), **config.learner)
     schedule, stats = _UpdateSchedule(config.updates_per_step), {}
     for episode in range(rounds):
@@ -809,15 +525,12 @@ def train_two_level(env, config: AgentConfig, rounds: int, rng, learner_seeds, l
     """HRL or MARL: the HLA stores one SMDP transition per decision, the LLA n-step transitions."""
     B, T, n = env.num_envs, env.scenario.episode_steps, env.n_chillers
     heads = Options(B, n, config).heads
-    level = spec(config.agent)
-    hla = agents.make_learner(level.hla_preset, env.obs_dim, heads, seed=int(learner_seeds[0]),
+    hla = agents.make_learner(config.hla_preset, env.obs_dim, heads, seed=int(learner_seeds[0]),
                               **{**HLA_LEARNER, **config.hla_learner})
-    lla = agents.make_learner(level.preset, lla_obs_dim(env.obs_dim, n, config), n,
+    lla = agents.make_learner(config.preset, lla_obs_dim(env.obs_dim, n, config), n,
                               seed=int(learner_seeds[1]), **config.learner)
-    # The HLA's updates come per vector step, or (hla_samples_per_insert) per transition it stores.
-    per_insert = config.hla_samples_per_insert
-    schedules = {"lla": _UpdateSchedule(config.updates_per_step),
-                 "hla": _UpdateSchedule(config.hla_updates_per_step if per_insert is None else 0.0)}
+    schedules = Schedules(lla=_UpdateSchedule(config.updates_per_step),
+                          hla=hla_schedule(config, hla.config.batch_size))
     diagnostics = HLADiagnostics(config, heads, hla_probe_states(env.plant, env.scenario, env.reward_cfg))
     log["hla"] = {"probes": diagnostics.probe_names, "step_goals": list(config.step_goals), "rounds": []}
     stats = {}
@@ -831,8 +544,16 @@ def train_two_level(env, config: AgentConfig, rounds: int, rng, learner_seeds, l
     return HierarchicalController(hla, lla, config, n, env.plant, env.scenario, env.reward_cfg)
 
 
-def _two_level_episode(env, config: AgentConfig, hla, lla, obs, schedules: dict, bar,
-                       diagnostics=None) -> tuple:
+@dataclass
+class Schedules:
+    """The two levels' update schedules (the LLA's per vector step; the HLA's: ``hla_schedule``)."""
+
+    lla: _UpdateSchedule
+    hla: _UpdateSchedule
+
+
+def _two_level_episode(env, config: AgentConfig, hla, lla, obs, schedules: Schedules, bar,
+                       diagnostics: HLADiagnostics) -> tuple:
     """One training episode of the hierarchy in B buildings.
 
     Returns (the unscaled returns per level {"task", "hla", "lla"}: (B,) each, the stats of each level's
@@ -841,9 +562,9 @@ def _two_level_episode(env, config: AgentConfig, hla, lla, obs, schedules: dict,
     B, T, n = env.num_envs, env.scenario.episode_steps, env.n_chillers
     options = Options(B, n, config)
     recorder = OptionRecorder(obs, len(options.heads), hla.config.discount)
-    trajectory = Trajectory()
+    trajectory = Trajectory(cut_at_decisions=config.lla_cut_at_decisions)
     returns = {"task": np.zeros(B), "hla": np.zeros(B), "lla": np.zeros(B)}
-    stats, per_insert = {}, config.hla_samples_per_insert
+    stats = {}
     for t in range(T):
         # HIGH LEVEL: pick chillers (and a step goal) where the last decision ran out;
         # LOW LEVEL: setpoints for this step, every building
@@ -851,8 +572,7 @@ def _two_level_episode(env, config: AgentConfig, hla, lla, obs, schedules: dict,
                                                             plant=env.plant)
         if hla_action is not None:
             recorder.open(due, obs, hla_action)
-            if diagnostics is not None:
-                diagnostics.decided(hla, obs[due], hla_action)
+            diagnostics.decided(hla, obs[due], hla_action)
         next_obs, _, _, _, info = env.step(action)
         terms = info["reward_terms"]
         r_hla, r_lla = hla_reward(terms, config), lla_reward(terms)
@@ -860,26 +580,21 @@ def _two_level_episode(env, config: AgentConfig, hla, lla, obs, schedules: dict,
         # the HLA's options, each closed into one SMDP transition when its k steps or the episode end
         options.advance()
         ended = options.due() | (t == T - 1)
-        trajectory.record(lla_obs, action[:, n:], config.lla_reward_scale * r_lla,
-                          options.due() if config.lla_cut_at_decisions else None)
+        trajectory.record(lla_obs, action[:, n:], config.lla_reward_scale * r_lla, options.due())
         recorder.add(config.reward_scale * r_hla)
         if ended.any():
-            if diagnostics is not None:
-                diagnostics.closed(recorder.steps[ended], options.goal[ended], t == T - 1)
+            diagnostics.closed(recorder.steps[ended], options.goal[ended], t == T - 1)
             hla.observe(*recorder.close(ended, next_obs, horizon_discount(config) if t == T - 1 else 1.0))
-            # samples per insert: each stored transition owes a share of an update
-            if per_insert is not None:
-                schedules["hla"].owed += int(ended.sum()) * per_insert / hla.config.batch_size
+            schedules.hla.stored(int(ended.sum()))
         for key, r in (("task", task_reward(terms)), ("hla", r_hla), ("lla", r_lla)):
             returns[key] += r
         obs = next_obs
-        # UPDATE both levels
-        for name, learner in (("lla", lla), ("hla", hla)):
-            done, last = _run_updates(learner, schedules[name])
-            if last is not None:
-                stats[name] = last
-            if name == "hla" and diagnostics is not None:
-                diagnostics.updates += done
+        # UPDATE both levels, the LLA first
+        last = _run_updates(lla, schedules.lla)[1]
+        stats.update({} if last is None else {"lla": last})
+        done, last = _run_updates(hla, schedules.hla)
+        stats.update({} if last is None else {"hla": last})
+        diagnostics.updates += done
         bar.update(B)
     # END OF THE EPISODE: the LLA's last observation. When the horizon bootstraps, it must carry the
     # option the HLA would pick next where the last one ran out (not the stale one with left = 0);
@@ -943,7 +658,7 @@ class HLADiagnostics:
 
     def __init__(self, config: AgentConfig, heads: tuple, probes: tuple):
         self.config, self.heads, (self.probe_names, self.probes) = config, heads, probes
-        self.goals = list(config.step_goals) if spec(config.agent).step_goal else [config.marl_period]
+        self.goals = list(config.goals)
         self._reset()
 
     def _reset(self):
@@ -1126,7 +841,7 @@ def _sim_config_from(data, key: str, path: str):
 def _controller_from(data, path: str):
     config = AgentConfig(**json.loads(str(data["agent_config"])))
     plant, scenario, reward = (_sim_config_from(data, key, path) for key in SIM_CONFIGS)
-    if spec(config.agent).family == "flat":
+    if config.family == "flat":
         return FlatController(_learner_from(data, "flat", path), config, plant, scenario, reward)
     if "n_chillers" not in data.files:
         raise CheckpointError(f"{path}: missing the array n_chillers "
@@ -1184,39 +899,6 @@ class _Arrays(dict):
 # ---------------------------------------------------------------------------
 # Command line
 # ---------------------------------------------------------------------------
-# --reward keys
-REWARD_FIELDS = tuple(f.name for f in dataclasses.fields(sim.RewardConfig) if f.name != "n_desired")
-
-
-def reward_overrides(items, n_desired: int = 1) -> dict:
-    """``--reward KEY=VALUE`` items (a list of strings) -> {field: float}, checked before any work.
-
-    KEY is a field of ``sim.RewardConfig`` (:data:`REWARD_FIELDS`; n_desired has its own flag,
-    --n-desired) and VALUE a number; the whole config is then built, so a value out of the field's
-    range (NaN, a negative weight) raises ``sim.RewardConfig``'s ValueError naming the field and its range.
-    Raises ValueError on a missing '=', an unknown or repeated key, or a value that is not a number.
-    """
-    changes = {}
-    for item in items or []:
-        key, sep, text = str(item).partition("=")
-        key = key.strip()
-        if not sep:
-            raise ValueError(f"--reward takes KEY=VALUE with KEY in {', '.join(REWARD_FIELDS)}; got {item!r} "
-                             "(no '=')")
-        if key not in REWARD_FIELDS:
-            raise ValueError(f"--reward: unknown RewardConfig field {key!r}; the fields are "
-                             f"{', '.join(REWARD_FIELDS)}"
-                             + (" (n_desired: use --n-desired)" if key == "n_desired" else ""))
-        if key in changes:
-            raise ValueError(f"--reward: RewardConfig.{key} is given twice")
-        try:
-            changes[key] = float(text)
-        except ValueError:
-            raise ValueError(f"--reward: RewardConfig.{key} must be a number, got {text!r}") from None
-    sim.RewardConfig(n_desired=n_desired, **changes)    # the config's own range checks, naming the field
-    return changes
-
-
 def number_label(value: float) -> str:
     """A float as a short name that reads back as the same float: 10.0 -> '10', 0.3 -> '0.3'."""
     text = repr(float(value))
@@ -1224,61 +906,61 @@ def number_label(value: float) -> str:
 
 
 def _agent_help() -> str:
-    return "; ".join(f"{name}: {spec(name).description}" for name in learned_agents())
+    return "; ".join(f"{name}: {registry.spec(name).description}" for name in registry.learned_agents())
 
 
 def _parser() -> argparse.ArgumentParser:
-    default = PROFILES["default"]
+    default = registry.PROFILES["default"]
     parser = argparse.ArgumentParser(
         description="Train one agent of Wong et al. (2022, arXiv:2209.08112) on the chiller-plant simulator, "
                     "save it and its training log, and evaluate it greedily. It trains exactly what "
                     "reproduce.py trains for the same --profile and --part: hvac_hrl.training_config(AGENT, "
                     "PROFILE, PART) (buildings, updates per step, HLA updates per step, learner overrides, "
-                    "env steps), and saves it under the same name (hvac_hrl.training_key), so a training of "
+                    "env steps), and saves it under the same name (registry.training_key), so a training of "
                     "other settings never replaces it and --out OUT/checkpoints hands it to "
                     "reproduce.py --out OUT.")
-    checks.add_once(parser, "--agent", choices=learned_agents(), required=True, help=_agent_help())
-    checks.add_once(parser, "--profile", choices=sorted(PROFILES), default="default",
+    checks.add_once(parser, "--agent", choices=registry.learned_agents(), required=True, help=_agent_help())
+    checks.add_once(parser, "--profile", choices=sorted(registry.PROFILES), default="default",
                     help=f"training budget of reproduce.py (default: default = {default.steps:,} env steps, "
                          f"{default.num_envs} buildings, {default.updates_per_step:g} updates per step, HLA "
-                         f"{default.hla_updates_per_step:g}; paper = {PROFILES['paper'].steps:,} steps as in "
-                         "the paper's Fig. 3; quick = a smoke test)")
-    checks.add_once(parser, "--part", choices=PARTS, default="main",
-                    help=f"main: the agents of paper §5.4; limited: §5.5's 28 days ({LIMITED_STEPS:,} steps, "
-                         f"{default.limited_envs} buildings) (default main)")
-    round_steps = default.num_envs * sim.ScenarioConfig().episode_steps
-    trained = math.ceil(default.steps / round_steps) * round_steps     # what training really runs
+                         f"{default.hla_updates_per_step:g}; paper = {registry.PROFILES['paper'].steps:,} "
+                         "steps as in the paper's Fig. 3; quick = a smoke test)")
+    checks.add_once(parser, "--part", choices=registry.PARTS, default="main",
+                    help=f"main: the agents of paper §5.4; limited: §5.5's 28 days "
+                         f"({registry.LIMITED_STEPS:,} steps, {default.limited_envs} buildings) "
+                         "(default main)")
+    trained = registry.trained_steps(default.steps, default.num_envs)     # what training really runs
     checks.add_once(parser, "--steps", type=int, default=None,
                     help="override the profile's env steps (5 minutes each), rounded up to whole rounds of "
                          f"buildings x 144 steps: the default profile's {default.steps:,} train {trained:,} "
                          f"steps = {trained * sim.PlantConfig().step_s / 86400:,.0f} simulated days; 1.."
-                         f"{MAX_STEPS:,}, 100 x the paper's 1M (more is a typo, not a plan)")
+                         f"{registry.MAX_STEPS:,}, 100 x the paper's 1M (more is a typo, not a plan)")
     checks.add_once(parser, "--seed", type=int, default=0,
                     help=f"seeds the learners and the scenarios, 0..{MAX_SEED:,} (default 0)")
     checks.add_once(parser, "--envs", type=int, default=None,
                     help=f"override the profile's buildings simulated side by side while training, "
-                         f"1..{MAX_ENVS:,} (bench.py's largest batch; memory grows with it)")
+                         f"1..{registry.MAX_ENVS:,} (bench.py's largest batch; memory grows with it)")
     checks.add_once(parser, "--plant", choices=sim.PLANT_PRESETS, default="paper",
                     help="plant preset (sim.plant_preset) (default paper, sim.PlantConfig(): start-ups as "
                          "the paper's Fig. 5 allows; "
                          "realistic: manufacturers' soft-load and anti-recycle timers)")
     checks.add_once(parser, "--chillers", type=int, default=None,
-                    help=f"chillers in the plant, 1..{MAX_CHILLERS} (a two-level agent enumerates 2^n enable "
-                         "patterns) (default: the preset's, 2 as in paper §5.2)")
+                    help=f"chillers in the plant, 1..{MAX_PATTERN_CHILLERS} (a two-level agent enumerates "
+                         "2^n enable patterns) (default: the preset's, 2 as in paper §5.2)")
     checks.add_once(parser, "--n-desired", type=int, default=None,
                     help="n_d, chillers that should run at all times, 0..--chillers (default 1, paper §5.2)")
     parser.add_argument("--reward", action="append", default=[], metavar="KEY=VALUE",
                         help="change a weight or constant of the task reward, a sim.RewardConfig field "
-                             f"({', '.join(REWARD_FIELDS)}), e.g. --reward alpha_h=10; repeatable, "
+                             f"({', '.join(sim.REWARD_FIELDS)}), e.g. --reward alpha_h=10; repeatable, "
                              "each field once (default: the paper's, §5.3)")
     checks.add_once(parser, "--out", default="runs",
                     help="folder for <name>.npz (the controller) and <name>_log.json, <name> = "
-                         "hvac_hrl.training_key (<agent>_<part>_seed<S>_<hash of everything that defines the "
+                         "registry.training_key (<agent>_<part>_seed<S>_<hash of everything that defines the "
                          "training>) (default runs/); checked before training: a folder of files this "
                          "program did not write is refused")
     checks.add_once(parser, "--eval-seeds", type=int, default=None,
                     help=f"evaluation episodes after training, "
-                         f"seeds {EVAL_SEED_BASE:,}.., 0..{MAX_EVAL_SEEDS:,} "
+                         f"seeds {EVAL_SEED_BASE:,}.., 0..{registry.MAX_EVAL_SEEDS:,} "
                          f"(default: the profile's, {default.eval_seeds} for default; 0 skips)")
     checks.add_once(parser, "--force", action="store_true",
                     help="train even if the training is already saved in --out (it is replaced), and write "
@@ -1289,8 +971,9 @@ def _parser() -> argparse.ArgumentParser:
 def _run_from_args(args, parser) -> tuple:
     """(AgentConfig, env steps, plant, reward, eval seeds) from the parsed flags;
     bad values exit with code 2."""
-    for name, low, high in (("steps", 1, MAX_STEPS), ("envs", 1, MAX_ENVS), ("chillers", 1, MAX_CHILLERS),
-                            ("seed", 0, MAX_SEED), ("eval_seeds", 0, MAX_EVAL_SEEDS)):
+    for name, low, high in (("steps", 1, registry.MAX_STEPS), ("envs", 1, registry.MAX_ENVS),
+                            ("chillers", 1, MAX_PATTERN_CHILLERS), ("seed", 0, MAX_SEED),
+                            ("eval_seeds", 0, registry.MAX_EVAL_SEEDS)):
         value = getattr(args, name)
         if value is not None and not low <= value <= high:
             parser.error(f"--{name.replace('_', '-')} must be in {low:,}..{high:,}, got {value:,}")
@@ -1301,14 +984,14 @@ def _run_from_args(args, parser) -> tuple:
     if not 0 <= n_desired <= plant.n_chillers:
         parser.error(f"--n-desired must be in 0..{plant.n_chillers} (the plant's chillers), got {n_desired}")
     try:
-        changes = reward_overrides(args.reward, n_desired)
+        changes = sim.reward_overrides(args.reward, n_desired)
     except ValueError as error:
         parser.error(str(error))
     reward = dataclasses.replace(sim.RewardConfig(), n_desired=n_desired, **changes)
     config, steps = training_config(args.agent, args.profile, args.part)
     if args.envs is not None:
         config = dataclasses.replace(config, num_envs=args.envs)
-    eval_seeds = PROFILES[args.profile].eval_seeds if args.eval_seeds is None else args.eval_seeds
+    eval_seeds = registry.PROFILES[args.profile].eval_seeds if args.eval_seeds is None else args.eval_seeds
     return config, steps if args.steps is None else args.steps, plant, reward, eval_seeds
 
 
@@ -1326,18 +1009,18 @@ def check_log(log: dict):
 
 
 def save_training(controller, log: dict, folder: str, key: str):
-    """The controller (``<key>.npz``) and its log (``<key>_log.json``), each under its key, atomically; the
+    """The controller and its log (``registry.training_files``), each under its key, atomically; the
     checkpoint last, so that its presence marks the training done."""
-    files.write_keyed_json(os.path.join(folder, key + "_log.json"), key, log)
-    save_controller(controller, os.path.join(folder, key + ".npz"), key)
+    checkpoint, log_path = registry.training_files(folder, key)
+    files.write_keyed_json(log_path, key, log)
+    save_controller(controller, checkpoint, key)
 
 
 def load_training(folder: str, key: str) -> tuple:
     """(controller, log) saved by save_training under ``key``; CheckpointError or files.StaleFile if either
     is missing, damaged, of another key or of the wrong structure."""
-    controller = load_controller(os.path.join(folder, key + ".npz"), key)
-    log = files.read_keyed_json(os.path.join(folder, key + "_log.json"), key, check_log)
-    return controller, log
+    checkpoint, log_path = registry.training_files(folder, key)
+    return load_controller(checkpoint, key), files.read_keyed_json(log_path, key, check_log)
 
 
 def main(argv=None):
@@ -1346,27 +1029,28 @@ def main(argv=None):
     parser = _parser()
     args = parser.parse_args(argv)
     config, steps, plant, reward, eval_seeds = _run_from_args(args, parser)
-    problem = files.out_folder_problem(args.out, ours=("*.npz", "*_log.json"), force=args.force)
+    problem = files.out_folder_problem(args.out, ours=registry.TRAINING_FILES, force=args.force)
     if problem:                                   # before any training: a bad --out must not cost a run
         parser.error(problem)
     sim_configs = {"plant": plant, "scenario": sim.ScenarioConfig(), "reward": reward}
-    key = training_key(args.agent, args.part, args.seed, steps, config, sim_configs, training_code())
-    stem = os.path.join(args.out, key)
+    key = registry.training_key(args.agent, args.part, args.seed, steps, config, sim_configs,
+                                registry.training_code())
+    checkpoint = registry.training_files(args.out, key)[0]
     saved = None
-    if not args.force and os.path.lexists(stem + ".npz"):
+    if not args.force and os.path.lexists(checkpoint):
         try:
             saved = load_training(args.out, key)
-            print(f"already trained: {stem}.npz (the same agent, settings, seed, task and code); "
+            print(f"already trained: {checkpoint} (the same agent, settings, seed, task and code); "
                   f"--force retrains it")
         except (CheckpointError, files.StaleFile) as error:
-            print(f"warning: {stem}.npz cannot be used ({error}); training it again")
+            print(f"warning: {checkpoint} cannot be used ({error}); training it again")
     if saved is None:
         agents.use_fast_allocator()
         saved = train(args.agent, steps, args.seed, config, plant=plant, reward=reward)
         save_training(*saved, args.out, key)
         print(f"trained {args.agent} on {saved[1]['total_env_steps']:,} env steps "
               f"in {saved[1]['wall_time_s']:.0f} s; "
-              f"last episode return {saved[1]['episode_return'][-1]:.0f}; saved {stem}.npz")
+              f"last episode return {saved[1]['episode_return'][-1]:.0f}; saved {checkpoint}")
     if eval_seeds:
         result = baselines.evaluate(saved[0], range(EVAL_SEED_BASE, EVAL_SEED_BASE + eval_seeds))
         for name, value in result["mean"].items():
@@ -1375,9 +1059,7 @@ def main(argv=None):
 
 
 def run_command_line():
-    """``python hvac_hrl.py``: main() with the registry's variants in,
-    Ctrl-C as one line and exit code 130."""
-    import variants  # noqa: F401  (the diagnosis's agent variants register themselves: README, variants.py)
+    """``python hvac_hrl.py``: main(), Ctrl-C as one line and exit code 130."""
     try:
         sys.exit(main())
     except KeyboardInterrupt:      # Ctrl-C: one line, not a traceback; exit code 130 as a shell gives
@@ -1386,5 +1068,4 @@ def run_command_line():
 
 
 if __name__ == "__main__":
-    import hvac_hrl  # the module proper, into which variants.py registers (not this __main__ copy)
-    hvac_hrl.run_command_line()
+    run_command_line()

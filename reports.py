@@ -15,10 +15,12 @@ import numpy as np
 
 import claims
 import hvac_hrl
+import registry
 import sim
 
 EVAL_SEED_BASE = hvac_hrl.EVAL_SEED_BASE
-EPISODE_STEPS = sim.ScenarioConfig().episode_steps           # 144 five-minute steps (paper §5.2: 12 hours)
+EPISODE_STEPS = registry.EPISODE_STEPS                       # 144 five-minute steps (paper §5.2: 12 hours)
+_label = registry.label                                      # how tables and figures name an agent
 STEP_MIN = sim.PlantConfig().step_s / 60.0                   # 5 minutes a step (paper §3.2)
 SENSITIVITY_SEEDS = 5        # scenario seeds per cell of the start-up sensitivity study (Fig. 10)
 FEW_HOURS_MIN = (120.0, 360.0)   # "switches between chillers every few hours" (paper §5.3): 2-6 h, ours
@@ -43,11 +45,6 @@ REFERENCE_WORDS = {"search": "the best of a search over chiller schedules and se
 REFERENCE_LABELS = {"search": "best found", "periodic": "best periodic"}
 
 
-def _label(agent: str) -> str:
-    """How tables and figures name an agent (hvac_hrl.REGISTRY; a name a sibling run registered, as is)."""
-    return hvac_hrl.REGISTRY[agent].label if agent in hvac_hrl.REGISTRY else agent
-
-
 def _fmt(fmt: str, value) -> str:
     return fmt.format(value) if value is not None and np.isfinite(value) else "n/a"
 
@@ -67,11 +64,11 @@ def compared_agents(results: dict, ablations: bool = True) -> list:
     False: not the variants of variants.py), then any --controller of its run (the references HBP and the
     optimum have rows of their own)."""
     main = results["summary"]["main"]
-    learned = [a for a in hvac_hrl.display_order() if a in main and hvac_hrl.spec(a).learned
-               and (ablations or hvac_hrl.spec(a).group != "ablation")]
+    learned = [a for a in registry.display_order() if a in main and registry.spec(a).learned
+               and (ablations or registry.spec(a).group != "ablation")]
     controllers = [a for a in results.get("controllers", {}) if a in main]
     # a sibling run's own
-    learned += [a for a in main if a not in hvac_hrl.REGISTRY and a not in controllers]
+    learned += [a for a in main if a not in registry.REGISTRY and a not in controllers]
     return learned + controllers
 
 
@@ -148,7 +145,7 @@ def _intervals_markdown(results: dict) -> list:
              "mean (IQM) of the seed x episode scores (Agarwal et al., 2021; `claims.Bootstrap` says how "
              "seeds and episodes are resampled):", "",
              "| agent | " + " | ".join(t[1] for t in INTERVALS) + " |", "|---" * (len(INTERVALS) + 1) + "|"]
-    for agent in (a for a in hvac_hrl.display_order() if a in main):
+    for agent in (a for a in registry.display_order() if a in main):
         cells = [f"{fmt.format(main[agent][k]['mean'])} [{fmt.format(main[agent][k]['ci_low'])}, "
                  f"{fmt.format(main[agent][k]['ci_high'])}] · IQM {fmt.format(main[agent][k]['iqm'])}"
                  for k, _, fmt in INTERVALS]
@@ -156,7 +153,7 @@ def _intervals_markdown(results: dict) -> list:
     lines += ["", "Per training seed (means over the evaluation episodes):", "",
               "| agent | seed | energy kWh | starts | hand-overs | violations | task return |",
               "|---|---|---|---|---|---|---|"]
-    for agent in (a for a in hvac_hrl.learned_agents() if a in main):
+    for agent in (a for a in registry.learned_agents() if a in main):
         for seed, row in enumerate(main[agent]["per_seed"]):
             lines.append(f"| {_label(agent)} | {seed} | {row['energy_kwh']:.0f} | "
                          f"{row['chiller_starts']:.1f} | {row['handovers']:.1f} | "
@@ -184,8 +181,8 @@ def ablation_markdown(results: dict) -> list:
     """The HRL variants of variants.py that the run trained: return / best found, behaviour, the per-seed
     spread, collapsed seeds, and P(variant > MARL), P(variant > HRL) in task return."""
     main, limits = results["summary"]["main"], results["limits"]
-    shown = [a for a in ("marl", "hrl") + hvac_hrl.learned_agents("ablation") if a in main]
-    if not any(hvac_hrl.spec(a).group == "ablation" for a in shown if a in hvac_hrl.REGISTRY):
+    shown = [a for a in ("marl", "hrl") + registry.learned_agents("ablation") if a in main]
+    if not any(registry.spec(a).group == "ablation" for a in shown if a in registry.REGISTRY):
         return []
     best = limits["best_found_return"]
     lines = ["", "## Ablations of HRL (variants.py)", "",
@@ -202,7 +199,7 @@ def ablation_markdown(results: dict) -> list:
                   CROSS_TASK_METRICS if k != "handovers"]
         cells += [" ".join(f"{r:.0f}" for r in seeds), str(sum(r < COLLAPSED * best for r in seeds)),
                   _p_higher(results, agent, "marl") or "-", _p_higher(results, agent, "hrl") or "-"]
-        what = hvac_hrl.spec(agent).description if agent in hvac_hrl.REGISTRY else ""
+        what = registry.spec(agent).description if agent in registry.REGISTRY else ""
         lines.append(f"| {_label(agent)} | {what} | " + " | ".join(cells) + " |")
     return lines
 
@@ -214,26 +211,26 @@ RESULT_PROFILES = ("default", "paper")
 SMOKE_TEST_MARK = "(smoke-test budget: this verdict means nothing)"
 
 
-def smoke_test_reason(profile_name: str, profile: hvac_hrl.Profile | None = None) -> str:
+def smoke_test_reason(profile_name: str, profile: registry.Profile | None = None) -> str:
     """Why a run's verdicts are a smoke test, or "" if they are not: its profile is outside RESULT_PROFILES,
     or ``profile`` (the budget it ran on) trains on fewer env steps than the default profile."""
     if profile_name not in RESULT_PROFILES:
         return f"the `{profile_name}` profile is a smoke test"
-    floor = hvac_hrl.PROFILES["default"].steps
+    floor = registry.PROFILES["default"].steps
     if profile is not None and profile.steps < floor:
         return (f"this run trains on {profile.steps:,} env steps per main training, fewer than the default "
                 f"profile's {floor:,}")
     return ""
 
 
-def smoke_test_mark(profile_name: str, profile: hvac_hrl.Profile | None = None) -> str:
+def smoke_test_mark(profile_name: str, profile: registry.Profile | None = None) -> str:
     """SMOKE_TEST_MARK, set next to every verdict of a run that smoke_test_reason gives a reason for,
     else ""."""
     return SMOKE_TEST_MARK if smoke_test_reason(profile_name, profile) else ""
 
 
 def _claims_markdown(judged: list, profile_name: str = "default",
-                     profile: hvac_hrl.Profile | None = None) -> list:
+                     profile: registry.Profile | None = None) -> list:
     """The claims table: verdict, rule, and each condition's estimate with its interval.
 
     On a smoke-test budget (smoke_test_reason) every verdict carries SMOKE_TEST_MARK and the table a line
@@ -278,7 +275,7 @@ def _limited_markdown(results: dict) -> list:
     lines = ["", "## Limited data (28 days of training, paper §5.5, Fig. 9)", "",
              "| agent | violations | off time h | mean power kW | energy / optimal |",
              "|---|---|---|---|---|"]
-    for agent in (a for a in hvac_hrl.display_order() if a in limited):
+    for agent in (a for a in registry.display_order() if a in limited):
         m = limited[agent]
         lines.append(f"| {_label(agent)} | {m['violation_steps']['mean']:.1f} | "
                      f"{_fmt('{:.2f}', m['avg_chiller_off_time_h']['mean'])} | "
@@ -295,7 +292,7 @@ def _timings_markdown(timings: dict) -> list:
     for key, seconds in timings["training_wall_time_s"].items():
         agent, part = key.rsplit("_seed", 1)[0].rsplit("_", 1)     # Run.key: <agent>_<part>_seed<S>_<hash>
         per.setdefault((agent, part), []).append(seconds)
-    order = lambda item: (hvac_hrl.PARTS.index(item[0][1]), hvac_hrl.learned_agents().index(item[0][0]))
+    order = lambda item: (registry.PARTS.index(item[0][1]), registry.learned_agents().index(item[0][0]))
     return lines + [f"- {_label(a)} ({p}): {np.mean(v):.0f}" for (a, p), v in sorted(per.items(), key=order)]
 
 
@@ -305,11 +302,11 @@ def results_markdown(results: dict, timings: dict) -> str:
     lines = _header(results, timings)
     lines += ["| agent | " + " | ".join(t[1] for t in TABLE) + " | energy / optimal | return / best found |",
               "|---" * (len(TABLE) + 3) + "|"]
-    lines += [_row(agent, main[agent], limits) for agent in hvac_hrl.display_order() if agent in main]
+    lines += [_row(agent, main[agent], limits) for agent in registry.display_order() if agent in main]
     lines += _references_markdown(limits) + _intervals_markdown(results) + ablation_markdown(results)
     lines += _limited_markdown(results)
     lines += _claims_markdown(results["claims"], results.get("profile_name", "default"),
-                              hvac_hrl.Profile(**results["profile"]))
+                              registry.Profile(**results["profile"]))
     lines += _studies_markdown(results["reward_studies"], sim.RewardConfig(**results["reward"]))
     return "\n".join(lines + _timings_markdown(timings)) + "\n"
 

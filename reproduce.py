@@ -6,13 +6,14 @@ survive noise.
     python reproduce.py --plant realistic         # the whole reproduction on the realistic start-up plant
     python reproduce.py --plant realistic --reward alpha_h=10   # ... with another balance weight
     python reproduce.py --profile paper --agents hrl,dmpo   # the paper's 1M-step budget, two agents
-    python reproduce.py --agents ablation         # the variants of the HRL diagnosis (variants.py)
+    python reproduce.py --agents ablation         # the variants of the HRL diagnosis (registry.py)
     python reproduce.py --controller mymodule:make   # your own controller beside ours, same seeds and claims
     python reproduce.py --print-jobs              # one shell line per training, for a cluster scheduler
     python reproduce.py --only fig5,fig9          # redraw from saved results, no training
 
-This file is the pipeline; what it runs lives beside it: the agents and their training (hvac_hrl.py, its
-registry REGISTRY and the variants of variants.py), the controllers that do not learn and every metric
+This file is the pipeline; what it runs lives beside it: the agents, their budgets and the names of
+their trainings (registry.py: REGISTRY, the diagnosis's variants included), their training (hvac_hrl.py),
+the controllers that do not learn and every metric
 (baselines.py), the statistics and the claims (claims.py: CLAIMS), the figures (figures.py: FIGURES) and
 the reports (reports.py: RESULTS.md, TASKS.md). What main() does, in the order this file defines it:
     (1) plan and train: every learned agent of the registry's main group (or those --agents names) on the
@@ -30,7 +31,7 @@ the reports (reports.py: RESULTS.md, TASKS.md). What main() does, in the order t
     (6) figures 1-10, Fig. 11 across the tasks run in sibling folders (results*/) and Fig. 12 (figures.py).
 
 Every file a run reads back carries the key it was written for and a checksum (files.py): trainings in
-OUT/checkpoints/ under hvac_hrl.training_key, evaluations, energy bounds and reward studies in OUT/eval/
+OUT/checkpoints/ under registry.training_key, evaluations, energy bounds and reward studies in OUT/eval/
 under a hash of the task, the evaluation seeds and the code that computes them. A rerun computes only what
 is new; a file of another key, edited, or of the wrong structure is reported in one line and recomputed.
 Every file is written to a temporary name and renamed.
@@ -69,18 +70,18 @@ import figures
 import files
 import hvac_hrl
 import optimum
+import registry
 import reports
 import sim
-import variants  # noqa: F401  (the HRL diagnosis's agent variants register themselves)
 
-PARTS = hvac_hrl.PARTS                       # limited: the 28-day agents of paper §5.5
+PARTS = registry.PARTS                       # limited: the 28-day agents of paper §5.5
 EVAL_SEED_BASE = hvac_hrl.EVAL_SEED_BASE     # evaluation scenarios are seeds 10,000.. ;
                                              # training draws its own
-EPISODE_STEPS = sim.ScenarioConfig().episode_steps           # 144 five-minute steps (paper §5.2: 12 hours)
-EVALUATION_CODE = hvac_hrl.TRAINING_CODE + ("baselines.py",)   # what determines an evaluation
+EPISODE_STEPS = registry.EPISODE_STEPS                       # 144 five-minute steps (paper §5.2: 12 hours)
+EVALUATION_CODE = registry.TRAINING_CODE + ("baselines.py",)   # what determines an evaluation
 STUDIES_CODE = ("sim.py", "baselines.py", "optimum.py")   # ... and the bounds and reward studies, with
                                                              # this file's two study functions (studies_code)
-MAX_STEPS = hvac_hrl.MAX_STEPS                               # --steps: at most 100 x the paper's 1M steps
+MAX_STEPS = registry.MAX_STEPS                               # --steps: at most 100 x the paper's 1M steps
 MAX_JOBS = 256               # --jobs: trainings side by side, one core each: a typo guard
 # What this program writes into --out (and its two folders): a folder holding anything else is refused.
 OUT_FILES = ("results.json", "timings.json", "RESULTS.md", "TASKS.md", "fig*.png", "checkpoints", "eval")
@@ -118,8 +119,8 @@ class Task:
         # NumPy 2 reprs
         text = lambda v: repr(float(v)) if isinstance(v, (int, float, np.number)) else repr(v)
         # ValueError if bad
-        hvac_hrl.reward_overrides([f"{k}={text(v)}" for k, v in changes.items()], self.n_desired)
-        ordered = tuple((k, float(changes[k])) for k in hvac_hrl.REWARD_FIELDS if k in changes
+        sim.reward_overrides([f"{k}={text(v)}" for k, v in changes.items()], self.n_desired)
+        ordered = tuple((k, float(changes[k])) for k in sim.REWARD_FIELDS if k in changes
                         and float(changes[k]) != getattr(sim.RewardConfig, k))
         object.__setattr__(self, "reward_changes", ordered)
 
@@ -176,7 +177,7 @@ def studies_code() -> str:
 @dataclass(frozen=True)
 class Run:
     """One training: an agent, a part ("main" or "limited"), a seed, its budget, config and task, the hash of
-    the training code it was planned with, and the name it is saved under (hvac_hrl.training_key), carried
+    the training code it was planned with, and the name it is saved under (registry.training_key), carried
     along so that every process names it alike."""
 
     agent: str
@@ -187,19 +188,19 @@ class Run:
     task: Task
     code: str
     key: str
-    spec: hvac_hrl.AgentSpec | None = None   # the agent's registry entry, for a worker process that lacks it
+    spec: registry.AgentSpec | None = None   # the agent's registry entry, for a worker process that lacks it
 
 
-def plan_runs(profile: hvac_hrl.Profile, task: Task = Task(), learned=None) -> list:
+def plan_runs(profile: registry.Profile, task: Task = Task(), learned=None) -> list:
     """Every training of a profile: each learned agent (default: the registry's main group), part and seed."""
     runs, code = [], LOADED_CODE["training"]
-    learned = hvac_hrl.learned_agents("main") if learned is None else learned
+    learned = registry.learned_agents("main") if learned is None else learned
     for part in PARTS:
         for agent in learned:
             config, steps = hvac_hrl.training_config(agent, profile, part)
             runs += [Run(agent, part, seed, steps, config, task, code,
-                         hvac_hrl.training_key(agent, part, seed, steps, config, task.configs(), code),
-                         hvac_hrl.spec(agent)) for seed in range(profile.train_seeds)]
+                         registry.training_key(agent, part, seed, steps, config, task.configs(), code),
+                         registry.spec(agent)) for seed in range(profile.train_seeds)]
     return runs
 
 
@@ -261,8 +262,8 @@ def _train_worker(run: Run, folder: str, progress) -> tuple:
     """Train one run in a worker process and save it; ``progress.put(n)`` after every round of episodes."""
     agents.use_fast_allocator()
     # a spawned process knows only the agents registered on import
-    hvac_hrl.REGISTRY.setdefault(run.agent, run.spec)
-    round_steps = run.config.num_envs * EPISODE_STEPS
+    registry.REGISTRY.setdefault(run.agent, run.spec)
+    round_steps = run.config.num_envs * EPISODE_STEPS    # one round of episodes
     controller, log = hvac_hrl.train(run.agent, run.steps, run.seed, run.config, progress=False,
                                      on_episode=lambda done: progress.put(round_steps), **run.task.configs())
     hvac_hrl.save_training(controller, log, folder, run.key)      # atomic; the checkpoint marks the run done
@@ -271,17 +272,14 @@ def _train_worker(run: Run, folder: str, progress) -> tuple:
 
 def is_trained(run: Run, folder: str) -> bool:
     """The run's checkpoint and log exist, were saved under its key and pass their checks; one that does not
-    is reported (and trained again, which replaces it)."""
-    path = os.path.join(folder, run.key + ".npz")
-    _refuse_folder_at(path)
-    _refuse_folder_at(os.path.join(folder, run.key + "_log.json"))
-    if not os.path.lexists(path):
-        return False
+    is reported (and trained again, which replaces it). Its learners are not built (registry.is_trained)."""
+    checkpoint, log = registry.training_files(folder, run.key)
+    _refuse_folder_at(checkpoint)
+    _refuse_folder_at(log)
     try:
-        hvac_hrl.load_training(folder, run.key)
-        return True
-    except (hvac_hrl.CheckpointError, files.StaleFile, FileNotFoundError) as error:
-        _warn_stale(f"{path} (or its log {run.key}_log.json)", error, "training")
+        return registry.is_trained(folder, run.key, hvac_hrl.check_log)
+    except files.StaleFile as error:
+        _warn_stale(f"{checkpoint} (or its log {os.path.basename(log)})", error, "training")
         return False
 
 
@@ -294,18 +292,17 @@ def _stale(runs: list, folder: str) -> int:
 
 
 def _trained_steps(steps: int, config: hvac_hrl.AgentConfig) -> int:
-    """Env steps a training really runs: whole rounds of num_envs buildings x one episode."""
-    round_steps = config.num_envs * EPISODE_STEPS
-    return -(-steps // round_steps) * round_steps
+    """Env steps a training really runs (registry.trained_steps)."""
+    return registry.trained_steps(steps, config.num_envs)
 
 
-def estimated_core_s(run: Run, profile: hvac_hrl.Profile) -> tuple:
+def estimated_core_s(run: Run, profile: registry.Profile) -> tuple:
     """(core-seconds of ``run`` on one core, measured?): the agent's measured training (AgentSpec.measured_s)
     of the same part and config (any plant), scaled by env steps (--steps), the nearest in steps if several
     fit; else ``profile``'s estimate per step (Profile.estimate_s_per_step), and False."""
     fits = []
-    for (name, part), seconds in hvac_hrl.spec(run.agent).measured.items():
-        if part == run.part and name in hvac_hrl.PROFILES:
+    for (name, part), seconds in registry.spec(run.agent).measured.items():
+        if part == run.part and name in registry.PROFILES:
             config, steps = hvac_hrl.training_config(run.agent, name, part)
             if config == run.config:
                 ratio = _trained_steps(run.steps, config) / _trained_steps(steps, config)
@@ -315,7 +312,7 @@ def estimated_core_s(run: Run, profile: hvac_hrl.Profile) -> tuple:
     return _trained_steps(run.steps, run.config) * profile.estimate_s_per_step, False
 
 
-def training_estimate(runs: list, jobs: int, profile: hvac_hrl.Profile) -> str:
+def training_estimate(runs: list, jobs: int, profile: registry.Profile) -> str:
     """The line printed before training: how long ``runs`` should take on ``jobs`` cores."""
     times = [estimated_core_s(r, profile) for r in runs]
     total, longest = sum(t for t, _ in times), max(t for t, _ in times)
@@ -327,7 +324,7 @@ def training_estimate(runs: list, jobs: int, profile: hvac_hrl.Profile) -> str:
             f"with --jobs {jobs} on this project's 2-core machine{unmeasured}")
 
 
-def train_all(runs: list, folder: str, jobs: int, profile: hvac_hrl.Profile) -> dict:
+def train_all(runs: list, folder: str, jobs: int, profile: registry.Profile) -> dict:
     """Train every run not yet in ``folder``, ``jobs`` at a time; returns {key: wall seconds} of those
     trained.
 
@@ -342,8 +339,7 @@ def train_all(runs: list, folder: str, jobs: int, profile: hvac_hrl.Profile) -> 
     if not todo:
         return {}
     print(training_estimate(todo, jobs, profile))
-    total = sum(-(-r.steps // (r.config.num_envs * EPISODE_STEPS)) * r.config.num_envs * EPISODE_STEPS
-                for r in todo)
+    total = sum(_trained_steps(r.steps, r.config) for r in todo)
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")   # inherited by the workers
     context = multiprocessing.get_context("spawn")
     manager = pool = bar = None
@@ -395,8 +391,7 @@ def train_one(run: Run, folder: str) -> dict:
     if is_trained(run, folder):
         print(f"{run.key} is already trained in {folder}")
         return {}
-    with tqdm(total=(-(-run.steps // (run.config.num_envs * EPISODE_STEPS))
-                     * run.config.num_envs * EPISODE_STEPS),
+    with tqdm(total=_trained_steps(run.steps, run.config),
               desc=f"train {run.agent} ({run.part}) seed {run.seed}", unit="step", unit_scale=True) as bar:
         key, seconds = _train_worker(run, folder, _BarProgress(bar))
     print(f"trained {key} in {seconds:.0f} s")
@@ -409,7 +404,7 @@ def train_one(run: Run, folder: str) -> dict:
 def _fixed_controller(name: str, task: Task):
     """A reference controller of the registry (HBP, the energy-optimal controller, a --controller) for this
     task."""
-    return hvac_hrl.spec(name).make(task.plant, task.scenario, task.reward)
+    return registry.spec(name).make(task.plant, task.scenario, task.reward)
 
 
 # the --controller of this run: registry name -> {"controller": MODULE:FACTORY, "source"}
@@ -435,7 +430,7 @@ def register_controller(name: str, task: Task) -> str:
     file, an environment variable), which no key of ours can see."""
     baselines.controller_from(name, task.plant, task.scenario, task.reward)
     entry = "controller_" + "".join(ch if ch.isalnum() else "_" for ch in name)
-    hvac_hrl.register(entry, "fixed", name, EXTERNAL_COLOR, f"your controller {name} (--controller)",
+    registry.register(entry, "fixed", name, EXTERNAL_COLOR, f"your controller {name} (--controller)",
                       make=lambda plant, scenario, reward: baselines.controller_from(
                           name, plant, scenario, reward))
     EXTERNAL[entry] = {"controller": name, "source": _source_hash(name.partition(":")[0])}
@@ -477,7 +472,7 @@ def _evaluate(name: str, run, task: Task, checkpoints: str, eval_seeds: list) ->
     a later step than the one it was checked on (an action of the wrong shape or NaN) stops the run with a
     message naming it; the evaluations saved before it are kept."""
     if run is not None:
-        controller = hvac_hrl.load_controller(os.path.join(checkpoints, run.key + ".npz"), run.key)
+        controller = hvac_hrl.load_controller(registry.training_files(checkpoints, run.key)[0], run.key)
     else:
         controller = _fixed_controller(name, task)
     try:
@@ -498,7 +493,7 @@ def evaluate_all(runs: list, task: Task, checkpoints: str, folder: str, eval_see
     another key, was edited, or does not fit these seeds is reported and recomputed. ``load_only`` fails if
     one is missing.
     """
-    items = [(r.key, r) for r in runs] + [(name, None) for name in hvac_hrl.fixed_agents()]
+    items = [(r.key, r) for r in runs] + [(name, None) for name in registry.fixed_agents()]
     results, code = {}, LOADED_CODE["evaluation"]
     for name, run in tqdm(items, desc="evaluate", unit="agent", disable=load_only):
         external = EXTERNAL.get(name, {})
@@ -610,7 +605,8 @@ def check_studies(saved: dict):
 
 # The code this process runs, hashed once when it is imported (with the project modules it imports): a file
 # edited while a run goes on must not lend its hash to results the old code computed.
-LOADED_CODE = {"training": hvac_hrl.training_code(), "evaluation": files.code_hash(EVALUATION_CODE),
+LOADED_CODE = {"training": registry.training_code(),
+               "evaluation": files.code_hash(EVALUATION_CODE, skip_calls=registry.TRAINING_CODE_SKIPS),
                "studies": studies_code()}
 # ---------------------------------------------------------------------------
 # Stages 4-5: statistics, the references, and the tasks of the sibling folders
@@ -618,8 +614,8 @@ LOADED_CODE = {"training": hvac_hrl.training_code(), "evaluation": files.code_ha
 def score_matrices(evals: dict, runs: list, part: str) -> dict:
     """{agent: {metric: (S, E) array}}, rows in training-seed order; HBP and the optimal controller one
     row."""
-    groups = {name: [evals[name]] for name in hvac_hrl.fixed_agents()}
-    for agent in hvac_hrl.learned_agents():
+    groups = {name: [evals[name]] for name in registry.fixed_agents()}
+    for agent in registry.learned_agents():
         members = sorted((r for r in runs if r.agent == agent and r.part == part), key=lambda r: r.seed)
         if members:
             groups[agent] = [evals[r.key] for r in members]
@@ -714,7 +710,7 @@ def _logs(runs: list, checkpoints: str, part: str = "main") -> dict:
     logs = {}
     for run in runs:
         if run.part == part:
-            path = os.path.join(checkpoints, run.key + "_log.json")
+            path = registry.training_files(checkpoints, run.key)[1]
             logs.setdefault(run.agent, []).append(files.read_keyed_json(path, run.key, hvac_hrl.check_log))
     return logs
 
@@ -729,7 +725,7 @@ def _seed_evals(evals: dict, runs: list) -> dict:
 
 def _first_seed_evals(evals: dict, runs: list) -> dict:
     """Per agent, the evaluation of its first training seed's main run (for the per-episode figures)."""
-    named = {name: evals[name] for name in hvac_hrl.fixed_agents()}
+    named = {name: evals[name] for name in registry.fixed_agents()}
     for run in sorted((r for r in runs if r.part == "main"), key=lambda r: -r.seed):
         named[run.agent] = evals[run.key]
     return named
@@ -772,8 +768,8 @@ def _energy_pairs() -> tuple:
 
 def _return_pairs() -> tuple:
     """claims.RETURN_PAIRS; for each --controller P(it > X in task return) for COMPARED_WITH; and for each
-    variant of HRL (variants.py) P(it > MARL) and P(it > HRL)."""
-    variants_ = tuple((name, y) for name in hvac_hrl.learned_agents("ablation") for y in ("marl", "hrl"))
+    variant of HRL (registry.py) P(it > MARL) and P(it > HRL)."""
+    variants_ = tuple((name, y) for name in registry.learned_agents("ablation") for y in ("marl", "hrl"))
     return claims.RETURN_PAIRS + tuple((name, y) for name in EXTERNAL for y in COMPARED_WITH) + variants_
 
 
@@ -818,7 +814,7 @@ def run_pipeline(args, argv):
     timings = {"date": time.strftime("%Y-%m-%d"),
                "machine": f"{platform.machine()}, {os.cpu_count()} cores, {platform.system()}",
                "versions": _versions(), "wall_time_s": wall, "trained_this_run": trained,
-               "training_wall_time_s": {r.key: read_json(os.path.join(checkpoints, r.key + "_log.json"))[
+               "training_wall_time_s": {r.key: read_json(registry.training_files(checkpoints, r.key)[1])[
                    "wall_time_s"] for r in runs}}
     files.write_json(os.path.join(out, "timings.json"), timings)
     files.write_text(os.path.join(out, "RESULTS.md"), reports.results_markdown(results, timings))
@@ -848,22 +844,22 @@ def _print_summary(args, profile, results: dict, wall: dict, paths: list, siblin
 # The command line
 # ---------------------------------------------------------------------------
 def _agent_groups() -> str:
-    return ", ".join(hvac_hrl.learned_agents()) + f"; or a group: {', '.join(hvac_hrl.GROUPS)}, all"
+    return ", ".join(registry.learned_agents()) + f"; or a group: {', '.join(registry.GROUPS)}, all"
 
 
 def _parser() -> argparse.ArgumentParser:
     profiles = ", ".join(f"{name} ({p.steps:,} steps, {p.train_seeds} training seeds)"
-                         for name, p in hvac_hrl.PROFILES.items())
+                         for name, p in registry.PROFILES.items())
     parser = argparse.ArgumentParser(
         description="Reproduce every figure of Wong et al. (2022, arXiv:2209.08112), "
                     "'Optimizing Industrial HVAC Systems with Hierarchical Reinforcement Learning', and a "
                     "table of its claims judged on intervals, on our simulator.",
         epilog="Before training, the run prints how many trainings it will run and its estimate of the time "
-               "(from the agents' measured trainings, hvac_hrl.REGISTRY). Rerunning with the same --out "
+               "(from the agents' measured trainings, registry.REGISTRY). Rerunning with the same --out "
                "retrains nothing already trained; Ctrl-C stops cleanly and the same command resumes.")
     add = lambda *a, **k: checks.add_once(parser, *a, **k)
-    add("--profile", choices=sorted(hvac_hrl.PROFILES), default=None,
-        help=f"the budget: {profiles} (default: default; the configs are hvac_hrl.PROFILES)")
+    add("--profile", choices=sorted(registry.PROFILES), default=None,
+        help=f"the budget: {profiles} (default: default; the configs are registry.PROFILES)")
     add("--quick", action="store_true",
         help="short for --profile quick: the same pipeline on a tiny budget (about a minute); checks that "
              "everything runs, its numbers mean nothing")
@@ -872,12 +868,13 @@ def _parser() -> argparse.ArgumentParser:
              "possible as in the paper's Fig. 5) or realistic (pre-start, soft-loading and anti-recycle "
              "timers from manufacturers' manuals) (default: paper)")
     add("--chillers", type=int, default=Task.chillers,
-        help=f"chillers in the plant, 1..{hvac_hrl.MAX_CHILLERS} (default {Task.chillers}, paper §5.2)")
+        help=f"chillers in the plant, 1..{hvac_hrl.MAX_PATTERN_CHILLERS} (default {Task.chillers}, "
+             "paper §5.2)")
     add("--n-desired", type=int, default=Task.n_desired,
         help=f"n_d, chillers that should run at all times, 0..--chillers (default {Task.n_desired})")
     parser.add_argument("--reward", action="append", default=[], metavar="KEY=VALUE",
                         help="change a weight or constant of the task reward, a sim.RewardConfig field "
-                             f"({', '.join(hvac_hrl.REWARD_FIELDS)}), e.g. --reward alpha_h=10; repeatable, "
+                             f"({', '.join(sim.REWARD_FIELDS)}), e.g. --reward alpha_h=10; repeatable, "
                              "each field once. The reward is part of the task: in every cache key, "
                              "results.json, RESULTS.md and the default --out (default: the paper's, §5.3)")
     add("--out", default=None,
@@ -892,13 +889,13 @@ def _parser() -> argparse.ArgumentParser:
              "the paper's agents); claims about missing agents are 'not judged'")
     add("--eval-seeds", type=int, default=None,
         help=f"evaluation episodes per agent, scenario seeds {EVAL_SEED_BASE:,}.., "
-             f"1..{hvac_hrl.MAX_EVAL_SEEDS:,} (default: the profile's)")
+             f"1..{registry.MAX_EVAL_SEEDS:,} (default: the profile's)")
     add("--steps", type=int, default=None,
         help="env steps (5-minute building-steps) per main training, the same for every agent, "
              f"1..{MAX_STEPS:,} (100 x the paper's 1M-step budget: more is a typo, not a plan) (default: the "
              "profile's); below the default profile's, every verdict is marked as a smoke test")
     add("--train-seeds", type=int, default=None,
-        help=f"training seeds per learned agent, 1..{hvac_hrl.MAX_TRAIN_SEEDS:,}, for the intervals and "
+        help=f"training seeds per learned agent, 1..{registry.MAX_TRAIN_SEEDS:,}, for the intervals and "
              "Fig. 3's bands (default: the profile's)")
     add("--jobs", type=int, default=2,
         help=f"trainings run in parallel processes, one core each, 1..{MAX_JOBS} (default 2)")
@@ -949,28 +946,28 @@ def _refuse_with_only(parser, args):
 def _agents_of(parser, text: str) -> tuple:
     """--agents: names and groups ("main", "ablation", "all") -> the learned agents, in registration order."""
     asked = [a.strip() for a in text.split(",")]
-    known = set(hvac_hrl.learned_agents()) | set(hvac_hrl.GROUPS) | {"all"}
+    known = set(registry.learned_agents()) | set(registry.GROUPS) | {"all"}
     if not all(asked) or set(asked) - known:
         parser.error(f"--agents takes names from {_agent_groups()}, got {text!r}")
-    chosen = {a for a in asked if a in hvac_hrl.REGISTRY}
-    for group in set(asked) & (set(hvac_hrl.GROUPS) | {"all"}):
-        chosen |= set(hvac_hrl.learned_agents(None if group == "all" else group))
-    return tuple(a for a in hvac_hrl.learned_agents() if a in chosen)
+    chosen = {a for a in asked if a in registry.REGISTRY}
+    for group in set(asked) & (set(registry.GROUPS) | {"all"}):
+        chosen |= set(registry.learned_agents(None if group == "all" else group))
+    return tuple(a for a in registry.learned_agents() if a in chosen)
 
 
 def parse_args(argv=None):
     """The command line, checked: every bad value is refused with the flag's name and allowed range."""
     parser = _parser()
     args = parser.parse_args(argv)
-    for name, high in (("eval_seeds", hvac_hrl.MAX_EVAL_SEEDS), ("steps", MAX_STEPS),
-                       ("train_seeds", hvac_hrl.MAX_TRAIN_SEEDS), ("jobs", MAX_JOBS)):
+    for name, high in (("eval_seeds", registry.MAX_EVAL_SEEDS), ("steps", MAX_STEPS),
+                       ("train_seeds", registry.MAX_TRAIN_SEEDS), ("jobs", MAX_JOBS)):
         value = getattr(args, name)
         if value is not None and not 1 <= value <= high:
             parser.error(f"--{name.replace('_', '-')} must be in 1..{high:,}, got {value:,}")
     if args.quick and args.profile not in (None, "quick"):
         parser.error(f"--quick is --profile quick; it cannot be combined with --profile {args.profile}")
-    if not 1 <= args.chillers <= hvac_hrl.MAX_CHILLERS:
-        parser.error(f"--chillers must be in 1..{hvac_hrl.MAX_CHILLERS}, got {args.chillers}")
+    if not 1 <= args.chillers <= hvac_hrl.MAX_PATTERN_CHILLERS:
+        parser.error(f"--chillers must be in 1..{hvac_hrl.MAX_PATTERN_CHILLERS}, got {args.chillers}")
     if not 0 <= args.n_desired <= args.chillers:
         parser.error(f"--n-desired must be in 0..{args.chillers} (--chillers), got {args.n_desired}")
     if args.train_run is not None and not args.train_run.strip():
@@ -982,7 +979,7 @@ def parse_args(argv=None):
     args.agents = _agents_of(parser, args.agents)
     args.profile = "quick" if args.quick else args.profile or "default"
     try:
-        changes = hvac_hrl.reward_overrides(args.reward, args.n_desired)
+        changes = sim.reward_overrides(args.reward, args.n_desired)
     except ValueError as error:
         parser.error(str(error))
     args.task = Task(args.plant, args.chillers, args.n_desired, tuple(changes.items()))
@@ -995,14 +992,14 @@ def parse_args(argv=None):
     return args
 
 
-def profile_of(args) -> hvac_hrl.Profile:
+def profile_of(args) -> registry.Profile:
     """The named profile with the budget flags (--steps, --train-seeds, --eval-seeds) applied."""
     overrides = {k: getattr(args, k) for k in ("steps", "train_seeds", "eval_seeds")
                  if getattr(args, k) is not None}
-    return dataclasses.replace(hvac_hrl.PROFILES[args.profile], **overrides)
+    return dataclasses.replace(registry.PROFILES[args.profile], **overrides)
 
 
-def _eval_seeds(profile: hvac_hrl.Profile) -> list:
+def _eval_seeds(profile: registry.Profile) -> list:
     return list(range(EVAL_SEED_BASE, EVAL_SEED_BASE + profile.eval_seeds))
 
 
@@ -1034,7 +1031,7 @@ def redraw(args):
         sys.exit(f"--only redraws from {path}, which does not exist yet: run without --only first")
     try:
         results = read_json(path)
-        task, profile = Task(**results["task"]), hvac_hrl.Profile(**results["profile"])
+        task, profile = Task(**results["task"]), registry.Profile(**results["profile"])
         runs = plan_runs(profile, task, tuple(results["agents"]))
         controllers = dict(results["controllers"])
     except (OSError, ValueError, KeyError, TypeError) as error:

@@ -65,7 +65,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import NamedTuple
 
 import numpy as np
@@ -370,6 +370,40 @@ class RewardConfig:
         checks.check(self.constraint_low_f < self.constraint_high_f,
                f"RewardConfig constraint needs constraint_low_f < constraint_high_f, "
                f"got {self.constraint_low_f}..{self.constraint_high_f}")
+
+
+# The RewardConfig fields a --reward KEY=VALUE may change (reproduce.py, hvac_hrl.py, gym_env.py), parsed
+# once, here; n_desired has its own flag
+REWARD_FIELDS = tuple(f.name for f in fields(RewardConfig) if f.name != "n_desired")
+
+
+def reward_overrides(items, n_desired: int = 1) -> dict:
+    """``--reward KEY=VALUE`` items (a list of strings) -> {field: float}, checked before any work.
+
+    KEY is a field of ``RewardConfig`` (:data:`REWARD_FIELDS`; n_desired has its own flag,
+    --n-desired) and VALUE a number; the whole config is then built, so a value out of the field's
+    range (NaN, a negative weight) raises ``RewardConfig``'s ValueError naming the field and its range.
+    Raises ValueError on a missing '=', an unknown or repeated key, or a value that is not a number.
+    """
+    changes = {}
+    for item in items or []:
+        key, sep, text = str(item).partition("=")
+        key = key.strip()
+        if not sep:
+            raise ValueError(f"--reward takes KEY=VALUE with KEY in {', '.join(REWARD_FIELDS)}; got {item!r} "
+                             "(no '=')")
+        if key not in REWARD_FIELDS:
+            raise ValueError(f"--reward: unknown RewardConfig field {key!r}; the fields are "
+                             f"{', '.join(REWARD_FIELDS)}"
+                             + (" (n_desired: use --n-desired)" if key == "n_desired" else ""))
+        if key in changes:
+            raise ValueError(f"--reward: RewardConfig.{key} is given twice")
+        try:
+            changes[key] = float(text)
+        except ValueError:
+            raise ValueError(f"--reward: RewardConfig.{key} must be a number, got {text!r}") from None
+    RewardConfig(n_desired=n_desired, **changes)    # the config's own range checks, naming the field
+    return changes
 
 
 PLANT_PRESETS = ("paper", "realistic")
