@@ -1,5 +1,5 @@
-"""Every figure of a run: the paper's Figs. 1-9, and ours, Fig. 10 (what the reward prefers) and Fig. 11
-(the tasks side by side), in one registry, :data:`FIGURES`.
+"""Every figure of a run, in one registry, :data:`FIGURES`: the paper's Figs. 1-9, then ours (what the reward
+prefers, the tasks side by side, inside HRL, the variants of HRL).
 
 A figure is one :class:`FigureSpec`: its name (``reproduce.py --only``), its file and how it is drawn from a
 :class:`FigureInputs` (everything a figure may read: the task, results.json's content, training logs,

@@ -58,7 +58,8 @@ FAMILIES = ("fixed", "flat", "two-level")
 # a group's name for all of its agents.
 GROUPS = {"main": "the agents of paper §5.1: every reproduce.py run trains them",
           "ablation": "the variants of HRL the diagnosis of its short cycles trains: trained when --agents "
-                      "names them"}
+                      "names them",
+          "other": "any other agent (the default of register): trained when --agents names it"}
 
 
 @dataclass(frozen=True)
@@ -78,7 +79,10 @@ class AgentSpec:
     measured_s     {(profile, part): core-seconds of one training} measured on this project's machine
                    (docs/RESULTS_default_run.md, Timings); without one, the estimate is printed as such
     display        its place among its family in tables and figures (None: after the others of its family)
-    group          "main" (every run trains it) or "ablation" (a diagnosis variant, trained when named)
+    group          a name of GROUPS: "main" (every run trains it), "ablation" (a variant of HRL of the
+                   diagnosis) or "other" (the default: trained when --agents names it)
+    compared_with  the agents whose task return this one's is compared with, P(it > each), in the run's
+                   results (the paper's own comparisons are claims.RETURN_PAIRS)
     make           fixed only: callable(plant, scenario, reward) -> a controller
     order          its registration index (set by ``register``)
     The dict-like fields are stored as sorted tuples of pairs, so an AgentSpec is hashable; the properties
@@ -99,7 +103,8 @@ class AgentSpec:
     hla_learner: tuple = ()
     measured_s: tuple = ()
     display: float | None = None
-    group: str = "main"
+    group: str = "other"
+    compared_with: tuple = ()
     make: object = None
     order: int = 0
 
@@ -138,7 +143,8 @@ def _pairs(mapping, what: str) -> tuple:
 def register(name: str, family: str, label: str, color: str, description: str = "", preset: str | None = None,
              hla_preset: str | None = None, step_goal: bool = False, config: dict | None = None,
              learner: dict | None = None, hla_learner: dict | None = None, measured_s: dict | None = None,
-             display: float | None = None, group: str = "main", make=None) -> AgentSpec:
+             display: float | None = None, group: str = "other", compared_with: tuple = (),
+             make=None) -> AgentSpec:
     """Add an agent to :data:`REGISTRY` (the fields: :class:`AgentSpec`); every value is checked, the
     LearnerConfig overrides by building the learner's config, so a bad entry raises ValueError here, not in
     training (its AgentConfig overrides are checked by AgentConfig, when ``hvac_hrl.training_config``
@@ -155,10 +161,13 @@ def register(name: str, family: str, label: str, color: str, description: str = 
                  "register: a fixed agent needs make(plant, scenario, reward)")
     checks.check(display is None or checks.is_real(display),
                  f"register: display must be a number, got {display!r}")
+    checks.check(isinstance(compared_with, (tuple, list)) and all(isinstance(a, str) and a != name
+                                                                   for a in compared_with),
+                 f"register: compared_with must be a tuple of other agents' names, got {compared_with!r}")
     entry = AgentSpec(name, family, label, color, description, preset, hla_preset, bool(step_goal),
                       _pairs(config, "config"),
                       _pairs(learner, "learner"), _pairs(hla_learner, "hla_learner"),
-                      _pairs(measured_s, "measured_s"), display, group, make,
+                      _pairs(measured_s, "measured_s"), display, group, tuple(compared_with), make,
                       REGISTRY[name].order if name in REGISTRY else len(REGISTRY))
     try:
         for what, preset_ in entry.learner_presets().items():   # with the default profile's in place
@@ -188,6 +197,12 @@ def learned_agents(group: str | None = None) -> tuple:
 def fixed_agents() -> tuple:
     """The reference controllers that do not learn, in registration order."""
     return tuple(name for name, s in REGISTRY.items() if not s.learned)
+
+
+def return_pairs() -> tuple:
+    """(x, y) for every registered agent x and each agent y of its ``compared_with``, in registration order:
+    the probabilities P(x > y in task return) a run reports beside the paper's own."""
+    return tuple((name, other) for name, s in REGISTRY.items() for other in s.compared_with)
 
 
 def label(agent: str) -> str:
@@ -399,19 +414,20 @@ register("optimal", "fixed", "Energy-optimal (perfect knowledge)", "#000000",
          "the least energy with no violation and n_e = n_d, by dynamic programming (ours)", display=1,
          make=_energy_optimal)
 register("dmpo", "flat", "DMPO", "#1f77b4", "a flat DMPO agent: enable flags and setpoints every step (§5.1)",
-         preset="dmpo", display=2, measured_s={("default", "main"): 95, ("default", "limited"): 14,
-                                               ("paper", "main"): 488, ("paper", "limited"): 15})
+         preset="dmpo", display=2, group="main",
+         measured_s={("default", "main"): 95, ("default", "limited"): 14, ("paper", "main"): 488,
+                     ("paper", "limited"): 15})
 register("ddpg", "flat", "DDPG", "#8c564b", "a flat DDPG agent (§5.1)", preset="ddpg", display=1,
-         measured_s={("default", "main"): 34, ("default", "limited"): 5})
+         group="main", measured_s={("default", "main"): 34, ("default", "limited"): 5})
 register("d4pg", "flat", "D4PG", "#9467bd", "a flat D4PG agent (§5.1)", preset="d4pg", display=0,
-         measured_s={("default", "main"): 46, ("default", "limited"): 6})
+         group="main", measured_s={("default", "main"): 46, ("default", "limited"): 6})
 register("marl", "two-level", "MARL", "#ff7f0e",
          "the same two agents, the chillers decided every hour (§5.1)", preset="dmpo",
-         hla_preset="dmpo_discrete", display=0,
+         hla_preset="dmpo_discrete", display=0, group="main",
          measured_s={("default", "main"): 106, ("default", "limited"): 15})
 register("hrl", "two-level", "HRL", "#2ca02c",
          "high/low-level agents, the HLA picks chillers and a step goal (paper §4.3)", preset="dmpo",
-         hla_preset="dmpo_discrete", step_goal=True, display=1,
+         hla_preset="dmpo_discrete", step_goal=True, display=1, group="main",
          measured_s={("default", "main"): 115, ("default", "limited"): 15, ("paper", "main"): 614,
                      ("paper", "limited"): 18})
 
@@ -430,7 +446,8 @@ register("hrl", "two-level", "HRL", "#2ca02c",
 #     e  the LLA across option boundaries: without the goal inputs; n-step transitions cut at decisions
 #     f  the HLA's update ratio: per transition it stores (ACME's samples per insert) instead of per step
 # Their entries carry no measured time: reproduce.py prints their estimate from the profile.
-HRL = dict(family="two-level", preset="dmpo", hla_preset="dmpo_discrete", step_goal=True, group="ablation")
+HRL = dict(family="two-level", preset="dmpo", hla_preset="dmpo_discrete", step_goal=True, group="ablation",
+           compared_with=("marl", "hrl"))
 TASK_TERMS = ("balance", "onoff", "power", "temperature")   # R(t)'s four terms (AgentConfig.hla_terms checks
                                                             # them against hvac_hrl.TASK_TERMS)
 

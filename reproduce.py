@@ -28,7 +28,7 @@ the reports (reports.py: RESULTS.md, TASKS.md). What main() does, in the order t
         seeds and evaluation episodes; probabilities of improvement;
     (5) the paper's claims, each judged by a rule on an interval; results.json (results only: the same
         command gives the same bytes; strict JSON), timings.json, RESULTS.md and TASKS.md (reports.py);
-    (6) figures 1-10, Fig. 11 across the tasks run in sibling folders (results*/) and Fig. 12 (figures.py).
+    (6) every figure of figures.FIGURES, Fig. 11 across the tasks run in sibling folders (results*/).
 
 Every file a run reads back carries the key it was written for and a checksum (files.py): trainings in
 OUT/checkpoints/ under registry.training_key, evaluations, energy bounds and reward studies in OUT/eval/
@@ -767,10 +767,10 @@ def _energy_pairs() -> tuple:
 
 
 def _return_pairs() -> tuple:
-    """claims.RETURN_PAIRS; for each --controller P(it > X in task return) for COMPARED_WITH; and for each
-    variant of HRL (registry.py) P(it > MARL) and P(it > HRL)."""
-    variants_ = tuple((name, y) for name in registry.learned_agents("ablation") for y in ("marl", "hrl"))
-    return claims.RETURN_PAIRS + tuple((name, y) for name in EXTERNAL for y in COMPARED_WITH) + variants_
+    """claims.RETURN_PAIRS; for each --controller P(it > X in task return) for COMPARED_WITH; and each
+    registered agent's own (registry.return_pairs: the variants of HRL P(it > MARL) and P(it > HRL))."""
+    own = tuple(pair for pair in registry.return_pairs() if pair not in claims.RETURN_PAIRS)
+    return claims.RETURN_PAIRS + tuple((name, y) for name in EXTERNAL for y in COMPARED_WITH) + own
 
 
 def _stage(wall: dict, name: str, work):

@@ -9,6 +9,7 @@ import agents
 import baselines
 import files
 import hvac_hrl
+import registry
 import sim
 from helpers import sigint_as_in_a_terminal
 
@@ -222,13 +223,13 @@ TINY = dict(num_envs=4, updates_per_step=1.0, hla_updates_per_step=1.0,
             hla_learner=dict(critic_hidden=(16, 16), policy_hidden=(16, 16), batch_size=32, min_replay=32))
 
 
-@pytest.mark.parametrize("agent", hvac_hrl.learned_agents())
+@pytest.mark.parametrize("agent", registry.learned_agents())
 def test_training_smoke_run_and_checkpoint_round_trip(agent, tmp_path):
     config = hvac_hrl.default_config(agent, **TINY)
     controller, log = hvac_hrl.train(agent, 2 * 4 * 144, seed=0, config=config, progress=False)
     assert log["env_steps"] == [576, 1152] and len(log["episode_return"]) == 2
     assert np.isfinite(log["episode_return"]).all() and log["total_env_steps"] == 1152
-    if hvac_hrl.spec(agent).family == "flat":
+    if registry.spec(agent).family == "flat":
         assert controller.learner.steps > 0
     else:
         assert controller.lla.steps > 0 and controller.hla.steps > 0
@@ -306,11 +307,11 @@ def test_agent_config_refuses_what_would_fail_or_lie_later(overrides, field):
 def test_agent_config_still_takes_what_the_profiles_and_json_give():
     config = hvac_hrl.AgentConfig(step_goals=[1, 2], num_envs=np.int64(4), marl_period=np.int64(6),
                                   learner={"critic_hidden": [8, 8]},
-                                  updates_per_step=hvac_hrl.MAX_UPDATES_PER_STEP)
+                                  updates_per_step=registry.MAX_UPDATES_PER_STEP)
     assert config.step_goals == (1, 2) and config.learner == {"critic_hidden": (8, 8)}
-    for agent in hvac_hrl.learned_agents():
-        for profile in hvac_hrl.PROFILES:
-            for part in hvac_hrl.PARTS:
+    for agent in registry.learned_agents():
+        for profile in registry.PROFILES:
+            for part in registry.PARTS:
                 hvac_hrl.training_config(agent, profile, part)
 
 
@@ -346,18 +347,19 @@ def _config_the_cli_trains(monkeypatch, argv):
     return seen
 
 
-@pytest.mark.parametrize("agent", hvac_hrl.learned_agents())
+@pytest.mark.parametrize("agent", registry.learned_agents())
 def test_the_command_line_trains_the_default_profile_by_default(monkeypatch, tmp_path, agent):
     seen = _config_the_cli_trains(monkeypatch, ["--agent", agent, "--out", str(tmp_path)])
     expected = hvac_hrl.training_config(agent, "default", "main")
     assert (seen["config"], seen["steps"]) == expected
-    assert expected[0].updates_per_step == 4.0 and expected[0].hla_updates_per_step == 1.0
+    hla_updates = registry.spec(agent).config_overrides.get("hla_updates_per_step", 1.0)   # a variant's own
+    assert expected[0].updates_per_step == 4.0 and expected[0].hla_updates_per_step == hla_updates
     # the AgentConfig defaults are the profile's
     assert hvac_hrl.default_config(agent) == expected[0]
 
 
-@pytest.mark.parametrize("profile", sorted(hvac_hrl.PROFILES))
-@pytest.mark.parametrize("part", hvac_hrl.PARTS)
+@pytest.mark.parametrize("profile", sorted(registry.PROFILES))
+@pytest.mark.parametrize("part", registry.PARTS)
 def test_the_command_line_trains_exactly_training_config(monkeypatch, tmp_path, profile, part):
     for agent in ("hrl", "dmpo"):
         seen = _config_the_cli_trains(monkeypatch, ["--agent", agent, "--profile", profile, "--part", part,
@@ -366,12 +368,12 @@ def test_the_command_line_trains_exactly_training_config(monkeypatch, tmp_path, 
 
 
 def test_profiles_hold_reproduces_budgets():
-    default, quick, paper = (hvac_hrl.PROFILES[k] for k in ("default", "quick", "paper"))
+    default, quick, paper = (registry.PROFILES[k] for k in ("default", "quick", "paper"))
     config, steps = hvac_hrl.training_config("hrl", "default", "limited")
-    assert steps == hvac_hrl.LIMITED_STEPS == 8064 and config.num_envs == 8
+    assert steps == registry.LIMITED_STEPS == 8064 and config.num_envs == 8
     assert config.learner == config.hla_learner == {"min_replay": 256}
     config, steps = hvac_hrl.training_config("marl", "quick", "limited")
-    assert steps == quick.steps == 2 * 8 * 144 and config.learner == hvac_hrl.QUICK_LEARNER
+    assert steps == quick.steps == 2 * 8 * 144 and config.learner == registry.QUICK_LEARNER
     assert paper.steps == 1_000_000 and dataclasses.replace(paper, steps=default.steps) == default
     # the HLA never updates more often than the level below it
     slow = dataclasses.replace(default, limited_updates_per_step=0.5)
@@ -384,14 +386,14 @@ def test_profiles_hold_reproduces_budgets():
         dataclasses.replace(default, steps=0)
     # reproduce.py keeps its profile in results.json: the JSON round trip gives the same profile
     import json
-    assert hvac_hrl.Profile(**json.loads(json.dumps(dataclasses.asdict(quick)))) == quick
+    assert registry.Profile(**json.loads(json.dumps(dataclasses.asdict(quick)))) == quick
 
 
 def test_reproduce_trains_the_profiles_configs():
     reproduce = pytest.importorskip("reproduce")
-    for name, profile in hvac_hrl.PROFILES.items():
+    for name, profile in registry.PROFILES.items():
         runs = reproduce.plan_runs(profile)
-        assert {r.part for r in runs} == set(hvac_hrl.PARTS)
+        assert {r.part for r in runs} == set(registry.PARTS)
         for run in runs:
             assert (run.config, run.steps) == hvac_hrl.training_config(run.agent, name, run.part), run.key
 
@@ -573,7 +575,7 @@ def test_three_chillers_two_desired_train_evaluate_and_keep_their_configs(tmp_pa
                    "--steps", "288", "--envs", "2", "--eval-seeds", "2", "--out", str(tmp_path)])
     text = capsys.readouterr().out
     assert "trained hrl on 288 env steps" in text and "handovers" in text
-    [path] = tmp_path.glob("hrl_main_seed0_*.npz")                      # named by hvac_hrl.training_key
+    [path] = tmp_path.glob("hrl_main_seed0_*.npz")                      # named by registry.training_key
     controller = hvac_hrl.load_controller(str(path))
     assert controller.plant.n_chillers == 3 and controller.reward.n_desired == 2
     assert controller.options.heads == (8, len(hvac_hrl.STEP_GOALS))       # 2^3 patterns
@@ -710,9 +712,9 @@ def test_reward_flag_sets_the_training_reward():
                               "alpha_o=5", "--n-desired", "1"])
     reward = hvac_hrl._run_from_args(args, parser)[3]
     assert (reward.alpha_h, reward.alpha_o, reward.lambda_h) == (10.0, 5.0, sim.RewardConfig().lambda_h)
-    assert hvac_hrl.reward_overrides([]) == {}
+    assert sim.reward_overrides([]) == {}
     with pytest.raises(ValueError, match="given twice"):
-        hvac_hrl.reward_overrides(["alpha_h=1", "alpha_h=2"])
+        sim.reward_overrides(["alpha_h=1", "alpha_h=2"])
 
 
 def test_trainings_of_different_tasks_or_settings_get_different_names():
@@ -720,7 +722,7 @@ def test_trainings_of_different_tasks_or_settings_get_different_names():
     a name is now the hash of everything that defines the training, as reproduce.py's are."""
     config, steps = hvac_hrl.training_config("dmpo", "default")
     paper = {"plant": sim.PlantConfig(), "scenario": sim.ScenarioConfig(), "reward": sim.RewardConfig()}
-    key = lambda **changes: hvac_hrl.training_key(**dict(dict(agent="dmpo", part="main", seed=0, steps=steps,
+    key = lambda **changes: registry.training_key(**dict(dict(agent="dmpo", part="main", seed=0, steps=steps,
                                                                config=config, sim_configs=paper, code="c"),
                                                          **changes))
     realistic = dict(paper, plant=sim.plant_preset("realistic"))
@@ -756,9 +758,9 @@ def test_an_out_of_someone_elses_files_is_refused_unless_forced(tmp_path, capsys
 
 
 def test_the_high_levels_flag_not_its_name_decides_step_goal_or_fixed_period(monkeypatch):
-    monkeypatch.setattr(hvac_hrl, "REGISTRY", dict(hvac_hrl.REGISTRY))
-    hvac_hrl.register("hourly", "two-level", "Hourly", "#000000", preset="dmpo", hla_preset="dmpo_discrete")
-    hvac_hrl.register("goals", "two-level", "Goals", "#000000", preset="dmpo", hla_preset="dmpo_discrete",
+    monkeypatch.setattr(registry, "REGISTRY", dict(registry.REGISTRY))
+    registry.register("hourly", "two-level", "Hourly", "#000000", preset="dmpo", hla_preset="dmpo_discrete")
+    registry.register("goals", "two-level", "Goals", "#000000", preset="dmpo", hla_preset="dmpo_discrete",
                       step_goal=True)
     hourly = hvac_hrl.Options(2, 2, hvac_hrl.default_config("hourly"))
     goals = hvac_hrl.Options(2, 2, hvac_hrl.default_config("goals"))
@@ -768,7 +770,7 @@ def test_the_high_levels_flag_not_its_name_decides_step_goal_or_fixed_period(mon
     goals.decide(mask, np.array([[1, 0], [2, 5]]))
     assert hourly.goal.tolist() == [hvac_hrl.MARL_PERIOD] * 2 and goals.goal.tolist() == [1, 48]
     with pytest.raises(ValueError, match="register: preset must be one of"):
-        hvac_hrl.register("bad", "flat", "Bad", "#000000", preset="ppo")
+        registry.register("bad", "flat", "Bad", "#000000", preset="ppo")
     with pytest.raises(ValueError, match="agent must be one of"):
         hvac_hrl.default_config("nosuch")
 
@@ -777,12 +779,12 @@ def test_a_new_agent_retrains_itself_not_every_other(tmp_path):
     """The register(...) calls are left out of the training code's hash (files.code_hash's skip_calls): what
     of an entry shapes a training is in its key (AgentSpec.training_facts, the AgentConfig it makes)."""
     import shutil
-    for name in hvac_hrl.TRAINING_CODE:
+    for name in registry.TRAINING_CODE:
         shutil.copy(os.path.join(os.path.dirname(hvac_hrl.__file__), name), tmp_path / name)
-    code = lambda: files.code_hash(hvac_hrl.TRAINING_CODE, str(tmp_path), hvac_hrl.TRAINING_CODE_SKIPS)
+    code = lambda: files.code_hash(registry.TRAINING_CODE, str(tmp_path), registry.TRAINING_CODE_SKIPS)
     before = code()
-    assert before == hvac_hrl.training_code()
-    with open(tmp_path / "hvac_hrl.py", "a") as f:
+    assert before == registry.training_code()
+    with open(tmp_path / "registry.py", "a") as f:
         f.write('\nregister("dmpo_wide", "flat", "Wide", "#000000", preset="dmpo", '
                 'learner={"critic_hidden": (99,)})\n')
     assert code() == before
@@ -792,5 +794,5 @@ def test_a_new_agent_retrains_itself_not_every_other(tmp_path):
     dmpo = hvac_hrl.training_config("dmpo", "default")[0]
     wide = dataclasses.replace(dmpo, learner={"critic_hidden": (99,)})
     configs = {"plant": sim.PlantConfig(), "scenario": sim.ScenarioConfig(), "reward": sim.RewardConfig()}
-    assert hvac_hrl.training_key("dmpo", "main", 0, 10, dmpo, configs, before) != \
-        hvac_hrl.training_key("dmpo", "main", 0, 10, wide, configs, before)
+    assert registry.training_key("dmpo", "main", 0, 10, dmpo, configs, before) != \
+        registry.training_key("dmpo", "main", 0, 10, wide, configs, before)

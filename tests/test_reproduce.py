@@ -17,7 +17,7 @@ import pytest
 import claims
 import figures
 import files
-import hvac_hrl
+import registry
 import reports
 import reproduce
 from helpers import sigint_as_in_a_terminal
@@ -63,8 +63,8 @@ def test_results_json_has_every_agent_metric_interval_and_verdict(quick_run):
                 "wrong_count_steps", "task_return", "return_balance", "return_onoff", "return_power",
                 "return_temperature"}
     for part in reproduce.PARTS:
-        main = [name for name in reproduce.hvac_hrl.display_order()          # the ablation variants of
-                if reproduce.hvac_hrl.REGISTRY[name].group == "main"]        # variants.py train when named
+        main = [name for name in registry.display_order()          # the ablation variants of
+                if registry.REGISTRY[name].group == "main"]        # registry.py train when named
         assert set(results["summary"][part]) == set(main)
         for agent, values in results["summary"][part].items():
             assert set(values) == expected | {"per_seed"}, agent
@@ -73,7 +73,7 @@ def test_results_json_has_every_agent_metric_interval_and_verdict(quick_run):
                 assert set(stats) == {"mean", "iqm", "ci_low", "ci_high"}
                 if np.isfinite(stats["mean"]):
                     assert stats["ci_low"] - 1e-9 <= stats["mean"] <= stats["ci_high"] + 1e-9, (agent, metric)
-            assert len(values["per_seed"]) == (1 if agent in reproduce.hvac_hrl.fixed_agents()
+            assert len(values["per_seed"]) == (1 if agent in registry.fixed_agents()
                                                else results["profile"]["train_seeds"])
     assert [c["id"] for c in results["claims"]] == [f"C{i}" for i in range(1, 9)]
     for claim in results["claims"]:
@@ -108,7 +108,7 @@ def test_results_md_has_every_table_and_a_three_way_verdict_for_each_claim(quick
         line = next(row for row in text.splitlines() if row.startswith(f"| C{i}:"))
         assert any(f"**{v}**" in line for v in VERDICTS - {"not judged"}), line
         assert line.count("|") >= 5 and "[" in line      # judged on an interval
-    for label in (s.label for s in reproduce.hvac_hrl.REGISTRY.values() if s.group == "main"):
+    for label in (s.label for s in registry.REGISTRY.values() if s.group == "main"):
         assert f"| {label} |" in text
     for heading in ("## Intervals", "## Probability of improvement", "## What the task reward prefers",
                     "## The reward's optimum against start-up physics", "## Timings"):
@@ -221,9 +221,9 @@ def test_print_jobs_into_a_closed_pipe_exits_quietly(tmp_path):
 
 
 def test_the_time_estimate_comes_from_the_measured_trainings():
-    default = hvac_hrl.PROFILES["default"]
+    default = registry.PROFILES["default"]
     runs = reproduce.plan_runs(default)
-    measured = sum(hvac_hrl.spec(r.agent).measured[("default", r.part)]      # the registry's entries
+    measured = sum(registry.spec(r.agent).measured[("default", r.part)]      # the registry's entries
                    for r in runs)
     assert sum(reproduce.estimated_core_s(r, default)[0] for r in runs) == pytest.approx(measured)
     assert all(reproduce.estimated_core_s(r, default)[1] for r in runs)
@@ -235,7 +235,7 @@ def test_the_time_estimate_comes_from_the_measured_trainings():
     trained = lambda r: reproduce._trained_steps(r.steps, r.config)
     first = [r for r in runs if r.part == "main" and r.agent == "ddpg"][0]
     assert reproduce.estimated_core_s(main, default)[0] == pytest.approx(
-        hvac_hrl.spec("ddpg").measured[("default", "main")] * trained(main) / trained(first))
+        registry.spec("ddpg").measured[("default", "main")] * trained(main) / trained(first))
     odd = reproduce.dataclasses.replace(runs[0],
                                         config=reproduce.dataclasses.replace(runs[0].config, num_envs=3))
     seconds, measured_odd = reproduce.estimated_core_s(odd, default)
@@ -427,8 +427,8 @@ def test_an_agent_registered_at_run_time_is_trained_evaluated_tabled_and_plotted
     folder that holds another run's evaluations and studies (of HBP, the optimal controller, the rewards)."""
     shutil.copytree(quick_run / "eval", tmp_path / "eval")
     hvac_hrl = reproduce.hvac_hrl
-    monkeypatch.setattr(hvac_hrl, "REGISTRY", dict(hvac_hrl.REGISTRY))     # undone after the test
-    hvac_hrl.register("dmpo_twin", "flat", "DMPO twin", "#17becf",
+    monkeypatch.setattr(registry, "REGISTRY", dict(registry.REGISTRY))     # undone after the test
+    registry.register("dmpo_twin", "flat", "DMPO twin", "#17becf",
                       preset="dmpo")                                    # no display order, no timing
     texts = {}
     save = figures._save
@@ -441,8 +441,8 @@ def test_an_agent_registered_at_run_time_is_trained_evaluated_tabled_and_plotted
     with drawing_only(*plotted):
         reproduce.main(["--quick", "--agents", "dmpo_twin", "--out", str(tmp_path), "--jobs", "1"])
     assert "2 of them with no measured time: estimated from the profile's" in capsys.readouterr().out
-    assert (hvac_hrl.display_order().index("dmpo_twin")
-            == hvac_hrl.display_order().index("dmpo") + 1)                                   # its family
+    assert (registry.display_order().index("dmpo_twin")
+            == registry.display_order().index("dmpo") + 1)                                   # its family
     names = [p.name for p in (tmp_path / "checkpoints").glob("dmpo_twin_*.npz")]
     assert sorted(n.split("_seed")[0] for n in names) == ["dmpo_twin_limited", "dmpo_twin_main"]   # trained
     assert list((tmp_path / "eval").glob("dmpo_twin_main_seed0_*.npz"))                            # evaluated
@@ -467,8 +467,8 @@ def test_no_claims_verdict_or_text_changes_when_an_agent_is_added(quick_run, mon
     matrices = {part: reproduce.score_matrices(evals, runs, part) for part in reproduce.PARTS}
     logs = reproduce._logs(runs, str(quick_run / "checkpoints"))
     before = [c.as_dict() for c in claims.judge_claims(matrices["main"], matrices["limited"], logs)]
-    monkeypatch.setattr(hvac_hrl, "REGISTRY", dict(hvac_hrl.REGISTRY))
-    hvac_hrl.register("dmpo_twin", "flat", "DMPO twin", "#17becf", preset="dmpo")
+    monkeypatch.setattr(registry, "REGISTRY", dict(registry.REGISTRY))
+    registry.register("dmpo_twin", "flat", "DMPO twin", "#17becf", preset="dmpo")
     for part in reproduce.PARTS:
         matrices[part]["dmpo_twin"] = matrices[part]["dmpo"]          # a new agent, trained: in the run
     after = [c.as_dict() for c in claims.judge_claims(matrices["main"], matrices["limited"], logs)]
@@ -486,16 +486,16 @@ def test_run_names_change_with_the_config_the_task_and_the_code(tmp_path, monkey
     assert len(a) == 10 and len({r.key for r in a}) == 10 and os.path.sep not in a[0].key
     assert {r.key for r in a}.isdisjoint({r.key for r in b if r.part == "main"})
     assert {r.key for r in a}.isdisjoint({r.key for r in c})
-    for name in hvac_hrl.TRAINING_CODE:
+    for name in registry.TRAINING_CODE:
         (tmp_path / name).write_bytes(open(os.path.join(ROOT, name), "rb").read())
-    before = files.code_hash(hvac_hrl.TRAINING_CODE, str(tmp_path))
-    assert before == files.code_hash(hvac_hrl.TRAINING_CODE)
+    before = files.code_hash(registry.TRAINING_CODE, str(tmp_path))
+    assert before == files.code_hash(registry.TRAINING_CODE)
     with open(tmp_path / "agents.py", "a") as f:
         f.write("\n# a comment changes no name\n")
-    assert files.code_hash(hvac_hrl.TRAINING_CODE, str(tmp_path)) == before
+    assert files.code_hash(registry.TRAINING_CODE, str(tmp_path)) == before
     with open(tmp_path / "agents.py", "a") as f:
         f.write("\nA_CHANGE = 1\n")
-    assert files.code_hash(hvac_hrl.TRAINING_CODE, str(tmp_path)) != before
+    assert files.code_hash(registry.TRAINING_CODE, str(tmp_path)) != before
     monkeypatch.setitem(reproduce.LOADED_CODE, "training", "changed")
     assert {r.key for r in reproduce.plan_runs(profile)}.isdisjoint({r.key for r in a})
 
@@ -644,7 +644,7 @@ def test_fig11_draws_a_variant_of_hrl_only_where_every_task_has_it():
     agents = figures._figure11_agents(two)
     assert set(agents) == {"hrl", "marl", "dmpo", "hrl_goals12_updates4"}      # not hrl_goals6: on one task
     assert figures._figure11_agents(two[:1] + [task("hrl", "marl")]) == [
-        a for a in hvac_hrl.display_order() if a in ("hrl", "marl", "dmpo")]
+        a for a in registry.display_order() if a in ("hrl", "marl", "dmpo")]
 
 
 def test_p_hrl_above_x_in_return_is_the_probability_of_improvement_reversed():
@@ -1023,7 +1023,7 @@ def test_your_own_controller_gets_its_row_beside_ours(quick_run, tmp_path, monke
     run = tmp_path / "run"
     shutil.copytree(quick_run, run, ignore=shutil.ignore_patterns("fig*.png"))
     monkeypatch.syspath_prepend(os.path.join(ROOT, "tests"))
-    monkeypatch.setattr(hvac_hrl, "REGISTRY", dict(hvac_hrl.REGISTRY))
+    monkeypatch.setattr(registry, "REGISTRY", dict(registry.REGISTRY))
     monkeypatch.setattr(reproduce, "EXTERNAL", {})
     with drawing_only("fig9", "fig11"):
         reproduce.main(["--quick", "--controller", "tiny_controllers:feedback", "--out", str(run)])
@@ -1051,14 +1051,14 @@ def test_a_controller_is_evaluated_by_every_run_and_one_that_fails_late_is_named
     energies = []
     for setpoint in ("-1", "1"):
         monkeypatch.setenv("TINY_SETPOINT", setpoint)
-        monkeypatch.setattr(hvac_hrl, "REGISTRY", dict(hvac_hrl.REGISTRY))
+        monkeypatch.setattr(registry, "REGISTRY", dict(registry.REGISTRY))
         monkeypatch.setattr(reproduce, "EXTERNAL", {})
         with drawing_only("fig1"):
             reproduce.main(["--quick", "--controller", "tiny_controllers:from_environment",
                             "--out", str(run)])
         energies.append(json.loads((run / "results.json").read_text())["summary"]["main"][name]["energy_kwh"])
     assert energies[0] != energies[1]
-    monkeypatch.setattr(hvac_hrl, "REGISTRY", dict(hvac_hrl.REGISTRY))
+    monkeypatch.setattr(registry, "REGISTRY", dict(registry.REGISTRY))
     monkeypatch.setattr(reproduce, "EXTERNAL", {})
     with drawing_only("fig1"), pytest.raises(SystemExit) as stop:
         reproduce.main(["--quick", "--controller", "tiny_controllers:late_nan", "--out", str(run)])
@@ -1077,7 +1077,7 @@ def test_a_controller_is_evaluated_by_every_run_and_one_that_fails_late_is_named
 ])
 def test_a_bad_controller_exits_2_before_any_work(monkeypatch, capsys, controller, words):
     monkeypatch.syspath_prepend(os.path.join(ROOT, "tests"))
-    monkeypatch.setattr(hvac_hrl, "REGISTRY", dict(hvac_hrl.REGISTRY))
+    monkeypatch.setattr(registry, "REGISTRY", dict(registry.REGISTRY))
     with pytest.raises(SystemExit) as stop:
         reproduce.parse_args(["--quick", "--controller", controller])
     assert stop.value.code == 2 and words in capsys.readouterr().err

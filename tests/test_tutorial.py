@@ -22,7 +22,7 @@ import pytest
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 TUTORIAL = ROOT / "docs" / "TUTORIAL.md"
 MODULES = ("sim", "agents", "baselines", "optimum", "hvac_hrl", "reproduce", "claims", "figures", "reports",
-           "files", "checks", "variants")
+           "files", "checks", "registry")
 BLOCK = re.compile(r"^```python\n(.*?)^```\s*$", re.DOTALL | re.MULTILINE)
 DOTTED = re.compile(r"`(" + "|".join(MODULES) + r")\.([A-Za-z_][\w.]*)`")
 CPU_LIMIT_S = 20.0    # CPU seconds for the whole paste (about 7 s), so a loaded machine does not fail it
