@@ -64,7 +64,8 @@ HLA_TERMS = ("balance", "onoff", "power")   # paper §4.3: R_HLA = alpha_h h^lam
                                             # + alpha_p p^lambda_p
 LLA_TERMS = ("power", "temperature")        # paper §4.3: R_LLA = alpha_p p^lambda_p - alpha_c c^lambda_c
 TASK_TERMS = ("balance", "onoff", "power", "temperature")   # R(t), paper §3.2: the flat agents' reward
-# The HLA's own LearnerConfig choice, the lowest override after the preset (training_config says the order):
+# The HLA's own LearnerConfig choice, the lowest override after the preset (registry.training_settings says
+# the order):
 # up to a third of its next states are horizon states, which it leaves out of its policy loss (README
 # deviation 12; agents.LearnerConfig.policy_on_terminal).
 # The general dmpo_discrete preset keeps ACME's choice.
@@ -594,7 +595,7 @@ def _two_level_episode(env, config: AgentConfig, hla, lla, obs, schedules: Sched
         stats.update({} if last is None else {"lla": last})
         done, last = _run_updates(hla, schedules.hla)
         stats.update({} if last is None else {"hla": last})
-        diagnostics.updates += done
+        diagnostics.updated(done)
         bar.update(B)
     # END OF THE EPISODE: the LLA's last observation. When the horizon bootstraps, it must carry the
     # option the HLA would pick next where the last one ran out (not the stale one with left = 0);
@@ -680,6 +681,10 @@ class HLADiagnostics:
             start += size
         self.entropy_sum = np.array(entropy) + (0.0 if self.entropy_sum is None else self.entropy_sum)
         self.decisions += len(obs)
+
+    def updated(self, updates: int):
+        """The HLA ran ``updates`` updates this step."""
+        self.updates += updates
 
     def closed(self, steps: np.ndarray, goals: np.ndarray, at_horizon: bool):
         """Options closed after ``steps`` of their step ``goals`` (both (C,));

@@ -409,10 +409,10 @@ def _energy_optimal(plant, scenario, reward):
 # the means over training seeds in the Timings of docs/RESULTS_default_run.md and
 # docs/RESULTS_paper_budget.md.
 register("hbp", "fixed", "HBP", "#7f7f7f", "the heuristic building-operator policy (paper §5.1)", display=0,
-         make=_heuristic)
+         group="main", make=_heuristic)
 register("optimal", "fixed", "Energy-optimal (perfect knowledge)", "#000000",
          "the least energy with no violation and n_e = n_d, by dynamic programming (ours)", display=1,
-         make=_energy_optimal)
+         group="main", make=_energy_optimal)
 register("dmpo", "flat", "DMPO", "#1f77b4", "a flat DMPO agent: enable flags and setpoints every step (§5.1)",
          preset="dmpo", display=2, group="main",
          measured_s={("default", "main"): 95, ("default", "limited"): 14, ("paper", "main"): 488,

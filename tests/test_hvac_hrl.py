@@ -796,3 +796,37 @@ def test_a_new_agent_retrains_itself_not_every_other(tmp_path):
     configs = {"plant": sim.PlantConfig(), "scenario": sim.ScenarioConfig(), "reward": sim.RewardConfig()}
     assert registry.training_key("dmpo", "main", 0, 10, dmpo, configs, before) != \
         registry.training_key("dmpo", "main", 0, 10, wide, configs, before)
+
+
+def test_the_hlas_updates_are_owed_per_vector_step_or_per_stored_transition():
+    per_step = hvac_hrl.hla_schedule(hvac_hrl.default_config("hrl", hla_updates_per_step=0.5), batch_size=64)
+    assert [per_step.take() for _ in range(4)] == [0, 1, 0, 1]
+    per_step.stored(100)                                       # storing owes nothing on a per-step schedule
+    assert per_step.take() == 0
+    # ACME's 32 samples per insert with batches of 64: half an update per stored transition, none per step
+    per_insert = hvac_hrl.hla_schedule(hvac_hrl.default_config("hrl_hla_per_insert"), batch_size=64)
+    assert per_insert.take() == 0
+    per_insert.stored(3)
+    assert per_insert.take() == 1                               # 1.5 owed: one now, half an update on
+    per_insert.stored(1)
+    assert [per_insert.take(), per_insert.take()] == [1, 0]
+
+
+class _Replay:
+    """What Trajectory.store needs of a learner: its n-step settings and observe(), here recorded."""
+
+    def __init__(self):
+        self.config = agents.LearnerConfig(preset="dmpo", obs_dim=1, action_dim=1, n_step=3, discount=0.5)
+
+    def observe(self, *transition):
+        self.transition = transition
+
+
+@pytest.mark.parametrize("cut, reward, next_obs", [(False, 1 + 0.5 * 2 + 0.25 * 4, 3.0), (True, 1.0, 1.0)])
+def test_the_llas_n_step_transitions_stop_at_the_next_decision_only_when_cut(cut, reward, next_obs):
+    trajectory, learner = hvac_hrl.Trajectory(cut_at_decisions=cut), _Replay()
+    for t, r in enumerate((1.0, 2.0, 4.0)):
+        trajectory.record(np.array([[float(t)]]), np.zeros((1, 1)), np.array([r]), np.array([t == 0]))
+    trajectory.store(learner, np.array([[3.0]]), hvac_hrl.default_config("hrl", bootstrap_at_horizon=True))
+    obs, action, rewards, discount, next_ = learner.transition
+    assert rewards[0] == reward and next_[0, 0] == next_obs         # the first step's: decided anew at o_1
