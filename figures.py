@@ -401,7 +401,7 @@ def _is_variant(agent: str) -> bool:
 
 def _figure11_agents(tasks: list) -> list:
     """Fig. 11's agents: those the tasks' tables compare (reports.compared_agents: the learned agents and any
-    --controller), of the variants of HRL (variants.py) only those trained on every task drawn."""
+    --controller), of the variants of HRL (group ablation) only those trained on every task drawn."""
     shown = []
     for t in tasks:
         shown += [a for a in reports.compared_agents(t["results"]) if a not in shown]
@@ -575,7 +575,7 @@ def figure12(path: str, logs: dict, seed_evals: dict, reward, agent: str = "hrl"
 
 
 def figure13(path: str, results: dict):
-    """Fig. 13 (ours): the variants of HRL (variants.py) beside HRL and MARL: return / best found, short
+    """Fig. 13 (ours): the variants of HRL (group ablation) beside HRL and MARL: return / best found, short
     cycles and violations with 95% intervals, and each training seed's return (the collapsed ones below
     half)."""
     main, limits = results["summary"]["main"], results["limits"]
@@ -605,7 +605,7 @@ def figure13(path: str, results: dict):
                     label="half the best found")
     axes[0].legend(fontsize=7)
     axes[0].set_title("mean [95% interval]; ticks below: each training seed", fontsize=9)
-    fig.suptitle("Fig. 13 (ours): the variants of HRL, each with one thing changed (variants.py), beside HRL "
+    fig.suptitle("Fig. 13 (ours): the variants of HRL, each with one thing changed (registry.py), beside HRL "
                  "and MARL", fontsize=11)
     _save(fig, path)
 

@@ -61,7 +61,7 @@ def ratio(stats: dict, reference: float) -> tuple:
 
 def compared_agents(results: dict, ablations: bool = True) -> list:
     """The agents a task's tables and Fig. 11 compare: its learned agents, in display order (``ablations``
-    False: not the variants of variants.py), then any --controller of its run (the references HBP and the
+    False: not the group ablation), then any --controller of its run (the references HBP and the
     optimum have rows of their own)."""
     main = results["summary"]["main"]
     learned = [a for a in registry.display_order() if a in main and registry.spec(a).learned
@@ -178,14 +178,14 @@ def _p_higher(results: dict, x: str, y: str) -> str:
 
 
 def ablation_markdown(results: dict) -> list:
-    """The HRL variants of variants.py that the run trained: return / best found, behaviour, the per-seed
+    """The HRL variants (group ablation) that the run trained: return / best found, behaviour, the per-seed
     spread, collapsed seeds, and P(variant > MARL), P(variant > HRL) in task return."""
     main, limits = results["summary"]["main"], results["limits"]
     shown = [a for a in ("marl", "hrl") + registry.learned_agents("ablation") if a in main]
     if not any(registry.spec(a).group == "ablation" for a in shown if a in registry.REGISTRY):
         return []
     best = limits["best_found_return"]
-    lines = ["", "## Ablations of HRL (variants.py)", "",
+    lines = ["", "## Ablations of HRL (registry.py)", "",
              "Return / best found with its interval; per seed, the task return of each training seed (a seed "
              f"below {COLLAPSED:g} of the best found's, {COLLAPSED * best:.0f}, has collapsed); P(X > MARL) "
              "and P(X > HRL) in task return.", "",
