@@ -24,7 +24,7 @@ import pytest
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 TUTORIAL = ROOT / "docs" / "TUTORIAL.md"
 MODULES = ("sim", "agents", "baselines", "optimum", "hvac_hrl", "reproduce", "claims", "figures", "reports",
-           "files", "checks", "variants")
+           "files", "checks", "registry")
 BLOCK = re.compile(r"^```python\n(.*?)^```\s*$", re.DOTALL | re.MULTILINE)
 DOTTED = re.compile(r"`(" + "|".join(MODULES) + r")\.([A-Za-z_][\w.]*)`")
 STATED_CPU = re.compile(r"about (\d+) s of CPU time")      # the tutorial's figure for the whole paste
