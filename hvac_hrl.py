@@ -99,7 +99,8 @@ class AgentConfig:
     ``lla_reward_scale`` = 0.1 was chosen from the discounted returns of R_LLA that scripted controllers
     earn; docs/DEVIATIONS.md, deviation 11, has the measured table and the short trainings behind it
     (``tests/test_hvac_hrl.py::test_lla_returns_fit_the_support`` checks that they fit the support).
-    The flat agents and the HLA use 0.05 (R(t): ~34 per step, ~130 over an episode at most).
+    The flat agents and the HLA use 0.05 (R(t) <= 34 a step, 34 x 144 = 4,896 an episode; scaled by 0.05
+    and discounted at 0.99 over 144 steps at most 130, inside the support's 150).
 
     What the agent is comes from its registry entry (registry.spec(agent)), read once here, when the config
     is built, into attributes that are not fields (each is in every training key through
@@ -119,7 +120,7 @@ class AgentConfig:
                                        # batch_size / this many transitions per update (ACME's ratio: 32)
     step_goals: tuple = STEP_GOALS     # HRL: the HLA's choices of k
     marl_period: int = MARL_PERIOD     # MARL: steps between the HLA's decisions
-    reward_scale: float = 0.05         # flat agents and the HLA: 34 / step -> ~130 over an episode
+    reward_scale: float = 0.05         # flat agents and the HLA: <= 34 a step -> <= 130 scaled and discounted
     lla_reward_scale: float = 0.1      # LLA: the returns of a random LLA with a chiller running fit (above)
     hla_terms: tuple = HLA_TERMS       # the terms of R(t) the HLA is paid
                                        # (paper §4.3; TASK_TERMS: all of R(t))

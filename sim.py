@@ -105,8 +105,8 @@ MAX_VELOCITY_M_S = 100.0          # m/s, load inlet velocity mean (ours 4 m/s): 
 # Bounds of the plant's size and physics (values beyond them are typos that exhausted memory or made the
 # physics meaningless, e.g. a COP above Carnot's):
 MAX_CHILLERS = 64                 # chillers in one plant: the observation (11 + 6n) and the per-chiller state
-                                  # grow with n; large district plants run a few dozen (hvac_hrl.MAX_CHILLERS,
-                                  # lower, is what its agents can enumerate)
+                                  # grow with n; large district plants run a few dozen
+                                  # (hvac_hrl.MAX_PATTERN_CHILLERS, lower, is what its agents can enumerate)
 MIN_STEP_S = 1.0                  # s: the start-up profile and lockouts are counted in steps (a 20-min
                                   # lockout is 1,200 steps of 1 s); a shorter step asks for dynamics the lags
                                   # do not model
