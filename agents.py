@@ -1,4 +1,4 @@
-"""One small NumPy actor-critic core that is DMPO, DDPG and D4PG (and discrete MPO).
+"""One small NumPy actor-critic core that is DMPO, DDPG and D4PG (and discrete MPO, and SAC).
 
 The paper trains every learned agent with ACME (Hoffman et al., 2020): DMPO for
 the hierarchical, multi-agent and flat agents, DDPG and D4PG as flat baselines.
@@ -9,6 +9,10 @@ Here the three are one learner that differs in two choices only:
     d4pg            categorical (51 atoms), n-step DPG
     dmpo            categorical                   MPO, diagonal Gaussian policy
     dmpo_discrete   categorical, every action     MPO, categorical policy (exact E-step)
+    sac             two scalar critics, soft TD   SAC, tanh-squashed Gaussian, learned temperature
+
+SAC (Haarnoja et al., 2018, "Soft Actor-Critic Algorithms and Applications", arXiv:1812.05905) is not in
+the paper: it is the flat baseline a user would pick instead, so the same core has it too.
 
 Contents, in reading order:
     layers        forward and backward side by side: linear, layer norm, tanh, ELU, ReLU
@@ -16,7 +20,8 @@ Contents, in reading order:
                   target networks and acting) and their optimizer
     replay        a preallocated ring of (obs, action, reward, discount, next_obs)
     losses        TD, categorical projection + cross-entropy, DPG, MPO: one temperature dual
-                  (``mpo_temperature``) and an M-step for each policy (Gaussian, categorical)
+                  (``mpo_temperature``) and an M-step for each policy (Gaussian, categorical);
+                  SAC: the squashed Gaussian (forward and backward), soft target, policy and temperature
     Learner       act / observe / update / save, built from a LearnerConfig preset
     checkpoints   ``load_learner`` and its checks (files.py writes every file of the project)
     plumbing      ``use_fast_allocator``, a glibc setting that doubles the learner's speed
@@ -251,6 +256,18 @@ class MLP:
 
     def copy_from(self, other: "MLP"):
         self.flat[...] = other.flat
+
+    def average_from(self, other: "MLP", tau: float):
+        """Polyak averaging of a target network: params <- tau * other + (1 - tau) * params, tau in (0, 1];
+        tau = 1 is ``copy_from`` exactly (ACME's periodic copy), SAC's 0.005 (Haarnoja et al., 2018,
+        Table 1) a slow average."""
+        if tau == 1.0:
+            self.copy_from(other)
+            return
+        flat = self.flat
+        step = other.flat - flat
+        step *= self.dtype(tau)
+        flat += step
 
 
 class FlatViews(dict):
@@ -721,6 +738,85 @@ def categorical_mpo_loss(log_prior, q, logits_heads, target_logits_heads, heads,
     return loss, dual, d_dual, d_logits, kls
 
 
+# SAC (Haarnoja et al., 2018, arXiv:1812.05905). Equation numbers are that paper's.
+LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0   # SAC's policy log std is clipped to [-20, 2]
+                                        # (the authors' softlearning code and SB3's SAC)
+LOG_2PI = math.log(2.0 * math.pi)
+
+
+def squashed_gaussian_forward(mean, log_std, noise):
+    """SAC's policy sample, reparameterised (eq. 8) and squashed (appendix C):
+        u = mean + exp(log_std) * noise,  a = tanh(u),
+        log pi(a|s) = sum_d [log N(u_d | mean_d, std_d) - log(1 - tanh(u_d)^2)]              (eq. 21)
+    with log N(u | mean, std) = -noise^2 / 2 - log_std - log(2 pi) / 2, and the tanh correction written
+    log(1 - tanh(u)^2) = 2 (log 2 - u - softplus(-2u)): the same number, finite for every u (the plain form
+    underflows to log 0 for |u| > ~9 in float32).
+
+    Args:
+        mean, log_std (B, A): the policy's outputs at s (log_std already clipped); noise (B, A), N(0, 1).
+    Returns:
+        (a (B, A) in [-1, 1], log pi(a|s) (B,), cache for squashed_gaussian_backward).
+    """
+    std = np.exp(log_std)
+    u = mean + std * noise
+    a = np.tanh(u)
+    log_det = 2.0 * (math.log(2.0) - u - softplus(-2.0 * u))             # log(1 - tanh(u)^2)
+    log_pi = np.sum(-0.5 * noise * noise - log_std - 0.5 * LOG_2PI - log_det, axis=-1)
+    return a, log_pi, (a, std, noise)
+
+
+def squashed_gaussian_backward(d_a, d_log_pi, cache):
+    """Gradients of squashed_gaussian_forward's (a, log pi) with the noise held (the reparameterised
+    gradient, eq. 10): with du/dmean = 1, du/dlog_std = std * noise, da/du = 1 - a^2, and
+    d log pi / du = 2 a (d/du of -log(1 - tanh(u)^2)), d log pi / dlog_std = -1 directly:
+        d_u = d_a (1 - a^2) + d_log_pi 2 a,  d_mean = d_u,  d_log_std = d_u std noise - d_log_pi.
+
+    Args:
+        d_a (B, A): dL/da; d_log_pi (B,): dL/dlog pi; cache: squashed_gaussian_forward's.
+    Returns:
+        (d_mean (B, A), d_log_std (B, A)).
+    """
+    a, std, noise = cache
+    d_log_pi = d_log_pi[:, None]
+    d_u = d_a * (1.0 - a * a) + d_log_pi * 2.0 * a
+    return d_u, d_u * std * noise - d_log_pi
+
+
+def soft_td_target(reward, discount, next_q1, next_q2, next_log_pi, alpha: float):
+    """SAC's critic target, clipped double-Q (section 6: the minimum of the two target critics):
+        y = r + d (min(Q1'(s', a'), Q2'(s', a')) - alpha log pi(a'|s')),  a' ~ pi(.|s')       (eq. 3, 5)
+    the soft value of eq. 3 at one sampled a'. All (B,); alpha > 0, the temperature. Returns y (B,)."""
+    return reward + discount * (np.minimum(next_q1, next_q2) - alpha * next_log_pi)
+
+
+def sac_policy_loss(log_pi, q1, q2, alpha: float):
+    """SAC's policy loss at a = tanh(mean + std eps), eps held (eq. 9), via the smaller critic (section 6):
+        L = mean_b [alpha log pi(a_b|s_b) - min(Q1(s_b, a_b), Q2(s_b, a_b))].
+
+    Args:
+        log_pi, q1, q2 (B,); alpha > 0.
+    Returns:
+        (L, dL/dlog_pi (B,), dL/dq1 (B,), dL/dq2 (B,)): the min's gradient goes to the smaller critic of
+        each row (to Q1 on a tie).
+    """
+    B = len(log_pi)
+    first = q1 <= q2
+    loss = float(np.mean(alpha * log_pi - np.where(first, q1, q2)))
+    d_q1, d_q2 = -first.astype(q1.dtype) / B, -(~first).astype(q2.dtype) / B
+    return loss, np.full(B, alpha / B, log_pi.dtype), d_q1, d_q2
+
+
+def sac_temperature_loss(log_alpha: float, log_pi, target_entropy: float):
+    """SAC's temperature loss (eq. 18, J(alpha) = E[-alpha log pi(a|s) - alpha H_target]), as the authors'
+    softlearning code and SB3 take it, in log alpha:
+        L = -mean_b log_alpha (log pi(a_b|s_b) + H_target),  log pi held,
+    so alpha rises while the policy's entropy -log pi is below H_target (= -A, section 5) and falls while
+    it is above. Returns (L, dL/dlog_alpha).
+    """
+    gap = float(np.mean(log_pi)) + target_entropy
+    return -log_alpha * gap, -gap
+
+
 # ---------------------------------------------------------------------------
 # The learner
 # ---------------------------------------------------------------------------
@@ -738,7 +834,7 @@ MAX_N_STEP = 1000           # steps per n-step transition (ACME: 5)
 MAX_PERIOD = 10**9          # learner steps between target-network copies (ACME: 100)
 NUMBER_RANGES = {
     "obs_dim": (1, MAX_WIDTH, False), "discount": (0.0, 1.0, False), "n_step": (1, MAX_N_STEP, False),
-    "batch_size": (1, MAX_BATCH, False), "target_period": (1, MAX_PERIOD, False),
+    "batch_size": (1, MAX_BATCH, False), "target_period": (1, MAX_PERIOD, False), "tau": (0.0, 1.0, True),
     "critic_lr": (0.0, 1.0, True), "policy_lr": (0.0, 1.0, True), "dual_lr": (0.0, 1.0, True),
     "clip_norm": (0.0, math.inf, True), "num_atoms": (2, MAX_ATOMS, False),
     "v_min": (-MAX_SUPPORT, MAX_SUPPORT, False), "v_max": (-MAX_SUPPORT, MAX_SUPPORT, False),
@@ -771,16 +867,20 @@ class LearnerConfig:
     action_dim: object = 1            # what the policy outputs. Continuous: A, the action vector's size
                                       # (actions in [-1, 1]; the flat agents pass the env's 2n). Discrete:
                                       # one head's number of actions, or a tuple of head sizes
-    critic: str = "categorical"       # "scalar" (DDPG) or "categorical" (D4PG, DMPO)
-    policy: str = "mpo"               # "dpg" (DDPG, D4PG) or "mpo" (DMPO)
+    critic: str = "categorical"       # "scalar" (DDPG, SAC) or "categorical" (D4PG, DMPO)
+    policy: str = "mpo"               # "dpg" (DDPG, D4PG), "mpo" (DMPO) or "sac" (SAC: two scalar critics,
+                                      # a tanh-squashed Gaussian, a learned temperature; ReLU networks
+                                      # without layer norm, the SAC paper's, Haarnoja et al. 2018, Table 1)
     discrete: bool = False            # categorical policy over discrete actions (dmpo_discrete)
     discount: float = 0.99            # ACME; used by whoever builds transitions (see n_step_transitions)
     n_step: int = 5                   # ACME: 5-step transitions for DDPG, D4PG and DMPO
     batch_size: int = 256             # ACME
     target_period: int = 100          # ACME (100): target networks copied every target_period learner steps
+    tau: float = 1.0                  # each of those: target <- tau online + (1 - tau) target; 1: a copy
+                                      # (ACME); SAC: 0.005 every step (Haarnoja et al. 2018, Table 1)
     critic_lr: float = 1e-4           # ACME: Adam 1e-4
     policy_lr: float = 1e-4           # ACME
-    dual_lr: float = 1e-2             # ACME: MPO dual variables, Adam 1e-2
+    dual_lr: float = 1e-2             # ACME: MPO dual variables, Adam 1e-2; SAC: its log temperature
     clip_norm: float = 40.0           # ACME: gradients clipped by global norm 40
     num_atoms: int = 51               # ACME: 51 atoms (C51)
     v_min: float = -150.0             # ACME control-suite examples; callers scale rewards to fit
@@ -823,7 +923,7 @@ class LearnerConfig:
         name = lambda field: f"LearnerConfig({self.preset}).{field}"
         checks.check(isinstance(self.preset, str) and bool(self.preset),
                      f"LearnerConfig.preset must be a non-empty string, got {self.preset!r}")
-        for field, allowed in (("critic", ("scalar", "categorical")), ("policy", ("dpg", "mpo")),
+        for field, allowed in (("critic", ("scalar", "categorical")), ("policy", ("dpg", "mpo", "sac")),
                                ("dtype", ("float32", "float64"))):
             checks.check_choice(name(field), getattr(self, field), allowed)
         for field in ("discrete", "policy_on_terminal"):
@@ -861,6 +961,8 @@ class LearnerConfig:
         checks.check(not self.discrete or (self.policy, self.critic) == ("mpo", "categorical"),
                      f"{name('discrete')} must be False unless policy='mpo' and critic='categorical' "
                      f"(dmpo_discrete)")
+        checks.check(self.policy != "sac" or self.critic == "scalar",
+                     f"{name('critic')} must be 'scalar' for policy='sac' (its two critics are scalar)")
         checks.check(self.v_min < self.v_max,
                      f"{name('v_max')} must be > v_min = {self.v_min}, got {self.v_max!r}")
         checks.check(self.replay_size >= self.batch_size,
@@ -882,6 +984,10 @@ PRESETS = {
     "d4pg": dict(critic="categorical", policy="dpg"),                     # Barth-Maron et al. (2018)
     "dmpo": dict(critic="categorical", policy="mpo"),                     # Hoffman et al. (2020), ACME
     "dmpo_discrete": dict(critic="categorical", policy="mpo", discrete=True),  # MPO, exact E-step (above)
+    # Haarnoja et al. (2018, arXiv:1812.05905), Table 1: Adam 3e-4 for every loss, 1-step targets, Polyak
+    # tau 0.005 every step. The sizes (64 x 64), replay and clipping are the other presets' (LearnerConfig).
+    "sac": dict(critic="scalar", policy="sac", n_step=1, critic_lr=3e-4, policy_lr=3e-4, dual_lr=3e-4,
+                target_period=1, tau=0.005),
 }
 
 
@@ -894,7 +1000,11 @@ class Learner:
         update()                      -> dict of losses and duals, one learner step
         save(path) / load_learner(path)
     and the parts a reader studies: gaussian_head (the DMPO policy's mean and std), joint_log_prior
-    (the HLA's product of heads), critic_loss, dpg_loss, mpo_loss, discrete_critic_loss, discrete_mpo_loss.
+    (the HLA's product of heads), critic_loss, dpg_loss, mpo_loss, discrete_critic_loss, discrete_mpo_loss,
+    and SAC's sac_head, sac_critic_losses, sac_policy_losses.
+
+    Networks: ``critic``, ``policy`` and their targets; SAC has a second critic (``critic2``) and a target of
+    each critic, but no target policy (its targets sample the current policy, eq. 3).
     """
 
     def __init__(self, config: LearnerConfig, seed: int = 0):
@@ -918,14 +1028,31 @@ class Learner:
             self.action_size = A = heads[0]             # entries of one action: A
             critic_sizes = (O + A,) + cfg.critic_hidden + (K,)
             policy_sizes = (O,) + cfg.policy_hidden + (A if cfg.policy == "dpg" else 2 * A,)
-        self.critic = MLP(critic_sizes, rng, dtype=dtype, final_scale=0.1)
-        self.policy = MLP(policy_sizes, rng, dtype=dtype, final_scale=0.1)
-        self.critic_target = MLP(critic_sizes, rng, dtype=dtype)
-        self.policy_target = MLP(policy_sizes, rng, dtype=dtype)
-        self.critic_target.copy_from(self.critic)
-        self.policy_target.copy_from(self.policy)
+        sac = cfg.policy == "sac"
+        if sac:   # SAC: mean and log std per action dimension; the SAC paper's ReLU networks (Table 1)
+            policy_sizes = policy_sizes[:-1] + (2 * self.action_size,)
+        net = dict(dtype=dtype, layer_norm=False, activation="relu") if sac else dict(dtype=dtype)
+        self.critic = MLP(critic_sizes, rng, final_scale=0.1, **net)
+        self.policy = MLP(policy_sizes, rng, final_scale=0.1, **net)
+        self.critic_target = MLP(critic_sizes, rng, **net)
+        if sac:   # twin critics, each with its target (section 6); no target policy
+            self.critic2 = MLP(critic_sizes, rng, final_scale=0.1, **net)
+            self.critic2_target = MLP(critic_sizes, rng, **net)
+            self.targets = (("critic", "critic_target"), ("critic2", "critic2_target"))
+        else:
+            self.policy_target = MLP(policy_sizes, rng, **net)
+            self.targets = (("critic", "critic_target"), ("policy", "policy_target"))
+        for online, target in self.targets:
+            getattr(self, target).copy_from(getattr(self, online))
+        # every network and optimizer, in the order checkpoints hold them
+        self.networks = ("critic", "policy") + tuple(target for _, target in self.targets)
         self.critic_opt = Adam(self.critic.params, cfg.critic_lr)
         self.policy_opt = Adam(self.policy.params, cfg.policy_lr)
+        self.optimizers = ("critic_opt", "policy_opt", "dual_opt")
+        if sac:
+            self.networks += ("critic2",)
+            self.critic2_opt = Adam(self.critic2.params, cfg.critic_lr)
+            self.optimizers += ("critic2_opt",)
         # MPO's dual variables: unconstrained params, each dual = positive_dual(param) (softplus, as ACME)
         self.duals = {}
         if cfg.policy == "mpo":
@@ -935,6 +1062,8 @@ class Learner:
             else:
                 self.duals["alpha_mean_param"] = np.full(self.action_size, cfg.init_alpha_mean_param)
                 self.duals["alpha_std_param"] = np.full(self.action_size, cfg.init_alpha_std_param)
+        if sac:   # SAC's temperature alpha = exp(log_alpha), from 1 (SB3's ent_coef="auto" starts there)
+            self.duals["log_alpha"] = np.zeros(1)
         self.duals = FlatViews(self.duals)               # views of self.duals.flat: write them in place
         self.dual_opt = Adam(self.duals, cfg.dual_lr)
         action_shape, action_dtype = (((len(heads),), np.int64) if cfg.discrete
@@ -952,6 +1081,11 @@ class Learner:
         A = self.action_size
         return raw[..., :A], softplus(raw[..., A:]) * self._gauss_scale + self.config.min_scale
 
+    def sac_head(self, raw):
+        """SAC's head: the pre-tanh Gaussian's mean = raw[:, :A], log std = clip(raw[:, A:], -20, 2)."""
+        A = self.action_size
+        return raw[..., :A], np.clip(raw[..., A:], LOG_STD_MIN, LOG_STD_MAX)
+
     def _obs(self, obs):
         obs = np.asarray(obs, dtype=self.dtype)
         if obs.ndim != 2 or obs.shape[1] != self.obs_dim:
@@ -964,8 +1098,9 @@ class Learner:
     def act(self, obs, explore: bool) -> np.ndarray:
         """Actions for a batch of observations (B, O).
 
-        Continuous: (B, A) in [-1, 1]; with ``explore`` DPG adds N(0, sigma) noise and MPO samples its
-        Gaussian; without, DPG returns mu(s) and MPO its mean (clipped). Discrete: integer actions,
+        Continuous: (B, A) in [-1, 1]; with ``explore`` DPG adds N(0, sigma) noise, MPO samples its
+        Gaussian and SAC its squashed Gaussian; without, DPG returns mu(s), MPO its mean (clipped) and SAC
+        tanh(mean). Discrete: integer actions,
         (B,) for one head or (B, H) for several; sampled from pi with ``explore``, its mode without.
         """
         if not isinstance(explore, (bool, np.bool_)):
@@ -989,6 +1124,11 @@ class Learner:
             action = np.tanh(raw)
             if explore:
                 action = action + cfg.sigma * self.rng.standard_normal(action.shape, dtype=self.dtype)
+        elif cfg.policy == "sac":
+            mean, log_std = self.sac_head(raw)
+            if explore:
+                mean = mean + np.exp(log_std) * self.rng.standard_normal(mean.shape, dtype=self.dtype)
+            action = np.tanh(mean)
         else:
             mean, std = self.gaussian_head(raw)
             action = mean + std * self.rng.standard_normal(mean.shape, dtype=self.dtype) if explore else mean
@@ -1063,7 +1203,8 @@ class Learner:
     def update(self) -> dict:
         """One learner step: critic, policy and duals, each with its own Adam; returns the losses and duals.
 
-        The target networks are copied from the online ones before every ``target_period``-th step.
+        The target networks move toward the online ones (``MLP.average_from``, by ``tau``; a copy at tau = 1)
+        before every ``target_period``-th step. SAC steps its second critic too.
         ``policy_skipped`` is 1.0 when this step had no policy step (``policy_on_terminal`` False and every
         sampled transition terminal; the first one also warns), ``policy_skipped_total`` counts them.
         """
@@ -1072,17 +1213,24 @@ class Learner:
             raise RuntimeError(f"{cfg.preset}: update() needs {max(cfg.batch_size, cfg.min_replay)} "
                                f"transitions in replay, has {self.replay.size}")
         if self.steps % cfg.target_period == 0:
-            self.critic_target.copy_from(self.critic)
-            self.policy_target.copy_from(self.policy)
+            for online, target in self.targets:
+                getattr(self, target).average_from(getattr(self, online), cfg.tau)
         self.steps += 1
         batch = self.replay.sample(self.rng, cfg.batch_size)
+        critic2_grads = None
         if cfg.discrete:
             stats, critic_grads, policy_grads, dual_grads = self._losses_discrete(*batch)
+        elif cfg.policy == "sac":
+            stats, critic_grads, critic2_grads, policy_grads, dual_grads = self._losses_sac(*batch)
         else:
             stats, critic_grads, policy_grads, dual_grads = self._losses_continuous(*batch)
         self._check_finite(stats)
         critic_grads, stats["critic_grad_norm"] = clip_by_global_norm(
             flatten_like(critic_grads, self.critic.params), cfg.clip_norm)
+        if critic2_grads is not None:                    # SAC's second critic, clipped on its own
+            critic2_grads, stats["critic2_grad_norm"] = clip_by_global_norm(
+                flatten_like(critic2_grads, self.critic2.params), cfg.clip_norm)
+            self._check_finite({"critic2_grad_norm": stats["critic2_grad_norm"]})
         # no policy step when no row of the batch is kept (_policy_rows)
         policy_step = bool(policy_grads)
         if not policy_step:
@@ -1096,11 +1244,14 @@ class Learner:
         self._check_finite({"critic_grad_norm": stats["critic_grad_norm"],
                             "policy_grad_norm": stats["policy_grad_norm"]})
         self.critic_opt.step(self.critic.flat, critic_grads)
+        if critic2_grads is not None:
+            self.critic2_opt.step(self.critic2.flat, critic2_grads)
         if policy_step:
             self.policy_opt.step(self.policy.flat, policy_grads)
         if dual_grads:
             self.dual_opt.step(self.duals.flat, flatten_like(dual_grads, self.duals))
-            np.maximum(self.duals.flat, DUAL_PARAM_FLOOR, out=self.duals.flat)
+            if cfg.policy == "mpo":          # MPO's softplus parameters are floored (SAC's log alpha is free)
+                np.maximum(self.duals.flat, DUAL_PARAM_FLOOR, out=self.duals.flat)
         self._check_parameters()
         return stats
 
@@ -1122,8 +1273,10 @@ class Learner:
 
     def _check_parameters(self):
         """Every parameter finite: one sum per flat buffer; a non-finite one is named (the first found)."""
-        for prefix, views in (("critic", self.critic.params), ("policy", self.policy.params),
-                              ("dual", self.duals)):
+        online = (("critic", self.critic.params), ("policy", self.policy.params), ("dual", self.duals))
+        if self.config.policy == "sac":
+            online += (("critic2", self.critic2.params),)
+        for prefix, views in online:
             if not math.isfinite(float(np.sum(views.flat))):
                 name, value = next((k, v) for k, v in views.items() if not np.isfinite(v).all())
                 raise NonFiniteError(f"learner '{self.config.preset}': parameter {prefix}.{name} is "
@@ -1197,18 +1350,77 @@ class Learner:
         keep = discount > 0
         return keep if keep.any() else None
 
-    def critic_loss(self, obs, action, target):
-        """Critic loss at (obs, action) toward ``target`` (scalar y (B,) or projected probs (B, K)).
+    def critic_loss(self, obs, action, target, critic: MLP | None = None):
+        """Critic loss at (obs, action) toward ``target`` (scalar y (B,) or projected probs (B, K)) of
+        ``critic`` (default the critic; SAC's second critic is the other).
 
         Returns (loss, gradients of the critic's parameters).
         """
-        out, cache = self.critic.forward(np.concatenate([obs, action], axis=1))
+        critic = self.critic if critic is None else critic
+        out, cache = critic.forward(np.concatenate([obs, action], axis=1))
         if self.config.critic == "scalar":
             loss, d_q = td_loss(out[:, 0], target)
             d_out = d_q[:, None]
         else:
             loss, d_out = categorical_cross_entropy(out, target)
-        return loss, self.critic.backward(d_out.astype(self.dtype), cache)[1]
+        return loss, critic.backward(d_out.astype(self.dtype), cache)[1]
+
+    def _losses_sac(self, obs, action, reward, discount, next_obs):
+        """One SAC step's losses, all from the networks before the step (as the authors' softlearning
+        code computes them): the two critics' at obs toward the soft target from next_obs; the policy's
+        and the temperature's at obs, the states of replay (eq. 9; DPG and MPO here use next_obs, as ACME).
+        Returns (stats, critic grads, critic2 grads, policy grads, dual grads)."""
+        noise = standard_normal(self.rng, (2,) + action.shape, self.dtype)      # eps at s', then at s
+        stats, critic_grads, critic2_grads = self.sac_critic_losses(obs, action, reward, discount, next_obs,
+                                                                   noise[0])
+        keep = self._policy_rows(discount)
+        if keep is None:
+            return stats, critic_grads, critic2_grads, {}, {}
+        policy_stats, policy_grads, dual_grads = self.sac_policy_losses(obs[keep], noise[1][keep])
+        stats.update(policy_stats)
+        return stats, critic_grads, critic2_grads, policy_grads, dual_grads
+
+    def sac_critic_losses(self, obs, action, reward, discount, next_obs, next_noise):
+        """SAC's critics (eq. 5): L_i = mean_b 0.5 (Q_i(s, a) - y)^2 for i = 1, 2, y the soft target with
+        the clipped double-Q from a' = tanh(mean + std eps) ~ pi(.|s') (soft_td_target).
+
+        Args:
+            obs, next_obs (B, O); action (B, A); reward, discount (B,); next_noise (B, A) the eps of a'.
+        Returns (stats, gradients of critic, gradients of critic2).
+        """
+        alpha = math.exp(float(self.duals["log_alpha"][0]))
+        mean, log_std = self.sac_head(self.policy(next_obs))
+        next_action, next_log_pi, _ = squashed_gaussian_forward(mean, log_std, next_noise)
+        next_in = np.concatenate([next_obs, next_action], axis=1)
+        next_q1, next_q2 = self.critic_target(next_in)[:, 0], self.critic2_target(next_in)[:, 0]
+        target = soft_td_target(reward, discount, next_q1, next_q2, next_log_pi, alpha)
+        loss1, grads1 = self.critic_loss(obs, action, target)
+        loss2, grads2 = self.critic_loss(obs, action, target, self.critic2)
+        return ({"critic_loss": loss1 + loss2, "q_mean": float(np.mean(np.minimum(next_q1, next_q2)))},
+                grads1, grads2)
+
+    def sac_policy_losses(self, obs, noise):
+        """SAC's policy (eq. 9, through both online critics held fixed) and temperature (eq. 18) at ``obs``,
+        a = tanh(mean + std eps) with eps = ``noise`` (B, A). Returns (stats, policy grads, dual grads)."""
+        O, A = self.obs_dim, self.action_size
+        log_alpha = float(self.duals["log_alpha"][0])
+        alpha = math.exp(log_alpha)
+        raw, cache = self.policy.forward(obs)
+        mean, log_std = self.sac_head(raw)
+        action, log_pi, sample_cache = squashed_gaussian_forward(mean, log_std, noise)
+        x = np.concatenate([obs, action], axis=1)
+        q1_out, q1_cache = self.critic.forward(x)
+        q2_out, q2_cache = self.critic2.forward(x)
+        policy_loss, d_log_pi, d_q1, d_q2 = sac_policy_loss(log_pi, q1_out[:, 0], q2_out[:, 0], alpha)
+        d_action = (self.critic.backward(d_q1[:, None], q1_cache, param_grads=False)[0][:, O:]
+                    + self.critic2.backward(d_q2[:, None], q2_cache, param_grads=False)[0][:, O:])
+        d_mean, d_log_std = squashed_gaussian_backward(d_action, d_log_pi, sample_cache)
+        d_log_std *= (raw[:, A:] > LOG_STD_MIN) & (raw[:, A:] < LOG_STD_MAX)    # the clip's gradient
+        d_raw = np.concatenate([d_mean, d_log_std], axis=1).astype(self.dtype)
+        temperature_loss, d_log_alpha = sac_temperature_loss(log_alpha, log_pi, -float(A))
+        stats = {"policy_loss": policy_loss, "temperature_loss": temperature_loss, "temperature": alpha,
+                 "entropy": -float(np.mean(log_pi)), "std_mean": float(np.mean(np.exp(log_std)))}
+        return stats, self.policy.backward(d_raw, cache)[1], {"log_alpha": np.array([d_log_alpha])}
 
     def dpg_loss(self, obs):
         """DPG through the online critic: L = -mean_b Q(s, mu(s)), mu(s) = tanh(policy(s)).
@@ -1341,20 +1553,20 @@ class Learner:
                  "format_version": np.array(CHECKPOINT_VERSION),
                  "steps": np.array(self.steps),
                  "rng": np.array(json.dumps(self.rng.bit_generator.state))}
-        for name in ("critic", "policy", "critic_target", "policy_target"):
+        for name in self.networks:
             state.update({f"{name}.{k}": v for k, v in getattr(self, name).params.items()})
         state.update({f"dual.{k}": v for k, v in self.duals.items()})
-        for name in ("critic_opt", "policy_opt", "dual_opt"):
+        for name in self.optimizers:
             state.update(getattr(self, name).state(name))
         return state
 
     def load_state_dict(self, state):
-        for name in ("critic", "policy", "critic_target", "policy_target"):
+        for name in self.networks:
             for k in getattr(self, name).params:
                 getattr(self, name).params[k][...] = state[f"{name}.{k}"]
         for k in self.duals:
             self.duals[k][...] = state[f"dual.{k}"]
-        for name in ("critic_opt", "policy_opt", "dual_opt"):
+        for name in self.optimizers:
             getattr(self, name).load(name, state)
         self.steps = int(state["steps"])
         self.rng.bit_generator.state = json.loads(str(state["rng"]))
@@ -1369,7 +1581,7 @@ class Learner:
 
 
 def make_learner(preset: str, /, obs_dim: int, action_dim, seed: int = 0, **overrides) -> Learner:
-    """A learner from a preset: ``ddpg``, ``d4pg``, ``dmpo`` or ``dmpo_discrete``.
+    """A learner from a preset: ``ddpg``, ``d4pg``, ``dmpo``, ``dmpo_discrete`` or ``sac``.
 
     Args:
         preset: the PRESETS entry (positional).
