@@ -12,11 +12,12 @@ Figures:
     env_single_steps_per_s       one building, random actions, resets included
     env_batch1024_steps_per_s    building-steps/s of 1,024 buildings stepped together
     update_ms_<preset>           one learner.update() at batch 256, the sizes training uses
+    update_ms_sac_sb3            one update of the sac_sb3 agent's learner (SAC at SB3's settings: 256 x 256)
     train_steps_per_s_<agent>    env steps/s of hvac_hrl.train at the default profile's settings
                                  (hrl: LLA and HLA; dmpo: the flat agent), with learning running
 
 Targets: env_single >= 20,000 steps/s, env_batch1024 >= 2,000,000 building-steps/s; one
-update at batch 256: DMPO <= 8 ms, D4PG <= 4 ms, DDPG <= 3 ms.
+update at batch 256: DMPO <= 8 ms, D4PG <= 4 ms, DDPG <= 3 ms (SAC has none: it is not one of the paper's).
 """
 import os
 
@@ -84,12 +85,15 @@ def update_sizes(kind: str) -> tuple:
     return env.obs_dim, env.action_dim
 
 
-def update_ms(kind: str, repeats: int) -> list:
-    """Milliseconds of one learner.update() at batch 256 with the default sizes (see update_sizes);
-    each repeat is the median of 60 updates."""
+def update_ms(kind: str, repeats: int, agent: str | None = None) -> list:
+    """Milliseconds of one learner.update() at batch 256 with the default sizes (see update_sizes), or with
+    the learner overrides of the registered flat ``agent`` (its preset is ``kind``); each repeat is the
+    median of 60 updates."""
     obs_dim, action_dim = update_sizes(kind)
-    learner = agents.make_learner(kind, obs_dim, action_dim, seed=0,
-                                  **(hvac_hrl.HLA_LEARNER if kind == "dmpo_discrete" else {}))   # as the HLA
+    overrides = hvac_hrl.HLA_LEARNER if kind == "dmpo_discrete" else {}                    # as the HLA
+    if agent is not None:
+        overrides = default_training(agent).learner
+    learner = agents.make_learner(kind, obs_dim, action_dim, seed=0, **overrides)
     rng = np.random.default_rng(0)
     obs = rng.normal(size=(2000, obs_dim))
     learner.observe(obs, learner.act(obs, explore=True), rng.normal(size=2000), np.full(2000, 0.99),
@@ -136,6 +140,8 @@ FIGURES = {
     "update_ms_d4pg": (lambda r: update_ms("d4pg", r), "ms"),
     "update_ms_dmpo": (lambda r: update_ms("dmpo", r), "ms"),
     "update_ms_dmpo_discrete": (lambda r: update_ms("dmpo_discrete", r), "ms"),
+    "update_ms_sac": (lambda r: update_ms("sac", r), "ms"),
+    "update_ms_sac_sb3": (lambda r: update_ms("sac", r, agent="sac_sb3"), "ms"),
     "train_steps_per_s_hrl": (lambda r: train_steps_per_s("hrl", r), "env steps/s"),
     "train_steps_per_s_dmpo": (lambda r: train_steps_per_s("dmpo", r), "env steps/s"),
 }

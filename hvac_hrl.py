@@ -495,6 +495,24 @@ register("hrl", "two-level", "HRL", "#2ca02c",
          hla_preset="dmpo_discrete", step_goal=True, display=1,
          measured_s={("default", "main"): 115, ("default", "limited"): 15, ("paper", "main"): 614,
                      ("paper", "limited"): 18})
+register("sac", "flat", "SAC", "#c49c94",
+         "a flat SAC agent (Haarnoja et al. 2018; not in the paper: the baseline a user would pick instead)",
+         preset="sac", group="ablation")
+# SAC at Stable-Baselines3's defaults (SB3 2.x SAC: 256 x 256, Adam 3e-4 (the sac preset's), batch 256,
+# gamma 0.99, one update per env step, one env, replay 1M, learning_starts 100, 1-step, tau 0.005, no gradient
+# clipping), on the task's raw R(t) (SB3 is given no scale); train it with --steps 100000
+# (docs/USING_WITH_SB3.md's budget).
+register("sac_sb3", "flat", "SAC (SB3's settings)", "#dbdb8d",
+         "flat SAC at Stable-Baselines3's default settings (not in the paper: the cross-check of sac)",
+         preset="sac", group="ablation", config={"num_envs": 1, "updates_per_step": 1.0, "reward_scale": 1.0},
+         learner={"critic_hidden": (256, 256), "policy_hidden": (256, 256), "batch_size": 256,
+                  "discount": 0.99, "n_step": 1, "replay_size": 1_000_000,
+                  # SB3's learning_starts; updates begin once replay holds a batch, at env step 288 here
+                  # (transitions are stored per 144-step episode)
+                  "min_replay": 100,
+                  # SB3 clips no gradient: a bound far above the norms measured on this task (critic ~1,500
+                  # after 2,000 steps), where the other presets' 40 would scale every critic step
+                  "clip_norm": 1e9})
 
 
 # ---------------------------------------------------------------------------

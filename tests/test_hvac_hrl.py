@@ -351,7 +351,9 @@ def test_the_command_line_trains_the_default_profile_by_default(monkeypatch, tmp
     seen = _config_the_cli_trains(monkeypatch, ["--agent", agent, "--out", str(tmp_path)])
     expected = hvac_hrl.training_config(agent, "default", "main")
     assert (seen["config"], seen["steps"]) == expected
-    assert expected[0].updates_per_step == 4.0 and expected[0].hla_updates_per_step == 1.0
+    if "updates_per_step" not in hvac_hrl.spec(agent).config_overrides:     # sac_sb3 sets SB3's own
+        assert expected[0].updates_per_step == 4.0
+    assert expected[0].hla_updates_per_step == 1.0
     # the AgentConfig defaults are the profile's
     assert hvac_hrl.default_config(agent) == expected[0]
 
