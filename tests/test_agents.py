@@ -125,6 +125,7 @@ CONTINUOUS_BANDIT = {  # kind -> (overrides, greedy mean reward it must reach; r
     "ddpg": dict(),
     "d4pg": dict(v_min=-4.0, v_max=1.0),
     "dmpo": dict(v_min=-4.0, v_max=1.0),
+    "sac": dict(target_period=1, dual_lr=1e-3),    # Polyak every step (tau 0.005) as SAC; FAST rate for alpha
 }
 
 
@@ -132,7 +133,7 @@ CONTINUOUS_BANDIT = {  # kind -> (overrides, greedy mean reward it must reach; r
 def test_continuous_learners_solve_a_contextual_bandit(kind):
     """One-step task: reward -||a - a*(s)||^2. Threshold: greedy mean reward >= -0.05 after 1,500 updates."""
     rng = np.random.default_rng(0)
-    learner = agents.make_learner(kind, 2, 2, seed=0, **FAST, **CONTINUOUS_BANDIT[kind])
+    learner = agents.make_learner(kind, 2, 2, seed=0, **{**FAST, **CONTINUOUS_BANDIT[kind]})
     for _step in range(300):
         obs = _bandit_context(rng, 32)
         action = learner.act(obs, explore=True)
@@ -164,14 +165,15 @@ def _point_mass_episode(learner, rng, n, explore):
     return np.array(obs_list), np.array(act_list), np.array(rew_list)
 
 
-POINT_MASS = {"ddpg": dict(), "d4pg": dict(v_min=-10.0, v_max=1.0), "dmpo": dict(v_min=-10.0, v_max=1.0)}
+POINT_MASS = {"ddpg": dict(), "d4pg": dict(v_min=-10.0, v_max=1.0), "dmpo": dict(v_min=-10.0, v_max=1.0),
+              "sac": CONTINUOUS_BANDIT["sac"]}
 
 
 @pytest.mark.parametrize("kind", sorted(POINT_MASS))
 def test_continuous_learners_control_a_point_mass(kind):
     """Ten steps; doing nothing returns about -3.4, the best policy about -0.14. Threshold: >= -0.8."""
     rng = np.random.default_rng(1)
-    learner = agents.make_learner(kind, 2, 1, seed=1, **FAST, **POINT_MASS[kind])
+    learner = agents.make_learner(kind, 2, 1, seed=1, **{**FAST, **POINT_MASS[kind]})
     for _episode in range(60):
         obs, actions, rewards = _point_mass_episode(learner, rng, 32, explore=True)
         learner.observe(*agents.n_step_transitions(obs, actions, rewards, n=3, gamma=0.95, terminated=True))

@@ -1,7 +1,7 @@
 """The ``sac`` preset (Haarnoja et al., 2018, "Soft Actor-Critic Algorithms and Applications",
 arXiv:1812.05905; equation numbers are that paper's): its losses against a plain-form oracle written here,
-its gradients by centred finite differences in float64, learning on the small problems the other presets
-learn (tests/test_agents.py), determinism and checkpoints.
+its gradients by centred finite differences in float64, determinism and checkpoints. It learns the small
+problems the other presets learn in tests/test_agents.py (the contextual bandit and the point mass).
 
 The oracle below uses only the learner's weights: its networks are NumPy matrix products and ReLUs written
 out, its log-probability the textbook change of variables (eq. 21), its losses eq. 5, 9 and 18 as printed,
@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 import pytest
-from test_agents import FAST, _bandit_context, _bandit_reward, _point_mass_episode
+from test_agents import _trained
 from test_agents_grad import check
 from test_plain_losses import recorded_noise  # noqa: F401  (a fixture: the normals update() draws)
 
@@ -221,57 +221,10 @@ def test_sac_needs_a_scalar_critic_and_tau_in_zero_one():
 
 
 # ---------------------------------------------------------------------------
-# Learning on the small problems of tests/test_agents.py
-# ---------------------------------------------------------------------------
-SAC_FAST = dict(FAST, target_period=1, dual_lr=1e-3)   # FAST's sizes and rates; Polyak every step, as SAC
-
-
-def test_sac_solves_the_contextual_bandit():
-    """test_agents.py's one-step task, the same budget and threshold (greedy mean reward >= -0.05)."""
-    rng = np.random.default_rng(0)
-    learner = agents.make_learner("sac", 2, 2, seed=0, **SAC_FAST)
-    for _step in range(300):
-        obs = _bandit_context(rng, 32)
-        action = learner.act(obs, explore=True)
-        learner.observe(obs, action, _bandit_reward(obs, action), np.zeros(32), obs)
-        if learner.can_update:
-            for _ in range(5):
-                stats = learner.update()
-    assert stats["policy_skipped_total"] == 0.0
-    obs = _bandit_context(rng, 1000)
-    assert float(np.mean(_bandit_reward(obs, learner.act(obs, explore=False)))) >= -0.05
-
-
-def test_sac_controls_the_point_mass():
-    """test_agents.py's ten-step point mass, the same budget and threshold (greedy return >= -0.8)."""
-    rng = np.random.default_rng(1)
-    learner = agents.make_learner("sac", 2, 1, seed=1, **SAC_FAST)
-    for _episode in range(60):
-        obs, actions, rewards = _point_mass_episode(learner, rng, 32, explore=True)
-        learner.observe(*agents.n_step_transitions(obs, actions, rewards, n=1, gamma=0.95, terminated=True))
-        if learner.can_update:
-            for _ in range(30):
-                learner.update()
-    returns = _point_mass_episode(learner, rng, 500, explore=False)[2].sum(axis=0)
-    assert np.mean(returns) >= -0.8
-
-
-# ---------------------------------------------------------------------------
 # Determinism and checkpoints
 # ---------------------------------------------------------------------------
-def _trained(seed, updates=20):
-    learner = agents.make_learner("sac", 3, 2, seed=seed, **dict(FAST, batch_size=32, min_replay=32))
-    rng = np.random.default_rng(seed)
-    obs = rng.normal(size=(200, 3))
-    learner.observe(obs, learner.act(obs, explore=True), rng.normal(size=200), np.full(200, 0.9),
-                    rng.normal(size=(200, 3)))
-    for _ in range(updates):
-        learner.update()
-    return learner
-
-
 def test_same_seed_same_weights_bit_for_bit():
-    a, b, c = _trained(7), _trained(7), _trained(8)
+    a, b, c = _trained("sac", 2, 7), _trained("sac", 2, 7), _trained("sac", 2, 8)
     for net in a.networks:
         np.testing.assert_array_equal(getattr(a, net).flat, getattr(b, net).flat)
     np.testing.assert_array_equal(a.duals.flat, b.duals.flat)
@@ -280,7 +233,7 @@ def test_same_seed_same_weights_bit_for_bit():
 
 
 def test_a_saved_sac_learner_acts_and_learns_on_as_the_original(tmp_path):
-    learner = _trained(5)
+    learner = _trained("sac", 2, 5)
     learner.save(str(tmp_path / "sac.npz"))
     loaded = agents.load_learner(str(tmp_path / "sac.npz"))
     obs = np.random.default_rng(0).normal(size=(10, 3))
