@@ -1028,31 +1028,8 @@ class Learner:
             self.action_size = A = heads[0]             # entries of one action: A
             critic_sizes = (O + A,) + cfg.critic_hidden + (K,)
             policy_sizes = (O,) + cfg.policy_hidden + (A if cfg.policy == "dpg" else 2 * A,)
+        self._build_networks(critic_sizes, policy_sizes, rng)
         sac = cfg.policy == "sac"
-        if sac:   # SAC: mean and log std per action dimension; the SAC paper's ReLU networks (Table 1)
-            policy_sizes = policy_sizes[:-1] + (2 * self.action_size,)
-        net = dict(dtype=dtype, layer_norm=False, activation="relu") if sac else dict(dtype=dtype)
-        self.critic = MLP(critic_sizes, rng, final_scale=0.1, **net)
-        self.policy = MLP(policy_sizes, rng, final_scale=0.1, **net)
-        self.critic_target = MLP(critic_sizes, rng, **net)
-        if sac:   # twin critics, each with its target (section 6); no target policy
-            self.critic2 = MLP(critic_sizes, rng, final_scale=0.1, **net)
-            self.critic2_target = MLP(critic_sizes, rng, **net)
-            self.targets = (("critic", "critic_target"), ("critic2", "critic2_target"))
-        else:
-            self.policy_target = MLP(policy_sizes, rng, **net)
-            self.targets = (("critic", "critic_target"), ("policy", "policy_target"))
-        for online, target in self.targets:
-            getattr(self, target).copy_from(getattr(self, online))
-        # every network and optimizer, in the order checkpoints hold them
-        self.networks = ("critic", "policy") + tuple(target for _, target in self.targets)
-        self.critic_opt = Adam(self.critic.params, cfg.critic_lr)
-        self.policy_opt = Adam(self.policy.params, cfg.policy_lr)
-        self.optimizers = ("critic_opt", "policy_opt", "dual_opt")
-        if sac:
-            self.networks += ("critic2",)
-            self.critic2_opt = Adam(self.critic2.params, cfg.critic_lr)
-            self.optimizers += ("critic2_opt",)
         # MPO's dual variables: unconstrained params, each dual = positive_dual(param) (softplus, as ACME)
         self.duals = {}
         if cfg.policy == "mpo":
@@ -1073,6 +1050,35 @@ class Learner:
         # updates without a policy step (see _report_policy_skip)
         self.policy_skips = 0
         self._gauss_scale = cfg.init_scale / math.log(2.0)   # std = softplus(raw) * init / softplus(0) + min
+
+    def _build_networks(self, critic_sizes: tuple, policy_sizes: tuple, rng: np.random.Generator):
+        """The networks, their targets (copies of them) and their optimizers, drawn from ``rng`` in this
+        order.
+        SAC's (policy 'sac'): the SAC paper's ReLU networks without layer norm (Table 1), a second critic
+        (twin critics, section 6) and a target of each critic, no target policy."""
+        cfg, sac = self.config, self.config.policy == "sac"
+        net = dict(dtype=self.dtype, layer_norm=False, activation="relu") if sac else dict(dtype=self.dtype)
+        self.critic = MLP(critic_sizes, rng, final_scale=0.1, **net)
+        self.policy = MLP(policy_sizes, rng, final_scale=0.1, **net)
+        self.critic_target = MLP(critic_sizes, rng, **net)
+        if sac:
+            self.critic2 = MLP(critic_sizes, rng, final_scale=0.1, **net)
+            self.critic2_target = MLP(critic_sizes, rng, **net)
+            self.targets = (("critic", "critic_target"), ("critic2", "critic2_target"))
+        else:
+            self.policy_target = MLP(policy_sizes, rng, **net)
+            self.targets = (("critic", "critic_target"), ("policy", "policy_target"))
+        for online, target in self.targets:
+            getattr(self, target).copy_from(getattr(self, online))
+        # every network and optimizer, in the order checkpoints hold them
+        self.networks = ("critic", "policy") + tuple(target for _, target in self.targets)
+        self.critic_opt = Adam(self.critic.params, cfg.critic_lr)
+        self.policy_opt = Adam(self.policy.params, cfg.policy_lr)
+        self.optimizers = ("critic_opt", "policy_opt", "dual_opt")
+        if sac:
+            self.networks += ("critic2",)
+            self.critic2_opt = Adam(self.critic2.params, cfg.critic_lr)
+            self.optimizers += ("critic2_opt",)
 
     # -- acting ------------------------------------------------------------------
     def gaussian_head(self, raw):
