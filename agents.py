@@ -1052,10 +1052,9 @@ class Learner:
         self._gauss_scale = cfg.init_scale / math.log(2.0)   # std = softplus(raw) * init / softplus(0) + min
 
     def _build_networks(self, critic_sizes: tuple, policy_sizes: tuple, rng: np.random.Generator):
-        """The networks, their targets (copies of them) and their optimizers, drawn from ``rng`` in this
-        order.
-        SAC's (policy 'sac'): the SAC paper's ReLU networks without layer norm (Table 1), a second critic
-        (twin critics, section 6) and a target of each critic, no target policy."""
+        """The networks, their targets (copies of them) and their optimizers; the weights are drawn from
+        ``rng`` in this order. SAC's (policy 'sac'): the SAC paper's ReLU networks without layer norm
+        (Table 1), a second critic (twin critics, section 6) and a target of each critic, no target policy."""
         cfg, sac = self.config, self.config.policy == "sac"
         net = dict(dtype=self.dtype, layer_norm=False, activation="relu") if sac else dict(dtype=self.dtype)
         self.critic = MLP(critic_sizes, rng, final_scale=0.1, **net)
