@@ -500,11 +500,12 @@ register("sac", "flat", "SAC", "#c49c94",
          preset="sac", group="ablation")
 # SAC at Stable-Baselines3's defaults (SB3 2.x SAC: 256 x 256, Adam 3e-4 (the sac preset's), batch 256,
 # gamma 0.99, one update per env step, one env, replay 1M, learning_starts 100, 1-step, tau 0.005, no gradient
-# clipping), on the task's raw R(t) (SB3 is given no scale); train it with --steps 100000
-# (docs/USING_WITH_SB3.md's budget).
+# clipping, the 144-step time limit bootstrapped as SB3's replay does with a truncation), on the task's raw
+# R(t) (SB3 is given no scale); train it with --steps 100000 (docs/USING_WITH_SB3.md's budget).
 register("sac_sb3", "flat", "SAC (SB3's settings)", "#dbdb8d",
          "flat SAC at Stable-Baselines3's default settings (not in the paper: the cross-check of sac)",
-         preset="sac", group="ablation", config={"num_envs": 1, "updates_per_step": 1.0, "reward_scale": 1.0},
+         preset="sac", group="ablation",
+         config={"num_envs": 1, "updates_per_step": 1.0, "reward_scale": 1.0, "bootstrap_at_horizon": True},
          learner={"critic_hidden": (256, 256), "policy_hidden": (256, 256), "batch_size": 256,
                   "discount": 0.99, "n_step": 1, "replay_size": 1_000_000,
                   # SB3's learning_starts; updates begin once replay holds a batch, at env step 288 here

@@ -271,7 +271,7 @@ def test_batched_and_single_evaluation_agree():
 
 def test_bad_agent_configs_raise():
     with pytest.raises(ValueError, match="agent must be one of"):
-        hvac_hrl.AgentConfig(agent="sac")
+        hvac_hrl.AgentConfig(agent="ppo")                  # not registered
     with pytest.raises(ValueError, match="step_goals must be .* in 1..48"):
         hvac_hrl.AgentConfig(step_goals=(0, 12))
     with pytest.raises(ValueError, match="env_steps must be an integer in 1"):
