@@ -441,8 +441,8 @@ def test_an_agent_registered_at_run_time_is_trained_evaluated_tabled_and_plotted
     with drawing_only(*plotted):
         reproduce.main(["--quick", "--agents", "dmpo_twin", "--out", str(tmp_path), "--jobs", "1"])
     assert "2 of them with no measured time: estimated from the profile's" in capsys.readouterr().out
-    assert (hvac_hrl.display_order().index("dmpo_twin")
-            == hvac_hrl.display_order().index("dmpo") + 1)                                   # its family
+    flat = [a for a in hvac_hrl.display_order() if hvac_hrl.spec(a).family == "flat"]
+    assert flat[-1] == "dmpo_twin"                          # its family's last (no display order of its own)
     names = [p.name for p in (tmp_path / "checkpoints").glob("dmpo_twin_*.npz")]
     assert sorted(n.split("_seed")[0] for n in names) == ["dmpo_twin_limited", "dmpo_twin_main"]   # trained
     assert list((tmp_path / "eval").glob("dmpo_twin_main_seed0_*.npz"))                            # evaluated
