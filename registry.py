@@ -433,6 +433,32 @@ register("hrl", "two-level", "HRL", "#2ca02c",
 
 
 # ---------------------------------------------------------------------------
+# Beyond the paper: SAC, the flat learner a user would pick instead (issue 34's best shot)
+# ---------------------------------------------------------------------------
+# The paper has no SAC (§5.1 compares DMPO, DDPG, D4PG, MARL and HBP). Group "other": trained only when
+# --agents names it.
+register("sac", "flat", "SAC", "#c49c94",
+         "a flat SAC agent (Haarnoja et al. 2018; not in the paper: the baseline a user would pick instead)",
+         preset="sac", compared_with=("dmpo", "marl"))
+# SAC at Stable-Baselines3's defaults (SB3 2.x SAC: 256 x 256, Adam 3e-4 (the sac preset's), batch 256,
+# gamma 0.99, one update per env step, one env, replay 1M, learning_starts 100, 1-step, tau 0.005, no gradient
+# clipping, the 144-step time limit bootstrapped as SB3's replay does with a truncation), on the task's raw
+# R(t) (SB3 is given no scale); train it with --steps 100000 (docs/USING_WITH_SB3.md's budget).
+register("sac_sb3", "flat", "SAC (SB3's settings)", "#dbdb8d",
+         "flat SAC at Stable-Baselines3's default settings (not in the paper: the cross-check of sac)",
+         preset="sac", compared_with=("dmpo", "marl"),
+         config={"num_envs": 1, "updates_per_step": 1.0, "reward_scale": 1.0, "bootstrap_at_horizon": True},
+         learner={"critic_hidden": (256, 256), "policy_hidden": (256, 256), "batch_size": 256,
+                  "discount": 0.99, "n_step": 1, "replay_size": 1_000_000,
+                  # SB3's learning_starts; updates begin once replay holds a batch, at env step 288 here
+                  # (transitions are stored per 144-step episode)
+                  "min_replay": 100,
+                  # SB3 clips no gradient: a bound far above the norms measured on this task (critic ~1,500
+                  # after 2,000 steps), where the other presets' 40 would scale every critic step
+                  "clip_norm": 1e9})
+
+
+# ---------------------------------------------------------------------------
 # The variants of HRL that the diagnosis of its short cycles trains (README, "Why HRL short-cycles")
 # ---------------------------------------------------------------------------
 # Each is the paper's HRL (the "hrl" entry: DMPO for the LLA, discrete MPO for the HLA, a learned step goal)

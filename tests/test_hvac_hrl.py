@@ -272,7 +272,7 @@ def test_batched_and_single_evaluation_agree():
 
 def test_bad_agent_configs_raise():
     with pytest.raises(ValueError, match="agent must be one of"):
-        hvac_hrl.AgentConfig(agent="sac")
+        hvac_hrl.AgentConfig(agent="ppo")                  # not registered
     with pytest.raises(ValueError, match="step_goals must be .* in 1..48"):
         hvac_hrl.AgentConfig(step_goals=(0, 12))
     with pytest.raises(ValueError, match="env_steps must be an integer in 1"):
@@ -352,8 +352,10 @@ def test_the_command_line_trains_the_default_profile_by_default(monkeypatch, tmp
     seen = _config_the_cli_trains(monkeypatch, ["--agent", agent, "--out", str(tmp_path)])
     expected = hvac_hrl.training_config(agent, "default", "main")
     assert (seen["config"], seen["steps"]) == expected
-    hla_updates = registry.spec(agent).config_overrides.get("hla_updates_per_step", 1.0)   # a variant's own
-    assert expected[0].updates_per_step == 4.0 and expected[0].hla_updates_per_step == hla_updates
+    overrides = registry.spec(agent).config_overrides
+    if "updates_per_step" not in overrides:                                  # sac_sb3 sets SB3's own
+        assert expected[0].updates_per_step == 4.0
+    assert expected[0].hla_updates_per_step == overrides.get("hla_updates_per_step", 1.0)   # a variant's own
     # the AgentConfig defaults are the profile's
     assert hvac_hrl.default_config(agent) == expected[0]
 
