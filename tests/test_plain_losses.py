@@ -13,7 +13,7 @@ arrays and its config's numbers, and
   for the HLA) and every loss (TD; C51's projection by its hat-function formula and the cross-entropy;
   DPG; MPO's E-step weights, M-steps, temperature and KL duals, Abdolmaleki et al., 2018) one line per
   equation;
-- differentiates them by centred finite differences in float64;
+- differentiates them by centred finite differences in float64 (test_agents_grad.numeric_grad, step 1e-6);
 - steps its own copy of the weights as the learner's update() should: the target networks copied from the
   online ones every ``target_period`` learner steps, each network's gradient clipped by its global norm,
   Adam with its bias correction (Kingma & Ba, 2015), the duals floored.
@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pytest
+from test_agents_grad import numeric_grad, rel_error  # centred differences (step 1e-6), relative error
 
 import agents
 
@@ -38,7 +39,6 @@ LN_EPS = 1e-5                       # LayerNorm's variance floor (Sonnet's defau
 ADAM_B1, ADAM_B2, ADAM_EPS = 0.9, 0.999, 1e-8   # Adam's defaults (Kingma & Ba, 2015; Sonnet)
 DUAL_EPSILON = 1e-8                 # ACME MPO: a dual is softplus(parameter) + 1e-8
 DUAL_FLOOR = -18.0                  # ACME MPO: the duals' parameters are floored here after a step
-FD_STEP = 1e-6                      # centred differences' step, float64
 GRAD_TOL = 1e-6                     # relative error of a gradient, ||a - n|| / (||a|| + ||n||)
 NETWORKS = ("critic", "policy", "critic_target", "policy_target")
 
@@ -365,20 +365,6 @@ def learner_losses(learner, batch):
 # ---------------------------------------------------------------------------
 # The oracle's gradients and update step
 # ---------------------------------------------------------------------------
-def numeric_gradient(loss, x):
-    """d loss() / d x by centred differences, each entry of x perturbed in place and restored."""
-    grad, flat = np.zeros_like(x), x.reshape(-1)
-    for i in range(flat.size):
-        old = flat[i]
-        flat[i] = old + FD_STEP
-        up = loss()
-        flat[i] = old - FD_STEP
-        down = loss()
-        flat[i] = old
-        grad.flat[i] = (up - down) / (2 * FD_STEP)
-    return grad
-
-
 def plain_gradients(case, w, cfg, batch, noise):
     """The gradient of each loss with respect to the parameters it trains (case.trains), the targets held:
     for a network a dict keyed like its weights, for a dual one array."""
@@ -389,15 +375,10 @@ def plain_gradients(case, w, cfg, batch, noise):
         def loss(part=part, loss_name=loss_name):
             return part(w, cfg, batch, targets)[loss_name]
         if trained in w:
-            grads[trained] = {k: numeric_gradient(loss, v) for k, v in w[trained].items()}
+            grads[trained] = {k: numeric_grad(loss, v) for k, v in w[trained].items()}
         else:
-            grads[trained] = numeric_gradient(loss, w["duals"][trained])
+            grads[trained] = numeric_grad(loss, w["duals"][trained])
     return grads
-
-
-def rel_error(a, b):
-    a, b = np.ravel(a), np.ravel(b)
-    return np.linalg.norm(a - b) / max(np.linalg.norm(a) + np.linalg.norm(b), 1e-300)
 
 
 class PlainAdam:
