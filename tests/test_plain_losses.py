@@ -299,9 +299,12 @@ def test_the_oracles_projection_is_c51s():
                                                 np.array([0.5])), [[0.0, 0.0, 0.0, 0.0, 1.0]])
 
 
+COVERED_ELSEWHERE = {"sac"}   # presets whose losses their own test file checks
+
+
 def test_every_preset_has_an_oracle():
-    """A new preset in agents.PRESETS needs its entry in CASES (SAC's losses are checked by its own tests)."""
-    assert set(agents.PRESETS) - {"sac"} <= {case.preset for case in CASES.values()}
+    """A new preset in agents.PRESETS needs its entry in CASES, or its own tests (COVERED_ELSEWHERE)."""
+    assert set(agents.PRESETS) - COVERED_ELSEWHERE <= {case.preset for case in CASES.values()}
 
 
 def make(name, seed=0, **overrides):
@@ -446,7 +449,7 @@ def test_losses_and_their_gradients_are_the_plain_ones(name, recorded):
     stats, analytic = learner_losses(learner, batch)
     w, noise = weights_of(learner), recorded["noise"][-1]
     plain = case.plain(w, learner.config, batch, noise)
-    assert plain.keys() <= stats.keys()
+    assert plain.keys() == stats.keys()                  # a stat the oracle does not check is a gap
     for stat, value in plain.items():
         assert stats[stat] == pytest.approx(value, rel=1e-9, abs=1e-12), stat
     numeric = plain_gradients(case, w, learner.config, batch, noise)
