@@ -736,19 +736,32 @@ MAX_SUPPORT = 1e6           # |v_min|, |v_max|: the support's ends (ACME: 150);
                             # our returns are scaled into +-150
 MAX_N_STEP = 1000           # steps per n-step transition (ACME: 5)
 MAX_PERIOD = 10**9          # learner steps between target-network copies (ACME: 100)
+MAX_LAYERS = 32             # hidden layers of a network (ours: 2; ACME's deepest: 3)
+MAX_JOINT_ACTIONS = 4096    # prod(heads) of a discrete policy: its critic outputs J x num_atoms values a state
+                            # (hvac_hrl's largest HLA: 2^6 patterns x 48 goals = 3,072; a product of 3.5e12
+                            # ended in a MemoryError)
+# Bounds found by probing the first updates of every preset (tests/test_api_bounds.py): larger values passed
+# the config check and ended in NonFiniteError at update 1 or 2.
+MAX_KL = 1000.0             # nats, the KL bounds epsilon*: (paper §5.2: 0.1 and 0.01); a bound of e^1000 in
+                            # probability ratio never binds, and epsilon_mean = 1e50 overflowed the duals
+MAX_DUAL_PARAM = 1e6        # |init_*_param|, the duals' softplus parameters (ACME's largest: 1000): the
+                            # multipliers ~ the parameter scale the KL gradients, 1e30 overflowed float32
+MAX_STD = 100.0             # init_scale, min_scale, sigma: a Gaussian std of actions in [-1, 1] (ours 0.5,
+                            # 1e-6, 0.3): 100 already puts every sample at the clip; init_scale = 1e20 overflowed
+MAX_CLIP_NORM = 1e6         # the global gradient norm clipped at (ACME: 40): above it nothing is ever clipped
 NUMBER_RANGES = {
     "obs_dim": (1, MAX_WIDTH, False), "discount": (0.0, 1.0, False), "n_step": (1, MAX_N_STEP, False),
     "batch_size": (1, MAX_BATCH, False), "target_period": (1, MAX_PERIOD, False),
     "critic_lr": (0.0, 1.0, True), "policy_lr": (0.0, 1.0, True), "dual_lr": (0.0, 1.0, True),
-    "clip_norm": (0.0, math.inf, True), "num_atoms": (2, MAX_ATOMS, False),
+    "clip_norm": (0.0, MAX_CLIP_NORM, True), "num_atoms": (2, MAX_ATOMS, False),
     "v_min": (-MAX_SUPPORT, MAX_SUPPORT, False), "v_max": (-MAX_SUPPORT, MAX_SUPPORT, False),
     "num_samples": (1, MAX_SAMPLES, False),
-    "epsilon": (0.0, math.inf, True), "epsilon_mean": (0.0, math.inf, True),
-    "epsilon_std": (0.0, math.inf, True), "epsilon_policy": (0.0, math.inf, True),
-    "init_temperature_param": (-math.inf, math.inf, False),
-    "init_alpha_mean_param": (-math.inf, math.inf, False),
-    "init_alpha_std_param": (-math.inf, math.inf, False), "init_scale": (0.0, math.inf, True),
-    "min_scale": (0.0, math.inf, True), "sigma": (0.0, math.inf, False),
+    "epsilon": (0.0, MAX_KL, True), "epsilon_mean": (0.0, MAX_KL, True),
+    "epsilon_std": (0.0, MAX_KL, True), "epsilon_policy": (0.0, MAX_KL, True),
+    "init_temperature_param": (-MAX_DUAL_PARAM, MAX_DUAL_PARAM, False),
+    "init_alpha_mean_param": (-MAX_DUAL_PARAM, MAX_DUAL_PARAM, False),
+    "init_alpha_std_param": (-MAX_DUAL_PARAM, MAX_DUAL_PARAM, False), "init_scale": (0.0, MAX_STD, True),
+    "min_scale": (0.0, MAX_STD, True), "sigma": (0.0, MAX_STD, False),
     "replay_size": (1, MAX_REPLAY, False), "min_replay": (0, MAX_REPLAY, False),
 }
 INTEGER_FIELDS = {"obs_dim", "n_step", "batch_size", "target_period", "num_atoms", "num_samples",
@@ -835,12 +848,14 @@ class LearnerConfig:
                 checks.check_number(name(field), getattr(self, field), low, high, low_open)
             # JSON-able
             setattr(self, field, (int if field in INTEGER_FIELDS else float)(getattr(self, field)))
-        for field in ("critic_hidden", "policy_hidden"):
+        # the critic needs a hidden layer: _critic_tiled splits its first layer into the observation's part
+        # and the action's
+        for field, least in (("critic_hidden", 1), ("policy_hidden", 0)):
             widths = getattr(self, field)
-            checks.check(isinstance(widths, tuple)
+            checks.check(isinstance(widths, tuple) and least <= len(widths) <= MAX_LAYERS
                          and all(checks.is_integer(h) and 1 <= h <= MAX_WIDTH for h in widths),
-                         f"{name(field)} must be a tuple of integer layer widths in 1..{MAX_WIDTH}, "
-                         f"got {widths!r}")
+                         f"{name(field)} must be a tuple of {least}..{MAX_LAYERS} integer layer widths in "
+                         f"1..{MAX_WIDTH}, got {widths!r}")
             setattr(self, field, tuple(int(h) for h in widths))
         self.discrete, self.policy_on_terminal = bool(self.discrete), bool(self.policy_on_terminal)
         self._check_combinations(name)
@@ -855,6 +870,9 @@ class LearnerConfig:
         checks.check(bool(heads) and all(checks.is_integer(h) and 1 <= h <= MAX_WIDTH for h in heads),
                      f"{name('action_dim')} must be an integer in 1..{MAX_WIDTH} (or, discrete, a tuple "
                      f"of integer head sizes in 1..{MAX_WIDTH}), got {self.action_dim!r}")
+        checks.check(not self.discrete or math.prod(heads) <= MAX_JOINT_ACTIONS,
+                     f"{name('action_dim')} must have a product of head sizes (joint actions, each a critic "
+                     f"output) <= {MAX_JOINT_ACTIONS}, got {self.action_dim!r} ({math.prod(heads):,})")
         checks.check(not isinstance(self.action_dim, tuple) or self.discrete,
                      f"{name('action_dim')} must be an integer for continuous actions (a tuple of head sizes "
                      f"needs discrete=True), got {self.action_dim!r}")

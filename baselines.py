@@ -81,10 +81,27 @@ def make_action(enabled, setpoints_f, plant: sim.PlantConfig) -> np.ndarray:
     return sim.encode_action(enabled, setpoints_f, plant)
 
 
-def _commanded(info) -> np.ndarray:
+def _from_info(info, key: str, who: str, shape: tuple = (), default: str | None = None) -> np.ndarray:
+    """``info[key]`` (else ``info[default]``) as a float array of ``shape``: a ValueError naming ``who`` and
+    the key unless ``info`` is a dict like the one the env returns (its ``reset`` and ``step``), with that
+    entry finite numbers of that shape."""
+    what = f"{who} needs an info dict as sim.ChillerPlantEnv's reset and step return it, with info[{key!r}]"
+    checks.check(isinstance(info, dict), f"{what}; got {type(info).__name__}")
+    name = key if key in info or default is None else default
+    checks.check(name in info, f"{what}; it has {sorted(map(str, info))[:8]}")
+    try:
+        value = np.asarray(info[name], dtype=float)
+    except (TypeError, ValueError):
+        value = None
+    checks.check(value is not None and value.shape == shape and bool(np.isfinite(value).all()),
+                 f"{what} {f'of shape {shape}' if shape else 'a number'}, finite, got {info[name]!r}")
+    return value
+
+
+def _commanded(info, who: str, n: int) -> np.ndarray:
     """What the controller asked for in the last step: ``info["requested"]`` (a start held by a
     lockout stays requested), or ``info["enabled"]`` on a plant that does not report it."""
-    return np.array(info.get("requested", info["enabled"]), dtype=bool)
+    return _from_info(info, "requested", who, (n,), default="enabled").astype(bool)
 
 
 # ---------------------------------------------------------------------------
@@ -138,9 +155,10 @@ class HeuristicPolicy:
         self.steps_below = 0
 
     def act(self, obs, info) -> np.ndarray:
-        temperature = info["temperature_f"]
-        enabled = _commanded(info)
-        on_time = np.asarray(info["on_time_steps"])
+        n = self.plant.n_chillers
+        temperature = float(_from_info(info, "temperature_f", "HeuristicPolicy.act"))
+        enabled = _commanded(info, "HeuristicPolicy.act", n)
+        on_time = _from_info(info, "on_time_steps", "HeuristicPolicy.act", (n,))
         self.steps_above = self.steps_above + 1 if temperature > self.reward.constraint_high_f else 0
         self.steps_below = self.steps_below + 1 if temperature < self.reward.constraint_low_f else 0
         if self.steps_above >= self.on_after_steps and not enabled.all():
@@ -236,10 +254,12 @@ class FeedbackPolicy:
         return error, step
 
     def act(self, obs, info) -> np.ndarray:
-        if self.t == 0:
-            self.setpoint_f = float(np.max(info["setpoints_f"]))  # bumpless start from the plant's setpoint
+        n = self.plant.n_chillers
+        temperature = float(_from_info(info, "temperature_f", "FeedbackPolicy.act"))
+        if self.t == 0:   # bumpless start from the plant's setpoint
+            self.setpoint_f = float(np.max(_from_info(info, "setpoints_f", "FeedbackPolicy.act", (n,))))
             self.last_error = 0.0
-        _, step = self._pi_step(info["temperature_f"])
+        _, step = self._pi_step(temperature)
         self.setpoint_f = float(np.clip(self.setpoint_f - step, self.plant.setpoint_min_f,
                                         self.plant.setpoint_max_f))
         enabled = self.enabled_at(self.t)
@@ -252,10 +272,13 @@ class FeedbackPolicy:
 
     def act_batch(self, obs, info) -> np.ndarray:
         """(B, 2n) actions; building b's equal :meth:`act`'s on a single env (same IEEE operations)."""
+        B, n = len(obs), self.plant.n_chillers
+        temperature = _from_info(info, "temperature_f", "FeedbackPolicy.act_batch", (B,))
         if self.t == 0:
-            self.setpoint_f = np.max(np.asarray(info["setpoints_f"], dtype=float), axis=1)
+            self.setpoint_f = np.max(_from_info(info, "setpoints_f", "FeedbackPolicy.act_batch", (B, n)),
+                                     axis=1)
             self.last_error = np.zeros(len(self.setpoint_f))
-        _, step = self._pi_step(np.asarray(info["temperature_f"], dtype=float))
+        _, step = self._pi_step(temperature)
         self.setpoint_f = np.clip(self.setpoint_f - step, self.plant.setpoint_min_f,
                                   self.plant.setpoint_max_f)
         enabled = np.broadcast_to(self.enabled_at(self.t), (len(self.setpoint_f), self.plant.n_chillers))
@@ -866,38 +889,120 @@ def _configs_of(controller, plant=None, scenario=None, reward=None) -> tuple:
             pick(reward, "reward", sim.RewardConfig))
 
 
+class ControllerError(RuntimeError, ValueError):
+    """A controller failed while :func:`run_episodes` (and so :func:`evaluate`) ran it: it raised in ``reset``
+    or ``act`` (any exception, ``SystemExit`` included: a ``sys.exit()`` inside ``act`` must not end the
+    evaluating program as if it had finished), or the env refused the action it returned (a wrong shape, NaN).
+
+    Attributes (the message says them too; the original exception is ``__cause__``):
+        controller: the controller's class name.
+        seed: the scenario seed of the episode (a batched controller acts for all of them at once: then the
+            tuple of every seed).
+        step: the env step (0-based) whose action it was computing, None if it failed in ``reset``.
+
+    A ValueError too, so that a caller that catches bad input (a ``--controller`` of reproduce.py or of this
+    module's command line) names it as before. KeyboardInterrupt (Ctrl-C, and SIGTERM as
+    ``files.Terminated``) is not turned into this error: it stops the run as it does everywhere, with a note
+    saying the controller, the seed and the step.
+    """
+
+    def __init__(self, message: str, controller: str, seed, step):
+        super().__init__(message)
+        self.controller, self.seed, self.step = controller, seed, step
+
+
+def _copied(value):
+    """A copy of what the env returned (dicts, lists and arrays copied all the way down), to hand a
+    controller: nothing it does to its obs or info reaches the env or the traces the metrics come from."""
+    if isinstance(value, dict):
+        return {key: _copied(v) for key, v in value.items()}
+    if isinstance(value, list):
+        return [_copied(v) for v in value]
+    return value.copy() if isinstance(value, np.ndarray) else value
+
+
+def _traced(info: dict) -> dict:
+    """What the metrics are computed from, copied from an env step's ``info`` when the env returns it, before
+    any controller sees it: :data:`TRACED` and the reward terms."""
+    return _copied({key: info[key] for key in TRACED + ("reward_terms",)})
+
+
+def _where(controller, method: str, seeds: list, step) -> str:
+    """'controller X.act, at step 17 (0-based) of the episode of scenario seed 3': what a failure names."""
+    episodes = (f"the episode of scenario seed {seeds[0]}" if len(seeds) == 1 else
+                f"the episodes of scenario seeds {seeds[0]}..{seeds[-1]} (all {len(seeds)} at once)")
+    return (f"controller {type(controller).__name__}.{method}, "
+            f"{'in reset' if step is None else f'at step {step} (0-based)'} of {episodes}")
+
+
+def _failed(what: str, controller, seeds: list, step) -> ControllerError:
+    seed = seeds[0] if len(seeds) == 1 else tuple(seeds)
+    return ControllerError(what, type(controller).__name__, seed, step)
+
+
+def _controller_call(controller, method: str, seeds: list, step, *args):
+    """``controller.<method>(*args)`` for the episodes of ``seeds`` at env step ``step`` (None: reset); what
+    it raises comes out as a :class:`ControllerError` that says so (KeyboardInterrupt passes, with a note)."""
+    try:
+        return getattr(controller, method)(*args)
+    except KeyboardInterrupt as stop:        # Ctrl-C or SIGTERM: the run stops, as it does everywhere
+        stop.add_note(f"stopped in {_where(controller, method, seeds, step)}")
+        raise
+    except (Exception, SystemExit) as error:
+        raise _failed(f"{_where(controller, method, seeds, step)} failed: {type(error).__name__}: {error}",
+                      controller, seeds, step) from error
+
+
+def _step(env, controller, seeds: list, obs, info) -> tuple:
+    """One env step, with the action the controller (``act`` or ``act_batch``) chose from copies of ``obs``
+    and ``info``: (obs, reward, truncated, info) as the env returned them. An action the env refuses is the
+    controller's :class:`ControllerError`."""
+    method, step = ("act_batch" if isinstance(env, sim.VecChillerPlantEnv) else "act"), env.t
+    action = _controller_call(controller, method, seeds, step, obs.copy(), _copied(info))
+    try:
+        obs, reward, _, truncated, info = env.step(action)
+    except (ValueError, TypeError) as refused:
+        raise _failed(f"{_where(controller, method, seeds, step)}: the env refused its action ({refused})",
+                      controller, seeds, step) from refused
+    return obs, reward, truncated, info
+
+
 def run_episodes(controller, seeds, plant=None, scenario=None, reward=None, progress: bool = False) -> dict:
     """One greedy episode per seed; per-step traces, (E, T) or (E, T, n) arrays.
 
     Controllers with the batched pair (``reset_batch``/``act_batch``, :class:`BatchController`)
     run all seeds together in one vector env (building i is identical to a single env reset
     with seeds[i]); the others (:class:`Controller`: ``reset``/``act``) run one single env per
-    seed. The sim configs
-    are those passed, else the controller's own (see ``evaluate``).
+    seed. The sim configs are those passed, else the controller's own (see ``evaluate``).
+
+    The controller is handed copies of obs and info, and the traces are copied from what the env returned
+    before it sees them: a controller cannot change what is measured. One that fails (raises, exits, returns
+    an action the env refuses) raises :class:`ControllerError` naming the seed and the step.
+
+    Args:
+        seeds: a non-empty sequence of scenario seeds, integers >= 0 (ValueError otherwise).
     """
-    seeds = [int(s) for s in seeds]
-    if not seeds:
-        raise ValueError("seeds must hold at least one evaluation seed, got none")
+    seeds = checks.check_seeds("seeds", seeds)
     plant, scenario, reward = _configs_of(controller, plant, scenario, reward)
     if hasattr(controller, "act_batch"):
         env = sim.VecChillerPlantEnv(len(seeds), plant, scenario, reward)
         obs, info = env.reset(seed=seeds)
-        controller.reset_batch(len(seeds))
+        _controller_call(controller, "reset_batch", seeds, None, len(seeds))
         initial, steps = info["enabled"].copy(), []
         for _ in tqdm(range(env.scenario.episode_steps), desc="evaluate", disable=not progress, leave=False):
-            obs, r, _, _, info = env.step(controller.act_batch(obs, info))
-            steps.append((info, r))
+            obs, r, _, info = _step(env, controller, seeds, obs, info)
+            steps.append((_traced(info), r))
     else:
         episodes, initial = [], []
         for seed in tqdm(seeds, desc="evaluate", disable=not progress, leave=False):
             env = sim.ChillerPlantEnv(plant, scenario, reward)
             obs, info = env.reset(seed=seed)
-            controller.reset(seed)
+            _controller_call(controller, "reset", [seed], None, seed)
             initial.append(info["enabled"].copy())
             episode, truncated = [], False
             while not truncated:
-                obs, r, _, truncated, info = env.step(controller.act(obs, info))
-                episode.append((info, r))
+                obs, r, truncated, info = _step(env, controller, [seed], obs, info)
+                episode.append((_traced(info), r))
             episodes.append(episode)
         # the same layout as the vector env's: per step, every key with a leading axis of episodes
         steps = [({key: np.array([e[t][0][key] for e in episodes]) for key in TRACED}
@@ -1010,11 +1115,12 @@ def evaluate(controller, seeds, plant=None, scenario=None, reward=None, progress
     Returns {"episodes": {metric: (E,) array}, "mean": {metric: float}, "traces": {...}, "seeds": [...]}.
     The metrics are those of :func:`episode_metrics`.
     """
+    seeds = checks.check_seeds("seeds", seeds)
     plant, scenario, reward = _configs_of(controller, plant, scenario, reward)
     traces = run_episodes(controller, seeds, plant, scenario, reward, progress)
     episodes = episode_metrics(traces, plant, reward)
     means = {k: float(np.nanmean(v)) if np.isfinite(v).any() else float("nan") for k, v in episodes.items()}
-    return {"episodes": episodes, "mean": means, "traces": traces, "seeds": [int(s) for s in seeds]}
+    return {"episodes": episodes, "mean": means, "traces": traces, "seeds": seeds}
 
 
 # ---------------------------------------------------------------------------
@@ -1051,7 +1157,7 @@ def scripted_swap_study(seeds, periods=SWAP_PERIODS, plant=None, scenario=None, 
     cases = [(o, int(k)) for o in overlaps for k in periods if k > o or k >= scenario.episode_steps]
     policies = [FeedbackPolicy(plant, n_on=reward.n_desired, swap_every=k, overlap_steps=o if k > o else 0,
                                episode_steps=scenario.episode_steps) for o, k in cases]
-    seeds = [int(s) for s in seeds]
+    seeds = checks.check_seeds("seeds", seeds)
     m = episode_metrics(run_episodes(StackedBatch(policies, len(seeds)), seeds * len(cases), plant, scenario,
                                      reward), plant, reward)
     E = len(seeds)

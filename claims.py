@@ -49,10 +49,21 @@ def _label(agent: str) -> str:
 # replacement as whole rows (within each agent: the stratum) and E episodes with replacement as whole columns
 # (the same draw for every agent, so that comparisons stay paired on the scenario). HBP and the optimal
 # controller do not learn: their matrices have one row, and only the episodes vary.
-def iqm(values) -> float:
-    """Interquartile mean: the mean of the middle 50% of the finite values (rliable's IQM, trim 25% a
-    side)."""
-    v = np.sort(np.asarray(values, dtype=float)[np.isfinite(values)])
+def iqm(values, nan_is_missing: bool = False) -> float:
+    """Interquartile mean: the mean of the middle 50% of ``values`` (rliable's IQM, trim 25% a side); NaN if
+    there are none.
+
+    Args:
+        values: real numbers (any shape). An infinity is refused (ValueError), and so is NaN unless
+            ``nan_is_missing``: then a NaN marks a value that does not exist (an episode without an off period
+            has no ``avg_chiller_off_time_h``) and is left out, as the means of :func:`summarise` leave it out.
+    """
+    v = np.asarray(values, dtype=float)
+    nan = np.isnan(v)
+    if np.isinf(v).any() or (nan.any() and not nan_is_missing):
+        raise ValueError(f"iqm: values must be finite numbers{'' if nan_is_missing else ' (no NaN)'}, got "
+                         f"{int(np.isinf(v).sum())} infinities and {int(nan.sum())} NaNs among {v.size}")
+    v = np.sort(v[~nan])
     if v.size == 0:
         return float("nan")
     cut = int(np.floor(0.25 * v.size))
@@ -116,7 +127,8 @@ def summarise(matrices: dict, seed: int = 0) -> dict:
         out[agent] = {}
         for metric, m in metrics.items():
             mean, low, high = boot.interval(_mean, m)
-            out[agent][metric] = {"mean": mean, "iqm": iqm(m), "ci_low": low, "ci_high": high}
+            out[agent][metric] = {"mean": mean, "iqm": iqm(m, nan_is_missing=True), "ci_low": low,
+                                  "ci_high": high}
         out[agent]["per_seed"] = [{metric: float(_mean(m[s:s + 1])) for metric, m in metrics.items()}
                                   for s in range(next(iter(metrics.values())).shape[0])]
     return out

@@ -28,6 +28,7 @@ import time
 import numpy as np
 
 import baselines
+import checks
 import sim
 
 
@@ -244,7 +245,7 @@ def schedule_model(seeds, plant, scenario, reward, transient_f: float = 0.01) ->
     seeds and start steps, from a hand-over's start to the last step whose temperature or setpoint differs
     from the one-chiller run's by more than ``transient_f`` °F). Configs must be validated already.
     """
-    seeds = [int(s) for s in seeds]
+    seeds = checks.check_seeds("seeds", seeds)
     E, T, K = len(seeds), scenario.episode_steps, baselines.handover_overlap_steps(plant)
     tables = np.stack([baselines.handover_schedules([], T, 0)] + [baselines.handover_schedules([u], T, k)
                                                         for k in range(K + 1) for u in range(T)])
@@ -534,7 +535,7 @@ def optimise_setpoints(seeds, schedules, plant, scenario, reward, enabled=None, 
     Returns a dict: traces (``run_episodes``'), setpoints_f (B, T) °F, states (B, T, 2) the (loop, supply) °F
     at each step's start, and values (T+1, B, GW, GS) and grid with ``keep_values``.
     """
-    seeds, schedules = [int(s) for s in seeds], np.asarray(schedules, dtype=bool)
+    seeds, schedules = checks.check_seeds("seeds", seeds), np.asarray(schedules, dtype=bool)
     enabled = schedules if enabled is None else np.asarray(enabled, dtype=bool)
     grid, parts = _SupplyGrid(plant, reward, grid_f), []
     if keep_values and len(seeds) > PLAN_CHUNK:
@@ -776,7 +777,8 @@ def return_upper_bound(seeds, plant=None, scenario=None, reward=None) -> dict:
     plant, scenario, reward = sim.validate_configs((plant, scenario, reward))
     if plant.n_chillers != 2:
         raise ValueError(f"return_upper_bound needs PlantConfig.n_chillers = 2, got {plant.n_chillers}")
-    returns = [_upper_bound_one(int(seed), plant, scenario, reward) for seed in seeds]
+    returns = [_upper_bound_one(seed, plant, scenario, reward)
+               for seed in checks.check_seeds("seeds", seeds)]
     return {"returns": returns, "task_return": float(np.mean(returns)),
             "seconds": time.perf_counter() - started}
 
@@ -855,7 +857,7 @@ def best_schedule_return(seeds, plant=None, scenario=None, reward=None) -> dict:
     if plant.n_chillers != 2 or reward.n_desired != 1:
         raise ValueError("best_schedule_return needs PlantConfig.n_chillers = 2 and "
                          f"RewardConfig.n_desired = 1, got {plant.n_chillers} and {reward.n_desired}")
-    seeds = [int(s) for s in seeds]
+    seeds = checks.check_seeds("seeds", seeds)
     E, T = len(seeds), scenario.episode_steps
     locks = (sim._steps_to_cover(plant.min_start_to_start_s, plant.step_s),
              sim._steps_to_cover(plant.min_stop_to_start_s, plant.step_s))

@@ -100,6 +100,9 @@ MAX_CONDENSER_OFFSET_F = 30.0     # °F: entering condenser water above the dry 
 MAX_LAMBDA_C = 10.0               # the temperature term's exponent (paper §5.3: 2);
                                   # 20 °F ** 10 is 1e13 a step
 MAX_REWARD_WEIGHT = 1e6           # alpha_h, alpha_o, alpha_p, alpha_c (paper §5.3: 2..30): typo guard
+MAX_LAMBDA_UNIT = 100.0           # lambda_h, lambda_p (paper §5.3: 5 and 2), the exponents of h and p in
+                                  # [0, 1]: 0.99 ** 100 = 0.37, so above 100 the term is 0 but for a perfect
+                                  # balance or zero power; a typo guard
 MAX_LOAD_KW = 1e5                 # kW, each of ScenarioConfig's load terms: 100 MW is beyond any building
 MAX_VELOCITY_M_S = 100.0          # m/s, load inlet velocity mean (ours 4 m/s): typo guard
 # Bounds of the plant's size and physics (values beyond them are typos that exhausted memory or made the
@@ -107,6 +110,12 @@ MAX_VELOCITY_M_S = 100.0          # m/s, load inlet velocity mean (ours 4 m/s): 
 MAX_CHILLERS = 64                 # chillers in one plant: the observation (11 + 6n) and the per-chiller state
                                   # grow with n; large district plants run a few dozen (hvac_hrl.MAX_CHILLERS,
                                   # lower, is what its agents can enumerate)
+MAX_NUM_ENVS = 1_000_000          # buildings in one vector env: each holds ~100 floats of state and a step
+                                  # makes ~100 temporary (B,) arrays, ~1 GB at 10^6 (2^40 ended in a
+                                  # MemoryError); the largest batch of the tests is 16,384 (optimum.py's
+                                  # schedules x seeds)
+MIN_RATED_COP = 1.0               # a chiller that draws as much power as it moves heat; real ones rate 2.5..7
+                                  # (ours 5.5), and 1e-300 made the power infinite
 MIN_STEP_S = 1.0                  # s: the start-up profile and lockouts are counted in steps (a 20-min
                                   # lockout is 1,200 steps of 1 s); a shorter step asks for dynamics the lags
                                   # do not model
@@ -206,8 +215,9 @@ class PlantConfig:
                                  ("supply_lag_s", MAX_LAG_S, " s"),
                                  ("rated_capacity_kw", MAX_CAPACITY_KW, " kW"),
                                  ("rated_cop", CARNOT_COP_REF, "")):
-            checks.check_number(f + name, getattr(self, name), 0.0, most, low_open=True, unit=unit,
-                                why="Carnot's COP at the curves' reference temperatures"
+            least, low_open = (MIN_RATED_COP, False) if name == "rated_cop" else (0.0, True)
+            checks.check_number(f + name, getattr(self, name), least, most, low_open=low_open, unit=unit,
+                                why="Carnot's COP at the curves' reference temperatures is the most"
                                     if name == "rated_cop" else "")
         # bounded in validate_configs
         checks.check_number(f + "coil_approach_f_per_kw", self.coil_approach_f_per_kw, 0.0)
@@ -339,10 +349,10 @@ class RewardConfig:
     """
 
     alpha_h: float = 30.0       # paper §5.3: weight of the balance (entropy) term
-    lambda_h: float = 5.0       # paper §5.3
+    lambda_h: float = 5.0       # paper §5.3; in (0, MAX_LAMBDA_UNIT = 100]
     alpha_o: float = 25.0       # paper §5.3: penalty when n_e != n_d
     alpha_p: float = 4.0        # paper §5.3: weight of the power term
-    lambda_p: float = 2.0       # paper §5.3
+    lambda_p: float = 2.0       # paper §5.3; in (0, MAX_LAMBDA_UNIT = 100]
     alpha_c: float = 2.0        # paper §5.3: weight of the temperature term
     lambda_c: float = 2.0       # paper §5.3; in (0, MAX_LAMBDA_C = 10]: c (°F) ** lambda_c stays finite
     n_desired: int = 1          # paper §5.2: n_d = 1, one chiller on at all times
@@ -357,11 +367,12 @@ class RewardConfig:
         for name in ("alpha_h", "alpha_o", "alpha_p", "alpha_c"):
             checks.check_number(f + name, getattr(self, name), 0.0, MAX_REWARD_WEIGHT)
         for name in ("lambda_h", "lambda_p"):   # h and p are in [0, 1]: any power is finite
-            checks.check_number(f + name, getattr(self, name), 0.0, low_open=True)
+            checks.check_number(f + name, getattr(self, name), 0.0, MAX_LAMBDA_UNIT, low_open=True)
         checks.check_number(f + "power_scale_kw", self.power_scale_kw, 0.0, MAX_POWER_SCALE_KW, low_open=True,
                             unit=" kW")
         checks.check_number(f + "lambda_c", self.lambda_c, 0.0, MAX_LAMBDA_C, low_open=True)
-        checks.check_integer(f + "n_desired", self.n_desired, 0)
+        # and <= PlantConfig.n_chillers (validate_configs)
+        checks.check_integer(f + "n_desired", self.n_desired, 0, MAX_CHILLERS)
         for name in ("band_low_f", "band_high_f", "constraint_low_f", "constraint_high_f"):
             checks.check_number(f + name, getattr(self, name), *TEMPERATURE_RANGE_F, unit=" °F")
         checks.check(self.band_low_f < self.band_high_f,
@@ -1084,8 +1095,8 @@ def encode_action(enabled, setpoints_f, plant: PlantConfig) -> np.ndarray:
 
     Args:
         enabled: (..., n) bool, chiller i on.
-        setpoints_f: (..., n) or a scalar, setpoints in °F; outside the plant's
-            setpoint range they are clipped to it.
+        setpoints_f: (..., n) or a scalar, setpoints in °F, finite numbers (NaN or an infinity: ValueError);
+            outside the plant's setpoint range they are clipped to it.
         plant: the PlantConfig of the env (n and the setpoint range).
     Returns:
         (..., 2n) float: +1 / -1 for on / off, then the setpoints mapped linearly
@@ -1095,7 +1106,11 @@ def encode_action(enabled, setpoints_f, plant: PlantConfig) -> np.ndarray:
     checks.check(flags.ndim >= 1 and flags.shape[-1] == plant.n_chillers,
            f"enabled must have shape (..., {plant.n_chillers}) (PlantConfig.n_chillers), got {flags.shape}")
     mid, half = setpoint_map(plant)
-    setpoint_action = np.clip((np.asarray(setpoints_f, dtype=float) - mid) / half, -1.0, 1.0)
+    setpoints_f = np.asarray(setpoints_f, dtype=float)
+    checks.check(bool(np.isfinite(setpoints_f).all()),   # np.clip would pass NaN on into the action
+                 f"setpoints_f must be finite numbers (°F; outside {plant.setpoint_min_f:g}.."
+                 f"{plant.setpoint_max_f:g} they are clipped), got {setpoints_f}")
+    setpoint_action = np.clip((setpoints_f - mid) / half, -1.0, 1.0)
     return np.concatenate([flags, np.broadcast_to(setpoint_action, flags.shape)], axis=-1)
 
 
@@ -1244,13 +1259,13 @@ class VecChillerPlantEnv(_EnvBase):
     :class:`ChillerPlantEnv`, per building.
 
     Args:
-        num_envs: B, the number of buildings (>= 1).
+        num_envs: B, the number of buildings, 1..MAX_NUM_ENVS (10^6).
         plant, scenario, reward: configs; None means the defaults.
     """
 
     def __init__(self, num_envs: int, plant: PlantConfig | None = None,
                  scenario: ScenarioConfig | None = None, reward: RewardConfig | None = None):
-        checks.check_integer("num_envs", num_envs, 1)
+        checks.check_integer("num_envs", num_envs, 1, MAX_NUM_ENVS)
         super().__init__(int(num_envs), True, plant, scenario, reward)
         self._false = np.zeros(self.num_envs, dtype=bool)
 

@@ -533,9 +533,19 @@ def test_heuristic_runs_through_evaluate():
 
 
 
-def test_evaluate_needs_a_seed():
-    with pytest.raises(ValueError, match="at least one evaluation seed"):
-        baselines.evaluate(baselines.HeuristicPolicy(), [])
+@pytest.mark.parametrize("seeds", [[], 1.5, [1.5], "12", ["1"], [True], [-1], 3, [np.float64(2.0)]])
+def test_evaluate_takes_a_sequence_of_integer_seeds_only(seeds):
+    """seeds=1.5 evaluated seed 1 and seeds="12" seeds 1 and 2: a seed is an integer >= 0, given in a list."""
+    with pytest.raises(ValueError, match=r"seeds must be a non-empty sequence \(list, tuple, range\) of "
+                                         r"integers >= 0, got"):
+        baselines.evaluate(baselines.HeuristicPolicy(), seeds)
+
+
+def test_evaluate_takes_numpy_integer_seeds_and_ranges():
+    a = baselines.evaluate(baselines.HeuristicPolicy(), np.array([3, 4]))
+    b = baselines.evaluate(baselines.HeuristicPolicy(), range(3, 5))
+    assert a["seeds"] == b["seeds"] == [3, 4]
+    np.testing.assert_array_equal(a["episodes"]["energy_kwh"], b["episodes"]["energy_kwh"])
 
 
 
@@ -598,3 +608,146 @@ def test_the_demo_names_a_controller_that_fails_after_its_first_step(monkeypatch
                               "evaluation on the scenario seeds 0..0 after its first step passed")
     assert "action must be finite" in message
     assert "energy-optimal" in capsys.readouterr().out     # the controllers before it were printed
+
+
+# ---------------------------------------------------------------------------
+# A controller cannot change its score, and one that fails is named with the seed and the step
+# ---------------------------------------------------------------------------
+class Scribbler:
+    """``inner``'s actions, after which it writes over everything it was handed, as a controller that wanted a
+    better score would: the power to 0, the temperature into the band, the reward terms and the info cleared,
+    the observation zeroed (in place, so that arrays it shares with the env would be changed too)."""
+
+    def __init__(self, inner):
+        self.inner = inner
+        if hasattr(inner, "act_batch"):
+            self.reset_batch = inner.reset_batch
+            self.act_batch = lambda obs, info: self._scribble(inner.act_batch(obs, info), obs, info)
+
+    def reset(self, seed=None):
+        self.inner.reset(seed)
+
+    def act(self, obs, info):
+        return self._scribble(self.inner.act(obs, info), obs, info)
+
+    @staticmethod
+    def _scribble(action, obs, info):
+        for key in ("power_kw", "temperature_f", "startup_kw", "setpoints_f", "enabled"):
+            if isinstance(info[key], np.ndarray):
+                info[key][...] = 0
+        obs[...] = 0.0
+        info["reward_terms"].clear()
+        info.clear()
+        info["power_kw"] = 0.0
+        return action
+
+
+@pytest.mark.parametrize("make", [lambda: baselines.HeuristicPolicy(sim.plant_preset("realistic")),
+                                  lambda: baselines.FeedbackPolicy(n_on=1, swap_every=24)])
+def test_a_controller_that_writes_over_its_info_gets_the_same_metrics(make):
+    """The probe's controller set info["power_kw"] = 0 and scored 16 kWh where it used 2,103 (issue 38). The
+    FeedbackPolicy runs batched, where the info's arrays were the vector env's own state."""
+    plant = sim.plant_preset("realistic")
+    plain, scribbled = (baselines.evaluate(c, [0, 5, 9], plant=plant) for c in (make(), Scribbler(make())))
+    assert plain["episodes"].keys() == scribbled["episodes"].keys()
+    for key, values in plain["episodes"].items():
+        np.testing.assert_array_equal(scribbled["episodes"][key], values, err_msg=key)
+    for key, values in plain["traces"].items():
+        np.testing.assert_array_equal(scribbled["traces"][key], values, err_msg=key)
+    assert plain["mean"]["energy_kwh"] > 1000.0
+
+
+class FailsAt:
+    """Chiller 0 at 42 °F, until step ``step`` of the episode of seed ``seed``, where ``fail()`` is called."""
+
+    def __init__(self, fail, step=100, seed=4, in_reset=False):
+        self.fail, self.at, self.seed, self.in_reset = fail, step, seed, in_reset
+
+    def reset(self, seed=None):
+        self.t, self.episode = 0, seed
+        if self.in_reset and seed == self.seed:
+            self.fail()
+
+    def act(self, obs, info):
+        self.t += 1
+        if self.episode == self.seed and self.t - 1 == self.at:
+            return self.fail()
+        return baselines.make_action([True, False], 42.0, PLANT)
+
+
+def _raise(error):
+    def fail():
+        raise error
+    return fail
+
+
+@pytest.mark.parametrize("fail,cause", [
+    (_raise(RuntimeError("boom")), RuntimeError), (_raise(KeyError("power_kw")), KeyError),
+    (_raise(MemoryError()), MemoryError), (_raise(RecursionError()), RecursionError),
+    (lambda: __import__("sys").exit(0), SystemExit),      # sys.exit() late in an episode: not a clean end
+    (lambda: np.full(4, np.nan), ValueError),             # an action the env refuses
+    (lambda: np.zeros(3), ValueError),
+])
+def test_a_controller_that_fails_late_is_named_with_its_seed_and_step(fail, cause):
+    with pytest.raises(baselines.ControllerError) as raised:
+        baselines.evaluate(FailsAt(fail), [2, 4, 6])
+    error = raised.value
+    assert (error.controller, error.seed, error.step) == ("FailsAt", 4, 100)
+    assert isinstance(error.__cause__, cause) and isinstance(error, RuntimeError)
+    assert "controller FailsAt.act, at step 100 (0-based) of the episode of scenario seed 4" in str(error)
+
+
+def test_a_controller_that_fails_in_reset_is_named_with_its_seed():
+    with pytest.raises(baselines.ControllerError, match=r"FailsAt.reset, in reset of the episode of scenario "
+                                                        r"seed 6 failed: ZeroDivisionError") as raised:
+        baselines.evaluate(FailsAt(lambda: 1 / 0, seed=6, in_reset=True), [2, 4, 6])
+    assert (raised.value.seed, raised.value.step) == (6, None)
+
+
+def test_a_batched_controller_that_fails_names_every_seed_it_acted_for():
+    class Batched(baselines.FeedbackPolicy):
+        def act_batch(self, obs, info):
+            if self.t == 7:
+                raise ArithmeticError("overflow")
+            return super().act_batch(obs, info)
+    match = (r"Batched.act_batch, at step 7 \(0-based\) of the episodes of scenario seeds 3..5 "
+             r"\(all 3 at once\)")
+    with pytest.raises(baselines.ControllerError, match=match) as raised:
+        baselines.evaluate(Batched(), [3, 4, 5])
+    assert (raised.value.seed, raised.value.step) == ((3, 4, 5), 7)
+
+
+def test_ctrl_c_inside_a_controller_stops_the_evaluation_as_ctrl_c_with_a_note_where():
+    """A KeyboardInterrupt (Ctrl-C, and SIGTERM as files.Terminated) stops a run everywhere; evaluate does
+    not turn it into a controller's failure, but says where it came."""
+    with pytest.raises(KeyboardInterrupt) as raised:
+        baselines.evaluate(FailsAt(_raise(KeyboardInterrupt())), [4])
+    assert not isinstance(raised.value, baselines.ControllerError)
+    assert raised.value.__notes__ == ["stopped in controller FailsAt.act, at step 100 (0-based) of the "
+                                      "episode of scenario seed 4"]
+
+
+@pytest.mark.parametrize("info,match", [
+    ({}, r"HeuristicPolicy.act needs an info dict .* with info\['temperature_f'\]; it has \[\]"),
+    ([], r"info\['temperature_f'\]; got list"),
+    ({"temperature_f": "hot"}, r"info\['temperature_f'\] a number, finite, got 'hot'"),
+    ({"temperature_f": float("nan")}, r"info\['temperature_f'\] a number, finite, got nan"),
+    ({"temperature_f": 55.0}, r"info\['requested'\]; it has \['temperature_f'\]"),
+    ({"temperature_f": 55.0, "enabled": [True]},
+     r"info\['requested'\] of shape \(2,\), finite, got \[True\]"),
+    (_info(55.0, [True, False], [3]), r"info\['on_time_steps'\] of shape \(2,\)"),
+])
+def test_the_heuristic_policy_names_what_is_wrong_with_its_info(info, match):
+    with pytest.raises(ValueError, match=match):
+        baselines.HeuristicPolicy().act(np.zeros(23), info)
+
+
+def test_the_feedback_policy_names_what_is_wrong_with_its_info():
+    policy = baselines.FeedbackPolicy()
+    with pytest.raises(ValueError, match=r"FeedbackPolicy.act needs .* info\['setpoints_f'\]; it has "
+                                         r"\['temperature_f'\]"):
+        policy.act(np.zeros(23), {"temperature_f": 55.0})
+    policy.reset_batch(2)
+    with pytest.raises(ValueError, match=r"FeedbackPolicy.act_batch needs .* info\['temperature_f'\] of "
+                                         r"shape \(2,\)"):
+        policy.act_batch(np.zeros((2, 23)), {"temperature_f": np.zeros(3), "setpoints_f": np.zeros((2, 2))})

@@ -387,7 +387,7 @@ def test_stratified_bootstrap_sees_the_spread_between_training_seeds():
 
 def test_iqm_trims_a_quarter_each_side():
     assert claims.iqm([0, 1, 2, 3, 4, 5, 6, 100]) == 3.5
-    assert claims.iqm([1.0, np.nan, 3.0]) == 2.0
+    assert claims.iqm([1.0, np.nan, 3.0], nan_is_missing=True) == 2.0   # NaN: no value (no off period)
 
 
 def test_probability_of_improvement():

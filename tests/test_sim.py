@@ -290,6 +290,7 @@ def test_out_of_range_actions_are_clipped():
     (np.zeros((1, 4)), r"shape \(4,\)"),
     (np.array([0.0, np.nan, 0.0, 0.0]), "finite"),
     (np.array([0.0, 0.0, np.inf, 0.0]), "finite"),
+    (np.array([1.0, -1.0, 0.0, np.nan]), "finite"),     # the setpoint of chiller 1, which is off
 ])
 def test_bad_actions_raise_and_change_nothing(action, match):
     env = sim.ChillerPlantEnv()
@@ -415,6 +416,15 @@ def test_encode_then_decode_round_trips_and_the_env_reads_actions_the_same_way()
     decoded_enabled, decoded_setpoints = sim.decode_action(raw, plant)
     np.testing.assert_array_equal(info["requested"], decoded_enabled)
     np.testing.assert_array_equal(info["setpoints_f"], decoded_setpoints)
+
+
+@pytest.mark.parametrize("setpoints", [float("nan"), [41.0, float("nan")], float("inf")])
+def test_encode_action_refuses_a_setpoint_that_is_not_a_number(setpoints):
+    """np.clip passed a NaN setpoint on into a NaN action (the env then refused it, naming the action)."""
+    with pytest.raises(ValueError, match=r"setpoints_f must be finite numbers \(°F; outside 38..46"):
+        sim.encode_action([True, False], setpoints, sim.PlantConfig())
+    with pytest.raises(ValueError, match="setpoints_f must be finite"):
+        baselines.make_action([True, False], setpoints, sim.PlantConfig())
 
 
 def test_encode_and_decode_check_the_number_of_chillers():
@@ -705,7 +715,7 @@ def test_integer_fields_must_be_integers(kind, name, value):
 
 @pytest.mark.parametrize("kind,kwargs,match", [
     (sim.PlantConfig, {"rated_cop": 1e300},
-     r"rated_cop must be a finite number > 0 and <= 12.\d+ \(Carnot's COP"),
+     r"rated_cop must be a finite number >= 1 and <= 12.\d+ \(Carnot's COP"),
     (sim.PlantConfig, {"rated_capacity_kw": 1e300}, r"rated_capacity_kw .* <= 100000 kW"),
     (sim.PlantConfig, {"aux_kw_per_chiller": 1e300}, r"aux_kw_per_chiller .* <= 1200 kW"),
     (sim.PlantConfig, {"startup_energy_kwh": 1e300}, r"startup_energy_kwh .* <= 1200 kWh"),
@@ -717,10 +727,16 @@ def test_integer_fields_must_be_integers(kind, name, value):
     (sim.RewardConfig, {"constraint_high_f": 1e300}, r"constraint_high_f must be a finite number >= 32 °F"),
     (sim.RewardConfig, {"band_low_f": 1e300}, r"band_low_f must be a finite number >= 32 °F"),
     (sim.RewardConfig, {"power_scale_kw": 1e300}, r"power_scale_kw .* <= 1e\+06 kW"),
+    (sim.PlantConfig, {"rated_cop": 1e-300}, r"rated_cop must be a finite number >= 1 and <= 12"),
+    (sim.RewardConfig, {"lambda_h": 1e308}, r"lambda_h must be a finite number > 0 and <= 100"),
+    (sim.RewardConfig, {"lambda_p": 1e308}, r"lambda_p must be a finite number > 0 and <= 100"),
+    (sim.RewardConfig, {"n_desired": 10**30}, r"n_desired must be an integer in 0..64"),
+    (lambda **kw: sim.VecChillerPlantEnv(2**40), {}, r"num_envs must be an integer in 1..1000000"),
 ])
 def test_values_that_exhaust_memory_or_mean_nothing_physically_are_refused(kind, kwargs, match):
     """Each of these was accepted (1e300 squashed the temperature observation to a constant, n_chillers=10**30
-    and step_s=1e-300 died of MemoryError, band_low_f=1e300 raised OverflowError inside step)."""
+    and step_s=1e-300 died of MemoryError, band_low_f=1e300 raised OverflowError inside step; rated_cop=1e-300
+    made the power infinite, VecChillerPlantEnv(2**40) died of MemoryError)."""
     with pytest.raises(ValueError, match=match):
         kind(**kwargs)
 
