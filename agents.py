@@ -737,17 +737,18 @@ MAX_SUPPORT = 1e6           # |v_min|, |v_max|: the support's ends (ACME: 150);
 MAX_N_STEP = 1000           # steps per n-step transition (ACME: 5)
 MAX_PERIOD = 10**9          # learner steps between target-network copies (ACME: 100)
 MAX_LAYERS = 32             # hidden layers of a network (ours: 2; ACME's deepest: 3)
-MAX_JOINT_ACTIONS = 4096    # prod(heads) of a discrete policy: its critic outputs J x num_atoms values a state
-                            # (hvac_hrl's largest HLA: 2^6 patterns x 48 goals = 3,072; a product of 3.5e12
-                            # ended in a MemoryError)
+MAX_JOINT_ACTIONS = 4096    # prod(heads) of a discrete policy: its critic outputs J x num_atoms values per
+                            # state (hvac_hrl's largest HLA: 2^6 patterns x 48 goals = 3,072; a product of
+                            # 3.5e12 ended in a MemoryError)
 # Bounds found by probing the first updates of every preset (tests/test_api_bounds.py): larger values passed
 # the config check and ended in NonFiniteError at update 1 or 2.
 MAX_KL = 1000.0             # nats, the KL bounds epsilon*: (paper §5.2: 0.1 and 0.01); a bound of e^1000 in
                             # probability ratio never binds, and epsilon_mean = 1e50 overflowed the duals
-MAX_DUAL_PARAM = 1e6        # |init_*_param|, the duals' softplus parameters (ACME's largest: 1000): the
-                            # multipliers ~ the parameter scale the KL gradients, 1e30 overflowed float32
+MAX_DUAL_PARAM = 1e6        # |init_*_param|, the duals' softplus parameters (ACME's largest: 1000): a
+                            # multiplier (~ its parameter) scales the KL's gradients; 1e30 overflowed float32
 MAX_STD = 100.0             # init_scale, min_scale, sigma: a Gaussian std of actions in [-1, 1] (ours 0.5,
-                            # 1e-6, 0.3): 100 already puts every sample at the clip; init_scale = 1e20 overflowed
+                            # 1e-6, 0.3): 100 already puts almost every sample at the clip; init_scale = 1e20
+                            # overflowed
 MAX_CLIP_NORM = 1e6         # the global gradient norm clipped at (ACME: 40): above it nothing is ever clipped
 NUMBER_RANGES = {
     "obs_dim": (1, MAX_WIDTH, False), "discount": (0.0, 1.0, False), "n_step": (1, MAX_N_STEP, False),
@@ -854,8 +855,8 @@ class LearnerConfig:
             widths = getattr(self, field)
             checks.check(isinstance(widths, tuple) and least <= len(widths) <= MAX_LAYERS
                          and all(checks.is_integer(h) and 1 <= h <= MAX_WIDTH for h in widths),
-                         f"{name(field)} must be a tuple of {least}..{MAX_LAYERS} integer layer widths in "
-                         f"1..{MAX_WIDTH}, got {widths!r}")
+                         f"{name(field)} must be a tuple of integer layer widths in 1..{MAX_WIDTH}, "
+                         f"{least}..{MAX_LAYERS} of them, got {widths!r}")
             setattr(self, field, tuple(int(h) for h in widths))
         self.discrete, self.policy_on_terminal = bool(self.discrete), bool(self.policy_on_terminal)
         self._check_combinations(name)

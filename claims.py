@@ -55,8 +55,9 @@ def iqm(values, nan_is_missing: bool = False) -> float:
 
     Args:
         values: real numbers (any shape). An infinity is refused (ValueError), and so is NaN unless
-            ``nan_is_missing``: then a NaN marks a value that does not exist (an episode without an off period
-            has no ``avg_chiller_off_time_h``) and is left out, as the means of :func:`summarise` leave it out.
+            ``nan_is_missing``: then a NaN marks a value that does not exist (an episode without an off
+            period has no ``avg_chiller_off_time_h``) and is left out, as the means of :func:`summarise`
+            leave it out.
     """
     v = np.asarray(values, dtype=float)
     nan = np.isnan(v)
