@@ -30,8 +30,6 @@ import dataclasses
 import json
 import math
 import warnings
-import zipfile
-import zlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -1436,7 +1434,7 @@ def check_checkpoint_version(stored, path: str):
 
 def config_from_json(text: str) -> LearnerConfig:
     """The LearnerConfig that ``state_dict`` stored as JSON (lists back to tuples)."""
-    fields_ = json.loads(text)
+    fields_ = files.parse_json(text)      # bounded: a ValueError for deep nesting or huge integers
     if isinstance(fields_.get("action_dim"), list):
         fields_["action_dim"] = tuple(fields_["action_dim"])
     return LearnerConfig(**fields_)
@@ -1449,7 +1447,8 @@ def learner_from_state(state, source: str, prefix: str = "") -> Learner:
     """A learner from the arrays of its ``state_dict`` (``state``: a mapping, key -> array), checked first.
 
     The config must be the JSON ``state_dict`` stores and a valid LearnerConfig; every array that config
-    needs must be present, of exactly its shape (nothing is broadcast), numeric, and finite (and the
+    needs must be present, of exactly its shape (nothing is broadcast), floating point (the weights, moments
+    and duals; integers for the counts), and finite (and the
     ``format_version`` this code writes, ``check_checkpoint_version``); ``steps`` and the optimizers' step
     counts integers >= 0; the RNG state one of NumPy's. Anything else raises one ValueError naming ``source``
     (the file) and ``prefix + key``.
@@ -1477,14 +1476,18 @@ def learner_from_state(state, source: str, prefix: str = "") -> Learner:
         if key == "rng":
             continue
         integer = np.asarray(expected).dtype.kind in "iu"
-        if value.dtype.kind not in ("iu" if integer else "iuf"):
-            fail(key, f"has dtype {value.dtype}, needs {'integers' if integer else 'real numbers'}")
+        # weights, moments and duals are floating point (Learner.save writes them so): booleans or integers
+        # in their place are a forgery
+        if value.dtype.kind not in ("iu" if integer else "f"):
+            needed = "integers" if integer else "real numbers (floating point)"
+            fail(key, f"has dtype {value.dtype}, needs {needed}")
         if not np.isfinite(value).all():
             fail(key, f"holds {int(np.size(value) - np.isfinite(value).sum())} non-finite values "
                       f"(NaN or inf)")
         if integer and (value < 0).any():
             fail(key, f"must be an integer >= 0, got {value}")
     try:
+        files.parse_json(str(state["rng"]))     # bounded, before load_state_dict's json.loads
         learner.load_state_dict(state)
     # the RNG state (the only array not checked above)
     except (ValueError, TypeError, KeyError) as error:
@@ -1501,16 +1504,19 @@ def load_learner(path: str) -> Learner:
             when one is at fault): not an .npz, truncated or damaged, an array missing, of another
             shape than its config needs, or not finite (see ``learner_from_state``).
     """
-    with open(path, "rb") as f:
-        if f.read(len(ZIP_MAGIC)) != ZIP_MAGIC:
-            raise ValueError(f"{path}: not a learner checkpoint (Learner.save writes an .npz, a zip archive; "
-                             f"this file does not start like one)")
     try:
-        with np.load(path, allow_pickle=False) as data:
-            state = {key: data[key] for key in data.files}
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error, KeyError) as error:
+        with files.open_regular(path) as f:      # a FIFO of the name is refused, never waited on
+            start = f.read(len(ZIP_MAGIC))
+    except files.StaleFile as error:
+        raise ValueError(f"{path}: not a learner checkpoint ({error})") from None
+    if start != ZIP_MAGIC:
+        raise ValueError(f"{path}: not a learner checkpoint (Learner.save writes an .npz, a zip archive; "
+                         f"this file does not start like one)")
+    try:
+        state = files.read_npz(path)             # sizes checked before anything is loaded
+    except files.StaleFile as error:
         raise ValueError(f"{path}: not a readable learner checkpoint (truncated or damaged .npz): "
-                         f"{type(error).__name__}: {error}") from None
+                         f"{error}") from None
     return learner_from_state(state, path)
 
 

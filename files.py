@@ -12,6 +12,10 @@ Read in this order:
    match, and the caller recomputes the file with a one-line warning. Never used silently, never a traceback.
    The checksum catches damage, a file copied over another and an edit by hand; not a forgery: whoever edits a
    file and writes its checksum again (these functions are public) is not detected. It is not a signature.
+   Every read is bounded before it starts: :func:`open_regular` (a FIFO or a device is refused, never waited
+   on), :func:`parse_json` (depth and integer size) and :func:`read_npz`, the one reader of an .npz
+   (:func:`check_npz_members`: the sizes its zip and its headers declare), so a file made to exhaust memory
+   or the stack is unusable like a damaged one.
 3. Output folders: :func:`out_folder_problem` refuses a folder that holds files this program did not
    write, unless told to, and leaves :data:`MARKER` in the folders it writes.
 4. Closed pipes: :func:`guard_streams` lets ``python reproduce.py | head -1`` finish its work and end
@@ -155,9 +159,11 @@ def nan_for_null(value, none_fields=(), key=None):
 
 
 def read_json(path: str, none_fields=()):
-    """A file :func:`write_json` wrote, null read back as NaN (but under the keys of ``none_fields``)."""
-    with open(path, encoding="utf-8") as f:
-        return nan_for_null(json.load(f), none_fields)
+    """A file :func:`write_json` wrote, null read back as NaN (but under the keys of ``none_fields``).
+
+    Read as :func:`parse_json` reads (bounded), from a regular file (:func:`open_regular`). Raises OSError
+    (FileNotFoundError: no file) or :class:`StaleFile` (a ValueError) saying what is wrong."""
+    return nan_for_null(_load_json(path), none_fields)
 
 
 def save_npz(path: str, arrays: dict):
@@ -176,8 +182,89 @@ NPZ_KEY, NPZ_CHECKSUM = "__key__", "__checksum__"  # ... and the two arrays a ke
 
 
 class StaleFile(ValueError):
-    """A file read back that cannot be used: unreadable, written for another key, edited since it was
-    written (its checksum), or of the wrong structure. The message says which."""
+    """A file read back that cannot be used: unreadable, not a regular file, larger than any this program
+    writes, written for another key, edited since it was written (its checksum), or of the wrong structure.
+    The message says which."""
+
+
+# What a file read back may hold, checked before it is parsed or loaded: each bound is far above what this
+# program writes and far below what exhausts a machine (each of these ended a run in a traceback, issue 38).
+MAX_JSON_BYTES = 256 * 2**20   # a JSON file: ours are at most a few MB (results.json, a training log)
+MAX_JSON_DEPTH = 64            # nested arrays and objects: ours nest at most 6 (results.json); 10^5 "["
+                               # raised RecursionError
+MAX_JSON_DIGITS = 100          # digits of a JSON integer: ours (seeds, steps, counts) have at most 20; 5,000
+                               # raised ValueError (Python's limit on int() of a string, 4,300 digits)
+MAX_NPZ_BYTES = 2**32          # 4 GiB, the arrays of an .npz uncompressed: our checkpoints hold a few MB, an
+                               # evaluation of 10^4 episodes (hvac_hrl.MAX_EVAL_SEEDS) ~0.5 GB; an 8 GiB zip
+                               # bomb or a header declaring 10^11 elements is refused
+MAX_NPZ_MEMBERS = 100_000      # arrays in an .npz: a checkpoint holds a few hundred
+
+
+def open_regular(path: str):
+    """``path`` opened for reading in binary, if it is a regular file: a FIFO, a device or a folder of that
+    name raises :class:`StaleFile` at once (it is opened without blocking, so a FIFO with no writer cannot
+    hang the run). FileNotFoundError (an OSError) if there is no file."""
+    import stat
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_BINARY", 0))
+    try:
+        mode = os.fstat(fd).st_mode
+        if not stat.S_ISREG(mode):
+            kind = ("a FIFO" if stat.S_ISFIFO(mode) else "a folder" if stat.S_ISDIR(mode)
+                    else "not a regular file")
+            raise StaleFile(f"{kind}, not a file this program wrote")
+        if hasattr(os, "set_blocking"):
+            os.set_blocking(fd, True)
+        return os.fdopen(fd, "rb")
+    except BaseException:
+        os.close(fd)
+        raise
+
+
+def _bounded_int(text: str) -> int:
+    if len(text.lstrip("-")) > MAX_JSON_DIGITS:
+        raise ValueError(f"an integer of {len(text.lstrip('-')):,} digits (this program writes at most "
+                         f"{MAX_JSON_DIGITS})")
+    return int(text)
+
+
+def _json_depth_ok(value) -> bool:
+    """Whether ``value`` (parsed JSON) nests at most MAX_JSON_DEPTH arrays and objects (iteratively: a deep
+    value must not exhaust the stack here either)."""
+    stack = [(value, 1)]
+    while stack:
+        item, depth = stack.pop()
+        if isinstance(item, (dict, list)):
+            if depth > MAX_JSON_DEPTH:
+                return False
+            stack.extend((v, depth + 1) for v in (item.values() if isinstance(item, dict) else item))
+    return True
+
+
+def parse_json(text: str):
+    """``json.loads(text)``, bounded as a file read back must be: integers of at most MAX_JSON_DIGITS digits,
+    at most MAX_JSON_DEPTH levels of nesting. Raises ValueError saying what is wrong (json.JSONDecodeError for
+    text that is not JSON); never RecursionError."""
+    deep = f"nested deeper than {MAX_JSON_DEPTH} levels (ours nest at most 6)"
+    try:
+        value = json.loads(text, parse_int=_bounded_int)
+    except RecursionError:
+        raise ValueError(deep) from None
+    if not _json_depth_ok(value):
+        raise ValueError(deep)
+    return value
+
+
+def _load_json(path: str):
+    """The JSON in file ``path``: a regular file of at most MAX_JSON_BYTES of UTF-8, parsed by
+    :func:`parse_json`. OSError if it cannot be read, :class:`StaleFile` if it is not usable."""
+    with open_regular(path) as f:
+        raw = f.read(MAX_JSON_BYTES + 1)
+    if len(raw) > MAX_JSON_BYTES:
+        raise StaleFile(f"larger than {MAX_JSON_BYTES // 2**20} MiB, which no JSON of this program is")
+    try:
+        return parse_json(raw.decode("utf-8"))
+    except ValueError as error:            # UnicodeDecodeError and JSONDecodeError are ValueErrors too
+        raise StaleFile(f"unreadable ({type(error).__name__}: {error})") from None
 
 
 def digest(payload) -> str:
@@ -213,9 +300,8 @@ def read_keyed_json(path: str, key: str, check=None, none_fields=()) -> dict:
     under ``none_fields``), after ``check(content)`` (which raises ValueError, KeyError, TypeError or
     IndexError on a wrong structure). Raises :class:`StaleFile` saying what is wrong."""
     try:
-        with open(path, encoding="utf-8") as f:
-            body = json.load(f)
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        body = _load_json(path)
+    except OSError as error:
         raise StaleFile(f"unreadable ({type(error).__name__}: {error})") from None
     if not isinstance(body, dict):
         raise StaleFile(f"not a keyed file of this program (a JSON {type(body).__name__})")
@@ -242,21 +328,63 @@ def load_keyed_npz(path: str, key: str, check=None) -> dict:
     return check_keyed_arrays(read_npz(path), key, check)
 
 
-def read_npz(path: str) -> dict:
-    """Every array of an .npz (no pickles), or :class:`StaleFile` saying why it cannot be read."""
+NPY_MAGIC = b"\x93NUMPY"      # the first bytes of a .npy file (NumPy's format)
+
+
+def read_npz(path: str, max_bytes: int = MAX_NPZ_BYTES) -> dict:
+    """Every array of an .npz (no pickles), or :class:`StaleFile` saying why it cannot be read: the one reader
+    of every .npz the program reads back (checkpoints, evaluations, studies).
+
+    Checked before any array is loaded (:func:`check_npz_members`): a regular file (:func:`open_regular`: a
+    FIFO of the name cannot hang the run), a zip of at most :data:`MAX_NPZ_MEMBERS` arrays whose sizes
+    uncompressed add up to at most ``max_bytes`` (a zip bomb is refused unopened), each array's header
+    declaring exactly the bytes its member holds (a header claiming 10^11 elements is refused before NumPy
+    allocates them), and no Python objects. ``max_bytes``: bytes, default :data:`MAX_NPZ_BYTES` (8 GiB).
+    """
     import zipfile
     import zlib
     try:
-        data = np.load(path, allow_pickle=False)
-        if not isinstance(data, np.lib.npyio.NpzFile):
-            raise StaleFile("a single .npy array, not an .npz of this program")
-        with data:
-            return {name: data[name] for name in data.files}
+        with open_regular(path) as f:
+            if f.read(len(NPY_MAGIC)) == NPY_MAGIC:
+                raise StaleFile("a single .npy array, not an .npz of this program")
+            f.seek(0)
+            with zipfile.ZipFile(f) as archive:
+                check_npz_members(archive, max_bytes)
+            f.seek(0)
+            with np.load(f, allow_pickle=False) as data:
+                return {name: data[name] for name in data.files}
     except StaleFile:
         raise
     except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error, AttributeError) as error:
         raise StaleFile(f"not a readable .npz (truncated, or another kind of file: {type(error).__name__}: "
                         f"{error})") from None
+
+
+def check_npz_members(archive, max_bytes: int = MAX_NPZ_BYTES) -> None:
+    """:class:`StaleFile` unless the open ``zipfile.ZipFile`` ``archive`` is an .npz of a size this program
+    reads: at most MAX_NPZ_MEMBERS members, at most ``max_bytes`` uncompressed in all (the sizes the zip
+    declares, which bound what zipfile will inflate), each member a .npy array without Python objects whose
+    header's shape x item size is exactly the bytes the member holds. Reads only the headers."""
+    import numpy.lib.format as npy
+    members = archive.infolist()
+    if len(members) > MAX_NPZ_MEMBERS:
+        raise StaleFile(f"an .npz of {len(members):,} arrays (this program writes at most a few hundred)")
+    total = sum(member.file_size for member in members)
+    if total > max_bytes:
+        raise StaleFile(f"its arrays would take {total:,} bytes uncompressed, more than the {max_bytes:,} "
+                        f"this program reads back (a zip bomb, or not a file of this program)")
+    for member in members:
+        with archive.open(member) as f:
+            version = npy.read_magic(f)
+            read_header = npy.read_array_header_1_0 if version == (1, 0) else npy.read_array_header_2_0
+            shape, _, dtype = read_header(f)
+            declared = math.prod(shape) * dtype.itemsize
+            if dtype.hasobject:
+                raise StaleFile(f"array {member.filename!r} holds Python objects (pickles), which this "
+                                "program never writes")
+            if declared != member.file_size - f.tell():
+                raise StaleFile(f"array {member.filename!r} declares shape {shape} of {dtype} "
+                                f"({declared:,} bytes) but holds {member.file_size - f.tell():,} bytes")
 
 
 def check_keyed_arrays(arrays: dict, key: str | None, check=None) -> dict:
