@@ -85,17 +85,18 @@ def _from_info(info, key: str, who: str, shape: tuple = (), default: str | None 
     """``info[key]`` (else ``info[default]``) as a float array of ``shape``: a ValueError naming ``who`` and
     the key unless ``info`` is a dict like the one the env returns (its ``reset`` and ``step``), with that
     entry finite numbers of that shape."""
-    what = f"{who} needs an info dict as sim.ChillerPlantEnv's reset and step return it, with info[{key!r}]"
-    checks.check(isinstance(info, dict), f"{what}; got {type(info).__name__}")
-    name = key if key in info or default is None else default
-    checks.check(name in info, f"{what}; it has {sorted(map(str, info))[:8]}")
+    name = key if not isinstance(info, dict) or key in info or default is None else default
     try:
         value = np.asarray(info[name], dtype=float)
-    except (TypeError, ValueError):
-        value = None
-    checks.check(value is not None and value.shape == shape and bool(np.isfinite(value).all()),
-                 f"{what} {f'of shape {shape}' if shape else 'a number'}, finite, got {info[name]!r}")
-    return value
+        if value.shape == shape and np.isfinite(value).all():
+            return value
+    except (TypeError, ValueError, KeyError, IndexError):
+        pass
+    # what is wrong, said only when something is (the message prints arrays, too slow for every step)
+    what = f"{who} needs an info dict as sim.ChillerPlantEnv's reset and step return it, with info[{key!r}]"
+    checks.check(isinstance(info, dict), f"{what}; got {type(info).__name__}")
+    checks.check(name in info, f"{what}; it has {sorted(map(str, info))[:8]}")
+    raise ValueError(f"{what} {f'of shape {shape}' if shape else 'a number'}, finite, got {info[name]!r}")
 
 
 def _commanded(info, who: str, n: int) -> np.ndarray:
@@ -911,20 +912,17 @@ class ControllerError(RuntimeError, ValueError):
         self.controller, self.seed, self.step = controller, seed, step
 
 
-def _copied(value):
-    """A copy of what the env returned (dicts, lists and arrays copied all the way down), to hand a
-    controller: nothing it does to its obs or info reaches the env or the traces the metrics come from."""
-    if isinstance(value, dict):
-        return {key: _copied(v) for key, v in value.items()}
-    if isinstance(value, list):
-        return [_copied(v) for v in value]
-    return value.copy() if isinstance(value, np.ndarray) else value
+def _copied(info: dict) -> dict:
+    """A copy of an info dict of the env (its arrays and its dict of reward terms copied too), to hand a
+    controller: nothing it does to it reaches the env or the traces the metrics come from."""
+    return {key: value.copy() if isinstance(value, np.ndarray) else _copied(value) if isinstance(value, dict)
+            else value for key, value in info.items()}
 
 
 def _traced(info: dict) -> dict:
-    """What the metrics are computed from, copied from an env step's ``info`` when the env returns it, before
-    any controller sees it: :data:`TRACED` and the reward terms."""
-    return _copied({key: info[key] for key in TRACED + ("reward_terms",)})
+    """What the metrics are computed from, taken from an env step's ``info`` as the env returned it (the
+    controller only ever sees a copy, :func:`_copied`): :data:`TRACED` and the reward terms."""
+    return {key: info[key] for key in TRACED + ("reward_terms",)}
 
 
 def _where(controller, method: str, seeds: list, step) -> str:
@@ -975,9 +973,10 @@ def run_episodes(controller, seeds, plant=None, scenario=None, reward=None, prog
     with seeds[i]); the others (:class:`Controller`: ``reset``/``act``) run one single env per
     seed. The sim configs are those passed, else the controller's own (see ``evaluate``).
 
-    The controller is handed copies of obs and info, and the traces are copied from what the env returned
-    before it sees them: a controller cannot change what is measured. One that fails (raises, exits, returns
-    an action the env refuses) raises :class:`ControllerError` naming the seed and the step.
+    The controller is handed copies of obs and info, and the traces keep what the env returned: a controller
+    cannot change what is measured (nor the env's state, which a vector env's info arrays are). One that
+    fails (raises, exits, returns an action the env refuses) raises :class:`ControllerError` naming the seed
+    and the step.
 
     Args:
         seeds: a non-empty sequence of scenario seeds, integers >= 0 (ValueError otherwise).

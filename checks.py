@@ -74,12 +74,14 @@ def check_seeds(field: str, seeds) -> list:
     """``seeds`` as a list of ints, or a ValueError naming ``field`` unless it is a non-empty sequence (a
     list, a tuple, a range, a 1-D array) of integers >= 0: never a bare number, a string (``"12"`` is not
     seed 12) or a float with an integer value (1.5 is not seed 1)."""
-    shown = seeds if not isinstance(seeds, (list, tuple)) or len(seeds) <= 5 else f"{list(seeds[:5])}..."
+    given = seeds
     if isinstance(seeds, np.ndarray) and seeds.ndim == 1:
         seeds = seeds.tolist() if seeds.dtype.kind in "iu" else list(seeds)
-    check(isinstance(seeds, (list, tuple, range)) and len(seeds) > 0
-          and all(is_integer(s) and s >= 0 for s in seeds),
-          f"{field} must be a non-empty sequence (list, tuple, range) of integers >= 0, got {shown!r}")
+    if not (isinstance(seeds, (list, tuple, range)) and len(seeds) > 0
+            and all(is_integer(s) and s >= 0 for s in seeds)):
+        long = isinstance(given, (list, tuple)) and len(given) > 5
+        raise ValueError(f"{field} must be a non-empty sequence (list, tuple, range) of integers >= 0, got "
+                         f"{f'{list(given[:5])!r}...' if long else repr(given)}")
     return [int(s) for s in seeds]
 
 

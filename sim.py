@@ -1107,9 +1107,9 @@ def encode_action(enabled, setpoints_f, plant: PlantConfig) -> np.ndarray:
            f"enabled must have shape (..., {plant.n_chillers}) (PlantConfig.n_chillers), got {flags.shape}")
     mid, half = setpoint_map(plant)
     setpoints_f = np.asarray(setpoints_f, dtype=float)
-    checks.check(bool(np.isfinite(setpoints_f).all()),   # np.clip would pass NaN on into the action
-                 f"setpoints_f must be finite numbers (°F; outside {plant.setpoint_min_f:g}.."
-                 f"{plant.setpoint_max_f:g} they are clipped), got {setpoints_f}")
+    if not np.isfinite(setpoints_f).all():     # np.clip would pass NaN on into the action
+        raise ValueError(f"setpoints_f must be finite numbers (°F; outside {plant.setpoint_min_f:g}.."
+                         f"{plant.setpoint_max_f:g} they are clipped), got {setpoints_f}")
     setpoint_action = np.clip((setpoints_f - mid) / half, -1.0, 1.0)
     return np.concatenate([flags, np.broadcast_to(setpoint_action, flags.shape)], axis=-1)
 

@@ -856,9 +856,9 @@ def test_vector_seeds_are_not_truncated_and_numpy_integers_are_fine():
                                   sim.ChillerPlantEnv().reset(seed=2)[0])
 
 
-@pytest.mark.parametrize("num_envs", [True, 2.0, 0, "3"])
+@pytest.mark.parametrize("num_envs", [True, 2.0, 0, "3", sim.MAX_NUM_ENVS + 1])
 def test_num_envs_must_be_a_positive_integer(num_envs):
-    with pytest.raises(ValueError, match="num_envs must be an integer >= 1"):
+    with pytest.raises(ValueError, match=r"num_envs must be an integer in 1\.\.1000000"):
         sim.VecChillerPlantEnv(num_envs)
 
 
