@@ -1424,7 +1424,12 @@ def check_checkpoint_version(stored, path: str):
     never converted: ``stored`` (the saved ``format_version`` array, or None if it has none) must equal
     :data:`CHECKPOINT_VERSION`.
     """
-    found = None if stored is None else int(np.asarray(stored))
+    stored = None if stored is None else np.asarray(stored)
+    # int() of it took the string "3" and the float 3.7 for version 3
+    if stored is not None and not (stored.ndim == 0 and stored.dtype.kind in "iu"):
+        raise ValueError(f"{path}: its format_version is not an integer ({stored.dtype} "
+                         f"{stored.tolist()!r}): not a checkpoint this program wrote")
+    found = None if stored is None else int(stored)
     if found != CHECKPOINT_VERSION:
         written = "no format version (written before versions were stored)" if found is None else \
             f"format version {found}"

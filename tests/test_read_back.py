@@ -172,3 +172,14 @@ def test_a_learner_checkpoint_with_unbounded_json_is_refused(tmp_path, key, text
     with pytest.raises(ValueError, match=rf"{key} is not a .*(nested deeper than 64|5,000 digits)"):
         agents.load_learner(path)
     assert json.loads(str(learner.state_dict()["config"]))["batch_size"] == 256
+
+
+@pytest.mark.parametrize("version", [np.array("3"), np.array(3.7), np.array([3]), np.array(True)])
+def test_a_format_version_that_is_not_an_integer_is_refused(tmp_path, version):
+    """int() turned the string "3" and the float 3.7 into version 3."""
+    learner = agents.make_learner("dmpo", 3, 2, seed=0, critic_hidden=(8,), policy_hidden=(8,))
+    path = str(tmp_path / "forged.npz")
+    files.save_npz(path, dict(learner.state_dict(), format_version=version))
+    with pytest.raises(ValueError, match=r"its format_version is not an integer .*not a checkpoint this "
+                                         r"program wrote"):
+        agents.load_learner(path)
