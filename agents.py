@@ -35,8 +35,6 @@ import dataclasses
 import json
 import math
 import warnings
-import zipfile
-import zlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -832,19 +830,33 @@ MAX_SUPPORT = 1e6           # |v_min|, |v_max|: the support's ends (ACME: 150);
                             # our returns are scaled into +-150
 MAX_N_STEP = 1000           # steps per n-step transition (ACME: 5)
 MAX_PERIOD = 10**9          # learner steps between target-network copies (ACME: 100)
+MAX_LAYERS = 32             # hidden layers of a network (ours: 2; ACME's deepest: 3)
+MAX_JOINT_ACTIONS = 4096    # prod(heads) of a discrete policy: its critic outputs J x num_atoms values per
+                            # state (hvac_hrl's largest HLA: 2^6 patterns x 48 goals = 3,072; a product of
+                            # 3.5e12 ended in a MemoryError)
+# Bounds found by probing the first updates of every preset (tests/test_api_bounds.py): larger values passed
+# the config check and ended in NonFiniteError at update 1 or 2.
+MAX_KL = 1000.0             # nats, the KL bounds epsilon*: (paper §5.2: 0.1 and 0.01); a bound of e^1000 in
+                            # probability ratio never binds, and epsilon_mean = 1e50 overflowed the duals
+MAX_DUAL_PARAM = 1e6        # |init_*_param|, the duals' softplus parameters (ACME's largest: 1000): a
+                            # multiplier (~ its parameter) scales the KL's gradients; 1e30 overflowed float32
+MAX_STD = 100.0             # init_scale, min_scale, sigma: a Gaussian std of actions in [-1, 1] (ours 0.5,
+                            # 1e-6, 0.3): 100 already puts almost every sample at the clip; init_scale = 1e20
+                            # overflowed
+MAX_CLIP_NORM = 1e6         # the global gradient norm clipped at (ACME: 40): above it nothing is ever clipped
 NUMBER_RANGES = {
     "obs_dim": (1, MAX_WIDTH, False), "discount": (0.0, 1.0, False), "n_step": (1, MAX_N_STEP, False),
     "batch_size": (1, MAX_BATCH, False), "target_period": (1, MAX_PERIOD, False), "tau": (0.0, 1.0, True),
     "critic_lr": (0.0, 1.0, True), "policy_lr": (0.0, 1.0, True), "dual_lr": (0.0, 1.0, True),
-    "clip_norm": (0.0, math.inf, True), "num_atoms": (2, MAX_ATOMS, False),
+    "clip_norm": (0.0, MAX_CLIP_NORM, True), "num_atoms": (2, MAX_ATOMS, False),
     "v_min": (-MAX_SUPPORT, MAX_SUPPORT, False), "v_max": (-MAX_SUPPORT, MAX_SUPPORT, False),
     "num_samples": (1, MAX_SAMPLES, False),
-    "epsilon": (0.0, math.inf, True), "epsilon_mean": (0.0, math.inf, True),
-    "epsilon_std": (0.0, math.inf, True), "epsilon_policy": (0.0, math.inf, True),
-    "init_temperature_param": (-math.inf, math.inf, False),
-    "init_alpha_mean_param": (-math.inf, math.inf, False),
-    "init_alpha_std_param": (-math.inf, math.inf, False), "init_scale": (0.0, math.inf, True),
-    "min_scale": (0.0, math.inf, True), "sigma": (0.0, math.inf, False),
+    "epsilon": (0.0, MAX_KL, True), "epsilon_mean": (0.0, MAX_KL, True),
+    "epsilon_std": (0.0, MAX_KL, True), "epsilon_policy": (0.0, MAX_KL, True),
+    "init_temperature_param": (-MAX_DUAL_PARAM, MAX_DUAL_PARAM, False),
+    "init_alpha_mean_param": (-MAX_DUAL_PARAM, MAX_DUAL_PARAM, False),
+    "init_alpha_std_param": (-MAX_DUAL_PARAM, MAX_DUAL_PARAM, False), "init_scale": (0.0, MAX_STD, True),
+    "min_scale": (0.0, MAX_STD, True), "sigma": (0.0, MAX_STD, False),
     "replay_size": (1, MAX_REPLAY, False), "min_replay": (0, MAX_REPLAY, False),
 }
 INTEGER_FIELDS = {"obs_dim", "n_step", "batch_size", "target_period", "num_atoms", "num_samples",
@@ -935,12 +947,14 @@ class LearnerConfig:
                 checks.check_number(name(field), getattr(self, field), low, high, low_open)
             # JSON-able
             setattr(self, field, (int if field in INTEGER_FIELDS else float)(getattr(self, field)))
-        for field in ("critic_hidden", "policy_hidden"):
+        # the critic needs a hidden layer: _critic_tiled splits its first layer into the observation's part
+        # and the action's
+        for field, least in (("critic_hidden", 1), ("policy_hidden", 0)):
             widths = getattr(self, field)
-            checks.check(isinstance(widths, tuple)
+            checks.check(isinstance(widths, tuple) and least <= len(widths) <= MAX_LAYERS
                          and all(checks.is_integer(h) and 1 <= h <= MAX_WIDTH for h in widths),
                          f"{name(field)} must be a tuple of integer layer widths in 1..{MAX_WIDTH}, "
-                         f"got {widths!r}")
+                         f"{least}..{MAX_LAYERS} of them, got {widths!r}")
             setattr(self, field, tuple(int(h) for h in widths))
         self.discrete, self.policy_on_terminal = bool(self.discrete), bool(self.policy_on_terminal)
         self._check_combinations(name)
@@ -955,6 +969,9 @@ class LearnerConfig:
         checks.check(bool(heads) and all(checks.is_integer(h) and 1 <= h <= MAX_WIDTH for h in heads),
                      f"{name('action_dim')} must be an integer in 1..{MAX_WIDTH} (or, discrete, a tuple "
                      f"of integer head sizes in 1..{MAX_WIDTH}), got {self.action_dim!r}")
+        checks.check(not self.discrete or math.prod(heads) <= MAX_JOINT_ACTIONS,
+                     f"{name('action_dim')} must have a product of head sizes (joint actions, each a critic "
+                     f"output) <= {MAX_JOINT_ACTIONS}, got {self.action_dim!r} ({math.prod(heads):,})")
         checks.check(not isinstance(self.action_dim, tuple) or self.discrete,
                      f"{name('action_dim')} must be an integer for continuous actions (a tuple of head sizes "
                      f"needs discrete=True), got {self.action_dim!r}")
@@ -1624,7 +1641,12 @@ def check_checkpoint_version(stored, path: str):
     never converted: ``stored`` (the saved ``format_version`` array, or None if it has none) must equal
     :data:`CHECKPOINT_VERSION`.
     """
-    found = None if stored is None else int(np.asarray(stored))
+    stored = None if stored is None else np.asarray(stored)
+    # int() of it took the string "3" and the float 3.7 for version 3
+    if stored is not None and not (stored.ndim == 0 and stored.dtype.kind in "iu"):
+        raise ValueError(f"{path}: its format_version is not an integer ({stored.dtype} "
+                         f"{stored.tolist()!r}): not a checkpoint this program wrote")
+    found = None if stored is None else int(stored)
     if found != CHECKPOINT_VERSION:
         written = "no format version (written before versions were stored)" if found is None else \
             f"format version {found}"
@@ -1634,7 +1656,7 @@ def check_checkpoint_version(stored, path: str):
 
 def config_from_json(text: str) -> LearnerConfig:
     """The LearnerConfig that ``state_dict`` stored as JSON (lists back to tuples)."""
-    fields_ = json.loads(text)
+    fields_ = files.parse_json(text)      # bounded: a ValueError for deep nesting or huge integers
     if isinstance(fields_.get("action_dim"), list):
         fields_["action_dim"] = tuple(fields_["action_dim"])
     return LearnerConfig(**fields_)
@@ -1647,7 +1669,8 @@ def learner_from_state(state, source: str, prefix: str = "") -> Learner:
     """A learner from the arrays of its ``state_dict`` (``state``: a mapping, key -> array), checked first.
 
     The config must be the JSON ``state_dict`` stores and a valid LearnerConfig; every array that config
-    needs must be present, of exactly its shape (nothing is broadcast), numeric, and finite (and the
+    needs must be present, of exactly its shape (nothing is broadcast), floating point (the weights, moments
+    and duals; integers for the counts), and finite (and the
     ``format_version`` this code writes, ``check_checkpoint_version``); ``steps`` and the optimizers' step
     counts integers >= 0; the RNG state one of NumPy's. Anything else raises one ValueError naming ``source``
     (the file) and ``prefix + key``.
@@ -1675,14 +1698,18 @@ def learner_from_state(state, source: str, prefix: str = "") -> Learner:
         if key == "rng":
             continue
         integer = np.asarray(expected).dtype.kind in "iu"
-        if value.dtype.kind not in ("iu" if integer else "iuf"):
-            fail(key, f"has dtype {value.dtype}, needs {'integers' if integer else 'real numbers'}")
+        # weights, moments and duals are floating point (Learner.save writes them so): booleans or integers
+        # in their place are a forgery
+        if value.dtype.kind not in ("iu" if integer else "f"):
+            needed = "integers" if integer else "real numbers (floating point)"
+            fail(key, f"has dtype {value.dtype}, needs {needed}")
         if not np.isfinite(value).all():
             fail(key, f"holds {int(np.size(value) - np.isfinite(value).sum())} non-finite values "
                       f"(NaN or inf)")
         if integer and (value < 0).any():
             fail(key, f"must be an integer >= 0, got {value}")
     try:
+        files.parse_json(str(state["rng"]))     # bounded, before load_state_dict's json.loads
         learner.load_state_dict(state)
     # the RNG state (the only array not checked above)
     except (ValueError, TypeError, KeyError) as error:
@@ -1699,16 +1726,19 @@ def load_learner(path: str) -> Learner:
             when one is at fault): not an .npz, truncated or damaged, an array missing, of another
             shape than its config needs, or not finite (see ``learner_from_state``).
     """
-    with open(path, "rb") as f:
-        if f.read(len(ZIP_MAGIC)) != ZIP_MAGIC:
-            raise ValueError(f"{path}: not a learner checkpoint (Learner.save writes an .npz, a zip archive; "
-                             f"this file does not start like one)")
     try:
-        with np.load(path, allow_pickle=False) as data:
-            state = {key: data[key] for key in data.files}
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error, KeyError) as error:
+        with files.open_regular(path) as f:      # a FIFO of the name is refused, never waited on
+            start = f.read(len(ZIP_MAGIC))
+    except files.StaleFile as error:
+        raise ValueError(f"{path}: not a learner checkpoint ({error})") from None
+    if start != ZIP_MAGIC:
+        raise ValueError(f"{path}: not a learner checkpoint (Learner.save writes an .npz, a zip archive; "
+                         f"this file does not start like one)")
+    try:
+        state = files.read_npz(path)             # sizes checked before anything is loaded
+    except files.StaleFile as error:
         raise ValueError(f"{path}: not a readable learner checkpoint (truncated or damaged .npz): "
-                         f"{type(error).__name__}: {error}") from None
+                         f"{error}") from None
     return learner_from_state(state, path)
 
 

@@ -59,6 +59,8 @@ import sim
 
 STEP_GOALS = (1, 3, 6, 12, 24, 48)   # 5 min .. 4 h (paper §4.3); a coarse set that includes 1 and 48
 MARL_PERIOD = 12                     # paper §5.1: the MARL high-level agent acts every hour
+MAX_REWARD_SCALE = 100.0             # reward_scale's bound: x 100, R(t)'s 4,896 an episode is 489,600, within
+                                     # agents.MAX_SUPPORT; more is a typo (1e300 overflowed the first update)
 MAX_GOAL = 48                        # 4 h, the scale of the LLA's step-goal inputs
 HLA_TERMS = ("balance", "onoff", "power")   # paper §4.3: R_HLA = alpha_h h^lambda_h - alpha_o 1(..)
                                             # + alpha_p p^lambda_p
@@ -158,7 +160,7 @@ class AgentConfig:
                                 agents.MAX_BATCH, low_open=True)
         checks.check_integer(f + "marl_period", self.marl_period, 1, MAX_GOAL)
         for name in ("reward_scale", "lla_reward_scale"):
-            checks.check_number(f + name, getattr(self, name), 0.0, low_open=True)
+            checks.check_number(f + name, getattr(self, name), 0.0, MAX_REWARD_SCALE, low_open=True)
         for name in ("lla_goal_inputs", "lla_cut_at_decisions", "bootstrap_at_horizon"):
             checks.check_bool(f + name, getattr(self, name))
         entry = registry.spec(self.agent)                # what the agent is: read once (class docstring)
@@ -837,7 +839,8 @@ def _sim_config_from(data, key: str, path: str):
     if key not in data.files:
         raise CheckpointError(f"{path}: missing the array {key} (the sim.{cls.__name__} it was trained on)")
     try:
-        fields_ = {k: tuple(v) if isinstance(v, list) else v for k, v in json.loads(str(data[key])).items()}
+        saved = files.parse_json(str(data[key]))
+        fields_ = {k: tuple(v) if isinstance(v, list) else v for k, v in saved.items()}
         return cls(**fields_)
     except (TypeError, ValueError, AttributeError) as error:   # not JSON, a field sim.py lacks, a bad value
         raise CheckpointError(f"{path}: {key} does not make a sim.{cls.__name__} ({type(error).__name__}: "
@@ -845,7 +848,7 @@ def _sim_config_from(data, key: str, path: str):
 
 
 def _controller_from(data, path: str):
-    config = AgentConfig(**json.loads(str(data["agent_config"])))
+    config = AgentConfig(**files.parse_json(str(data["agent_config"])))
     plant, scenario, reward = (_sim_config_from(data, key, path) for key in SIM_CONFIGS)
     if config.family == "flat":
         return FlatController(_learner_from(data, "flat", path), config, plant, scenario, reward)

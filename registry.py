@@ -453,9 +453,9 @@ register("sac_sb3", "flat", "SAC (SB3's settings)", "#dbdb8d",
                   # SB3's learning_starts; updates begin once replay holds a batch, at env step 288 here
                   # (transitions are stored per 144-step episode)
                   "min_replay": 100,
-                  # SB3 clips no gradient: a bound far above the norms measured on this task (critic ~1,500
-                  # after 2,000 steps), where the other presets' 40 would scale every critic step
-                  "clip_norm": 1e9})
+                  # SB3 clips no gradient: agents.py's largest bound, far above the norms measured on this
+                  # task (critic ~1,500 after 2,000 steps), where the other presets' 40 would scale every step
+                  "clip_norm": 1e6})
 
 
 # ---------------------------------------------------------------------------
