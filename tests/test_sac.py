@@ -13,7 +13,6 @@ import numpy as np
 import pytest
 from test_agents import _trained
 from test_agents_grad import check
-from test_plain_losses import recorded_noise  # noqa: F401  (a fixture: the normals update() draws)
 
 import agents
 
@@ -99,7 +98,20 @@ def test_sac_losses_are_the_plain_ones():
     assert math.isclose(stats["temperature"], math.exp(-0.7), rel_tol=1e-15)
 
 
-def test_an_update_is_the_plain_losses_on_its_batch_and_noise(recorded_noise):  # noqa: F811
+@pytest.fixture
+def recorded_noise(monkeypatch):
+    """The normal samples the learner's update draws (agents.standard_normal), to give the oracle the same."""
+    drawn = []
+    real = agents.standard_normal
+
+    def recording(rng, shape, dtype=np.float32):
+        drawn.append(real(rng, shape, dtype))
+        return drawn[-1]
+    monkeypatch.setattr(agents, "standard_normal", recording)
+    return drawn
+
+
+def test_an_update_is_the_plain_losses_on_its_batch_and_noise(recorded_noise):
     """update() draws its batch and the normals itself: eps at s' first, then at s, one (2, B, A) draw."""
     rng = np.random.default_rng(2)
     learner = _learner()
