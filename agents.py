@@ -321,7 +321,8 @@ def clip_by_global_norm(grads, max_norm: float) -> tuple:
 
 
 class Adam:
-    """Adam (Kingma & Ba, 2015) over the parameters of a FlatViews, updated in place; eps 1e-8 as Sonnet.
+    """Adam (Kingma & Ba, 2015) over the parameters of a FlatViews, updated in place; eps 1e-8 as Sonnet, in
+    the form of Kingma & Ba's §2 end (eps beside sqrt(v), not sqrt(v_hat): docs/DEVIATIONS.md, deviation 20).
     Its moments are FlatViews keyed like the parameters (``m.flat``, ``v.flat``)."""
 
     def __init__(self, params: FlatViews, lr: float, b1: float = 0.9, b2: float = 0.999, eps: float = 1e-8):
