@@ -1365,8 +1365,13 @@ MAX_DEMO_SEEDS = 1000       # the demo's --seeds: a typo guard (each seed is one
 
 
 def main(argv=None):
-    """``python baselines.py``: what the controllers that do not learn do (see --help)."""
+    """``python baselines.py``: what the controllers that do not learn do (see --help). Its printed table is
+    the result: a reader gone early (``| head -1``) ends it quietly, a stdout that cannot be written
+    (``> /dev/full``) with one line and status 1 (files.guard_streams)."""
     import argparse
+
+    import files
+    files.guard_streams("exit")
     parser = argparse.ArgumentParser(description="Print energy, violations, starts and task return of the "
                                                  "non-learning controllers on a few scenario seeds.")
     checks.add_once(parser, "--seeds", type=int, default=5,
@@ -1381,6 +1386,8 @@ def main(argv=None):
         parser.error(f"--seeds must be in 1..{MAX_DEMO_SEEDS}, got {args.seeds}")
     plant = sim.plant_preset(args.plant)
     own = None
+    if args.controller is not None and not args.controller.strip():
+        parser.error(f"--controller takes MODULE:FACTORY (e.g. my_controllers:make), got {args.controller!r}")
     if args.controller:
         try:
             own = (args.controller, controller_from(args.controller, plant))
@@ -1388,13 +1395,8 @@ def main(argv=None):
             parser.error(str(error))
     _demo(range(args.seeds), plant, own)
     sys.stdout.flush()
+    return files.exit_status()
 
 
 if __name__ == "__main__":
-    import os
-    try:
-        main()
-    except BrokenPipeError:
-        # the reader of stdout stopped early (| head -1): end quietly, 128 + SIGPIPE
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        sys.exit(141)
+    sys.exit(main())

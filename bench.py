@@ -148,11 +148,14 @@ def main(argv=None):
     files.guard_streams("exit")          # the printed lines are the result: a reader gone early ends the run
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    checks.add_once(parser, "--only", default="", help="run only the figures whose name contains this text")
+    checks.add_once(parser, "--only", default=None,
+                    help="run only the figures whose name contains this text (default: every figure)")
     checks.add_once(parser, "--repeats", type=int, default=REPEATS,
                     help=f"repeats per figure, 1..{MAX_REPEATS} (default {REPEATS})")
     args = parser.parse_args(argv)
-    chosen = [name for name in FIGURES if args.only in name]
+    if args.only is not None and not args.only.strip():
+        parser.error(f"--only takes part of a figure's name ({', '.join(FIGURES)}), got {args.only!r}")
+    chosen = [name for name in FIGURES if args.only is None or args.only in name]
     if not chosen:
         parser.error(f"--only {args.only!r} matches no figure; the figures are: {', '.join(FIGURES)}")
     if not 1 <= args.repeats <= MAX_REPEATS:
@@ -164,7 +167,7 @@ def main(argv=None):
         print(json.dumps({"name": name, "value": round(float(np.median(values)), 3), "unit": unit,
                           "min": round(float(np.min(values)), 3), "max": round(float(np.max(values)), 3)}),
               flush=True)
-    return 0
+    return files.exit_status()
 
 
 if __name__ == "__main__":

@@ -15,9 +15,10 @@ Read in this order:
 3. Output folders: :func:`out_folder_problem` refuses a folder that holds files this program did not
    write, unless told to, and leaves :data:`MARKER` in the folders it writes.
 4. Closed pipes: :func:`guard_streams` lets ``python reproduce.py | head -1`` finish its work and end
-   quietly with the status of a program stopped by SIGPIPE.
-5. Stops: :class:`signals_held` holds Ctrl-C and SIGTERM while a run spawns its processes, and
-   :func:`raise_terminated` makes SIGTERM stop a run as Ctrl-C does (:class:`Terminated`).
+   quietly with the status of a program stopped by SIGPIPE (``> /dev/full``: status 1, one line).
+5. Stops: :class:`signals_held` holds Ctrl-C, SIGTERM and SIGHUP while a run spawns its processes,
+   :func:`raise_terminated` makes SIGTERM and SIGHUP stop a run as Ctrl-C does (:class:`Terminated`), and
+   :func:`init_child` makes every process a run spawns end with it, however it ends.
 6. :func:`code_hash`: what names a training or an evaluation after the code that made it.
 
 It imports nothing of the project, so that every module (agents.py included) can use it.
@@ -357,100 +358,174 @@ SIGPIPE_STATUS = 128 + 13     # what a shell reports for a program stopped by SI
 
 
 class _GuardedStream:
-    """A text stream that, once its reader has gone (BrokenPipeError), drops what is written to it.
+    """A text stream that, once it cannot be written (its reader has gone: BrokenPipeError; a full device:
+    ``> /dev/full``; any other OSError), drops what is written to it.
 
     ``on_close="continue"``: the program goes on (its results are files, not its output) and
     :func:`exit_status` reports the lost stream at the end; ``"exit"``: it ends at once (the output was
-    the result), with :data:`SIGPIPE_STATUS`.
+    the result), with :data:`SIGPIPE_STATUS` for a closed pipe, else status 1 and one line on stderr.
     """
 
-    def __init__(self, stream, on_close: str):
-        self.stream, self.on_close, self.lost = stream, on_close, False
+    def __init__(self, stream, on_close: str, name: str):
+        self.stream, self.on_close, self.name, self.lost, self.error = stream, on_close, name, False, None
 
-    def _gone(self):
-        self.lost = True
+    def _gone(self, error: OSError):
+        self.lost, self.error = True, error
         try:     # point the file descriptor at devnull, so that the interpreter's last flush cannot fail
             os.dup2(os.open(os.devnull, os.O_WRONLY), self.stream.fileno())
         except (OSError, ValueError, AttributeError):
             pass
         if self.on_close == "exit":
-            os._exit(SIGPIPE_STATUS)
+            if isinstance(error, BrokenPipeError):
+                os._exit(SIGPIPE_STATUS)
+            try:
+                os.write(2, (stream_failure() + "; what was printed before it is all there is\n").encode())
+            except OSError:
+                pass
+            os._exit(1)
 
     def write(self, text):
         if not self.lost:
             try:
                 return self.stream.write(text)
-            except BrokenPipeError:
-                self._gone()
+            except OSError as error:
+                self._gone(error)
         return len(text)
 
     def flush(self):
         if not self.lost:
             try:
                 self.stream.flush()
-            except BrokenPipeError:
-                self._gone()
+            except OSError as error:
+                self._gone(error)
 
     def __getattr__(self, name):
         return getattr(self.stream, name)
 
 
 def guard_streams(on_close: str = "continue"):
-    """Wrap sys.stdout and sys.stderr so that a reader that stops early (``| head -1``) costs nothing:
-    with ``"continue"`` the program finishes its work and writes its files, with ``"exit"`` it stops at
-    once; either way quietly (no BrokenPipeError traceback). A stream closed before the program started
-    (``>&-``, which leaves it None) writes to the null device. Call :func:`exit_status` at the end."""
+    """Wrap sys.stdout and sys.stderr so that a reader that stops early (``| head -1``) or a device that
+    cannot take the output (``> /dev/full``) costs nothing: with ``"continue"`` the program finishes its work
+    and writes its files, with ``"exit"`` it stops at once; either way without a traceback. A stream closed
+    before the program started (``>&-``, which leaves it None) writes to the null device; a terminal that
+    cannot show a character (``PYTHONIOENCODING=ascii``, a '§' in --help) gets it escaped (``\\xa7``).
+    Call :func:`exit_status` at the end."""
     if on_close not in ("continue", "exit"):
         raise ValueError(f"on_close must be 'continue' or 'exit', got {on_close!r}")
     for name in ("stdout", "stderr"):
         stream = getattr(sys, name)
         if stream is None:        # started with the stream closed (`>&-`): what it prints goes nowhere
             stream = open(os.devnull, "w", encoding="utf-8")
+        if getattr(stream, "errors", None) == "strict" and hasattr(stream, "reconfigure"):
+            try:
+                stream.reconfigure(errors="backslashreplace")
+            except (ValueError, OSError, AttributeError):
+                pass
         if not isinstance(stream, _GuardedStream):
-            setattr(sys, name, _GuardedStream(stream, on_close))
+            setattr(sys, name, _GuardedStream(stream, on_close, name))
+
+
+def stream_failure() -> str | None:
+    """One line saying which guarded stream could not be written and why (a closed pipe is not a failure:
+    its reader chose to stop), or None."""
+    for stream in (sys.stdout, sys.stderr):
+        if (isinstance(stream, _GuardedStream) and stream.lost
+                and not isinstance(stream.error, BrokenPipeError)):
+            return f"error: cannot write to {stream.name} ({stream.error.strerror or stream.error})"
+    return None
 
 
 def exit_status(status: int = 0) -> int:
-    """``status``, or :data:`SIGPIPE_STATUS` if a guarded stream lost its reader."""
+    """``status``, or 1 if a guarded stream could not be written, or :data:`SIGPIPE_STATUS` if one lost its
+    reader."""
+    if status != 0:
+        return status
+    if stream_failure() is not None:
+        return 1
     lost = any(isinstance(s, _GuardedStream) and s.lost for s in (sys.stdout, sys.stderr))
-    return SIGPIPE_STATUS if lost and status == 0 else status
+    return SIGPIPE_STATUS if lost else status
 
 
 # ---------------------------------------------------------------------------
-# 5. Stops: Ctrl-C and SIGTERM stop a run's processes together, and nothing saved is lost
+# 5. Stops: Ctrl-C, SIGTERM and SIGHUP stop a run's processes together, and nothing saved is lost
 # ---------------------------------------------------------------------------
 class Terminated(KeyboardInterrupt):
-    """SIGTERM (``kill``, a batch system's stop) handled as Ctrl-C is: the training pool's workers stop with
-    the run, where the default action left them training on, orphaned."""
+    """SIGTERM (``kill``, a batch system's stop) or SIGHUP (the terminal closed) handled as Ctrl-C is: the
+    training pool's workers stop with the run, where the default action left them training on, orphaned.
+    ``status`` is the exit status a shell reports for a program ended by that signal (128 + its number:
+    143 for SIGTERM, 129 for SIGHUP)."""
+
+    def __init__(self, signum: int = signal.SIGTERM):
+        super().__init__(signum)
+        self.status = 128 + int(signum)
 
 
 def raise_terminated(signum, frame):
-    raise Terminated
+    raise Terminated(signum)
 
 
-HELD_SIGNALS = (signal.SIGINT, signal.SIGTERM)     # the signals held while the run's processes are spawned
+# The signals that stop a run as Ctrl-C does (SIGHUP: POSIX only), held while the run's processes are spawned
+STOP_SIGNALS = (signal.SIGTERM,) + ((signal.SIGHUP,) if hasattr(signal, "SIGHUP") else ())
+HELD_SIGNALS = (signal.SIGINT,) + STOP_SIGNALS
+PR_SET_PDEATHSIG = 1          # prctl(2) option (linux/prctl.h): the signal sent when the parent dies
+PARENT_POLL_S = 1.0           # s: how often a child without prctl checks that its parent is still there
 
 
 def ignore_sigint():
     """A manager or worker process leaves Ctrl-C to the main process, which stops everything and prints one
-    line; SIGTERM, held while it was spawned, reaches it again (``pool.terminate()`` stops it with that)."""
+    line; SIGTERM and SIGHUP, held while it was spawned, reach it again (``pool.terminate()`` stops it with
+    SIGTERM)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     if hasattr(signal, "pthread_sigmask"):
-        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM})
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, set(STOP_SIGNALS))
+
+
+def end_with_parent(parent_pid: int):
+    """Make this child process end when its parent (process ``parent_pid``) does, however the parent ends
+    (SIGKILL included, which no handler of the parent sees): a pool's manager and workers left behind
+    otherwise wait for work, orphaned, for ever.
+
+    On Linux the kernel sends SIGKILL at the parent's death (prctl PR_SET_PDEATHSIG, through ctypes);
+    elsewhere a daemon thread checks every :data:`PARENT_POLL_S` s that the parent is still this one's.
+    Either way, a parent gone before this call (the child was still starting) ends the child at once.
+    """
+    armed = False
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+            libc = ctypes.CDLL(None, use_errno=True)
+            armed = libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0
+        except (OSError, AttributeError):
+            armed = False
+    if os.getppid() != parent_pid:
+        os._exit(1)
+    if not armed:
+        def watch():
+            while os.getppid() == parent_pid:
+                time.sleep(PARENT_POLL_S)
+            os._exit(1)
+        threading.Thread(target=watch, name="end-with-parent", daemon=True).start()
+
+
+def init_child(parent_pid: int):
+    """The initializer of every process a run spawns (manager, workers): :func:`ignore_sigint`, then
+    :func:`end_with_parent`."""
+    ignore_sigint()
+    end_with_parent(parent_pid)
 
 
 class signals_held:
-    """Hold Ctrl-C and SIGTERM while child processes are spawned; one received meanwhile is raised when they
-    are all up.
+    """Hold Ctrl-C, SIGTERM and SIGHUP while child processes are spawned; one received meanwhile is raised
+    when they are all up.
 
     A terminal's Ctrl-C goes to the whole process group. A child still importing its modules (before its
     initializer ignores SIGINT) would die with a KeyboardInterrupt traceback, and a parent interrupted halfway
     through spawning leaves a child without its start-up data, or a pool half built. So while spawning, this
-    thread blocks both signals (a blocked signal stays blocked across fork and exec: the children are born
+    thread blocks these signals (a blocked signal stays blocked across fork and exec: the children are born
     deaf to them; they never need SIGINT, the main process stops them, and their initializer unblocks
-    SIGTERM), and a Python handler only notes one that another thread (OpenBLAS's) received. On exit the old
-    handlers are back, and a noted signal is raised: SIGTERM as :class:`Terminated`, Ctrl-C as
-    KeyboardInterrupt.
+    SIGTERM and SIGHUP), and a Python handler only notes one that another thread (OpenBLAS's) received. On
+    exit the old handlers are back, and a noted signal is raised: SIGTERM or SIGHUP as :class:`Terminated`,
+    Ctrl-C as KeyboardInterrupt.
     """
 
     def __enter__(self):
@@ -471,8 +546,9 @@ class signals_held:
             signal.pthread_sigmask(signal.SIG_UNBLOCK, set(HELD_SIGNALS))   # a pending signal is noted now
         for signum, handler in self.previous.items():
             signal.signal(signum, handler)
-        if exc[0] is None and signal.SIGTERM in self.noted:
-            raise Terminated
+        for signum in STOP_SIGNALS:
+            if exc[0] is None and signum in self.noted:
+                raise Terminated(signum)
         if exc[0] is None and signal.SIGINT in self.noted:
             raise KeyboardInterrupt
 

@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import errno
 import gc
 import glob
 import inspect
@@ -247,13 +248,14 @@ def check_out(out: str, force: bool = False):
 # Stage 1: training (in parallel processes, resumable; how Ctrl-C and SIGTERM stop them: files.py, "Stops",
 # so that an interrupted run stops with one line and resumes).
 # ---------------------------------------------------------------------------
-def _init_worker():
-    """A training process: Ctrl-C is the main process's to handle, and tqdm gets a thread lock.
+def _init_worker(parent_pid: int):
+    """A training process: Ctrl-C is the main process's to handle, it ends when the main process does
+    (files.init_child), and tqdm gets a thread lock.
 
     Training makes a (disabled) tqdm bar, and tqdm's default lock is a multiprocessing semaphore; a worker
     stopped by Ctrl-C could not release it, and Python would warn of a "leaked semaphore" at exit.
     """
-    files.ignore_sigint()
+    files.init_child(parent_pid)
     tqdm.set_lock(threading.RLock())
 
 
@@ -350,11 +352,11 @@ def train_all(runs: list, folder: str, jobs: int, profile: hvac_hrl.Profile) -> 
     times = {}
     try:
         multiprocessing.resource_tracker.ensure_running()   # first: starting it unblocks SIGINT again
-        with files.signals_held():     # the manager and the workers start with Ctrl-C and SIGTERM held
+        with files.signals_held():     # the manager and the workers start with Ctrl-C, SIGTERM, SIGHUP held
             starting = multiprocessing.managers.SyncManager(ctx=context)
-            starting.start(files.ignore_sigint)
+            starting.start(files.init_child, (os.getpid(),))
             manager = starting
-            pool = context.Pool(min(jobs, len(todo)), initializer=_init_worker)
+            pool = context.Pool(min(jobs, len(todo)), initializer=_init_worker, initargs=(os.getpid(),))
         bar = tqdm(total=total, desc=f"train {len(todo)} agents", unit="step", unit_scale=True,
                    mininterval=1.0)
         progress = manager.Queue()
@@ -925,19 +927,20 @@ def _add_job_flags(add):
         help="train only the training of this name (a line of --print-jobs) into --out, and exit")
 
 
-def _refuse_with_only(parser, args):
-    """--only redraws what results.json describes: any flag that would change that is an error."""
-    given = [flag for flag, value in (("--profile", args.profile), ("--quick", args.quick or None),
-                                      ("--plant", None if args.plant == "paper" else args.plant),
-                                      ("--chillers", None if args.chillers == Task.chillers else 1),
-                                      ("--n-desired", None if args.n_desired == Task.n_desired else 1),
-                                      ("--agents", None if args.agents == "main" else 1),
-                                      ("--reward", args.reward or None), ("--force", args.force or None),
-                                      ("--controller", args.controller),
-                                      ("--eval-seeds", args.eval_seeds), ("--steps", args.steps),
-                                      ("--train-seeds", args.train_seeds),
-                                      ("--print-jobs", args.print_jobs or None),
-                                      ("--train-run", args.train_run)) if value is not None]
+def _given_flags(argv) -> list:
+    """The flags given on the command line ``argv`` (abbreviations and ``--flag=value`` resolved as argparse
+    resolves them), whatever their values: the parser again, with no defaults."""
+    parser = _parser()
+    for action in parser._actions:
+        action.default = argparse.SUPPRESS
+    given = vars(parser.parse_args(argv))
+    return [action.option_strings[0] for action in parser._actions if action.dest in given]
+
+
+def _refuse_with_only(parser, args, argv):
+    """--only redraws what results.json describes: any flag but --out is an error (it would change nothing or
+    contradict the saved run), even one given its default value."""
+    given = [flag for flag in _given_flags(argv) if flag not in ("--only", "--out")]
     if given:
         parser.error(f"--only redraws from the saved results in --out and takes no {', '.join(given)}")
     wanted = [f.strip() for f in args.only.split(",") if f.strip()]
@@ -977,8 +980,10 @@ def parse_args(argv=None):
         parser.error("--train-run takes the name of one training (a line of --print-jobs lists them), got ''")
     if args.print_jobs and args.train_run is not None:
         parser.error("--print-jobs lists the trainings and --train-run runs one of them: give one, not both")
+    if args.out is not None and not args.out.strip():
+        parser.error(f"--out takes a folder's name, got {args.out!r}")
     if args.only is not None:
-        args.only = _refuse_with_only(parser, args)
+        args.only = _refuse_with_only(parser, args, argv)
     args.agents = _agents_of(parser, args.agents)
     args.profile = "quick" if args.quick else args.profile or "default"
     try:
@@ -1064,14 +1069,34 @@ def redraw(args):
     print("redrew " + ", ".join(paths))
 
 
+# the errors of a file that cannot be written: no room, read-only, no permission, over quota, too big, I/O
+WRITE_ERRORS = {errno.ENOSPC, errno.EROFS, errno.EACCES, errno.EPERM, errno.EDQUOT, errno.EFBIG, errno.EIO}
+
+
+def _cannot_write(error: OSError, out: str) -> str:
+    """The one line a run that cannot write a file ends with (a full disk, a read-only --out): the file, why,
+    and what was kept."""
+    path = error.filename or out
+    folder, name = os.path.split(str(path))
+    if files.TMP_PATTERN.match(name):           # an atomic write's temporary: name the file it was for
+        path = os.path.join(folder, name[1:].rsplit(".", 3)[0])
+    return (f"error: cannot write {path} ({error.strerror or error}); every file written before it is kept "
+            "(trainings in checkpoints/, evaluations and studies in eval/): make room or choose another "
+            "--out, and rerun the same command to resume")
+
+
 def main(argv=None):
     """``python reproduce.py``: parse, check --out, then run the pipeline (or one of --only, --print-jobs,
-    --train-run). A closed stdout (``| head -1``) loses nothing: the run finishes and writes its files.
-    Ctrl-C (exit status 130) and SIGTERM (143) stop every process of the run and keep what was saved."""
+    --train-run). A closed stdout (``| head -1``) loses nothing: the run finishes and writes its files; a
+    stdout that cannot be written (``> /dev/full``) neither, and the run ends with one line and status 1, as
+    does a file it cannot write (a full disk, a read-only --out). Ctrl-C (exit status 130), SIGTERM (143) and
+    SIGHUP (129, the terminal closed) stop every process of the run and keep what was saved."""
+    # before --help: escape what a terminal cannot show; the printed lines of --print-jobs are the result
+    files.guard_streams("exit" if argv is None and "--print-jobs" in sys.argv
+                        or argv is not None and "--print-jobs" in argv else "continue")
     args = parse_args(argv)
-    files.guard_streams("exit" if args.print_jobs else "continue")   # the printed lines are the result
-    stopped = None      # the exit status of a run stopped by Ctrl-C (130) or SIGTERM (143)
-    old_sigterm = signal.signal(signal.SIGTERM, files.raise_terminated)
+    stopped = None      # the exit status of a run stopped by Ctrl-C (130), SIGTERM (143) or SIGHUP (129)
+    old = {signum: signal.signal(signum, files.raise_terminated) for signum in files.STOP_SIGNALS}
     try:
         if args.only:
             redraw(args)
@@ -1084,9 +1109,14 @@ def main(argv=None):
             else:
                 run_pipeline(args, argv)
     except KeyboardInterrupt as stop:
-        stopped = 143 if isinstance(stop, files.Terminated) else 130
+        stopped = stop.status if isinstance(stop, files.Terminated) else 130
+    except OSError as error:
+        if error.errno not in WRITE_ERRORS:
+            raise
+        sys.exit(_cannot_write(error, args.out))
     finally:
-        signal.signal(signal.SIGTERM, old_sigterm)
+        for signum, handler in old.items():
+            signal.signal(signum, handler)
     if stopped is not None:
         # Outside the except block the traceback is gone, so the stopped pool and its queues are collected
         # now and release their semaphores (otherwise multiprocessing warns of "leaked semaphore objects").
@@ -1094,6 +1124,9 @@ def main(argv=None):
         print("\ninterrupted; rerun the same command to resume", file=sys.stderr)
         sys.exit(stopped)
     sys.stdout.flush()
+    failure = files.stream_failure()
+    if failure is not None and not args.print_jobs:
+        print(f"{failure}; every file of the run was written in {args.out}", file=sys.stderr)
     return files.exit_status()
 
 
