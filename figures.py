@@ -181,8 +181,20 @@ def figure4(path: str, evals: dict):
 
 
 def figure_chiller(path: str, evals: dict, chiller: int):
-    """Chiller on/off states over one episode, a panel per agent (paper Figs. 5 and 6)."""
+    """Chiller on/off states over one episode, a panel per agent (paper Figs. 5 and 6); a plant without that
+    chiller (--chillers 1 has no chiller 2) gets a figure that says so."""
     shown = _shown(evals)
+    chillers = evals[shown[0]]["traces"]["enabled"].shape[-1] if shown else 0
+    if chiller >= chillers:
+        fig = Figure(figsize=(11, 2.5))
+        ax = fig.subplots()
+        ax.set_axis_off()
+        plural = "s" * (chillers != 1)
+        ax.text(0.5, 0.5, f"this plant has {chillers} chiller{plural}: no chiller {chiller + 1}", ha="center",
+                va="center", fontsize=12)
+        fig.suptitle(f"Fig. {5 + chiller}: chiller {chiller + 1} on/off states in one evaluation episode")
+        _save(fig, path)
+        return
     rows = -(-len(shown) // 2)                              # two panels a row, as many rows as agents need
     fig = Figure(figsize=(11, 2.5 * rows))
     axes = fig.subplots(rows, 2, sharex=True, sharey=True, squeeze=False)

@@ -56,9 +56,15 @@ def swap_label(minutes: float) -> str:
     return "never" if minutes >= EPISODE_STEPS * STEP_MIN else f"{minutes:g} min"
 
 
+def over(value: float, reference: float) -> float:
+    """``value / reference``, NaN for a reference of 0 (--n-desired 0: a task held with no chiller on has an
+    optimal energy of 0 kWh, and its tables say "nan" there)."""
+    return value / reference if reference != 0 else float("nan")
+
+
 def ratio(stats: dict, reference: float) -> tuple:
     """(mean, ci_low, ci_high) of a metric's interval divided by a reference (a constant of the task)."""
-    values = [stats["mean"] / reference, stats["ci_low"] / reference, stats["ci_high"] / reference]
+    values = [over(stats[k], reference) for k in ("mean", "ci_low", "ci_high")]
     return values[0], min(values[1:]), max(values[1:])
 
 
@@ -92,8 +98,8 @@ def _bracket(limits: dict) -> str:
 # ---------------------------------------------------------------------------
 def _row(agent: str, m: dict, limits: dict) -> str:
     cells = [_fmt(fmt, m[k]["mean"]) for k, _, fmt in TABLE]
-    cells.append(f"{m['energy_kwh']['mean'] / limits['optimal_energy_kwh']:.3f}")
-    cells.append(f"{m['task_return']['mean'] / limits['best_found_return']:.3f}")
+    cells.append(f"{over(m['energy_kwh']['mean'], limits['optimal_energy_kwh']):.3f}")
+    cells.append(f"{over(m['task_return']['mean'], limits['best_found_return']):.3f}")
     return f"| {_label(agent)} | " + " | ".join(cells) + " |"
 
 
@@ -283,7 +289,7 @@ def _limited_markdown(results: dict) -> list:
         lines.append(f"| {_label(agent)} | {m['violation_steps']['mean']:.1f} | "
                      f"{_fmt('{:.2f}', m['avg_chiller_off_time_h']['mean'])} | "
                      f"{m['mean_power_kw']['mean']:.0f} | "
-                     f"{m['energy_kwh']['mean'] / limits['optimal_energy_kwh']:.3f} |")
+                     f"{over(m['energy_kwh']['mean'], limits['optimal_energy_kwh']):.3f} |")
     return lines
 
 

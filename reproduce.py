@@ -99,6 +99,88 @@ def read_json(path: str):
     return files.read_json(path, NULL_MEANS_NONE)
 
 
+# results.json is written with this key and a checksum (files.write_keyed_json), and read back (--only, a
+# sibling's Fig. 11 and TASKS.md) only if both match and it has the structure check_results asks for. The
+# checksum catches damage and a number edited by hand; not a forgery: whoever edits the file and writes its
+# checksum again (files.json_checksum is public) is not detected, and the structure check then only keeps the
+# edit from breaking this run.
+RESULTS_KEY = "hvac-hrl results.json"
+
+
+def write_results(path: str, results: dict):
+    """results.json: ``results`` with RESULTS_KEY and its checksum, strict JSON, atomically."""
+    files.write_keyed_json(path, RESULTS_KEY, results)
+
+
+def read_results(path: str) -> dict:
+    """A results.json this program wrote, checked (its key, checksum and check_results), null back as NaN
+    but under NULL_MEANS_NONE. Raises files.StaleFile saying what is wrong, for any file (too deep, a
+    5,000-digit number, not JSON, not ours)."""
+    try:
+        return files.read_keyed_json(path, RESULTS_KEY, check_results, NULL_MEANS_NONE)
+    except files.StaleFile:
+        raise
+    except (RecursionError, ValueError, OSError, MemoryError) as error:
+        raise files.StaleFile(f"unreadable ({type(error).__name__}: {error})") from None
+
+
+def _check_numbers(where: str, values: dict, names):
+    """ValueError unless ``values`` is a dict whose fields ``names`` are numbers (NaN allowed: null)."""
+    checks.check(isinstance(values, dict), f"{where} must be an object, got {type(values).__name__}")
+    for name in names:
+        value = values[name]
+        checks.check(isinstance(value, (int, float)) and not isinstance(value, bool),
+                     f"{where}.{name} must be a number, got {value!r}")
+
+
+def check_results(results: dict):
+    """ValueError (or KeyError, TypeError) unless ``results`` has what --only, Fig. 11 and TASKS.md read: the
+    task, profile, agents, evaluation seeds and controllers of the run, its references (limits), a summary
+    of numbers per part, agent and metric, its claims and its probabilities of improvement."""
+    checks.check(isinstance(results["task"], dict) and isinstance(results["profile"], dict),
+                 "task and profile must be objects")
+    Task(**results["task"])
+    hvac_hrl.Profile(**results["profile"])
+    checks.check(isinstance(results["agents"], list) and all(isinstance(a, str) for a in results["agents"]),
+                 "agents must be a list of names")
+    seeds = results["eval_seeds"]
+    checks.check(isinstance(seeds, list) and len(seeds) >= 1
+                 and all(isinstance(x, int) and not isinstance(x, bool) for x in seeds),
+                 "eval_seeds must be a list of integers")
+    controllers, sources = results["controllers"], results["controller_sources"]
+    checks.check(isinstance(controllers, dict)
+                 and all(isinstance(k, str) and isinstance(v, str) for k, v in controllers.items()),
+                 "controllers must map names to MODULE:FACTORY")
+    checks.check(isinstance(sources, dict) and set(sources) == set(controllers)
+                 and all(isinstance(v, str) for v in sources.values()),
+                 "controller_sources must name each controller's source hash")
+    checks.check(isinstance(results["code"], dict), "code must be an object")
+    _check_numbers("limits", results["limits"], ("best_found_return", "best_found_starts", "swap_value",
+                                                 "optimal_energy_kwh", "never_swap_return"))
+    checks.check(results["limits"]["best_found_kind"] in reports.REFERENCE_LABELS,
+                 "limits.best_found_kind is not one of the references")
+    checks.check(isinstance(results["summary"], dict), "summary must be an object")
+    for part in PARTS:
+        checks.check(isinstance(results["summary"][part], dict), f"summary.{part} must be an object")
+        for agent, metrics in results["summary"][part].items():
+            checks.check(isinstance(metrics, dict), f"summary.{part}.{agent} must be an object")
+            for metric, stats in metrics.items():
+                if metric == "per_seed":       # a row of metric means per training seed
+                    checks.check(isinstance(stats, list), f"summary.{part}.{agent}.per_seed must be a list")
+                    for row in stats:
+                        _check_numbers(f"summary.{part}.{agent}.per_seed", row, row.keys()
+                                       if isinstance(row, dict) else ())
+                else:
+                    _check_numbers(f"summary.{part}.{agent}.{metric}", stats, ("mean", "ci_low", "ci_high"))
+    for name in ("claims", "return_improvements", "improvements"):
+        checks.check(isinstance(results[name], list) and all(isinstance(x, dict) for x in results[name]),
+                     f"{name} must be a list of objects")
+    for row in results["return_improvements"]:
+        checks.check(isinstance(row["x"], str) and isinstance(row["y"], str), "return_improvements: x, y")
+        _check_numbers("return_improvements", row, ("p_x_higher", "ci_low", "ci_high"))
+    checks.check(isinstance(results["command"], str), "command must be text")
+
+
 # ---------------------------------------------------------------------------
 # The task, the trainings, and the names they are saved under
 # ---------------------------------------------------------------------------
@@ -417,6 +499,8 @@ def _fixed_controller(name: str, task: Task):
 # the --controller of this run: registry name -> {"controller": MODULE:FACTORY, "source"}
 EXTERNAL = {}
 EXTERNAL_COLOR = "#e41a1c"
+# the --controller that failed in its evaluation: registry name -> the line saying where and why
+FAILED = {}
 
 
 def _source_hash(module_name: str) -> str | None:
@@ -429,19 +513,135 @@ def _source_hash(module_name: str) -> str | None:
         return None
 
 
-def register_controller(name: str, task: Task) -> str:
-    """--controller MODULE:FACTORY: checked on the task before any work (baselines.controller_from: a
-    ValueError says what is wrong) and registered as a fixed agent of the registry, so that it is evaluated,
-    tabled and drawn beside the others; returns its registry name. Its evaluation is named by its module's
-    source but run again by every run: what a controller does can depend on more than its source (a model
-    file, an environment variable), which no key of ours can see."""
-    baselines.controller_from(name, task.plant, task.scenario, task.reward)
-    entry = "controller_" + "".join(ch if ch.isalnum() else "_" for ch in name)
-    hvac_hrl.register(entry, "fixed", name, EXTERNAL_COLOR, f"your controller {name} (--controller)",
+class ControllerFailed(Exception):
+    """A --controller that raised (anything, SystemExit and KeyboardInterrupt included) in its own process;
+    the message names its spec and, in an evaluation, the scenario seed and the step."""
+
+
+class _Watched:
+    """A controller, counted: the scenario seed of its episode and the steps it has acted on (1-based), so
+    that a failure can say where it happened. Every other attribute is the controller's own."""
+
+    def __init__(self, inner, seeds: list):
+        self.inner, self.seed, self.step, self.seeds = inner, None, 0, seeds
+
+    def reset(self, seed=None):
+        self.seed, self.step = seed, 0
+        return self.inner.reset(seed)
+
+    def act(self, obs, info):
+        self.step += 1
+        return self.inner.act(obs, info)
+
+    def where(self) -> str:
+        seed = (f"scenario seed {self.seed}" if self.seed is not None
+                else f"scenario seeds {self.seeds[0]}..{self.seeds[-1]}")
+        return f"{seed} at step {self.step} of {EPISODE_STEPS}" if self.step else seed
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+
+class _WatchedBatch(_Watched):
+    """:class:`_Watched` for a controller with the batched pair (every seed at once: the step is counted)."""
+
+    def reset_batch(self, n):
+        self.step = 0
+        return self.inner.reset_batch(n)
+
+    def act_batch(self, obs, info):
+        self.step += 1
+        return self.inner.act_batch(obs, info)
+
+
+def _check_controller(spec: str, task: Task) -> str | None:
+    """In the controller's own process: baselines.controller_from's check on one step; its source's hash."""
+    baselines.controller_from(spec, task.plant, task.scenario, task.reward)
+    return _source_hash(spec.partition(":")[0])
+
+
+def _evaluate_controller(spec: str, task: Task, eval_seeds: list) -> dict:
+    """In the controller's own process: baselines.evaluate of the --controller ``spec``; a failure is raised
+    as ControllerFailed naming the seed and the step."""
+    made = baselines.controller_from(spec, task.plant, task.scenario, task.reward)
+    watched = (_WatchedBatch if hasattr(made, "act_batch") else _Watched)(made, eval_seeds)
+    try:
+        return baselines.evaluate(watched, eval_seeds, **task.configs())
+    except BaseException as error:         # SystemExit, KeyboardInterrupt: the controller's, not a stop
+        raise ControllerFailed(f"--controller {spec} failed on {watched.where()} ({type(error).__name__}: "
+                               f"{error})") from None
+
+
+def _child(connection, parent_pid: int, function, args):
+    """The body of a controller's process: ``function(*args)`` sent back as ("value", it) or ("error",
+    ValueError or ControllerFailed, message). It ends with its parent and leaves Ctrl-C to it."""
+    files.init_child(parent_pid)
+    try:
+        reply = ("value", function(*args))
+    except ValueError as error:
+        reply = ("error", "ValueError", str(error))
+    except BaseException as error:      # the controller's SystemExit or KeyboardInterrupt too
+        reply = ("error", "ControllerFailed", str(error) if isinstance(error, ControllerFailed)
+                 else f"--controller {args[0]} failed ({type(error).__name__}: {error})")
+    connection.send(reply)
+    connection.close()
+
+
+def in_own_process(function, *args):
+    """``function(*args)`` (``args[0]``: the --controller's spec) in a process of its own, spawned: a user's
+    controller is imported and run only there, so that what it changes (a monkeypatched simulator, sys.exit)
+    cannot reach this process, its references or its other results. Its ValueError comes back as one,
+    anything else it raises, or its process dying, as ControllerFailed; Ctrl-C here stops it with the run."""
+    context = multiprocessing.get_context("spawn")
+    receiver, sender = context.Pipe(duplex=False)
+    process = context.Process(target=_child, args=(sender, os.getpid(), function, args), daemon=True)
+    with files.signals_held():     # it starts with Ctrl-C, SIGTERM and SIGHUP held, as the pool's workers do
+        process.start()
+    sender.close()
+    try:
+        while not receiver.poll(0.2):
+            if not process.is_alive() and not receiver.poll(0):
+                raise ControllerFailed(f"--controller {args[0]} failed: its process ended with status "
+                                       f"{process.exitcode} and no result")
+        try:
+            reply = receiver.recv()
+        except EOFError:
+            raise ControllerFailed(f"--controller {args[0]} failed: its process ended with status "
+                                   f"{process.exitcode} and no result") from None
+    finally:
+        process.join(timeout=5)
+        if process.is_alive():
+            process.kill()
+            process.join()
+        receiver.close()
+    if reply[0] == "value":
+        return reply[1]
+    raise (ValueError if reply[1] == "ValueError" else ControllerFailed)(reply[2])
+
+
+def _register_external(spec: str, source: str | None) -> str:
+    """Register --controller ``spec`` as a fixed agent of the registry (evaluated, tabled and drawn beside the
+    others), its evaluation named by ``source``; returns its registry name. Nothing is imported: its own
+    process imports it (in_own_process), and --only draws its saved evaluation."""
+    entry = "controller_" + "".join(ch if ch.isalnum() else "_" for ch in spec)
+    hvac_hrl.register(entry, "fixed", spec, EXTERNAL_COLOR, f"your controller {spec} (--controller)",
                       make=lambda plant, scenario, reward: baselines.controller_from(
-                          name, plant, scenario, reward))
-    EXTERNAL[entry] = {"controller": name, "source": _source_hash(name.partition(":")[0])}
+                          spec, plant, scenario, reward))
+    EXTERNAL[entry] = {"controller": spec, "source": source}
     return entry
+
+
+def register_controller(name: str, task: Task) -> str:
+    """--controller MODULE:FACTORY: checked on the task before any work, in its own process
+    (baselines.controller_from: a ValueError says what is wrong) and registered (_register_external); returns
+    its registry name. Its evaluation is named by its module's source but run again by every run: what a
+    controller does can depend on more than its source (a model file, an environment variable), which no key
+    of ours can see."""
+    try:
+        source = in_own_process(_check_controller, name, task)
+    except ControllerFailed as error:
+        raise ValueError(str(error)) from None
+    return _register_external(name, source)
 
 
 def metric_names() -> tuple:
@@ -475,32 +675,29 @@ def _as_evaluation(arrays: dict) -> dict:
 
 
 def _evaluate(name: str, run, task: Task, checkpoints: str, eval_seeds: list) -> dict:
-    """baselines.evaluate of a trained agent (``run``) or a fixed one (``name``). A --controller that fails on
-    a later step than the one it was checked on (an action of the wrong shape or NaN) stops the run with a
-    message naming it; the evaluations saved before it are kept."""
+    """baselines.evaluate of a trained agent (``run``), a fixed one (``name``), or a --controller, in its own
+    process (in_own_process; ControllerFailed if it fails)."""
+    if name in EXTERNAL:
+        return in_own_process(_evaluate_controller, EXTERNAL[name]["controller"], task, eval_seeds)
     if run is not None:
         controller = hvac_hrl.load_controller(os.path.join(checkpoints, run.key + ".npz"), run.key)
     else:
         controller = _fixed_controller(name, task)
-    try:
-        return baselines.evaluate(controller, eval_seeds, **task.configs())
-    except (ValueError, TypeError, ArithmeticError, IndexError, AttributeError) as error:
-        if name not in EXTERNAL:
-            raise
-        sys.exit(f"error: --controller {EXTERNAL[name]['controller']} failed during its evaluation on the "
-                 f"scenario seeds {eval_seeds[0]}..{eval_seeds[-1]} ({type(error).__name__}: {error}); the "
-                 "evaluations saved before it are kept, so a rerun after the fix starts from them")
+    return baselines.evaluate(controller, eval_seeds, **task.configs())
 
 
 def evaluate_all(runs: list, task: Task, checkpoints: str, folder: str, eval_seeds: list,
-                 load_only: bool = False) -> dict:
+                 load_only: bool = False, command: str = "") -> dict:
     """Evaluate every trained controller and the fixed agents; their episodes and traces saved in ``folder``.
 
-    Evaluations already saved for these seeds, task and code are loaded, not rerun; one that was saved under
-    another key, was edited, or does not fit these seeds is reported and recomputed. ``load_only`` fails if
-    one is missing.
+    Evaluations already saved for these seeds, task and code are loaded, not rerun (a --controller's is run
+    again by every run, last; --only loads it); one that was saved under another key, was edited, or does not
+    fit these seeds is reported and recomputed. ``load_only`` fails if one is missing, naming ``command``
+    (the run's, to rerun). A --controller that fails is left out of the run (its registry entry and
+    EXTERNAL), the line saying why kept in FAILED.
     """
-    items = [(r.key, r) for r in runs] + [(name, None) for name in hvac_hrl.fixed_agents()]
+    fixed = sorted(hvac_hrl.fixed_agents(), key=lambda name: name in EXTERNAL)   # the references first
+    items = [(r.key, r) for r in runs] + [(name, None) for name in fixed]
     results, code = {}, LOADED_CODE["evaluation"]
     for name, run in tqdm(items, desc="evaluate", unit="agent", disable=load_only):
         external = EXTERNAL.get(name, {})
@@ -508,7 +705,7 @@ def evaluate_all(runs: list, task: Task, checkpoints: str, folder: str, eval_see
                             **({"source": external["source"]} if external else {})})
         path = os.path.join(folder, f"{name}_{key}.npz")
         _refuse_folder_at(path)
-        if os.path.lexists(path) and not external:
+        if os.path.lexists(path) and (load_only or not external):
             try:
                 results[name] = _as_evaluation(files.load_keyed_npz(
                     path, key, lambda a: check_evaluation(a, eval_seeds)))
@@ -516,8 +713,15 @@ def evaluate_all(runs: list, task: Task, checkpoints: str, folder: str, eval_see
             except files.StaleFile as error:
                 _warn_stale(path, error, "saved evaluation")
         if load_only:
-            sys.exit(f"--only: the saved evaluation {path} is missing or unusable: run without --only first")
-        result = _evaluate(name, run, task, checkpoints, eval_seeds)
+            sys.exit(f"--only: the saved evaluation {path} is missing or unusable: run without --only first"
+                     + (f" ({command})" if command else ""))
+        try:
+            result = _evaluate(name, run, task, checkpoints, eval_seeds)
+        except ControllerFailed as error:
+            FAILED[name] = str(error)
+            hvac_hrl.REGISTRY.pop(name, None)
+            EXTERNAL.pop(name, None)
+            continue
         arrays = {f"episodes/{k}": v for k, v in result["episodes"].items()}
         arrays.update({f"traces/{k}": v for k, v in result["traces"].items()})
         arrays["seeds"] = np.array(eval_seeds)
@@ -534,10 +738,11 @@ def energy_bounds(eval_seeds: list, task: Task) -> dict:
 
 
 def check_bounds(saved: dict, seeds: list):
-    """ValueError unless ``saved`` holds one finite, positive energy bound per evaluation seed."""
+    """ValueError unless ``saved`` holds one finite energy bound >= 0 per evaluation seed (0: a task that
+    needs no chiller on, --n-desired 0, can be held with none)."""
     bounds = saved["bounds_kwh"]
     checks.check(isinstance(bounds, list) and len(bounds) == len(seeds), "not one bound per evaluation seed")
-    checks.check(all(checks.is_real(b) and b > 0 for b in bounds), "the bounds must be finite numbers > 0")
+    checks.check(all(checks.is_real(b) and b >= 0 for b in bounds), "the bounds must be finite numbers >= 0")
 
 
 # ---------------------------------------------------------------------------
@@ -656,14 +861,10 @@ def sibling_tasks(out: str, results: dict) -> tuple:
         if os.path.abspath(folder) == out or not os.path.isfile(path):
             continue
         try:
-            other = read_json(path)
-            for needed in (other["limits"]["best_found_return"], other["limits"]["swap_value"],
-                           other["return_improvements"], other["summary"]["main"], other["task"]):
-                if needed is None:
-                    raise ValueError("a field Fig. 11 needs is null")
+            other = read_results(path)
             name = _task_name(other)
-        except (OSError, ValueError, KeyError, TypeError, AttributeError) as error:
-            say(f"Fig. 11: skipping {folder}: no comparable results.json ({type(error).__name__}: {error})")
+        except files.StaleFile as error:
+            say(f"Fig. 11: skipping {folder}: its results.json cannot be used ({error})")
             continue
         as_read = lambda v: files.nan_for_null(json.loads(files.json_text(v)), NULL_MEANS_NONE)
         differs = [k for k in same
@@ -703,8 +904,28 @@ def physical_limits(summary: dict, bounds: list, studies: dict) -> dict:
     return {"optimal_energy_kwh": optimal, "lower_bound_kwh": bound, "bound_per_seed_kwh": bounds,
             "optimal_violation_steps": summary["optimal"]["violation_steps"]["mean"],
             "optimal_wrong_count_steps": summary["optimal"]["wrong_count_steps"]["mean"],
-            "optimal_over_bound": optimal / bound, "best_scripted_return": best["task_return"],
+            "optimal_over_bound": optimal / bound if bound > 0 else float("nan"),   # NaN: a bound of 0 kWh
+            "best_scripted_return": best["task_return"],
             "best_scripted_swap_min": best["swap_every_min"], **found}
+
+
+def cpu_model() -> str:
+    """The processor's model name: /proc/cpuinfo's first "model name" where it exists (Linux), else
+    platform.processor() (which is often empty or only the architecture on Linux), else "unknown CPU"."""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as f:
+            for line in f:
+                if line.lower().startswith("model name") and ":" in line:
+                    return " ".join(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    return platform.processor() or "unknown CPU"
+
+
+def _machine() -> str:
+    """What RESULTS.md says a run ran on: the CPU model, architecture, cores, system, Python and NumPy."""
+    return (f"{cpu_model()} ({platform.machine()}, {os.cpu_count()} cores, {platform.system()}), "
+            f"Python {platform.python_version()}, NumPy {np.__version__}")
 
 
 def _versions() -> dict:
@@ -759,7 +980,9 @@ def build_results(args, argv, profile, runs, eval_seeds, evals, bounds, studies,
             "improvements": claims.improvement_table(matrices["main"], pairs=_energy_pairs()),
             "return_improvements": claims.return_improvements(matrices["main"], pairs=_return_pairs()),
             "reward_studies": studies, "claims": [c.as_dict() for c in judged],
-            "controllers": {name: entry["controller"] for name, entry in EXTERNAL.items()}}
+            "controllers": {name: entry["controller"] for name, entry in EXTERNAL.items()},
+            # the hash of each one's source ("": none), which names its saved evaluation (for --only)
+            "controller_sources": {name: entry["source"] or "" for name, entry in EXTERNAL.items()}}
 
 
 # a --controller's place: P(it > each of these), P(it < them in energy)
@@ -788,7 +1011,8 @@ def _stage(wall: dict, name: str, work):
 
 
 def run_pipeline(args, argv):
-    """Stages 1-6 (see the module docstring). Every file is written before anything optional is printed."""
+    """Stages 1-6 (see the module docstring). Every file is written before anything optional is printed.
+    Returns the exit status: 1 if a --controller failed (its row left out, FAILED says why), else 0."""
     start = time.perf_counter()
     out, profile = args.out, profile_of(args)
     checkpoints, eval_folder = os.path.join(out, "checkpoints"), os.path.join(out, "eval")
@@ -812,13 +1036,13 @@ def run_pipeline(args, argv):
     results = _stage(wall, "statistics", lambda: build_results(args, argv, profile, runs, eval_seeds, evals,
                                                                 bounds, studies, logs))
     tasks, sibling_lines = sibling_tasks(out, results)
-    files.write_json(os.path.join(out, "results.json"), results)
+    write_results(os.path.join(out, "results.json"), results)
     inputs = figures.FigureInputs(args.task, results, logs, _first_seed_evals(evals, runs), tuple(tasks),
                                   _seed_evals(evals, runs))
     paths = _stage(wall, "figures", lambda: figures.draw_figures(list(figures.FIGURES), out, inputs))
     wall["total"] = time.perf_counter() - start
     timings = {"date": time.strftime("%Y-%m-%d"),
-               "machine": f"{platform.machine()}, {os.cpu_count()} cores, {platform.system()}",
+               "machine": _machine(),
                "versions": _versions(), "wall_time_s": wall, "trained_this_run": trained,
                "training_wall_time_s": {r.key: read_json(os.path.join(checkpoints, r.key + "_log.json"))[
                    "wall_time_s"] for r in runs}}
@@ -826,6 +1050,10 @@ def run_pipeline(args, argv):
     files.write_text(os.path.join(out, "RESULTS.md"), reports.results_markdown(results, timings))
     files.write_text(os.path.join(out, "TASKS.md"), reports.tasks_markdown(tasks))
     _print_summary(args, profile, results, wall, paths, sibling_lines)
+    for line in FAILED.values():
+        print(f"error: {line}; results.json, RESULTS.md, TASKS.md and the figures in {out} are written "
+              "without its row", file=sys.stderr)
+    return 1 if FAILED else 0
 
 
 def _print_summary(args, profile, results: dict, wall: dict, paths: list, sibling_lines: list):
@@ -1038,25 +1266,23 @@ def redraw(args):
     if not os.path.isfile(path):
         sys.exit(f"--only redraws from {path}, which does not exist yet: run without --only first")
     try:
-        results = read_json(path)
+        results = read_results(path)
         task, profile = Task(**results["task"]), hvac_hrl.Profile(**results["profile"])
         runs = plan_runs(profile, task, tuple(results["agents"]))
-        controllers = dict(results["controllers"])
-    except (OSError, ValueError, KeyError, TypeError) as error:
-        sys.exit(f"--only: {path} is not a results.json of this program's version ({type(error).__name__}: "
-                 f"{error}): run without --only first")
-    for name in controllers.values():       # a --controller of the run: registered again to be drawn
-        try:
-            register_controller(name, task)
-        except ValueError as error:
-            sys.exit(f"--only: the run's {error}")
+    except (files.StaleFile, ValueError, KeyError, TypeError) as error:
+        sys.exit(f"--only: {path} cannot be redrawn from ({error}): run without --only first")
+    # a --controller of the run is drawn from its saved evaluation: its module is never imported here
+    for entry, spec in results["controllers"].items():
+        if _register_external(spec, results["controller_sources"][entry] or None) != entry:
+            sys.exit(f"--only: {path} names its controller {spec} as {entry!r}, not as this version of the "
+                     f"program does: rerun its command ({results['command']})")
     checkpoints = os.path.join(args.out, "checkpoints")
     try:
         logs = _logs(runs, checkpoints)
     except files.StaleFile as error:
         sys.exit(f"--only: a saved training log is missing or unusable ({error}): run without --only first")
     evals = evaluate_all(runs, task, checkpoints, os.path.join(args.out, "eval"), results["eval_seeds"],
-                         load_only=True)
+                         load_only=True, command=results["command"])
     tasks = (sibling_tasks(args.out, results)[0] if "fig11" in args.only
              else [{"name": task.name, "results": results}])
     inputs = figures.FigureInputs(task, results, logs, _first_seed_evals(evals, runs), tuple(tasks),
@@ -1096,6 +1322,7 @@ def main(argv=None):
                         or argv is not None and "--print-jobs" in argv else "continue")
     args = parse_args(argv)
     stopped = None      # the exit status of a run stopped by Ctrl-C (130), SIGTERM (143) or SIGHUP (129)
+    status = 0          # ... of a run whose --controller failed: 1
     old = {signum: signal.signal(signum, files.raise_terminated) for signum in files.STOP_SIGNALS}
     try:
         if args.only:
@@ -1107,7 +1334,7 @@ def main(argv=None):
             if args.train_run:
                 train_named_run(args)
             else:
-                run_pipeline(args, argv)
+                status = run_pipeline(args, argv)
     except KeyboardInterrupt as stop:
         stopped = stop.status if isinstance(stop, files.Terminated) else 130
     except OSError as error:
@@ -1127,7 +1354,7 @@ def main(argv=None):
     failure = files.stream_failure()
     if failure is not None and not args.print_jobs:
         print(f"{failure}; every file of the run was written in {args.out}", file=sys.stderr)
-    return files.exit_status()
+    return files.exit_status(status)
 
 
 if __name__ == "__main__":

@@ -40,6 +40,9 @@ def preset_optimal(preset_plans):
 
 
 SIBLING_AGENTS = "dmpo,marl,hrl"     # HRL and the two agents it is compared with across tasks
+# --quick runs at the edges of the task's ranges (tests/test_faults.py): one chiller, all of it desired
+# (Fig. 6 has no chiller 2 to draw), and no chiller desired (the energy bound and the optimal energy: 0 kWh)
+EDGE_RUNS = {"one_chiller": ["--chillers", "1", "--n-desired", "1"], "none_desired": ["--n-desired", "0"]}
 
 
 @pytest.fixture(scope="session", autouse=True)
@@ -49,7 +52,8 @@ def pipelines(request, tmp_path_factory):
     quick_run). For sibling_runs, three tasks in sibling folders: a copy of "quick" as the paper task;
     "realistic", the realistic plant at alpha_h = 10 (HRL, MARL, DMPO); and last, so that its Fig. 11 and
     TASKS.md gather the other two, "alpha_h10", the paper plant at alpha_h = 10, HRL alone, run in a folder
-    that holds the paper task's checkpoints, evaluations and studies (none of which it may reuse)."""
+    that holds the paper task's checkpoints, evaluations and studies (none of which it may reuse). For
+    edge_runs, EDGE_RUNS, HRL alone on one training seed and two evaluation seeds."""
     needed = {name for item in request.session.items for name in item.fixturenames}
     queue, logs = PipelineQueue(), tmp_path_factory.mktemp("logs")
     siblings = tmp_path_factory.mktemp("siblings")
@@ -70,6 +74,11 @@ def pipelines(request, tmp_path_factory):
                                 SIBLING_AGENTS, "--out", realistic, "--jobs", "1"], logs / "realistic.txt")
         queue.add("alpha_h10", ["--quick", "--reward", "alpha_h=10", "--agents", "hrl", "--out", ten,
                                 "--jobs", "1"], logs / "alpha_h10.txt")
+    if "edge_runs" in needed:     # the ends of --chillers 1..6 and --n-desired 0..--chillers, one agent each
+        for name, flags in EDGE_RUNS.items():
+            queue.add(name, ["--quick", *flags, "--agents", "hrl", "--train-seeds", "1", "--eval-seeds", "2",
+                             "--out", tmp_path_factory.mktemp(name) / "results", "--jobs", "1"],
+                      logs / f"{name}.txt")
     queue.start()
     yield queue
     queue.stop()

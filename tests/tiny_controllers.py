@@ -1,5 +1,6 @@
 """Controllers from outside the project, for the tests of --controller (reproduce.py, baselines.py)."""
 import os
+import sys
 
 import numpy as np
 
@@ -50,3 +51,50 @@ def from_environment():
     """A policy whose setpoints come from $TINY_SETPOINT, from outside its source (as a model file is)."""
     value = float(os.environ.get("TINY_SETPOINT", "0"))
     return lambda obs: np.array([1.0, -1.0, value, value])
+
+
+class Late:
+    """Good actions for five steps of the first episode, then ``fail()`` (what a controller does late)."""
+
+    def __init__(self, fail):
+        self.fail, self.steps = fail, 0
+
+    def reset(self, seed=None):
+        self.steps = 0
+
+    def act(self, obs, info):
+        self.steps += 1
+        if self.steps > 5:
+            self.fail()
+        return np.array([1.0, -1.0, 0.0, 0.0])
+
+
+def late_exit():
+    """sys.exit() in act() on step 6: it ended the run with status 0 and no row for it."""
+    return Late(lambda: sys.exit(0))
+
+
+def _interrupt():
+    raise KeyboardInterrupt
+
+
+def late_interrupt():
+    """A KeyboardInterrupt raised by the controller itself on step 6 (not a Ctrl-C: the run goes on)."""
+    return Late(_interrupt)
+
+
+def patches_sim():
+    """A factory that monkeypatches the simulator: every reward of every env (single and vector) in its
+    process is 100,000 more. It changed the HBP row printed beside it."""
+    import sim
+
+    def patch(cls):
+        step = cls.step
+
+        def patched(self, action):
+            obs, reward, terminated, truncated, info = step(self, action)
+            return obs, reward + 1e5, terminated, truncated, info
+        cls.step = patched
+    patch(sim.ChillerPlantEnv)
+    patch(sim.VecChillerPlantEnv)
+    return baselines.FeedbackPolicy()
