@@ -33,7 +33,14 @@ Every file a run reads back carries the key it was written for and a checksum (f
 OUT/checkpoints/ under hvac_hrl.training_key, evaluations, energy bounds and reward studies in OUT/eval/
 under a hash of the task, the evaluation seeds and the code that computes them. A rerun computes only what
 is new; a file of another key, edited, or of the wrong structure is reported in one line and recomputed.
-Every file is written to a temporary name and renamed.
+results.json too carries a key and a checksum (RESULTS_KEY): --only refuses one that does not match, and a
+sibling folder's is skipped with one line. A checksum catches damage and a number edited by hand, not a
+forgery: the checksum functions are public, and whoever edits a file and writes its checksum again is not
+detected (the structure checks then keep the forged file from breaking a run, nothing more). Every file is
+written to a temporary name and renamed.
+
+A --controller's module is imported and run only in a process of its own (in_own_process), never in this
+one; --only draws its saved evaluation and imports nothing a results.json names.
 """
 from __future__ import annotations
 
@@ -598,6 +605,7 @@ def in_own_process(function, *args):
     with files.signals_held():     # it starts with Ctrl-C, SIGTERM and SIGHUP held, as the pool's workers do
         process.start()
     sender.close()
+    reply = None
     try:
         while not receiver.poll(0.2):
             if not process.is_alive() and not receiver.poll(0):
@@ -609,10 +617,9 @@ def in_own_process(function, *args):
             raise ControllerFailed(f"--controller {args[0]} failed: its process ended with status "
                                    f"{process.exitcode} and no result") from None
     finally:
-        process.join(timeout=5)
-        if process.is_alive():
+        if reply is None and process.is_alive():        # stopped here (Ctrl-C): it stops too
             process.kill()
-            process.join()
+        process.join()
         receiver.close()
     if reply[0] == "value":
         return reply[1]
@@ -1143,10 +1150,12 @@ def _add_job_flags(add):
              "checkpoints in --out, without training or evaluating; takes no other flag but --out")
     add("--controller", default=None, metavar="MODULE:FACTORY",
         help="evaluate your own controller beside the agents, on the same scenario seeds, references and "
-             "comparisons: MODULE is imported (from the current folder first), FACTORY called with the "
+             "comparisons: MODULE is imported in a process of its own (from the current folder first), "
+             "FACTORY called with the "
              "task's plant, scenario and reward configs it names, and must return a controller with "
              "reset(seed) and act(obs, info) (as baselines' controllers have) or a policy function of the "
-             "observation; checked on one step before any work (baselines.controller_from)")
+             "observation; checked on one step before any work (baselines.controller_from); one that fails "
+             "later is named with the seed and step, and the run writes its results without it, status 1")
     add("--print-jobs", action="store_true",
         help="print one shell command per training of this profile and task, and exit: run the lines "
              "anywhere that shares --out (a SLURM array, GNU parallel), then run this command without "

@@ -99,9 +99,8 @@ def test_a_controllers_run_is_redrawn_from_its_saved_evaluation(copied_run, own_
 # ---------------------------------------------------------------------------
 # 2. A controller that fails late, or patches the simulator
 # ---------------------------------------------------------------------------
-@pytest.mark.parametrize("factory, raised", [("late_exit", "SystemExit"),
-                                             ("late_interrupt", "KeyboardInterrupt"),
-                                             ("late_nan", "ValueError")])
+@pytest.mark.parametrize("factory, raised", [("late_exit", "SystemExit"),     # late NaN: test_reproduce
+                                             ("late_interrupt", "KeyboardInterrupt")])
 def test_a_controller_that_fails_late_is_named_and_the_rest_is_written(copied_run, own_registry, monkeypatch,
                                                                        capsys, factory, raised):
     """sys.exit() in act() ended the run with status 0 and no row; a raise ended it in a traceback naming

@@ -760,9 +760,9 @@ def test_results_md_speaks_of_the_task_reward_and_fig11_skips_incomparable_folde
     root = sibling_runs["root"]
     odd = root / "results_odd_seeds"                       # another evaluation: skipped, and said so
     shutil.copytree(sibling_runs["ten"], odd, ignore=shutil.ignore_patterns("checkpoints"))
-    data = json.loads((odd / "results.json").read_text())
+    data = reproduce.read_results(str(odd / "results.json"))
     data["eval_seeds"] = [1, 2, 3]
-    (odd / "results.json").write_text(json.dumps(data))
+    reproduce.write_results(str(odd / "results.json"), data)     # its checksum too: another run, not an edit
     twin = root / "results_twin"                           # a copy of a task already drawn: skipped
     shutil.copytree(sibling_runs["ten"], twin, ignore=shutil.ignore_patterns("checkpoints"))
     capsys.readouterr()
@@ -1040,7 +1040,7 @@ def test_your_own_controller_gets_its_row_beside_ours(quick_run, tmp_path, monke
 
 
 def test_a_controller_is_evaluated_by_every_run_and_one_that_fails_late_is_named(quick_run, tmp_path,
-                                                                                 monkeypatch):
+                                                                                 monkeypatch, capsys):
     """A controller's actions can depend on more than its source (SB3's model file): a saved evaluation keyed
     by the source gave the first run's numbers for a changed controller. And one that passes the one-step
     check, then returns NaN, ended the run in a traceback."""
@@ -1060,10 +1060,14 @@ def test_a_controller_is_evaluated_by_every_run_and_one_that_fails_late_is_named
     assert energies[0] != energies[1]
     monkeypatch.setattr(hvac_hrl, "REGISTRY", dict(hvac_hrl.REGISTRY))
     monkeypatch.setattr(reproduce, "EXTERNAL", {})
-    with drawing_only("fig1"), pytest.raises(SystemExit) as stop:
-        reproduce.main(["--quick", "--controller", "tiny_controllers:late_nan", "--out", str(run)])
-    assert ("--controller tiny_controllers:late_nan failed during its evaluation" in str(stop.value)
-            and "finite" in str(stop.value)), stop.value
+    monkeypatch.setattr(reproduce, "FAILED", {})
+    capsys.readouterr()
+    with drawing_only("fig1"):
+        status = reproduce.main(["--quick", "--controller", "tiny_controllers:late_nan", "--out", str(run)])
+    assert status == 1
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert ("--controller tiny_controllers:late_nan failed on scenario seed 10000 at step 6" in last
+            and "finite" in last), last
 
 
 @pytest.mark.parametrize("controller, words", [
