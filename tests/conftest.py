@@ -40,8 +40,8 @@ def preset_optimal(preset_plans):
 
 
 SIBLING_AGENTS = "dmpo,marl,hrl"     # HRL and the two agents it is compared with across tasks
-# --quick runs at the edges of the task's ranges (tests/test_faults.py): one chiller, all of it desired
-# (Fig. 6 has no chiller 2 to draw), and no chiller desired (the energy bound and the optimal energy: 0 kWh)
+# --quick runs at the edges of the task's ranges (tests/test_reproduce_faults.py): one chiller, all of it
+# desired (Fig. 6 has no chiller 2 to draw), and none desired (the energy bound and the optimal energy: 0 kWh)
 EDGE_RUNS = {"one_chiller": ["--chillers", "1", "--n-desired", "1"], "none_desired": ["--n-desired", "0"]}
 
 
