@@ -1352,7 +1352,7 @@ def _demo(seeds, plant=None, own=None):
     for name, controller in made + ([own] if own else []):
         try:
             means = evaluate(controller, seeds, plant=plant)["mean"]
-        except (ValueError, TypeError, ArithmeticError, IndexError, AttributeError) as error:
+        except (Exception, SystemExit) as error:       # your controller's sys.exit() too: not a silent 0
             if own is None or controller is not own[1]:
                 raise
             sys.exit(f"baselines.py: error: --controller {name} failed during its evaluation on the scenario "

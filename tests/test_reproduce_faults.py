@@ -119,6 +119,14 @@ def test_a_controller_that_fails_late_is_named_and_the_rest_is_written(copied_ru
     assert (copied_run / "RESULTS.md").exists() and (copied_run / "TASKS.md").exists()
 
 
+def test_baselines_py_names_a_controller_that_exits_late():
+    """`baselines.py --controller` whose act() calls sys.exit(0) ended with status 0, its row missing."""
+    done = _run([os.path.join(ROOT, "baselines.py"), "--seeds", "1", "--controller",
+                 "tiny_controllers:late_exit"], cwd=os.path.join(ROOT, "tests"))
+    assert done.returncode == 1 and "Traceback" not in done.stderr, done.stderr
+    assert "--controller tiny_controllers:late_exit failed during its evaluation" in done.stderr, done.stderr
+
+
 def test_a_controller_that_patches_the_simulator_changes_no_other_row(quick_run, copied_run, own_registry,
                                                                       monkeypatch):
     """A --controller ran in the evaluating process: one that monkeypatched sim's step changed HBP's row."""
