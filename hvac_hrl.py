@@ -21,7 +21,8 @@ What is inside, in reading order (the order of paper §4.3):
     3. The two-level decision: ``Options`` (what each building's HLA decided), ``OptionRecorder`` (an open
        option closed into one SMDP transition), ``two_level_action`` (one step of the hierarchy).
     4. Training, one block: the update schedule and ``Trajectory`` (the n-step block of the flat agents
-       and the LLA), then ``train`` -> ``train_flat`` or ``train_two_level`` (-> ``_two_level_episode``).
+       and the LLA), then ``train`` -> ``train_flat`` or ``train_two_level`` (-> ``_two_level_episode``);
+       ``train``'s snapshots (the learners at chosen env steps, ``snapshot_of``).
     5. After the method: controllers (``FlatController``, ``HierarchicalController``), checkpoints
        (``save_controller``, ``load_controller``) and the command line (``main``).
     Evaluation (episodes, traces, every metric) is ``baselines.evaluate``: one definition for learned and
@@ -29,6 +30,9 @@ What is inside, in reading order (the order of paper §4.3):
 
 Command line (trains exactly ``training_config(AGENT, PROFILE, PART)``):
     python hvac_hrl.py --agent hrl --profile default --seed 0 --out runs/
+    python hvac_hrl.py --agent hrl --profile paper --snapshots 100000,200000,400000,700000 --out runs/
+The second also saves the 1M training as it is at each of those env steps (``train``'s ``snapshots``), each
+under the name of the training of that many steps: its 200,000 is the default profile's training.
 """
 from __future__ import annotations
 
@@ -39,6 +43,7 @@ if __name__ == "__main__":
     _os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse
+import copy
 import dataclasses
 import json
 import os
@@ -448,7 +453,8 @@ class Trajectory:
 
 def train(agent: str, env_steps: int, seed: int = 0, config: AgentConfig | None = None,
           plant: sim.PlantConfig | None = None, scenario: sim.ScenarioConfig | None = None,
-          reward: sim.RewardConfig | None = None, progress: bool = True, on_episode=None):
+          reward: sim.RewardConfig | None = None, progress: bool = True, on_episode=None,
+          snapshots=(), on_snapshot=None):
     """Train one agent on ``env_steps`` building-steps; returns (controller, log).
 
     Args:
@@ -462,12 +468,21 @@ def train(agent: str, env_steps: int, seed: int = 0, config: AgentConfig | None 
         progress: show a tqdm bar.
         on_episode: optional callable(env_steps_done) after each round of episodes (e.g. for a
             progress bar in another process).
+        snapshots: env steps (integers in 1..``env_steps``, distinct) at which to hand the learners over to
+            ``on_snapshot``: the snapshot at S is taken after the round at which a training of S steps
+            would stop (``registry.training_rounds(S, num_envs)``), so it is that training, bit for bit
+            (nothing in a training depends on its total length: tests/test_snapshots.py).
+        on_snapshot: callable(S, controller, log) for each of ``snapshots``: the controller is a copy
+            (``snapshot_of``: what saving and loading it would give, its replay empty), the log that of a
+            training of S steps (``wall_time_s`` its training time so far). Taking it draws no random
+            number and changes no learner; the time the callback takes is left out of ``wall_time_s``.
     Returns:
         controller, and a log dict: ``env_steps`` and ``episode_return`` (mean task return of each
         round of episodes, for Fig. 3), the per-level returns, wall time, the last update's stats and, for a
         two-level agent, ``hla`` (what its high level did in each round: HLADiagnostics).
     Raises:
-        ValueError naming the argument (agent, config, env_steps) and its allowed values.
+        ValueError naming the argument (agent, config, env_steps, snapshots, on_snapshot) and its allowed
+        values.
     """
     checks.check_choice("agent", agent, registry.learned_agents())
     checks.check(config is None or isinstance(config, AgentConfig),
@@ -476,9 +491,20 @@ def train(agent: str, env_steps: int, seed: int = 0, config: AgentConfig | None 
     if config.agent != agent:
         config = dataclasses.replace(config, agent=agent)
     checks.check_integer("env_steps", env_steps, 1, registry.MAX_STEPS)
+    check_snapshots(snapshots, env_steps)
+    checks.check(on_snapshot is None or callable(on_snapshot),
+                 f"on_snapshot must be a callable(env_steps, controller, log) or None, got {on_snapshot!r}")
+    checks.check(on_snapshot is not None or not snapshots, "on_snapshot must be given with snapshots")
     env = sim.VecChillerPlantEnv(config.num_envs, plant, scenario, reward)
     B, T = config.num_envs, env.scenario.episode_steps
     rounds = registry.training_rounds(env_steps, B, T)
+    # SNAPSHOTS: the one at S is taken after the round a training of S steps stops at. Nothing of a training
+    # depends on its length: ``rounds`` sets only how long the loop runs (and the bar's total); the learners'
+    # settings, replay size, update schedules and random draws are the same in every round whatever comes
+    # after. So the snapshot at S is the S-step training, bit for bit (tests/test_snapshots.py).
+    due = {}                                       # round -> the snapshots taken after it
+    for steps in sorted(snapshots):
+        due.setdefault(registry.training_rounds(steps, B, T), []).append(int(steps))
     rng = np.random.default_rng(seed)
     learner_seeds = rng.integers(0, 2**31, 2)
     log = {"agent": agent, "seed": seed, "env_steps": [], "episode_return": [], "episode_return_std": [],
@@ -487,24 +513,61 @@ def train(agent: str, env_steps: int, seed: int = 0, config: AgentConfig | None 
                    for key, c in zip(SIM_CONFIGS, (env.plant, env.scenario, env.reward_cfg))}}
     bar = tqdm(total=rounds * B * T, desc=f"train {agent} seed {seed}", unit="step", disable=not progress,
                leave=False, mininterval=1.0)
-    start = time.perf_counter()
+    start, paused = time.perf_counter(), 0.0      # paused: seconds spent in on_snapshot, not training
+
+    def after_round(done: int, controller):
+        """Called by the trainers after round ``done`` (1..rounds) has been logged."""
+        nonlocal paused
+        if on_episode is not None:
+            on_episode(done * B * T)
+        for steps in due.get(done, ()):
+            taken = time.perf_counter()
+            so_far = _finished_log(log, taken - start - paused, done * B * T)
+            on_snapshot(steps, snapshot_of(controller), so_far)
+            paused += time.perf_counter() - taken
+
     trainer = train_flat if config.family == "flat" else train_two_level
-    controller = trainer(env, config, rounds, rng, learner_seeds, log, bar, on_episode)
+    controller = trainer(env, config, rounds, rng, learner_seeds, log, bar, after_round)
     bar.close()
-    log["wall_time_s"] = time.perf_counter() - start
-    log["total_env_steps"] = rounds * B * T
-    return controller, log
+    wall_time_s = time.perf_counter() - start - paused
+    return controller, _finished_log(log, wall_time_s, rounds * B * T, in_place=True)
+
+
+def _finished_log(log: dict, wall_time_s: float, env_steps: int, in_place: bool = False) -> dict:
+    """The log of a training that ends here: its wall time and total env steps added to a deep copy (so that
+    training on does not change a snapshot's log), or to ``log`` itself if ``in_place``."""
+    out = log if in_place else copy.deepcopy(log)
+    out["wall_time_s"], out["total_env_steps"] = wall_time_s, env_steps
+    return out
+
+
+def check_snapshots(snapshots, env_steps: int):
+    """ValueError unless ``snapshots`` is a tuple or list of distinct integers in 1..``env_steps``."""
+    checks.check(isinstance(snapshots, (tuple, list, range))
+                 and all(checks.is_integer(s) and 1 <= s <= env_steps for s in snapshots)
+                 and len(set(snapshots)) == len(snapshots),
+                 f"snapshots must be distinct integers in 1..{env_steps:,} (the training's env_steps), "
+                 f"got {snapshots!r}")
+
+
+def snapshot_of(controller):
+    """A copy of a trained controller that shares no array with it: what ``save_controller`` then
+    ``load_controller`` would give (same configs, weights, optimizer states, learner steps and random state;
+    the replay left empty, as a loaded checkpoint's). Draws no random number of the training."""
+    return _controller_from(_Arrays(checkpoint_arrays(controller)), "a snapshot")
 
 
 def _episode_seeds(rng: np.random.Generator, num_envs: int) -> list:
     return [int(s) for s in rng.integers(0, 2**31, num_envs)]
 
 
-def train_flat(env, config: AgentConfig, rounds: int, rng, learner_seeds, log, bar, on_episode):
-    """A flat agent: full env action every step, task reward R(t), n-step transitions."""
+def train_flat(env, config: AgentConfig, rounds: int, rng, learner_seeds, log, bar, after_round):
+    """A flat agent: full env action every step, task reward R(t), n-step transitions.
+    ``after_round(rounds_done, controller)`` after each round is logged (``train``'s)."""
     B, T = env.num_envs, env.scenario.episode_steps
     learner = agents.make_learner(config.preset, env.obs_dim, env.action_dim,
                                   seed=int(learner_seeds[0]), **config.learner)
+    controller = FlatController(learner, config, env.plant, env.scenario, env.reward_cfg)   # live learner
     schedule, stats = _UpdateSchedule(config.updates_per_step), {}
     for episode in range(rounds):
         obs, info = env.reset(seed=_episode_seeds(rng, B))
@@ -520,19 +583,22 @@ def train_flat(env, config: AgentConfig, rounds: int, rng, learner_seeds, log, b
             stats = stats if last is None else {"learner": last}
             bar.update(B)
         trajectory.store(learner, obs, config)     # the episode's n-step transitions (horizon rule)
-        _log_episode(log, (episode + 1) * B * T, returns, {"task": returns}, stats, on_episode)  # log
+        _log_episode(log, (episode + 1) * B * T, returns, {"task": returns}, stats)  # log
         bar.set_postfix(ret=f"{returns.mean():.0f}")
-    return FlatController(learner, config, env.plant, env.scenario, env.reward_cfg)
+        after_round(episode + 1, controller)
+    return controller
 
 
-def train_two_level(env, config: AgentConfig, rounds: int, rng, learner_seeds, log, bar, on_episode):
-    """HRL or MARL: the HLA stores one SMDP transition per decision, the LLA n-step transitions."""
+def train_two_level(env, config: AgentConfig, rounds: int, rng, learner_seeds, log, bar, after_round):
+    """HRL or MARL: the HLA stores one SMDP transition per decision, the LLA n-step transitions.
+    ``after_round(rounds_done, controller)`` after each round is logged (``train``'s)."""
     B, T, n = env.num_envs, env.scenario.episode_steps, env.n_chillers
     heads = Options(B, n, config).heads
     hla = agents.make_learner(config.hla_preset, env.obs_dim, heads, seed=int(learner_seeds[0]),
                               **{**HLA_LEARNER, **config.hla_learner})
     lla = agents.make_learner(config.preset, lla_obs_dim(env.obs_dim, n, config), n,
                               seed=int(learner_seeds[1]), **config.learner)
+    controller = HierarchicalController(hla, lla, config, n, env.plant, env.scenario, env.reward_cfg)
     schedules = Schedules(lla=_UpdateSchedule(config.updates_per_step),
                           hla=hla_schedule(config, hla.config.batch_size))
     diagnostics = HLADiagnostics(config, heads, hla_probe_states(env.plant, env.scenario, env.reward_cfg))
@@ -543,9 +609,10 @@ def train_two_level(env, config: AgentConfig, rounds: int, rng, learner_seeds, l
         returns, updated = _two_level_episode(env, config, hla, lla, obs, schedules, bar, diagnostics)
         stats.update(updated)                      # each level's last update so far
         log["hla"]["rounds"].append(diagnostics.end_round(hla, stats.get("hla")))
-        _log_episode(log, (episode + 1) * B * T, returns["task"], returns, stats, on_episode)
+        _log_episode(log, (episode + 1) * B * T, returns["task"], returns, stats)
         bar.set_postfix(ret=f"{returns['task'].mean():.0f}")
-    return HierarchicalController(hla, lla, config, n, env.plant, env.scenario, env.reward_cfg)
+        after_round(episode + 1, controller)
+    return controller
 
 
 @dataclass
@@ -609,14 +676,12 @@ def _two_level_episode(env, config: AgentConfig, hla, lla, obs, schedules: Sched
     return returns, stats
 
 
-def _log_episode(log: dict, env_steps: int, task_returns, level_returns: dict, stats: dict, on_episode):
+def _log_episode(log: dict, env_steps: int, task_returns, level_returns: dict, stats: dict):
     log["env_steps"].append(env_steps)
     log["episode_return"].append(float(np.mean(task_returns)))
     log["episode_return_std"].append(float(np.std(task_returns)))
     log["level_returns"].append({k: float(np.mean(v)) for k, v in level_returns.items()})
     log["last_update"] = {name: {k: float(v) for k, v in s.items()} for name, s in stats.items()}
-    if on_episode is not None:
-        on_episode(env_steps)
 
 
 # ---------------------------------------------------------------------------
@@ -795,6 +860,12 @@ def save_controller(controller, path: str, key: str = ""):
 
     Written atomically (files.save_keyed_npz); load_controller checks both.
     """
+    files.save_keyed_npz(path, key, checkpoint_arrays(controller))
+
+
+def checkpoint_arrays(controller) -> dict:
+    """The arrays ``save_controller`` writes (before its key and checksum); the learners' are views of the
+    live parameters, so copy them (``snapshot_of``) or save them before training on."""
     arrays = {"format_version": np.array(agents.CHECKPOINT_VERSION),
               "agent_config": np.array(json.dumps(files.strict_json(controller.config)))}
     for name, value in (("plant_config", controller.plant), ("scenario_config", controller.scenario),
@@ -807,7 +878,7 @@ def save_controller(controller, path: str, key: str = ""):
         parts = {"flat": controller.learner}
     for prefix, learner in parts.items():
         arrays.update({f"{prefix}/{k}": v for k, v in learner.state_dict().items()})
-    files.save_keyed_npz(path, key, arrays)
+    return arrays
 
 
 def _learner_from(data, prefix: str, path: str) -> agents.Learner:
@@ -971,10 +1042,24 @@ def _parser() -> argparse.ArgumentParser:
                     help=f"evaluation episodes after training, "
                          f"seeds {EVAL_SEED_BASE:,}.., 0..{registry.MAX_EVAL_SEEDS:,} "
                          f"(default: the profile's, {default.eval_seeds} for default; 0 skips)")
+    checks.add_once(parser, "--snapshots", type=_step_list, default=(), metavar="S1,S2,...",
+                    help="also save the training as it is at these env steps (distinct, 1..--steps), e.g. "
+                         "100000,200000: the snapshot at S is the training of S steps, bit for bit, and is "
+                         "saved under that training's name (registry.training_key with S steps), unless that "
+                         "training is in --out already (default: none)")
     checks.add_once(parser, "--force", action="store_true",
                     help="train even if the training is already saved in --out (it is replaced), and write "
                          "into an --out that holds files this program did not write")
     return parser
+
+
+def _step_list(text: str) -> tuple:
+    """--snapshots' value: comma-separated whole env steps, e.g. '100000,200000' -> (100000, 200000)."""
+    try:
+        return tuple(int(part) for part in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be whole env steps separated by commas, got {text!r}") \
+            from None
 
 
 def _run_from_args(args, parser) -> tuple:
@@ -1001,7 +1086,13 @@ def _run_from_args(args, parser) -> tuple:
     if args.envs is not None:
         config = dataclasses.replace(config, num_envs=args.envs)
     eval_seeds = registry.PROFILES[args.profile].eval_seeds if args.eval_seeds is None else args.eval_seeds
-    return config, steps if args.steps is None else args.steps, plant, reward, eval_seeds
+    steps = steps if args.steps is None else args.steps
+    try:
+        check_snapshots(args.snapshots, steps)
+    except ValueError:
+        parser.error(f"--snapshots must be distinct env steps in 1..{steps:,} (the training's), "
+                     f"got {','.join(map(str, args.snapshots))}")
+    return config, steps, plant, reward, eval_seeds
 
 
 def check_log(log: dict):
@@ -1025,6 +1116,27 @@ def save_training(controller, log: dict, folder: str, key: str):
     save_controller(controller, checkpoint, key)
 
 
+def is_saved(folder: str, key: str) -> bool:
+    """Whether the training ``key`` is saved in ``folder`` and passes its checks (registry.is_trained, this
+    module's check_log); one that is there but does not is reported, and False."""
+    try:
+        return registry.is_trained(folder, key, check_log)
+    except files.StaleFile as error:
+        print(f"warning: {registry.training_files(folder, key)[0]} cannot be used ({error}); saving it again")
+        return False
+
+
+def snapshot_saver(folder: str, keys: dict):
+    """An ``on_snapshot`` for ``train`` that saves the snapshot at S (save_training) under ``keys[S]``, the
+    training key of S steps, unless that training is saved in ``folder`` already (it is not rewritten).
+    The snapshot is saved before training goes on; its log is the S-step training's."""
+    def on_snapshot(steps: int, controller, log: dict):
+        if not is_saved(folder, keys[steps]):
+            save_training(controller, log, folder, keys[steps])
+            print(f"snapshot at {steps:,} env steps: saved {registry.training_files(folder, keys[steps])[0]}")
+    return on_snapshot
+
+
 def load_training(folder: str, key: str) -> tuple:
     """(controller, log) saved by save_training under ``key``; CheckpointError or files.StaleFile if either
     is missing, damaged, of another key or of the wrong structure."""
@@ -1042,9 +1154,12 @@ def main(argv=None):
     if problem:                                   # before any training: a bad --out must not cost a run
         parser.error(problem)
     sim_configs = {"plant": plant, "scenario": sim.ScenarioConfig(), "reward": reward}
-    key = registry.training_key(args.agent, args.part, args.seed, steps, config, sim_configs,
-                                registry.training_code())
+    code = registry.training_code()
+    key_of = lambda s: registry.training_key(args.agent, args.part, args.seed, s, config, sim_configs, code)
+    key = key_of(steps)
     checkpoint = registry.training_files(args.out, key)[0]
+    # the snapshots still to save (the one at --steps is the training itself; one saved is never rewritten)
+    snapshots = {s: key_of(s) for s in args.snapshots if s != steps and not is_saved(args.out, key_of(s))}
     saved = None
     if not args.force and os.path.lexists(checkpoint):
         try:
@@ -1053,13 +1168,19 @@ def main(argv=None):
                   f"--force retrains it")
         except (CheckpointError, files.StaleFile) as error:
             print(f"warning: {checkpoint} cannot be used ({error}); training it again")
-    if saved is None:
+    if saved is None or snapshots:
+        if saved is not None:
+            print(f"training it again for its snapshots at {', '.join(f'{s:,}' for s in snapshots)} env "
+                  f"steps (the same training: {checkpoint} is kept)")
         agents.use_fast_allocator()
-        saved = train(args.agent, steps, args.seed, config, plant=plant, reward=reward)
-        save_training(*saved, args.out, key)
-        print(f"trained {args.agent} on {saved[1]['total_env_steps']:,} env steps "
-              f"in {saved[1]['wall_time_s']:.0f} s; "
-              f"last episode return {saved[1]['episode_return'][-1]:.0f}; saved {checkpoint}")
+        trained = train(args.agent, steps, args.seed, config, plant=plant, reward=reward,
+                        snapshots=tuple(snapshots), on_snapshot=snapshot_saver(args.out, snapshots))
+        if saved is None:
+            saved = trained
+            save_training(*saved, args.out, key)
+            print(f"trained {args.agent} on {saved[1]['total_env_steps']:,} env steps "
+                  f"in {saved[1]['wall_time_s']:.0f} s; "
+                  f"last episode return {saved[1]['episode_return'][-1]:.0f}; saved {checkpoint}")
     if eval_seeds:
         result = baselines.evaluate(saved[0], range(EVAL_SEED_BASE, EVAL_SEED_BASE + eval_seeds))
         for name, value in result["mean"].items():
