@@ -1043,10 +1043,8 @@ def _parser() -> argparse.ArgumentParser:
                          f"seeds {EVAL_SEED_BASE:,}.., 0..{registry.MAX_EVAL_SEEDS:,} "
                          f"(default: the profile's, {default.eval_seeds} for default; 0 skips)")
     checks.add_once(parser, "--snapshots", type=_step_list, default=(), metavar="S1,S2,...",
-                    help="also save the training as it is at these env steps (distinct, 1..--steps), e.g. "
-                         "100000,200000: the snapshot at S is the training of S steps, bit for bit, and is "
-                         "saved under that training's name (registry.training_key with S steps), unless that "
-                         "training is in --out already (default: none)")
+                    help="also save the training at these env steps (1..--steps), each under the name of the "
+                         "training of that many steps, which it is bit for bit, if not saved yet (default: none)")
     checks.add_once(parser, "--force", action="store_true",
                     help="train even if the training is already saved in --out (it is replaced), and write "
                          "into an --out that holds files this program did not write")
@@ -1155,7 +1153,10 @@ def main(argv=None):
         parser.error(problem)
     sim_configs = {"plant": plant, "scenario": sim.ScenarioConfig(), "reward": reward}
     code = registry.training_code()
-    key_of = lambda s: registry.training_key(args.agent, args.part, args.seed, s, config, sim_configs, code)
+
+    def key_of(env_steps: int) -> str:            # the name of this training at env_steps (a snapshot's too)
+        return registry.training_key(args.agent, args.part, args.seed, env_steps, config, sim_configs, code)
+
     key = key_of(steps)
     checkpoint = registry.training_files(args.out, key)[0]
     # the snapshots still to save (the one at --steps is the training itself; one saved is never rewritten)
