@@ -1044,7 +1044,7 @@ def _parser() -> argparse.ArgumentParser:
                          f"(default: the profile's, {default.eval_seeds} for default; 0 skips)")
     checks.add_once(parser, "--snapshots", type=_step_list, default=(), metavar="S1,S2,...",
                     help="also save the training at these env steps (1..--steps), each under the name of the "
-                         "training of that many steps, which it is bit for bit, if not saved yet (default: none)")
+                         "training of that many steps (it is that training) if not saved yet (default: none)")
     checks.add_once(parser, "--force", action="store_true",
                     help="train even if the training is already saved in --out (it is replaced), and write "
                          "into an --out that holds files this program did not write")
