@@ -1170,11 +1170,13 @@ def main(argv=None):
         except (CheckpointError, files.StaleFile) as error:
             print(f"warning: {checkpoint} cannot be used ({error}); training it again")
     if saved is None or snapshots:
+        until = steps                # a training saved already is trained again as far as its last snapshot
         if saved is not None:
-            print(f"training it again for its snapshots at {', '.join(f'{s:,}' for s in snapshots)} env "
-                  f"steps (the same training: {checkpoint} is kept)")
+            until = max(snapshots)
+            print(f"training it again up to {until:,} env steps for its snapshots at "
+                  f"{', '.join(f'{s:,}' for s in snapshots)} (the same training; {checkpoint} is kept)")
         agents.use_fast_allocator()
-        trained = train(args.agent, steps, args.seed, config, plant=plant, reward=reward,
+        trained = train(args.agent, until, args.seed, config, plant=plant, reward=reward,
                         snapshots=tuple(snapshots), on_snapshot=snapshot_saver(args.out, snapshots))
         if saved is None:
             saved = trained

@@ -157,15 +157,25 @@ def test_the_command_line_saves_each_snapshot_as_the_training_of_its_steps(tmp_p
     assert {p.name: p.stat().st_mtime_ns for p in out.iterdir()} == stamps
     monkeypatch.undo()
 
-    # one snapshot missing: trained again for it alone; the training and the other snapshot are kept
+    # one snapshot missing: trained again as far as it, for it alone; the training and the other snapshot
+    # are kept, and what is saved is again the training of its steps
     for path in registry.training_files(str(out), _key(SNAPSHOTS[0])):
         os.remove(path)
         del stamps[os.path.basename(path)]
+    trained_steps, train = [], hvac_hrl.train
+
+    def recorded_train(agent, steps, *args, **kwargs):
+        trained_steps.append(steps)
+        return train(agent, steps, *args, **kwargs)
+    monkeypatch.setattr(hvac_hrl, "train", recorded_train)
     hvac_hrl.main(_argv(out, SNAPSHOTS))
     text = capsys.readouterr().out
-    assert "training it again for its snapshots at 289 env steps" in text
+    assert "training it again up to 289 env steps for its snapshots at 289" in text and trained_steps == [289]
     assert {p.name: p.stat().st_mtime_ns for p in out.iterdir() if p.name in stamps} == stamps
-    assert registry.is_trained(str(out), _key(SNAPSHOTS[0]), hvac_hrl.check_log)
+    controller, log = hvac_hrl.load_training(str(out), _key(SNAPSHOTS[0]))
+    want, want_log = hvac_hrl.load_training(short, _key(SNAPSHOTS[0]))
+    _assert_same_arrays(_arrays(controller), _arrays(want))
+    assert _text(log) == _text(want_log)
 
 
 def test_a_snapshot_of_the_paper_budget_is_named_as_the_default_training():
