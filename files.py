@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import ast
 import dataclasses
+import errno
 import hashlib
 import json
 import math
@@ -49,6 +50,21 @@ import numpy as np
 # ---------------------------------------------------------------------------
 TMP_SUFFIX = ".hvac-hrl.tmp"     # atomic_write's temporaries: ".<file name>.<8 hex digits>.hvac-hrl.tmp"
 TMP_PATTERN = re.compile(r"^\..+\.[0-9a-f]{8}" + re.escape(TMP_SUFFIX) + "$")
+# The errors of a file that cannot be written, as opposed to a bug: a full disk, a read-only or forbidden
+# folder, a quota, a file too big, a failing device. A command ends on one of them with cannot_write's line.
+WRITE_ERRORS = {errno.ENOSPC, errno.EROFS, errno.EACCES, errno.EPERM, errno.EDQUOT, errno.EFBIG, errno.EIO}
+
+
+def cannot_write(error: OSError, out: str, kept: str) -> str:
+    """The one line a command ends with when it cannot write a file (``error.errno`` in WRITE_ERRORS): the
+    file (the one an atomic write's temporary was for; ``out`` if the error names none), why, and ``kept``,
+    what was saved before it."""
+    path = error.filename or out
+    folder, name = os.path.split(str(path))
+    if TMP_PATTERN.match(name):
+        path = os.path.join(folder, name[1:].rsplit(".", 3)[0])
+    return (f"error: cannot write {path} ({error.strerror or error}); every file written before it is kept "
+            f"({kept}): make room or choose another --out, and rerun the same command to resume")
 STALE_TMP_S = 60.0               # s: an own temporary older than this is debris of an interrupted run
 
 

@@ -1192,12 +1192,17 @@ def main(argv=None):
 
 
 def run_command_line():
-    """``python hvac_hrl.py``: main(), Ctrl-C as one line and exit code 130."""
+    """``python hvac_hrl.py``: main(), Ctrl-C as one line and exit code 130, a file it cannot write (a full
+    disk, a read-only --out) as one line and exit code 1."""
     try:
         sys.exit(main())
     except KeyboardInterrupt:      # Ctrl-C: one line, not a traceback; exit code 130 as a shell gives
         print("\ninterrupted; the unfinished training was not saved", file=sys.stderr)   # below the bar
         sys.exit(130)
+    except OSError as error:
+        if error.errno not in files.WRITE_ERRORS:
+            raise
+        sys.exit(files.cannot_write(error, "--out", "the trainings and snapshots saved in --out"))
 
 
 if __name__ == "__main__":

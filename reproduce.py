@@ -47,7 +47,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import errno
 import gc
 import glob
 import inspect
@@ -570,6 +569,8 @@ def _evaluate_controller(spec: str, task: Task, eval_seeds: list) -> dict:
     try:
         return baselines.evaluate(watched, eval_seeds, **task.configs())
     except BaseException as error:         # SystemExit, KeyboardInterrupt: the controller's, not a stop
+        if isinstance(error, baselines.ControllerError) and error.__cause__ is not None:
+            error = error.__cause__         # evaluate's wrapper: where is said below; what failed
         raise ControllerFailed(f"--controller {spec} failed on {watched.where()} ({type(error).__name__}: "
                                f"{error})") from None
 
@@ -1302,21 +1303,6 @@ def redraw(args):
 
 
 # the errors of a file that cannot be written: no room, read-only, no permission, over quota, too big, I/O
-WRITE_ERRORS = {errno.ENOSPC, errno.EROFS, errno.EACCES, errno.EPERM, errno.EDQUOT, errno.EFBIG, errno.EIO}
-
-
-def _cannot_write(error: OSError, out: str) -> str:
-    """The one line a run that cannot write a file ends with (a full disk, a read-only --out): the file, why,
-    and what was kept."""
-    path = error.filename or out
-    folder, name = os.path.split(str(path))
-    if files.TMP_PATTERN.match(name):           # an atomic write's temporary: name the file it was for
-        path = os.path.join(folder, name[1:].rsplit(".", 3)[0])
-    return (f"error: cannot write {path} ({error.strerror or error}); every file written before it is kept "
-            "(trainings in checkpoints/, evaluations and studies in eval/): make room or choose another "
-            "--out, and rerun the same command to resume")
-
-
 def main(argv=None):
     """``python reproduce.py``: parse, check --out, then run the pipeline (or one of --only, --print-jobs,
     --train-run). A closed stdout (``| head -1``) loses nothing: the run finishes and writes its files; a
@@ -1344,9 +1330,10 @@ def main(argv=None):
     except KeyboardInterrupt as stop:
         stopped = stop.status if isinstance(stop, files.Terminated) else 130
     except OSError as error:
-        if error.errno not in WRITE_ERRORS:
+        if error.errno not in files.WRITE_ERRORS:
             raise
-        sys.exit(_cannot_write(error, args.out))
+        sys.exit(files.cannot_write(error, args.out, "trainings in checkpoints/, evaluations and studies in "
+                                                     "eval/"))
     finally:
         for signum, handler in old.items():
             signal.signal(signum, handler)

@@ -3,8 +3,9 @@
 Both learners at SB3's default settings (registry's ``sac_sb3``: 256 x 256, Adam 3e-4, batch 256, gamma 0.99,
 one update per env step, one building, 100,000 env steps) on realistic alpha_h = 10, each training seed's
 greedy controller evaluated on the project's 20 evaluation scenarios (seeds 10,000-10,019) by
-``baselines.evaluate``, the one definition of every metric. Means with 95% bootstrap intervals over training
-seeds and scenarios (``claims.summarise``), and P(ours > SB3's) in task return (``claims.return_improvements``).
+``baselines.evaluate``, the one definition of every metric. Means with 95% bootstrap intervals over
+training seeds and scenarios (``claims.summarise``), and P(ours > SB3's) in task return
+(``claims.return_improvements``).
 
 Run it in the venv of docs/USING_WITH_SB3.md (it loads SB3's models), from the repository's root:
 
@@ -49,7 +50,8 @@ def _episodes(controller) -> dict:
 
 
 def ours(folder: str) -> tuple:
-    """(per-seed episode metrics, ms per env step of each training) of every sac_sb3 training in ``folder``."""
+    """(per-seed episode metrics, ms per env step of each training, file names) of every sac_sb3 training
+    in ``folder``."""
     paths = sorted(p for p in glob.glob(os.path.join(folder, "sac_sb3_main_seed*.npz")))
     if not paths:
         sys.exit(f"no sac_sb3_main_seed*.npz in {folder}: train with python hvac_hrl.py --agent sac_sb3 ...")
@@ -94,14 +96,16 @@ def table(matrices: dict, ms: dict) -> tuple:
                      f"{s['energy_kwh']['mean']:,.0f} | {s['chiller_starts']['mean']:.1f} | "
                      f"{s['violation_steps']['mean']:.1f} | {s['handovers']['mean']:.1f} | "
                      f"{s['short_cycles']['mean']:.1f} | {np.mean(ms[key]):.1f} |")
-    lines.append(f"\nP(ours > SB3's in task return) = {p['p_x_higher']:.2f} [{p['ci_low']:.2f}, {p['ci_high']:.2f}]")
+    lines.append(f"\nP(ours > SB3's in task return) = {p['p_x_higher']:.2f} "
+                 f"[{p['ci_low']:.2f}, {p['ci_high']:.2f}]")
     return lines, {"summary": summary, "p_ours_higher": p, "ms_per_env_step": ms, "best_found": BEST_FOUND,
                    "eval_seeds": EVAL_SEEDS}
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--ours", required=True, help="folder of python hvac_hrl.py --agent sac_sb3 trainings")
+    parser.add_argument("--ours", required=True,
+                        help="the folder of python hvac_hrl.py --agent sac_sb3 trainings")
     parser.add_argument("--sb3", required=True, nargs="+", help="SB3 models (.zip) of docs/sb3_controller.py")
     parser.add_argument("--out", required=True, help="where to write the numbers (JSON)")
     args = parser.parse_args(argv)

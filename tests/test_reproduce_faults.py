@@ -210,6 +210,21 @@ def test_a_file_that_cannot_be_written_ends_in_one_line_naming_it(copied_run, mo
     assert (copied_run / "results.json").exists()           # written before
 
 
+def test_hvac_hrl_on_a_full_disk_ends_in_one_line(tmp_path, monkeypatch):
+    """python hvac_hrl.py with a full or read-only --out ended in an OSError traceback."""
+    import hvac_hrl
+
+    def full(controller, log, folder, key):
+        raise OSError(errno.ENOSPC, "No space left on device", os.path.join(folder, key + ".npz"))
+    monkeypatch.setattr(hvac_hrl, "save_training", full)
+    monkeypatch.setattr(sys, "argv", ["hvac_hrl.py", "--agent", "dmpo", "--profile", "quick", "--steps", "144",
+                                      "--out", str(tmp_path / "out"), "--eval-seeds", "0"])
+    with pytest.raises(SystemExit) as stop:
+        hvac_hrl.run_command_line()
+    assert str(stop.value).startswith(f"error: cannot write {tmp_path / 'out'}/dmpo_main_seed0_"), stop.value
+    assert "(No space left on device); every file written before it is kept" in str(stop.value)
+
+
 # ---------------------------------------------------------------------------
 # 5. Siblings and --only of another structure; results.json's checksum
 # ---------------------------------------------------------------------------
