@@ -7,13 +7,17 @@ greedy controller evaluated on the project's 20 evaluation scenarios (seeds 10,0
 training seeds and scenarios (``claims.summarise``), and P(ours > SB3's) in task return
 (``claims.return_improvements``).
 
-Run it in the venv of docs/USING_WITH_SB3.md (it loads SB3's models), from the repository's root:
+Run it in the venv of docs/USING_WITH_SB3.md (it loads SB3's models), from the repository's root. Each
+trained seed is evaluated once into a small JSON of its 20 episodes (kept in docs/sac_crosscheck/, so that
+the table can be remade, and seeds added, on a machine that no longer has the models); then the table:
 
-    python docs/sac_crosscheck.py --ours CHECKPOINTS_FOLDER --sb3 MODEL.zip [MODEL.zip ...] --out FILE.json
+    python docs/sac_crosscheck.py evaluate --ours CHECKPOINT.npz   # of python hvac_hrl.py --agent sac_sb3
+    python docs/sac_crosscheck.py evaluate --sb3 MODEL.zip         # of docs/sb3_controller.py train
+    python docs/sac_crosscheck.py table                            # every seed evaluated so far
 
-``--ours`` is the ``--out`` of ``python hvac_hrl.py --agent sac_sb3 ...`` (its ``sac_sb3_main_seed*`` files
-are taken); each ``--sb3`` model is one of ``python docs/sb3_controller.py train ... --out MODEL.zip`` (its
-.json beside it holds its training time). Prints a markdown table; writes the numbers to ``--out``.
+A checkpoint's training time is its log's (the ``_log.json`` beside it), a model's the .json that
+``docs/sb3_controller.py train`` writes beside it. ``table`` prints markdown and writes the numbers to
+docs/sac_crosscheck/table.json.
 """
 from __future__ import annotations
 
@@ -44,39 +48,45 @@ METRICS = ("task_return", "energy_kwh", "chiller_starts", "violation_steps", "ha
 TASK = dict(plant=sim.plant_preset("realistic"), reward=sim.RewardConfig(alpha_h=10.0))
 
 
+FOLDER = ROOT / "docs" / "sac_crosscheck"
+
+
 def _episodes(controller) -> dict:
     result = baselines.evaluate(controller, EVAL_SEEDS, **TASK)
-    return {m: np.asarray(result["episodes"][m], dtype=float) for m in METRICS}
+    return {m: [float(v) for v in result["episodes"][m]] for m in METRICS}
 
 
-def ours(folder: str) -> tuple:
-    """(per-seed episode metrics, ms per env step of each training, file names) of every sac_sb3 training
-    in ``folder``."""
-    paths = sorted(p for p in glob.glob(os.path.join(folder, "sac_sb3_main_seed*.npz")))
-    if not paths:
-        sys.exit(f"no sac_sb3_main_seed*.npz in {folder}: train with python hvac_hrl.py --agent sac_sb3 ...")
-    rows, ms = [], []
-    for path in paths:
-        rows.append(_episodes(hvac_hrl.load_controller(path)))
-        with open(path[:-len(".npz")] + "_log.json", encoding="utf-8") as f:
-            log = json.load(f)
-        ms.append(1000.0 * log["wall_time_s"] / log["total_env_steps"])
-    return rows, ms, [os.path.basename(p) for p in paths]
+def evaluate_ours(path: str) -> dict:
+    """One sac_sb3 training's evaluation and its ms per env step (its log's wall time / env steps)."""
+    with open(path[:-len(".npz")] + "_log.json", encoding="utf-8") as f:
+        log = json.load(f)
+    return {"learner": "ours", "seed": log["seed"], "file": os.path.basename(path),
+            "ms_per_env_step": 1000.0 * log["wall_time_s"] / log["total_env_steps"],
+            "episodes": _episodes(hvac_hrl.load_controller(path))}
 
 
-def sb3(models: list) -> tuple:
-    """The same for SB3 models saved by docs/sb3_controller.py (its .json: steps and training seconds)."""
+def evaluate_sb3(path: str) -> dict:
+    """The same for an SB3 model saved by docs/sb3_controller.py (its .json: seed, steps, training
+    seconds)."""
     from sb3_controller import make_controller
-    rows, ms = [], []
-    for path in models:
-        rows.append(_episodes(make_controller(path)))
-        meta = json.loads(pathlib.Path(path).with_suffix(".json").read_text())
-        ms.append(1000.0 * meta["train_seconds"] / meta["steps"])
-    return rows, ms, [os.path.basename(p) for p in models]
+    meta = json.loads(pathlib.Path(path).with_suffix(".json").read_text())
+    return {"learner": "sb3", "seed": meta["seed"], "file": os.path.basename(path),
+            "versions": meta["versions"],
+            "ms_per_env_step": 1000.0 * meta["train_seconds"] / meta["steps"],
+            "episodes": _episodes(make_controller(path))}
 
 
-def _stack(rows: list) -> dict:
-    return {m: np.stack([r[m] for r in rows]) for m in METRICS}
+def saved() -> tuple:
+    """(matrices {learner: {metric: (S, E)}}, ms per env step {learner: [per seed]}) of every saved seed."""
+    rows = {"ours": [], "sb3": []}
+    for path in sorted(glob.glob(str(FOLDER / "*_seed*.json"))):
+        with open(path, encoding="utf-8") as f:
+            row = json.load(f)
+        rows[row["learner"]].append(row)
+    if not rows["ours"] or not rows["sb3"]:
+        sys.exit(f"{FOLDER} needs at least one evaluated seed of each: run evaluate --ours and --sb3 first")
+    matrices = {k: {m: np.array([r["episodes"][m] for r in v]) for m in METRICS} for k, v in rows.items()}
+    return matrices, {k: [r["ms_per_env_step"] for r in v] for k, v in rows.items()}
 
 
 def table(matrices: dict, ms: dict) -> tuple:
@@ -104,20 +114,25 @@ def table(matrices: dict, ms: dict) -> tuple:
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--ours", required=True,
-                        help="the folder of python hvac_hrl.py --agent sac_sb3 trainings")
-    parser.add_argument("--sb3", required=True, nargs="+", help="SB3 models (.zip) of docs/sb3_controller.py")
-    parser.add_argument("--out", required=True, help="where to write the numbers (JSON)")
+    commands = parser.add_subparsers(dest="command", required=True)
+    one = commands.add_parser("evaluate", help="evaluate one trained seed into docs/sac_crosscheck/")
+    which = one.add_mutually_exclusive_group(required=True)
+    which.add_argument("--ours", help="a sac_sb3 checkpoint (.npz) of python hvac_hrl.py --agent sac_sb3")
+    which.add_argument("--sb3", help="an SB3 model (.zip) of docs/sb3_controller.py train")
+    commands.add_parser("table", help="the side-by-side table of every seed evaluated so far")
     args = parser.parse_args(argv)
-    rows_ours, ms_ours, names_ours = ours(args.ours)
-    rows_sb3, ms_sb3, names_sb3 = sb3(args.sb3)
-    lines, numbers = table({"ours": _stack(rows_ours), "sb3": _stack(rows_sb3)},
-                           {"ours": ms_ours, "sb3": ms_sb3})
-    numbers["files"] = {"ours": names_ours, "sb3": names_sb3}
+    FOLDER.mkdir(exist_ok=True)
+    if args.command == "evaluate":
+        row = evaluate_ours(args.ours) if args.ours else evaluate_sb3(args.sb3)
+        path = FOLDER / f"{row['learner']}_seed{row['seed']}.json"
+        path.write_text(json.dumps(row, indent=1) + "\n")
+        mean = np.mean(row["episodes"]["task_return"])
+        print(f"{path}: task return {mean:,.1f} over {len(EVAL_SEEDS)} scenarios")
+        return
+    matrices, ms = saved()
+    lines, numbers = table(matrices, ms)
     print("\n".join(lines))
-    with open(args.out, "w", encoding="utf-8") as f:
-        json.dump(numbers, f, indent=1, default=float)
-        f.write("\n")
+    (FOLDER / "table.json").write_text(json.dumps(numbers, indent=1, default=float) + "\n")
 
 
 if __name__ == "__main__":
