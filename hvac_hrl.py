@@ -6,6 +6,8 @@ included):
            the number of 5-minute steps the low-level agent (LLA, DMPO) then sets the setpoints for;
     marl   the same two agents, but the HLA picks the pattern on a fixed cadence of 12 steps (1 hour);
     dmpo, ddpg, d4pg   one flat agent that sets enable flags and setpoints every step.
+    sac    (not in the paper) a flat SAC agent, the baseline a user would pick instead; sac_sb3 is it at
+           Stable-Baselines3's settings, for the cross-check of docs/sac_crosscheck.py.
 
 Rewards (paper §4.3, built from the env's ``info["reward_terms"]``, never recomputed):
     R_HLA = alpha_h h^lambda_h - alpha_o 1(n_e != n_d) + alpha_p p^lambda_p     (balance + onoff + power)
