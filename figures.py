@@ -1,5 +1,5 @@
 """Every figure of a run, in one registry, :data:`FIGURES`: the paper's Figs. 1-9, then ours (what the reward
-prefers, the tasks side by side, inside HRL, the variants of HRL).
+prefers, the tasks side by side, inside HRL, the variants of HRL, return against the training budget).
 
 A figure is one :class:`FigureSpec`: its name (``reproduce.py --only``), its file and how it is drawn from a
 :class:`FigureInputs` (everything a figure may read: the task, results.json's content, training logs,
@@ -622,6 +622,55 @@ def figure13(path: str, results: dict):
     _save(fig, path)
 
 
+DEFAULT_BUDGET = registry.trained_steps(registry.PROFILES["default"].steps,
+                                        registry.PROFILES["default"].num_envs)   # 202,752: 44 rounds of 32
+
+
+def figure14(path: str, results: dict):
+    """Fig. 14 (ours; issue 36's budget curve): the greedy agents' task return / best found on the evaluation
+    scenarios against the env steps they were trained for (log axis, the steps really trained), from each
+    training's snapshots (results["budget"]): mean and 95% interval over training seeds and episodes, the
+    bracket [best found, upper bound] as a band, the default profile's budget marked."""
+    fig = Figure(figsize=(8, 5))
+    ax = fig.subplots()
+    budget, limits = results.get("budget") or {}, results["limits"]
+    if not budget:
+        ax.set_axis_off()
+        ax.text(0.0, 0.5, "no snapshots in this run: its profile saves none (registry.Profile.snapshots;\n"
+                          "python reproduce.py --profile paper saves 100k, 200k, 400k and 700k of its 1M)",
+                fontsize=11)
+        return _save(fig, path)
+    upper = limits.get("best_over_bound")
+    ax.axhspan(1.0, 1.0 / upper if upper else 1.0, color="grey", alpha=0.2,
+               label="[best found, upper bound]" if upper else None)
+    ax.axhline(1.0, color="black", linestyle="--", linewidth=1, label="best found")
+    for agent in (a for a in registry.display_order() if a in budget):
+        steps = np.array([int(s) for s in budget[agent]])
+        points = [budget[agent][s]["over_best_found"] for s in budget[agent]]
+        mean = np.array([p["mean"] for p in points])
+        seeds = len(next(iter(budget[agent].values()))["per_seed"])
+        ax.plot(steps, mean, "o-", color=_color(agent), label=f"{_label(agent)} ({seeds} seeds)")
+        ax.fill_between(steps, [p["ci_low"] for p in points], [p["ci_high"] for p in points],
+                        color=_color(agent), alpha=0.2)
+    ax.axvline(DEFAULT_BUDGET, color="grey", linestyle=":", linewidth=1)
+    ax.text(DEFAULT_BUDGET, ax.get_ylim()[0], f" default profile, {DEFAULT_BUDGET:,} steps", color="grey",
+            fontsize=8, va="bottom", rotation=90)
+    ax.set_xscale("log")
+    ax.set_xlabel(f"env steps trained ({STEP_MIN:g}-minute building-steps, log scale)")
+    ax.set_ylabel("task return / best found (evaluation scenarios)")
+    ax.set_title(f"Fig. 14 (ours): return against training budget, task {_task_label(results)}\n"
+                 "(greedy agents; mean, band = 95% interval over training seeds and episodes)", fontsize=10)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, which="both")
+    _save(fig, path)
+
+
+def _task_label(results: dict) -> str:
+    """The run's plant and changed reward fields, as a figure's title names them."""
+    changes = ", ".join(f"{k} = {v:g}" for k, v in results["task"]["reward_changes"])
+    return results["task"]["plant_name"] + (f", {changes}" if changes else "")
+
+
 @dataclass(frozen=True)
 class FigureInputs:
     """Everything a figure may draw from, one object handed to every figure (reproduce.py builds it).
@@ -673,6 +722,7 @@ FIGURES = {spec.name: spec for spec in (
     FigureSpec("fig12", "inside_hrl", lambda p, d: figure12(p, d.logs, d.seed_evals, d.task.reward),
                "HRL's training logs and the evaluations of its seeds"),
     FigureSpec("fig13", "hrl_variants", lambda p, d: figure13(p, d.results), "the summary of HRL's variants"),
+    FigureSpec("fig14", "budget", lambda p, d: figure14(p, d.results), "the evaluated snapshots (budget)"),
 )}
 
 

@@ -260,6 +260,9 @@ class Profile:
     estimate_s_per_step: float = 6e-4  # core-seconds per env step printed for an agent with no measured time
                                        # (AgentSpec.measured_s), labelled as an estimate: the slowest
                                        # measured agent's rate on this project's machine, rounded up
+    snapshots: tuple = ()            # env steps below ``steps`` at which a main training also saves itself
+                                     # (hvac_hrl.train's snapshots): each the training of that many steps,
+                                     # evaluated as one, for the budget curve (Fig. 14, issue 36); () none
 
     def __post_init__(self):
         f = "Profile."
@@ -278,6 +281,13 @@ class Profile:
         if self.limited_steps is not None:
             checks.check_integer(f + "limited_steps", self.limited_steps, 1, MAX_STEPS)
         checks.check_number(f + "estimate_s_per_step", self.estimate_s_per_step, 0.0)
+        snapshots = tuple(self.snapshots) if isinstance(self.snapshots, (list, tuple)) else self.snapshots
+        checks.check(isinstance(snapshots, tuple) and all(checks.is_integer(s) and 1 <= s <= MAX_STEPS
+                                                          for s in snapshots)
+                     and list(snapshots) == sorted(set(snapshots)),
+                     f"{f}snapshots must be increasing distinct env steps in 1..{MAX_STEPS:,}, got "
+                     f"{self.snapshots!r}")
+        object.__setattr__(self, "snapshots", tuple(int(s) for s in snapshots))
 
     def budget(self, part: str) -> tuple:
         """(env steps, buildings, learner updates per vector step, LearnerConfig overrides) of ``part``."""
@@ -301,9 +311,12 @@ PROFILES = {
     "quick": Profile(steps=2 * 8 * EPISODE_STEPS, num_envs=8, updates_per_step=1.0,
                      hla_updates_per_step=1.0, limited_envs=8, limited_updates_per_step=1.0, train_seeds=1,
                      eval_seeds=3, learner=QUICK_LEARNER, limited_learner=QUICK_LEARNER, limited_steps=None,
-                     estimate_s_per_step=1e-3),
-    # the paper's budget: 1M env steps per training (paper Fig. 3), otherwise the default profile
-    "paper": dataclasses.replace(_DEFAULT_PROFILE, steps=1_000_000),
+                     estimate_s_per_step=1e-3, snapshots=(8 * EPISODE_STEPS,)),   # after its first round
+    # the paper's budget: 1M env steps per training (paper Fig. 3), otherwise the default profile; each main
+    # training saved on its way at 100k, 200k (the default profile's: its checkpoint, reused), 400k and 700k,
+    # the points of the budget curve (issue 36)
+    "paper": dataclasses.replace(_DEFAULT_PROFILE, steps=1_000_000,
+                                 snapshots=(100_000, 200_000, 400_000, 700_000)),
 }
 
 

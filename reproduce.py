@@ -186,6 +186,13 @@ def check_results(results: dict):
         checks.check(isinstance(row["x"], str) and isinstance(row["y"], str), "return_improvements: x, y")
         _check_numbers("return_improvements", row, ("p_x_higher", "ci_low", "ci_high"))
     checks.check(isinstance(results["command"], str), "command must be text")
+    checks.check(isinstance(results["budget"], dict), "budget must be an object")
+    for agent, points in results["budget"].items():
+        checks.check(isinstance(points, dict) and all(k.isdigit() for k in points),
+                     f"budget.{agent} must map env steps to points")
+        for steps, point in points.items():
+            for name in ("task_return", "over_best_found"):
+                _check_numbers(f"budget.{agent}.{steps}.{name}", point[name], ("mean", "ci_low", "ci_high"))
 
 
 # ---------------------------------------------------------------------------
@@ -278,19 +285,34 @@ class Run:
     code: str
     key: str
     spec: registry.AgentSpec | None = None   # the agent's registry entry, for a worker process that lacks it
+    snapshots: tuple = ()    # ((S, key of the S-step training), ...): saved on the way (Profile.snapshots)
 
 
 def plan_runs(profile: registry.Profile, task: Task = Task(), learned=None) -> list:
-    """Every training of a profile: each learned agent (default: the registry's main group), part and seed."""
+    """Every training of a profile: each learned agent (default: the registry's main group), part and seed.
+    A main training carries its snapshots (``Run.snapshots``): the profile's snapshot steps that train fewer
+    rounds than it does, each named as the training of that many steps (registry.training_key), so a
+    snapshot saved by a longer training and that training trained alone are one file."""
     runs, code = [], LOADED_CODE["training"]
     learned = registry.learned_agents("main") if learned is None else learned
     for part in PARTS:
         for agent in learned:
             config, steps = hvac_hrl.training_config(agent, profile, part)
-            runs += [Run(agent, part, seed, steps, config, task, code,
-                         registry.training_key(agent, part, seed, steps, config, task.configs(), code),
-                         registry.spec(agent)) for seed in range(profile.train_seeds)]
+            shorter = [s for s in profile.snapshots if part == "main"
+                       and _trained_steps(s, config) < _trained_steps(steps, config)]
+            for seed in range(profile.train_seeds):
+                key = {s: registry.training_key(agent, part, seed, s, config, task.configs(), code)
+                       for s in (steps, *shorter)}
+                runs.append(Run(agent, part, seed, steps, config, task, code, key[steps],
+                                registry.spec(agent), tuple((s, key[s]) for s in shorter)))
     return runs
+
+
+def snapshot_runs(runs: list) -> list:
+    """The trainings the snapshots of ``runs`` are (Run.snapshots), as runs of their own steps: what a run
+    evaluates for its budget curve, and trains alone if its longer training is saved but a snapshot is not."""
+    return [dataclasses.replace(run, steps=steps, key=key, snapshots=()) for run in runs
+            for steps, key in run.snapshots]
 
 
 # ---------------------------------------------------------------------------
@@ -354,8 +376,11 @@ def _train_worker(run: Run, folder: str, progress) -> tuple:
     # a spawned process knows only the agents registered on import
     registry.REGISTRY.setdefault(run.agent, run.spec)
     round_steps = run.config.num_envs * EPISODE_STEPS    # one round of episodes
+    snapshots = dict(run.snapshots)          # each saved as it is reached, unless saved already
+    saver = hvac_hrl.snapshot_saver(folder, snapshots) if snapshots else None
     controller, log = hvac_hrl.train(run.agent, run.steps, run.seed, run.config, progress=False,
-                                     on_episode=lambda done: progress.put(round_steps), **run.task.configs())
+                                     on_episode=lambda done: progress.put(round_steps),
+                                     snapshots=tuple(snapshots), on_snapshot=saver, **run.task.configs())
     hvac_hrl.save_training(controller, log, folder, run.key)      # atomic; the checkpoint marks the run done
     return run.key, log["wall_time_s"]
 
@@ -373,8 +398,23 @@ def is_trained(run: Run, folder: str) -> bool:
         return False
 
 
+def to_train(runs: list, folder: str) -> list:
+    """The trainings of ``runs`` not yet in ``folder``: each one not trained (it saves its snapshots on the
+    way, those saved already left as they are), and, for one trained already, each of its snapshots that is
+    not, as a training of its own steps (the same training, bit for bit, and shorter than training on)."""
+    todo = []
+    for run in runs:
+        if not is_trained(run, folder):
+            todo.append(run)
+        else:
+            todo += [snapshot for snapshot in snapshot_runs([run]) if not is_trained(snapshot, folder)]
+    return todo
+
+
 def _stale(runs: list, folder: str) -> int:
-    """Checkpoints of these agents, parts and seeds trained by other code or configs (kept, not used)."""
+    """Checkpoints of these agents, parts and seeds trained by other code or configs (kept, not used); the
+    runs' snapshots are theirs."""
+    runs = runs + snapshot_runs(runs)
     keys = {r.key for r in runs}
     prefixes = {f"{r.agent}_{r.part}_seed{r.seed}_" for r in runs}
     found = {os.path.basename(p)[:-4] for p in glob.glob(os.path.join(folder, "*.npz"))}
@@ -421,11 +461,14 @@ def train_all(runs: list, folder: str, jobs: int, profile: registry.Profile) -> 
     Trainings always run in worker processes started with one BLAS thread each (OPENBLAS_NUM_THREADS is
     read when a process imports NumPy), so ``jobs`` trainings use ``jobs`` cores.
     """
-    todo = [r for r in runs if not is_trained(r, folder)]
+    todo = to_train(runs, folder)
     stale = _stale(runs, folder)
     note = f" ({stale} older checkpoints of other code or configs are not used)" if stale else ""
-    print(f"training: {len(runs) - len(todo)} of {len(runs)} agents already in {folder}, "
-          f"{len(todo)} to train{note}")
+    alone = sum(1 for r in todo if r.key not in {run.key for run in runs})
+    snapshots = (f" (and {alone} snapshots of trained agents, each trained alone to its steps)" if alone
+                 else "")
+    print(f"training: {len(runs) - len(todo) + alone} of {len(runs)} agents already in {folder}, "
+          f"{len(todo) - alone} to train{snapshots}{note}")
     if not todo:
         return {}
     print(training_estimate(todo, jobs, profile))
@@ -477,15 +520,19 @@ class _BarProgress:
 
 
 def train_one(run: Run, folder: str) -> dict:
-    """Train one run here, in this process (the --train-run of a printed job line)."""
-    if is_trained(run, folder):
+    """Train one run here, in this process (the --train-run of a printed job line), with its snapshots; if it
+    is trained already, any of its snapshots that is not (to_train)."""
+    todo = to_train([run], folder)
+    if not todo:
         print(f"{run.key} is already trained in {folder}")
-        return {}
-    with tqdm(total=_trained_steps(run.steps, run.config),
-              desc=f"train {run.agent} ({run.part}) seed {run.seed}", unit="step", unit_scale=True) as bar:
-        key, seconds = _train_worker(run, folder, _BarProgress(bar))
-    print(f"trained {key} in {seconds:.0f} s")
-    return {key: seconds}
+    times = {}
+    for each in todo:
+        with tqdm(total=_trained_steps(each.steps, each.config), unit="step", unit_scale=True,
+                  desc=f"train {each.agent} ({each.part}) seed {each.seed}, {each.steps:,} steps") as bar:
+            key, seconds = _train_worker(each, folder, _BarProgress(bar))
+        print(f"trained {key} in {seconds:.0f} s")
+        times[key] = seconds
+    return times
 
 
 # ---------------------------------------------------------------------------
@@ -972,6 +1019,7 @@ def build_results(args, argv, profile, runs, eval_seeds, evals, bounds, studies,
     matrices = {part: score_matrices(evals, runs, part) for part in PARTS}
     summary = {part: claims.summarise(matrices[part]) for part in PARTS}
     judged = claims.judge_claims(matrices["main"], matrices["limited"], logs)
+    limits = physical_limits(summary["main"], bounds["bounds_kwh"], studies)
     return {"command": " ".join(["python reproduce.py"] + list(sys.argv[1:] if argv is None else argv)),
             "profile_name": args.profile, "profile": dataclasses.asdict(profile),
             "task": dataclasses.asdict(args.task), "agents": list(args.agents), "eval_seeds": eval_seeds,
@@ -980,13 +1028,38 @@ def build_results(args, argv, profile, runs, eval_seeds, evals, bounds, studies,
             "reward": dataclasses.asdict(args.task.reward), "reward_changes": dict(args.task.reward_changes),
             "best_scripted_swap_min": max(studies["swap"],
                                           key=lambda row: row["task_return"])["swap_every_min"],
-            "summary": summary, "limits": physical_limits(summary["main"], bounds["bounds_kwh"], studies),
+            "summary": summary, "limits": limits,
+            "budget": budget_curves(evals, runs, limits["best_found_return"]),
             "improvements": claims.improvement_table(matrices["main"], pairs=_energy_pairs()),
             "return_improvements": claims.return_improvements(matrices["main"], pairs=_return_pairs()),
             "reward_studies": studies, "claims": [c.as_dict() for c in judged],
             "controllers": {name: entry["controller"] for name, entry in EXTERNAL.items()},
             # the hash of each one's source ("": none), which names its saved evaluation (for --only)
             "controller_sources": {name: entry["source"] or "" for name, entry in EXTERNAL.items()}}
+
+
+def budget_curves(evals: dict, runs: list, best_found: float) -> dict:
+    """results["budget"], the points of the budget curve (Fig. 14, issue 36): for each agent whose main
+    trainings saved snapshots (Run.snapshots), {env steps trained (registry.trained_steps, as text): the
+    steps asked for, the task return's summary over training seeds and evaluation episodes (claims.summarise:
+    mean and 95% stratified bootstrap interval), the same over ``best_found`` and each seed's mean}, the full
+    training's point last. {} for a run whose profile names no snapshots."""
+    points = {}
+    for run in [r for r in runs if r.part == "main" and r.snapshots] + snapshot_runs(runs):
+        point = points.setdefault(run.agent, {}).setdefault(_trained_steps(run.steps, run.config), {})
+        point[run.seed] = (run.steps, evals[run.key]["episodes"]["task_return"])
+    curves = {}
+    for agent, by_steps in points.items():
+        curves[agent] = {}
+        for steps, seeds in sorted(by_steps.items()):
+            matrix = np.stack([seeds[seed][1] for seed in sorted(seeds)]).astype(float)
+            summary = claims.summarise({agent: {"task_return": matrix}})[agent]
+            mean, low, high = reports.ratio(summary["task_return"], best_found)
+            curves[agent][str(steps)] = {
+                "env_steps": max(asked for asked, _ in seeds.values()), "task_return": summary["task_return"],
+                "over_best_found": {"mean": mean, "ci_low": low, "ci_high": high},
+                "per_seed": [row["task_return"] for row in summary["per_seed"]]}
+    return curves
 
 
 # a --controller's place: P(it > each of these), P(it < them in energy)
@@ -1025,8 +1098,9 @@ def run_pipeline(args, argv):
         print(f"removed {removed} temporary file(s) an interrupted run of this program left in {out}")
     runs, eval_seeds, wall = plan_runs(profile, args.task, args.agents), _eval_seeds(profile), {}
     trained = _stage(wall, "train", lambda: train_all(runs, checkpoints, args.jobs, profile))
-    evals = _stage(wall, "evaluate",
-                   lambda: evaluate_all(runs, args.task, checkpoints, eval_folder, eval_seeds))
+    # the snapshots are trainings of their own steps: evaluated (and cached) as any trained agent is
+    evals = _stage(wall, "evaluate", lambda: evaluate_all(runs + snapshot_runs(runs), args.task, checkpoints,
+                                                          eval_folder, eval_seeds))
     grid = "quick" if args.profile == "quick" else "full"
     # stage 3's key
     saved = {"seeds": eval_seeds, "sim": args.task.configs(), "code": LOADED_CODE["studies"]}

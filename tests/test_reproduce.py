@@ -155,14 +155,14 @@ def test_after_a_code_change_every_training_is_new_and_the_old_ones_are_counted(
     monkeypatch.setitem(reproduce.LOADED_CODE, "training", "changed")
     changed = reproduce.plan_runs(reproduce.profile_of(reproduce.parse_args(["--quick"])))
     assert not any(reproduce.is_trained(r, folder) for r in changed)
-    assert reproduce._stale(changed, folder) == len(changed)
+    assert reproduce._stale(changed, folder) == len(changed) + len(reproduce.snapshot_runs(changed))
 
 
 def test_a_corrupt_evaluation_or_checkpoint_is_reported_and_recomputed(quick_run, capsys):
     results = (quick_run / "results.json").read_bytes()
     evaluation = sorted((quick_run / "eval").glob("hrl_*.npz"))[0]
     evaluation.write_bytes(evaluation.read_bytes()[:100])
-    checkpoint = sorted((quick_run / "checkpoints").glob("dmpo_main_*.npz"))[0]
+    checkpoint = quick_run / "checkpoints" / f"{_dmpo_main().key}.npz"    # not its snapshot's
     checkpoint.write_bytes(checkpoint.read_bytes()[:100])
     bounds = next((quick_run / "eval").glob("bounds_*.json"))      # a saved study (bounds, reward studies)
     bounds.write_text(bounds.read_text()[:5])
@@ -444,7 +444,8 @@ def test_an_agent_registered_at_run_time_is_trained_evaluated_tabled_and_plotted
     flat = [a for a in registry.display_order() if registry.spec(a).family == "flat"]
     assert flat[-1] == "dmpo_twin"                          # its family's last (no display order of its own)
     names = [p.name for p in (tmp_path / "checkpoints").glob("dmpo_twin_*.npz")]
-    assert sorted(n.split("_seed")[0] for n in names) == ["dmpo_twin_limited", "dmpo_twin_main"]   # trained
+    assert sorted(n.split("_seed")[0] for n in names) == ["dmpo_twin_limited", "dmpo_twin_main",  # trained,
+                                                          "dmpo_twin_main"]                      # + snapshot
     assert list((tmp_path / "eval").glob("dmpo_twin_main_seed0_*.npz"))                            # evaluated
     controller = hvac_hrl.load_controller(str((tmp_path / "checkpoints") / sorted(names)[0]))
     assert isinstance(controller, hvac_hrl.FlatController) and controller.learner.config.preset == "dmpo"
@@ -585,7 +586,8 @@ def test_cached_trainings_of_one_reward_are_never_reused_for_another(sibling_run
     trained = 2                                            # HRL's main and limited parts
     assert len(timings["trained_this_run"]) == trained     # retrained, not taken from the alpha_h = 30 runs
     after = {p.name for p in (ten / "checkpoints").glob("*.npz")}
-    assert sibling_runs["before"] < after and len(after - sibling_runs["before"]) == trained
+    snapshots = len(registry.PROFILES["quick"].snapshots)  # saved by HRL's main training on its way
+    assert sibling_runs["before"] < after and len(after - sibling_runs["before"]) == trained + snapshots
     # nor the paper task's evaluations and reward studies, saved in the same eval/ folder
     paper, alpha = (reproduce.read_json(str(f / "results.json")) for f in (sibling_runs["paper"], ten))
     assert len(list((ten / "eval").glob("reward_studies_*.json"))) == 2
@@ -837,8 +839,15 @@ def copied_run(quick_run, tmp_path):
 
 
 def _one(folder, pattern):
-    [path] = sorted(folder.glob(pattern))
+    [path] = sorted(folder.glob(pattern.replace("dmpo_main_*", _dmpo_main().key + "*")))
     return path
+
+
+def _dmpo_main():
+    """The quick profile's main DMPO training of seed 0 (whose files, unlike its snapshot's, the faults
+    below edit: "dmpo_main_*" in a pattern of _one)."""
+    return next(r for r in reproduce.plan_runs(reproduce.profile_of(reproduce.parse_args(["--quick"])))
+                if r.agent == "dmpo" and r.part == "main" and r.seed == 0)
 
 
 def _resign_npz(path, change):

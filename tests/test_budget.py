@@ -1,0 +1,161 @@
+"""The budget curve in the pipeline (issue 36): a profile's snapshot steps, saved by its main trainings as they
+train, each evaluated as the training of its steps, into results.json's "budget" and Fig. 14."""
+import dataclasses
+import json
+import shlex
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pytest
+
+import figures
+import files
+import hvac_hrl
+import registry
+import reproduce
+
+# DMPO alone, one training seed, two evaluation episodes: the smallest run of the quick profile
+SMALL = ["--quick", "--agents", "dmpo", "--train-seeds", "1", "--eval-seeds", "2", "--jobs", "1"]
+SNAPSHOT = registry.PROFILES["quick"].snapshots[0]          # 1,152 env steps: the first of its two rounds
+
+
+def _runs(argv: list) -> list:
+    args = reproduce.parse_args(argv)
+    return reproduce.plan_runs(reproduce.profile_of(args), args.task, args.agents)
+
+
+def _main_run(argv: list):
+    return next(r for r in _runs(argv) if r.part == "main")
+
+
+# ---------------------------------------------------------------------------
+# The profiles and the plan
+# ---------------------------------------------------------------------------
+def test_the_profiles_name_their_snapshot_steps():
+    assert registry.PROFILES["paper"].snapshots == (100_000, 200_000, 400_000, 700_000)
+    assert registry.PROFILES["default"].snapshots == ()                        # the default run is unchanged
+    quick = registry.PROFILES["quick"]
+    assert quick.snapshots and all(s < quick.steps for s in quick.snapshots)
+    as_read = json.loads(json.dumps(dataclasses.asdict(registry.PROFILES["paper"])))   # a list, read back
+    assert registry.Profile(**as_read) == registry.PROFILES["paper"]
+
+
+@pytest.mark.parametrize("snapshots", [(0,), (200, 100), (100, 100), (1.5,), "100", (True,),
+                                       (registry.MAX_STEPS + 1,)])
+def test_bad_snapshot_steps_raise_a_value_error_naming_the_field(snapshots):
+    with pytest.raises(ValueError, match="Profile.snapshots must be increasing distinct env steps"):
+        dataclasses.replace(registry.PROFILES["default"], snapshots=snapshots)
+
+
+def test_a_paper_training_names_its_snapshots_as_the_trainings_of_their_steps():
+    paper, default = _runs(["--profile", "paper"]), _runs([])
+    for run in paper:
+        if run.part == "limited":
+            assert run.snapshots == ()                      # §5.5's 28 days: no budget curve
+            continue
+        assert [s for s, _ in run.snapshots] == [100_000, 200_000, 400_000, 700_000]
+        same = next(r for r in default if (r.agent, r.part, r.seed) == (run.agent, run.part, run.seed))
+        assert dict(run.snapshots)[200_000] == same.key     # the default run's checkpoint, reused
+    assert all(run.snapshots == () for run in default)
+    # a budget cut below a snapshot keeps the snapshots it still passes
+    assert [s for s, _ in _main_run(["--profile", "paper", "--steps", "300000"]).snapshots] == [100_000,
+                                                                                              200_000]
+    snapshot = reproduce.snapshot_runs([_main_run(SMALL)])
+    assert [(r.steps, r.snapshots) for r in snapshot] == [(SNAPSHOT, ())]
+    assert snapshot[0].key == _main_run(SMALL + ["--steps", str(SNAPSHOT)]).key
+
+
+# ---------------------------------------------------------------------------
+# Training: saved on the way, reused when saved, trained alone when only it is missing
+# ---------------------------------------------------------------------------
+def test_a_job_line_saves_the_snapshots_and_a_missing_one_is_trained_alone_bit_for_bit(tmp_path, capsys):
+    reproduce.main(SMALL + ["--out", str(tmp_path), "--print-jobs"])
+    line = next(x for x in capsys.readouterr().out.splitlines() if "_main_" in x)
+    run = _main_run(SMALL)
+    assert shlex.split(line)[-1] == run.key
+    reproduce.main(shlex.split(line)[3:])                   # the job line, run here
+    folder = str(tmp_path / "checkpoints")
+    [(steps, key)] = run.snapshots
+    assert "snapshot at 1,152 env steps: saved" in capsys.readouterr().out
+    assert registry.is_trained(folder, run.key) and registry.is_trained(folder, key)
+    saved = hvac_hrl.checkpoint_arrays(hvac_hrl.load_controller(registry.training_files(folder, key)[0], key))
+    saved = {k: np.array(v) for k, v in saved.items()}
+    for path in registry.training_files(folder, key):
+        (tmp_path / "checkpoints" / path.split("/")[-1]).unlink()
+    reproduce.main(shlex.split(line)[3:])                   # trained already: only its snapshot, alone
+    out = capsys.readouterr().out
+    assert f"trained {key}" in out and f"trained {run.key}" not in out
+    again = hvac_hrl.checkpoint_arrays(hvac_hrl.load_controller(registry.training_files(folder, key)[0], key))
+    assert sorted(again) == sorted(saved)
+    for name in saved:
+        np.testing.assert_array_equal(np.array(again[name]), saved[name], err_msg=name)
+    reproduce.main(shlex.split(line)[3:])
+    assert "is already trained" in capsys.readouterr().out
+
+
+@pytest.fixture(scope="module")
+def budget_run(tmp_path_factory):
+    """A run of the snapshot's steps (--steps 1152), then the quick profile's run in the same --out: the
+    second finds the snapshot's training saved by the first."""
+    out = tmp_path_factory.mktemp("budget") / "results"
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(figures, "FIGURES", {name: figures.FIGURES[name] for name in ("fig3", "fig14")})
+        reproduce.main(SMALL + ["--steps", str(SNAPSHOT), "--out", str(out)])
+        short = reproduce.read_results(str(out / "results.json"))
+        key = _main_run(SMALL + ["--steps", str(SNAPSHOT)]).key
+        saved = (out / "checkpoints" / f"{key}.npz").stat().st_mtime_ns
+        reproduce.main(SMALL + ["--out", str(out)])
+    return {"out": out, "short": short, "key": key, "saved": saved,
+            "results": reproduce.read_results(str(out / "results.json"))}
+
+
+def test_a_saved_snapshot_is_not_trained_again_and_the_curve_has_each_point(budget_run):
+    out, results = budget_run["out"], budget_run["results"]
+    assert (out / "checkpoints" / f"{budget_run['key']}.npz").stat().st_mtime_ns == budget_run["saved"]
+    timings = json.loads((out / "timings.json").read_text())
+    assert budget_run["key"] not in timings["trained_this_run"]
+    assert budget_run["short"]["budget"] == {}             # a run of one budget: no curve
+    curve = results["budget"]["dmpo"]
+    full = registry.trained_steps(registry.PROFILES["quick"].steps, registry.PROFILES["quick"].num_envs)
+    assert list(curve) == [str(SNAPSHOT), str(full)]
+    # the snapshot's point is the evaluation of the S-step training; the last is the run's own summary
+    assert curve[str(SNAPSHOT)]["task_return"] == budget_run["short"]["summary"]["main"]["dmpo"]["task_return"]
+    assert curve[str(full)]["task_return"] == results["summary"]["main"]["dmpo"]["task_return"]
+    best = results["limits"]["best_found_return"]
+    for point in curve.values():
+        assert point["over_best_found"]["mean"] == pytest.approx(point["task_return"]["mean"] / best)
+        assert len(point["per_seed"]) == 1
+
+
+# ---------------------------------------------------------------------------
+# Fig. 14
+# ---------------------------------------------------------------------------
+def _drawn(monkeypatch, results: dict) -> tuple:
+    """Fig. 14 of ``results``: (its texts, its lines' x data)."""
+    seen = {}
+
+    def recording_save(fig, path, layout=True):
+        seen["texts"] = " ".join(t.get_text() for t in fig.findobj(plt.Text))
+        seen["x"] = [list(line.get_xdata()) for ax in fig.axes for line in ax.get_lines()]
+    monkeypatch.setattr(figures, "_save", recording_save)
+    figures.figure14("unused.png", results)
+    return seen["texts"], seen["x"]
+
+
+def test_fig14_draws_each_agent_at_its_trained_steps(budget_run, monkeypatch):
+    texts, xs = _drawn(monkeypatch, budget_run["results"])
+    assert "DMPO (1 seeds)" in texts and "default profile, 202,752 steps" in texts
+    assert [int(SNAPSHOT), 2 * int(SNAPSHOT)] in [[int(x) for x in line] for line in xs]
+
+
+def test_fig14_of_a_run_without_snapshots_says_so(budget_run, monkeypatch):
+    texts, xs = _drawn(monkeypatch, budget_run["short"])
+    assert "no snapshots in this run" in texts and xs == []
+
+
+def test_results_without_a_budget_object_are_refused(budget_run, tmp_path):
+    results = dict(budget_run["results"], budget={"dmpo": {"many": {}}})
+    path = tmp_path / "results.json"
+    reproduce.write_results(str(path), results)
+    with pytest.raises(files.StaleFile, match="budget.dmpo must map env steps to points"):
+        reproduce.read_results(str(path))
