@@ -109,10 +109,19 @@ def figure2(path: str):
     _save(fig, path)
 
 
+FIG3_SHOWN_FROM = 0.2       # Fig. 3's y range is set by the last 80 % of each training (issue 36): the
+                            # first episodes' returns (-10,000 to -30,000) would squeeze the final ones
+                            # (3,400-4,000 on the paper task) into one band
+FIG3_MARGIN = 0.05          # ... plus this share of that range above and below
+
+
 def figure3(path: str, logs: dict):
-    """Episode return against env steps during training, mean and range over training seeds (paper Fig. 3)."""
+    """Episode return against env steps during training, mean and range over training seeds (paper Fig. 3).
+    The y range is that of the last (1 - FIG3_SHOWN_FROM) of each training, so that the final returns can be
+    told apart; the first episodes may leave the axes (the label says so)."""
     fig = Figure(figsize=(7.5, 4.5))
     ax = fig.subplots()
+    shown = []         # the values of the later part of each training, which set the y range
     # every learned agent trained (not the variants)
     for agent in (a for a in _shown(logs) if logs.get(a)):
         curves = logs[agent]
@@ -122,12 +131,20 @@ def figure3(path: str, logs: dict):
                 label=f"{_label(agent)} ({len(curves)} seeds)")
         if len(curves) > 1:
             ax.fill_between(steps, returns.min(axis=0), returns.max(axis=0), color=_color(agent), alpha=0.2)
+        later = steps >= FIG3_SHOWN_FROM * steps[-1]
+        shown += [returns[:, later].min(), returns[:, later].max()] if later.any() else []
+    if shown and np.all(np.isfinite(shown)):
+        low, high = min(shown), max(shown)
+        margin = FIG3_MARGIN * (high - low) or 1.0
+        ax.set_ylim(low - margin, high + margin)
     ax.axvline(EARLY_STEPS, color="grey", linestyle=":", linewidth=1)
     ax.text(EARLY_STEPS, ax.get_ylim()[0], f" {EARLY_STEPS // 1000}k steps", color="grey", fontsize=8,
             va="bottom")
     ax.set_xlabel(f"env steps ({STEP_MIN:g}-minute building-steps)")
-    ax.set_ylabel("episode return (task reward R, 12 h)")
-    ax.set_title("Fig. 3: training episode return (mean; band = range over training seeds)")
+    ax.set_ylabel(f"episode return (task reward R, 12 h)\ny range: the last {1 - FIG3_SHOWN_FROM:.0%} of "
+                  "training; earlier episodes may lie below", fontsize=9)
+    ax.set_title("Fig. 3: training episode return (mean; band = range over training seeds)\nexploring, on "
+                 "training scenarios (Fig. 14: greedy, on the evaluation scenarios)", fontsize=10)
     ax.legend()
     ax.grid(alpha=0.3)
     _save(fig, path)

@@ -19,6 +19,7 @@ import registry
 import sim
 
 EVAL_SEED_BASE = hvac_hrl.EVAL_SEED_BASE
+VALIDATION_WORDS = "validation scenarios, not for reporting"   # what a --validation run's files say of it
 EPISODE_STEPS = registry.EPISODE_STEPS                       # 144 five-minute steps (paper §5.2: 12 hours)
 _label = registry.label                                      # how tables and figures name an agent
 STEP_MIN = sim.PlantConfig().step_s / 60.0                   # 5 minutes a step (paper §3.2)
@@ -108,12 +109,18 @@ def _header(results: dict, timings: dict) -> list:
         f" **A rerun:** it trained {trained} of the {total} trainings and read the others from checkpoints/ "
         "(trained earlier by the same code), so its wall time is not what a fresh run takes; the Timings "
         "section gives each training's own time.")
-    return ["# Results", "",
+    seeds = results["eval_seeds"]
+    scenarios = (f"**validation** scenario seeds ({seeds[0]}..{seeds[-1]}: {VALIDATION_WORDS})"
+                 if results["validation"] else f"held-out scenario seeds ({seeds[0]}..)")
+    title = ["# Results on validation scenarios, not for reporting", "",
+             f"**These are {VALIDATION_WORDS}**: settings are chosen on them (`reproduce.py --validation`); "
+             "no reported table may use them. The evaluation run (without --validation) reports.", ""]
+    return (title if results["validation"] else ["# Results", ""]) + [
             f"Made by `{results['command']}` on {timings['machine']}, {timings['date']}; wall time "
             f"{timings['wall_time_s']['total']:.0f} s.{rerun} Plant `{task['plant_name']}`, "
             f"{task['chillers']} chillers, n_d = {task['n_desired']}, {_reward_words(results)}. Each learned "
             f"agent trained on {profile['steps']:,} env steps with {profile['train_seeds']} training "
-            f"seed(s); evaluated on {profile['eval_seeds']} held-out scenario seeds ({EVAL_SEED_BASE}..). "
+            f"seed(s); evaluated on {profile['eval_seeds']} {scenarios}. "
             "Means over episodes and training seeds. Energy / optimal: the energy as a multiple of the "
             "energy-optimal controller's (perfect knowledge, one hand-over). Return / best found: the task "
             "return as a fraction of the best found's "
@@ -310,11 +317,36 @@ def results_markdown(results: dict, timings: dict) -> str:
               "|---" * (len(TABLE) + 3) + "|"]
     lines += [_row(agent, main[agent], limits) for agent in registry.display_order() if agent in main]
     lines += _references_markdown(limits) + _intervals_markdown(results) + ablation_markdown(results)
-    lines += _limited_markdown(results)
+    lines += _budget_markdown(results) + _limited_markdown(results)
     lines += _claims_markdown(results["claims"], results.get("profile_name", "default"),
                               registry.Profile(**results["profile"]))
     lines += _studies_markdown(results["reward_studies"], sim.RewardConfig(**results["reward"]))
     return "\n".join(lines + _timings_markdown(timings)) + "\n"
+
+
+def _budget_markdown(results: dict) -> list:
+    """The budget curve's table (results["budget"], Fig. 14): each agent's return / best found at each
+    snapshot's env steps, mean [95% interval over training seeds and episodes]; none for a run without
+    snapshots."""
+    budget = results["budget"]
+    if not budget:
+        return []
+    steps = sorted({int(s) for points in budget.values() for s in points})
+    lines = ["", "## Return against the training budget (Fig. 14)", "",
+             "Task return / best found of each training's snapshots (the training of that many env steps, "
+             "evaluated greedily on the same scenarios), mean [95% interval over training seeds and "
+             "episodes]; the columns are the env steps really trained (whole rounds of episodes).", "",
+             "| agent | " + " | ".join(f"{s:,}" for s in steps) + " |", "|---" * (len(steps) + 1) + "|"]
+    for agent in (a for a in registry.display_order() if a in budget):
+        cells = [budget[agent].get(str(s)) for s in steps]
+        lines.append(f"| {registry.label(agent)} | " + " | ".join(
+            "" if c is None else _interval(c["over_best_found"], "{:.2f}") for c in cells) + " |")
+    return lines
+
+
+def _interval(stats: dict, form: str) -> str:
+    """``mean [low, high]`` of a summary's interval, each number in ``form``."""
+    return f"{form.format(stats['mean'])} [{form.format(stats['ci_low'])}, {form.format(stats['ci_high'])}]"
 
 
 def _studies_markdown(studies: dict, reward: sim.RewardConfig) -> list:

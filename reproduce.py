@@ -84,6 +84,13 @@ import sim
 PARTS = registry.PARTS                       # limited: the 28-day agents of paper §5.5
 EVAL_SEED_BASE = hvac_hrl.EVAL_SEED_BASE     # evaluation scenarios are seeds 10,000.. ;
                                              # training draws its own
+# Validation scenarios (--validation): seeds 20,000.., on which settings are chosen (issue 34's best shot).
+# No reported table may use them: what is chosen on a seed is not then measured on it. A validation run
+# writes into its own folder (validation*/, never a results*/ folder) and its results.json and RESULTS.md
+# say "validation scenarios, not for reporting"; its cached evaluations, bounds and studies are keyed by
+# their seeds, so none is shared with an evaluation run.
+VALIDATION_SEED_BASE = 20_000
+VALIDATION_WORDS = reports.VALIDATION_WORDS
 EPISODE_STEPS = registry.EPISODE_STEPS                       # 144 five-minute steps (paper §5.2: 12 hours)
 EVALUATION_CODE = registry.TRAINING_CODE + ("baselines.py",)   # what determines an evaluation
 STUDIES_CODE = ("sim.py", "baselines.py", "optimum.py")   # ... and the bounds and reward studies, with
@@ -186,6 +193,10 @@ def check_results(results: dict):
         checks.check(isinstance(row["x"], str) and isinstance(row["y"], str), "return_improvements: x, y")
         _check_numbers("return_improvements", row, ("p_x_higher", "ci_low", "ci_high"))
     checks.check(isinstance(results["command"], str), "command must be text")
+    checks.check(isinstance(results["validation"], bool), "validation must be true or false")
+    base = VALIDATION_SEED_BASE if results["validation"] else EVAL_SEED_BASE
+    checks.check(seeds == list(range(base, base + len(seeds))),
+                 f"eval_seeds must be {len(seeds)} seeds from {base:,} (validation: {results['validation']})")
     checks.check(isinstance(results["budget"], dict), "budget must be an object")
     for agent, points in results["budget"].items():
         checks.check(isinstance(points, dict) and all(k.isdigit() for k in points),
@@ -1023,6 +1034,8 @@ def build_results(args, argv, profile, runs, eval_seeds, evals, bounds, studies,
     return {"command": " ".join(["python reproduce.py"] + list(sys.argv[1:] if argv is None else argv)),
             "profile_name": args.profile, "profile": dataclasses.asdict(profile),
             "task": dataclasses.asdict(args.task), "agents": list(args.agents), "eval_seeds": eval_seeds,
+            # True: evaluated on the validation scenarios (VALIDATION_SEED_BASE..), not for reporting
+            "validation": bool(args.validation),
             "code": dict(LOADED_CODE),
             "sim": args.task.configs(), "configs": {r.key: r.config for r in runs},
             "reward": dataclasses.asdict(args.task.reward), "reward_changes": dict(args.task.reward_changes),
@@ -1096,7 +1109,8 @@ def run_pipeline(args, argv):
     removed = files.remove_stale_tmp(out, checkpoints, eval_folder)
     if removed:
         print(f"removed {removed} temporary file(s) an interrupted run of this program left in {out}")
-    runs, eval_seeds, wall = plan_runs(profile, args.task, args.agents), _eval_seeds(profile), {}
+    runs, wall = plan_runs(profile, args.task, args.agents), {}
+    eval_seeds = _eval_seeds(profile, args.validation)
     trained = _stage(wall, "train", lambda: train_all(runs, checkpoints, args.jobs, profile))
     # the snapshots are trainings of their own steps: evaluated (and cached) as any trained agent is
     evals = _stage(wall, "evaluate", lambda: evaluate_all(runs + snapshot_runs(runs), args.task, checkpoints,
@@ -1143,6 +1157,9 @@ def _print_summary(args, profile, results: dict, wall: dict, paths: list, siblin
     names = [os.path.basename(p) for p in paths]
     print(f"figures: {os.path.dirname(paths[0])}/ ({names[0]} .. {names[-1]}); tables and claims: "
           f"{args.out}/RESULTS.md (across tasks: {args.out}/TASKS.md); numbers: {args.out}/results.json")
+    if results["validation"]:
+        print(f"evaluated on the {VALIDATION_WORDS} (seeds {results['eval_seeds'][0]:,}.."
+              f"{results['eval_seeds'][-1]:,})")
     mark, reason = (reports.smoke_test_mark(args.profile, profile),
                     reports.smoke_test_reason(args.profile, profile))
     if mark:
@@ -1199,6 +1216,12 @@ def _parser() -> argparse.ArgumentParser:
     add("--agents", default="main",
         help=f"comma-separated learned agents to train and evaluate, from {_agent_groups()} (default: main, "
              "the paper's agents); claims about missing agents are 'not judged'")
+    add("--validation", action="store_true",
+        help=f"evaluate on the validation scenarios, seeds {VALIDATION_SEED_BASE:,}.. (those on which "
+             "settings are chosen), not the evaluation seeds: results.json and RESULTS.md say "
+             f"'{VALIDATION_WORDS}'; into a folder of its own (default: validation/ for the paper's task, "
+             "validation_<plant>...[_<reward>]/ otherwise), which an evaluation run refuses, as a "
+             "--validation run refuses an evaluation run's")
     add("--eval-seeds", type=int, default=None,
         help=f"evaluation episodes per agent, scenario seeds {EVAL_SEED_BASE:,}.., "
              f"1..{registry.MAX_EVAL_SEEDS:,} (default: the profile's)")
@@ -1300,7 +1323,10 @@ def parse_args(argv=None):
     except ValueError as error:
         parser.error(str(error))
     args.task = Task(args.plant, args.chillers, args.n_desired, tuple(changes.items()))
-    args.out = args.out if args.out is not None else args.task.default_out()
+    default_out = args.task.default_out()
+    if args.validation:      # validation/, validation_<...>/: never a results*/ folder of Fig. 11's siblings
+        default_out = "validation" + default_out[len("results"):]
+    args.out = args.out if args.out is not None else default_out
     if args.controller is not None:
         try:
             register_controller(args.controller, args.task)
@@ -1316,8 +1342,28 @@ def profile_of(args) -> registry.Profile:
     return dataclasses.replace(registry.PROFILES[args.profile], **overrides)
 
 
-def _eval_seeds(profile: registry.Profile) -> list:
-    return list(range(EVAL_SEED_BASE, EVAL_SEED_BASE + profile.eval_seeds))
+def _eval_seeds(profile: registry.Profile, validation: bool = False) -> list:
+    """The scenario seeds a run evaluates on: the profile's number of them from EVAL_SEED_BASE, or from
+    VALIDATION_SEED_BASE for a --validation run."""
+    base = VALIDATION_SEED_BASE if validation else EVAL_SEED_BASE
+    return list(range(base, base + profile.eval_seeds))
+
+
+def check_scenarios(out: str, validation: bool):
+    """Stop before any work if ``out`` holds the results.json of the other kind of run (an evaluation run's
+    in a --validation run's folder, or the reverse): the two are never mixed in one folder. A results.json
+    that cannot be read is left to the run (replaced, as any file of ours)."""
+    path = os.path.join(out, "results.json")
+    if not os.path.isfile(path):
+        return
+    try:
+        saved = bool(read_results(path)["validation"])
+    except files.StaleFile:
+        return
+    if saved != validation:
+        kinds = {True: f"a --validation run's ({VALIDATION_WORDS})", False: "an evaluation run's"}
+        sys.exit(f"error: {out} holds {kinds[saved]} results.json; this is {kinds[validation][:-2]}: give it "
+                 "a folder of its own (--out)")
 
 
 def print_jobs(args):
@@ -1400,6 +1446,7 @@ def main(argv=None):
             if args.train_run:
                 train_named_run(args)
             else:
+                check_scenarios(args.out, args.validation)
                 status = run_pipeline(args, argv)
     except KeyboardInterrupt as stop:
         stopped = stop.status if isinstance(stop, files.Terminated) else 130

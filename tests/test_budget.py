@@ -1,5 +1,6 @@
-"""The budget curve in the pipeline (issue 36): a profile's snapshot steps, saved by its main trainings as they
-train, each evaluated as the training of its steps, into results.json's "budget" and Fig. 14."""
+"""The budget curve in the pipeline (issue 36): a profile's snapshot steps, saved by its main trainings as
+they train, each evaluated as the training of its steps, into results.json's "budget" and Fig. 14; and
+Fig. 3's y range, set by the later part of training (issue 36, item 6)."""
 import dataclasses
 import json
 import shlex
@@ -119,7 +120,8 @@ def test_a_saved_snapshot_is_not_trained_again_and_the_curve_has_each_point(budg
     full = registry.trained_steps(registry.PROFILES["quick"].steps, registry.PROFILES["quick"].num_envs)
     assert list(curve) == [str(SNAPSHOT), str(full)]
     # the snapshot's point is the evaluation of the S-step training; the last is the run's own summary
-    assert curve[str(SNAPSHOT)]["task_return"] == budget_run["short"]["summary"]["main"]["dmpo"]["task_return"]
+    short = budget_run["short"]["summary"]["main"]["dmpo"]
+    assert curve[str(SNAPSHOT)]["task_return"] == short["task_return"]
     assert curve[str(full)]["task_return"] == results["summary"]["main"]["dmpo"]["task_return"]
     best = results["limits"]["best_found_return"]
     for point in curve.values():
@@ -159,3 +161,31 @@ def test_results_without_a_budget_object_are_refused(budget_run, tmp_path):
     reproduce.write_results(str(path), results)
     with pytest.raises(files.StaleFile, match="budget.dmpo must map env steps to points"):
         reproduce.read_results(str(path))
+
+
+# ---------------------------------------------------------------------------
+# Fig. 3: the final returns told apart
+# ---------------------------------------------------------------------------
+def _log(start: float, end: float, seed: int) -> dict:
+    """A training log whose return climbs from ``start`` to ``end`` over 50 rounds of 4,608 steps."""
+    steps = np.arange(1, 51) * 4608
+    returns = end + (start - end) * np.exp(-steps / 20_000.0) + seed
+    return {"env_steps": steps.tolist(), "episode_return": returns.tolist()}
+
+
+def test_fig3_sets_its_y_range_by_the_last_80_percent_of_training(monkeypatch):
+    seen = {}
+
+    def recording_save(fig, path, layout=True):
+        seen["ylim"], seen["ylabel"] = fig.axes[0].get_ylim(), fig.axes[0].get_ylabel()
+    monkeypatch.setattr(figures, "_save", recording_save)
+    logs = {"dmpo": [_log(-30_000.0, 3_400.0, s) for s in range(2)],
+            "hrl": [_log(-10_000.0, 3_900.0, s) for s in range(2)]}
+    figures.figure3("unused.png", logs)
+    low, high = seen["ylim"]
+    later = [r for curves in logs.values() for c in curves
+             for x, r in zip(c["env_steps"], c["episode_return"]) if x >= 0.2 * c["env_steps"][-1]]
+    assert low <= min(later) and high >= max(later)                # every later point is on the axes
+    assert high - low < 1.2 * (max(later) - min(later))            # and they fill them
+    assert low > -10_000.0                                          # the first episodes leave them
+    assert "the last 80% of training; earlier episodes may lie below" in seen["ylabel"]

@@ -162,7 +162,7 @@ def test_a_corrupt_evaluation_or_checkpoint_is_reported_and_recomputed(quick_run
     results = (quick_run / "results.json").read_bytes()
     evaluation = sorted((quick_run / "eval").glob("hrl_*.npz"))[0]
     evaluation.write_bytes(evaluation.read_bytes()[:100])
-    checkpoint = quick_run / "checkpoints" / f"{_dmpo_main().key}.npz"    # not its snapshot's
+    checkpoint = quick_run / "checkpoints" / f"{_main().key}.npz"    # not its snapshot's
     checkpoint.write_bytes(checkpoint.read_bytes()[:100])
     bounds = next((quick_run / "eval").glob("bounds_*.json"))      # a saved study (bounds, reward studies)
     bounds.write_text(bounds.read_text()[:5])
@@ -839,15 +839,20 @@ def copied_run(quick_run, tmp_path):
 
 
 def _one(folder, pattern):
-    [path] = sorted(folder.glob(pattern.replace("dmpo_main_*", _dmpo_main().key + "*")))
+    """The one file of ``pattern``; "<agent>_main_*" in it: the quick profile's main training of that agent
+    (_main), not its snapshot's."""
+    for agent in registry.learned_agents("main"):
+        if f"{agent}_main_*" in pattern:
+            pattern = pattern.replace(f"{agent}_main_*", _main(agent).key + "*")
+    [path] = sorted(folder.glob(pattern))
     return path
 
 
-def _dmpo_main():
-    """The quick profile's main DMPO training of seed 0 (whose files, unlike its snapshot's, the faults
-    below edit: "dmpo_main_*" in a pattern of _one)."""
+def _main(agent: str = "dmpo"):
+    """The quick profile's main training of ``agent``, seed 0 (its files, not its snapshot's, are edited by
+    the faults below)."""
     return next(r for r in reproduce.plan_runs(reproduce.profile_of(reproduce.parse_args(["--quick"])))
-                if r.agent == "dmpo" and r.part == "main" and r.seed == 0)
+                if r.agent == agent and r.part == "main" and r.seed == 0)
 
 
 def _resign_npz(path, change):
@@ -1094,3 +1099,66 @@ def test_a_bad_controller_exits_2_before_any_work(monkeypatch, capsys, controlle
     with pytest.raises(SystemExit) as stop:
         reproduce.parse_args(["--quick", "--controller", controller])
     assert stop.value.code == 2 and words in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------------
+# Validation scenarios (--validation): seeds no reported table uses, in files of their own
+# ---------------------------------------------------------------------------
+SMALL = ["--quick", "--agents", "dmpo", "--train-seeds", "1", "--eval-seeds", "2", "--jobs", "1"]
+
+
+@pytest.fixture(scope="module")
+def validation_runs(tmp_path_factory):
+    """An evaluation run, then a --validation run in a folder holding a copy of its checkpoints and eval/."""
+    root = tmp_path_factory.mktemp("validation")
+    evaluation, validation = root / "results", root / "validation"
+    with drawing_only("fig1", "fig4"):
+        reproduce.main(SMALL + ["--out", str(evaluation)])
+        for saved in ("checkpoints", "eval"):
+            shutil.copytree(evaluation / saved, validation / saved)
+        copied = {p.name for p in (validation / "eval").iterdir()}
+        reproduce.main(SMALL + ["--validation", "--out", str(validation)])
+    return {"evaluation": evaluation, "validation": validation, "copied": copied}
+
+
+def test_a_validation_run_evaluates_on_the_validation_seeds_into_its_own_files(validation_runs):
+    evaluation, validation = validation_runs["evaluation"], validation_runs["validation"]
+    results = reproduce.read_results(str(validation / "results.json"))
+    assert results["validation"] is True and results["eval_seeds"] == [20_000, 20_001]
+    assert reproduce.read_results(str(evaluation / "results.json"))["eval_seeds"] == [10_000, 10_001]
+    assert json.loads((validation / "timings.json").read_text())["trained_this_run"] == {}   # same trainings
+    # every evaluation, bound and study computed again, none of the evaluation run's read
+    new = {p.name for p in (validation / "eval").iterdir()} - validation_runs["copied"]
+    fixed = registry.fixed_agents()
+    assert {name.split("_")[0] for name in new} >= {"dmpo", "bounds", "reward", *fixed}
+    assert len(new) == len({name for name in validation_runs["copied"] if not name.startswith(".")})
+    report = (validation / "RESULTS.md").read_text()
+    assert report.startswith("# Results on validation scenarios, not for reporting")
+    assert "**validation** scenario seeds (20000..20001: validation scenarios, not for reporting)" in report
+    report = (evaluation / "RESULTS.md").read_text()
+    assert "not for reporting" not in report and "held-out scenario seeds (10000..)" in report
+
+
+def test_validation_and_evaluation_results_are_never_mixed_in_one_folder(validation_runs, capsys,
+                                                                         monkeypatch):
+    monkeypatch.setattr(reproduce, "train_all", lambda *a, **k: pytest.fail("trained"))
+    for folder, flags, words in ((validation_runs["validation"], [], "holds a --validation run's"),
+                                 (validation_runs["evaluation"], ["--validation"],
+                                  "holds an evaluation run's")):
+        with pytest.raises(SystemExit, match=words):
+            reproduce.main(SMALL + flags + ["--out", str(folder)])
+    # --only draws a validation folder from its validation evaluations, computing nothing
+    monkeypatch.setattr(reproduce.baselines, "evaluate", lambda *a, **k: pytest.fail("evaluated"))
+    reproduce.main(["--only", "fig4", "--out", str(validation_runs["validation"])])
+    assert "redrew" in capsys.readouterr().out
+    assert reproduce.parse_args(["--validation"]).out == "validation"
+    assert (reproduce.parse_args(["--validation", "--plant", "realistic", "--reward", "alpha_h=10"]).out
+            == "validation_realistic_alpha_h10")
+
+
+def test_results_whose_seeds_are_not_those_of_their_kind_are_refused(validation_runs, tmp_path):
+    results = reproduce.read_results(str(validation_runs["validation"] / "results.json"))
+    path = str(tmp_path / "results.json")
+    reproduce.write_results(path, dict(results, validation=False))      # validation seeds, called evaluation
+    with pytest.raises(files.StaleFile, match="eval_seeds must be 2 seeds from 10,000"):
+        reproduce.read_results(path)
