@@ -674,7 +674,8 @@ def figure14(path: str, results: dict):
             fontsize=8, va="bottom", rotation=90)
     ax.set_xscale("log")
     ax.set_xlabel(f"env steps trained ({STEP_MIN:g}-minute building-steps, log scale)")
-    ax.set_ylabel("task return / best found (evaluation scenarios)")
+    scenarios = reports.VALIDATION_WORDS if results.get("validation") else "evaluation scenarios"
+    ax.set_ylabel(f"task return / best found ({scenarios})")
     ax.set_title(f"Fig. 14 (ours): return against training budget, task {_task_label(results)}\n"
                  "(greedy agents; mean, band = 95% interval over training seeds and episodes)", fontsize=10)
     ax.legend(fontsize=8)

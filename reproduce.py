@@ -5,7 +5,9 @@ survive noise.
     python reproduce.py --quick                   # = --profile quick: the same pipeline in about a minute
     python reproduce.py --plant realistic         # the whole reproduction on the realistic start-up plant
     python reproduce.py --plant realistic --reward alpha_h=10   # ... with another balance weight
-    python reproduce.py --profile paper --agents hrl,dmpo   # the paper's 1M-step budget, two agents
+    python reproduce.py --profile paper --agents hrl,dmpo   # the paper's 1M-step budget, two agents, each
+                                                  # saved at 100k..700k on its way: the budget curve (Fig. 14)
+    python reproduce.py --validation              # evaluate on the validation scenarios (choosing settings)
     python reproduce.py --agents ablation         # the variants of the HRL diagnosis (registry.py)
     python reproduce.py --controller mymodule:make   # your own controller beside ours, same seeds and claims
     python reproduce.py --print-jobs              # one shell line per training, for a cluster scheduler
@@ -18,9 +20,11 @@ the controllers that do not learn and every metric
 the reports (reports.py: RESULTS.md, TASKS.md). What main() does, in the order this file defines it:
     (1) plan and train: every learned agent of the registry's main group (or those --agents names) on the
         same env-step budget, and the limited-data agents of §5.5 (28 simulated days), each for several
-        training seeds; in parallel processes, resumable;
-    (2) evaluate each, the fixed agents (HBP, the energy-optimal controller) and any --controller on
-        held-out scenario seeds; the energy lower bound of each seed;
+        training seeds; in parallel processes, resumable; a profile's snapshot steps (Profile.snapshots)
+        saved by each main training on its way, each the training of that many steps;
+    (2) evaluate each (the snapshots too: the budget curve), the fixed agents (HBP, the energy-optimal
+        controller) and any --controller on held-out scenario seeds (with --validation, the validation
+        seeds, not for reporting); the energy lower bound of each seed;
     (3) reward studies, no learning: scripted swap schedules, the best chiller schedule and the upper bound
         on any controller's return (optimum.best_schedule_return, return_upper_bound), and the sensitivity
         of the scripted optimum to start-up physics and to the balance weight (Fig. 10);
