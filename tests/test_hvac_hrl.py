@@ -376,7 +376,8 @@ def test_profiles_hold_reproduces_budgets():
     assert config.learner == config.hla_learner == {"min_replay": 256}
     config, steps = hvac_hrl.training_config("marl", "quick", "limited")
     assert steps == quick.steps == 2 * 8 * 144 and config.learner == registry.QUICK_LEARNER
-    assert paper.steps == 1_000_000 and dataclasses.replace(paper, steps=default.steps) == default
+    assert paper.steps == 1_000_000 and paper.snapshots   # saved on the way at snapshots
+    assert dataclasses.replace(paper, steps=default.steps, snapshots=()) == default
     # the HLA never updates more often than the level below it
     slow = dataclasses.replace(default, limited_updates_per_step=0.5)
     assert hvac_hrl.training_config("hrl", slow, "limited")[0].hla_updates_per_step == 0.5
