@@ -1181,7 +1181,9 @@ def _agent_groups() -> str:
 
 
 def _parser() -> argparse.ArgumentParser:
-    profiles = ", ".join(f"{name} ({p.steps:,} steps, {p.train_seeds} training seeds)"
+    saved = lambda p: (f", saved on the way at {', '.join(f'{s:,}' for s in p.snapshots)} for Fig. 14"
+                       if p.snapshots else "")
+    profiles = ", ".join(f"{name} ({p.steps:,} steps{saved(p)}, {p.train_seeds} training seeds)"
                          for name, p in registry.PROFILES.items())
     parser = argparse.ArgumentParser(
         description="Reproduce every figure of Wong et al. (2022, arXiv:2209.08112), "
