@@ -198,9 +198,11 @@ def check_results(results: dict):
         _check_numbers("return_improvements", row, ("p_x_higher", "ci_low", "ci_high"))
     checks.check(isinstance(results["command"], str), "command must be text")
     checks.check(isinstance(results["validation"], bool), "validation must be true or false")
-    base = VALIDATION_SEED_BASE if results["validation"] else EVAL_SEED_BASE
-    checks.check(seeds == list(range(base, base + len(seeds))),
-                 f"eval_seeds must be {len(seeds)} seeds from {base:,} (validation: {results['validation']})")
+    validating = [VALIDATION_SEED_BASE <= x < VALIDATION_SEED_BASE + registry.MAX_EVAL_SEEDS for x in seeds]
+    checks.check(all(validating) if results["validation"] else not any(validating),
+                 f"eval_seeds of a {'validation' if results['validation'] else 'reported'} run must "
+                 f"{'' if results['validation'] else 'not '}be validation seeds ({VALIDATION_SEED_BASE:,}.."
+                 f"{VALIDATION_SEED_BASE + registry.MAX_EVAL_SEEDS - 1:,})")
     checks.check(isinstance(results["budget"], dict), "budget must be an object")
     for agent, points in results["budget"].items():
         checks.check(isinstance(points, dict) and all(k.isdigit() for k in points),

@@ -1160,5 +1160,10 @@ def test_results_whose_seeds_are_not_those_of_their_kind_are_refused(validation_
     results = reproduce.read_results(str(validation_runs["validation"] / "results.json"))
     path = str(tmp_path / "results.json")
     reproduce.write_results(path, dict(results, validation=False))      # validation seeds, called evaluation
-    with pytest.raises(files.StaleFile, match="eval_seeds must be 2 seeds from 10,000"):
+    with pytest.raises(files.StaleFile, match=r"eval_seeds of a reported run must not be validation seeds "
+                                              r"\(20,000..29,999\)"):
+        reproduce.read_results(path)
+    evaluation = reproduce.read_results(str(validation_runs["evaluation"] / "results.json"))
+    reproduce.write_results(path, dict(evaluation, validation=True))     # evaluation seeds, called validation
+    with pytest.raises(files.StaleFile, match="eval_seeds of a validation run must be validation seeds"):
         reproduce.read_results(path)
