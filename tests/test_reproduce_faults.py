@@ -217,8 +217,8 @@ def test_hvac_hrl_on_a_full_disk_ends_in_one_line(tmp_path, monkeypatch):
     def full(controller, log, folder, key):
         raise OSError(errno.ENOSPC, "No space left on device", os.path.join(folder, key + ".npz"))
     monkeypatch.setattr(hvac_hrl, "save_training", full)
-    monkeypatch.setattr(sys, "argv", ["hvac_hrl.py", "--agent", "dmpo", "--profile", "quick", "--steps", "144",
-                                      "--out", str(tmp_path / "out"), "--eval-seeds", "0"])
+    monkeypatch.setattr(sys, "argv", ["hvac_hrl.py", "--agent", "dmpo", "--profile", "quick", "--steps",
+                                      "144", "--out", str(tmp_path / "out"), "--eval-seeds", "0"])
     with pytest.raises(SystemExit) as stop:
         hvac_hrl.run_command_line()
     assert str(stop.value).startswith(f"error: cannot write {tmp_path / 'out'}/dmpo_main_seed0_"), stop.value
