@@ -1224,12 +1224,6 @@ def _parser() -> argparse.ArgumentParser:
     add("--agents", default="main",
         help=f"comma-separated learned agents to train and evaluate, from {_agent_groups()} (default: main, "
              "the paper's agents); claims about missing agents are 'not judged'")
-    add("--validation", action="store_true",
-        help=f"evaluate on the validation scenarios, seeds {VALIDATION_SEED_BASE:,}.. (those on which "
-             "settings are chosen), not the evaluation seeds: results.json and RESULTS.md say "
-             f"'{VALIDATION_WORDS}'; into a folder of its own (default: validation/ for the paper's task, "
-             "validation_<plant>...[_<reward>]/ otherwise), which an evaluation run refuses, as a "
-             "--validation run refuses an evaluation run's")
     add("--eval-seeds", type=int, default=None,
         help=f"evaluation episodes per agent, scenario seeds {EVAL_SEED_BASE:,}.., "
              f"1..{registry.MAX_EVAL_SEEDS:,} (default: the profile's)")
@@ -1247,7 +1241,8 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _add_job_flags(add):
-    """The flags that pick the job rather than the task: redraw, your own controller, a cluster's lines."""
+    """The flags that pick the job rather than the task: redraw, your own controller, the validation
+    scenarios, a cluster's lines."""
     add("--only", default=None,
         help=f"comma-separated figures to redraw ({', '.join(figures.FIGURES)}) from the saved results and "
              "checkpoints in --out, without training or evaluating; takes no other flag but --out")
@@ -1259,6 +1254,12 @@ def _add_job_flags(add):
              "reset(seed) and act(obs, info) (as baselines' controllers have) or a policy function of the "
              "observation; checked on one step before any work (baselines.controller_from); one that fails "
              "later is named with the seed and step, and the run writes its results without it, status 1")
+    add("--validation", action="store_true",
+        help=f"evaluate on the validation scenarios, seeds {VALIDATION_SEED_BASE:,}.. (those on which "
+             "settings are chosen), not the evaluation seeds: results.json and RESULTS.md say "
+             f"'{VALIDATION_WORDS}'; into a folder of its own (default: validation/ for the paper's task, "
+             "validation_<plant>...[_<reward>]/ otherwise), which an evaluation run refuses, as a "
+             "--validation run refuses an evaluation run's")
     add("--print-jobs", action="store_true",
         help="print one shell command per training of this profile and task, and exit: run the lines "
              "anywhere that shares --out (a SLURM array, GNU parallel), then run this command without "

@@ -308,8 +308,10 @@ def _spawned(parent: int) -> list:
 
 
 def _start_training(out) -> subprocess.Popen:
-    process = subprocess.Popen([sys.executable, "reproduce.py", "--quick", "--agents", "ddpg",
-                                "--train-seeds", "1", "--out", str(out), "--jobs", "1"], cwd=ROOT,
+    # 10 rounds of --quick's 8 buildings: a training of seconds even on an idle machine, so that the pool's
+    # manager and worker are seen alive (one round was over before a loaded machine's ps saw them)
+    process = subprocess.Popen([sys.executable, "reproduce.py", "--quick", "--agents", "ddpg", "--steps",
+                                "11520", "--train-seeds", "1", "--out", str(out), "--jobs", "1"], cwd=ROOT,
                                stdout=subprocess.PIPE,
                                stderr=subprocess.PIPE, text=True, start_new_session=True,
                                env=dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1"))
