@@ -303,22 +303,27 @@ def _left_in_group(group: int, wait_s: float = 15.0) -> list:
 
 def _spawned(parent: int) -> list:
     """The processes ``parent`` has spawned (multiprocessing's spawn_main: the pool's manager and workers)."""
-    listed = subprocess.run(["ps", "--ppid", str(parent), "-o", "args="], capture_output=True, text=True)
+    listed = subprocess.run(["ps", "-ww", "--ppid", str(parent), "-o", "args="], capture_output=True,
+                            text=True)   # -ww: the whole command line (ps cuts it at 80 columns off a tty)
     return [row for row in listed.stdout.splitlines() if "spawn_main" in row]
 
 
-def _start_training(out) -> subprocess.Popen:
+def _start_training(tmp_path) -> subprocess.Popen:
+    """A real run into tmp_path/run, returned once it prints "training:"; its stderr goes to
+    tmp_path/stderr.txt (a pipe nobody reads fills up and blocks the run: warnings and the progress bar)."""
     # 10 rounds of --quick's 8 buildings: a training of seconds even on an idle machine, so that the pool's
     # manager and worker are seen alive (one round was over before a loaded machine's ps saw them)
+    stderr = open(tmp_path / "stderr.txt", "w")
     process = subprocess.Popen([sys.executable, "reproduce.py", "--quick", "--agents", "ddpg", "--steps",
-                                "11520", "--train-seeds", "1", "--out", str(out), "--jobs", "1"], cwd=ROOT,
-                               stdout=subprocess.PIPE,
-                               stderr=subprocess.PIPE, text=True, start_new_session=True,
+                                "11520", "--train-seeds", "1", "--out", str(tmp_path / "run"), "--jobs", "1"],
+                               cwd=ROOT, stdout=subprocess.PIPE, stderr=stderr, text=True,
+                               start_new_session=True,
                                env=dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1"))
+    stderr.close()
     for line in process.stdout:
         if line.startswith("training:"):
             return process
-    raise AssertionError(process.stderr.read())
+    raise AssertionError((tmp_path / "stderr.txt").read_text())
 
 
 def test_a_sigkill_of_the_main_process_while_the_pool_spawns_leaves_no_process(tmp_path):
@@ -337,10 +342,11 @@ def test_a_sighup_stops_a_run_as_sigterm_does(tmp_path):
     """SIGHUP (the terminal closed) killed the main process alone and left its pool orphaned."""
     process = _start_training(tmp_path)
     deadline = time.time() + 60
-    while not list((tmp_path / "checkpoints").glob("*.npz")) and time.time() < deadline:
+    while not list((tmp_path / "run" / "checkpoints").glob("*.npz")) and time.time() < deadline:
         time.sleep(0.1)                    # training: the pool is up
     process.send_signal(signal.SIGHUP)
-    _, err = process.communicate(timeout=60)
+    process.communicate(timeout=60)
+    err = (tmp_path / "stderr.txt").read_text()
     assert process.returncode == 129, err
     assert err.strip().splitlines()[-1] == "interrupted; rerun the same command to resume", err
     assert "Traceback" not in err, err
