@@ -1,5 +1,6 @@
 """Every figure of a run, in one registry, :data:`FIGURES`: the paper's Figs. 1-9, then ours (what the reward
-prefers, the tasks side by side, inside HRL, the variants of HRL, return against the training budget).
+prefers, the tasks side by side, inside HRL, the variants of HRL, return against the training budget in
+core-seconds and in env steps).
 
 A figure is one :class:`FigureSpec`: its name (``reproduce.py --only``), its file and how it is drawn from a
 :class:`FigureInputs` (everything a figure may read: the task, results.json's content, training logs,
@@ -144,7 +145,7 @@ def figure3(path: str, logs: dict):
     ax.set_ylabel(f"episode return (task reward R, 12 h)\ny range: the last {1 - FIG3_SHOWN_FROM:.0%} of "
                   "training; earlier episodes may lie below", fontsize=9)
     ax.set_title("Fig. 3: training episode return (mean; band = range over training seeds)\nexploring, on "
-                 "training scenarios (Fig. 14: greedy, on the evaluation scenarios)", fontsize=10)
+                 "training scenarios (Fig. 15: greedy, on the evaluation scenarios)", fontsize=10)
     ax.legend()
     ax.grid(alpha=0.3)
     _save(fig, path)
@@ -643,43 +644,82 @@ DEFAULT_BUDGET = registry.trained_steps(registry.PROFILES["default"].steps,
                                         registry.PROFILES["default"].num_envs)   # 202,752: 44 rounds of 32
 
 
-def figure14(path: str, results: dict):
-    """Fig. 14 (ours; issue 36's budget curve): the greedy agents' task return / best found on the evaluation
-    scenarios against the env steps they were trained for (log axis, the steps really trained), from each
-    training's snapshots (results["budget"]): mean and 95% interval over training seeds and episodes, the
-    bracket [best found, upper bound] as a band, the default profile's budget marked."""
+def _budget_axes(results: dict, title: str):
+    """(figure, axes, budget points) of a budget curve (Figs. 14-15); the axes hold the bracket [best found,
+    upper bound] as a band and the best found as a line. (figure, None, {}) with the axes off and a line
+    saying so for a run without snapshots."""
     fig = Figure(figsize=(8, 5))
     ax = fig.subplots()
     budget, limits = results.get("budget") or {}, results["limits"]
     if not budget:
         ax.set_axis_off()
-        ax.text(0.0, 0.5, "no snapshots in this run: its profile saves none (registry.Profile.snapshots;\n"
-                          "python reproduce.py --profile paper saves 100k, 200k, 400k and 700k of its 1M)",
-                fontsize=11)
-        return _save(fig, path)
+        ax.text(0.0, 0.5, f"{title}: no snapshots in this run: its profile saves none (registry.Profile."
+                          "snapshots;\npython reproduce.py --profile paper saves 100k, 200k, 400k and 700k "
+                          "of its 1M)", fontsize=10)
+        return fig, None, {}
     upper = limits.get("best_over_bound")
     ax.axhspan(1.0, 1.0 / upper if upper else 1.0, color="grey", alpha=0.2,
                label="[best found, upper bound]" if upper else None)
     ax.axhline(1.0, color="black", linestyle="--", linewidth=1, label="best found")
-    for agent in (a for a in registry.display_order() if a in budget):
-        steps = np.array([int(s) for s in budget[agent]])
-        points = [budget[agent][s]["over_best_found"] for s in budget[agent]]
-        mean = np.array([p["mean"] for p in points])
-        seeds = len(next(iter(budget[agent].values()))["per_seed"])
-        ax.plot(steps, mean, "o-", color=_color(agent), label=f"{_label(agent)} ({seeds} seeds)")
-        ax.fill_between(steps, [p["ci_low"] for p in points], [p["ci_high"] for p in points],
-                        color=_color(agent), alpha=0.2)
-    ax.axvline(DEFAULT_BUDGET, color="grey", linestyle=":", linewidth=1)
-    ax.text(DEFAULT_BUDGET, ax.get_ylim()[0], f" default profile, {DEFAULT_BUDGET:,} steps", color="grey",
-            fontsize=8, va="bottom", rotation=90)
-    ax.set_xscale("log")
-    ax.set_xlabel(f"env steps trained ({STEP_MIN:g}-minute building-steps, log scale)")
     scenarios = reports.VALIDATION_WORDS if results.get("validation") else "evaluation scenarios"
     ax.set_ylabel(f"task return / best found ({scenarios})")
-    ax.set_title(f"Fig. 14 (ours): return against training budget, task {_task_label(results)}\n"
-                 "(greedy agents; mean, band = 95% interval over training seeds and episodes)", fontsize=10)
-    ax.legend(fontsize=8)
+    ax.set_title(f"{title}, task {_task_label(results)}\n(greedy agents; mean, band = 95% interval over "
+                 "training seeds and episodes)", fontsize=10)
+    ax.set_xscale("log")
     ax.grid(alpha=0.3, which="both")
+    return fig, ax, budget
+
+
+def _budget_agents(budget: dict):
+    """(agent, its points in env-step order, its number of training seeds) of each agent of ``budget``, in
+    display order."""
+    for agent in (a for a in registry.display_order() if a in budget):
+        points = list(budget[agent].values())
+        yield agent, points, len(points[0]["per_seed"])
+
+
+def figure14(path: str, results: dict):
+    """Fig. 14 (ours; issue 34's cost curve): the greedy agents' task return / best found on the evaluation
+    scenarios against the core-seconds their training took (log axis; results["budget"]'s core_seconds: the
+    mean over training seeds of each snapshot's log wall_time_s, one process on one core), a line per agent
+    through its snapshots: mean and 95% interval over training seeds and episodes as a band, the range of the
+    seeds' core-seconds as horizontal bars; the bracket [best found, upper bound] as a band."""
+    fig, ax, budget = _budget_axes(results, "Fig. 14 (ours): return against training core-seconds")
+    for agent, points, seeds in _budget_agents(budget):
+        seconds = np.array([p["core_seconds"]["mean"] for p in points])
+        ranges = np.array([[min(p["core_seconds"]["per_seed"]), max(p["core_seconds"]["per_seed"])]
+                           for p in points])
+        spread = np.clip([seconds - ranges[:, 0], ranges[:, 1] - seconds], 0.0, None)   # (2, points)
+        mean = np.array([p["over_best_found"]["mean"] for p in points])
+        ax.errorbar(seconds, mean, xerr=spread, fmt="o-", color=_color(agent), capsize=2, elinewidth=0.8,
+                    label=f"{_label(agent)} ({seeds} seeds)")
+        ax.fill_between(seconds, [p["over_best_found"]["ci_low"] for p in points],
+                        [p["over_best_found"]["ci_high"] for p in points], color=_color(agent), alpha=0.2)
+    if ax is not None:
+        ax.set_xlabel("training core-seconds (s on one core, mean over training seeds; bars: their range; "
+                      "log scale)")
+        ax.legend(fontsize=8)
+    _save(fig, path)
+
+
+def figure15(path: str, results: dict):
+    """Fig. 15 (ours; issue 36's budget curve): the greedy agents' task return / best found on the evaluation
+    scenarios against the env steps they were trained for (log axis, the steps really trained), from each
+    training's snapshots (results["budget"]): mean and 95% interval over training seeds and episodes, the
+    bracket [best found, upper bound] as a band, the default profile's budget marked."""
+    fig, ax, budget = _budget_axes(results, "Fig. 15 (ours): return against training env steps")
+    for agent, points, seeds in _budget_agents(budget):
+        steps = np.array([int(s) for s in budget[agent]])
+        ax.plot(steps, [p["over_best_found"]["mean"] for p in points], "o-", color=_color(agent),
+                label=f"{_label(agent)} ({seeds} seeds)")
+        ax.fill_between(steps, [p["over_best_found"]["ci_low"] for p in points],
+                        [p["over_best_found"]["ci_high"] for p in points], color=_color(agent), alpha=0.2)
+    if ax is not None:
+        ax.axvline(DEFAULT_BUDGET, color="grey", linestyle=":", linewidth=1)
+        ax.text(DEFAULT_BUDGET, ax.get_ylim()[0], f" default profile, {DEFAULT_BUDGET:,} steps", color="grey",
+                fontsize=8, va="bottom", rotation=90)
+        ax.set_xlabel(f"env steps trained ({STEP_MIN:g}-minute building-steps, log scale)")
+        ax.legend(fontsize=8)
     _save(fig, path)
 
 
@@ -740,7 +780,9 @@ FIGURES = {spec.name: spec for spec in (
     FigureSpec("fig12", "inside_hrl", lambda p, d: figure12(p, d.logs, d.seed_evals, d.task.reward),
                "HRL's training logs and the evaluations of its seeds"),
     FigureSpec("fig13", "hrl_variants", lambda p, d: figure13(p, d.results), "the summary of HRL's variants"),
-    FigureSpec("fig14", "budget", lambda p, d: figure14(p, d.results), "the evaluated snapshots (budget)"),
+    FigureSpec("fig14", "core_seconds", lambda p, d: figure14(p, d.results),
+               "the evaluated snapshots and their trainings' core-seconds (budget)"),
+    FigureSpec("fig15", "budget", lambda p, d: figure15(p, d.results), "the evaluated snapshots (budget)"),
 )}
 
 

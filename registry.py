@@ -262,7 +262,7 @@ class Profile:
                                        # measured agent's rate on this project's machine, rounded up
     snapshots: tuple = ()            # env steps below ``steps`` at which a main training also saves itself
                                      # (hvac_hrl.train's snapshots): each the training of that many steps,
-                                     # evaluated as one, for the budget curve (Fig. 14, issue 36); () none
+                                     # evaluated as one, for the budget curves (Figs. 14-15); () none
 
     def __post_init__(self):
         f = "Profile."

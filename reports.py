@@ -263,7 +263,7 @@ def _claims_markdown(judged: list, profile_name: str = "default",
               "| claim | verdict | rule | measured: estimate [95% interval] |", "|---|---|---|---|"]
     for claim in judged:
         shown = claim["conditions"]
-        spec = next(s for s in claims.CLAIMS if s.id == claim["id"])
+        spec = _spec(claim)
         if spec.others:      # C8: the conditions of the agent it is about; the note says where the others lie
             own = {check.of(spec.agents[0]).quantity() for check in spec.checks}
             shown = [c for c in shown if c["quantity"] in own]
@@ -320,27 +320,100 @@ def results_markdown(results: dict, timings: dict) -> str:
     lines += _budget_markdown(results) + _limited_markdown(results)
     lines += _claims_markdown(results["claims"], results.get("profile_name", "default"),
                               registry.Profile(**results["profile"]))
+    lines += _budget_claims_markdown(results)
     lines += _studies_markdown(results["reward_studies"], sim.RewardConfig(**results["reward"]))
     return "\n".join(lines + _timings_markdown(timings)) + "\n"
 
 
 def _budget_markdown(results: dict) -> list:
-    """The budget curve's table (results["budget"], Fig. 14): each agent's return / best found at each
-    snapshot's env steps, mean [95% interval over training seeds and episodes]; none for a run without
-    snapshots."""
+    """The budget curves' table (results["budget"], Figs. 14 and 15): each agent's return / best found at
+    each snapshot's env steps, mean [95% interval over training seeds and episodes], and the core-seconds its
+    training took to get there (mean over training seeds); none for a run without snapshots."""
     budget = results["budget"]
     if not budget:
         return []
     steps = sorted({int(s) for points in budget.values() for s in points})
-    lines = ["", "## Return against the training budget (Fig. 14)", "",
+    lines = ["", "## Return against the training budget (Figs. 14 and 15)", "",
              "Task return / best found of each training's snapshots (the training of that many env steps, "
              "evaluated greedily on the same scenarios), mean [95% interval over training seeds and "
-             "episodes]; the columns are the env steps really trained (whole rounds of episodes).", "",
+             "episodes], and after it the core-seconds that training took to get there (its log's wall time, "
+             "one process on one core; mean over training seeds); the columns are the env steps really "
+             "trained (whole rounds of episodes).", "",
              "| agent | " + " | ".join(f"{s:,}" for s in steps) + " |", "|---" * (len(steps) + 1) + "|"]
     for agent in (a for a in registry.display_order() if a in budget):
         cells = [budget[agent].get(str(s)) for s in steps]
-        lines.append(f"| {registry.label(agent)} | " + " | ".join(
-            "" if c is None else _interval(c["over_best_found"], "{:.2f}") for c in cells) + " |")
+        shown = ["" if c is None else f"{_interval(c['over_best_found'], '{:.2f}')} · "
+                 f"{c['core_seconds']['mean']:,.0f} s" for c in cells]
+        lines.append(f"| {registry.label(agent)} | " + " | ".join(shown) + " |")
+    return lines
+
+
+def _spec(claim: dict) -> claims.ClaimSpec:
+    return next(s for s in claims.CLAIMS if s.id == claim["id"])
+
+
+def _key_check(spec: claims.ClaimSpec) -> claims.Check:
+    """The condition a claim's row of the budget table names: its first, about the agent it is about (C8:
+    HRL's, not the others')."""
+    return spec.checks[0].of(spec.agents[0]) if spec.others else spec.checks[0]
+
+
+def _number(x: float) -> str:
+    """A claim's estimate in a budget cell: three significant digits, whole numbers from 1,000 up."""
+    return f"{x:,.0f}" if abs(x) >= 1000 else f"{x:.3g}"
+
+
+def _budget_claim_cell(claim: dict) -> str:
+    """A claim at one budget: its verdict, the estimate [95% interval] of the condition its row names, and
+    the condition the verdict rests on (the first whose own verdict is the claim's) where that is another;
+    C8's note instead (where the agents lie)."""
+    spec = _spec(claim)
+    own = {check.of(spec.agents[0]).quantity() for check in spec.checks} if spec.others else None
+    shown = [c for c in claim["conditions"] if own is None or c["quantity"] in own]
+    if not shown:
+        return claim["verdict"]
+    number = lambda c: f"{_number(c['estimate'])} [{_number(c['interval'][0])}, {_number(c['interval'][1])}]"
+    key = next(c for c in shown if c["quantity"] == _key_check(spec).quantity())
+    rests_on = key if spec.others else next((c for c in shown if c["verdict"] == claim["verdict"]), key)
+    cell = f"**{claim['verdict']}** {number(key)}"
+    if rests_on is not key:
+        cell += f" (on {rests_on['quantity']}: {number(rests_on)})"
+    return cell + (f" ({claim['note']})" if spec.others else "")
+
+
+def _budget_claims_markdown(results: dict) -> list:
+    """The claims at each budget (results["budget_claims"], issue 36 item 4): a row per claim and per P(X > Y)
+    in task return, a column per env-step budget asked for, the full training's last (the tables above);
+    none for a run without snapshots."""
+    judged = results["budget_claims"]
+    if not judged:
+        return []
+    steps = sorted(judged, key=int)
+    head = " | ".join(f"{int(s):,}" for s in steps)
+    reason = smoke_test_reason(results.get("profile_name", "default"), registry.Profile(**results["profile"]))
+    lines = ["", "## The claims at each budget", ""]
+    if reason:
+        lines += [f"**{reason[0].upper() + reason[1:]}: these verdicts only show that the pipeline runs.**",
+                  ""]
+    lines += ["The claims above and the P(X > Y) in task return, judged again on the evaluations of each "
+              "snapshot (`reproduce.budget_claims`): the columns are the env steps each training was asked "
+              "for, the last the full training's (the tables above). C8's limited part and C1's training "
+              "returns at 100,000 steps are the full run's at every budget; a claim about an agent without "
+              "a snapshot at a budget is not judged there. A cell: the verdict, the estimate [95% interval] "
+              "of the quantity the row names, and the condition the verdict rests on where that is another.",
+              "", f"| claim | quantity, rule | {head} |", "|---" * (len(steps) + 2) + "|"]
+    for claim in judged[steps[-1]]["claims"]:
+        at = [next(c for c in judged[s]["claims"] if c["id"] == claim["id"]) for s in steps]
+        lines.append(f"| {claim['id']} | {_key_check(_spec(claim)).rule()} | "
+                     + " | ".join(_budget_claim_cell(c) for c in at) + " |")
+    lines += ["", f"| P(X > Y) in task return | {head} |", "|---" * (len(steps) + 1) + "|"]
+    for row in judged[steps[-1]]["return_improvements"]:
+        pair = (row["x"], row["y"])
+        cells = [next((r for r in judged[s]["return_improvements"] if (r["x"], r["y"]) == pair), None)
+                 for s in steps]
+        lines.append(f"| P({_label(row['x'])} > {_label(row['y'])}) | " + " | ".join(
+            "not judged" if c is None else f"{c['p_x_higher']:.2f} [{c['ci_low']:.2f}, {c['ci_high']:.2f}]"
+            for c in cells) + " |")
     return lines
 
 

@@ -6,7 +6,7 @@ survive noise.
     python reproduce.py --plant realistic         # the whole reproduction on the realistic start-up plant
     python reproduce.py --plant realistic --reward alpha_h=10   # ... with another balance weight
     python reproduce.py --profile paper --agents hrl,dmpo   # the paper's 1M-step budget, two agents, each
-                                                  # saved at 100k..700k on its way: the budget curve (Fig. 14)
+                                                  # saved at 100k..700k on its way: budget curves, Figs. 14-15
     python reproduce.py --validation              # evaluate on the validation scenarios (choosing settings)
     python reproduce.py --agents ablation         # the variants of the HRL diagnosis (registry.py)
     python reproduce.py --controller mymodule:make   # your own controller beside ours, same seeds and claims
@@ -151,6 +151,15 @@ def _check_numbers(where: str, values: dict, names):
                      f"{where}.{name} must be a number, got {value!r}")
 
 
+def _check_return_improvements(where: str, rows):
+    """ValueError unless ``rows`` are P(X > Y) rows: two agents' names, the probability and its interval."""
+    checks.check(isinstance(rows, list) and all(isinstance(x, dict) for x in rows),
+                 f"{where} must be a list of objects")
+    for row in rows:
+        checks.check(isinstance(row["x"], str) and isinstance(row["y"], str), f"{where}: x, y")
+        _check_numbers(where, row, ("p_x_higher", "ci_low", "ci_high"))
+
+
 def check_results(results: dict):
     """ValueError (or KeyError, TypeError) unless ``results`` has what --only, Fig. 11 and TASKS.md read: the
     task, profile, agents, evaluation seeds and controllers of the run, its references (limits), a summary
@@ -193,9 +202,7 @@ def check_results(results: dict):
     for name in ("claims", "return_improvements", "improvements"):
         checks.check(isinstance(results[name], list) and all(isinstance(x, dict) for x in results[name]),
                      f"{name} must be a list of objects")
-    for row in results["return_improvements"]:
-        checks.check(isinstance(row["x"], str) and isinstance(row["y"], str), "return_improvements: x, y")
-        _check_numbers("return_improvements", row, ("p_x_higher", "ci_low", "ci_high"))
+    _check_return_improvements("return_improvements", results["return_improvements"])
     checks.check(isinstance(results["command"], str), "command must be text")
     checks.check(isinstance(results["validation"], bool), "validation must be true or false")
     validating = [VALIDATION_SEED_BASE <= x < VALIDATION_SEED_BASE + registry.MAX_EVAL_SEEDS for x in seeds]
@@ -210,6 +217,35 @@ def check_results(results: dict):
         for steps, point in points.items():
             for name in ("task_return", "over_best_found"):
                 _check_numbers(f"budget.{agent}.{steps}.{name}", point[name], ("mean", "ci_low", "ci_high"))
+            _check_core_seconds(f"budget.{agent}.{steps}", point)
+    _check_budget_claims(results["budget_claims"])
+
+
+def _check_core_seconds(where: str, point: dict):
+    """ValueError unless a budget point's core_seconds holds one training's core-seconds (>= 0) per training
+    seed of its per_seed, and their mean."""
+    seconds = point["core_seconds"]
+    _check_numbers(f"{where}.core_seconds", seconds, ("mean",))
+    per_seed = seconds["per_seed"]
+    checks.check(isinstance(per_seed, list) and isinstance(point["per_seed"], list)
+                 and len(per_seed) == len(point["per_seed"]) >= 1
+                 and all(checks.is_real(x) and x >= 0 for x in per_seed)
+                 and math.isclose(seconds["mean"], float(np.mean(per_seed)), rel_tol=1e-9),
+                 f"{where}.core_seconds must hold each training seed's core-seconds (>= 0) and their mean")
+
+
+def _check_budget_claims(budget_claims: dict):
+    """ValueError unless results["budget_claims"] maps env steps to the claims (an id and a verdict each) and
+    the probabilities P(X > Y) judged at that budget."""
+    checks.check(isinstance(budget_claims, dict) and all(k.isdigit() for k in budget_claims),
+                 "budget_claims must map env steps to the claims judged there")
+    verdicts = (claims.HOLDS, claims.FAILS, claims.UNSURE, claims.NOT_JUDGED)
+    for steps, judged in budget_claims.items():
+        checks.check(isinstance(judged["claims"], list) and all(
+            isinstance(c, dict) and isinstance(c["id"], str) and c["verdict"] in verdicts
+            for c in judged["claims"]), f"budget_claims.{steps}.claims must be claims with a verdict")
+        _check_return_improvements(f"budget_claims.{steps}.return_improvements",
+                                   judged["return_improvements"])
 
 
 # ---------------------------------------------------------------------------
@@ -1010,6 +1046,15 @@ def _logs(runs: list, checkpoints: str, part: str = "main") -> dict:
     return logs
 
 
+def training_core_seconds(runs: list, checkpoints: str) -> dict:
+    """{training key: the core-seconds it took (its log's wall_time_s: one process on one core, s >= 0)} for
+    ``runs`` and their snapshots (snapshot_runs: each snapshot's log is the training of its steps'), each log
+    read back under its key and checked (hvac_hrl.check_log)."""
+    return {run.key: files.read_keyed_json(registry.training_files(checkpoints, run.key)[1], run.key,
+                                           hvac_hrl.check_log)["wall_time_s"]
+            for run in runs + snapshot_runs(runs)}
+
+
 def _seed_evals(evals: dict, runs: list) -> dict:
     """Per learned agent, the evaluations of its main runs in training-seed order (Fig. 12)."""
     out = {}
@@ -1031,8 +1076,10 @@ def _first_seed_evals(evals: dict, runs: list) -> dict:
 # ---------------------------------------------------------------------------
 # Stage 6: results.json (results only) and the pipeline
 # ---------------------------------------------------------------------------
-def build_results(args, argv, profile, runs, eval_seeds, evals, bounds, studies, logs) -> dict:
-    """Everything results.json holds: results only, so the same command gives the same bytes."""
+def build_results(args, argv, profile, runs, eval_seeds, evals, bounds, studies, logs,
+                  core_seconds: dict) -> dict:
+    """Everything results.json holds: results only, so the same command gives the same bytes (the same
+    checkpoints: ``core_seconds``, training_core_seconds, is what their logs say the trainings took)."""
     matrices = {part: score_matrices(evals, runs, part) for part in PARTS}
     summary = {part: claims.summarise(matrices[part]) for part in PARTS}
     judged = claims.judge_claims(matrices["main"], matrices["limited"], logs)
@@ -1048,7 +1095,8 @@ def build_results(args, argv, profile, runs, eval_seeds, evals, bounds, studies,
             "best_scripted_swap_min": max(studies["swap"],
                                           key=lambda row: row["task_return"])["swap_every_min"],
             "summary": summary, "limits": limits,
-            "budget": budget_curves(evals, runs, limits["best_found_return"]),
+            "budget": budget_curves(evals, runs, limits["best_found_return"], core_seconds),
+            "budget_claims": budget_claims(evals, runs, matrices["limited"], logs),
             "improvements": claims.improvement_table(matrices["main"], pairs=_energy_pairs()),
             "return_improvements": claims.return_improvements(matrices["main"], pairs=_return_pairs()),
             "reward_studies": studies, "claims": [c.as_dict() for c in judged],
@@ -1057,16 +1105,18 @@ def build_results(args, argv, profile, runs, eval_seeds, evals, bounds, studies,
             "controller_sources": {name: entry["source"] or "" for name, entry in EXTERNAL.items()}}
 
 
-def budget_curves(evals: dict, runs: list, best_found: float) -> dict:
-    """results["budget"], the points of the budget curve (Fig. 14, issue 36): for each agent whose main
-    trainings saved snapshots (Run.snapshots), {env steps trained (registry.trained_steps, as text): the
-    steps asked for, the task return's summary over training seeds and evaluation episodes (claims.summarise:
-    mean and 95% stratified bootstrap interval), the same over ``best_found`` and each seed's mean}, the full
-    training's point last. {} for a run whose profile names no snapshots."""
+def budget_curves(evals: dict, runs: list, best_found: float, core_seconds: dict) -> dict:
+    """results["budget"], the points of the budget curves (Fig. 15 against env steps, Fig. 14 against
+    core-seconds; issues 36 and 34): for each agent whose main trainings saved snapshots (Run.snapshots),
+    {env steps trained (registry.trained_steps, as text): the steps asked for, the task return's summary over
+    training seeds and evaluation episodes (claims.summarise: mean and 95% stratified bootstrap interval), the
+    same over ``best_found``, each seed's mean, and the core-seconds each seed's training took to get there
+    (``core_seconds`` of its key, training_core_seconds) with their mean}, the full training's point last.
+    {} for a run whose profile names no snapshots."""
     points = {}
     for run in [r for r in runs if r.part == "main" and r.snapshots] + snapshot_runs(runs):
         point = points.setdefault(run.agent, {}).setdefault(_trained_steps(run.steps, run.config), {})
-        point[run.seed] = (run.steps, evals[run.key]["episodes"]["task_return"])
+        point[run.seed] = (run.steps, evals[run.key]["episodes"]["task_return"], core_seconds[run.key])
     curves = {}
     for agent, by_steps in points.items():
         curves[agent] = {}
@@ -1074,11 +1124,37 @@ def budget_curves(evals: dict, runs: list, best_found: float) -> dict:
             matrix = np.stack([seeds[seed][1] for seed in sorted(seeds)]).astype(float)
             summary = claims.summarise({agent: {"task_return": matrix}})[agent]
             mean, low, high = reports.ratio(summary["task_return"], best_found)
+            seconds = [float(seeds[seed][2]) for seed in sorted(seeds)]
             curves[agent][str(steps)] = {
-                "env_steps": max(asked for asked, _ in seeds.values()), "task_return": summary["task_return"],
+                "env_steps": max(asked for asked, _, _ in seeds.values()),
+                "task_return": summary["task_return"],
                 "over_best_found": {"mean": mean, "ci_low": low, "ci_high": high},
-                "per_seed": [row["task_return"] for row in summary["per_seed"]]}
+                "per_seed": [row["task_return"] for row in summary["per_seed"]],
+                "core_seconds": {"per_seed": seconds, "mean": float(np.mean(seconds))}}
     return curves
+
+
+def budget_claims(evals: dict, runs: list, limited: dict, logs: dict) -> dict:
+    """results["budget_claims"] (issue 36, item 4): for a run whose main trainings saved snapshots, at each
+    env-step budget asked for (the snapshots' and the full training's, as text, ascending) the claims
+    (claims.judge_claims, as results["claims"]) and P(X > Y) in task return (the pipeline's return pairs, as
+    results["return_improvements"]), judged on the main agents' evaluations at that budget: each snapshot of
+    that many steps in place of its full training; the limited part's score matrices (``limited``) and the
+    training logs (``logs``, C1's returns at 100k steps) as they are. An agent without a training of that
+    many steps is left out there, so a claim about it is "not judged". At the full training's budget these
+    are results["claims"] and results["return_improvements"] exactly. {} for a run without snapshots."""
+    if not any(run.snapshots for run in runs):
+        return {}
+    at = {}
+    main = [run for run in runs if run.part == "main"]
+    for run in main + snapshot_runs(main):
+        at.setdefault(run.steps, []).append(run)
+    out = {}
+    for steps in sorted(at):
+        matrices = score_matrices(evals, at[steps], "main")
+        out[str(steps)] = {"claims": [c.as_dict() for c in claims.judge_claims(matrices, limited, logs)],
+                           "return_improvements": claims.return_improvements(matrices, pairs=_return_pairs())}
+    return out
 
 
 # a --controller's place: P(it > each of these), P(it < them in energy)
@@ -1130,9 +1206,9 @@ def run_pipeline(args, argv):
     studies = _stage(wall, "reward studies", lambda: cached_json(
         eval_folder, "reward_studies", dict(saved, grid=grid),
         lambda: reward_studies(eval_seeds, args.task, grid), check_studies))
-    logs = _logs(runs, checkpoints)
+    logs, core_seconds = _logs(runs, checkpoints), training_core_seconds(runs, checkpoints)
     results = _stage(wall, "statistics", lambda: build_results(args, argv, profile, runs, eval_seeds, evals,
-                                                                bounds, studies, logs))
+                                                                bounds, studies, logs, core_seconds))
     tasks, sibling_lines = sibling_tasks(out, results)
     write_results(os.path.join(out, "results.json"), results)
     inputs = figures.FigureInputs(args.task, results, logs, _first_seed_evals(evals, runs), tuple(tasks),
@@ -1142,8 +1218,7 @@ def run_pipeline(args, argv):
     timings = {"date": time.strftime("%Y-%m-%d"),
                "machine": _machine(),
                "versions": _versions(), "wall_time_s": wall, "trained_this_run": trained,
-               "training_wall_time_s": {r.key: read_json(registry.training_files(checkpoints, r.key)[1])[
-                   "wall_time_s"] for r in runs}}
+               "training_wall_time_s": {r.key: core_seconds[r.key] for r in runs}}
     files.write_json(os.path.join(out, "timings.json"), timings)
     files.write_text(os.path.join(out, "RESULTS.md"), reports.results_markdown(results, timings))
     files.write_text(os.path.join(out, "TASKS.md"), reports.tasks_markdown(tasks))
@@ -1183,7 +1258,7 @@ def _agent_groups() -> str:
 
 
 def _parser() -> argparse.ArgumentParser:
-    saved = lambda p: (f", saved on the way at {', '.join(f'{s:,}' for s in p.snapshots)} for Fig. 14"
+    saved = lambda p: (f", saved on the way at {', '.join(f'{s:,}' for s in p.snapshots)} for Figs. 14 and 15"
                        if p.snapshots else "")
     profiles = ", ".join(f"{name} ({p.steps:,} steps{saved(p)}, {p.train_seeds} training seeds)"
                          for name, p in registry.PROFILES.items())
