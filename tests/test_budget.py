@@ -1,6 +1,8 @@
-"""The budget curve in the pipeline (issue 36): a profile's snapshot steps, saved by its main trainings as
-they train, each evaluated as the training of its steps, into results.json's "budget" and Fig. 14; and
-Fig. 3's y range, set by the later part of training (issue 36, item 6)."""
+"""The budget curves in the pipeline (issues 36 and 34): a profile's snapshot steps, saved by its main
+trainings as they train, each evaluated as the training of its steps, with the core-seconds its log says it
+took, into results.json's "budget", Fig. 15 (against env steps) and Fig. 14 (against core-seconds); the
+claims and P(X > Y) judged at each budget ("budget_claims"); and Fig. 3's y range, set by the later part of
+training (issue 36, item 6)."""
 import dataclasses
 import json
 import shlex
@@ -9,6 +11,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 
+import claims
 import figures
 import files
 import hvac_hrl
@@ -99,12 +102,15 @@ def budget_run(tmp_path_factory):
     """A run of the snapshot's steps (--steps 1152), then the quick profile's run in the same --out: the
     second finds the snapshot's training saved by the first."""
     out = tmp_path_factory.mktemp("budget") / "results"
+    every = dict(figures.FIGURES)
+    only = lambda names: {name: every[name] for name in names}
     with pytest.MonkeyPatch.context() as patch:
-        patch.setattr(figures, "FIGURES", {name: figures.FIGURES[name] for name in ("fig3", "fig14")})
+        patch.setattr(figures, "FIGURES", only(("fig3",)))
         reproduce.main(SMALL + ["--steps", str(SNAPSHOT), "--out", str(out)])
         short = reproduce.read_results(str(out / "results.json"))
         key = _main_run(SMALL + ["--steps", str(SNAPSHOT)]).key
         saved = (out / "checkpoints" / f"{key}.npz").stat().st_mtime_ns
+        patch.setattr(figures, "FIGURES", only(("fig3", "fig14", "fig15")))
         reproduce.main(SMALL + ["--out", str(out)])
     return {"out": out, "short": short, "key": key, "saved": saved,
             "results": reproduce.read_results(str(out / "results.json"))}
@@ -129,30 +135,111 @@ def test_a_saved_snapshot_is_not_trained_again_and_the_curve_has_each_point(budg
         assert len(point["per_seed"]) == 1
 
 
+def test_each_point_carries_the_core_seconds_its_trainings_log_says(budget_run):
+    folder, curve = str(budget_run["out"] / "checkpoints"), budget_run["results"]["budget"]["dmpo"]
+    full = registry.trained_steps(registry.PROFILES["quick"].steps, registry.PROFILES["quick"].num_envs)
+    for steps, key in ((SNAPSHOT, budget_run["key"]), (full, _main_run(SMALL).key)):
+        wall = hvac_hrl.load_training(folder, key)[1]["wall_time_s"]
+        assert curve[str(steps)]["core_seconds"] == {"per_seed": [wall], "mean": wall}
+    assert curve[str(SNAPSHOT)]["core_seconds"] != curve[str(full)]["core_seconds"]   # two trainings' own
+
+
 # ---------------------------------------------------------------------------
-# Fig. 14
+# The claims at each budget
 # ---------------------------------------------------------------------------
-def _drawn(monkeypatch, results: dict) -> tuple:
-    """Fig. 14 of ``results``: (its texts, its lines' x data)."""
+def test_the_claims_at_the_full_budget_are_the_main_claims_and_results_md_tables_them(budget_run):
+    results = budget_run["results"]
+    judged = results["budget_claims"]
+    assert list(judged) == [str(SNAPSHOT), str(registry.PROFILES["quick"].steps)]
+    text = lambda value: json.dumps(value, sort_keys=True)      # NaN == NaN as text
+    assert text(judged[str(registry.PROFILES["quick"].steps)]["claims"]) == text(results["claims"])
+    assert (text(judged[str(registry.PROFILES["quick"].steps)]["return_improvements"])
+            == text(results["return_improvements"]))
+    assert [c["id"] for c in judged[str(SNAPSHOT)]["claims"]] == [c.id for c in claims.CLAIMS]
+    assert budget_run["short"]["budget_claims"] == {}          # a run of one budget: none
+    report = (budget_run["out"] / "RESULTS.md").read_text(encoding="utf-8")
+    section = report.split("## The claims at each budget")[1].split("\n## ")[0]
+    assert f"| claim | quantity, rule | {SNAPSHOT:,} | 2,304 |" in section
+    c7 = next(c for c in results["claims"] if c["id"] == "C7")         # HBP's: judged at every budget
+    assert section.count(f"**{c7['verdict']}** {c7['conditions'][0]['estimate']:.3g}") == 2
+
+
+def _evaluations(runs: list, rng: np.random.Generator, episodes: int = 4) -> dict:
+    """Made-up evaluations of ``runs``, their snapshots and the fixed agents: each metric a claim reads."""
+    metrics = sorted({c.metric for spec in claims.CLAIMS for c in spec.checks if c.metric} | {"task_return"})
+    names = [r.key for r in runs + reproduce.snapshot_runs(runs)] + list(registry.fixed_agents())
+    return {name: {"episodes": {m: rng.uniform(0.0, 10.0, episodes) for m in metrics}} for name in names}
+
+
+def test_a_budget_judges_the_snapshots_there_and_leaves_an_agent_without_one_not_judged():
+    runs = _runs(["--quick", "--agents", "dmpo,hrl", "--train-seeds", "2"])
+    runs = [dataclasses.replace(r, snapshots=()) if r.agent == "dmpo" else r for r in runs]   # HRL's only
+    evals = _evaluations(runs, np.random.default_rng(3))
+    logs = {a: [{"env_steps": [1152, 2304], "episode_return": [float(s), 2.0 * s]} for s in range(1, 3)]
+            for a in ("dmpo", "hrl")}
+    limited = reproduce.score_matrices(evals, runs, "limited")
+    judged = reproduce.budget_claims(evals, runs, limited, logs)
+    full = reproduce.score_matrices(evals, runs, "main")
+    assert [c["verdict"] for c in judged["2304"]["claims"]] == [
+        c.verdict for c in claims.judge_claims(full, limited, logs)]
+    # at 1,152 steps: HRL's snapshots in place of its trainings, DMPO without one
+    at_snapshot = reproduce.score_matrices(evals, reproduce.snapshot_runs(runs), "main")
+    assert "dmpo" not in at_snapshot and "hrl" in at_snapshot
+    want = [c.as_dict() for c in claims.judge_claims(at_snapshot, limited, logs)]
+    assert json.dumps(judged["1152"]["claims"]) == json.dumps(want)
+    verdicts = {c["id"]: c["verdict"] for c in judged["1152"]["claims"]}
+    assert verdicts["C2"] == verdicts["C4"] == claims.NOT_JUDGED        # both compare HRL with DMPO
+    assert verdicts["C3"] != claims.NOT_JUDGED                          # HRL's alone
+    assert judged["1152"]["return_improvements"] == [] != judged["2304"]["return_improvements"]
+    assert reproduce.budget_claims(evals, [dataclasses.replace(r, snapshots=()) for r in runs], limited,
+                                   logs) == {}
+
+
+# ---------------------------------------------------------------------------
+# Figs. 14 and 15
+# ---------------------------------------------------------------------------
+def _drawn(monkeypatch, draw, results: dict) -> dict:
+    """A budget figure (``draw``: figures.figure14 or figure15) of ``results``: its texts, its lines' x data
+    and its axes' labels."""
     seen = {}
 
     def recording_save(fig, path, layout=True):
         seen["texts"] = " ".join(t.get_text() for t in fig.findobj(plt.Text))
         seen["x"] = [list(line.get_xdata()) for ax in fig.axes for line in ax.get_lines()]
+        seen["labels"] = [(ax.get_xlabel(), ax.get_ylabel(), ax.get_xscale()) for ax in fig.axes]
     monkeypatch.setattr(figures, "_save", recording_save)
-    figures.figure14("unused.png", results)
-    return seen["texts"], seen["x"]
+    draw("unused.png", results)
+    return seen
 
 
-def test_fig14_draws_each_agent_at_its_trained_steps(budget_run, monkeypatch):
-    texts, xs = _drawn(monkeypatch, budget_run["results"])
-    assert "DMPO (1 seeds)" in texts and "default profile, 202,752 steps" in texts
-    assert [int(SNAPSHOT), 2 * int(SNAPSHOT)] in [[int(x) for x in line] for line in xs]
+def test_fig15_draws_each_agent_at_its_trained_steps(budget_run, monkeypatch):
+    seen = _drawn(monkeypatch, figures.figure15, budget_run["results"])
+    assert "DMPO (1 seeds)" in seen["texts"] and "default profile, 202,752 steps" in seen["texts"]
+    assert [int(SNAPSHOT), 2 * int(SNAPSHOT)] in [[int(x) for x in line] for line in seen["x"]]
+    [(xlabel, ylabel, scale)] = seen["labels"]
+    assert "env steps trained" in xlabel and "task return / best found" in ylabel and scale == "log"
 
 
-def test_fig14_of_a_run_without_snapshots_says_so(budget_run, monkeypatch):
-    texts, xs = _drawn(monkeypatch, budget_run["short"])
-    assert "no snapshots in this run" in texts and xs == []
+def test_fig14_draws_each_agent_at_its_trainings_core_seconds(budget_run, monkeypatch):
+    curve = budget_run["results"]["budget"]["dmpo"]
+    seen = _drawn(monkeypatch, figures.figure14, budget_run["results"])
+    assert "DMPO (1 seeds)" in seen["texts"] and "Fig. 14" in seen["texts"] and "best found" in seen["texts"]
+    assert [p["core_seconds"]["mean"] for p in curve.values()] in seen["x"]
+    [(xlabel, ylabel, scale)] = seen["labels"]
+    assert "training core-seconds (s on one core" in xlabel and "task return / best found" in ylabel
+    assert scale == "log"
+
+
+def test_the_run_draws_figs_14_and_15_into_its_folder(budget_run):
+    for name in ("fig14_core_seconds.png", "fig15_budget.png"):
+        image = plt.imread(budget_run["out"] / name)
+        assert image.shape[0] > 100 and image.std() > 0            # drawn, not blank
+
+
+@pytest.mark.parametrize("draw", [figures.figure14, figures.figure15])
+def test_a_budget_figure_of_a_run_without_snapshots_says_so(budget_run, monkeypatch, draw):
+    seen = _drawn(monkeypatch, draw, budget_run["short"])
+    assert "no snapshots in this run" in seen["texts"] and seen["x"] == []
 
 
 def test_results_without_a_budget_object_are_refused(budget_run, tmp_path):
@@ -160,6 +247,30 @@ def test_results_without_a_budget_object_are_refused(budget_run, tmp_path):
     path = tmp_path / "results.json"
     reproduce.write_results(str(path), results)
     with pytest.raises(files.StaleFile, match="budget.dmpo must map env steps to points"):
+        reproduce.read_results(str(path))
+
+
+@pytest.mark.parametrize("tamper, message", [
+    (lambda seconds: seconds["per_seed"].__setitem__(0, -1.0), "core_seconds must hold each training seed's"),
+    (lambda seconds: seconds.__setitem__("mean", seconds["mean"] + 1.0), "core_seconds must hold"),
+    (lambda seconds: seconds["per_seed"].append(1.0), "core_seconds must hold"),
+    (lambda seconds: seconds.pop("mean"), "mean"),
+], ids=["negative", "mean-edited", "a-seed-more", "no-mean"])
+def test_results_with_a_tampered_core_seconds_are_refused(budget_run, tmp_path, tamper, message):
+    results = json.loads(json.dumps(budget_run["results"]))           # a copy (NaN kept)
+    tamper(results["budget"]["dmpo"][str(SNAPSHOT)]["core_seconds"])
+    path = tmp_path / "results.json"
+    reproduce.write_results(str(path), results)                        # its checksum too: only the check
+    with pytest.raises(files.StaleFile, match=message):
+        reproduce.read_results(str(path))
+
+
+def test_results_with_a_budget_claim_of_no_verdict_are_refused(budget_run, tmp_path):
+    results = json.loads(json.dumps(budget_run["results"]))
+    results["budget_claims"][str(SNAPSHOT)]["claims"][0]["verdict"] = "maybe"
+    path = tmp_path / "results.json"
+    reproduce.write_results(str(path), results)
+    with pytest.raises(files.StaleFile, match="budget_claims.1152.claims must be claims with a verdict"):
         reproduce.read_results(str(path))
 
 
