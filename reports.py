@@ -398,9 +398,10 @@ def _budget_claims_markdown(results: dict) -> list:
     lines += ["The claims above and the P(X > Y) in task return, judged again on the evaluations of each "
               "snapshot (`reproduce.budget_claims`): the columns are the env steps each training was asked "
               "for, the last the full training's (the tables above). C8's limited part and C1's training "
-              "returns at 100,000 steps are the full run's at every budget; a claim about an agent without "
-              "a snapshot at a budget is not judged there. A cell: the verdict, the estimate [95% interval] "
-              "of the quantity the row names, and the condition the verdict rests on where that is another.",
+              f"returns at {claims.EARLY_STEPS:,} steps are the full run's at every budget; a claim about an "
+              "agent without a snapshot at a budget is not judged there. A cell: the verdict, the estimate "
+              "[95% interval] of the quantity the row names, and the condition the verdict rests on where "
+              "that is another.",
               "", f"| claim | quantity, rule | {head} |", "|---" * (len(steps) + 2) + "|"]
     for claim in judged[steps[-1]]["claims"]:
         at = [next(c for c in judged[s]["claims"] if c["id"] == claim["id"]) for s in steps]

@@ -163,7 +163,8 @@ def _check_return_improvements(where: str, rows):
 def check_results(results: dict):
     """ValueError (or KeyError, TypeError) unless ``results`` has what --only, Fig. 11 and TASKS.md read: the
     task, profile, agents, evaluation seeds and controllers of the run, its references (limits), a summary
-    of numbers per part, agent and metric, its claims and its probabilities of improvement."""
+    of numbers per part, agent and metric, its claims and its probabilities of improvement, its budget curves
+    (each point's core-seconds too) and the claims at each budget."""
     checks.check(isinstance(results["task"], dict) and isinstance(results["profile"], dict),
                  "task and profile must be objects")
     Task(**results["task"])
