@@ -173,7 +173,18 @@ def test_a_corrupt_evaluation_or_checkpoint_is_reported_and_recomputed(quick_run
             and f"evaluation {evaluation} cannot be used" in out)
     assert f"saved study {bounds} cannot be used" in out
     assert "9 of 10 agents already" in out
-    assert (quick_run / "results.json").read_bytes() == results     # retrained bit for bit
+    # retrained bit for bit: the same results, but for the core-seconds the retraining took (a wall time)
+    assert _without_core_seconds((quick_run / "results.json").read_bytes()) == _without_core_seconds(results)
+
+
+def _without_core_seconds(text: bytes) -> str:
+    """results.json's content without its checksum and its budget points' core_seconds, as text."""
+    results = json.loads(text)
+    for points in results["budget"].values():
+        for point in points.values():
+            del point["core_seconds"]
+    del results["checksum"]
+    return json.dumps(results, sort_keys=True)
 
 
 def test_only_redraws_the_named_figures_and_refuses_budget_flags(quick_run, capsys):
