@@ -128,6 +128,23 @@ def _header(results: dict, timings: dict) -> list:
             f"{_bracket(results['limits']) or 'no upper bound for this plant'}.", ""]
 
 
+def _diverged_markdown(diverged: list) -> list:
+    """The trainings whose learner diverged (results["diverged"], reproduce.save_diverged): each agent's
+    rows above are over its other seeds; none if every training finished."""
+    if not diverged:
+        return []
+    lines = ["", "## Trainings that diverged", "",
+             "A learner's loss, statistic or weight became infinite or NaN (agents.NonFiniteError), so its "
+             "training stopped there; it is recorded, not retried (in one environment the same seed diverges "
+             "again, bit for bit). Every table and claim at its full budget is over the seeds that finished; "
+             "the snapshots it saved before it diverged are points of the budget curves.", "",
+             "| agent | part | seed | budget, env steps | env steps done (whole rounds) | core-seconds "
+             "| what became non-finite |", "|---|---|---|---|---|---|---|"]
+    lines += [f"| {registry.label(r['agent'])} | {r['part']} | {r['seed']} | {r['steps']:,} | "
+              f"{r['env_steps_done']:,} | {r['wall_time_s']:,.0f} | {r['error']} |" for r in diverged]
+    return lines
+
+
 def _references_markdown(limits: dict) -> list:
     """The references every agent is measured against, from both sides."""
     bound = limits.get("return_upper_bound")
@@ -316,7 +333,8 @@ def results_markdown(results: dict, timings: dict) -> str:
     lines += ["| agent | " + " | ".join(t[1] for t in TABLE) + " | energy / optimal | return / best found |",
               "|---" * (len(TABLE) + 3) + "|"]
     lines += [_row(agent, main[agent], limits) for agent in registry.display_order() if agent in main]
-    lines += _references_markdown(limits) + _intervals_markdown(results) + ablation_markdown(results)
+    lines += _diverged_markdown(results["diverged"]) + _references_markdown(limits)
+    lines += _intervals_markdown(results) + ablation_markdown(results)
     lines += _budget_markdown(results) + _limited_markdown(results)
     lines += _claims_markdown(results["claims"], results.get("profile_name", "default"),
                               registry.Profile(**results["profile"]))
@@ -342,8 +360,11 @@ def _budget_markdown(results: dict) -> list:
              "| agent | " + " | ".join(f"{s:,}" for s in steps) + " |", "|---" * (len(steps) + 1) + "|"]
     for agent in (a for a in registry.display_order() if a in budget):
         cells = [budget[agent].get(str(s)) for s in steps]
+        most = max(len(c["per_seed"]) for c in cells if c is not None)    # fewer: a seed diverged
         shown = ["" if c is None else f"{_interval(c['over_best_found'], '{:.2f}')} · "
-                 f"{c['core_seconds']['mean']:,.0f} s" for c in cells]
+                 f"{c['core_seconds']['mean']:,.0f} s"
+                 + (f" ({len(c['per_seed'])} of {most} seeds)" if len(c["per_seed"]) < most else "")
+                 for c in cells]
         lines.append(f"| {registry.label(agent)} | " + " | ".join(shown) + " |")
     return lines
 

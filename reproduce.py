@@ -164,7 +164,7 @@ def check_results(results: dict):
     """ValueError (or KeyError, TypeError) unless ``results`` has what --only, Fig. 11 and TASKS.md read: the
     task, profile, agents, evaluation seeds and controllers of the run, its references (limits), a summary
     of numbers per part, agent and metric, its claims and its probabilities of improvement, its budget curves
-    (each point's core-seconds too) and the claims at each budget."""
+    (each point's core-seconds too), the claims at each budget and the trainings that diverged."""
     checks.check(isinstance(results["task"], dict) and isinstance(results["profile"], dict),
                  "task and profile must be objects")
     Task(**results["task"])
@@ -220,6 +220,11 @@ def check_results(results: dict):
                 _check_numbers(f"budget.{agent}.{steps}.{name}", point[name], ("mean", "ci_low", "ci_high"))
             _check_core_seconds(f"budget.{agent}.{steps}", point)
     _check_budget_claims(results["budget_claims"])
+    diverged = results["diverged"]
+    checks.check(isinstance(diverged, list) and all(isinstance(r, dict) for r in diverged),
+                 "diverged must be a list of records")
+    for record in diverged:
+        check_diverged(record)
 
 
 def _check_core_seconds(where: str, point: dict):
@@ -425,18 +430,94 @@ def _init_worker(parent_pid: int):
 
 
 def _train_worker(run: Run, folder: str, progress) -> tuple:
-    """Train one run in a worker process and save it; ``progress.put(n)`` after every round of episodes."""
+    """Train one run in a worker process and save it; ``progress.put(n)`` after every round of episodes.
+    Returns (its key, the seconds it trained, None), or for a training whose learner diverged
+    (agents.NonFiniteError) (its key, the seconds until then, the error's text), its record saved
+    (save_diverged) in place of a checkpoint."""
     agents.use_fast_allocator()
     # a spawned process knows only the agents registered on import
     registry.REGISTRY.setdefault(run.agent, run.spec)
     round_steps = run.config.num_envs * EPISODE_STEPS    # one round of episodes
     snapshots = dict(run.snapshots)          # each saved as it is reached, unless saved already
     saver = hvac_hrl.snapshot_saver(folder, snapshots) if snapshots else None
-    controller, log = hvac_hrl.train(run.agent, run.steps, run.seed, run.config, progress=False,
-                                     on_episode=lambda done: progress.put(round_steps),
-                                     snapshots=tuple(snapshots), on_snapshot=saver, **run.task.configs())
+    reached, start = [0], time.perf_counter()            # env steps of the rounds done
+
+    def on_episode(done: int):
+        reached[0] = done
+        progress.put(round_steps)
+    try:
+        controller, log = hvac_hrl.train(run.agent, run.steps, run.seed, run.config, progress=False,
+                                         on_episode=on_episode, snapshots=tuple(snapshots), on_snapshot=saver,
+                                         **run.task.configs())
+    except agents.NonFiniteError as error:
+        seconds = time.perf_counter() - start
+        save_diverged(run, folder, reached[0], seconds, str(error))
+        return run.key, seconds, str(error)
     hvac_hrl.save_training(controller, log, folder, run.key)      # atomic; the checkpoint marks the run done
-    return run.key, log["wall_time_s"]
+    return run.key, log["wall_time_s"], None
+
+
+# ---------------------------------------------------------------------------
+# A training whose learner diverges (agents.NonFiniteError: a loss, statistic or weight became NaN or
+# infinite) is a result, not a crash: its record is saved beside the checkpoints under the training's key,
+# so that no run trains it again, and every run reports it (results["diverged"], RESULTS.md). Its snapshots
+# saved before it diverged stay points of the budget curves; every table and claim at its full budget is
+# over the seeds that finished.
+# ---------------------------------------------------------------------------
+def diverged_file(folder: str, key: str) -> str:
+    """Where the record of the diverged training ``key`` is saved: ``<key>_diverged.json`` beside its
+    would-be checkpoint (registry.training_files)."""
+    return os.path.join(folder, key + "_diverged.json")
+
+
+DIVERGED_FIELDS = ("agent", "part", "seed", "steps", "env_steps_done", "wall_time_s", "error")
+
+
+def check_diverged(record: dict):
+    """ValueError unless ``record`` is a diverged training's record (save_diverged)."""
+    checks.check(set(record) == set(DIVERGED_FIELDS), f"a diverged training's record has {DIVERGED_FIELDS}")
+    checks.check(isinstance(record["agent"], str) and record["part"] in PARTS
+                 and isinstance(record["error"], str), "agent, part and error must be text")
+    for name in ("seed", "steps", "env_steps_done"):
+        checks.check_integer(name, record[name], 0, MAX_STEPS)
+    checks.check_number("wall_time_s", record["wall_time_s"], 0.0)
+
+
+def save_diverged(run: Run, folder: str, env_steps_done: int, seconds: float, error: str):
+    """Save the record of ``run``'s training that diverged after ``env_steps_done`` env steps (its rounds
+    done), ``seconds`` in, with ``error`` (agents.NonFiniteError's text: what became non-finite, at which
+    learner step)."""
+    files.write_keyed_json(diverged_file(folder, run.key), run.key, {
+        "agent": run.agent, "part": run.part, "seed": run.seed, "steps": run.steps,
+        "env_steps_done": int(env_steps_done), "wall_time_s": float(seconds), "error": error})
+
+
+def read_diverged(run: Run, folder: str) -> dict | None:
+    """The record of ``run``'s training if it diverged (save_diverged), else None; one saved under another
+    key, edited or damaged is reported and not used (the training is then trained again)."""
+    path = diverged_file(folder, run.key)
+    _refuse_folder_at(path)
+    if not os.path.lexists(path):
+        return None
+    try:
+        return files.read_keyed_json(path, run.key, check_diverged)
+    except files.StaleFile as error:
+        _warn_stale(path, error, "record of a diverged training")
+        return None
+
+
+def split_diverged(runs: list, folder: str) -> tuple:
+    """(the runs of ``runs`` trained to the end; the saved snapshots of those whose training diverged, as
+    runs of their own steps (snapshot_runs); the diverged ones' records, in run order)."""
+    finished, partial, records = [], [], []
+    for run in runs:
+        record = None if is_trained(run, folder) else read_diverged(run, folder)
+        if record is None:
+            finished.append(run)
+        else:
+            records.append(record)
+            partial += [s for s in snapshot_runs([run]) if is_trained(s, folder)]
+    return finished, partial, records
 
 
 def is_trained(run: Run, folder: str) -> bool:
@@ -455,13 +536,19 @@ def is_trained(run: Run, folder: str) -> bool:
 def to_train(runs: list, folder: str) -> list:
     """The trainings of ``runs`` not yet in ``folder``: each one not trained (it saves its snapshots on the
     way, those saved already left as they are), and, for one trained already, each of its snapshots that is
-    not, as a training of its own steps (the same training, bit for bit, and shorter than training on)."""
+    not, as a training of its own steps (the same training, bit for bit, and shorter than training on).
+    A training that diverged (read_diverged) is not trained again; its snapshots before it diverged are, if
+    missing."""
     todo = []
     for run in runs:
-        if not is_trained(run, folder):
-            todo.append(run)
-        else:
+        if is_trained(run, folder):
             todo += [snapshot for snapshot in snapshot_runs([run]) if not is_trained(snapshot, folder)]
+        elif (record := read_diverged(run, folder)) is not None:
+            todo += [snapshot for snapshot in snapshot_runs([run])
+                     if _trained_steps(snapshot.steps, snapshot.config) <= record["env_steps_done"]
+                     and not is_trained(snapshot, folder)]
+        else:
+            todo.append(run)
     return todo
 
 
@@ -544,8 +631,11 @@ def train_all(runs: list, folder: str, jobs: int, profile: registry.Profile) -> 
         pending = [pool.apply_async(_train_worker, (run, folder, progress)) for run in todo]
         while pending:
             for job in [j for j in pending if j.ready()]:
-                key, seconds = job.get()                 # re-raises a worker's error here
+                key, seconds, diverged = job.get()       # re-raises a worker's error here
                 times[key] = seconds
+                if diverged:
+                    bar.write(f"diverged: {key} after {seconds:.0f} s ({diverged}); recorded, not trained "
+                              "again")
                 pending.remove(job)
                 bar.set_postfix_str(f"{len(times)}/{len(todo)} done")
             time.sleep(0.2)
@@ -578,13 +668,16 @@ def train_one(run: Run, folder: str) -> dict:
     is trained already, any of its snapshots that is not (to_train)."""
     todo = to_train([run], folder)
     if not todo:
-        print(f"{run.key} is already trained in {folder}")
+        record = None if is_trained(run, folder) else read_diverged(run, folder)
+        print(f"{run.key} is already trained in {folder}" if record is None else
+              f"{run.key} diverged in an earlier run ({diverged_file(folder, run.key)}: {record['error']})")
     times = {}
     for each in todo:
         with tqdm(total=_trained_steps(each.steps, each.config), unit="step", unit_scale=True,
                   desc=f"train {each.agent} ({each.part}) seed {each.seed}, {each.steps:,} steps") as bar:
-            key, seconds = _train_worker(each, folder, _BarProgress(bar))
-        print(f"trained {key} in {seconds:.0f} s")
+            key, seconds, diverged = _train_worker(each, folder, _BarProgress(bar))
+        print(f"diverged: {key} after {seconds:.0f} s ({diverged}); recorded, not trained again" if diverged
+              else f"trained {key} in {seconds:.0f} s")
         times[key] = seconds
     return times
 
@@ -1078,9 +1171,11 @@ def _first_seed_evals(evals: dict, runs: list) -> dict:
 # Stage 6: results.json (results only) and the pipeline
 # ---------------------------------------------------------------------------
 def build_results(args, argv, profile, runs, eval_seeds, evals, bounds, studies, logs,
-                  core_seconds: dict) -> dict:
+                  core_seconds: dict, partial: list = (), diverged: list = ()) -> dict:
     """Everything results.json holds: results only, so the same command gives the same bytes (the same
-    checkpoints: ``core_seconds``, training_core_seconds, is what their logs say the trainings took)."""
+    checkpoints: ``core_seconds``, training_core_seconds, is what their logs say the trainings took).
+    ``runs``: the trainings that finished; ``partial``, ``diverged``: the saved snapshots and the records of
+    those that diverged (split_diverged)."""
     matrices = {part: score_matrices(evals, runs, part) for part in PARTS}
     summary = {part: claims.summarise(matrices[part]) for part in PARTS}
     judged = claims.judge_claims(matrices["main"], matrices["limited"], logs)
@@ -1096,8 +1191,10 @@ def build_results(args, argv, profile, runs, eval_seeds, evals, bounds, studies,
             "best_scripted_swap_min": max(studies["swap"],
                                           key=lambda row: row["task_return"])["swap_every_min"],
             "summary": summary, "limits": limits,
-            "budget": budget_curves(evals, runs, limits["best_found_return"], core_seconds),
-            "budget_claims": budget_claims(evals, runs, matrices["limited"], logs),
+            "budget": budget_curves(evals, runs, limits["best_found_return"], core_seconds, partial),
+            "budget_claims": budget_claims(evals, runs, matrices["limited"], logs, partial),
+            # the trainings whose learner diverged (save_diverged's records): in no table at their full budget
+            "diverged": list(diverged),
             "improvements": claims.improvement_table(matrices["main"], pairs=_energy_pairs()),
             "return_improvements": claims.return_improvements(matrices["main"], pairs=_return_pairs()),
             "reward_studies": studies, "claims": [c.as_dict() for c in judged],
@@ -1106,16 +1203,17 @@ def build_results(args, argv, profile, runs, eval_seeds, evals, bounds, studies,
             "controller_sources": {name: entry["source"] or "" for name, entry in EXTERNAL.items()}}
 
 
-def budget_curves(evals: dict, runs: list, best_found: float, core_seconds: dict) -> dict:
+def budget_curves(evals: dict, runs: list, best_found: float, core_seconds: dict, partial: list = ()) -> dict:
     """results["budget"], the points of the budget curves (Fig. 15 against env steps, Fig. 14 against
     core-seconds; issues 36 and 34): for each agent whose main trainings saved snapshots (Run.snapshots),
     {env steps trained (registry.trained_steps, as text): the steps asked for, the task return's summary over
     training seeds and evaluation episodes (claims.summarise: mean and 95% stratified bootstrap interval), the
     same over ``best_found``, each seed's mean, and the core-seconds each seed's training took to get there
     (``core_seconds`` of its key, training_core_seconds) with their mean}, the full training's point last.
-    {} for a run whose profile names no snapshots."""
+    ``partial``: the snapshots of trainings that diverged (split_diverged), points too: a point's seeds are
+    those that got there. {} for a run whose profile names no snapshots."""
     points = {}
-    for run in [r for r in runs if r.part == "main" and r.snapshots] + snapshot_runs(runs):
+    for run in [r for r in runs if r.part == "main" and r.snapshots] + snapshot_runs(runs) + list(partial):
         point = points.setdefault(run.agent, {}).setdefault(_trained_steps(run.steps, run.config), {})
         point[run.seed] = (run.steps, evals[run.key]["episodes"]["task_return"], core_seconds[run.key])
     curves = {}
@@ -1135,7 +1233,7 @@ def budget_curves(evals: dict, runs: list, best_found: float, core_seconds: dict
     return curves
 
 
-def budget_claims(evals: dict, runs: list, limited: dict, logs: dict) -> dict:
+def budget_claims(evals: dict, runs: list, limited: dict, logs: dict, partial: list = ()) -> dict:
     """results["budget_claims"] (issue 36, item 4): for a run whose main trainings saved snapshots, at each
     env-step budget asked for (the snapshots' and the full training's, as text, ascending) the claims
     (claims.judge_claims, as results["claims"]) and P(X > Y) in task return (the pipeline's return pairs, as
@@ -1143,12 +1241,13 @@ def budget_claims(evals: dict, runs: list, limited: dict, logs: dict) -> dict:
     that many steps in place of its full training; the limited part's score matrices (``limited``) and the
     training logs (``logs``, C1's returns at 100k steps) as they are. An agent without a training of that
     many steps is left out there, so a claim about it is "not judged". At the full training's budget these
-    are results["claims"] and results["return_improvements"] exactly. {} for a run without snapshots."""
-    if not any(run.snapshots for run in runs):
+    are results["claims"] and results["return_improvements"] exactly. ``partial``: the snapshots of trainings
+    that diverged (split_diverged), in place at their budgets. {} for a run without snapshots."""
+    if not any(run.snapshots for run in runs) and not partial:
         return {}
     at = {}
     main = [run for run in runs if run.part == "main"]
-    for run in main + snapshot_runs(main):
+    for run in main + snapshot_runs(main) + [p for p in partial if p.part == "main"]:
         at.setdefault(run.steps, []).append(run)
     out = {}
     for steps in sorted(at):
@@ -1195,9 +1294,11 @@ def run_pipeline(args, argv):
     runs, wall = plan_runs(profile, args.task, args.agents), {}
     eval_seeds = _eval_seeds(profile, args.validation)
     trained = _stage(wall, "train", lambda: train_all(runs, checkpoints, args.jobs, profile))
+    # from here on, runs are the trainings that finished; partial: the snapshots of those that diverged
+    runs, partial, diverged = split_diverged(runs, checkpoints)
     # the snapshots are trainings of their own steps: evaluated (and cached) as any trained agent is
-    evals = _stage(wall, "evaluate", lambda: evaluate_all(runs + snapshot_runs(runs), args.task, checkpoints,
-                                                          eval_folder, eval_seeds))
+    evals = _stage(wall, "evaluate", lambda: evaluate_all(runs + snapshot_runs(runs) + partial, args.task,
+                                                          checkpoints, eval_folder, eval_seeds))
     grid = "quick" if args.profile == "quick" else "full"
     # stage 3's key
     saved = {"seeds": eval_seeds, "sim": args.task.configs(), "code": LOADED_CODE["studies"]}
@@ -1207,9 +1308,10 @@ def run_pipeline(args, argv):
     studies = _stage(wall, "reward studies", lambda: cached_json(
         eval_folder, "reward_studies", dict(saved, grid=grid),
         lambda: reward_studies(eval_seeds, args.task, grid), check_studies))
-    logs, core_seconds = _logs(runs, checkpoints), training_core_seconds(runs, checkpoints)
+    logs, core_seconds = _logs(runs, checkpoints), training_core_seconds(runs + partial, checkpoints)
     results = _stage(wall, "statistics", lambda: build_results(args, argv, profile, runs, eval_seeds, evals,
-                                                                bounds, studies, logs, core_seconds))
+                                                                bounds, studies, logs, core_seconds,
+                                                                partial, diverged))
     tasks, sibling_lines = sibling_tasks(out, results)
     write_results(os.path.join(out, "results.json"), results)
     inputs = figures.FigureInputs(args.task, results, logs, _first_seed_evals(evals, runs), tuple(tasks),
@@ -1249,6 +1351,10 @@ def _print_summary(args, profile, results: dict, wall: dict, paths: list, siblin
               "nothing more")
     for claim in results["claims"]:
         print(f"  {claim['id']} {claim['verdict']:<14} " + (f"{mark} " if mark else "") + claim["note"])
+    for record in results["diverged"]:
+        print(f"diverged: {record['agent']} ({record['part']}) seed {record['seed']} after "
+              f"{record['env_steps_done']:,} of {record['steps']:,} env steps ({record['error']}): left out "
+              "at its full budget")
 
 
 # ---------------------------------------------------------------------------
@@ -1481,6 +1587,7 @@ def redraw(args):
         results = read_results(path)
         task, profile = Task(**results["task"]), registry.Profile(**results["profile"])
         runs = plan_runs(profile, task, tuple(results["agents"]))
+        runs = split_diverged(runs, os.path.join(args.out, "checkpoints"))[0]    # those that finished
     except (files.StaleFile, ValueError, KeyError, TypeError) as error:
         sys.exit(f"--only: {path} cannot be redrawn from ({error}): run without --only first")
     # a --controller of the run is drawn from its saved evaluation: its module is never imported here

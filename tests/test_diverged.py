@@ -1,0 +1,116 @@
+"""A training whose learner diverges (agents.NonFiniteError) is a result, not a crash (issue 36: 1M-step
+trainings of `hrl_goals12_updates4` did): reproduce.py records it beside the checkpoints under the training's
+key, never trains it again, leaves it out of every table at its full budget, keeps its earlier snapshots in
+the budget curves and says so in results.json, RESULTS.md and its printed summary."""
+import json
+import os
+
+import pytest
+
+import agents
+import files
+import hvac_hrl
+import registry
+import reproduce
+
+ERROR = "learner 'dmpo': q_mean is inf at learner step 7"
+SNAPSHOT = registry.PROFILES["quick"].snapshots[0]          # 1,152 env steps: the first of its two rounds
+
+
+def _diverging_train(real_train):
+    """hvac_hrl.train, but its learner 'diverges' in the round after its snapshot is saved."""
+    def train(*args, on_episode=None, on_snapshot=None, **kwargs):
+        saved = []
+
+        def snapshot(steps, controller, log):
+            on_snapshot(steps, controller, log)
+            saved.append(steps)
+
+        def episode(done):
+            if saved:
+                raise agents.NonFiniteError(ERROR)
+            on_episode(done)
+        return real_train(*args, on_episode=episode, on_snapshot=snapshot, **kwargs)
+    return train
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    """DMPO on the quick profile, two training seeds: seed 0's main training diverges after its snapshot,
+    every other training finishes (each a --train-run, in this process); then the gathering run."""
+    out = str(tmp_path_factory.mktemp("diverged") / "out")
+    argv = ["--quick", "--agents", "dmpo", "--train-seeds", "2", "--eval-seeds", "2", "--out", out]
+    args = reproduce.parse_args(argv)
+    runs = reproduce.plan_runs(reproduce.profile_of(args), args.task, args.agents)
+    diverging = next(r for r in runs if r.part == "main" and r.seed == 0)
+    patch = pytest.MonkeyPatch()
+    patch.setattr(hvac_hrl, "train", _diverging_train(hvac_hrl.train))
+    assert reproduce.main(argv + ["--train-run", diverging.key]) == 0
+    patch.undo()
+    for other in runs:
+        if other is not diverging:
+            assert reproduce.main(argv + ["--train-run", other.key]) == 0
+    assert reproduce.main(argv + ["--jobs", "1"]) == 0
+    return argv, out, runs, diverging
+
+
+def test_the_diverged_training_is_recorded_under_its_key_and_never_trained_again(run, capsys):
+    argv, out, runs, diverging = run
+    checkpoints = os.path.join(out, "checkpoints")
+    record = reproduce.read_diverged(diverging, checkpoints)
+    assert record["error"] == ERROR and record["seed"] == 0 and record["part"] == "main"
+    assert record["env_steps_done"] == SNAPSHOT                    # the rounds done: the first
+    assert not reproduce.is_trained(diverging, checkpoints)
+    assert reproduce.to_train(runs, checkpoints) == []             # nothing to train, the snapshot saved
+    assert reproduce.main(argv + ["--train-run", diverging.key]) == 0
+    assert "diverged in an earlier run" in capsys.readouterr().out
+    # a record of another key (another training's name) is not taken for this one
+    other = next(r for r in runs if r.part == "main" and r.seed == 1)
+    assert reproduce.read_diverged(other, checkpoints) is None
+    os.link(reproduce.diverged_file(checkpoints, diverging.key), reproduce.diverged_file(checkpoints, other.key))
+    try:
+        assert reproduce.read_diverged(other, checkpoints) is None
+        assert "cannot be used" in capsys.readouterr().out
+    finally:
+        os.remove(reproduce.diverged_file(checkpoints, other.key))
+
+
+def test_the_run_reports_it_and_tables_the_seeds_that_finished(run):
+    _, out, _, _ = run
+    results = reproduce.read_results(os.path.join(out, "results.json"))
+    (record,) = results["diverged"]
+    assert record["agent"] == "dmpo" and record["env_steps_done"] == SNAPSHOT
+    assert len(results["summary"]["main"]["dmpo"]["per_seed"]) == 1            # seed 1 only
+    assert len(results["summary"]["limited"]["dmpo"]["per_seed"]) == 2         # its limited part finished
+    points = results["budget"]["dmpo"]
+    assert len(points[str(SNAPSHOT)]["per_seed"]) == 2          # both seeds got to the snapshot
+    assert len(points[str(2 * SNAPSHOT)]["per_seed"]) == 1      # one to the end
+    text = open(os.path.join(out, "RESULTS.md")).read()
+    assert "## Trainings that diverged" in text and ERROR in text and "(1 of 2 seeds)" in text
+
+
+def test_a_tampered_record_in_results_json_is_refused(run):
+    _, out, _, _ = run
+    results = json.loads(open(os.path.join(out, "results.json")).read())
+    results["diverged"][0]["env_steps_done"] = -1
+    with pytest.raises(ValueError, match="env_steps_done"):
+        reproduce.check_results(results)
+    del results["diverged"][0]["error"]
+    with pytest.raises(ValueError, match="record has"):
+        reproduce.check_results(results)
+
+
+def test_only_redraws_a_run_with_a_diverged_training(run, capsys):
+    _, out, _, _ = run
+    assert reproduce.main(["--only", "fig3,fig15", "--out", out]) == 0
+    assert "redrew" in capsys.readouterr().out
+
+
+def test_a_record_that_is_not_one_is_reported_and_the_training_retrained(tmp_path, capsys):
+    args = reproduce.parse_args(["--quick", "--agents", "dmpo", "--out", str(tmp_path)])
+    main = next(r for r in reproduce.plan_runs(reproduce.profile_of(args), args.task, args.agents)
+                if r.part == "main")
+    files.write_keyed_json(reproduce.diverged_file(str(tmp_path), main.key), main.key, {"agent": "dmpo"})
+    assert reproduce.read_diverged(main, str(tmp_path)) is None
+    assert "cannot be used" in capsys.readouterr().out
+    assert main in reproduce.to_train([main], str(tmp_path))
