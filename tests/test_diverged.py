@@ -67,12 +67,13 @@ def test_the_diverged_training_is_recorded_under_its_key_and_never_trained_again
     # a record of another key (another training's name) is not taken for this one
     other = next(r for r in runs if r.part == "main" and r.seed == 1)
     assert reproduce.read_diverged(other, checkpoints) is None
-    os.link(reproduce.diverged_file(checkpoints, diverging.key), reproduce.diverged_file(checkpoints, other.key))
+    borrowed = reproduce.diverged_file(checkpoints, other.key)
+    os.link(reproduce.diverged_file(checkpoints, diverging.key), borrowed)
     try:
         assert reproduce.read_diverged(other, checkpoints) is None
         assert "cannot be used" in capsys.readouterr().out
     finally:
-        os.remove(reproduce.diverged_file(checkpoints, other.key))
+        os.remove(borrowed)
 
 
 def test_the_run_reports_it_and_tables_the_seeds_that_finished(run):
