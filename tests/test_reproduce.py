@@ -1104,16 +1104,36 @@ def test_a_bad_controller_exits_2_before_any_work(monkeypatch, capsys, controlle
 # ---------------------------------------------------------------------------
 # Validation scenarios (--validation): seeds no reported table uses, in files of their own
 # ---------------------------------------------------------------------------
-SMALL = ["--quick", "--agents", "dmpo", "--train-seeds", "1", "--eval-seeds", "2", "--jobs", "1"]
+# DMPO alone on the quick profile's one training seed and three evaluation seeds: a part of the quick run
+SMALL = ["--quick", "--agents", "dmpo", "--jobs", "1"]
+# quick_run's files that are SMALL's own: DMPO's trainings (main, limited, the main one's snapshot) and their
+# evaluations, the fixed agents' evaluations, the energy bounds and the reward studies; in each folder the
+# marker of a folder this program wrote
+SMALLS_FILES = {".": [files.MARKER], "checkpoints": [files.MARKER, "dmpo_*"],
+                "eval": [files.MARKER, "dmpo_*", "bounds_*", "reward_studies_*",
+                         *(f"{a}_*" for a in registry.fixed_agents())]}
 
 
 @pytest.fixture(scope="module")
-def validation_runs(tmp_path_factory):
-    """An evaluation run, then a --validation run in a folder holding a copy of its checkpoints and eval/."""
+def validation_runs(quick_run, tmp_path_factory):
+    """An evaluation run, then a --validation run in a folder holding a copy of its checkpoints and eval/.
+    The evaluation run is SMALL in a folder given quick_run's files of SMALL (SMALLS_FILES): it finds every
+    training, evaluation and study saved, as a second run of the same command does (what it would compute is
+    quick_run's, the same keys); the --validation run computes its own."""
     root = tmp_path_factory.mktemp("validation")
     evaluation, validation = root / "results", root / "validation"
+    for saved, patterns in SMALLS_FILES.items():
+        (evaluation / saved).mkdir(parents=True, exist_ok=True)
+        for pattern in patterns:
+            for path in (quick_run / saved).glob(pattern):
+                shutil.copy(path, evaluation / saved / path.name)
     with drawing_only("fig1", "fig4"):
-        reproduce.main(SMALL + ["--out", str(evaluation)])
+        with pytest.MonkeyPatch.context() as patch:      # the evaluation run finds it all: computes nothing
+            for stage in ("energy_bounds", "reward_studies"):
+                patch.setattr(reproduce, stage, lambda *a, **k: pytest.fail("recomputed a saved study"))
+            patch.setattr(reproduce.baselines, "evaluate", lambda *a, **k: pytest.fail("re-evaluated"))
+            reproduce.main(SMALL + ["--out", str(evaluation)])
+        assert json.loads((evaluation / "timings.json").read_text())["trained_this_run"] == {}
         for saved in ("checkpoints", "eval"):
             shutil.copytree(evaluation / saved, validation / saved)
         copied = {p.name for p in (validation / "eval").iterdir()}
@@ -1124,8 +1144,8 @@ def validation_runs(tmp_path_factory):
 def test_a_validation_run_evaluates_on_the_validation_seeds_into_its_own_files(validation_runs):
     evaluation, validation = validation_runs["evaluation"], validation_runs["validation"]
     results = reproduce.read_results(str(validation / "results.json"))
-    assert results["validation"] is True and results["eval_seeds"] == [20_000, 20_001]
-    assert reproduce.read_results(str(evaluation / "results.json"))["eval_seeds"] == [10_000, 10_001]
+    assert results["validation"] is True and results["eval_seeds"] == [20_000, 20_001, 20_002]
+    assert reproduce.read_results(str(evaluation / "results.json"))["eval_seeds"] == [10_000, 10_001, 10_002]
     assert json.loads((validation / "timings.json").read_text())["trained_this_run"] == {}   # same trainings
     # every evaluation, bound and study computed again, none of the evaluation run's read
     new = {p.name for p in (validation / "eval").iterdir()} - validation_runs["copied"]
@@ -1134,7 +1154,7 @@ def test_a_validation_run_evaluates_on_the_validation_seeds_into_its_own_files(v
     assert len(new) == len({name for name in validation_runs["copied"] if not name.startswith(".")})
     report = (validation / "RESULTS.md").read_text()
     assert report.startswith("# Results on validation scenarios, not for reporting")
-    assert "**validation** scenario seeds (20000..20001: validation scenarios, not for reporting)" in report
+    assert "**validation** scenario seeds (20000..20002: validation scenarios, not for reporting)" in report
     report = (evaluation / "RESULTS.md").read_text()
     assert "not for reporting" not in report and "held-out scenario seeds (10000..)" in report
 
