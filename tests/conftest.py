@@ -65,7 +65,7 @@ def pipelines(request, tmp_path_factory):
             shutil.copytree(run["out"] / saved, ten / saved)
         run["copied_checkpoints"] = {p.name for p in (ten / "checkpoints").glob("*.npz")}
 
-    if needed & {"quick_run", "sibling_runs"}:
+    if needed & {"quick_run", "sibling_runs", "feedback_controller_run"}:
         queue.add("quick", ["--quick", "--out", tmp_path_factory.mktemp("quick") / "results", "--jobs", "1"],
                   logs / "quick.txt", copy_for_the_siblings if "sibling_runs" in needed else None)
     if "sibling_runs" in needed:
@@ -82,3 +82,25 @@ def pipelines(request, tmp_path_factory):
     queue.start()
     yield queue
     queue.stop()
+
+
+@pytest.fixture(scope="session")
+def feedback_controller_run(pipelines, tmp_path_factory):
+    """``--quick --controller tiny_controllers:feedback`` in a copy of the quick run (its figures left out,
+    Figs. 9 and 11 drawn, the two that draw a controller), run once for the two tests that read it
+    (test_reproduce's row beside ours, test_reproduce_faults' redraw from its saved evaluation): each copies
+    the folder before changing it. Its registry, controllers and sys.path are undone afterwards."""
+    import figures
+    import registry
+    import reproduce
+    out = tmp_path_factory.mktemp("feedback_controller") / "run"
+    shutil.copytree(pipelines.finished("quick")["out"], out, ignore=shutil.ignore_patterns("fig*.png"))
+    with pytest.MonkeyPatch.context() as patch:
+        patch.syspath_prepend(str(pathlib.Path(__file__).resolve().parent))
+        patch.setattr(registry, "REGISTRY", dict(registry.REGISTRY))
+        patch.setattr(reproduce, "EXTERNAL", {})
+        patch.setattr(reproduce, "FAILED", {})
+        patch.setattr(figures, "FIGURES", {name: figures.FIGURES[name] for name in ("fig9", "fig11")})
+        status = reproduce.main(["--quick", "--controller", "tiny_controllers:feedback", "--out", str(out)])
+    assert status == 0
+    return out

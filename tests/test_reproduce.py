@@ -1031,16 +1031,11 @@ def test_repeated_empty_or_huge_flags_are_refused(capsys, argv, words):
     assert stop.value.code == 2 and words in capsys.readouterr().err
 
 
-def test_your_own_controller_gets_its_row_beside_ours(quick_run, tmp_path, monkeypatch):
+def test_your_own_controller_gets_its_row_beside_ours(feedback_controller_run):
     """--controller MODULE:FACTORY: evaluated on the run's seeds, its row in results.json, RESULTS.md and
-    TASKS.md, its place in the probabilities of improvement, drawn in Figs. 9 and 11."""
-    run = tmp_path / "run"
-    shutil.copytree(quick_run, run, ignore=shutil.ignore_patterns("fig*.png"))
-    monkeypatch.syspath_prepend(os.path.join(ROOT, "tests"))
-    monkeypatch.setattr(registry, "REGISTRY", dict(registry.REGISTRY))
-    monkeypatch.setattr(reproduce, "EXTERNAL", {})
-    with drawing_only("fig9", "fig11"):
-        reproduce.main(["--quick", "--controller", "tiny_controllers:feedback", "--out", str(run)])
+    TASKS.md, its place in the probabilities of improvement, drawn in Figs. 9 and 11 (conftest's
+    feedback_controller_run, read here)."""
+    run = feedback_controller_run
     name = "controller_tiny_controllers_feedback"
     results = json.loads((run / "results.json").read_text())
     assert results["controllers"] == {name: "tiny_controllers:feedback"}

@@ -80,20 +80,19 @@ def test_only_never_imports_the_controller_results_json_names(copied_run, tmp_pa
     assert "(python reproduce.py --quick" in done.stderr          # the command to rerun
 
 
-def test_a_controllers_run_is_redrawn_from_its_saved_evaluation(copied_run, own_registry, monkeypatch,
-                                                                 capsys):
+def test_a_controllers_run_is_redrawn_from_its_saved_evaluation(feedback_controller_run, tmp_path,
+                                                                 own_registry, monkeypatch, capsys):
     """--only refused every run made with --controller: "the saved evaluation ... is missing" while it was
-    there (a --controller's evaluation was never read back, only rerun)."""
+    there (a --controller's evaluation was never read back, only rerun). The run: conftest's
+    feedback_controller_run (status 0 asserted there), copied."""
     _drawing_only(monkeypatch, "fig9")
-    assert reproduce.main(["--quick", "--controller", "tiny_controllers:feedback", "--out",
-                           str(copied_run)]) == 0
-    monkeypatch.setattr(registry, "REGISTRY", dict(registry.REGISTRY))
-    monkeypatch.setattr(reproduce, "EXTERNAL", {})
+    run = tmp_path / "run"
+    shutil.copytree(feedback_controller_run, run)
     monkeypatch.setattr(reproduce, "in_own_process", lambda *a: pytest.fail("--only ran the controller"))
-    (copied_run / "fig9_tradeoff.png").unlink()
+    (run / "fig9_tradeoff.png").unlink()
     capsys.readouterr()
-    reproduce.main(["--only", "fig9", "--out", str(copied_run)])
-    assert "redrew" in capsys.readouterr().out and (copied_run / "fig9_tradeoff.png").exists()
+    reproduce.main(["--only", "fig9", "--out", str(run)])
+    assert "redrew" in capsys.readouterr().out and (run / "fig9_tradeoff.png").exists()
 
 
 # ---------------------------------------------------------------------------
