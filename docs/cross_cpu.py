@@ -4,20 +4,23 @@ Each check runs in a fresh child process under one "knob" (an environment a proc
 prints a SHA-256 of its results; the parent compares them with the reference knob, bit for bit:
 
     ops       the operations the learners use (matrix products, reductions, exp, log, tanh, ...) in float32,
-              the learners' dtype, on the default profile's shapes (batch 256, 16 sampled actions, 64 units,
+              the learners' dtype, and the simulator's exp, log, power, sin, cos in float64, on the default
+              profile's shapes (batch 256, 16 sampled actions, 64 units,
               51 atoms, the HLA's 24 joint actions), each also on data placed 8, 16, 24, 32 bytes off a
               64-byte boundary (the alignment a heap gives differs between processes and interpreters);
     training  one short training of the default profile's networks and update schedule (2 buildings, 2
-              episodes, min_replay 256: 576 learner updates in its second episode), its learners' weights.
+              episodes, min_replay 256: 576 learner updates in its second episode), its learners' weights,
+              under the reference, 2 threads, PYTHONHASHSEED=1 and each ``--python``.
 
 The knobs: the OpenBLAS threads (``openblas_set_num_threads``: OPENBLAS_NUM_THREADS itself is capped at
 the cores, so this is how a 2-core machine emulates a larger one's default of one thread a core), the
 OpenBLAS kernel (OPENBLAS_CORETYPE, the names of its DYNAMIC_ARCH build), NumPy's SIMD dispatch
-(NPY_DISABLE_CPU_FEATURES), hash randomisation (PYTHONHASHSEED) and, with ``--python``, another
-interpreter that has NumPy installed. From the repository's root:
+(NPY_DISABLE_CPU_FEATURES), glibc's choice of its libm variants (GLIBC_TUNABLES), hash randomisation
+(PYTHONHASHSEED) and, with ``--python``, another interpreter that has NumPy installed.
+From the repository's root:
 
-    python docs/cross_cpu.py ops                                  # ~1 min on 2 idle cores
-    python docs/cross_cpu.py training --agent dmpo                # ~1 min a knob idle, 3-4 min under load
+    python docs/cross_cpu.py ops                                  # 65 s on 2 loaded cores, 11 s of CPU
+    python docs/cross_cpu.py training --agent dmpo                # 17 min on 2 loaded cores
     python docs/cross_cpu.py ops --python /path/to/python3.11.2   # the same, and that interpreter
 """
 from __future__ import annotations
@@ -51,6 +54,7 @@ KNOBS = {
     "CORETYPE=Sandybridge": ({"OPENBLAS_CORETYPE": "Sandybridge"}, 1),
     "CORETYPE=Nehalem": ({"OPENBLAS_CORETYPE": "Nehalem"}, 1),
     "no X86_V3 (AVX2, FMA3)": ({"NPY_DISABLE_CPU_FEATURES": "X86_V3"}, 1),
+    "glibc's libm without FMA": ({"GLIBC_TUNABLES": "glibc.cpu.hwcaps=-AVX2,-FMA,-AVX"}, 1),
     "PYTHONHASHSEED=1": ({"PYTHONHASHSEED": "1"}, 1),
 }
 OFFSETS = (0, 8, 16, 24, 32)   # bytes after a 64-byte boundary
@@ -88,6 +92,7 @@ def op_cases() -> dict:
     x, W, obs, W0, head = f32(N * B, H), f32(H, H), f32(B, 37), f32(37, H), f32(H, J * K)
     logits, weights, v, x20 = f32(B, J, K), np.abs(f32(B, J)), f32(N * B * H), f32(20, H)
     ones, mean_w = np.ones(K, np.float32), np.full(H, 1 / H, np.float32)
+    v64 = v.astype(np.float64)   # the simulator computes in float64 (sim.py: entropy, reward powers, weather)
     return {
         "matmul (4096,64)@(64,64): critic on sampled actions": lambda s: s(x) @ s(W),
         "matmul (256,37)@(37,64): first layer": lambda s: s(obs) @ s(W0),
@@ -107,6 +112,10 @@ def op_cases() -> dict:
         "sin + cos": lambda s: np.sin(s(v)) + np.cos(s(v)),
         "sqrt": lambda s: np.sqrt(np.abs(s(v))),
         "logaddexp": lambda s: np.logaddexp(s(v), np.float32(0.5) * s(v)),
+        "float64 exp": lambda s: np.exp(s(v64)),
+        "float64 log": lambda s: np.log(np.abs(s(v64)) + 1e-3),
+        "float64 power 1.5": lambda s: np.abs(s(v64)) ** 1.5,
+        "float64 sin + cos": lambda s: np.sin(s(v64)) + np.cos(s(v64)),
     }
 
 
