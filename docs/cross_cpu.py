@@ -20,7 +20,7 @@ OpenBLAS kernel (OPENBLAS_CORETYPE, the names of its DYNAMIC_ARCH build), NumPy'
 From the repository's root:
 
     python docs/cross_cpu.py ops                                  # 65 s on 2 loaded cores, 11 s of CPU
-    python docs/cross_cpu.py training --agent dmpo                # 17 min on 2 loaded cores
+    python docs/cross_cpu.py training --agent dmpo                # 17 min on 2 loaded cores, 76 s of CPU
     python docs/cross_cpu.py ops --python /path/to/python3.11.2   # the same, and that interpreter
 """
 from __future__ import annotations
