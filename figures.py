@@ -671,11 +671,14 @@ def _budget_axes(results: dict, title: str):
 
 
 def _budget_agents(budget: dict):
-    """(agent, its points in env-step order, its number of training seeds) of each agent of ``budget``, in
-    display order."""
+    """(agent, its points in env-step order, its training seeds in words: "3 seeds", or "3 seeds, 1 to the
+    end" when some diverged on the way (reproduce.split_diverged)) of each agent of ``budget``, in display
+    order."""
     for agent in (a for a in registry.display_order() if a in budget):
         points = list(budget[agent].values())
-        yield agent, points, len(points[0]["per_seed"])
+        counts = [len(p["per_seed"]) for p in points]
+        words = f"{max(counts)} seed{'s' if max(counts) > 1 else ''}"
+        yield agent, points, words + (f", {counts[-1]} to the end" if counts[-1] < max(counts) else "")
 
 
 def figure14(path: str, results: dict):
@@ -692,7 +695,7 @@ def figure14(path: str, results: dict):
         spread = np.clip([seconds - ranges[:, 0], ranges[:, 1] - seconds], 0.0, None)   # (2, points)
         mean = np.array([p["over_best_found"]["mean"] for p in points])
         ax.errorbar(seconds, mean, xerr=spread, fmt="o-", color=_color(agent), capsize=2, elinewidth=0.8,
-                    label=f"{_label(agent)} ({seeds} seeds)")
+                    label=f"{_label(agent)} ({seeds})")
         ax.fill_between(seconds, [p["over_best_found"]["ci_low"] for p in points],
                         [p["over_best_found"]["ci_high"] for p in points], color=_color(agent), alpha=0.2)
     if ax is not None:
@@ -711,7 +714,7 @@ def figure15(path: str, results: dict):
     for agent, points, seeds in _budget_agents(budget):
         steps = np.array([int(s) for s in budget[agent]])
         ax.plot(steps, [p["over_best_found"]["mean"] for p in points], "o-", color=_color(agent),
-                label=f"{_label(agent)} ({seeds} seeds)")
+                label=f"{_label(agent)} ({seeds})")
         ax.fill_between(steps, [p["over_best_found"]["ci_low"] for p in points],
                         [p["over_best_found"]["ci_high"] for p in points], color=_color(agent), alpha=0.2)
     if ax is not None:

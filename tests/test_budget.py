@@ -214,7 +214,7 @@ def _drawn(monkeypatch, draw, results: dict) -> dict:
 
 def test_fig15_draws_each_agent_at_its_trained_steps(budget_run, monkeypatch):
     seen = _drawn(monkeypatch, figures.figure15, budget_run["results"])
-    assert "DMPO (1 seeds)" in seen["texts"] and "default profile, 202,752 steps" in seen["texts"]
+    assert "DMPO (1 seed)" in seen["texts"] and "default profile, 202,752 steps" in seen["texts"]
     assert [int(SNAPSHOT), 2 * int(SNAPSHOT)] in [[int(x) for x in line] for line in seen["x"]]
     [(xlabel, ylabel, scale)] = seen["labels"]
     assert "env steps trained" in xlabel and "task return / best found" in ylabel and scale == "log"
@@ -223,7 +223,7 @@ def test_fig15_draws_each_agent_at_its_trained_steps(budget_run, monkeypatch):
 def test_fig14_draws_each_agent_at_its_trainings_core_seconds(budget_run, monkeypatch):
     curve = budget_run["results"]["budget"]["dmpo"]
     seen = _drawn(monkeypatch, figures.figure14, budget_run["results"])
-    assert "DMPO (1 seeds)" in seen["texts"] and "Fig. 14" in seen["texts"] and "best found" in seen["texts"]
+    assert "DMPO (1 seed)" in seen["texts"] and "Fig. 14" in seen["texts"] and "best found" in seen["texts"]
     assert [p["core_seconds"]["mean"] for p in curve.values()] in seen["x"]
     [(xlabel, ylabel, scale)] = seen["labels"]
     assert "training core-seconds (s on one core" in xlabel and "task return / best found" in ylabel

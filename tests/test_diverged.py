@@ -8,6 +8,7 @@ import os
 import pytest
 
 import agents
+import figures
 import files
 import hvac_hrl
 import registry
@@ -88,6 +89,8 @@ def test_the_run_reports_it_and_tables_the_seeds_that_finished(run):
     assert len(points[str(2 * SNAPSHOT)]["per_seed"]) == 1      # one to the end
     text = open(os.path.join(out, "RESULTS.md")).read()
     assert "## Trainings that diverged" in text and ERROR in text and "(1 of 2 seeds)" in text
+    # Figs. 14 and 15 say so in the legend
+    assert [words for _, _, words in figures._budget_agents(results["budget"])] == ["2 seeds, 1 to the end"]
 
 
 def test_a_tampered_record_in_results_json_is_refused(run):
