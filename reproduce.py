@@ -49,6 +49,14 @@ one; --only draws its saved evaluation and imports nothing a results.json names.
 """
 from __future__ import annotations
 
+# Run as a script: one BLAS thread in this process too, before NumPy is imported (OpenBLAS reads it then),
+# so that a --train-run line typed without the OPENBLAS_NUM_THREADS=1 that --print-jobs writes trains as the
+# workers do: at 2 threads float32 products of the critic's size give other bits (docs/CROSS_CPU.md). A value
+# the shell sets is kept.
+if __name__ == "__main__":
+    import os as _os
+    _os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import argparse
 import dataclasses
 import gc

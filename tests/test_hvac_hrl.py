@@ -404,12 +404,15 @@ def test_reproduce_trains_the_profiles_configs():
 # ---------------------------------------------------------------------------
 # Faults and bad input
 # ---------------------------------------------------------------------------
-def test_the_script_sets_one_blas_thread_before_numpy_is_imported(tmp_path):
+@pytest.mark.parametrize("script", ["hvac_hrl.py", "reproduce.py"])
+def test_the_script_sets_one_blas_thread_before_numpy_is_imported(script):
     # An import hook records OPENBLAS_NUM_THREADS at the moment numpy is first imported: OpenBLAS
-    # reads it then, so a value set afterwards has no effect.
+    # reads it then, so a value set afterwards has no effect. reproduce.py's too: a --train-run line typed
+    # without its OPENBLAS_NUM_THREADS=1 trains in that process (docs/CROSS_CPU.md).
     import os
     import subprocess
     import sys
+    path = os.path.join(os.path.dirname(hvac_hrl.__file__), script)
     probe = (
         "import os, sys, runpy\n"
         "seen = []\n"
@@ -419,9 +422,9 @@ def test_the_script_sets_one_blas_thread_before_numpy_is_imported(tmp_path):
         "            seen.append(os.environ.get('OPENBLAS_NUM_THREADS'))\n"
         "        return None\n"
         "sys.meta_path.insert(0, Hook())\n"
-        "sys.argv = ['hvac_hrl.py', '--help']\n"
+        f"sys.argv = [{script!r}, '--help']\n"
         "try:\n"
-        f"    runpy.run_path({str(hvac_hrl.__file__)!r}, run_name='__main__')\n"
+        f"    runpy.run_path({path!r}, run_name='__main__')\n"
         "except SystemExit:\n"
         "    pass\n"
         "print('at numpy import:', seen[0])\n")
