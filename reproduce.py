@@ -1595,7 +1595,10 @@ def redraw(args):
         results = read_results(path)
         task, profile = Task(**results["task"]), registry.Profile(**results["profile"])
         runs = plan_runs(profile, task, tuple(results["agents"]))
-        runs = split_diverged(runs, os.path.join(args.out, "checkpoints"))[0]    # those that finished
+        # those that finished: results.json's records of the diverged ones (what it was built from), not the
+        # folder's today (a record edited since would be taken for a finished training, its log missing)
+        gone = {(r["agent"], r["part"], r["seed"], r["steps"]) for r in results["diverged"]}
+        runs = [r for r in runs if (r.agent, r.part, r.seed, r.steps) not in gone]
     except (files.StaleFile, ValueError, KeyError, TypeError) as error:
         sys.exit(f"--only: {path} cannot be redrawn from ({error}): run without --only first")
     # a --controller of the run is drawn from its saved evaluation: its module is never imported here

@@ -4,6 +4,7 @@ key, never trains it again, leaves it out of every table at its full budget, kee
 the budget curves and says so in results.json, RESULTS.md and its printed summary."""
 import json
 import os
+import shutil
 
 import pytest
 
@@ -118,3 +119,21 @@ def test_a_record_that_is_not_one_is_reported_and_the_training_retrained(tmp_pat
     assert reproduce.read_diverged(main, str(tmp_path)) is None
     assert "cannot be used" in capsys.readouterr().out
     assert main in reproduce.to_train([main], str(tmp_path))
+
+
+def test_only_draws_the_trainings_results_json_names_whatever_the_record_says_now(run, tmp_path, capsys):
+    # --only redraws what results.json was built from: a record edited since (so unusable) does not make
+    # it take the diverged training for a finished one and stop at its missing log
+    _, out, _, diverging = run
+    copy = tmp_path / "out"
+    shutil.copytree(out, copy, ignore=shutil.ignore_patterns("fig*.png"))
+    record = reproduce.diverged_file(str(copy / "checkpoints"), diverging.key)
+    edited = json.loads(open(record).read())
+    edited["env_steps_done"] = 0
+    with open(record, "w", encoding="utf-8") as f:
+        json.dump(edited, f)                                   # its checksum no longer matches
+    capsys.readouterr()
+    assert reproduce.main(["--only", "fig3,fig15", "--out", str(copy)]) == 0
+    printed = capsys.readouterr().out
+    assert "redrew" in printed and "cannot be used" not in printed
+
