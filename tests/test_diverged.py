@@ -137,3 +137,14 @@ def test_only_draws_the_trainings_results_json_names_whatever_the_record_says_no
     printed = capsys.readouterr().out
     assert "redrew" in printed and "cannot be used" not in printed
 
+
+def test_a_diverged_training_retrains_only_its_missing_snapshots_it_got_past(tmp_path):
+    args = reproduce.parse_args(["--quick", "--agents", "dmpo", "--out", str(tmp_path)])
+    main = next(r for r in reproduce.plan_runs(reproduce.profile_of(args), args.task, args.agents)
+                if r.part == "main")
+    (snapshot,) = reproduce.snapshot_runs([main])
+    folder = str(tmp_path)
+    reproduce.save_diverged(main, folder, SNAPSHOT, 1.0, ERROR)       # diverged after its snapshot's round
+    assert reproduce.to_train([main], folder) == [snapshot]           # the snapshot (missing) was reached
+    reproduce.save_diverged(main, folder, SNAPSHOT - 1, 1.0, ERROR)   # ... before it
+    assert reproduce.to_train([main], folder) == []
