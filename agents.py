@@ -511,23 +511,24 @@ def softmax(logits, axis=-1):
 
 # speed: plain form softmax(logits) (exp / sum);
 # tests/test_agents_grad.py::test_softmax_last_is_softmax_even_where_exp_would_overflow checks they agree
-def softmax_terms(logits):
+def softmax_terms(logits, by_max: bool = False):
     """softmax over the last axis as (exp, total), softmax = exp / total[..., None], for the critics'
     (..., K) atom logits. Along a short last axis NumPy's max and sum are slow, so the shift is the
     mean (a matrix-vector product; softmax does not depend on the shift) and the sum a product with
-    ones. exp overflows only if a logit exceeds its row's mean by ~88; then the rows are recomputed
-    with the maximum.
+    ones. exp overflows only if a logit exceeds its row's mean by ~88 (float32); then, or if ``by_max``,
+    the rows are computed with the maximum as the shift (every exp <= 1).
     """
     ones = np.ones(logits.shape[-1], logits.dtype)
-    exp = logits - _mean_last(logits)
-    with np.errstate(over="ignore"):                 # an overflow is detected below and recomputed
-        np.exp(exp, out=exp)
-        total = exp @ ones
-    if not np.isfinite(total).all():
-        exp = logits - logits.max(axis=-1, keepdims=True)
-        np.exp(exp, out=exp)
-        total = exp @ ones
-    return exp, total
+    if not by_max:
+        exp = logits - _mean_last(logits)
+        with np.errstate(over="ignore"):             # an overflow is detected below and recomputed
+            np.exp(exp, out=exp)
+            total = exp @ ones
+        if np.isfinite(total).all():
+            return exp, total
+    exp = logits - logits.max(axis=-1, keepdims=True)
+    np.exp(exp, out=exp)
+    return exp, exp @ ones
 
 
 # speed: plain form softmax(logits);
@@ -554,8 +555,16 @@ def categorical_mixture(logits, weights, atoms):
         a batch of (1, M) x (M, K) products: the (B, M, K) probabilities are never formed.
     """
     exp, total = softmax_terms(logits)
+    with np.errstate(over="ignore", invalid="ignore"):     # an overflow is detected below and recomputed
+        q = (exp @ atoms) / total
+    if not np.isfinite(q).all():
+        # exp z overflows before exp does: in float32 a logit ~88 - ln|z| above its row's mean (~83 at
+        # ACME's support of 150) keeps the total finite but not exp z. Found by a 1M-step training whose
+        # HLA critic grew that confident: its Q was inf where the softmax's was 150.
+        exp, total = softmax_terms(logits, by_max=True)
+        q = (exp @ atoms) / total
     mixture = ((weights / total)[:, None, :] @ exp)[:, 0]
-    return (exp @ atoms) / total, mixture
+    return q, mixture
 
 
 # speed: plain form rng.standard_normal(shape) (the same distribution, other draws);

@@ -645,6 +645,21 @@ def test_categorical_mixture_is_the_softmax_mixture_and_its_means():
     assert np.isclose(q[0, 1], atoms[2])
 
 
+def test_categorical_mixture_stays_finite_where_exp_z_would_overflow():
+    """float32 at ACME's support (+-150): a logit 86 above its row's mean keeps exp's total finite, but
+    exp x 150 overflows; Q must be the softmax's (here all mass on the top atom), not inf."""
+    atoms = np.linspace(-150.0, 150.0, 51).astype(np.float32)
+    logits = np.random.default_rng(5).normal(size=(4, 3, 51)).astype(np.float32)
+    logits[1, 2, -1] = logits[1, 2].mean() + 86.0 * 51 / 50         # 86 above the row's mean with it in
+    weights = np.full((4, 3), 1.0 / 3, np.float32)
+    q, mixture = agents.categorical_mixture(logits, weights, atoms)
+    probs = agents.softmax(logits.astype(np.float64))
+    assert np.isfinite(q).all() and np.isfinite(mixture).all()
+    np.testing.assert_allclose(q, probs @ atoms, rtol=1e-4, atol=1e-3)
+    np.testing.assert_allclose(mixture, np.einsum("bm,bmk->bk", weights, probs), rtol=1e-4, atol=1e-6)
+    assert np.isclose(q[1, 2], 150.0)
+
+
 def test_box_muller_normals_are_standard_normal_and_repeatable():
     a = agents.standard_normal(np.random.default_rng(7), (3, 100_001), np.float32)
     b = agents.standard_normal(np.random.default_rng(7), (3, 100_001), np.float32)
