@@ -1753,7 +1753,7 @@ def load_learner(path: str) -> Learner:
 
 
 # ---------------------------------------------------------------------------
-# Performance plumbing (not part of the method): glibc's allocator settings
+# Performance plumbing (not part of the method): glibc's allocator settings, BLAS threads
 # ---------------------------------------------------------------------------
 def use_fast_allocator() -> bool:
     """Keep freed memory in the process (glibc only): twice the learner's speed on these machines.
@@ -1771,4 +1771,46 @@ def use_fast_allocator() -> bool:
         M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3
         return bool(libc.mallopt(M_MMAP_THRESHOLD, 256 << 20) and libc.mallopt(M_TRIM_THRESHOLD, 512 << 20))
     except (OSError, AttributeError):
+        return False
+
+
+def numpy_openblas():
+    """(get, set) of the thread count of the OpenBLAS that NumPy's wheel bundles (its numpy.libs or
+    numpy/.dylibs; NumPy 2's scipy_openblas or NumPy 1's openblas, ILP64), through ctypes; None where NumPy
+    uses another BLAS (a conda or distribution build), whose threads are then the environment's."""
+    import ctypes
+    import glob
+    import os
+
+    root = os.path.dirname(np.__file__)
+    for path in sorted(glob.glob(os.path.join(root + ".libs", "*openblas*"))
+                       + glob.glob(os.path.join(root, ".dylibs", "*openblas*"))):
+        try:
+            lib = ctypes.CDLL(path)        # the copy NumPy loaded: the same file is not loaded twice
+        except OSError:
+            continue
+        for prefix in ("scipy_openblas", "openblas"):
+            get = getattr(lib, f"{prefix}_get_num_threads64_", None)
+            set_ = getattr(lib, f"{prefix}_set_num_threads64_", None)
+            if get is not None and set_ is not None:
+                return get, set_
+    return None
+
+
+class one_blas_thread:
+    """A block run at one BLAS thread, the count restored after it (a context manager): a training's float32
+    products give other bits at other thread counts (docs/CROSS_CPU.md), and OPENBLAS_NUM_THREADS is read
+    once, when NumPy is imported, too early for ``import hvac_hrl; hvac_hrl.train(...)`` to set it. Does
+    nothing where NumPy's BLAS is not its wheel's OpenBLAS (numpy_openblas)."""
+
+    def __enter__(self):
+        self.found = numpy_openblas()
+        if self.found is not None:
+            self.before = self.found[0]()
+            self.found[1](1)
+        return self
+
+    def __exit__(self, *exc):
+        if self.found is not None:
+            self.found[1](self.before)
         return False

@@ -529,7 +529,8 @@ def train(agent: str, env_steps: int, seed: int = 0, config: AgentConfig | None 
             paused += time.perf_counter() - taken
 
     trainer = train_flat if config.family == "flat" else train_two_level
-    controller = trainer(env, config, rounds, rng, learner_seeds, log, bar, after_round)
+    with agents.one_blas_thread():       # the bits of one thread, also under `import hvac_hrl` (CROSS_CPU.md)
+        controller = trainer(env, config, rounds, rng, learner_seeds, log, bar, after_round)
     bar.close()
     wall_time_s = time.perf_counter() - start - paused
     return controller, _finished_log(log, wall_time_s, rounds * B * T, in_place=True)

@@ -439,6 +439,34 @@ def test_the_script_sets_one_blas_thread_before_numpy_is_imported(script):
     assert "at numpy import: 2" in out.stdout
 
 
+def test_train_runs_at_one_blas_thread_whatever_the_process_has(monkeypatch):
+    # `import hvac_hrl; hvac_hrl.train(...)` from a REPL gets NumPy's default, a thread a core, and at 2
+    # threads a training's float32 products give other bits (docs/CROSS_CPU.md); train sets one thread for
+    # the training and gives the process its count back.
+    found = agents.numpy_openblas()
+    if found is None:
+        pytest.skip("NumPy here does not bundle OpenBLAS (a conda or distribution build)")
+    get, set_ = found
+    if os.path.exists("/proc/self/maps"):            # the handle is NumPy's own library, not a second copy
+        with open("/proc/self/maps") as f:
+            mapped = {line.split()[-1] for line in f if "openblas" in line.split()[-1]}
+        assert len(mapped) == 1, mapped
+    during = []
+
+    def trainer(*args):
+        during.append(get())
+        raise KeyboardInterrupt                          # as a user's Ctrl-C: the count comes back too
+    monkeypatch.setattr(hvac_hrl, "train_flat", trainer)
+    before = get()
+    set_(2)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            hvac_hrl.train("dmpo", 144, progress=False)
+        assert during == [1] and get() == 2
+    finally:
+        set_(before)
+
+
 def _no_training(monkeypatch):
     def train(*args, **kwargs):
         raise AssertionError("trained although --out is unusable")
