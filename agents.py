@@ -1639,9 +1639,10 @@ def make_learner(preset: str, /, obs_dim: int, action_dim, seed: int = 0, **over
 # ---------------------------------------------------------------------------
 # Checkpoints (files.py writes them atomically)
 # ---------------------------------------------------------------------------
-CHECKPOINT_VERSION = 3   # the layout of saved learners and controllers; raise it when that changes (3: the
+CHECKPOINT_VERSION = 4   # the layout of saved learners and controllers; raise it when that changes (3: the
                          # LearnerConfig field 'kind' became 'preset',
-                         # the checkpoint holds its key and checksum)
+                         # the checkpoint holds its key and checksum; 4: the AgentConfig fields 'learner' and
+                         # 'hla_learner' became 'learner_overrides' and 'hla_learner_overrides')
 
 
 def check_checkpoint_version(stored, path: str):

@@ -92,7 +92,7 @@ def update_ms(kind: str, repeats: int, agent: str | None = None) -> list:
     obs_dim, action_dim = update_sizes(kind)
     overrides = hvac_hrl.HLA_LEARNER if kind == "dmpo_discrete" else {}                    # as the HLA
     if agent is not None:
-        overrides = default_training(agent).learner
+        overrides = default_training(agent).learner_overrides
     learner = agents.make_learner(kind, obs_dim, action_dim, seed=0, **overrides)
     rng = np.random.default_rng(0)
     obs = rng.normal(size=(2000, obs_dim))

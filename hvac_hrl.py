@@ -136,12 +136,12 @@ class AgentConfig:
     lla_goal_inputs: bool = True       # the LLA observes the step goal and the steps left (paper §4.3)
     lla_cut_at_decisions: bool = False  # the LLA's n-step transitions stop at the HLA's next decision
     bootstrap_at_horizon: bool = False  # see horizon_discount
-    learner: dict = field(default_factory=dict)      # LearnerConfig overrides, flat agent or LLA
-    hla_learner: dict = field(default_factory=dict)  # LearnerConfig overrides, HLA
+    learner_overrides: dict = field(default_factory=dict)      # LearnerConfig overrides, flat agent or LLA
+    hla_learner_overrides: dict = field(default_factory=dict)  # LearnerConfig overrides, HLA
 
     def __post_init__(self):
         f = "AgentConfig."
-        for name in ("learner", "hla_learner"):                         # JSON round trip: lists -> tuples
+        for name in ("learner_overrides", "hla_learner_overrides"):     # JSON round trip: lists -> tuples
             checks.check(isinstance(getattr(self, name), dict),
                          f"{f}{name} must be a dict of LearnerConfig overrides, got {getattr(self, name)!r}")
             setattr(self, name, {k: tuple(v) if isinstance(v, list) else v
@@ -176,7 +176,7 @@ class AgentConfig:
         self.picks_goal = entry.step_goal
         self.goals = self.step_goals if self.picks_goal else (self.marl_period,)
         # checked now, not when training builds the learner
-        for name, preset in (("learner", self.preset), ("hla_learner", self.hla_preset)):
+        for name, preset in (("learner_overrides", self.preset), ("hla_learner_overrides", self.hla_preset)):
             registry.check_learner_overrides(name, preset, getattr(self, name))
 
 
@@ -569,7 +569,7 @@ def train_flat(env, config: AgentConfig, rounds: int, rng, learner_seeds, log, b
     ``after_round(rounds_done, controller)`` after each round is logged (``train``'s)."""
     B, T = env.num_envs, env.scenario.episode_steps
     learner = agents.make_learner(config.preset, env.obs_dim, env.action_dim,
-                                  seed=int(learner_seeds[0]), **config.learner)
+                                  seed=int(learner_seeds[0]), **config.learner_overrides)
     controller = FlatController(learner, config, env.plant, env.scenario, env.reward_cfg)   # live learner
     schedule, stats = _UpdateSchedule(config.updates_per_step), {}
     for episode in range(rounds):
@@ -598,9 +598,9 @@ def train_two_level(env, config: AgentConfig, rounds: int, rng, learner_seeds, l
     B, T, n = env.num_envs, env.scenario.episode_steps, env.n_chillers
     heads = Options(B, n, config).heads
     hla = agents.make_learner(config.hla_preset, env.obs_dim, heads, seed=int(learner_seeds[0]),
-                              **{**HLA_LEARNER, **config.hla_learner})
+                              **{**HLA_LEARNER, **config.hla_learner_overrides})
     lla = agents.make_learner(config.preset, lla_obs_dim(env.obs_dim, n, config), n,
-                              seed=int(learner_seeds[1]), **config.learner)
+                              seed=int(learner_seeds[1]), **config.learner_overrides)
     controller = HierarchicalController(hla, lla, config, n, env.plant, env.scenario, env.reward_cfg)
     schedules = Schedules(lla=_UpdateSchedule(config.updates_per_step),
                           hla=hla_schedule(config, hla.config.batch_size))

@@ -75,7 +75,8 @@ class AgentSpec:
     step_goal      two-level: True if the HLA picks a step goal k (HRL), False if it acts every
                    ``AgentConfig.marl_period`` steps (MARL)
     config         AgentConfig fields this agent sets (a variant's goal set, its HLA reward, ...)
-    learner, hla_learner   LearnerConfig overrides of the flat agent or LLA, and of the HLA
+    learner_overrides, hla_learner_overrides   LearnerConfig overrides of the flat agent or LLA, and of
+                   the HLA (AgentConfig's fields of those names)
     measured_s     {(profile, part): core-seconds of one training} measured on this project's machine
                    (docs/RESULTS_default_run.md, Timings); without one, the estimate is printed as such
     display        its place among its family in tables and figures (None: after the others of its family)
@@ -85,9 +86,8 @@ class AgentSpec:
                    results (the paper's own comparisons are claims.RETURN_PAIRS)
     make           fixed only: callable(plant, scenario, reward) -> a controller
     order          its registration index (set by ``register``)
-    The dict-like fields are stored as sorted tuples of pairs, so an AgentSpec is hashable; the properties
-    ``config_overrides``, ``learner_overrides``, ``hla_learner_overrides``
-    and ``measured`` give them as dicts.
+    The dict-like fields are stored as sorted tuples of pairs, so an AgentSpec is hashable (``dict()`` of one
+    is the dict); the properties ``config_overrides`` and ``measured`` give those two as dicts.
     """
 
     name: str
@@ -99,8 +99,8 @@ class AgentSpec:
     hla_preset: str | None = None
     step_goal: bool = False
     config: tuple = ()
-    learner: tuple = ()
-    hla_learner: tuple = ()
+    learner_overrides: tuple = ()
+    hla_learner_overrides: tuple = ()
     measured_s: tuple = ()
     display: float | None = None
     group: str = "other"
@@ -113,16 +113,16 @@ class AgentSpec:
         return self.family != "fixed"
 
     config_overrides = property(lambda self: dict(self.config))
-    learner_overrides = property(lambda self: dict(self.learner))
-    hla_learner_overrides = property(lambda self: dict(self.hla_learner))
     measured = property(lambda self: dict(self.measured_s))
 
     def learner_presets(self) -> dict:
         """The agents.PRESETS name each LearnerConfig override dict is applied to (a learned agent):
-        {"learner": the flat agent's or the LLA's, "hla_learner": the HLA's (two-level only)}."""
+        {"learner_overrides": the flat agent's or the LLA's, "hla_learner_overrides": the HLA's
+        (two-level only)}."""
         if self.family == "flat":
-            return {"learner": self.preset}
-        return {"learner": self.preset, "hla_learner": self.hla_preset} if self.learned else {}
+            return {"learner_overrides": self.preset}
+        return ({"learner_overrides": self.preset, "hla_learner_overrides": self.hla_preset} if self.learned
+                else {})
 
     def training_facts(self) -> dict:
         """What of this entry shapes a training beyond its AgentConfig (which holds the overrides): in every
@@ -142,7 +142,8 @@ def _pairs(mapping, what: str) -> tuple:
 
 def register(name: str, family: str, label: str, color: str, description: str = "", preset: str | None = None,
              hla_preset: str | None = None, step_goal: bool = False, config: dict | None = None,
-             learner: dict | None = None, hla_learner: dict | None = None, measured_s: dict | None = None,
+             learner_overrides: dict | None = None, hla_learner_overrides: dict | None = None,
+             measured_s: dict | None = None,
              display: float | None = None, group: str = "other", compared_with: tuple = (),
              make=None) -> AgentSpec:
     """Add an agent to :data:`REGISTRY` (the fields: :class:`AgentSpec`); every value is checked, the
@@ -166,12 +167,13 @@ def register(name: str, family: str, label: str, color: str, description: str = 
                  f"register: compared_with must be a tuple of other agents' names, got {compared_with!r}")
     entry = AgentSpec(name, family, label, color, description, preset, hla_preset, bool(step_goal),
                       _pairs(config, "config"),
-                      _pairs(learner, "learner"), _pairs(hla_learner, "hla_learner"),
+                      _pairs(learner_overrides, "learner_overrides"),
+                      _pairs(hla_learner_overrides, "hla_learner_overrides"),
                       _pairs(measured_s, "measured_s"), display, group, tuple(compared_with), make,
                       REGISTRY[name].order if name in REGISTRY else len(REGISTRY))
     try:
         for what, preset_ in entry.learner_presets().items():   # with the default profile's in place
-            overrides = {**PROFILES["default"].learner, **getattr(entry, what + "_overrides")}
+            overrides = {**PROFILES["default"].learner, **dict(getattr(entry, what))}
             check_learner_overrides(what, preset_, overrides)
     except ValueError as error:
         raise ValueError(f"register({name!r}): {error}") from None
@@ -327,8 +329,8 @@ def training_settings(agent: str, profile: str | Profile = "default", part: str 
     The order in which settings apply, each later one winning (the one place it is written):
         LearnerConfig: the preset (agents.PRESETS) < the HLA's own choice (hvac_hrl.HLA_LEARNER, the HLA
                        only, applied when the learner is built) < the profile's (Profile.learner: sizes for
-                       its budget) < the agent's (AgentSpec.learner, hla_learner: what makes a variant what
-                       it is, under every profile);
+                       its budget) < the agent's (AgentSpec.learner_overrides, hla_learner_overrides:
+                       what makes a variant what it is, under every profile);
         AgentConfig:   its defaults < the profile's budget (buildings, updates per step) < the agent's
                        (AgentSpec.config).
 
@@ -344,13 +346,13 @@ def training_settings(agent: str, profile: str | Profile = "default", part: str 
     if not isinstance(profile, Profile):
         checks.check_choice("profile", profile, tuple(PROFILES))
         profile = PROFILES[profile]
-    steps, envs, updates, learner = profile.budget(part)
+    steps, envs, updates, learner_overrides = profile.budget(part)
     entry = spec(agent)
     budget = dict(num_envs=envs, updates_per_step=updates,
                   hla_updates_per_step=min(updates, profile.hla_updates_per_step))
     fields_ = dict(agent=agent, **{**budget, **entry.config_overrides},
-                   learner={**learner, **entry.learner_overrides},
-                   hla_learner={**learner, **entry.hla_learner_overrides})
+                   learner_overrides={**learner_overrides, **dict(entry.learner_overrides)},
+                   hla_learner_overrides={**learner_overrides, **dict(entry.hla_learner_overrides)})
     return fields_, steps
 
 
@@ -461,14 +463,15 @@ register("sac_sb3", "flat", "SAC (SB3's settings)", "#dbdb8d",
          "flat SAC at Stable-Baselines3's default settings (not in the paper: the cross-check of sac)",
          preset="sac", compared_with=("dmpo", "marl"),
          config={"num_envs": 1, "updates_per_step": 1.0, "reward_scale": 1.0, "bootstrap_at_horizon": True},
-         learner={"critic_hidden": (256, 256), "policy_hidden": (256, 256), "batch_size": 256,
-                  "discount": 0.99, "n_step": 1, "replay_size": 1_000_000,
-                  # SB3's learning_starts; updates begin once replay holds a batch, at env step 288 here
-                  # (transitions are stored per 144-step episode)
-                  "min_replay": 100,
-                  # SB3 clips no gradient: agents.py's largest bound, far above the norms measured on this
-                  # task (critic ~1,500 after 2,000 steps), where the other presets' 40 would scale every step
-                  "clip_norm": 1e6})
+         learner_overrides={"critic_hidden": (256, 256), "policy_hidden": (256, 256), "batch_size": 256,
+                            "discount": 0.99, "n_step": 1, "replay_size": 1_000_000,
+                            # SB3's learning_starts; updates begin once replay holds a batch, at env step
+                            # 288 here (transitions are stored per 144-step episode)
+                            "min_replay": 100,
+                            # SB3 clips no gradient: agents.py's largest bound, far above the norms
+                            # measured on this task (critic ~1,500 after 2,000 steps), where the other
+                            # presets' 40 would scale every step
+                            "clip_norm": 1e6})
 
 
 # ---------------------------------------------------------------------------
@@ -505,13 +508,13 @@ register("hrl_goals6", label="HRL, goals 30 min-4 h", color="#9edae5",
 register("hrl_policy_at_horizon", label="HRL, policy at horizon", color="#bcbd22",
          description="(b) HRL whose HLA applies its policy loss at horizon states too "
                      "(policy_on_terminal=True, ACME's)",
-         hla_learner={"policy_on_terminal": True}, **HRL)
+         hla_learner_overrides={"policy_on_terminal": True}, **HRL)
 register("hrl_paid_task", label="HRL, HLA paid R(t)", color="#d62728",
          description="(c) HRL whose HLA is paid the task reward R(t), temperature term included",
          config={"hla_terms": TASK_TERMS}, **HRL)
 register("hrl_acme_duals", label="HRL, ACME's HLA duals", color="#e377c2",
          description="(d) HRL whose HLA starts its duals and bounds its KL as ACME's categorical MPO does",
-         hla_learner=ACME_CATEGORICAL_DUALS, **HRL)
+         hla_learner_overrides=ACME_CATEGORICAL_DUALS, **HRL)
 register("hrl_lla_no_goal", label="HRL, LLA blind to goal", color="#aec7e8",
          description="(e) HRL whose LLA does not observe the step goal and the steps left",
          config={"lla_goal_inputs": False}, **HRL)

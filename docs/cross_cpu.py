@@ -133,7 +133,8 @@ def run_training(agent: str) -> dict:
     task return of each of its 2 episodes."""
     import hvac_hrl
     config, _ = hvac_hrl.training_config(agent, "default")
-    config = dataclasses.replace(config, num_envs=2, learner={**config.learner, "min_replay": 256})
+    config = dataclasses.replace(config, num_envs=2,
+                                 learner_overrides={**config.learner_overrides, "min_replay": 256})
     controller, log = hvac_hrl.train(agent, 2 * 2 * 144, seed=0, config=config, progress=False)
     arrays = hvac_hrl.checkpoint_arrays(controller)
     digest = hashlib.sha256()

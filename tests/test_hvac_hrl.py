@@ -219,8 +219,10 @@ def test_reward_split_on_scripted_env_steps():
 # Training, determinism and checkpoints
 # ---------------------------------------------------------------------------
 TINY = dict(num_envs=4, updates_per_step=1.0, hla_updates_per_step=1.0,
-            learner=dict(critic_hidden=(16, 16), policy_hidden=(16, 16), batch_size=32, min_replay=64),
-            hla_learner=dict(critic_hidden=(16, 16), policy_hidden=(16, 16), batch_size=32, min_replay=32))
+            learner_overrides=dict(critic_hidden=(16, 16), policy_hidden=(16, 16), batch_size=32,
+                                   min_replay=64),
+            hla_learner_overrides=dict(critic_hidden=(16, 16), policy_hidden=(16, 16), batch_size=32,
+                                       min_replay=32))
 
 
 @pytest.mark.parametrize("agent", registry.learned_agents())
@@ -291,11 +293,14 @@ def test_bad_agent_configs_raise():
     (dict(step_goals=0), "step_goals"), (dict(step_goals=(3, 3)), "step_goals"),
     (dict(step_goals=(6, 3)), "step_goals"),
     (dict(step_goals=(True,)), "step_goals"), (dict(step_goals=()), "step_goals"),
-    (dict(learner=0), "learner"), (dict(learner={"bogus": 1}), "learner has keys \\['bogus'\\]"),
-    (dict(learner={"batch_size": -5}), "learner: LearnerConfig\\(dmpo\\).batch_size"),
-    (dict(hla_learner={"batch_size": -5}), "hla_learner: LearnerConfig\\(dmpo_discrete\\).batch_size"),
-    (dict(agent="ddpg", learner={"critic": "nosuch"}), "learner: LearnerConfig\\(ddpg\\).critic"),
-    (dict(learner={"obs_dim": 3}), "learner has keys \\['obs_dim'\\]"),
+    (dict(learner_overrides=0), "learner_overrides"),
+    (dict(learner_overrides={"bogus": 1}), "learner_overrides has keys \\['bogus'\\]"),
+    (dict(learner_overrides={"batch_size": -5}), "learner_overrides: LearnerConfig\\(dmpo\\).batch_size"),
+    (dict(hla_learner_overrides={"batch_size": -5}),
+     "hla_learner_overrides: LearnerConfig\\(dmpo_discrete\\).batch_size"),
+    (dict(agent="ddpg", learner_overrides={"critic": "nosuch"}),
+     "learner_overrides: LearnerConfig\\(ddpg\\).critic"),
+    (dict(learner_overrides={"obs_dim": 3}), "learner_overrides has keys \\['obs_dim'\\]"),
     (dict(hla_terms=("balance", "comfort")), "hla_terms"), (dict(lla_goal_inputs=1), "lla_goal_inputs"),
     (dict(hla_samples_per_insert=0.0), "hla_samples_per_insert"), (dict(num_envs=10**9), "num_envs"),
 ])
@@ -306,9 +311,9 @@ def test_agent_config_refuses_what_would_fail_or_lie_later(overrides, field):
 
 def test_agent_config_still_takes_what_the_profiles_and_json_give():
     config = hvac_hrl.AgentConfig(step_goals=[1, 2], num_envs=np.int64(4), marl_period=np.int64(6),
-                                  learner={"critic_hidden": [8, 8]},
+                                  learner_overrides={"critic_hidden": [8, 8]},
                                   updates_per_step=registry.MAX_UPDATES_PER_STEP)
-    assert config.step_goals == (1, 2) and config.learner == {"critic_hidden": (8, 8)}
+    assert config.step_goals == (1, 2) and config.learner_overrides == {"critic_hidden": (8, 8)}
     for agent in registry.learned_agents():
         for profile in registry.PROFILES:
             for part in registry.PARTS:
@@ -373,9 +378,9 @@ def test_profiles_hold_reproduces_budgets():
     default, quick, paper = (registry.PROFILES[k] for k in ("default", "quick", "paper"))
     config, steps = hvac_hrl.training_config("hrl", "default", "limited")
     assert steps == registry.LIMITED_STEPS == 8064 and config.num_envs == 8
-    assert config.learner == config.hla_learner == {"min_replay": 256}
+    assert config.learner_overrides == config.hla_learner_overrides == {"min_replay": 256}
     config, steps = hvac_hrl.training_config("marl", "quick", "limited")
-    assert steps == quick.steps == 2 * 8 * 144 and config.learner == registry.QUICK_LEARNER
+    assert steps == quick.steps == 2 * 8 * 144 and config.learner_overrides == registry.QUICK_LEARNER
     assert paper.steps == 1_000_000 and paper.snapshots   # saved on the way at snapshots
     assert dataclasses.replace(paper, steps=default.steps, snapshots=()) == default
     # the HLA never updates more often than the level below it
@@ -721,8 +726,8 @@ def test_strict_json_writes_null_for_nan_and_infinity():
 
 def test_the_hla_keeps_its_own_policy_on_terminal_through_its_configuration(monkeypatch):
     """The general dmpo_discrete preset keeps ACME's policy_on_terminal=True; the HLA is built
-    with hvac_hrl.HLA_LEARNER (False, docs/DEVIATIONS.md, deviation 12) unless AgentConfig.hla_learner
-    overrides it."""
+    with hvac_hrl.HLA_LEARNER (False, docs/DEVIATIONS.md, deviation 12) unless
+    AgentConfig.hla_learner_overrides overrides it."""
     assert hvac_hrl.HLA_LEARNER == {"policy_on_terminal": False}
     built = {}
     real = agents.make_learner
@@ -732,9 +737,9 @@ def test_the_hla_keeps_its_own_policy_on_terminal_through_its_configuration(monk
         return built[kind]
     monkeypatch.setattr(hvac_hrl.agents, "make_learner", recording)
     small = dict(critic_hidden=(8,), policy_hidden=(8,), batch_size=8, min_replay=10_000)   # never updates
-    for hla_learner, expected in (({}, False), ({"policy_on_terminal": True}, True)):
-        config = dataclasses.replace(hvac_hrl.default_config("hrl", num_envs=1), learner=small,
-                                     hla_learner=dict(small, **hla_learner))
+    for hla_overrides, expected in (({}, False), ({"policy_on_terminal": True}, True)):
+        config = dataclasses.replace(hvac_hrl.default_config("hrl", num_envs=1), learner_overrides=small,
+                                     hla_learner_overrides=dict(small, **hla_overrides))
         hvac_hrl.train("hrl", 144, seed=0, config=config, progress=False)
         assert built["dmpo_discrete"].config.policy_on_terminal is expected
         assert built["dmpo"].config.policy_on_terminal is True
@@ -820,13 +825,13 @@ def test_a_new_agent_retrains_itself_not_every_other(tmp_path):
     assert before == registry.training_code()
     with open(tmp_path / "registry.py", "a") as f:
         f.write('\nregister("dmpo_wide", "flat", "Wide", "#000000", preset="dmpo", '
-                'learner={"critic_hidden": (99,)})\n')
+                'learner_overrides={"critic_hidden": (99,)})\n')
     assert code() == before
     with open(tmp_path / "hvac_hrl.py", "a") as f:
         f.write("\nHLA_LEARNER = {}\n")
     assert code() != before
     dmpo = hvac_hrl.training_config("dmpo", "default")[0]
-    wide = dataclasses.replace(dmpo, learner={"critic_hidden": (99,)})
+    wide = dataclasses.replace(dmpo, learner_overrides={"critic_hidden": (99,)})
     configs = {"plant": sim.PlantConfig(), "scenario": sim.ScenarioConfig(), "reward": sim.RewardConfig()}
     assert registry.training_key("dmpo", "main", 0, 10, dmpo, configs, before) != \
         registry.training_key("dmpo", "main", 0, 10, wide, configs, before)

@@ -19,8 +19,8 @@ import sim
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TINY = dict(num_envs=1, updates_per_step=1.0, hla_updates_per_step=1.0,
-            learner=dict(critic_hidden=(8,), policy_hidden=(8,), batch_size=16, min_replay=16),
-            hla_learner=dict(critic_hidden=(8,), policy_hidden=(8,), batch_size=16, min_replay=16))
+            learner_overrides=dict(critic_hidden=(8,), policy_hidden=(8,), batch_size=16, min_replay=16),
+            hla_learner_overrides=dict(critic_hidden=(8,), policy_hidden=(8,), batch_size=16, min_replay=16))
 
 
 def _every_key(profile: str = "quick") -> dict:

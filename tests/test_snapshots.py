@@ -16,8 +16,10 @@ ROUND = B * T
 # Quick-sized learners (small networks, small batches) that update from the first rounds on: the LLA once its
 # replay holds round 1's 288 transitions, the HLA within round 1 (one transition per decision).
 QUICK = dict(num_envs=B, updates_per_step=1.0, hla_updates_per_step=1.0,
-             learner=dict(critic_hidden=(16, 16), policy_hidden=(16, 16), batch_size=32, min_replay=64),
-             hla_learner=dict(critic_hidden=(16, 16), policy_hidden=(16, 16), batch_size=32, min_replay=32))
+             learner_overrides=dict(critic_hidden=(16, 16), policy_hidden=(16, 16), batch_size=32,
+                                    min_replay=64),
+             hla_learner_overrides=dict(critic_hidden=(16, 16), policy_hidden=(16, 16), batch_size=32,
+                                        min_replay=32))
 ROUNDS, AT = 3, 2                          # a training of 3 rounds, a snapshot at round 2
 # Two snapshots of round 2: its first env step past round 1 and its last (rounded up as a training is).
 SNAPSHOTS = ((AT - 1) * ROUND + 1, AT * ROUND)
