@@ -855,7 +855,7 @@ MAX_STD = 100.0             # init_scale, min_scale, sigma: a Gaussian std of ac
                             # overflowed
 MAX_CLIP_NORM = 1e6         # the global gradient norm clipped at (ACME: 40): above it nothing is ever clipped
 NUMBER_RANGES = {
-    "obs_dim": (1, MAX_WIDTH, False), "discount": (0.0, 1.0, False), "n_step": (1, MAX_N_STEP, False),
+    "obs_dim": (1, MAX_WIDTH, False), "gamma": (0.0, 1.0, False), "n_step": (1, MAX_N_STEP, False),
     "batch_size": (1, MAX_BATCH, False), "target_period": (1, MAX_PERIOD, False), "tau": (0.0, 1.0, True),
     "critic_lr": (0.0, 1.0, True), "policy_lr": (0.0, 1.0, True), "dual_lr": (0.0, 1.0, True),
     "clip_norm": (0.0, MAX_CLIP_NORM, True), "num_atoms": (2, MAX_ATOMS, False),
@@ -894,7 +894,9 @@ class LearnerConfig:
                                       # a tanh-squashed Gaussian, a learned temperature; ReLU networks
                                       # without layer norm, the SAC paper's, Haarnoja et al. 2018, Table 1)
     discrete: bool = False            # categorical policy over discrete actions (dmpo_discrete)
-    discount: float = 0.99            # ACME; used by whoever builds transitions (see n_step_transitions)
+    gamma: float = 0.99               # ACME: the discount per step; the learner never reads it: who builds
+                                      # transitions does (n_step_transitions' gamma), and observe's
+                                      # discount is gamma^k (1 - terminal)
     n_step: int = 5                   # ACME: 5-step transitions for DDPG, D4PG and DMPO
     batch_size: int = 256             # ACME
     target_period: int = 100          # ACME (100): target networks copied every target_period learner steps
@@ -1642,7 +1644,8 @@ def make_learner(preset: str, /, obs_dim: int, action_dim, seed: int = 0, **over
 CHECKPOINT_VERSION = 4   # the layout of saved learners and controllers; raise it when that changes (3: the
                          # LearnerConfig field 'kind' became 'preset',
                          # the checkpoint holds its key and checksum; 4: the AgentConfig fields 'learner' and
-                         # 'hla_learner' became 'learner_overrides' and 'hla_learner_overrides')
+                         # 'hla_learner' became 'learner_overrides' and 'hla_learner_overrides', the
+                         # LearnerConfig field 'discount' 'gamma')
 
 
 def check_checkpoint_version(stored, path: str):

@@ -448,7 +448,7 @@ class Trajectory:
         stops = np.array(self.stops) if self.stops else None
         transitions = agents.n_step_transitions(np.array(self.obs), np.array(self.actions),
                                                 np.array(self.rewards),
-                                                learner.config.n_step, learner.config.discount,
+                                                learner.config.n_step, learner.config.gamma,
                                                 terminated=horizon_discount(config) == 0.0, stops=stops)
         learner.observe(*transitions)
 
@@ -635,7 +635,7 @@ def _two_level_episode(env, config: AgentConfig, hla, lla, obs, schedules: Sched
     """
     B, T, n = env.num_envs, env.scenario.episode_steps, env.n_chillers
     options = Options(B, n, config)
-    recorder = OptionRecorder(obs, len(options.heads), hla.config.discount)
+    recorder = OptionRecorder(obs, len(options.heads), hla.config.gamma)
     trajectory = Trajectory(cut_at_decisions=config.lla_cut_at_decisions)
     returns = {"task": np.zeros(B), "hla": np.zeros(B), "lla": np.zeros(B)}
     stats = {}

@@ -464,7 +464,7 @@ register("sac_sb3", "flat", "SAC (SB3's settings)", "#dbdb8d",
          preset="sac", compared_with=("dmpo", "marl"),
          config={"num_envs": 1, "updates_per_step": 1.0, "reward_scale": 1.0, "bootstrap_at_horizon": True},
          learner_overrides={"critic_hidden": (256, 256), "policy_hidden": (256, 256), "batch_size": 256,
-                            "discount": 0.99, "n_step": 1, "replay_size": 1_000_000,
+                            "gamma": 0.99, "n_step": 1, "replay_size": 1_000_000,
                             # SB3's learning_starts; updates begin once replay holds a batch, at env step
                             # 288 here (transitions are stored per 144-step episode)
                             "min_replay": 100,

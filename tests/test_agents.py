@@ -338,8 +338,8 @@ def test_bad_inputs_raise_clear_errors():
         agents.make_learner("dmpo", 3, 2, learning_rate=1.0)
     with pytest.raises(ValueError, match="v_max must be > v_min"):
         agents.make_learner("d4pg", 3, 2, v_min=1.0, v_max=0.0)
-    with pytest.raises(ValueError, match=r"discount must be a finite number >= 0 and <= 1"):
-        agents.make_learner("dmpo", 3, 2, discount=1.5)
+    with pytest.raises(ValueError, match=r"gamma must be a finite number >= 0 and <= 1"):
+        agents.make_learner("dmpo", 3, 2, gamma=1.5)
     learner = agents.make_learner("dmpo", 3, 2)
     with pytest.raises(ValueError, match=r"shape \(B, 3\)"):
         learner.act(np.zeros((4, 5)), explore=False)
@@ -388,7 +388,7 @@ def test_presets_differ_in_the_critic_and_the_policy_update_only():
     assert agents.PRESETS["d4pg"] == dict(critic="categorical", policy="dpg")
     assert agents.PRESETS["dmpo"] == dict(critic="categorical", policy="mpo")
     config = agents.make_learner("dmpo", 3, 2).config
-    assert (config.discount, config.batch_size, config.n_step, config.target_period) == (0.99, 256, 5, 100)
+    assert (config.gamma, config.batch_size, config.n_step, config.target_period) == (0.99, 256, 5, 100)
     assert (config.epsilon, config.epsilon_mean, config.num_atoms, config.clip_norm) == (0.1, 0.01, 51, 40.0)
     assert math.isclose(config.critic_lr, 1e-4) and math.isclose(config.dual_lr, 1e-2)
 
@@ -440,7 +440,7 @@ def test_a_failed_atomic_write_leaves_the_old_file_and_no_temp_file(tmp_path, er
 # Config and input validation: each of these was accepted before
 # ---------------------------------------------------------------------------
 NAN_FIELDS = ["policy_lr", "critic_lr", "dual_lr", "clip_norm", "epsilon", "epsilon_mean", "epsilon_std",
-              "epsilon_policy", "min_scale", "init_scale", "sigma", "discount", "v_min", "v_max",
+              "epsilon_policy", "min_scale", "init_scale", "sigma", "gamma", "v_min", "v_max",
               "init_temperature_param", "init_alpha_mean_param", "init_alpha_std_param"]
 
 
@@ -456,7 +456,7 @@ def test_config_rejects_nan_and_inf_naming_the_field(name, value):
     ("num_atoms", 1, r"an integer in 2\.\.1001"), ("obs_dim", True, r"an integer in 1\.\.4096"),
     ("min_replay", -1, r"an integer in 0\.\.10000000"), ("target_period", 0, r"an integer in 1\.\."),
     ("policy_lr", 0.0, "a finite number > 0"), ("sigma", -0.1, "a finite number >= 0"),
-    ("discount", 1.01, "a finite number >= 0 and <= 1"),
+    ("gamma", 1.01, "a finite number >= 0 and <= 1"),
     ("clip_norm", "40", "a finite number > 0"),
     ("critic_hidden", (64, 0), r"a tuple of integer layer widths in 1\.\."),
     ("critic_hidden", (64.5,), "a tuple of integer layer widths in"), ("discrete", "yes", "True or False"),

@@ -29,9 +29,9 @@ def _resigned(path, arrays):
 class ScriptedLearner:
     """Stands in for a Learner: scripted actions, records what it is asked to store."""
 
-    def __init__(self, script, discount=GAMMA, n_step=1):
+    def __init__(self, script, gamma=GAMMA, n_step=1):
         self.script, self.calls = script, 0
-        self.config = agents.LearnerConfig(preset="scripted", discount=discount, n_step=n_step)
+        self.config = agents.LearnerConfig(preset="scripted", gamma=gamma, n_step=n_step)
         self.stored = []
         self.can_update = False
 
@@ -855,7 +855,7 @@ class _Replay:
     """What Trajectory.store needs of a learner: its n-step settings and observe(), here recorded."""
 
     def __init__(self):
-        self.config = agents.LearnerConfig(preset="dmpo", obs_dim=1, action_dim=1, n_step=3, discount=0.5)
+        self.config = agents.LearnerConfig(preset="dmpo", obs_dim=1, action_dim=1, n_step=3, gamma=0.5)
 
     def observe(self, *transition):
         self.transition = transition
