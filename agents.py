@@ -19,8 +19,8 @@ Contents, in reading order:
     MLP, Adam     the networks (``forward``/``backward`` for training, ``infer`` without caches for
                   target networks and acting) and their optimizer
     replay        a preallocated ring of (obs, action, reward, discount, next_obs)
-    losses        TD, categorical projection + cross-entropy, DPG, MPO: one temperature dual
-                  (``mpo_temperature``) and an M-step for each policy (Gaussian, categorical);
+    losses        TD, categorical projection + cross-entropy, DPG, MPO: one E-step with its dual variable
+                  eta (``mpo_e_step``) and an M-step for each policy (Gaussian, categorical);
                   SAC: the squashed Gaussian (forward and backward), soft target, policy and temperature
     Learner       act / observe / update / save, built from a LearnerConfig preset
     checkpoints   ``load_learner`` and its checks (files.py writes every file of the project)
@@ -488,7 +488,8 @@ DUAL_PARAM_FLOOR = -18.0  # ACME: the duals' parameters are floored here after e
 
 
 def positive_dual(parameter):
-    """A Lagrange multiplier or temperature from its unconstrained parameter (ACME: softplus, not exp)."""
+    """An MPO dual (eta or a KL multiplier alpha) from its unconstrained parameter (ACME: softplus, not
+    exp)."""
     return softplus(parameter) + DUAL_EPSILON
 
 
@@ -635,8 +636,8 @@ def dpg_action_gradient(dq_da, batch_size: int):
     return -dq_da / batch_size
 
 
-def mpo_temperature(q, temperature: float, epsilon: float, log_prior=None, axis: int = 0):
-    """MPO's E-step and its temperature dual (Abdolmaleki et al., 2018, eq. 7-8), for both policies.
+def mpo_e_step(q, eta: float, epsilon: float, log_prior=None, axis: int = 0):
+    """MPO's E-step and the dual of its eta (Abdolmaleki et al., 2018, eq. 7-8), for both policies.
 
     The improved policy is q(a|s) ∝ pi_target(a|s) exp(Q(s, a) / eta). Its weights and the dual
         g(eta) = eta epsilon + eta mean_b log sum_a pi_target(a|s) exp(Q(s, a) / eta)
@@ -646,13 +647,13 @@ def mpo_temperature(q, temperature: float, epsilon: float, log_prior=None, axis:
 
     Args:
         q: Q-values, actions along ``axis``: (N, B) sampled actions (axis 0) or (B, J) joint actions (axis 1).
-        temperature: eta > 0; epsilon: the KL bound.
+        eta: > 0, the E-step's dual variable (the MPO paper calls it a temperature); epsilon: the KL bound.
         log_prior: log pi_target(a|s), q's shape, or None for N samples of pi_target.
     Returns:
         (weights q(a|s), q's shape; g(eta);
         dg/deta = epsilon + mean_b log sum_a ... - mean_b sum_a w Q / eta).
     """
-    scaled = q / temperature
+    scaled = q / eta
     logits = scaled if log_prior is None else log_prior + scaled
     top = logits.max(axis=axis, keepdims=True)
     exp = np.exp(logits - top)
@@ -662,7 +663,7 @@ def mpo_temperature(q, temperature: float, epsilon: float, log_prior=None, axis:
     if log_prior is None:
         log_sum = log_sum - math.log(q.shape[axis])                          # a mean over the N samples
     mean_log_sum = float(np.mean(log_sum))
-    dual = temperature * epsilon + temperature * mean_log_sum
+    dual = eta * epsilon + eta * mean_log_sum
     d_dual = epsilon + mean_log_sum - float(np.mean(np.sum(weights * scaled, axis=axis)))
     return weights, dual, d_dual
 
@@ -712,7 +713,7 @@ def kl_dual(alpha, epsilon: float, kl):
     return float(np.sum(alpha * (epsilon - kl))), epsilon - kl
 
 
-def categorical_mpo_loss(log_prior, q, logits_heads, target_logits_heads, heads, temperature, epsilon,
+def categorical_mpo_loss(log_prior, q, logits_heads, target_logits_heads, heads, eta, epsilon,
                          alpha, epsilon_kl):
     """MPO for a categorical policy over every joint action (exact E-step), product of heads.
 
@@ -725,12 +726,13 @@ def categorical_mpo_loss(log_prior, q, logits_heads, target_logits_heads, heads,
         log_prior: (B, J) log pi_target of each joint action (J = prod(heads)).
         q: (B, J) expected Q of each joint action (target critic).
         logits_heads / target_logits_heads: (B, sum(heads)) online / target policy logits.
-        heads: head sizes; alpha: (H,) KL multipliers; epsilon_kl: their bound.
+        heads: head sizes; eta: the E-step's dual, epsilon its KL bound; alpha: (H,) KL multipliers;
+            epsilon_kl: their bound.
     Returns:
         (L, g(eta), dg/deta, dL/dlogits (B, sum(heads)), KL (H,)).
     """
     B = q.shape[0]
-    posterior, dual, d_dual = mpo_temperature(q, temperature, epsilon, log_prior, axis=1)   # q(a|s), (B, J)
+    posterior, dual, d_dual = mpo_e_step(q, eta, epsilon, log_prior, axis=1)   # q(a|s), (B, J)
     joint = posterior.reshape((B,) + tuple(heads))
     loss, d_logits, kls, start = 0.0, np.zeros_like(logits_heads), np.zeros(len(heads)), 0
     for h, size in enumerate(heads):
@@ -863,7 +865,7 @@ NUMBER_RANGES = {
     "num_samples": (1, MAX_SAMPLES, False),
     "epsilon": (0.0, MAX_KL, True), "epsilon_mean": (0.0, MAX_KL, True),
     "epsilon_std": (0.0, MAX_KL, True), "epsilon_policy": (0.0, MAX_KL, True),
-    "init_temperature_param": (-MAX_DUAL_PARAM, MAX_DUAL_PARAM, False),
+    "init_eta_param": (-MAX_DUAL_PARAM, MAX_DUAL_PARAM, False),
     "init_alpha_mean_param": (-MAX_DUAL_PARAM, MAX_DUAL_PARAM, False),
     "init_alpha_std_param": (-MAX_DUAL_PARAM, MAX_DUAL_PARAM, False), "init_scale": (0.0, MAX_STD, True),
     "min_scale": (0.0, MAX_STD, True), "sigma": (0.0, MAX_STD, False),
@@ -918,7 +920,7 @@ class LearnerConfig:
     epsilon_std: float = 1e-6         # ACME: KL bound on the Gaussian std (per dimension)
     epsilon_policy: float = 0.01      # discrete MPO: KL bound per categorical head (= epsilon_mean)
     # The duals are softplus(param) + 1e-8 (positive_dual): these set the params, not the duals' logs.
-    init_temperature_param: float = 10.0   # ACME DMPO learner: temperature eta starts at softplus(10) ~ 10
+    init_eta_param: float = 10.0           # ACME DMPO learner: MPO's dual eta starts at softplus(10) ~ 10
     init_alpha_mean_param: float = 10.0    # ACME: the mean's KL multipliers
     init_alpha_std_param: float = 10.0     # ours (ACME's DMPO learner: 1000, which holds the std at its
                                            # initial value for ~1e5 steps;
@@ -1062,7 +1064,7 @@ class Learner:
         # MPO's dual variables: unconstrained params, each dual = positive_dual(param) (softplus, as ACME)
         self.duals = {}
         if cfg.policy == "mpo":
-            self.duals["temperature_param"] = np.full(1, cfg.init_temperature_param)
+            self.duals["eta_param"] = np.full(1, cfg.init_eta_param)
             if cfg.discrete:
                 self.duals["alpha_param"] = np.full(len(heads), cfg.init_alpha_mean_param)
             else:
@@ -1483,10 +1485,10 @@ class Learner:
         """
         cfg, A = self.config, self.action_size
         duals = self.duals
-        temperature = float(positive_dual(duals["temperature_param"][0]))
+        eta = float(positive_dual(duals["eta_param"][0]))
         alpha_mean, alpha_std = (positive_dual(duals["alpha_mean_param"]),
                                  positive_dual(duals["alpha_std_param"]))
-        weights, temperature_loss, d_temperature = mpo_temperature(q, temperature, cfg.epsilon)
+        weights, eta_loss, d_eta = mpo_e_step(q, eta, cfg.epsilon)
         raw, cache = self.policy.forward(obs)
         mean, std = self.gaussian_head(raw)
         policy_loss, d_mean, d_std, kl_mean, kl_std = gaussian_mpo_loss(
@@ -1494,11 +1496,11 @@ class Learner:
         d_raw = np.concatenate([d_mean, d_std * sigmoid(raw[:, A:]) * self._gauss_scale], axis=1)
         loss_alpha_mean, d_alpha_mean = kl_dual(alpha_mean, cfg.epsilon_mean, kl_mean)
         loss_alpha_std, d_alpha_std = kl_dual(alpha_std, cfg.epsilon_std, kl_std)
-        dual_grads = {"temperature_param": np.array([d_temperature * sigmoid(duals["temperature_param"][0])]),
+        dual_grads = {"eta_param": np.array([d_eta * sigmoid(duals["eta_param"][0])]),
                       "alpha_mean_param": d_alpha_mean * sigmoid(duals["alpha_mean_param"]),
                       "alpha_std_param": d_alpha_std * sigmoid(duals["alpha_std_param"])}
-        stats = {"policy_loss": policy_loss, "temperature_loss": temperature_loss,
-                 "alpha_loss": loss_alpha_mean + loss_alpha_std, "temperature": temperature,
+        stats = {"policy_loss": policy_loss, "eta_loss": eta_loss,
+                 "alpha_loss": loss_alpha_mean + loss_alpha_std, "eta": eta,
                  "alpha_mean": float(np.mean(alpha_mean)), "alpha_std": float(np.mean(alpha_std)),
                  "kl_mean_rel": float(np.mean(kl_mean)) / cfg.epsilon_mean,
                  "kl_std_rel": float(np.mean(kl_std)) / cfg.epsilon_std, "std_mean": float(np.mean(std))}
@@ -1567,16 +1569,16 @@ class Learner:
         """Categorical MPO at ``obs`` given pi_target's joint log-probabilities
         and Q of every joint action."""
         cfg, duals = self.config, self.duals
-        temperature = float(positive_dual(duals["temperature_param"][0]))
+        eta = float(positive_dual(duals["eta_param"][0]))
         alpha = positive_dual(duals["alpha_param"])
         raw, cache = self.policy.forward(obs)
-        policy_loss, temperature_loss, d_temperature, d_raw, kls = categorical_mpo_loss(
-            log_prior, q, raw, target_logits, self.heads, temperature, cfg.epsilon, alpha, cfg.epsilon_policy)
+        policy_loss, eta_loss, d_eta, d_raw, kls = categorical_mpo_loss(
+            log_prior, q, raw, target_logits, self.heads, eta, cfg.epsilon, alpha, cfg.epsilon_policy)
         alpha_loss, d_alpha = kl_dual(alpha, cfg.epsilon_policy, kls)
-        dual_grads = {"temperature_param": np.array([d_temperature * sigmoid(duals["temperature_param"][0])]),
+        dual_grads = {"eta_param": np.array([d_eta * sigmoid(duals["eta_param"][0])]),
                       "alpha_param": d_alpha * sigmoid(duals["alpha_param"])}
-        stats = {"policy_loss": policy_loss, "temperature_loss": temperature_loss, "alpha_loss": alpha_loss,
-                 "temperature": temperature, "alpha": float(np.mean(alpha)),
+        stats = {"policy_loss": policy_loss, "eta_loss": eta_loss, "alpha_loss": alpha_loss,
+                 "eta": eta, "alpha": float(np.mean(alpha)),
                  "kl_rel": float(np.mean(kls)) / cfg.epsilon_policy}
         return stats, self.policy.backward(d_raw.astype(self.dtype), cache)[1], dual_grads
 
@@ -1645,7 +1647,8 @@ CHECKPOINT_VERSION = 4   # the layout of saved learners and controllers; raise i
                          # LearnerConfig field 'kind' became 'preset',
                          # the checkpoint holds its key and checksum; 4: the AgentConfig fields 'learner' and
                          # 'hla_learner' became 'learner_overrides' and 'hla_learner_overrides', the
-                         # LearnerConfig field 'discount' 'gamma')
+                         # LearnerConfig fields 'discount' and 'init_temperature_param' became 'gamma'
+                         # and 'init_eta_param', the array 'dual.temperature_param' 'dual.eta_param')
 
 
 def check_checkpoint_version(stored, path: str):

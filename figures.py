@@ -526,17 +526,17 @@ def _probe_values(ax, logs: list, goals: list):
 
 
 def _exploration(ax, logs: list):
-    """(d) the entropy of the goal head's policy and the dual temperature eta over training."""
+    """(d) the entropy of the goal head's policy and MPO's dual eta over training."""
     twin = ax.twinx()
     for s, log in enumerate(logs):
         steps = np.array(log["env_steps"])
         entropy = [r["entropy"][-1] if r["entropy"] else np.nan for r in log["hla"]["rounds"]]
-        eta = [np.nan if r["temperature"] is None else r["temperature"] for r in log["hla"]["rounds"]]
+        eta = [np.nan if r["eta"] is None else r["eta"] for r in log["hla"]["rounds"]]
         ax.plot(steps, entropy, color=f"C{s}", label=f"seed {s}")
         twin.plot(steps, eta, color=f"C{s}", linestyle="--")
     ax.set_xlabel("env steps")
     ax.set_ylabel("entropy of the goal head (nats; solid)")
-    twin.set_ylabel("dual temperature eta (dashed)")
+    twin.set_ylabel("MPO's dual eta (dashed)")
     twin.set_yscale("log")
     ax.set_title("(d) exploration: the goal head's entropy and eta", fontsize=10)
     ax.legend(fontsize=7)

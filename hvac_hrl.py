@@ -722,7 +722,7 @@ class HLADiagnostics:
                      of those, closed before their step goal ran out
     updates          HLA updates
     entropy          mean entropy (nats) of each head's policy at the states it decided in
-    temperature, alpha, kl_rel   the dual temperature eta, the mean KL multiplier and KL / epsilon_policy of
+    eta, alpha, kl_rel   MPO's dual eta (the E-step's), the mean KL multiplier and KL / epsilon_policy of
                      the round's last HLA update (None before the first)
     q                the critic's expected value of every joint action at each probe state (hla_probe_states),
                      (P, J) in reward units (the critic's values / reward_scale)
@@ -776,7 +776,7 @@ class HLADiagnostics:
                   "transitions": self.transitions, "at_horizon": self.at_horizon, "cut": self.cut,
                   "updates": self.updates,
                   "entropy": [] if self.entropy_sum is None else (self.entropy_sum / self.decisions).tolist(),
-                  "temperature": last.get("temperature"), "alpha": last.get("alpha"),
+                  "eta": last.get("eta"), "alpha": last.get("alpha"),
                   "kl_rel": last.get("kl_rel"),
                   "q": (hla.q_values(self.probes) / scale).tolist()}
         self._reset()

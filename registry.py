@@ -493,9 +493,10 @@ HRL = dict(family="two-level", preset="dmpo", hla_preset="dmpo_discrete", step_g
 TASK_TERMS = ("balance", "onoff", "power", "temperature")   # R(t)'s four terms (AgentConfig.hla_terms checks
                                                             # them against hvac_hrl.TASK_TERMS)
 
-# ACME's categorical MPO (acme/agents/jax/mpo, CategoricalPolicyLossConfig): log-temperature and log-alpha
-# parameters start at 3 and the KL bound is 0.0025 (ours: 10, 10 and 0.01; docs/DEVIATIONS.md, deviation 18).
-ACME_CATEGORICAL_DUALS = {"init_temperature_param": 3.0, "init_alpha_mean_param": 3.0,
+# ACME's categorical MPO (acme/agents/jax/mpo, CategoricalPolicyLossConfig): log-temperature (our eta's) and
+# log-alpha parameters start at 3 and the KL bound is 0.0025 (ours: 10, 10 and 0.01; docs/DEVIATIONS.md,
+# deviation 18).
+ACME_CATEGORICAL_DUALS = {"init_eta_param": 3.0, "init_alpha_mean_param": 3.0,
                           "epsilon_policy": 0.0025}
 ACME_SAMPLES_PER_INSERT = 32.0       # ACME's samples per insert (its MPO and D4PG configs)
 

@@ -1,5 +1,6 @@
 """agents.py behaviour: the projection, replay and n-step transitions, learning on small problems,
 determinism, checkpoints and loud failure."""
+import json
 import math
 import os
 import stat
@@ -326,7 +327,7 @@ def test_a_nan_stops_the_learner_with_its_name_the_loss_and_the_step():
 
 def test_a_diverging_dual_is_caught():
     learner = _trained("dmpo", 2, 0, updates=3)
-    learner.duals["temperature_param"][:] = np.inf
+    learner.duals["eta_param"][:] = np.inf
     with pytest.raises(agents.NonFiniteError, match="learner 'dmpo'"):
         learner.update()
 
@@ -441,7 +442,7 @@ def test_a_failed_atomic_write_leaves_the_old_file_and_no_temp_file(tmp_path, er
 # ---------------------------------------------------------------------------
 NAN_FIELDS = ["policy_lr", "critic_lr", "dual_lr", "clip_norm", "epsilon", "epsilon_mean", "epsilon_std",
               "epsilon_policy", "min_scale", "init_scale", "sigma", "gamma", "v_min", "v_max",
-              "init_temperature_param", "init_alpha_mean_param", "init_alpha_std_param"]
+              "init_eta_param", "init_alpha_mean_param", "init_alpha_std_param"]
 
 
 @pytest.mark.parametrize("name", NAN_FIELDS)
@@ -547,6 +548,23 @@ def test_a_checkpoint_of_another_format_version_is_refused_by_name(tmp_path):
         assert path in str(error.value) \
             and f"reads format version {agents.CHECKPOINT_VERSION}" in str(error.value)
 
+
+
+def test_a_checkpoint_of_the_old_dual_and_field_names_is_refused_as_version_3(tmp_path):
+    """Version 4 renamed MPO's dual array dual.temperature_param to dual.eta_param and the LearnerConfig
+    fields discount and init_temperature_param to gamma and init_eta_param: a learner saved before (format
+    version 3, those names) is refused by its version, with what to do, not loaded nor a KeyError."""
+    state = _trained("dmpo", 2, 5).state_dict()
+    old = {k.replace("eta_param", "temperature_param"): v for k, v in state.items()}
+    config = json.loads(str(state["config"]))
+    config["discount"], config["init_temperature_param"] = config.pop("gamma"), config.pop("init_eta_param")
+    old.update(config=np.array(json.dumps(config)), format_version=np.array(3))
+    assert "dual.temperature_param" in old and "dual.eta_param" not in old
+    path = str(tmp_path / "v3.npz")
+    files.save_npz(path, old)
+    with pytest.raises(ValueError, match=r"a checkpoint with format version 3; this code reads format "
+                                         r"version 4 only: retrain it"):
+        agents.load_learner(path)
 
 def test_every_preset_keeps_acmes_policy_on_terminal():
     """The HLA's policy_on_terminal=False lives in its configuration (hvac_hrl.HLA_LEARNER,
@@ -721,7 +739,7 @@ def _inf_moment(state):
     (lambda s: s.update({"policy.W0": s["policy.W0"][:1]}),
      r"policy\.W0 has shape \(1, 32\), its config needs "
      r"exactly \(3, 32\)"),
-    (lambda s: s.update({"dual.temperature_param": np.zeros(())}), r"dual\.temperature_param has shape \(\)"),
+    (lambda s: s.update({"dual.eta_param": np.zeros(())}), r"dual\.eta_param has shape \(\)"),
     (_nan_weight, r"policy\.W0 holds 1 non-finite values"),
     (_inf_moment, r"critic_opt\.v\.b1 holds 32 non-finite values"),
     (lambda s: s.update(steps=np.array(-3)), r"steps must be an integer >= 0"),

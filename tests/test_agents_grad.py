@@ -179,11 +179,11 @@ def test_gaussian_kl_terms_match_their_closed_form():
     np.testing.assert_allclose(kl_std, kl(target_mean, target_std, target_mean, std).mean(axis=0), rtol=1e-12)
 
 
-def test_mpo_temperature_dual_gradient():
+def test_mpo_eta_dual_gradient():
     q = RNG.normal(size=(6, 5)) * 3
     eta = np.array([1.7])
-    loss = lambda: agents.mpo_temperature(q, eta[0], 0.1)[1]
-    check(np.array([agents.mpo_temperature(q, eta[0], 0.1)[2]]), loss, eta)
+    loss = lambda: agents.mpo_e_step(q, eta[0], 0.1)[1]
+    check(np.array([agents.mpo_e_step(q, eta[0], 0.1)[2]]), loss, eta)
 
 
 def test_kl_dual_gradient():
@@ -197,15 +197,15 @@ def test_learner_mpo_gradients_through_the_gaussian_head_and_the_duals():
     target_mean, target_std = learner.gaussian_head(learner.policy(obs) + RNG.normal(size=(4, 6)) * 0.3)
     actions = target_mean + target_std * RNG.normal(size=(5, 4, 3))
     q = RNG.normal(size=(5, 4)) * 2
-    learner.duals["temperature_param"][:] = 0.3        # moderate values, so every dual matters
+    learner.duals["eta_param"][:] = 0.3        # moderate values, so every dual matters
     learner.duals["alpha_mean_param"][:] = [0.1, -0.2, 0.4]
     learner.duals["alpha_std_param"][:] = [0.5, 0.0, -0.3]
     run = lambda: learner.mpo_loss(obs, actions, q, target_mean, target_std)
     stats, policy_grads, dual_grads = run()
     for key, value in learner.policy.params.items():
         check(policy_grads[key], lambda: run()[0]["policy_loss"], value)
-    check(dual_grads["temperature_param"], lambda: run()[0]["temperature_loss"],
-          learner.duals["temperature_param"])
+    check(dual_grads["eta_param"], lambda: run()[0]["eta_loss"],
+          learner.duals["eta_param"])
     check(dual_grads["alpha_mean_param"], lambda: run()[0]["alpha_loss"], learner.duals["alpha_mean_param"])
     check(dual_grads["alpha_std_param"], lambda: run()[0]["alpha_loss"], learner.duals["alpha_std_param"])
 
@@ -231,14 +231,14 @@ def test_learner_discrete_mpo_gradients_and_duals():
     obs = RNG.normal(size=(4, 3))
     target_logits = learner.policy(obs) + RNG.normal(size=(4, 5))
     log_prior, q = learner.joint_log_prior(target_logits), RNG.normal(size=(4, 6)) * 2
-    learner.duals["temperature_param"][:] = 0.2
+    learner.duals["eta_param"][:] = 0.2
     learner.duals["alpha_param"][:] = [0.3, -0.4]
     run = lambda: learner.discrete_mpo_loss(obs, log_prior, q, target_logits)
     _, policy_grads, dual_grads = run()
     for key, value in learner.policy.params.items():
         check(policy_grads[key], lambda: run()[0]["policy_loss"], value)
-    check(dual_grads["temperature_param"], lambda: run()[0]["temperature_loss"],
-          learner.duals["temperature_param"])
+    check(dual_grads["eta_param"], lambda: run()[0]["eta_loss"],
+          learner.duals["eta_param"])
     check(dual_grads["alpha_param"], lambda: run()[0]["alpha_loss"], learner.duals["alpha_param"])
 
 
@@ -253,16 +253,16 @@ def test_joint_log_prior_is_the_product_of_heads():
     np.testing.assert_allclose(np.exp(joint).sum(axis=1), 1.0, rtol=1e-12)
 
 
-def test_one_temperature_dual_for_sampled_and_exact_e_steps():
+def test_one_eta_dual_for_sampled_and_exact_e_steps():
     """N samples of pi_target (prior 1/N each) are the exact E-step with a uniform prior over N actions."""
     q, eta = RNG.normal(size=(6, 5)) * 3, 1.7
-    sampled = agents.mpo_temperature(q, eta, 0.1)
-    exact = agents.mpo_temperature(q.T, eta, 0.1, log_prior=np.full((5, 6), -np.log(6)), axis=1)
+    sampled = agents.mpo_e_step(q, eta, 0.1)
+    exact = agents.mpo_e_step(q.T, eta, 0.1, log_prior=np.full((5, 6), -np.log(6)), axis=1)
     np.testing.assert_allclose(exact[0], sampled[0].T, rtol=1e-12)
     np.testing.assert_allclose(exact[1:], sampled[1:], rtol=1e-12)
     log_prior = agents.log_softmax(RNG.normal(size=(5, 6)))
     eta_array = np.array([eta])
-    run = lambda: agents.mpo_temperature(q.T, eta_array[0], 0.1, log_prior, axis=1)
+    run = lambda: agents.mpo_e_step(q.T, eta_array[0], 0.1, log_prior, axis=1)
     check(np.array([run()[2]]), lambda: run()[1], eta_array)
 
 

@@ -17,7 +17,7 @@ import optimum
     ("epsilon_std", r"> 0 and <= 1000"), ("epsilon_policy", r"> 0 and <= 1000"),
     ("init_alpha_mean_param", r">= -1e\+06 and <= 1e\+06"),
     ("init_alpha_std_param", r">= -1e\+06 and <= 1e\+06"),
-    ("init_temperature_param", r">= -1e\+06 and <= 1e\+06"),
+    ("init_eta_param", r">= -1e\+06 and <= 1e\+06"),
     ("init_scale", r"> 0 and <= 100"), ("min_scale", r"> 0 and <= 100"), ("sigma", r">= 0 and <= 100"),
     ("clip_norm", r"> 0 and <= 1e\+06"),
 ])
@@ -31,7 +31,7 @@ def test_learner_fields_at_1e300_are_refused_by_the_config_check(field, allowed)
 
 EDGES = {"epsilon": agents.MAX_KL, "epsilon_mean": agents.MAX_KL, "epsilon_std": agents.MAX_KL,
          "epsilon_policy": agents.MAX_KL, "init_alpha_mean_param": agents.MAX_DUAL_PARAM,
-         "init_alpha_std_param": -agents.MAX_DUAL_PARAM, "init_temperature_param": agents.MAX_DUAL_PARAM,
+         "init_alpha_std_param": -agents.MAX_DUAL_PARAM, "init_eta_param": agents.MAX_DUAL_PARAM,
          "init_scale": agents.MAX_STD, "min_scale": agents.MAX_STD, "sigma": agents.MAX_STD,
          "clip_norm": agents.MAX_CLIP_NORM}
 

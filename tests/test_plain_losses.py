@@ -11,7 +11,7 @@ arrays and its config's numbers, and
   a Linear head), one matrix product at a time, with its own constants;
 - writes the heads (tanh for DPG, the softplus-scaled diagonal Gaussian for MPO, a product of softmaxes
   for the HLA) and every loss (TD; C51's projection by its hat-function formula and the cross-entropy;
-  DPG; MPO's E-step weights, M-steps, temperature and KL duals, Abdolmaleki et al., 2018) one line per
+  DPG; MPO's E-step weights, M-steps, eta and KL duals, Abdolmaleki et al., 2018) one line per
   equation;
 - differentiates them by centred finite differences in float64 (test_agents_grad.numeric_grad, step 1e-6);
 - steps its own copy of the weights as the learner's update() should: the target networks copied from the
@@ -71,7 +71,7 @@ def plain_softmax(logits):
 
 
 def plain_dual(parameter):
-    """A temperature or a Lagrange multiplier from its unconstrained parameter."""
+    """An MPO dual (eta or a KL multiplier) from its unconstrained parameter."""
     return plain_softplus(parameter) + DUAL_EPSILON
 
 
@@ -169,10 +169,10 @@ def continuous_policy(w, cfg, batch, t):
 
 
 def plain_gaussian_mpo(w, cfg, states, samples, q, target_mean, target_std):
-    """MPO for a diagonal Gaussian (Abdolmaleki et al., 2018): E-step weights, the temperature's dual g(eta),
+    """MPO for a diagonal Gaussian (Abdolmaleki et al., 2018): E-step weights, eta's dual g(eta),
     the decoupled M-step with its KL terms, the multipliers' losses."""
     d = w["duals"]
-    eta = plain_dual(d["temperature_param"][0])
+    eta = plain_dual(d["eta_param"][0])
     alpha_mean, alpha_std = plain_dual(d["alpha_mean_param"]), plain_dual(d["alpha_std_param"])
     weights = np.exp(q / eta) / np.sum(np.exp(q / eta), axis=0)              # q(a_i|s) over the N samples
     dual = eta * cfg.epsilon + eta * np.mean(np.log(np.mean(np.exp(q / eta), axis=0)))   # g(eta)
@@ -182,10 +182,10 @@ def plain_gaussian_mpo(w, cfg, states, samples, q, target_mean, target_std):
     kl_mean = np.mean((mean - target_mean) ** 2 / (2 * target_std ** 2), axis=0)          # per dimension
     kl_std = np.mean(np.log(std / target_std) + target_std ** 2 / (2 * std ** 2) - 0.5, axis=0)
     return {"policy_loss": fit_mean + fit_std + np.sum(alpha_mean * kl_mean) + np.sum(alpha_std * kl_std),
-            "temperature_loss": dual,
+            "eta_loss": dual,
             "alpha_loss": (np.sum(alpha_mean * (cfg.epsilon_mean - kl_mean))
                            + np.sum(alpha_std * (cfg.epsilon_std - kl_std))),
-            "temperature": eta, "alpha_mean": np.mean(alpha_mean), "alpha_std": np.mean(alpha_std),
+            "eta": eta, "alpha_mean": np.mean(alpha_mean), "alpha_std": np.mean(alpha_std),
             "kl_mean_rel": np.mean(kl_mean) / cfg.epsilon_mean,
             "kl_std_rel": np.mean(kl_std) / cfg.epsilon_std, "std_mean": np.mean(std)}
 
@@ -224,7 +224,7 @@ def discrete_policy(w, cfg, batch, t):
     discount, next_obs, heads = batch[3], batch[4], cfg.heads
     keep = policy_rows(cfg, discount)
     prior, q = t["prior"][keep], t["q"][keep]
-    eta = plain_dual(w["duals"]["temperature_param"][0])
+    eta = plain_dual(w["duals"]["eta_param"][0])
     alpha = plain_dual(w["duals"]["alpha_param"])
     posterior = prior * np.exp(q / eta) / np.sum(prior * np.exp(q / eta), axis=1, keepdims=True)   # q(a|s)
     dual = eta * cfg.epsilon + eta * np.mean(np.log(np.sum(prior * np.exp(q / eta), axis=1)))      # g(eta)
@@ -236,8 +236,8 @@ def discrete_policy(w, cfg, batch, t):
         marginal = posterior.sum(axis=tuple(1 + j for j in range(len(heads)) if j != h))       # q_h
         kls.append(np.mean(np.sum(pi_target * np.log(pi_target / pi), axis=1)))    # KL(pi_target || pi)
         policy_loss += -np.mean(np.sum(marginal * np.log(pi), axis=1)) + alpha[h] * kls[-1]
-    return {"policy_loss": policy_loss, "temperature_loss": dual,
-            "alpha_loss": np.sum(alpha * (cfg.epsilon_policy - np.array(kls))), "temperature": eta,
+    return {"policy_loss": policy_loss, "eta_loss": dual,
+            "alpha_loss": np.sum(alpha * (cfg.epsilon_policy - np.array(kls))), "eta": eta,
             "alpha": np.mean(alpha), "kl_rel": np.mean(kls) / cfg.epsilon_policy}
 
 
@@ -269,9 +269,9 @@ class Case:
 
 
 DPG_TRAINS = {"critic": "critic_loss", "policy": "policy_loss"}
-GAUSSIAN_MPO_TRAINS = dict(DPG_TRAINS, temperature_param="temperature_loss",
+GAUSSIAN_MPO_TRAINS = dict(DPG_TRAINS, eta_param="eta_loss",
                            alpha_mean_param="alpha_loss", alpha_std_param="alpha_loss")
-DISCRETE_MPO_TRAINS = dict(DPG_TRAINS, temperature_param="temperature_loss", alpha_param="alpha_loss")
+DISCRETE_MPO_TRAINS = dict(DPG_TRAINS, eta_param="eta_loss", alpha_param="alpha_loss")
 CONTINUOUS = (continuous_targets, (continuous_critic, continuous_policy))
 DISCRETE = (discrete_targets, (discrete_critic, discrete_policy))
 CASES = {
@@ -471,7 +471,7 @@ def test_two_updates_are_the_plain_gradient_steps(name, recorded):
     oracle's by 1e-5 of the learning rate: the oracle's gradients are finite differences (errors ~1e-10)."""
     case, learner = make(name, seed=1, target_period=2, clip_norm=0.05)
     for key, value in learner.duals.items():
-        if key != "temperature_param":
+        if key != "eta_param":
             value[...] = DUAL_FLOOR
     oracle, before = PlainLearner(case, learner), weights_of(learner)
     lr = {"critic": learner.config.critic_lr, "policy": learner.config.policy_lr,
@@ -493,7 +493,7 @@ def test_two_updates_are_the_plain_gradient_steps(name, recorded):
                     continue
                 if group != "duals":
                     assert np.max(np.abs(expected)) > 0, f"{where} did not move"
-                elif step == 1 and key != "temperature_param":
+                elif step == 1 and key != "eta_param":
                     assert np.all(oracle.w[group][key] == DUAL_FLOOR), f"{where}: the floor is not tested"
                 assert np.max(np.abs(moved - expected)) <= 1e-5 * lr[group], where
         before = after
