@@ -888,9 +888,10 @@ class LearnerConfig:
     # saved in its checkpoints, so a name outside PRESETS changes nothing.
     preset: str = "dmpo"
     obs_dim: int = 1
-    action_dim: object = 1            # what the policy outputs. Continuous: A, the action vector's size
-                                      # (actions in [-1, 1]; the flat agents pass the env's 2n). Discrete:
-                                      # one head's number of actions, or a tuple of head sizes
+    action_dim: int | tuple[int, ...] = 1   # what the policy outputs. Continuous: an int, A, the action
+                                      # vector's size (actions in [-1, 1]; the flat agents pass the env's 2n).
+                                      # Discrete: an int, one head's number of actions, or a tuple of head
+                                      # sizes (a product of categoricals; JSON's list is read back as one)
     critic: str = "categorical"       # "scalar" (DDPG, SAC) or "categorical" (D4PG, DMPO)
     policy: str = "mpo"               # "dpg" (DDPG, D4PG), "mpo" (DMPO) or "sac" (SAC: two scalar critics,
                                       # a tanh-squashed Gaussian, a learned temperature; ReLU networks
@@ -1616,14 +1617,15 @@ class Learner:
         files.save_npz(path, self.state_dict())
 
 
-def make_learner(preset: str, /, obs_dim: int, action_dim, seed: int = 0, **overrides) -> Learner:
+def make_learner(preset: str, /, obs_dim: int, action_dim: int | tuple[int, ...], seed: int = 0,
+                 **overrides) -> Learner:
     """A learner from a preset: ``ddpg``, ``d4pg``, ``dmpo``, ``dmpo_discrete`` or ``sac``.
 
     Args:
         preset: the PRESETS entry (positional).
         obs_dim: observation size O.
-        action_dim: continuous: action size A (actions in [-1, 1]); dmpo_discrete: the
-            number of actions, or a tuple of head sizes (a product of categoricals).
+        action_dim: continuous: an int, the action size A (actions in [-1, 1]); dmpo_discrete: an int,
+            the number of actions, or a tuple of head sizes (a product of categoricals).
         seed: an integer >= 0; seeds the learner's only generator (init, replay sampling, exploration).
         overrides: any other LearnerConfig field, e.g. ``critic_hidden=(32, 32)``.
     """

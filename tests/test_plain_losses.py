@@ -259,7 +259,7 @@ class Case:
     targets: object
     losses: tuple
     trains: dict
-    action_dim: object = 2
+    action_dim: int | tuple[int, ...] = 2
     overrides: dict = field(default_factory=dict)
 
     def plain(self, w, cfg, batch, noise):
