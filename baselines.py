@@ -372,7 +372,7 @@ MAX_REPAIRS = 40            # repair passes before a candidate schedule is given
 def _configs(plant, scenario, reward) -> tuple:
     """The validated (plant, scenario, reward) of an env built from them (None: the defaults)."""
     env = sim.ChillerPlantEnv(plant, scenario, reward)
-    return env.plant, env.scenario, env.reward_cfg
+    return env.plant, env.scenario, env.reward_config
 
 
 def scenario_steps(seed, scenario: sim.ScenarioConfig, plant: sim.PlantConfig, options=None):
@@ -1315,7 +1315,7 @@ class LookaheadReference:
         self.model = sim.ChillerPlantEnv(plant, scenario, reward)
         self.plant = self.model.plant
         self.horizon, self.upper_f, self.tolerance_f = horizon, upper_f, tolerance_f
-        self.schedule = rotation_schedule(self.plant.n_chillers, self.model.reward_cfg.n_desired,
+        self.schedule = rotation_schedule(self.plant.n_chillers, self.model.reward_config.n_desired,
                                           self.model.scenario.episode_steps)
         self._started = False
 

@@ -295,7 +295,7 @@ class ChillerPlantGymEnv(gymnasium.Env):
         self.render_mode = check_render_mode(render_mode)
         self.native = sim.ChillerPlantEnv(*task_configs(plant, reward, n_desired, scenario))
         self.observation_space = observation_space(self.native.plant, self.native.scenario,
-                                                   self.native.reward_cfg)
+                                                   self.native.reward_config)
         self.action_space = action_space(self.native.plant)
         self.scenario_seed = None   # the seed of the current episode's scenario
         self._last = None           # (info, reward) of the last reset or step, for render()
@@ -361,7 +361,7 @@ class VecChillerPlantGymEnv(VectorEnv):
         self.render_mode = check_render_mode(render_mode)
         self.native = sim.VecChillerPlantEnv(num_envs, *task_configs(plant, reward, n_desired, scenario))
         self.num_envs = self.native.num_envs
-        configs = (self.native.plant, self.native.scenario, self.native.reward_cfg)
+        configs = (self.native.plant, self.native.scenario, self.native.reward_config)
         self.single_observation_space = observation_space(*configs)
         self.single_action_space = action_space(self.native.plant)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)

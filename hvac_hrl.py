@@ -512,7 +512,7 @@ def train(agent: str, env_steps: int, seed: int = 0, config: AgentConfig | None 
     log = {"agent": agent, "seed": seed, "env_steps": [], "episode_return": [], "episode_return_std": [],
            "level_returns": [], "config": dataclasses.asdict(config),
            "sim": {key: dataclasses.asdict(c)
-                   for key, c in zip(SIM_CONFIGS, (env.plant, env.scenario, env.reward_cfg))}}
+                   for key, c in zip(SIM_CONFIGS, (env.plant, env.scenario, env.reward_config))}}
     bar = tqdm(total=rounds * B * T, desc=f"train {agent} seed {seed}", unit="step", disable=not progress,
                leave=False, mininterval=1.0)
     start, paused = time.perf_counter(), 0.0      # paused: seconds spent in on_snapshot, not training
@@ -570,7 +570,7 @@ def train_flat(env, config: AgentConfig, rounds: int, rng, learner_seeds, log, b
     B, T = env.num_envs, env.scenario.episode_steps
     learner = agents.make_learner(config.preset, env.obs_dim, env.action_dim,
                                   seed=int(learner_seeds[0]), **config.learner_overrides)
-    controller = FlatController(learner, config, env.plant, env.scenario, env.reward_cfg)   # live learner
+    controller = FlatController(learner, config, env.plant, env.scenario, env.reward_config)   # live learner
     schedule, stats = _UpdateSchedule(config.updates_per_step), {}
     for episode in range(rounds):
         obs, info = env.reset(seed=_episode_seeds(rng, B))
@@ -601,10 +601,10 @@ def train_two_level(env, config: AgentConfig, rounds: int, rng, learner_seeds, l
                               **{**HLA_LEARNER, **config.hla_learner_overrides})
     lla = agents.make_learner(config.preset, lla_obs_dim(env.obs_dim, n, config), n,
                               seed=int(learner_seeds[1]), **config.learner_overrides)
-    controller = HierarchicalController(hla, lla, config, n, env.plant, env.scenario, env.reward_cfg)
+    controller = HierarchicalController(hla, lla, config, n, env.plant, env.scenario, env.reward_config)
     schedules = Schedules(lla=_UpdateSchedule(config.updates_per_step),
                           hla=hla_schedule(config, hla.config.batch_size))
-    diagnostics = HLADiagnostics(config, heads, hla_probe_states(env.plant, env.scenario, env.reward_cfg))
+    diagnostics = HLADiagnostics(config, heads, hla_probe_states(env.plant, env.scenario, env.reward_config))
     log["hla"] = {"probes": diagnostics.probe_names, "step_goals": list(config.step_goals), "rounds": []}
     stats = {}
     for episode in range(rounds):
@@ -698,8 +698,8 @@ def hla_probe_states(plant, scenario, reward) -> tuple:
     step of its peak demand. Deterministic, no random number of the training used."""
     env = sim.ChillerPlantEnv(plant, scenario, reward)
     T = env.scenario.episode_steps
-    controller = baselines.FeedbackPolicy(env.plant, n_on=env.reward_cfg.n_desired, swap_every=max(T // 2, 1),
-                                          episode_steps=T)
+    controller = baselines.FeedbackPolicy(env.plant, n_on=env.reward_config.n_desired,
+                                          swap_every=max(T // 2, 1), episode_steps=T)
     obs, info = env.reset(seed=EVAL_SEED_BASE)
     controller.reset(EVAL_SEED_BASE)
     observations, demand = [obs], []

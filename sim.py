@@ -686,15 +686,16 @@ def _entropy(on_time, ops: ElementwiseOps):
     return sum(ops.xlogx(on * share) for on in on_time) * (-1.0 / math.log(n))
 
 
-def _reward_terms(enabled, on_time, power_kw, temperature_f, cfg: RewardConfig, ops: ElementwiseOps) -> dict:
+def _reward_terms(enabled, on_time, power_kw, temperature_f, reward: RewardConfig,
+                  ops: ElementwiseOps) -> dict:
     """R(t)'s four terms from per-chiller lists of building values (the kernel of :func:`reward_terms`)."""
-    p = 1.0 / (power_kw * (1.0 / cfg.power_scale_kw) + 1.0)
-    c = ops.maximum(0.0, ops.maximum(temperature_f - cfg.band_high_f, cfg.band_low_f - temperature_f))
+    p = 1.0 / (power_kw * (1.0 / reward.power_scale_kw) + 1.0)
+    c = ops.maximum(0.0, ops.maximum(temperature_f - reward.band_high_f, reward.band_low_f - temperature_f))
     return {
-        "balance": cfg.alpha_h * _entropy(on_time, ops) ** cfg.lambda_h,   # alpha_h h^lambda_h
-        "onoff": -cfg.alpha_o * (sum(enabled) != cfg.n_desired),          # -alpha_o 1(n_e != n_d)
-        "power": cfg.alpha_p * p ** cfg.lambda_p,                          # alpha_p p^lambda_p
-        "temperature": -cfg.alpha_c * c ** cfg.lambda_c,                   # -alpha_c c^lambda_c
+        "balance": reward.alpha_h * _entropy(on_time, ops) ** reward.lambda_h,   # alpha_h h^lambda_h
+        "onoff": -reward.alpha_o * (sum(enabled) != reward.n_desired),          # -alpha_o 1(n_e != n_d)
+        "power": reward.alpha_p * p ** reward.lambda_p,                          # alpha_p p^lambda_p
+        "temperature": -reward.alpha_c * c ** reward.lambda_c,                   # -alpha_c c^lambda_c
     }
 
 
@@ -715,7 +716,7 @@ def balance_entropy(on_time_steps) -> np.ndarray:
     return np.asarray(_entropy(_columns(on_time_steps), ARRAY_OPS), dtype=float)
 
 
-def reward_terms(enabled, on_time_steps, power_kw, temperature_f, cfg: RewardConfig) -> dict:
+def reward_terms(enabled, on_time_steps, power_kw, temperature_f, reward: RewardConfig) -> dict:
     """The four weighted terms of R(t) (paper §3.2), signs included; they sum to the reward.
 
     All inputs describe the state after the step: enabled (B, n) bool,
@@ -729,7 +730,7 @@ def reward_terms(enabled, on_time_steps, power_kw, temperature_f, cfg: RewardCon
         temperature  = -alpha_c * c ** lambda_c,  c = max(0, T - 57, 53 - T)
     """
     terms = _reward_terms(_columns(enabled), _columns(on_time_steps), np.asarray(power_kw, dtype=float),
-                          np.asarray(temperature_f, dtype=float), cfg, ARRAY_OPS)
+                          np.asarray(temperature_f, dtype=float), reward, ARRAY_OPS)
     shape = np.shape(power_kw)
     return {key: np.broadcast_to(np.asarray(value, dtype=float), shape).copy()
             for key, value in terms.items()}
@@ -850,7 +851,7 @@ class Plant:
                  reward: RewardConfig):
         self.num_envs, self.batched = num_envs, batched
         self.ops = ARRAY_OPS if batched else FLOAT_OPS
-        self.plant, self.scenario, self.reward_cfg = plant, scenario, reward
+        self.plant, self.scenario, self.reward_config = plant, scenario, reward
         n = plant.n_chillers
         self.n_chillers = n
         self.obs_dim = len(OBS_NAMES_FIXED) + len(OBS_PER_CHILLER) * n
@@ -924,7 +925,7 @@ class Plant:
         start_sp = ops.maximum(p.setpoint_min_f, ops.minimum(
             p.setpoint_max_f,
             self.start_temperature_f - p.coil_approach_f - p.coil_approach_f_per_kw * demand))
-        n_d = self.reward_cfg.n_desired
+        n_d = self.reward_config.n_desired
         self.enabled = [self._full(i < n_d) for i in range(n)]
         self.requested, self.held = list(self.enabled), [self._full(False)] * n
         self.capacity_fraction = [1.0 * on for on in self.enabled]
@@ -1013,7 +1014,8 @@ class Plant:
         self.t += 1
         self._advance_scenario()
 
-        terms = _reward_terms(self.enabled, self.on_time, self.power_kw, self.t_supply, self.reward_cfg, ops)
+        terms = _reward_terms(self.enabled, self.on_time, self.power_kw, self.t_supply, self.reward_config,
+                              ops)
         reward = terms["balance"] + terms["onoff"] + terms["power"] + terms["temperature"]
         return reward, self._info(startup_kw, load_kw, removed_kw, terms, now)
 
@@ -1242,11 +1244,11 @@ class _EnvBase:
     """What the single and the vector env share: configs, validation, the plant."""
 
     def __init__(self, num_envs: int, batched: bool, plant, scenario, reward):
-        self.plant, self.scenario, self.reward_cfg = validate_configs((plant, scenario, reward))
+        self.plant, self.scenario, self.reward_config = validate_configs((plant, scenario, reward))
         self.num_envs = num_envs
         self.n_chillers = self.plant.n_chillers
         self.action_dim = 2 * self.n_chillers
-        self._sim = Plant(num_envs, batched, self.plant, self.scenario, self.reward_cfg)
+        self._sim = Plant(num_envs, batched, self.plant, self.scenario, self.reward_config)
         self.obs_dim = self._sim.obs_dim
         self._action_shape = (num_envs, self.action_dim) if batched else (self.action_dim,)
 

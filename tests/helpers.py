@@ -40,13 +40,14 @@ def run_episode(controller, seed=0, options=None, env=None):
         assert not terminated
         if truncated:
             break
-    temps, cfg = np.array(temps), env.reward_cfg
+    temps, reward_config = np.array(temps), env.reward_config
     return {
         "temperature": temps,
         "power": np.array(powers),
         "energy_kwh": float(np.sum(powers) * env.plant.step_s / 3600.0),
-        "violations": int(np.sum((temps < cfg.constraint_low_f) | (temps > cfg.constraint_high_f))),
-        "in_band": float(np.mean((temps >= cfg.band_low_f) & (temps <= cfg.band_high_f))),
+        "violations": int(np.sum((temps < reward_config.constraint_low_f)
+                                 | (temps > reward_config.constraint_high_f))),
+        "in_band": float(np.mean((temps >= reward_config.band_low_f) & (temps <= reward_config.band_high_f))),
         "starts": starts,
         "held_starts": held,
         "return": float(np.sum(rewards)),

@@ -159,7 +159,7 @@ def test_reward_overrides_take_a_dict_strings_or_a_config_alike():
                    sim.RewardConfig(alpha_h=10.0, alpha_c=0.5)):
         env = gym_env.ChillerPlantGymEnv(plant=dataclasses.replace(sim.PlantConfig(), n_chillers=3),
                                          reward=reward, n_desired=2)
-        assert env.native.reward_cfg == expected
+        assert env.native.reward_config == expected
     assert gym_env.reward_config("alpha_h=3").alpha_h == 3.0
     env = gym_env.ChillerPlantGymEnv(scenario={"episode_steps": 2, "dry_bulb_amplitude_max_f": 5.0})
     assert env.native.scenario == sim.ScenarioConfig(episode_steps=2, dry_bulb_amplitude_max_f=5.0)

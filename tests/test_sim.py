@@ -167,12 +167,12 @@ def test_entropy_one_two_and_unequal_chillers():
 
 
 def test_reward_terms_hand_computed():
-    cfg = sim.RewardConfig()
+    reward_config = sim.RewardConfig()
     enabled = np.array([[True, False], [True, True], [False, False]])
     on_time = np.array([[3, 3], [1, 3], [0, 0]])
     power = np.array([250.0, 1000.0, 0.0])
     temperature = np.array([58.0, 52.5, 55.0])
-    terms = sim.reward_terms(enabled, on_time, power, temperature, cfg)
+    terms = sim.reward_terms(enabled, on_time, power, temperature, reward_config)
     h = -(0.25 * math.log(0.25) + 0.75 * math.log(0.75)) / math.log(2)
     np.testing.assert_allclose(terms["balance"], [30.0, 30.0 * h**5, 0.0], rtol=1e-12)
     np.testing.assert_array_equal(terms["onoff"], [0.0, -25.0, -25.0])
@@ -190,7 +190,7 @@ def test_env_reward_is_the_sum_of_its_terms_computed_from_the_state_after_the_st
         assert reward == pytest.approx(sum(terms.values()), abs=1e-12)
         again = sim.reward_terms(info["enabled"][None], info["on_time_steps"][None],
                                  np.array([info["power_kw"]]), np.array([info["temperature_f"]]),
-                                 env.reward_cfg)
+                                 env.reward_config)
         for key in terms:
             assert terms[key] == pytest.approx(again[key][0], rel=1e-12, abs=1e-12)
 
