@@ -1196,6 +1196,16 @@ class Learner:
                 continuous preset learns worse. ``policy_on_terminal=False`` (the HLA) leaves such rows
                 out of the policy loss; they are still stored with their real next_obs.
         """
+        transitions = self._checked_transitions(obs, action, reward, discount, next_obs)
+        try:
+            self.replay.add(*transitions)
+        except ValueError as error:
+            raise ValueError(f"{self.config.preset}: {error}") from None
+
+    def _checked_transitions(self, obs, action, reward, discount, next_obs) -> tuple:
+        """``observe``'s arguments as replay stores them, (obs, action, reward, discount, next_obs): arrays of
+        the learner's dtype (a discrete learner's actions int64, (B, H)), each checked as ``observe`` says;
+        a ValueError naming the learner's preset otherwise (replay checks the discounts' range itself)."""
         who = self.config.preset
         obs, next_obs = self._obs(obs), self._obs(next_obs)
         reward = np.asarray(reward, dtype=self.dtype).reshape(-1)
@@ -1226,10 +1236,7 @@ class Learner:
             raise ValueError(f"{who}: obs, action, reward, discount, next_obs need the same batch size")
         if not (np.isfinite(reward).all() and np.isfinite(discount).all()):
             raise ValueError(f"{who}: rewards, discounts and actions must be finite")
-        try:
-            self.replay.add(obs, action, reward, discount, next_obs)
-        except ValueError as error:
-            raise ValueError(f"{self.config.preset}: {error}") from None
+        return obs, action, reward, discount, next_obs
 
     @property
     def can_update(self) -> bool:
