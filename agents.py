@@ -19,8 +19,8 @@ Contents, in reading order:
     MLP, Adam     the networks (``forward``/``backward`` for training, ``infer`` without caches for
                   target networks and acting) and their optimizer
     replay        a preallocated ring of (obs, action, reward, discount, next_obs)
-    losses        TD, categorical projection + cross-entropy, DPG, MPO: one temperature dual
-                  (``mpo_temperature``) and an M-step for each policy (Gaussian, categorical);
+    losses        TD, categorical projection + cross-entropy, DPG, MPO: one E-step with its dual variable
+                  eta (``mpo_e_step``) and an M-step for each policy (Gaussian, categorical);
                   SAC: the squashed Gaussian (forward and backward), soft target, policy and temperature
     Learner       act / observe / update / save, built from a LearnerConfig preset
     checkpoints   ``load_learner`` and its checks (files.py writes every file of the project)
@@ -488,7 +488,8 @@ DUAL_PARAM_FLOOR = -18.0  # ACME: the duals' parameters are floored here after e
 
 
 def positive_dual(parameter):
-    """A Lagrange multiplier or temperature from its unconstrained parameter (ACME: softplus, not exp)."""
+    """An MPO dual (eta or a KL multiplier alpha) from its unconstrained parameter (ACME: softplus, not
+    exp)."""
     return softplus(parameter) + DUAL_EPSILON
 
 
@@ -635,8 +636,8 @@ def dpg_action_gradient(dq_da, batch_size: int):
     return -dq_da / batch_size
 
 
-def mpo_temperature(q, temperature: float, epsilon: float, log_prior=None, axis: int = 0):
-    """MPO's E-step and its temperature dual (Abdolmaleki et al., 2018, eq. 7-8), for both policies.
+def mpo_e_step(q, eta: float, epsilon: float, log_prior=None, axis: int = 0):
+    """MPO's E-step and the dual of its eta (Abdolmaleki et al., 2018, eq. 7-8), for both policies.
 
     The improved policy is q(a|s) ∝ pi_target(a|s) exp(Q(s, a) / eta). Its weights and the dual
         g(eta) = eta epsilon + eta mean_b log sum_a pi_target(a|s) exp(Q(s, a) / eta)
@@ -646,13 +647,13 @@ def mpo_temperature(q, temperature: float, epsilon: float, log_prior=None, axis:
 
     Args:
         q: Q-values, actions along ``axis``: (N, B) sampled actions (axis 0) or (B, J) joint actions (axis 1).
-        temperature: eta > 0; epsilon: the KL bound.
+        eta: > 0, the E-step's dual variable (the MPO paper calls it a temperature); epsilon: the KL bound.
         log_prior: log pi_target(a|s), q's shape, or None for N samples of pi_target.
     Returns:
         (weights q(a|s), q's shape; g(eta);
         dg/deta = epsilon + mean_b log sum_a ... - mean_b sum_a w Q / eta).
     """
-    scaled = q / temperature
+    scaled = q / eta
     logits = scaled if log_prior is None else log_prior + scaled
     top = logits.max(axis=axis, keepdims=True)
     exp = np.exp(logits - top)
@@ -662,7 +663,7 @@ def mpo_temperature(q, temperature: float, epsilon: float, log_prior=None, axis:
     if log_prior is None:
         log_sum = log_sum - math.log(q.shape[axis])                          # a mean over the N samples
     mean_log_sum = float(np.mean(log_sum))
-    dual = temperature * epsilon + temperature * mean_log_sum
+    dual = eta * epsilon + eta * mean_log_sum
     d_dual = epsilon + mean_log_sum - float(np.mean(np.sum(weights * scaled, axis=axis)))
     return weights, dual, d_dual
 
@@ -712,7 +713,7 @@ def kl_dual(alpha, epsilon: float, kl):
     return float(np.sum(alpha * (epsilon - kl))), epsilon - kl
 
 
-def categorical_mpo_loss(log_prior, q, logits_heads, target_logits_heads, heads, temperature, epsilon,
+def categorical_mpo_loss(log_prior, q, logits_heads, target_logits_heads, heads, eta, epsilon,
                          alpha, epsilon_kl):
     """MPO for a categorical policy over every joint action (exact E-step), product of heads.
 
@@ -725,12 +726,13 @@ def categorical_mpo_loss(log_prior, q, logits_heads, target_logits_heads, heads,
         log_prior: (B, J) log pi_target of each joint action (J = prod(heads)).
         q: (B, J) expected Q of each joint action (target critic).
         logits_heads / target_logits_heads: (B, sum(heads)) online / target policy logits.
-        heads: head sizes; alpha: (H,) KL multipliers; epsilon_kl: their bound.
+        heads: head sizes; eta: the E-step's dual, epsilon its KL bound; alpha: (H,) KL multipliers;
+            epsilon_kl: their bound.
     Returns:
         (L, g(eta), dg/deta, dL/dlogits (B, sum(heads)), KL (H,)).
     """
     B = q.shape[0]
-    posterior, dual, d_dual = mpo_temperature(q, temperature, epsilon, log_prior, axis=1)   # q(a|s), (B, J)
+    posterior, dual, d_dual = mpo_e_step(q, eta, epsilon, log_prior, axis=1)   # q(a|s), (B, J)
     joint = posterior.reshape((B,) + tuple(heads))
     loss, d_logits, kls, start = 0.0, np.zeros_like(logits_heads), np.zeros(len(heads)), 0
     for h, size in enumerate(heads):
@@ -855,7 +857,7 @@ MAX_STD = 100.0             # init_scale, min_scale, sigma: a Gaussian std of ac
                             # overflowed
 MAX_CLIP_NORM = 1e6         # the global gradient norm clipped at (ACME: 40): above it nothing is ever clipped
 NUMBER_RANGES = {
-    "obs_dim": (1, MAX_WIDTH, False), "discount": (0.0, 1.0, False), "n_step": (1, MAX_N_STEP, False),
+    "obs_dim": (1, MAX_WIDTH, False), "gamma": (0.0, 1.0, False), "n_step": (1, MAX_N_STEP, False),
     "batch_size": (1, MAX_BATCH, False), "target_period": (1, MAX_PERIOD, False), "tau": (0.0, 1.0, True),
     "critic_lr": (0.0, 1.0, True), "policy_lr": (0.0, 1.0, True), "dual_lr": (0.0, 1.0, True),
     "clip_norm": (0.0, MAX_CLIP_NORM, True), "num_atoms": (2, MAX_ATOMS, False),
@@ -863,7 +865,7 @@ NUMBER_RANGES = {
     "num_samples": (1, MAX_SAMPLES, False),
     "epsilon": (0.0, MAX_KL, True), "epsilon_mean": (0.0, MAX_KL, True),
     "epsilon_std": (0.0, MAX_KL, True), "epsilon_policy": (0.0, MAX_KL, True),
-    "init_temperature_param": (-MAX_DUAL_PARAM, MAX_DUAL_PARAM, False),
+    "init_eta_param": (-MAX_DUAL_PARAM, MAX_DUAL_PARAM, False),
     "init_alpha_mean_param": (-MAX_DUAL_PARAM, MAX_DUAL_PARAM, False),
     "init_alpha_std_param": (-MAX_DUAL_PARAM, MAX_DUAL_PARAM, False), "init_scale": (0.0, MAX_STD, True),
     "min_scale": (0.0, MAX_STD, True), "sigma": (0.0, MAX_STD, False),
@@ -886,15 +888,18 @@ class LearnerConfig:
     # saved in its checkpoints, so a name outside PRESETS changes nothing.
     preset: str = "dmpo"
     obs_dim: int = 1
-    action_dim: object = 1            # what the policy outputs. Continuous: A, the action vector's size
-                                      # (actions in [-1, 1]; the flat agents pass the env's 2n). Discrete:
-                                      # one head's number of actions, or a tuple of head sizes
+    action_dim: int | tuple[int, ...] = 1   # what the policy outputs. Continuous: an int, A, the action
+                                      # vector's size (actions in [-1, 1]; the flat agents pass the env's 2n).
+                                      # Discrete: an int, one head's number of actions, or a tuple of head
+                                      # sizes (a product of categoricals; JSON's list is read back as one)
     critic: str = "categorical"       # "scalar" (DDPG, SAC) or "categorical" (D4PG, DMPO)
     policy: str = "mpo"               # "dpg" (DDPG, D4PG), "mpo" (DMPO) or "sac" (SAC: two scalar critics,
                                       # a tanh-squashed Gaussian, a learned temperature; ReLU networks
                                       # without layer norm, the SAC paper's, Haarnoja et al. 2018, Table 1)
     discrete: bool = False            # categorical policy over discrete actions (dmpo_discrete)
-    discount: float = 0.99            # ACME; used by whoever builds transitions (see n_step_transitions)
+    gamma: float = 0.99               # ACME: the discount per step; the learner never reads it: who builds
+                                      # transitions does (n_step_transitions' gamma), and observe's
+                                      # discount is gamma^k (1 - terminal)
     n_step: int = 5                   # ACME: 5-step transitions for DDPG, D4PG and DMPO
     batch_size: int = 256             # ACME
     target_period: int = 100          # ACME (100): target networks copied every target_period learner steps
@@ -916,7 +921,7 @@ class LearnerConfig:
     epsilon_std: float = 1e-6         # ACME: KL bound on the Gaussian std (per dimension)
     epsilon_policy: float = 0.01      # discrete MPO: KL bound per categorical head (= epsilon_mean)
     # The duals are softplus(param) + 1e-8 (positive_dual): these set the params, not the duals' logs.
-    init_temperature_param: float = 10.0   # ACME DMPO learner: temperature eta starts at softplus(10) ~ 10
+    init_eta_param: float = 10.0           # ACME DMPO learner: MPO's dual eta starts at softplus(10) ~ 10
     init_alpha_mean_param: float = 10.0    # ACME: the mean's KL multipliers
     init_alpha_std_param: float = 10.0     # ours (ACME's DMPO learner: 1000, which holds the std at its
                                            # initial value for ~1e5 steps;
@@ -1060,7 +1065,7 @@ class Learner:
         # MPO's dual variables: unconstrained params, each dual = positive_dual(param) (softplus, as ACME)
         self.duals = {}
         if cfg.policy == "mpo":
-            self.duals["temperature_param"] = np.full(1, cfg.init_temperature_param)
+            self.duals["eta_param"] = np.full(1, cfg.init_eta_param)
             if cfg.discrete:
                 self.duals["alpha_param"] = np.full(len(heads), cfg.init_alpha_mean_param)
             else:
@@ -1191,6 +1196,16 @@ class Learner:
                 continuous preset learns worse. ``policy_on_terminal=False`` (the HLA) leaves such rows
                 out of the policy loss; they are still stored with their real next_obs.
         """
+        transitions = self._checked_transitions(obs, action, reward, discount, next_obs)
+        try:
+            self.replay.add(*transitions)
+        except ValueError as error:
+            raise ValueError(f"{self.config.preset}: {error}") from None
+
+    def _checked_transitions(self, obs, action, reward, discount, next_obs) -> tuple:
+        """``observe``'s arguments as replay stores them, (obs, action, reward, discount, next_obs): arrays of
+        the learner's dtype (a discrete learner's actions int64, (B, H)), each checked as ``observe`` says;
+        a ValueError naming the learner's preset otherwise (replay checks the discounts' range itself)."""
         who = self.config.preset
         obs, next_obs = self._obs(obs), self._obs(next_obs)
         reward = np.asarray(reward, dtype=self.dtype).reshape(-1)
@@ -1221,10 +1236,7 @@ class Learner:
             raise ValueError(f"{who}: obs, action, reward, discount, next_obs need the same batch size")
         if not (np.isfinite(reward).all() and np.isfinite(discount).all()):
             raise ValueError(f"{who}: rewards, discounts and actions must be finite")
-        try:
-            self.replay.add(obs, action, reward, discount, next_obs)
-        except ValueError as error:
-            raise ValueError(f"{self.config.preset}: {error}") from None
+        return obs, action, reward, discount, next_obs
 
     @property
     def can_update(self) -> bool:
@@ -1481,10 +1493,10 @@ class Learner:
         """
         cfg, A = self.config, self.action_size
         duals = self.duals
-        temperature = float(positive_dual(duals["temperature_param"][0]))
+        eta = float(positive_dual(duals["eta_param"][0]))
         alpha_mean, alpha_std = (positive_dual(duals["alpha_mean_param"]),
                                  positive_dual(duals["alpha_std_param"]))
-        weights, temperature_loss, d_temperature = mpo_temperature(q, temperature, cfg.epsilon)
+        weights, eta_loss, d_eta = mpo_e_step(q, eta, cfg.epsilon)
         raw, cache = self.policy.forward(obs)
         mean, std = self.gaussian_head(raw)
         policy_loss, d_mean, d_std, kl_mean, kl_std = gaussian_mpo_loss(
@@ -1492,11 +1504,11 @@ class Learner:
         d_raw = np.concatenate([d_mean, d_std * sigmoid(raw[:, A:]) * self._gauss_scale], axis=1)
         loss_alpha_mean, d_alpha_mean = kl_dual(alpha_mean, cfg.epsilon_mean, kl_mean)
         loss_alpha_std, d_alpha_std = kl_dual(alpha_std, cfg.epsilon_std, kl_std)
-        dual_grads = {"temperature_param": np.array([d_temperature * sigmoid(duals["temperature_param"][0])]),
+        dual_grads = {"eta_param": np.array([d_eta * sigmoid(duals["eta_param"][0])]),
                       "alpha_mean_param": d_alpha_mean * sigmoid(duals["alpha_mean_param"]),
                       "alpha_std_param": d_alpha_std * sigmoid(duals["alpha_std_param"])}
-        stats = {"policy_loss": policy_loss, "temperature_loss": temperature_loss,
-                 "alpha_loss": loss_alpha_mean + loss_alpha_std, "temperature": temperature,
+        stats = {"policy_loss": policy_loss, "eta_loss": eta_loss,
+                 "alpha_loss": loss_alpha_mean + loss_alpha_std, "eta": eta,
                  "alpha_mean": float(np.mean(alpha_mean)), "alpha_std": float(np.mean(alpha_std)),
                  "kl_mean_rel": float(np.mean(kl_mean)) / cfg.epsilon_mean,
                  "kl_std_rel": float(np.mean(kl_std)) / cfg.epsilon_std, "std_mean": float(np.mean(std))}
@@ -1565,16 +1577,16 @@ class Learner:
         """Categorical MPO at ``obs`` given pi_target's joint log-probabilities
         and Q of every joint action."""
         cfg, duals = self.config, self.duals
-        temperature = float(positive_dual(duals["temperature_param"][0]))
+        eta = float(positive_dual(duals["eta_param"][0]))
         alpha = positive_dual(duals["alpha_param"])
         raw, cache = self.policy.forward(obs)
-        policy_loss, temperature_loss, d_temperature, d_raw, kls = categorical_mpo_loss(
-            log_prior, q, raw, target_logits, self.heads, temperature, cfg.epsilon, alpha, cfg.epsilon_policy)
+        policy_loss, eta_loss, d_eta, d_raw, kls = categorical_mpo_loss(
+            log_prior, q, raw, target_logits, self.heads, eta, cfg.epsilon, alpha, cfg.epsilon_policy)
         alpha_loss, d_alpha = kl_dual(alpha, cfg.epsilon_policy, kls)
-        dual_grads = {"temperature_param": np.array([d_temperature * sigmoid(duals["temperature_param"][0])]),
+        dual_grads = {"eta_param": np.array([d_eta * sigmoid(duals["eta_param"][0])]),
                       "alpha_param": d_alpha * sigmoid(duals["alpha_param"])}
-        stats = {"policy_loss": policy_loss, "temperature_loss": temperature_loss, "alpha_loss": alpha_loss,
-                 "temperature": temperature, "alpha": float(np.mean(alpha)),
+        stats = {"policy_loss": policy_loss, "eta_loss": eta_loss, "alpha_loss": alpha_loss,
+                 "eta": eta, "alpha": float(np.mean(alpha)),
                  "kl_rel": float(np.mean(kls)) / cfg.epsilon_policy}
         return stats, self.policy.backward(d_raw.astype(self.dtype), cache)[1], dual_grads
 
@@ -1612,14 +1624,15 @@ class Learner:
         files.save_npz(path, self.state_dict())
 
 
-def make_learner(preset: str, /, obs_dim: int, action_dim, seed: int = 0, **overrides) -> Learner:
+def make_learner(preset: str, /, obs_dim: int, action_dim: int | tuple[int, ...], seed: int = 0,
+                 **overrides) -> Learner:
     """A learner from a preset: ``ddpg``, ``d4pg``, ``dmpo``, ``dmpo_discrete`` or ``sac``.
 
     Args:
         preset: the PRESETS entry (positional).
         obs_dim: observation size O.
-        action_dim: continuous: action size A (actions in [-1, 1]); dmpo_discrete: the
-            number of actions, or a tuple of head sizes (a product of categoricals).
+        action_dim: continuous: an int, the action size A (actions in [-1, 1]); dmpo_discrete: an int,
+            the number of actions, or a tuple of head sizes (a product of categoricals).
         seed: an integer >= 0; seeds the learner's only generator (init, replay sampling, exploration).
         overrides: any other LearnerConfig field, e.g. ``critic_hidden=(32, 32)``.
     """
@@ -1639,9 +1652,12 @@ def make_learner(preset: str, /, obs_dim: int, action_dim, seed: int = 0, **over
 # ---------------------------------------------------------------------------
 # Checkpoints (files.py writes them atomically)
 # ---------------------------------------------------------------------------
-CHECKPOINT_VERSION = 3   # the layout of saved learners and controllers; raise it when that changes (3: the
+CHECKPOINT_VERSION = 4   # the layout of saved learners and controllers; raise it when that changes (3: the
                          # LearnerConfig field 'kind' became 'preset',
-                         # the checkpoint holds its key and checksum)
+                         # the checkpoint holds its key and checksum; 4: the AgentConfig fields 'learner' and
+                         # 'hla_learner' became 'learner_overrides' and 'hla_learner_overrides', the
+                         # LearnerConfig fields 'discount' and 'init_temperature_param' became 'gamma'
+                         # and 'init_eta_param', the array 'dual.temperature_param' 'dual.eta_param')
 
 
 def check_checkpoint_version(stored, path: str):

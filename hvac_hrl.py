@@ -136,12 +136,12 @@ class AgentConfig:
     lla_goal_inputs: bool = True       # the LLA observes the step goal and the steps left (paper §4.3)
     lla_cut_at_decisions: bool = False  # the LLA's n-step transitions stop at the HLA's next decision
     bootstrap_at_horizon: bool = False  # see horizon_discount
-    learner: dict = field(default_factory=dict)      # LearnerConfig overrides, flat agent or LLA
-    hla_learner: dict = field(default_factory=dict)  # LearnerConfig overrides, HLA
+    learner_overrides: dict = field(default_factory=dict)      # LearnerConfig overrides, flat agent or LLA
+    hla_learner_overrides: dict = field(default_factory=dict)  # LearnerConfig overrides, HLA
 
     def __post_init__(self):
         f = "AgentConfig."
-        for name in ("learner", "hla_learner"):                         # JSON round trip: lists -> tuples
+        for name in ("learner_overrides", "hla_learner_overrides"):     # JSON round trip: lists -> tuples
             checks.check(isinstance(getattr(self, name), dict),
                          f"{f}{name} must be a dict of LearnerConfig overrides, got {getattr(self, name)!r}")
             setattr(self, name, {k: tuple(v) if isinstance(v, list) else v
@@ -176,7 +176,7 @@ class AgentConfig:
         self.picks_goal = entry.step_goal
         self.goals = self.step_goals if self.picks_goal else (self.marl_period,)
         # checked now, not when training builds the learner
-        for name, preset in (("learner", self.preset), ("hla_learner", self.hla_preset)):
+        for name, preset in (("learner_overrides", self.preset), ("hla_learner_overrides", self.hla_preset)):
             registry.check_learner_overrides(name, preset, getattr(self, name))
 
 
@@ -448,7 +448,7 @@ class Trajectory:
         stops = np.array(self.stops) if self.stops else None
         transitions = agents.n_step_transitions(np.array(self.obs), np.array(self.actions),
                                                 np.array(self.rewards),
-                                                learner.config.n_step, learner.config.discount,
+                                                learner.config.n_step, learner.config.gamma,
                                                 terminated=horizon_discount(config) == 0.0, stops=stops)
         learner.observe(*transitions)
 
@@ -512,7 +512,7 @@ def train(agent: str, env_steps: int, seed: int = 0, config: AgentConfig | None 
     log = {"agent": agent, "seed": seed, "env_steps": [], "episode_return": [], "episode_return_std": [],
            "level_returns": [], "config": dataclasses.asdict(config),
            "sim": {key: dataclasses.asdict(c)
-                   for key, c in zip(SIM_CONFIGS, (env.plant, env.scenario, env.reward_cfg))}}
+                   for key, c in zip(SIM_CONFIGS, (env.plant, env.scenario, env.reward_config))}}
     bar = tqdm(total=rounds * B * T, desc=f"train {agent} seed {seed}", unit="step", disable=not progress,
                leave=False, mininterval=1.0)
     start, paused = time.perf_counter(), 0.0      # paused: seconds spent in on_snapshot, not training
@@ -569,8 +569,8 @@ def train_flat(env, config: AgentConfig, rounds: int, rng, learner_seeds, log, b
     ``after_round(rounds_done, controller)`` after each round is logged (``train``'s)."""
     B, T = env.num_envs, env.scenario.episode_steps
     learner = agents.make_learner(config.preset, env.obs_dim, env.action_dim,
-                                  seed=int(learner_seeds[0]), **config.learner)
-    controller = FlatController(learner, config, env.plant, env.scenario, env.reward_cfg)   # live learner
+                                  seed=int(learner_seeds[0]), **config.learner_overrides)
+    controller = FlatController(learner, config, env.plant, env.scenario, env.reward_config)   # live learner
     schedule, stats = _UpdateSchedule(config.updates_per_step), {}
     for episode in range(rounds):
         obs, info = env.reset(seed=_episode_seeds(rng, B))
@@ -598,13 +598,13 @@ def train_two_level(env, config: AgentConfig, rounds: int, rng, learner_seeds, l
     B, T, n = env.num_envs, env.scenario.episode_steps, env.n_chillers
     heads = Options(B, n, config).heads
     hla = agents.make_learner(config.hla_preset, env.obs_dim, heads, seed=int(learner_seeds[0]),
-                              **{**HLA_LEARNER, **config.hla_learner})
+                              **{**HLA_LEARNER, **config.hla_learner_overrides})
     lla = agents.make_learner(config.preset, lla_obs_dim(env.obs_dim, n, config), n,
-                              seed=int(learner_seeds[1]), **config.learner)
-    controller = HierarchicalController(hla, lla, config, n, env.plant, env.scenario, env.reward_cfg)
+                              seed=int(learner_seeds[1]), **config.learner_overrides)
+    controller = HierarchicalController(hla, lla, config, n, env.plant, env.scenario, env.reward_config)
     schedules = Schedules(lla=_UpdateSchedule(config.updates_per_step),
                           hla=hla_schedule(config, hla.config.batch_size))
-    diagnostics = HLADiagnostics(config, heads, hla_probe_states(env.plant, env.scenario, env.reward_cfg))
+    diagnostics = HLADiagnostics(config, heads, hla_probe_states(env.plant, env.scenario, env.reward_config))
     log["hla"] = {"probes": diagnostics.probe_names, "step_goals": list(config.step_goals), "rounds": []}
     stats = {}
     for episode in range(rounds):
@@ -635,7 +635,7 @@ def _two_level_episode(env, config: AgentConfig, hla, lla, obs, schedules: Sched
     """
     B, T, n = env.num_envs, env.scenario.episode_steps, env.n_chillers
     options = Options(B, n, config)
-    recorder = OptionRecorder(obs, len(options.heads), hla.config.discount)
+    recorder = OptionRecorder(obs, len(options.heads), hla.config.gamma)
     trajectory = Trajectory(cut_at_decisions=config.lla_cut_at_decisions)
     returns = {"task": np.zeros(B), "hla": np.zeros(B), "lla": np.zeros(B)}
     stats = {}
@@ -698,8 +698,8 @@ def hla_probe_states(plant, scenario, reward) -> tuple:
     step of its peak demand. Deterministic, no random number of the training used."""
     env = sim.ChillerPlantEnv(plant, scenario, reward)
     T = env.scenario.episode_steps
-    controller = baselines.FeedbackPolicy(env.plant, n_on=env.reward_cfg.n_desired, swap_every=max(T // 2, 1),
-                                          episode_steps=T)
+    controller = baselines.FeedbackPolicy(env.plant, n_on=env.reward_config.n_desired,
+                                          swap_every=max(T // 2, 1), episode_steps=T)
     obs, info = env.reset(seed=EVAL_SEED_BASE)
     controller.reset(EVAL_SEED_BASE)
     observations, demand = [obs], []
@@ -722,7 +722,7 @@ class HLADiagnostics:
                      of those, closed before their step goal ran out
     updates          HLA updates
     entropy          mean entropy (nats) of each head's policy at the states it decided in
-    temperature, alpha, kl_rel   the dual temperature eta, the mean KL multiplier and KL / epsilon_policy of
+    eta, alpha, kl_rel   MPO's dual eta (the E-step's), the mean KL multiplier and KL / epsilon_policy of
                      the round's last HLA update (None before the first)
     q                the critic's expected value of every joint action at each probe state (hla_probe_states),
                      (P, J) in reward units (the critic's values / reward_scale)
@@ -776,7 +776,7 @@ class HLADiagnostics:
                   "transitions": self.transitions, "at_horizon": self.at_horizon, "cut": self.cut,
                   "updates": self.updates,
                   "entropy": [] if self.entropy_sum is None else (self.entropy_sum / self.decisions).tolist(),
-                  "temperature": last.get("temperature"), "alpha": last.get("alpha"),
+                  "eta": last.get("eta"), "alpha": last.get("alpha"),
                   "kl_rel": last.get("kl_rel"),
                   "q": (hla.q_values(self.probes) / scale).tolist()}
         self._reset()
