@@ -276,16 +276,23 @@ class Task:
     reward_changes: tuple = ()   # ((RewardConfig field, value), ...) from --reward;
                                  # () is the paper's reward (§5.3)
 
-    # canonical order and floats, so that equal rewards give equal tasks and names
     def __post_init__(self):
+        """Check the reward changes and hold the task's RewardConfig (``reward``), built once; keep the
+        changes in canonical order (sim.REWARD_FIELDS), as floats, without those equal to the paper's value,
+        so that equal rewards give equal tasks and names."""
         changes = dict(tuple(pair) for pair in self.reward_changes)
-        # NumPy 2 reprs
-        text = lambda v: repr(float(v)) if isinstance(v, (int, float, np.number)) else repr(v)
-        # ValueError if bad
-        sim.reward_overrides([f"{k}={text(v)}" for k, v in changes.items()], self.n_desired)
+        for name, value in changes.items():
+            checks.check(name in sim.REWARD_FIELDS, f"Task.reward_changes: unknown RewardConfig field "
+                         f"{name!r}; the fields are {', '.join(sim.REWARD_FIELDS)}")
+            checks.check(isinstance(value, (int, float, np.integer, np.floating))
+                         and not isinstance(value, (bool, np.bool_)),
+                         f"Task.reward_changes: RewardConfig.{name} must be a number, got {value!r}")
         ordered = tuple((k, float(changes[k])) for k in sim.REWARD_FIELDS if k in changes
                         and float(changes[k]) != getattr(sim.RewardConfig, k))
         object.__setattr__(self, "reward_changes", ordered)
+        # not a field (so not in the task's equality, asdict or results.json): what the fields make.
+        # RewardConfig's own range checks name the field (NaN, a negative weight, n_desired)
+        object.__setattr__(self, "_reward", sim.RewardConfig(n_desired=self.n_desired, **dict(ordered)))
 
     @property
     def plant(self) -> sim.PlantConfig:
@@ -297,7 +304,8 @@ class Task:
 
     @property
     def reward(self) -> sim.RewardConfig:
-        return sim.RewardConfig(n_desired=self.n_desired, **dict(self.reward_changes))
+        """The task's reward: the paper's (§5.3) with n_desired and the reward changes."""
+        return self._reward
 
     def configs(self) -> dict:
         return {"plant": self.plant, "scenario": self.scenario, "reward": self.reward}

@@ -1,7 +1,9 @@
 """reproduce.py end to end on its quick profile, and its statistics, claim rules, files and command line."""
 import contextlib
+import dataclasses
 import json
 import os
+import pickle
 import re
 import shlex
 import shutil
@@ -20,6 +22,7 @@ import files
 import registry
 import reports
 import reproduce
+import sim
 from helpers import sigint_as_in_a_terminal
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -762,6 +765,24 @@ def test_reward_folder_names_round_trip_and_numpy_floats_make_flags():
     assert name(10.0000001) != name(10.0)                # {v:g} gave both "alpha_h10"
     task = reproduce.Task(reward_changes=(("alpha_h", np.float64(10)),))
     assert task.flags() == ["--reward", "alpha_h=10.0"]  # np.float64's repr under NumPy 2 is np.float64(10.0)
+
+
+def test_a_task_holds_its_reward_config_and_names_a_bad_change():
+    task = reproduce.Task(n_desired=0, reward_changes=(("lambda_h", 3), ("alpha_h", np.float64(10))))
+    assert task.reward is task.reward                     # built once, when the task is
+    assert task.reward == sim.RewardConfig(n_desired=0, alpha_h=10.0, lambda_h=3.0)
+    assert task.reward_changes == (("alpha_h", 10.0), ("lambda_h", 3.0))          # canonical order, floats
+    assert list(dataclasses.asdict(task)) == ["plant_name", "chillers", "n_desired", "reward_changes"]
+    assert pickle.loads(pickle.dumps(task)).reward == task.reward                # as a worker receives it
+    for changes, words in (((("nosuch", 1.0),), "unknown RewardConfig field 'nosuch'"),
+                           ((("alpha_h", "10"),), "RewardConfig.alpha_h must be a number, got '10'"),
+                           ((("alpha_h", True),), "RewardConfig.alpha_h must be a number, got True"),
+                           ((("alpha_h", -1.0),), "RewardConfig.alpha_h must be a finite number >= 0"),
+                           ((("alpha_h", float("nan")),), "RewardConfig.alpha_h must be a finite number")):
+        with pytest.raises(ValueError, match=re.escape(words)):
+            reproduce.Task(reward_changes=changes)
+    with pytest.raises(ValueError, match="RewardConfig.n_desired"):
+        reproduce.Task(n_desired=-1)
 
 
 def test_results_md_speaks_of_the_task_reward_and_fig11_skips_incomparable_folders(sibling_runs, capsys):
