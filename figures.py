@@ -24,6 +24,7 @@ import files
 import hvac_hrl
 import registry
 import reports
+import results_json
 import sim
 
 EPISODE_STEPS = registry.EPISODE_STEPS                       # 144 five-minute steps (paper §5.2: 12 hours)
@@ -273,14 +274,14 @@ def figure8(path: str, evals: dict):
 
 
 
-def figure9(path: str, limited: dict):
+def figure9(path: str, results: results_json.Results):
     """The limited-data trade-off in 3-D (paper Fig. 9): violations, off time, power; the gold box."""
     fig = Figure(figsize=(8, 6.5))
     ax = fig.add_subplot(projection="3d")
-    hbp_power = limited["hbp"]["mean_power_kw"]["mean"]
-    points = {agent: (limited[agent]["violation_steps"]["mean"],
-                      limited[agent]["avg_chiller_off_time_h"]["mean"],
-                      limited[agent]["mean_power_kw"]["mean"]) for agent in _shown(limited)}
+    hbp_power = results.mean("hbp", "mean_power_kw", "limited")
+    points = {agent: tuple(results.mean(agent, metric, "limited") for metric in
+                           ("violation_steps", "avg_chiller_off_time_h", "mean_power_kw"))
+              for agent in _shown(results.agents_in("limited"))}
     finite = np.array([p for p in points.values() if np.isfinite(p).all()])
     off_max = max(13.0, float(finite[:, 1].max()) * 1.05)
     v_max = max(5.0, float(finite[:, 0].max()) * 1.05)
@@ -371,7 +372,7 @@ def figure10(path: str, sensitivity: dict, alpha_h: float | None = None):
 def _task_positions(tasks: list, apart: float = 0.06) -> np.ndarray:
     """Each task's x in Fig. 11, its value of swapping; tasks of (nearly) the same value, such as the paper
     task on both plants, side by side ``apart`` from each other so that neither hides the other."""
-    x = np.array([t["results"]["limits"]["swap_value"] for t in tasks], dtype=float)
+    x = np.array([t["results"].limits.swap_value for t in tasks], dtype=float)
     order = np.argsort(x, kind="stable")
     start = 0
     while start < len(order):
@@ -385,7 +386,7 @@ def _task_positions(tasks: list, apart: float = 0.06) -> np.ndarray:
 
 
 def _plant(task: dict) -> str:
-    return task["results"]["task"]["plant_name"]
+    return task["results"].task["plant_name"]
 
 
 def figure11(path: str, tasks: list):
@@ -404,12 +405,12 @@ def figure11(path: str, tasks: list):
         for plant in dict.fromkeys(_plant(t) for t in tasks):
             xs, ratios, starts = [], [], []
             for x, t in zip(x_task, tasks):
-                main, limits = t["results"]["summary"]["main"], t["results"]["limits"]
-                if agent in main and _plant(t) == plant:
+                results = t["results"]
+                if results.has(agent) and _plant(t) == plant:
                     xs.append(x + nudge)
-                    ratios.append(reports.ratio(main[agent]["task_return"], limits["best_found_return"]))
-                    s = main[agent]["chiller_starts"]
-                    starts.append((s["mean"], s["ci_low"], s["ci_high"]))
+                    ratios.append(reports.ratio(results.stats(agent, "task_return"),
+                                                results.limits.best_found_return))
+                    starts.append(results.interval(agent, "chiller_starts"))
             for ax, rows in ((ax_return, ratios), (ax_starts, starts)):
                 rows = np.array(rows, dtype=float).reshape(-1, 3)
                 ax.errorbar(xs, rows[:, 0], yerr=[rows[:, 0] - rows[:, 1], rows[:, 2] - rows[:, 0]],
@@ -435,21 +436,20 @@ def _figure11_agents(tasks: list) -> list:
     shown = []
     for t in tasks:
         shown += [a for a in reports.compared_agents(t["results"]) if a not in shown]
-    return [a for a in shown if not _is_variant(a)
-            or all(a in t["results"]["summary"]["main"] for t in tasks)]
+    return [a for a in shown if not _is_variant(a) or all(t["results"].has(a) for t in tasks)]
 
 
 def _figure11_references(ax_return, ax_starts, tasks: list, x_task):
     """Fig. 11's references (the best found, the bound, the best found's starts), axes and legends."""
     order = np.argsort(x_task)
-    bounds = [t["results"]["limits"].get("best_over_bound") for t in tasks]
+    bounds = [t["results"].limits.best_over_bound for t in tasks]
     if all(b is not None for b in bounds):
         ax_return.plot(x_task[order], 1.0 / np.array(bounds)[order], "k:", marker="^",
                        label="upper bound (any controller)")
     ax_return.axhline(1.0, color="black", linestyle="--", linewidth=1, label="best found")
-    best_starts = np.array([t["results"]["limits"]["best_found_starts"] for t in tasks])
+    best_starts = np.array([t["results"].limits.best_found_starts for t in tasks])
     ax_starts.plot(x_task[order], best_starts[order], "k*", markersize=10, label="best found")
-    labels = [f"{t['name']} ({t['results']['limits']['swap_value']:.2f})" for t in tasks]
+    labels = [f"{t['name']} ({t['results'].limits.swap_value:.2f})" for t in tasks]
     for ax in (ax_return, ax_starts):
         ax.set_xlabel("value of swapping: 1 - never swapping's return / the best found's")
         ax.set_xticks(x_task, labels, fontsize=7, rotation=30, ha="right")
@@ -604,28 +604,27 @@ def figure12(path: str, logs: dict, seed_evals: dict, reward, agent: str = "hrl"
     _save(fig, path)
 
 
-def figure13(path: str, results: dict):
+def figure13(path: str, results: results_json.Results):
     """Fig. 13 (ours): the variants of HRL (group ablation) beside HRL and MARL: return / best found, short
     cycles and violations with 95% intervals, and each training seed's return (the collapsed ones below
     half)."""
-    main, limits = results["summary"]["main"], results["limits"]
-    shown = [a for a in ("marl", "hrl") + registry.learned_agents("ablation") if a in main]
+    shown = [a for a in ("marl", "hrl") + registry.learned_agents("ablation") if results.has(a)]
     fig = Figure(figsize=(15, 5.5))
     axes = fig.subplots(1, 3)
-    if not any(a in main for a in registry.learned_agents("ablation")):
+    if not any(results.has(a) for a in registry.learned_agents("ablation")):
         for ax in axes:
             ax.set_axis_off()
         axes[0].text(0.0, 0.5, "no variant of HRL was trained in this run (reproduce.py --agents ablation)")
         return _save(fig, path)
-    best, y = limits["best_found_return"], np.arange(len(shown))[::-1]
+    best, y = results.limits.best_found_return, np.arange(len(shown))[::-1]
     for ax, (metric, title, scale) in zip(axes, (("task_return", "task return / best found", best),
                                                  ("short_cycles", "short cycles per episode", 1.0),
                                                  ("violation_steps", "violation steps per episode", 1.0))):
         for yy, agent in zip(y, shown):
-            m, low, high = reports.ratio(main[agent][metric], scale)
+            m, low, high = reports.ratio(results.stats(agent, metric), scale)
             ax.errorbar(m, yy, xerr=[[m - low], [high - m]], fmt="o", color=_color(agent), capsize=3)
             if metric == "task_return":
-                seeds = [row["task_return"] / scale for row in main[agent]["per_seed"]]
+                seeds = [row["task_return"] / scale for row in results.per_seed(agent)]
                 ax.scatter(seeds, [yy - 0.25] * len(seeds), s=12, color=_color(agent), alpha=0.6, marker="|")
         ax.set_yticks(y, [_label(a) for a in shown], fontsize=8)
         ax.set_xlabel(title)
@@ -644,51 +643,51 @@ DEFAULT_BUDGET = registry.trained_steps(registry.PROFILES["default"].steps,
                                         registry.PROFILES["default"].num_envs)   # 202,752: 44 rounds of 32
 
 
-def _budget_axes(results: dict, title: str):
-    """(figure, axes, budget points) of a budget curve (Figs. 14-15); the axes hold the bracket [best found,
-    upper bound] as a band and the best found as a line. (figure, None, {}) with the axes off and a line
-    saying so for a run without snapshots."""
+def _budget_axes(results: results_json.Results, title: str):
+    """(figure, axes) of a budget curve (Figs. 14-15); the axes hold the bracket [best found, upper bound] as
+    a band and the best found as a line. (figure, None) with the axes off and a line saying so for a run
+    without snapshots."""
     fig = Figure(figsize=(8, 5))
     ax = fig.subplots()
-    budget, limits = results.get("budget") or {}, results["limits"]
-    if not budget:
+    if not results.budget:
         ax.set_axis_off()
         ax.text(0.0, 0.5, f"{title}: no snapshots in this run: its profile saves none (registry.Profile."
                           "snapshots;\npython reproduce.py --profile paper saves 100k, 200k, 400k and 700k "
                           "of its 1M)", fontsize=10)
-        return fig, None, {}
-    upper = limits.get("best_over_bound")
+        return fig, None
+    upper = results.limits.best_over_bound
     ax.axhspan(1.0, 1.0 / upper if upper else 1.0, color="grey", alpha=0.2,
                label="[best found, upper bound]" if upper else None)
     ax.axhline(1.0, color="black", linestyle="--", linewidth=1, label="best found")
-    scenarios = reports.VALIDATION_WORDS if results.get("validation") else "evaluation scenarios"
+    scenarios = reports.VALIDATION_WORDS if results.validation else "evaluation scenarios"
     ax.set_ylabel(f"task return / best found ({scenarios})")
     ax.set_title(f"{title}, task {_task_label(results)}\n(greedy agents; mean, band = 95% interval over "
                  "training seeds and episodes)", fontsize=10)
     ax.set_xscale("log")
     ax.grid(alpha=0.3, which="both")
-    return fig, ax, budget
+    return fig, ax
 
 
-def _budget_agents(budget: dict):
-    """(agent, its points in env-step order, its training seeds in words: "3 seeds", or "3 seeds, 1 to the
-    end" when some diverged on the way (reproduce.split_diverged)) of each agent of ``budget``, in display
-    order."""
-    for agent in (a for a in registry.display_order() if a in budget):
-        points = list(budget[agent].values())
-        counts = [len(p["per_seed"]) for p in points]
+def _budget_agents(results: results_json.Results):
+    """(agent, its points {env steps: point} in env-step order, its training seeds in words: "3 seeds", or
+    "3 seeds, 1 to the end" when some diverged on the way (reproduce.split_diverged)) of each agent with a
+    budget curve, in display order."""
+    for agent in (a for a in registry.display_order() if results.budget_points(a)):
+        points = results.budget_points(agent)
+        counts = [len(p["per_seed"]) for p in points.values()]
         words = f"{max(counts)} seed{'s' if max(counts) > 1 else ''}"
         yield agent, points, words + (f", {counts[-1]} to the end" if counts[-1] < max(counts) else "")
 
 
-def figure14(path: str, results: dict):
+def figure14(path: str, results: results_json.Results):
     """Fig. 14 (ours; issue 34's cost curve): the greedy agents' task return / best found on the evaluation
-    scenarios against the core-seconds their training took (log axis; results["budget"]'s core_seconds: the
+    scenarios against the core-seconds their training took (log axis; each budget point's core_seconds: the
     mean over training seeds of each snapshot's log wall_time_s, one process on one core), a line per agent
     through its snapshots: mean and 95% interval over training seeds and episodes as a band, the range of the
     seeds' core-seconds as horizontal bars; the bracket [best found, upper bound] as a band."""
-    fig, ax, budget = _budget_axes(results, "Fig. 14 (ours): return against training core-seconds")
-    for agent, points, seeds in _budget_agents(budget):
+    fig, ax = _budget_axes(results, "Fig. 14 (ours): return against training core-seconds")
+    for agent, by_steps, seeds in _budget_agents(results):
+        points = list(by_steps.values())
         seconds = np.array([p["core_seconds"]["mean"] for p in points])
         ranges = np.array([[min(p["core_seconds"]["per_seed"]), max(p["core_seconds"]["per_seed"])]
                            for p in points])
@@ -705,14 +704,14 @@ def figure14(path: str, results: dict):
     _save(fig, path)
 
 
-def figure15(path: str, results: dict):
+def figure15(path: str, results: results_json.Results):
     """Fig. 15 (ours; issue 36's budget curve): the greedy agents' task return / best found on the evaluation
     scenarios against the env steps they were trained for (log axis, the steps really trained), from each
-    training's snapshots (results["budget"]): mean and 95% interval over training seeds and episodes, the
+    training's snapshots (Results.budget): mean and 95% interval over training seeds and episodes, the
     bracket [best found, upper bound] as a band, the default profile's budget marked."""
-    fig, ax, budget = _budget_axes(results, "Fig. 15 (ours): return against training env steps")
-    for agent, points, seeds in _budget_agents(budget):
-        steps = np.array([int(s) for s in budget[agent]])
+    fig, ax = _budget_axes(results, "Fig. 15 (ours): return against training env steps")
+    for agent, by_steps, seeds in _budget_agents(results):
+        steps, points = np.array(list(by_steps)), list(by_steps.values())
         ax.plot(steps, [p["over_best_found"]["mean"] for p in points], "o-", color=_color(agent),
                 label=f"{_label(agent)} ({seeds})")
         ax.fill_between(steps, [p["over_best_found"]["ci_low"] for p in points],
@@ -726,10 +725,10 @@ def figure15(path: str, results: dict):
     _save(fig, path)
 
 
-def _task_label(results: dict) -> str:
+def _task_label(results: results_json.Results) -> str:
     """The run's plant and changed reward fields, as a figure's title names them."""
-    changes = ", ".join(f"{k} = {v:g}" for k, v in results["task"]["reward_changes"])
-    return results["task"]["plant_name"] + (f", {changes}" if changes else "")
+    changes = ", ".join(f"{k} = {v:g}" for k, v in results.task["reward_changes"])
+    return results.task["plant_name"] + (f", {changes}" if changes else "")
 
 
 @dataclass(frozen=True)
@@ -737,7 +736,7 @@ class FigureInputs:
     """Everything a figure may draw from, one object handed to every figure (reproduce.py builds it).
 
     task        the plant and task of the run (its ``plant`` and ``reward`` configs)
-    results     results.json's content (summaries per part, reward studies, claims)
+    results     the run's results (results_json.Results: summaries per part, reward studies, claims)
     logs        {agent: [training log of each main-part seed]}
     first_seed  {agent: evaluation of its first training seed's main run, or of a fixed agent}: the
                 per-episode figures draw these
@@ -746,7 +745,7 @@ class FigureInputs:
     """
 
     task: object
-    results: dict
+    results: results_json.Results
     logs: dict
     first_seed: dict
     tasks: tuple
@@ -773,10 +772,10 @@ FIGURES = {spec.name: spec for spec in (
     FigureSpec("fig7", "temperature", lambda p, d: figure7(p, d.first_seed, d.task.reward),
                "first-seed evaluations, the reward's constraint"),
     FigureSpec("fig8", "power", lambda p, d: figure8(p, d.first_seed), "first-seed evaluations"),
-    FigureSpec("fig9", "tradeoff", lambda p, d: figure9(p, d.results["summary"]["limited"]),
+    FigureSpec("fig9", "tradeoff", lambda p, d: figure9(p, d.results),
                "the limited part's summary"),
     FigureSpec("fig10", "startup_sensitivity",
-               lambda p, d: figure10(p, d.results["reward_studies"]["sensitivity"], d.task.reward.alpha_h),
+               lambda p, d: figure10(p, d.results.reward_studies["sensitivity"], d.task.reward.alpha_h),
                "the start-up sensitivity study"),
     FigureSpec("fig11", "across_tasks", lambda p, d: figure11(p, list(d.tasks)),
                "this run's results and those of the sibling output folders"),

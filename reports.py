@@ -1,11 +1,11 @@
 """The reports a run writes: RESULTS.md (every table of one task) and TASKS.md (the tasks side by side).
 
-Built from results.json's content and timings.json alone (reproduce.build_results makes them), so a report
-can be written again from saved results. Also the few formatting helpers figures.py shares (``swap_label``,
-``ratio``, ``compared_agents``, ``REFERENCE_WORDS``).
+Built from a run's results (results_json.Results: results.json's content) and timings.json alone
+(reproduce.build_results makes them), so a report can be written again from saved results. Also the few
+formatting helpers figures.py shares (``swap_label``, ``ratio``, ``compared_agents``).
 
 One name, one denominator: "return / best found" is an agent's task return over the best chiller schedule
-and setpoints found for the task (``limits["best_found_return"]``, optimum.best_schedule_return), and
+and setpoints found for the task (``Limits.best_found_return``, optimum.best_schedule_return), and
 beside it, where the task allows one, "best found / bound": how close that reference is to the upper bound
 no controller can pass (optimum.return_upper_bound). The optimum lies between the two.
 """
@@ -16,6 +16,7 @@ import numpy as np
 import claims
 import hvac_hrl
 import registry
+import results_json
 import sim
 
 EVAL_SEED_BASE = hvac_hrl.EVAL_SEED_BASE
@@ -39,11 +40,6 @@ INTERVALS = (("energy_kwh", "energy kWh", "{:.0f}"), ("chiller_starts", "starts"
 CROSS_TASK_METRICS = (("chiller_starts", "starts", "{:.1f}"), ("handovers", "hand-overs", "{:.1f}"),
                       ("short_cycles", "short cycles", "{:.1f}"), ("violation_steps", "violations", "{:.1f}"))
 METRIC_WORDS = {"energy_kwh": "energy", "chiller_starts": "starts", "violation_steps": "violations"}
-# limits["best_found_kind"]: how the reference was found, in words and as a short label (Fig. 11, TASKS.md)
-REFERENCE_WORDS = {"search": "the best of a search over chiller schedules and setpoints on the simulator "
-                             "(`optimum.best_schedule_return`)",
-                   "periodic": "the best periodic schedule (the search needs two chillers and n_d = 1)"}
-REFERENCE_LABELS = {"search": "best found", "periodic": "best periodic"}
 
 
 def _fmt(fmt: str, value) -> str:
@@ -66,16 +62,15 @@ def ratio(stats: dict, reference: float) -> tuple:
     return values[0], min(values[1:]), max(values[1:])
 
 
-def compared_agents(results: dict, ablations: bool = True) -> list:
+def compared_agents(results: results_json.Results, ablations: bool = True) -> list:
     """The agents a task's tables and Fig. 11 compare: its learned agents, in display order (``ablations``
     False: not the group ablation), then any --controller of its run (the references HBP and the
     optimum have rows of their own)."""
-    main = results["summary"]["main"]
-    learned = [a for a in registry.display_order() if a in main and registry.spec(a).learned
+    learned = [a for a in registry.display_order() if results.has(a) and registry.spec(a).learned
                and (ablations or registry.spec(a).group != "ablation")]
-    controllers = [a for a in results.get("controllers", {}) if a in main]
+    controllers = [a for a in results.controllers if results.has(a)]
     # a sibling run's own
-    learned += [a for a in main if a not in registry.REGISTRY and a not in controllers]
+    learned += [a for a in results.agents_in("main") if a not in registry.REGISTRY and a not in controllers]
     return learned + controllers
 
 
@@ -84,52 +79,52 @@ def _cell(fmt: str, stats) -> str:
     return f"{_fmt(fmt, mean)} [{_fmt(fmt, low)}, {_fmt(fmt, high)}]"
 
 
-def _bracket(limits: dict) -> str:
+def _bracket(limits: results_json.Limits) -> str:
     """'best found / bound 0.973' where the task has an upper bound, else ''."""
-    if limits.get("best_over_bound") is None:
+    if limits.best_over_bound is None:
         return ""
-    return f"best found / bound {limits['best_over_bound']:.3f}"
+    return f"best found / bound {limits.best_over_bound:.3f}"
 
 
 # ---------------------------------------------------------------------------
 # RESULTS.md
 # ---------------------------------------------------------------------------
-def _row(agent: str, m: dict, limits: dict) -> str:
-    cells = [_fmt(fmt, m[k]["mean"]) for k, _, fmt in TABLE]
-    cells.append(f"{over(m['energy_kwh']['mean'], limits['optimal_energy_kwh']):.3f}")
-    cells.append(f"{over(m['task_return']['mean'], limits['best_found_return']):.3f}")
+def _row(results: results_json.Results, agent: str) -> str:
+    cells = [_fmt(fmt, results.mean(agent, k)) for k, _, fmt in TABLE]
+    cells.append(f"{over(results.mean(agent, 'energy_kwh'), results.limits.optimal_energy_kwh):.3f}")
+    cells.append(f"{over(results.mean(agent, 'task_return'), results.limits.best_found_return):.3f}")
     return f"| {_label(agent)} | " + " | ".join(cells) + " |"
 
 
-def _header(results: dict, timings: dict) -> list:
+def _header(results: results_json.Results, timings: dict) -> list:
     """Which command made the report, on what, how long it took, and whether it was a rerun."""
-    profile, task = results["profile"], results["task"]
+    profile, task = results.profile, results.task
     trained, total = len(timings["trained_this_run"]), len(timings["training_wall_time_s"])
     rerun = "" if trained == total else (
         f" **A rerun:** it trained {trained} of the {total} trainings and read the others from checkpoints/ "
         "(trained earlier by the same code), so its wall time is not what a fresh run takes; the Timings "
         "section gives each training's own time.")
-    seeds = results["eval_seeds"]
+    seeds = results.eval_seeds
     scenarios = (f"**validation** scenario seeds ({seeds[0]}..{seeds[-1]}: {VALIDATION_WORDS})"
-                 if results["validation"] else f"held-out scenario seeds ({seeds[0]}..)")
+                 if results.validation else f"held-out scenario seeds ({seeds[0]}..)")
     title = ["# Results on validation scenarios, not for reporting", "",
              f"**These are {VALIDATION_WORDS}**: settings are chosen on them (`reproduce.py --validation`); "
              "no reported table may use them. The evaluation run (without --validation) reports.", ""]
-    return (title if results["validation"] else ["# Results", ""]) + [
-            f"Made by `{results['command']}` on {timings['machine']}, {timings['date']}; wall time "
+    return (title if results.validation else ["# Results", ""]) + [
+            f"Made by `{results.command}` on {timings['machine']}, {timings['date']}; wall time "
             f"{timings['wall_time_s']['total']:.0f} s.{rerun} Plant `{task['plant_name']}`, "
             f"{task['chillers']} chillers, n_d = {task['n_desired']}, {_reward_words(results)}. Each learned "
-            f"agent trained on {profile['steps']:,} env steps with {profile['train_seeds']} training "
-            f"seed(s); evaluated on {profile['eval_seeds']} {scenarios}. "
+            f"agent trained on {profile.steps:,} env steps with {profile.train_seeds} training "
+            f"seed(s); evaluated on {profile.eval_seeds} {scenarios}. "
             "Means over episodes and training seeds. Energy / optimal: the energy as a multiple of the "
             "energy-optimal controller's (perfect knowledge, one hand-over). Return / best found: the task "
             "return as a fraction of the best found's "
-            f"({REFERENCE_WORDS[results['limits']['best_found_kind']]}); "
-            f"{_bracket(results['limits']) or 'no upper bound for this plant'}.", ""]
+            f"({results_json.REFERENCE_WORDS[results.limits.best_found_kind]}); "
+            f"{_bracket(results.limits) or 'no upper bound for this plant'}.", ""]
 
 
 def _diverged_markdown(diverged: list) -> list:
-    """The trainings whose learner diverged (results["diverged"], reproduce.save_diverged): each agent's
+    """The trainings whose learner diverged (Results.diverged, reproduce.save_diverged): each agent's
     rows above are over its other seeds; none if every training finished."""
     if not diverged:
         return []
@@ -145,46 +140,44 @@ def _diverged_markdown(diverged: list) -> list:
     return lines
 
 
-def _references_markdown(limits: dict) -> list:
+def _references_markdown(limits: results_json.Limits) -> list:
     """The references every agent is measured against, from both sides."""
-    bound = limits.get("return_upper_bound")
+    bound = limits.return_upper_bound
     bracket = (f" No controller can pass {bound:.0f} (`optimum.return_upper_bound`, a relaxation), so the "
-               f"optimum lies in [{limits['best_found_return']:.0f}, {bound:.0f}]: best found / bound = "
-               f"{limits['best_over_bound']:.3f}.") if bound is not None else ""
+               f"optimum lies in [{limits.best_found_return:.0f}, {bound:.0f}]: best found / bound = "
+               f"{limits.best_over_bound:.3f}.") if bound is not None else ""
     return ["", "## The references", "",
-            f"Energy: the energy-optimal controller uses {limits['optimal_energy_kwh']:.0f} kWh an episode; "
+            f"Energy: the energy-optimal controller uses {limits.optimal_energy_kwh:.0f} kWh an episode; "
             "no controller with zero violations and n_e = n_d can use less than the relaxation's bound, "
-            f"{limits['lower_bound_kwh']:.0f} kWh (optimal / bound = {limits['optimal_over_bound']:.3f}). "
-            f"Its episodes have {limits['optimal_violation_steps']:g} violation steps and "
-            f"{limits['optimal_wrong_count_steps']:g} steps with n_e != n_d on average (both 0 when its plan "
+            f"{limits.lower_bound_kwh:.0f} kWh (optimal / bound = {limits.optimal_over_bound:.3f}). "
+            f"Its episodes have {limits.optimal_violation_steps:g} violation steps and "
+            f"{limits.optimal_wrong_count_steps:g} steps with n_e != n_d on average (both 0 when its plan "
             "is feasible).", "",
-            f"Return: the best found reaches {limits['best_found_return']:.0f} with "
-            f"{limits['best_found_starts']:.1f} starts an episode "
-            f"({REFERENCE_WORDS[limits['best_found_kind']]}).{bracket} Never swapping the running chiller "
-            f"earns {limits['never_swap_return']:.0f}, so the value of swapping, the share of the best "
-            f"found's return that swapping earns, is {limits['swap_value']:.3f}. The best periodic schedule "
-            f"(swap every {swap_label(limits['best_scripted_swap_min'])}, the PI setpoint law) reaches "
-            f"{limits['best_scripted_return']:.0f}."]
+            f"Return: the best found reaches {limits.best_found_return:.0f} with "
+            f"{limits.best_found_starts:.1f} starts an episode "
+            f"({results_json.REFERENCE_WORDS[limits.best_found_kind]}).{bracket} Never swapping the running "
+            f"chiller earns {limits.never_swap_return:.0f}, so the value of swapping, the share of the best "
+            f"found's return that swapping earns, is {limits.swap_value:.3f}. The best periodic schedule "
+            f"(swap every {swap_label(limits.best_scripted_swap_min)}, the PI setpoint law) reaches "
+            f"{limits.best_scripted_return:.0f}."]
 
 
-def _intervals_markdown(results: dict) -> list:
+def _intervals_markdown(results: results_json.Results) -> list:
     """The interval table, per-seed rows and the probabilities of improvement."""
-    main = results["summary"]["main"]
     lines = ["", "## Intervals", "",
              "Mean [95% bootstrap interval over training seeds and evaluation episodes] and interquartile "
              "mean (IQM) of the seed x episode scores (Agarwal et al., 2021; `claims.Bootstrap` says how "
              "seeds and episodes are resampled):", "",
              "| agent | " + " | ".join(t[1] for t in INTERVALS) + " |", "|---" * (len(INTERVALS) + 1) + "|"]
-    for agent in (a for a in registry.display_order() if a in main):
-        cells = [f"{fmt.format(main[agent][k]['mean'])} [{fmt.format(main[agent][k]['ci_low'])}, "
-                 f"{fmt.format(main[agent][k]['ci_high'])}] · IQM {fmt.format(main[agent][k]['iqm'])}"
-                 for k, _, fmt in INTERVALS]
+    for agent in (a for a in registry.display_order() if results.has(a)):
+        stats = [(results.stats(agent, k), fmt) for k, _, fmt in INTERVALS]
+        cells = [f"{_interval(s, fmt)} · IQM {fmt.format(s['iqm'])}" for s, fmt in stats]
         lines.append(f"| {_label(agent)} | " + " | ".join(cells) + " |")
     lines += ["", "Per training seed (means over the evaluation episodes):", "",
               "| agent | seed | energy kWh | starts | hand-overs | violations | task return |",
               "|---|---|---|---|---|---|---|"]
-    for agent in (a for a in registry.learned_agents() if a in main):
-        for seed, row in enumerate(main[agent]["per_seed"]):
+    for agent in (a for a in registry.learned_agents() if results.has(a)):
+        for seed, row in enumerate(results.per_seed(agent)):
             lines.append(f"| {_label(agent)} | {seed} | {row['energy_kwh']:.0f} | "
                          f"{row['chiller_starts']:.1f} | {row['handovers']:.1f} | "
                          f"{row['violation_steps']:.1f} | {row['task_return']:.0f} |")
@@ -193,28 +186,27 @@ def _intervals_markdown(results: dict) -> list:
               "scenario (rliable's probability of improvement; lower is better for each metric here), and "
               "P(X > Y) in task return (higher is better):", "", "| comparison | P | 95% interval |",
               "|---|---|---|"]
-    for row in results["improvements"]:
+    for row in results.improvements:
         lines.append(f"| P({_label(row['x'])} < {_label(row['y'])} in {METRIC_WORDS[row['metric']]}) | "
                      f"{row['p']:.2f} | [{row['ci_low']:.2f}, {row['ci_high']:.2f}] |")
-    for row in results["return_improvements"]:
+    for row in results.return_improvements:
         lines.append(f"| P({_label(row['x'])} > {_label(row['y'])} in task return) | {row['p_x_higher']:.2f} "
                      f"| [{row['ci_low']:.2f}, {row['ci_high']:.2f}] |")
     return lines
 
 
-def _p_higher(results: dict, x: str, y: str) -> str:
-    row = next((r for r in results["return_improvements"] if (r["x"], r["y"]) == (x, y)), None)
+def _p_higher(results: results_json.Results, x: str, y: str) -> str:
+    row = results.return_improvement(x, y)
     return "" if row is None else f"{row['p_x_higher']:.2f} [{row['ci_low']:.2f}, {row['ci_high']:.2f}]"
 
 
-def ablation_markdown(results: dict) -> list:
+def ablation_markdown(results: results_json.Results) -> list:
     """The HRL variants (group ablation) that the run trained: return / best found, behaviour, the per-seed
     spread, collapsed seeds, and P(variant > MARL), P(variant > HRL) in task return."""
-    main, limits = results["summary"]["main"], results["limits"]
-    shown = [a for a in ("marl", "hrl") + registry.learned_agents("ablation") if a in main]
+    shown = [a for a in ("marl", "hrl") + registry.learned_agents("ablation") if results.has(a)]
     if not any(registry.spec(a).group == "ablation" for a in shown if a in registry.REGISTRY):
         return []
-    best = limits["best_found_return"]
+    best = results.limits.best_found_return
     lines = ["", "## Ablations of HRL (registry.py)", "",
              "Return / best found with its interval; per seed, the task return of each training seed (a seed "
              f"below {COLLAPSED:g} of the best found's, {COLLAPSED * best:.0f}, has collapsed); P(X > MARL) "
@@ -222,11 +214,10 @@ def ablation_markdown(results: dict) -> list:
              "| agent | what changes | return / best found | starts | short cycles | violations | per seed | "
              "collapsed | P(X > MARL) | P(X > HRL) |", "|---" * 10 + "|"]
     for agent in shown:
-        m = main[agent]
-        seeds = [row["task_return"] for row in m["per_seed"]]
-        cells = [_cell("{:.3f}", ratio(m["task_return"], best))]
-        cells += [_cell(fmt, (m[k]["mean"], m[k]["ci_low"], m[k]["ci_high"])) for k, _, fmt in
-                  CROSS_TASK_METRICS if k != "handovers"]
+        seeds = [row["task_return"] for row in results.per_seed(agent)]
+        cells = [_cell("{:.3f}", ratio(results.stats(agent, "task_return"), best))]
+        cells += [_cell(fmt, results.interval(agent, k)) for k, _, fmt in CROSS_TASK_METRICS
+                  if k != "handovers"]
         cells += [" ".join(f"{r:.0f}" for r in seeds), str(sum(r < COLLAPSED * best for r in seeds)),
                   _p_higher(results, agent, "marl") or "-", _p_higher(results, agent, "hrl") or "-"]
         what = registry.spec(agent).description if agent in registry.REGISTRY else ""
@@ -292,25 +283,24 @@ def _claims_markdown(judged: list, profile_name: str = "default",
     return lines
 
 
-def _reward_words(results: dict) -> str:
+def _reward_words(results: results_json.Results) -> str:
     """The task's reward in words: the paper's, or the fields --reward changed."""
-    changes = dict(tuple(pair) for pair in results["task"].get("reward_changes", ()))
+    changes = dict(tuple(pair) for pair in results.task["reward_changes"])
     if not changes:
         return "the paper's reward (§5.3)"
     return "reward: the paper's (§5.3) but " + ", ".join(f"{k} = {v:g}" for k, v in changes.items())
 
 
-def _limited_markdown(results: dict) -> list:
-    limited, limits = results["summary"]["limited"], results["limits"]
+def _limited_markdown(results: results_json.Results) -> list:
     lines = ["", "## Limited data (28 days of training, paper §5.5, Fig. 9)", "",
              "| agent | violations | off time h | mean power kW | energy / optimal |",
              "|---|---|---|---|---|"]
-    for agent in (a for a in registry.display_order() if a in limited):
-        m = limited[agent]
-        lines.append(f"| {_label(agent)} | {m['violation_steps']['mean']:.1f} | "
-                     f"{_fmt('{:.2f}', m['avg_chiller_off_time_h']['mean'])} | "
-                     f"{m['mean_power_kw']['mean']:.0f} | "
-                     f"{over(m['energy_kwh']['mean'], limits['optimal_energy_kwh']):.3f} |")
+    for agent in (a for a in registry.display_order() if results.has(a, "limited")):
+        violations, off, power, energy = (results.mean(agent, metric, "limited") for metric in
+                                          ("violation_steps", "avg_chiller_off_time_h", "mean_power_kw",
+                                           "energy_kwh"))
+        lines.append(f"| {_label(agent)} | {violations:.1f} | {_fmt('{:.2f}', off)} | {power:.0f} | "
+                     f"{over(energy, results.limits.optimal_energy_kwh):.3f} |")
     return lines
 
 
@@ -326,31 +316,28 @@ def _timings_markdown(timings: dict) -> list:
     return lines + [f"- {_label(a)} ({p}): {np.mean(v):.0f}" for (a, p), v in sorted(per.items(), key=order)]
 
 
-def results_markdown(results: dict, timings: dict) -> str:
+def results_markdown(results: results_json.Results, timings: dict) -> str:
     """RESULTS.md: every table of a run, from results.json and timings.json."""
-    main, limits = results["summary"]["main"], results["limits"]
     lines = _header(results, timings)
     lines += ["| agent | " + " | ".join(t[1] for t in TABLE) + " | energy / optimal | return / best found |",
               "|---" * (len(TABLE) + 3) + "|"]
-    lines += [_row(agent, main[agent], limits) for agent in registry.display_order() if agent in main]
-    lines += _diverged_markdown(results["diverged"]) + _references_markdown(limits)
+    lines += [_row(results, agent) for agent in registry.display_order() if results.has(agent)]
+    lines += _diverged_markdown(results.diverged) + _references_markdown(results.limits)
     lines += _intervals_markdown(results) + ablation_markdown(results)
     lines += _budget_markdown(results) + _limited_markdown(results)
-    lines += _claims_markdown(results["claims"], results.get("profile_name", "default"),
-                              registry.Profile(**results["profile"]))
+    lines += _claims_markdown(results.claims, results.profile_name, results.profile)
     lines += _budget_claims_markdown(results)
-    lines += _studies_markdown(results["reward_studies"], sim.RewardConfig(**results["reward"]))
+    lines += _studies_markdown(results.reward_studies, results.reward)
     return "\n".join(lines + _timings_markdown(timings)) + "\n"
 
 
-def _budget_markdown(results: dict) -> list:
-    """The budget curves' table (results["budget"], Figs. 14 and 15): each agent's return / best found at
+def _budget_markdown(results: results_json.Results) -> list:
+    """The budget curves' table (Results.budget, Figs. 14 and 15): each agent's return / best found at
     each snapshot's env steps, mean [95% interval over training seeds and episodes], and the core-seconds its
     training took to get there (mean over training seeds); none for a run without snapshots."""
-    budget = results["budget"]
-    if not budget:
+    if not results.budget:
         return []
-    steps = sorted({int(s) for points in budget.values() for s in points})
+    steps = results.budget_steps()
     lines = ["", "## Return against the training budget (Figs. 14 and 15)", "",
              "Task return / best found of each training's snapshots (the training of that many env steps, "
              "evaluated greedily on the same scenarios), mean [95% interval over training seeds and "
@@ -358,8 +345,9 @@ def _budget_markdown(results: dict) -> list:
              "one process on one core; mean over training seeds); the columns are the env steps really "
              "trained (whole rounds of episodes).", "",
              "| agent | " + " | ".join(f"{s:,}" for s in steps) + " |", "|---" * (len(steps) + 1) + "|"]
-    for agent in (a for a in registry.display_order() if a in budget):
-        cells = [budget[agent].get(str(s)) for s in steps]
+    for agent in (a for a in registry.display_order() if results.budget_points(a)):
+        points = results.budget_points(agent)
+        cells = [points.get(s) for s in steps]
         most = max(len(c["per_seed"]) for c in cells if c is not None)    # fewer: a seed diverged
         shown = ["" if c is None else f"{_interval(c['over_best_found'], '{:.2f}')} · "
                  f"{c['core_seconds']['mean']:,.0f} s"
@@ -402,16 +390,15 @@ def _budget_claim_cell(claim: dict) -> str:
     return cell + (f" ({claim['note']})" if spec.others else "")
 
 
-def _budget_claims_markdown(results: dict) -> list:
-    """The claims at each budget (results["budget_claims"], issue 36 item 4): a row per claim and per P(X > Y)
+def _budget_claims_markdown(results: results_json.Results) -> list:
+    """The claims at each budget (Results.budget_claims, issue 36 item 4): a row per claim and per P(X > Y)
     in task return, a column per env-step budget asked for, the full training's last (the tables above);
     none for a run without snapshots."""
-    judged = results["budget_claims"]
-    if not judged:
+    if not results.budget_claims:
         return []
-    steps = sorted(judged, key=int)
-    head = " | ".join(f"{int(s):,}" for s in steps)
-    reason = smoke_test_reason(results.get("profile_name", "default"), registry.Profile(**results["profile"]))
+    steps = results.judged_budgets()
+    head = " | ".join(f"{s:,}" for s in steps)
+    reason = smoke_test_reason(results.profile_name, results.profile)
     lines = ["", "## The claims at each budget", ""]
     if reason:
         lines += [f"**{reason[0].upper() + reason[1:]}: these verdicts only show that the pipeline runs.**",
@@ -424,14 +411,14 @@ def _budget_claims_markdown(results: dict) -> list:
               "[95% interval] of the quantity the row names, and the condition the verdict rests on where "
               "that is another.",
               "", f"| claim | quantity, rule | {head} |", "|---" * (len(steps) + 2) + "|"]
-    for claim in judged[steps[-1]]["claims"]:
-        at = [next(c for c in judged[s]["claims"] if c["id"] == claim["id"]) for s in steps]
+    for claim in results.claims_at(steps[-1]):
+        at = [next(c for c in results.claims_at(s) if c["id"] == claim["id"]) for s in steps]
         lines.append(f"| {claim['id']} | {_key_check(_spec(claim)).rule()} | "
                      + " | ".join(_budget_claim_cell(c) for c in at) + " |")
     lines += ["", f"| P(X > Y) in task return | {head} |", "|---" * (len(steps) + 1) + "|"]
-    for row in judged[steps[-1]]["return_improvements"]:
+    for row in results.return_improvements_at(steps[-1]):
         pair = (row["x"], row["y"])
-        cells = [next((r for r in judged[s]["return_improvements"] if (r["x"], r["y"]) == pair), None)
+        cells = [next((r for r in results.return_improvements_at(s) if (r["x"], r["y"]) == pair), None)
                  for s in steps]
         lines.append(f"| P({_label(row['x'])} > {_label(row['y'])}) | " + " | ".join(
             "not judged" if c is None else f"{c['p_x_higher']:.2f} [{c['ci_low']:.2f}, {c['ci_high']:.2f}]"
@@ -520,23 +507,21 @@ def tasks_markdown(tasks: list) -> str:
     pairs = []
     for t in tasks:
         r = t["results"]
-        limits, main = r["limits"], r["summary"]["main"]
-        head = f"| {t['name']} | {limits['swap_value']:.3f} |"
-        reference = REFERENCE_LABELS[limits["best_found_kind"]]
-        lines.append(f"{head} {reference}: {limits['best_found_return']:.0f} "
-                     f"({_bracket(limits) or 'no bound'}) | 1 | {limits['best_found_starts']:.1f} | | | | |")
+        limits = r.limits
+        head = f"| {t['name']} | {limits.swap_value:.3f} |"
+        reference = results_json.REFERENCE_LABELS[limits.best_found_kind]
+        lines.append(f"{head} {reference}: {limits.best_found_return:.0f} "
+                     f"({_bracket(limits) or 'no bound'}) | 1 | {limits.best_found_starts:.1f} | | | | |")
         for agent in compared_agents(r):
-            m = main[agent]
-            cells = [_cell("{:.3f}", ratio(m["task_return"], limits["best_found_return"]))]
-            cells += [_cell(fmt, (m[k]["mean"], m[k]["ci_low"], m[k]["ci_high"]))
-                      for k, _, fmt in CROSS_TASK_METRICS]
-            cells.append(_cell("{:.3f}", ratio(m["energy_kwh"], limits["optimal_energy_kwh"])))
+            cells = [_cell("{:.3f}", ratio(r.stats(agent, "task_return"), limits.best_found_return))]
+            cells += [_cell(fmt, r.interval(agent, k)) for k, _, fmt in CROSS_TASK_METRICS]
+            cells.append(_cell("{:.3f}", ratio(r.stats(agent, "energy_kwh"), limits.optimal_energy_kwh)))
             lines.append(f"{head} {_label(agent)} | " + " | ".join(cells) + " |")
-        for row in r["return_improvements"]:
+        for row in r.return_improvements:
             pairs.append(f"| {t['name']} | P({_label(row['x'])} > {_label(row['y'])}) | "
                          f"{row['p_x_higher']:.2f} [{row['ci_low']:.2f}, {row['ci_high']:.2f}] |")
     lines += ["", "Probability of improvement in task return (rliable's, "
                   "`claims.probability_of_improvement`):", "",
               "| task | pair | P [95% interval] |", "|---|---|---|"] + pairs
-    lines += ["", "Runs: " + "; ".join(f"{t['name']}: `{t['results']['command']}`" for t in tasks)]
+    lines += ["", "Runs: " + "; ".join(f"{t['name']}: `{t['results'].command}`" for t in tasks)]
     return "\n".join(lines) + "\n"

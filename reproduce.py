@@ -16,8 +16,10 @@ survive noise.
 This file is the pipeline; what it runs lives beside it: the agents, their budgets and the names of
 their trainings (registry.py: REGISTRY, the diagnosis's variants included), their training (hvac_hrl.py),
 the controllers that do not learn and every metric
-(baselines.py), the statistics and the claims (claims.py: CLAIMS), the figures (figures.py: FIGURES) and
-the reports (reports.py: RESULTS.md, TASKS.md). What main() does, in the order this file defines it:
+(baselines.py), the statistics and the claims (claims.py: CLAIMS), the figures (figures.py: FIGURES),
+the reports (reports.py: RESULTS.md, TASKS.md) and the shape of results.json, every field once
+(results_json.py: Results, which the figures and reports read). What main() does, in the order this file
+defines it:
     (1) plan and train: every learned agent of the registry's main group (or those --agents names) on the
         same env-step budget, and the limited-data agents of §5.5 (28 simulated days), each for several
         training seeds; in parallel processes, resumable; a profile's snapshot steps (Profile.snapshots)
@@ -91,6 +93,7 @@ import hvac_hrl
 import optimum
 import registry
 import reports
+import results_json
 import sim
 
 PARTS = registry.PARTS                       # limited: the 28-day agents of paper §5.5
@@ -133,133 +136,40 @@ def read_json(path: str):
 RESULTS_KEY = "hvac-hrl results.json"
 
 
-def write_results(path: str, results: dict):
-    """results.json: ``results`` with RESULTS_KEY and its checksum, strict JSON, atomically."""
-    files.write_keyed_json(path, RESULTS_KEY, results)
+def write_results(path: str, results: results_json.Results):
+    """results.json: ``results`` (results_json.Results.to_json) with RESULTS_KEY and its checksum, strict
+    JSON, atomically."""
+    files.write_keyed_json(path, RESULTS_KEY, results.to_json())
 
 
-def read_results(path: str) -> dict:
+def read_results(path: str) -> results_json.Results:
     """A results.json this program wrote, checked (its key, checksum and check_results), null back as NaN
     but under NULL_MEANS_NONE. Raises files.StaleFile saying what is wrong, for any file (too deep, a
     5,000-digit number, not JSON, not ours)."""
     try:
-        return files.read_keyed_json(path, RESULTS_KEY, check_results, NULL_MEANS_NONE)
+        content = files.read_keyed_json(path, RESULTS_KEY, check_results, NULL_MEANS_NONE)
     except files.StaleFile:
         raise
     except (RecursionError, ValueError, OSError, MemoryError) as error:
         raise files.StaleFile(f"unreadable ({type(error).__name__}: {error})") from None
+    return results_json.Results.from_json(content)
 
 
-def _check_numbers(where: str, values: dict, names):
-    """ValueError unless ``values`` is a dict whose fields ``names`` are numbers (NaN allowed: null)."""
-    checks.check(isinstance(values, dict), f"{where} must be an object, got {type(values).__name__}")
-    for name in names:
-        value = values[name]
-        checks.check(isinstance(value, (int, float)) and not isinstance(value, bool),
-                     f"{where}.{name} must be a number, got {value!r}")
-
-
-def _check_return_improvements(where: str, rows):
-    """ValueError unless ``rows`` are P(X > Y) rows: two agents' names, the probability and its interval."""
-    checks.check(isinstance(rows, list) and all(isinstance(x, dict) for x in rows),
-                 f"{where} must be a list of objects")
-    for row in rows:
-        checks.check(isinstance(row["x"], str) and isinstance(row["y"], str), f"{where}: x, y")
-        _check_numbers(where, row, ("p_x_higher", "ci_low", "ci_high"))
-
-
-def check_results(results: dict):
-    """ValueError (or KeyError, TypeError) unless ``results`` has what --only, Fig. 11 and TASKS.md read: the
-    task, profile, agents, evaluation seeds and controllers of the run, its references (limits), a summary
-    of numbers per part, agent and metric, its claims and its probabilities of improvement, its budget curves
-    (each point's core-seconds too), the claims at each budget and the trainings that diverged."""
-    checks.check(isinstance(results["task"], dict) and isinstance(results["profile"], dict),
-                 "task and profile must be objects")
-    Task(**results["task"])
-    registry.Profile(**results["profile"])
-    checks.check(isinstance(results["agents"], list) and all(isinstance(a, str) for a in results["agents"]),
-                 "agents must be a list of names")
-    seeds = results["eval_seeds"]
-    checks.check(isinstance(seeds, list) and len(seeds) >= 1
-                 and all(isinstance(x, int) and not isinstance(x, bool) for x in seeds),
-                 "eval_seeds must be a list of integers")
-    controllers, sources = results["controllers"], results["controller_sources"]
-    checks.check(isinstance(controllers, dict)
-                 and all(isinstance(k, str) and isinstance(v, str) for k, v in controllers.items()),
-                 "controllers must map names to MODULE:FACTORY")
-    checks.check(isinstance(sources, dict) and set(sources) == set(controllers)
-                 and all(isinstance(v, str) for v in sources.values()),
-                 "controller_sources must name each controller's source hash")
-    checks.check(isinstance(results["code"], dict), "code must be an object")
-    _check_numbers("limits", results["limits"], ("best_found_return", "best_found_starts", "swap_value",
-                                                 "optimal_energy_kwh", "never_swap_return"))
-    checks.check(results["limits"]["best_found_kind"] in reports.REFERENCE_LABELS,
-                 "limits.best_found_kind is not one of the references")
-    checks.check(isinstance(results["summary"], dict), "summary must be an object")
-    for part in PARTS:
-        checks.check(isinstance(results["summary"][part], dict), f"summary.{part} must be an object")
-        for agent, metrics in results["summary"][part].items():
-            checks.check(isinstance(metrics, dict), f"summary.{part}.{agent} must be an object")
-            for metric, stats in metrics.items():
-                if metric == "per_seed":       # a row of metric means per training seed
-                    checks.check(isinstance(stats, list), f"summary.{part}.{agent}.per_seed must be a list")
-                    for row in stats:
-                        _check_numbers(f"summary.{part}.{agent}.per_seed", row, row.keys()
-                                       if isinstance(row, dict) else ())
-                else:
-                    _check_numbers(f"summary.{part}.{agent}.{metric}", stats, ("mean", "ci_low", "ci_high"))
-    for name in ("claims", "return_improvements", "improvements"):
-        checks.check(isinstance(results[name], list) and all(isinstance(x, dict) for x in results[name]),
-                     f"{name} must be a list of objects")
-    _check_return_improvements("return_improvements", results["return_improvements"])
-    checks.check(isinstance(results["command"], str), "command must be text")
-    checks.check(isinstance(results["validation"], bool), "validation must be true or false")
+def check_results(content: dict):
+    """ValueError (or KeyError, TypeError) unless ``content`` (a results.json's) has the structure
+    results_json.check asks for, and what this pipeline owns: its task (a Task), evaluation seeds of the kind
+    its ``validation`` says (VALIDATION_SEED_BASE..: validation scenarios), and a record of each training that
+    diverged (check_diverged)."""
+    results_json.check(content)
+    Task(**content["task"])
+    seeds, validation = content["eval_seeds"], content["validation"]
     validating = [VALIDATION_SEED_BASE <= x < VALIDATION_SEED_BASE + registry.MAX_EVAL_SEEDS for x in seeds]
-    checks.check(all(validating) if results["validation"] else not any(validating),
-                 f"eval_seeds of a {'validation' if results['validation'] else 'reported'} run must "
-                 f"{'' if results['validation'] else 'not '}be validation seeds ({VALIDATION_SEED_BASE:,}.."
+    checks.check(all(validating) if validation else not any(validating),
+                 f"eval_seeds of a {'validation' if validation else 'reported'} run must "
+                 f"{'' if validation else 'not '}be validation seeds ({VALIDATION_SEED_BASE:,}.."
                  f"{VALIDATION_SEED_BASE + registry.MAX_EVAL_SEEDS - 1:,})")
-    checks.check(isinstance(results["budget"], dict), "budget must be an object")
-    for agent, points in results["budget"].items():
-        checks.check(isinstance(points, dict) and all(k.isdigit() for k in points),
-                     f"budget.{agent} must map env steps to points")
-        for steps, point in points.items():
-            for name in ("task_return", "over_best_found"):
-                _check_numbers(f"budget.{agent}.{steps}.{name}", point[name], ("mean", "ci_low", "ci_high"))
-            _check_core_seconds(f"budget.{agent}.{steps}", point)
-    _check_budget_claims(results["budget_claims"])
-    diverged = results["diverged"]
-    checks.check(isinstance(diverged, list) and all(isinstance(r, dict) for r in diverged),
-                 "diverged must be a list of records")
-    for record in diverged:
+    for record in content["diverged"]:
         check_diverged(record)
-
-
-def _check_core_seconds(where: str, point: dict):
-    """ValueError unless a budget point's core_seconds holds one training's core-seconds (>= 0) per training
-    seed of its per_seed, and their mean."""
-    seconds = point["core_seconds"]
-    _check_numbers(f"{where}.core_seconds", seconds, ("mean",))
-    per_seed = seconds["per_seed"]
-    checks.check(isinstance(per_seed, list) and isinstance(point["per_seed"], list)
-                 and len(per_seed) == len(point["per_seed"]) >= 1
-                 and all(checks.is_real(x) and x >= 0 for x in per_seed)
-                 and math.isclose(seconds["mean"], float(np.mean(per_seed)), rel_tol=1e-9),
-                 f"{where}.core_seconds must hold each training seed's core-seconds (>= 0) and their mean")
-
-
-def _check_budget_claims(budget_claims: dict):
-    """ValueError unless results["budget_claims"] maps env steps to the claims (an id and a verdict each) and
-    the probabilities P(X > Y) judged at that budget."""
-    checks.check(isinstance(budget_claims, dict) and all(k.isdigit() for k in budget_claims),
-                 "budget_claims must map env steps to the claims judged there")
-    verdicts = (claims.HOLDS, claims.FAILS, claims.UNSURE, claims.NOT_JUDGED)
-    for steps, judged in budget_claims.items():
-        checks.check(isinstance(judged["claims"], list) and all(
-            isinstance(c, dict) and isinstance(c["id"], str) and c["verdict"] in verdicts
-            for c in judged["claims"]), f"budget_claims.{steps}.claims must be claims with a verdict")
-        _check_return_improvements(f"budget_claims.{steps}.return_improvements",
-                                   judged["return_improvements"])
 
 
 # ---------------------------------------------------------------------------
@@ -476,7 +386,7 @@ def _train_worker(run: Run, folder: str, progress) -> tuple:
 # ---------------------------------------------------------------------------
 # A training whose learner diverges (agents.NonFiniteError: a loss, statistic or weight became NaN or
 # infinite) is a result, not a crash: its record is saved beside the checkpoints under the training's key,
-# so that no run trains it again, and every run reports it (results["diverged"], RESULTS.md). Its snapshots
+# so that no run trains it again, and every run reports it (Results.diverged, RESULTS.md). Its snapshots
 # saved before it diverged stay points of the budget curves; every table and claim at its full budget is
 # over the seeds that finished.
 # ---------------------------------------------------------------------------
@@ -1048,14 +958,14 @@ def score_matrices(evals: dict, runs: list, part: str) -> dict:
                     for metric in members[0]["episodes"]} for agent, members in groups.items()}
 
 
-def _task_name(results: dict) -> str:
-    """A task's short name (Task.name) from a results.json's content."""
-    return Task(**results["task"]).name
+def _task_name(results: results_json.Results) -> str:
+    """A task's short name (Task.name) from a run's results."""
+    return Task(**results.task).name
 
 
-def sibling_tasks(out: str, results: dict) -> tuple:
+def sibling_tasks(out: str, results: results_json.Results) -> tuple:
     """This run's results and those of every sibling folder of ``out`` (results/, results_*/) that holds a
-    results.json comparable with it, sorted by the task's value of swapping (limits["swap_value"]). Each
+    results.json comparable with it, sorted by the task's value of swapping (Limits.swap_value). Each
     entry: {"folder", "name", "results"}.
 
     Comparable: the same profile (its name and every field: steps, seeds, networks), the same evaluation
@@ -1082,8 +992,8 @@ def sibling_tasks(out: str, results: dict) -> tuple:
             continue
         as_read = lambda v: files.nan_for_null(json.loads(files.json_text(v)), NULL_MEANS_NONE)
         differs = [k for k in same
-                   if json.dumps(as_read(other.get(k))) != json.dumps(as_read(results.get(k)))]
-        if (other.get("code") or {}).get("evaluation") != (results.get("code") or {}).get("evaluation"):
+                   if json.dumps(as_read(getattr(other, k))) != json.dumps(as_read(getattr(results, k)))]
+        if other.code.get("evaluation") != results.code.get("evaluation"):
             differs.append("evaluation code hash")
         if differs:
             say(f"Fig. 11: skipping {folder}: its {', '.join(differs)} differ from this run's")
@@ -1092,10 +1002,10 @@ def sibling_tasks(out: str, results: dict) -> tuple:
         else:
             entries.append({"folder": os.path.abspath(folder), "name": name, "results": other})
     say("Fig. 11 / TASKS.md use: " + ", ".join(f"{e['name']} ({e['folder']})" for e in entries))
-    return sorted(entries, key=lambda e: (e["results"]["limits"]["swap_value"], e["name"])), lines
+    return sorted(entries, key=lambda e: (e["results"].limits.swap_value, e["name"])), lines
 
 
-def physical_limits(summary: dict, bounds: list, studies: dict) -> dict:
+def physical_limits(summary: dict, bounds: list, studies: dict) -> results_json.Limits:
     """The references every agent is measured against: the optimal energy and its lower bound; the best return
     found, the upper bound above it, never swapping's return and the value of swapping (reports.py says how
     each is read)."""
@@ -1115,12 +1025,12 @@ def physical_limits(summary: dict, bounds: list, studies: dict) -> dict:
     found["best_over_bound"] = (found["best_found_return"] / upper["task_return"] if upper is not None
                                 else None)
     found["swap_value"] = 1.0 - found["never_swap_return"] / found["best_found_return"]
-    return {"optimal_energy_kwh": optimal, "lower_bound_kwh": bound, "bound_per_seed_kwh": bounds,
-            "optimal_violation_steps": summary["optimal"]["violation_steps"]["mean"],
-            "optimal_wrong_count_steps": summary["optimal"]["wrong_count_steps"]["mean"],
-            "optimal_over_bound": optimal / bound if bound > 0 else float("nan"),   # NaN: a bound of 0 kWh
-            "best_scripted_return": best["task_return"],
-            "best_scripted_swap_min": best["swap_every_min"], **found}
+    return results_json.Limits(
+        optimal_energy_kwh=optimal, lower_bound_kwh=bound, bound_per_seed_kwh=bounds,
+        optimal_violation_steps=summary["optimal"]["violation_steps"]["mean"],
+        optimal_wrong_count_steps=summary["optimal"]["wrong_count_steps"]["mean"],
+        optimal_over_bound=optimal / bound if bound > 0 else float("nan"),   # NaN: a bound of 0 kWh
+        best_scripted_return=best["task_return"], best_scripted_swap_min=best["swap_every_min"], **found)
 
 
 def cpu_model() -> str:
@@ -1187,40 +1097,34 @@ def _first_seed_evals(evals: dict, runs: list) -> dict:
 # Stage 6: results.json (results only) and the pipeline
 # ---------------------------------------------------------------------------
 def build_results(args, argv, profile, runs, eval_seeds, evals, bounds, studies, logs,
-                  core_seconds: dict, partial: list = (), diverged: list = ()) -> dict:
-    """Everything results.json holds: results only, so the same command gives the same bytes (the same
-    checkpoints: ``core_seconds``, training_core_seconds, is what their logs say the trainings took).
+                  core_seconds: dict, partial: list = (), diverged: list = ()) -> results_json.Results:
+    """Everything results.json holds (results_json.Results says what each field is): results only, so the
+    same command gives the same bytes (the same checkpoints: ``core_seconds``, training_core_seconds, is what
+    their logs say the trainings took).
     ``runs``: the trainings that finished; ``partial``, ``diverged``: the saved snapshots and the records of
     those that diverged (split_diverged)."""
     matrices = {part: score_matrices(evals, runs, part) for part in PARTS}
     summary = {part: claims.summarise(matrices[part]) for part in PARTS}
     judged = claims.judge_claims(matrices["main"], matrices["limited"], logs)
     limits = physical_limits(summary["main"], bounds["bounds_kwh"], studies)
-    return {"command": " ".join(["python reproduce.py"] + list(sys.argv[1:] if argv is None else argv)),
-            "profile_name": args.profile, "profile": dataclasses.asdict(profile),
-            "task": dataclasses.asdict(args.task), "agents": list(args.agents), "eval_seeds": eval_seeds,
-            # True: evaluated on the validation scenarios (VALIDATION_SEED_BASE..), not for reporting
-            "validation": bool(args.validation),
-            "code": dict(LOADED_CODE),
-            "sim": args.task.configs(), "configs": {r.key: r.config for r in runs},
-            "reward": dataclasses.asdict(args.task.reward), "reward_changes": dict(args.task.reward_changes),
-            "best_scripted_swap_min": max(studies["swap"],
-                                          key=lambda row: row["task_return"])["swap_every_min"],
-            "summary": summary, "limits": limits,
-            "budget": budget_curves(evals, runs, limits["best_found_return"], core_seconds, partial),
-            "budget_claims": budget_claims(evals, runs, matrices["limited"], logs, partial),
-            # the trainings whose learner diverged (save_diverged's records): in no table at their full budget
-            "diverged": list(diverged),
-            "improvements": claims.improvement_table(matrices["main"], pairs=_energy_pairs()),
-            "return_improvements": claims.return_improvements(matrices["main"], pairs=_return_pairs()),
-            "reward_studies": studies, "claims": [c.as_dict() for c in judged],
-            "controllers": {name: entry["controller"] for name, entry in EXTERNAL.items()},
-            # the hash of each one's source ("": none), which names its saved evaluation (for --only)
-            "controller_sources": {name: entry["source"] or "" for name, entry in EXTERNAL.items()}}
+    return results_json.Results(
+        command=" ".join(["python reproduce.py"] + list(sys.argv[1:] if argv is None else argv)),
+        profile_name=args.profile, profile=profile, task=dataclasses.asdict(args.task),
+        agents=list(args.agents), eval_seeds=eval_seeds, validation=bool(args.validation),
+        code=dict(LOADED_CODE), sim=args.task.configs(), configs={r.key: r.config for r in runs},
+        reward=args.task.reward, reward_changes=dict(args.task.reward_changes),
+        best_scripted_swap_min=limits.best_scripted_swap_min, summary=summary, limits=limits,
+        budget=budget_curves(evals, runs, limits.best_found_return, core_seconds, partial),
+        budget_claims=budget_claims(evals, runs, matrices["limited"], logs, partial), diverged=list(diverged),
+        improvements=claims.improvement_table(matrices["main"], pairs=_energy_pairs()),
+        return_improvements=claims.return_improvements(matrices["main"], pairs=_return_pairs()),
+        reward_studies=studies, claims=[c.as_dict() for c in judged],
+        controllers={name: entry["controller"] for name, entry in EXTERNAL.items()},
+        controller_sources={name: entry["source"] or "" for name, entry in EXTERNAL.items()})
 
 
 def budget_curves(evals: dict, runs: list, best_found: float, core_seconds: dict, partial: list = ()) -> dict:
-    """results["budget"], the points of the budget curves (Fig. 15 against env steps, Fig. 14 against
+    """Results.budget, the points of the budget curves (Fig. 15 against env steps, Fig. 14 against
     core-seconds; issues 36 and 34): for each agent whose main trainings saved snapshots (Run.snapshots),
     {env steps trained (registry.trained_steps, as text): the steps asked for, the task return's summary over
     training seeds and evaluation episodes (claims.summarise: mean and 95% stratified bootstrap interval), the
@@ -1250,14 +1154,14 @@ def budget_curves(evals: dict, runs: list, best_found: float, core_seconds: dict
 
 
 def budget_claims(evals: dict, runs: list, limited: dict, logs: dict, partial: list = ()) -> dict:
-    """results["budget_claims"] (issue 36, item 4): for a run whose main trainings saved snapshots, at each
+    """Results.budget_claims (issue 36, item 4): for a run whose main trainings saved snapshots, at each
     env-step budget asked for (the snapshots' and the full training's, as text, ascending) the claims
-    (claims.judge_claims, as results["claims"]) and P(X > Y) in task return (the pipeline's return pairs, as
-    results["return_improvements"]), judged on the main agents' evaluations at that budget: each snapshot of
+    (claims.judge_claims, as Results.claims) and P(X > Y) in task return (the pipeline's return pairs, as
+    Results.return_improvements), judged on the main agents' evaluations at that budget: each snapshot of
     that many steps in place of its full training; the limited part's score matrices (``limited``) and the
     training logs (``logs``, C1's returns at 100k steps) as they are. An agent without a training of that
     many steps is left out there, so a claim about it is "not judged". At the full training's budget these
-    are results["claims"] and results["return_improvements"] exactly. ``partial``: the snapshots of trainings
+    are Results.claims and Results.return_improvements exactly. ``partial``: the snapshots of trainings
     that diverged (split_diverged), in place at their budgets. {} for a run without snapshots."""
     if not any(run.snapshots for run in runs) and not partial:
         return {}
@@ -1348,7 +1252,8 @@ def run_pipeline(args, argv):
     return 1 if FAILED else 0
 
 
-def _print_summary(args, profile, results: dict, wall: dict, paths: list, sibling_lines: list):
+def _print_summary(args, profile, results: results_json.Results, wall: dict, paths: list,
+                   sibling_lines: list):
     """What a finished run prints: where its files are, and each claim's verdict."""
     for line in sibling_lines:
         print(line)
@@ -1357,17 +1262,17 @@ def _print_summary(args, profile, results: dict, wall: dict, paths: list, siblin
     names = [os.path.basename(p) for p in paths]
     print(f"figures: {os.path.dirname(paths[0])}/ ({names[0]} .. {names[-1]}); tables and claims: "
           f"{args.out}/RESULTS.md (across tasks: {args.out}/TASKS.md); numbers: {args.out}/results.json")
-    if results["validation"]:
-        print(f"evaluated on the {VALIDATION_WORDS} (seeds {results['eval_seeds'][0]:,}.."
-              f"{results['eval_seeds'][-1]:,})")
+    if results.validation:
+        print(f"evaluated on the {VALIDATION_WORDS} (seeds {results.eval_seeds[0]:,}.."
+              f"{results.eval_seeds[-1]:,})")
     mark, reason = (reports.smoke_test_mark(args.profile, profile),
                     reports.smoke_test_reason(args.profile, profile))
     if mark:
         print(f"{reason.replace('`', '')}, a smoke-test budget: the verdicts show that the pipeline runs, "
               "nothing more")
-    for claim in results["claims"]:
+    for claim in results.claims:
         print(f"  {claim['id']} {claim['verdict']:<14} " + (f"{mark} " if mark else "") + claim["note"])
-    for record in results["diverged"]:
+    for record in results.diverged:
         print(f"diverged: {record['agent']} ({record['part']}) seed {record['seed']} after "
               f"{record['env_steps_done']:,} of {record['steps']:,} env steps ({record['error']}): left out "
               "at its full budget")
@@ -1601,26 +1506,26 @@ def redraw(args):
         sys.exit(f"--only redraws from {path}, which does not exist yet: run without --only first")
     try:
         results = read_results(path)
-        task, profile = Task(**results["task"]), registry.Profile(**results["profile"])
-        runs = plan_runs(profile, task, tuple(results["agents"]))
+        task = Task(**results.task)
+        runs = plan_runs(results.profile, task, tuple(results.agents))
         # those that finished: results.json's records of the diverged ones (what it was built from), not the
         # folder's today (a record edited since would be taken for a finished training, its log missing)
-        gone = {(r["agent"], r["part"], r["seed"], r["steps"]) for r in results["diverged"]}
+        gone = {(r["agent"], r["part"], r["seed"], r["steps"]) for r in results.diverged}
         runs = [r for r in runs if (r.agent, r.part, r.seed, r.steps) not in gone]
     except (files.StaleFile, ValueError, KeyError, TypeError) as error:
         sys.exit(f"--only: {path} cannot be redrawn from ({error}): run without --only first")
     # a --controller of the run is drawn from its saved evaluation: its module is never imported here
-    for entry, spec in results["controllers"].items():
-        if _register_external(spec, results["controller_sources"][entry] or None) != entry:
+    for entry, spec in results.controllers.items():
+        if _register_external(spec, results.controller_sources[entry] or None) != entry:
             sys.exit(f"--only: {path} names its controller {spec} as {entry!r}, not as this version of the "
-                     f"program does: rerun its command ({results['command']})")
+                     f"program does: rerun its command ({results.command})")
     checkpoints = os.path.join(args.out, "checkpoints")
     try:
         logs = _logs(runs, checkpoints)
     except files.StaleFile as error:
         sys.exit(f"--only: a saved training log is missing or unusable ({error}): run without --only first")
-    evals = evaluate_all(runs, task, checkpoints, os.path.join(args.out, "eval"), results["eval_seeds"],
-                         load_only=True, command=results["command"])
+    evals = evaluate_all(runs, task, checkpoints, os.path.join(args.out, "eval"), results.eval_seeds,
+                         load_only=True, command=results.command)
     tasks = (sibling_tasks(args.out, results)[0] if "fig11" in args.only
              else [{"name": task.name, "results": results}])
     inputs = figures.FigureInputs(task, results, logs, _first_seed_evals(evals, runs), tuple(tasks),

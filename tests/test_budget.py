@@ -3,6 +3,7 @@ trainings as they train, each evaluated as the training of its steps, with the c
 took, into results.json's "budget", Fig. 15 (against env steps) and Fig. 14 (against core-seconds); the
 claims and P(X > Y) judged at each budget ("budget_claims"); and Fig. 3's y range, set by the later part of
 training (issue 36, item 6)."""
+import copy
 import dataclasses
 import json
 import shlex
@@ -121,22 +122,22 @@ def test_a_saved_snapshot_is_not_trained_again_and_the_curve_has_each_point(budg
     assert (out / "checkpoints" / f"{budget_run['key']}.npz").stat().st_mtime_ns == budget_run["saved"]
     timings = json.loads((out / "timings.json").read_text())
     assert budget_run["key"] not in timings["trained_this_run"]
-    assert budget_run["short"]["budget"] == {}             # a run of one budget: no curve
-    curve = results["budget"]["dmpo"]
+    assert budget_run["short"].budget == {}                # a run of one budget: no curve
+    curve = results.budget["dmpo"]
     full = registry.trained_steps(registry.PROFILES["quick"].steps, registry.PROFILES["quick"].num_envs)
     assert list(curve) == [str(SNAPSHOT), str(full)]
     # the snapshot's point is the evaluation of the S-step training; the last is the run's own summary
-    short = budget_run["short"]["summary"]["main"]["dmpo"]
-    assert curve[str(SNAPSHOT)]["task_return"] == short["task_return"]
-    assert curve[str(full)]["task_return"] == results["summary"]["main"]["dmpo"]["task_return"]
-    best = results["limits"]["best_found_return"]
+    assert curve[str(SNAPSHOT)]["task_return"] == budget_run["short"].stats("dmpo", "task_return")
+    assert curve[str(full)]["task_return"] == results.stats("dmpo", "task_return")
+    assert results.budget_points("dmpo") == {int(steps): point for steps, point in curve.items()}
+    best = results.limits.best_found_return
     for point in curve.values():
         assert point["over_best_found"]["mean"] == pytest.approx(point["task_return"]["mean"] / best)
         assert len(point["per_seed"]) == 1
 
 
 def test_each_point_carries_the_core_seconds_its_trainings_log_says(budget_run):
-    folder, curve = str(budget_run["out"] / "checkpoints"), budget_run["results"]["budget"]["dmpo"]
+    folder, curve = str(budget_run["out"] / "checkpoints"), budget_run["results"].budget["dmpo"]
     full = registry.trained_steps(registry.PROFILES["quick"].steps, registry.PROFILES["quick"].num_envs)
     for steps, key in ((SNAPSHOT, budget_run["key"]), (full, _main_run(SMALL).key)):
         wall = hvac_hrl.load_training(folder, key)[1]["wall_time_s"]
@@ -149,18 +150,18 @@ def test_each_point_carries_the_core_seconds_its_trainings_log_says(budget_run):
 # ---------------------------------------------------------------------------
 def test_the_claims_at_the_full_budget_are_the_main_claims_and_results_md_tables_them(budget_run):
     results = budget_run["results"]
-    judged = results["budget_claims"]
-    assert list(judged) == [str(SNAPSHOT), str(registry.PROFILES["quick"].steps)]
+    full = registry.PROFILES["quick"].steps
+    assert list(results.budget_claims) == [str(SNAPSHOT), str(full)]
+    assert results.judged_budgets() == [SNAPSHOT, full]
     text = lambda value: json.dumps(value, sort_keys=True)      # NaN == NaN as text
-    assert text(judged[str(registry.PROFILES["quick"].steps)]["claims"]) == text(results["claims"])
-    assert (text(judged[str(registry.PROFILES["quick"].steps)]["return_improvements"])
-            == text(results["return_improvements"]))
-    assert [c["id"] for c in judged[str(SNAPSHOT)]["claims"]] == [c.id for c in claims.CLAIMS]
-    assert budget_run["short"]["budget_claims"] == {}          # a run of one budget: none
+    assert text(results.claims_at(full)) == text(results.claims)
+    assert text(results.return_improvements_at(full)) == text(results.return_improvements)
+    assert [c["id"] for c in results.claims_at(SNAPSHOT)] == [c.id for c in claims.CLAIMS]
+    assert budget_run["short"].budget_claims == {}             # a run of one budget: none
     report = (budget_run["out"] / "RESULTS.md").read_text(encoding="utf-8")
     section = report.split("## The claims at each budget")[1].split("\n## ")[0]
     assert f"| claim | quantity, rule | {SNAPSHOT:,} | 2,304 |" in section
-    c7 = next(c for c in results["claims"] if c["id"] == "C7")         # HBP's: judged at every budget
+    c7 = next(c for c in results.claims if c["id"] == "C7")         # HBP's: judged at every budget
     assert section.count(f"**{c7['verdict']}** {c7['conditions'][0]['estimate']:.3g}") == 2
 
 
@@ -198,7 +199,7 @@ def test_a_budget_judges_the_snapshots_there_and_leaves_an_agent_without_one_not
 # ---------------------------------------------------------------------------
 # Figs. 14 and 15
 # ---------------------------------------------------------------------------
-def _drawn(monkeypatch, draw, results: dict) -> dict:
+def _drawn(monkeypatch, draw, results) -> dict:
     """A budget figure (``draw``: figures.figure14 or figure15) of ``results``: its texts, its lines' x data
     and its axes' labels."""
     seen = {}
@@ -221,7 +222,7 @@ def test_fig15_draws_each_agent_at_its_trained_steps(budget_run, monkeypatch):
 
 
 def test_fig14_draws_each_agent_at_its_trainings_core_seconds(budget_run, monkeypatch):
-    curve = budget_run["results"]["budget"]["dmpo"]
+    curve = budget_run["results"].budget["dmpo"]
     seen = _drawn(monkeypatch, figures.figure14, budget_run["results"])
     assert "DMPO (1 seed)" in seen["texts"] and "Fig. 14" in seen["texts"] and "best found" in seen["texts"]
     assert [p["core_seconds"]["mean"] for p in curve.values()] in seen["x"]
@@ -243,7 +244,7 @@ def test_a_budget_figure_of_a_run_without_snapshots_says_so(budget_run, monkeypa
 
 
 def test_results_without_a_budget_object_are_refused(budget_run, tmp_path):
-    results = dict(budget_run["results"], budget={"dmpo": {"many": {}}})
+    results = dataclasses.replace(budget_run["results"], budget={"dmpo": {"many": {}}})
     path = tmp_path / "results.json"
     reproduce.write_results(str(path), results)
     with pytest.raises(files.StaleFile, match="budget.dmpo must map env steps to points"):
@@ -257,8 +258,8 @@ def test_results_without_a_budget_object_are_refused(budget_run, tmp_path):
     (lambda seconds: seconds.pop("mean"), "mean"),
 ], ids=["negative", "mean-edited", "a-seed-more", "no-mean"])
 def test_results_with_a_tampered_core_seconds_are_refused(budget_run, tmp_path, tamper, message):
-    results = json.loads(json.dumps(budget_run["results"]))           # a copy (NaN kept)
-    tamper(results["budget"]["dmpo"][str(SNAPSHOT)]["core_seconds"])
+    results = copy.deepcopy(budget_run["results"])
+    tamper(results.budget["dmpo"][str(SNAPSHOT)]["core_seconds"])
     path = tmp_path / "results.json"
     reproduce.write_results(str(path), results)                        # its checksum too: only the check
     with pytest.raises(files.StaleFile, match=message):
@@ -266,8 +267,8 @@ def test_results_with_a_tampered_core_seconds_are_refused(budget_run, tmp_path, 
 
 
 def test_results_with_a_budget_claim_of_no_verdict_are_refused(budget_run, tmp_path):
-    results = json.loads(json.dumps(budget_run["results"]))
-    results["budget_claims"][str(SNAPSHOT)]["claims"][0]["verdict"] = "maybe"
+    results = copy.deepcopy(budget_run["results"])
+    results.budget_claims[str(SNAPSHOT)]["claims"][0]["verdict"] = "maybe"
     path = tmp_path / "results.json"
     reproduce.write_results(str(path), results)
     with pytest.raises(files.StaleFile, match="budget_claims.1152.claims must be claims with a verdict"):

@@ -81,17 +81,17 @@ def test_the_diverged_training_is_recorded_under_its_key_and_never_trained_again
 def test_the_run_reports_it_and_tables_the_seeds_that_finished(run):
     _, out, _, _ = run
     results = reproduce.read_results(os.path.join(out, "results.json"))
-    (record,) = results["diverged"]
+    (record,) = results.diverged
     assert record["agent"] == "dmpo" and record["env_steps_done"] == SNAPSHOT
-    assert len(results["summary"]["main"]["dmpo"]["per_seed"]) == 1            # seed 1 only
-    assert len(results["summary"]["limited"]["dmpo"]["per_seed"]) == 2         # its limited part finished
-    points = results["budget"]["dmpo"]
+    assert len(results.per_seed("dmpo")) == 1                    # seed 1 only
+    assert len(results.per_seed("dmpo", "limited")) == 2         # its limited part finished
+    points = results.budget["dmpo"]
     assert len(points[str(SNAPSHOT)]["per_seed"]) == 2          # both seeds got to the snapshot
     assert len(points[str(2 * SNAPSHOT)]["per_seed"]) == 1      # one to the end
     text = open(os.path.join(out, "RESULTS.md")).read()
     assert "## Trainings that diverged" in text and ERROR in text and "(1 of 2 seeds)" in text
     # Figs. 14 and 15 say so in the legend
-    assert [words for _, _, words in figures._budget_agents(results["budget"])] == ["2 seeds, 1 to the end"]
+    assert [words for _, _, words in figures._budget_agents(results)] == ["2 seeds, 1 to the end"]
 
 
 def test_a_tampered_record_in_results_json_is_refused(run):

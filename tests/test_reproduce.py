@@ -22,6 +22,7 @@ import files
 import registry
 import reports
 import reproduce
+import results_json
 import sim
 from helpers import sigint_as_in_a_terminal
 
@@ -262,6 +263,29 @@ def _strict_loads(text):
     def refuse(token):
         raise ValueError(f"not strict JSON: {token}")
     return json.loads(text, parse_constant=refuse)
+
+
+def test_results_json_is_the_results_record_field_for_field(quick_run):
+    """results_json.Results is the file's one shape: read back and written again it gives the same content,
+    key for key in the file's order; its accessors read what the file holds."""
+    path = quick_run / "results.json"
+    content = {k: v for k, v in json.loads(path.read_text()).items() if k not in (files.KEY_FIELD,
+                                                                                   files.CHECKSUM_FIELD)}
+    results = reproduce.read_results(str(path))
+    assert files.json_text(results.to_json()) == files.json_text(content)
+    assert list(content) == [f.name for f in dataclasses.fields(results_json.Results)]
+    assert list(content["limits"]) == [f.name for f in dataclasses.fields(results_json.Limits)]
+    hrl, stats = content["summary"]["main"]["hrl"], ("mean", "ci_low", "ci_high")
+    assert results.interval("hrl", "task_return") == tuple(hrl["task_return"][k] for k in stats)
+    returns = lambda rows: [row["task_return"] for row in rows]
+    assert returns(results.per_seed("hrl")) == returns(hrl["per_seed"])
+    assert results.agents_in() == list(content["summary"]["main"])
+    assert results.has("hbp", "limited") and not results.has("nosuch")
+    row = content["return_improvements"][0]
+    assert results.return_improvement(row["x"], row["y"]) == row
+    assert results.return_improvement("hbp", "nosuch") is None
+    assert results.profile == reproduce.profile_of(reproduce.parse_args(["--quick"]))
+    assert results.reward == sim.RewardConfig() and results.limits.best_found_kind == "search"
 
 
 def test_results_timings_and_logs_are_strict_json(quick_run):
@@ -622,18 +646,18 @@ def test_a_quick_run_at_a_new_reward_records_it(sibling_runs):
 
 def test_fig11_and_tasks_md_gather_the_sibling_runs(sibling_runs):
     realistic = sibling_runs["realistic"]
-    results = reproduce.read_json(str(realistic / "results.json"))
+    results = reproduce.read_results(str(realistic / "results.json"))
     tasks = reproduce.sibling_tasks(str(realistic), results)[0]
     assert sorted(t["name"] for t in tasks) == ["alpha_h10", "paper", "realistic_alpha_h10"]
-    values = [t["results"]["limits"]["swap_value"] for t in tasks]          # along the value of swapping
+    values = [t["results"].limits.swap_value for t in tasks]          # along the value of swapping
     assert values == sorted(values) and all(0.0 <= v <= 1.0 for v in values)
     for t in tasks:        # what Fig. 11 needs, written by every run
         r = t["results"]
-        assert r["limits"]["best_found_return"] >= r["limits"]["best_scripted_return"]
-        pairs = ([("hrl", "dmpo"), ("hrl", "marl"), ("marl", "dmpo")] if r["agents"] != ["hrl"]
+        assert r.limits.best_found_return >= r.limits.best_scripted_return
+        pairs = ([("hrl", "dmpo"), ("hrl", "marl"), ("marl", "dmpo")] if r.agents != ["hrl"]
                  else [])                                                                   # HRL alone
-        assert [(row["x"], row["y"]) for row in r["return_improvements"]] == pairs
-        for row in r["return_improvements"]:
+        assert [(row["x"], row["y"]) for row in r.return_improvements] == pairs
+        for row in r.return_improvements:
             assert 0.0 <= row["ci_low"] <= row["p_x_higher"] <= row["ci_high"] <= 1.0
     assert len(list(realistic.glob("fig*.png"))) == len(figures.FIGURES)   # every figure, on this plant
     ten = sibling_runs["ten"]                              # the run that came last: it gathered the others
@@ -648,13 +672,15 @@ def test_fig11_and_tasks_md_gather_the_sibling_runs(sibling_runs):
     rows = [row for row in text.splitlines() if row.startswith("| realistic_alpha_h10 |")]
     assert sum("| HRL |" in row for row in rows) == 1 and sum("P(HRL > DMPO)" in row for row in rows) == 1
     hrl = next(row for row in rows if "| HRL |" in row)
-    ratio = results["summary"]["main"]["hrl"]["task_return"]["mean"] / results["limits"]["best_found_return"]
+    ratio = results.mean("hrl", "task_return") / results.limits.best_found_return
     assert f"| {ratio:.3f} [" in hrl and hrl.count("[") == 6          # every cell with its interval
 
 
 def test_fig11_draws_a_variant_of_hrl_only_where_every_task_has_it():
-    def task(*agents):
-        return {"results": {"summary": {"main": {a: {} for a in agents}}}}
+    def task(*agents):                 # results whose other fields are not read here
+        fields = dict.fromkeys(f.name for f in dataclasses.fields(results_json.Results))
+        summary = {"main": {a: {} for a in agents}}
+        return {"results": results_json.Results(**dict(fields, summary=summary, controllers={}))}
     two = [task("hrl", "marl", "dmpo", "hrl_goals12_updates4"),
            task("hrl", "marl", "hrl_goals12_updates4", "hrl_goals6")]
     agents = figures._figure11_agents(two)
@@ -736,9 +762,10 @@ def test_the_default_and_paper_profiles_carry_no_smoke_test_mark_unless_their_bu
 
 
 def test_a_default_profile_run_cut_to_few_steps_is_marked_in_results_md(quick_run):
-    results = reproduce.read_json(str(quick_run / "results.json"))
+    results = reproduce.read_results(str(quick_run / "results.json"))
     timings = reproduce.read_json(str(quick_run / "timings.json"))
-    text = reports.results_markdown(dict(results, profile_name="default"), timings)   # as --steps 2304 would
+    as_default = dataclasses.replace(results, profile_name="default")      # as --steps 2304 would
+    text = reports.results_markdown(as_default, timings)
     assert ("This run trains on 2,304 env steps per main training, fewer than the default profile's "
             "200,000") in text
     claim_lines = [row for row in text.splitlines() if re.match(r"\| C\d+:", row)]
@@ -790,12 +817,11 @@ def test_results_md_speaks_of_the_task_reward_and_fig11_skips_incomparable_folde
     text = (realistic / "RESULTS.md").read_text()
     assert "up to alpha_h = 10 a step" in text and "other weights the task's" in text
     assert "| overlap | swap every |" in text             # the periodic family of every overlap
-    results = reproduce.read_json(str(realistic / "results.json"))
+    results = reproduce.read_results(str(realistic / "results.json"))
     root = sibling_runs["root"]
     odd = root / "results_odd_seeds"                       # another evaluation: skipped, and said so
     shutil.copytree(sibling_runs["ten"], odd, ignore=shutil.ignore_patterns("checkpoints"))
-    data = reproduce.read_results(str(odd / "results.json"))
-    data["eval_seeds"] = [1, 2, 3]
+    data = dataclasses.replace(reproduce.read_results(str(odd / "results.json")), eval_seeds=[1, 2, 3])
     reproduce.write_results(str(odd / "results.json"), data)     # its checksum too: another run, not an edit
     twin = root / "results_twin"                           # a copy of a task already drawn: skipped
     shutil.copytree(sibling_runs["ten"], twin, ignore=shutil.ignore_patterns("checkpoints"))
@@ -808,7 +834,9 @@ def test_results_md_speaks_of_the_task_reward_and_fig11_skips_incomparable_folde
     assert sorted(t["name"] for t in tasks) == ["alpha_h10", "paper", "realistic_alpha_h10"]
     assert f"skipping {odd}: its eval_seeds differ" in out
     assert f"skipping {twin}: task alpha_h10 is already drawn" in out and "Fig. 11 / TASKS.md use:" in out
-    tasks[0]["results"]["limits"]["best_found_kind"] = "periodic"   # a task where the search does not apply
+    first = tasks[0]["results"]                                    # a task where the search does not apply
+    tasks[0]["results"] = dataclasses.replace(first, limits=dataclasses.replace(first.limits,
+                                                                                best_found_kind="periodic"))
     table = reports.tasks_markdown(tasks)
     assert "best periodic: " in table and "best found: " in table and "best found / bound 0." in table
 
@@ -1171,8 +1199,8 @@ def validation_runs(quick_run, tmp_path_factory):
 def test_a_validation_run_evaluates_on_the_validation_seeds_into_its_own_files(validation_runs):
     evaluation, validation = validation_runs["evaluation"], validation_runs["validation"]
     results = reproduce.read_results(str(validation / "results.json"))
-    assert results["validation"] is True and results["eval_seeds"] == [20_000, 20_001, 20_002]
-    assert reproduce.read_results(str(evaluation / "results.json"))["eval_seeds"] == [10_000, 10_001, 10_002]
+    assert results.validation is True and results.eval_seeds == [20_000, 20_001, 20_002]
+    assert reproduce.read_results(str(evaluation / "results.json")).eval_seeds == [10_000, 10_001, 10_002]
     assert json.loads((validation / "timings.json").read_text())["trained_this_run"] == {}   # same trainings
     # every evaluation, bound and study computed again, none of the evaluation run's read
     new = {p.name for p in (validation / "eval").iterdir()} - validation_runs["copied"]
@@ -1206,11 +1234,13 @@ def test_validation_and_evaluation_results_are_never_mixed_in_one_folder(validat
 def test_results_whose_seeds_are_not_those_of_their_kind_are_refused(validation_runs, tmp_path):
     results = reproduce.read_results(str(validation_runs["validation"] / "results.json"))
     path = str(tmp_path / "results.json")
-    reproduce.write_results(path, dict(results, validation=False))      # validation seeds, called evaluation
+    called = dataclasses.replace(results, validation=False)          # validation seeds, called evaluation
+    reproduce.write_results(path, called)
     with pytest.raises(files.StaleFile, match=r"eval_seeds of a reported run must not be validation seeds "
                                               r"\(20,000..29,999\)"):
         reproduce.read_results(path)
     evaluation = reproduce.read_results(str(validation_runs["evaluation"] / "results.json"))
-    reproduce.write_results(path, dict(evaluation, validation=True))     # evaluation seeds, called validation
+    called = dataclasses.replace(evaluation, validation=True)        # evaluation seeds, called validation
+    reproduce.write_results(path, called)
     with pytest.raises(files.StaleFile, match="eval_seeds of a validation run must be validation seeds"):
         reproduce.read_results(path)

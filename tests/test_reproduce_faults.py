@@ -51,11 +51,11 @@ def _drawing_only(monkeypatch, *names):
 
 
 def _rewrite(path, change):
-    """results.json changed by ``change(results)`` and written again with its checksum, as this program
-    writes it (so that only the change, not the checksum, is what a reader meets)."""
-    results = reproduce.read_results(str(path))
-    change(results)
-    reproduce.write_results(str(path), results)
+    """results.json's content changed by ``change(content)`` and written again with its checksum, as this
+    program writes it (so that only the change, not the checksum, is what a reader meets)."""
+    content = files.read_keyed_json(str(path), reproduce.RESULTS_KEY, none_fields=reproduce.NULL_MEANS_NONE)
+    change(content)
+    files.write_keyed_json(str(path), reproduce.RESULTS_KEY, content)
 
 
 def _run(argv, cwd=ROOT, shell_tail="", env=None, timeout=300):
@@ -114,7 +114,7 @@ def test_a_controller_that_fails_late_is_named_and_the_rest_is_written(copied_ru
                               f"at step 6 of 144 ({raised}"), err[-1]
     assert err[-1].endswith("are written without its row")
     results = reproduce.read_results(str(copied_run / "results.json"))
-    assert results["controllers"] == {} and "hbp" in results["summary"]["main"]
+    assert results.controllers == {} and results.has("hbp")
     assert (copied_run / "RESULTS.md").exists() and (copied_run / "TASKS.md").exists()
 
 
@@ -134,10 +134,9 @@ def test_a_controller_that_patches_the_simulator_changes_no_other_row(quick_run,
         saved.unlink()
     assert reproduce.main(["--quick", "--controller", "tiny_controllers:patches_sim", "--out",
                            str(copied_run)]) == 0
-    ours, before = (reproduce.read_results(str(folder / "results.json"))["summary"]["main"]
-                    for folder in (copied_run, quick_run))
-    assert ours["hbp"] == before["hbp"] and ours["optimal"] == before["optimal"]
-    assert ours["controller_tiny_controllers_patches_sim"]["task_return"]["mean"] > 1e6   # it patched its own
+    ours, before = (reproduce.read_results(str(f / "results.json")) for f in (copied_run, quick_run))
+    assert ours.row("hbp") == before.row("hbp") and ours.row("optimal") == before.row("optimal")
+    assert ours.mean("controller_tiny_controllers_patches_sim", "task_return") > 1e6   # it patched its own
 
 
 # ---------------------------------------------------------------------------
@@ -156,9 +155,9 @@ def test_quick_runs_at_the_edges_of_the_ranges_run_end_to_end(edge_runs):
         for written in ("results.json", "timings.json", "RESULTS.md", "TASKS.md", "fig6_chiller2.png",
                         "fig13_hrl_variants.png"):
             assert (out / written).exists(), (name, written)
-    assert reproduce.read_results(str(edge_runs["one_chiller"] / "results.json"))["task"]["chillers"] == 1
-    limits = reproduce.read_results(str(edge_runs["none_desired"] / "results.json"))["limits"]
-    assert limits["lower_bound_kwh"] == 0.0
+    assert reproduce.read_results(str(edge_runs["one_chiller"] / "results.json")).task["chillers"] == 1
+    limits = reproduce.read_results(str(edge_runs["none_desired"] / "results.json")).limits
+    assert limits.lower_bound_kwh == 0.0
 
 
 # ---------------------------------------------------------------------------
@@ -181,7 +180,7 @@ def test_a_full_stdout_loses_no_result_and_ends_in_one_line(copied_run):
     assert done.returncode == 1 and "Traceback" not in done.stderr, done.stderr
     assert done.stderr.strip().splitlines()[-1] == f"{full}; every file of the run was written in " + str(
         copied_run)
-    assert reproduce.read_results(str(copied_run / "results.json"))["agents"] == ["hrl"]
+    assert reproduce.read_results(str(copied_run / "results.json")).agents == ["hrl"]
     for argv in (["reproduce.py", "--quick", "--print-jobs"], ["baselines.py", "--seeds", "1"],
                  ["bench.py", "--only", "env_single", "--repeats", "1"]):
         done = _run(argv, shell_tail=" > /dev/full")
