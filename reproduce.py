@@ -523,7 +523,7 @@ def training_estimate(runs: list, jobs: int, profile: registry.Profile) -> str:
 
 def train_all(runs: list, folder: str, jobs: int, profile: registry.Profile) -> dict:
     """Train every run not yet in ``folder``, ``jobs`` at a time; returns {key: wall seconds} of those
-    trained.
+    trained to the end (_count_trained: one whose learner diverged is recorded, not counted).
 
     Trainings always run in worker processes started with one BLAS thread each (OPENBLAS_NUM_THREADS is
     read when a process imports NumPy), so ``jobs`` trainings use ``jobs`` cores.
@@ -543,7 +543,7 @@ def train_all(runs: list, folder: str, jobs: int, profile: registry.Profile) -> 
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")   # inherited by the workers
     context = multiprocessing.get_context("spawn")
     manager = pool = bar = None
-    times = {}
+    times, done = {}, 0
     try:
         multiprocessing.resource_tracker.ensure_running()   # first: starting it unblocks SIGINT again
         with files.signals_held():     # the manager and the workers start with Ctrl-C, SIGTERM, SIGHUP held
@@ -557,13 +557,12 @@ def train_all(runs: list, folder: str, jobs: int, profile: registry.Profile) -> 
         pending = [pool.apply_async(_train_worker, (run, folder, progress)) for run in todo]
         while pending:
             for job in [j for j in pending if j.ready()]:
-                key, seconds, diverged = job.get()       # re-raises a worker's error here
-                times[key] = seconds
-                if diverged:
-                    bar.write(f"diverged: {key} after {seconds:.0f} s ({diverged}); recorded, not trained "
-                              "again")
+                line = _count_trained(times, *job.get())       # job.get() re-raises a worker's error here
+                if line:
+                    bar.write(line)
                 pending.remove(job)
-                bar.set_postfix_str(f"{len(times)}/{len(todo)} done")
+                done += 1
+                bar.set_postfix_str(f"{done}/{len(todo)} done")
             time.sleep(0.2)
             while not progress.empty():
                 bar.update(progress.get())
@@ -602,10 +601,19 @@ def train_one(run: Run, folder: str) -> dict:
         with tqdm(total=_trained_steps(each.steps, each.config), unit="step", unit_scale=True,
                   desc=f"train {each.agent} ({each.part}) seed {each.seed}, {each.steps:,} steps") as bar:
             key, seconds, diverged = _train_worker(each, folder, _BarProgress(bar))
-        print(f"diverged: {key} after {seconds:.0f} s ({diverged}); recorded, not trained again" if diverged
-              else f"trained {key} in {seconds:.0f} s")
-        times[key] = seconds
+        print(_count_trained(times, key, seconds, diverged) or f"trained {key} in {seconds:.0f} s")
     return times
+
+
+def _count_trained(times: dict, key: str, seconds: float, diverged: str | None) -> str | None:
+    """Count the training ``key`` that _train_worker ended in ``times`` ({key: wall seconds}) if it
+    finished: None. If its learner diverged (``diverged``: why), it is recorded (save_diverged), not
+    trained, and not counted (RESULTS.md's "it trained N of the M trainings" counts those that finished):
+    the line that says so."""
+    if diverged:
+        return f"diverged: {key} after {seconds:.0f} s ({diverged}); recorded, not trained again"
+    times[key] = seconds
+    return None
 
 
 # ---------------------------------------------------------------------------

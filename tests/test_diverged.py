@@ -148,3 +148,16 @@ def test_a_diverged_training_retrains_only_its_missing_snapshots_it_got_past(tmp
     assert reproduce.to_train([main], folder) == [snapshot]           # the snapshot (missing) was reached
     reproduce.save_diverged(main, folder, SNAPSHOT - 1, 1.0, ERROR)   # ... before it
     assert reproduce.to_train([main], folder) == []
+
+
+def test_a_training_that_diverged_is_not_counted_as_trained(tmp_path, monkeypatch, capsys):
+    # what RESULTS.md's "it trained N of the M trainings" counts: M those that finished
+    args = reproduce.parse_args(["--quick", "--agents", "dmpo", "--out", str(tmp_path)])
+    main = next(r for r in reproduce.plan_runs(reproduce.profile_of(args), args.task, args.agents)
+                if r.part == "main")
+    monkeypatch.setattr(reproduce, "_train_worker", lambda run, folder, progress: (run.key, 2.0, ERROR))
+    assert reproduce.train_one(main, str(tmp_path)) == {}
+    assert f"diverged: {main.key} after 2 s ({ERROR})" in capsys.readouterr().out
+    monkeypatch.setattr(reproduce, "_train_worker", lambda run, folder, progress: (run.key, 2.0, None))
+    assert reproduce.train_one(main, str(tmp_path)) == {main.key: 2.0}
+    assert f"trained {main.key} in 2 s" in capsys.readouterr().out
