@@ -1477,7 +1477,7 @@ def check_scenarios(out: str, validation: bool):
     if not os.path.isfile(path):
         return
     try:
-        saved = bool(read_results(path)["validation"])
+        saved = read_results(path).validation
     except files.StaleFile:
         return
     if saved != validation:
