@@ -402,14 +402,23 @@ def _where(verdict: str) -> str:
     return "inside" if verdict == HOLDS else "outside" if verdict == FAILS else "on the edge"
 
 
-def judge_claim(spec: ClaimSpec, judge: Judge) -> Claim:
-    """One claim on this run: "not judged" without its agents, else the three-valued verdict of its rule."""
+def _missing_words(missing: list, diverged=()) -> str:
+    """Why a claim is not judged: the agents of ``missing`` whose every training diverged (``diverged``),
+    then those not trained in this run."""
+    names = lambda agents: ", ".join(_label(a) for a in agents)
+    gone, absent = [a for a in missing if a in diverged], [a for a in missing if a not in diverged]
+    return "; ".join(([f"diverged in every training of this run: {names(gone)}"] if gone else [])
+                     + ([f"not trained in this run: {names(absent)}"] if absent else []))
+
+
+def judge_claim(spec: ClaimSpec, judge: Judge, diverged=()) -> Claim:
+    """One claim on this run: "not judged" without its agents (``diverged``: those of them whose every
+    training diverged, said so), else the three-valued verdict of its rule."""
     have = set(judge.m)
     missing = [a for a in spec.agents if a not in have]
     if not spec.others:
         if missing:
-            return Claim(spec.id, spec.text, spec.rule(), NOT_JUDGED,
-                         note="not trained in this run: " + ", ".join(_label(a) for a in missing))
+            return Claim(spec.id, spec.text, spec.rule(), NOT_JUDGED, note=_missing_words(missing, diverged))
         conditions = [c.judge(judge) for c in spec.checks]
         note = ""
         if any(c.statistic == "training_return" for c in spec.checks):
@@ -421,8 +430,11 @@ def judge_claim(spec: ClaimSpec, judge: Judge) -> Claim:
     others = tuple(a for a in spec.others if a in have)
     text = f"{spec.text} (compared with {', '.join(_label(a) for a in others) or 'no other learned agent'})"
     if missing or not others:
-        why = ("not trained in this run: " + ", ".join(_label(a) for a in missing)) if missing else \
-            "none of " + ", ".join(_label(a) for a in spec.others) + " trained in this run"
+        gone = [a for a in spec.others if a in diverged]
+        none_of = "none of " + ", ".join(_label(a) for a in spec.others)
+        why = (_missing_words(missing, diverged) if missing
+               else f"{none_of} finished a training in this run ({_missing_words(gone, diverged)})" if gone
+               else f"{none_of} trained in this run")
         return Claim(spec.id, text, spec.rule(others), NOT_JUDGED, note=why)
     conditions, inside = [], {}
     for agent in others + (alone,):
@@ -434,9 +446,10 @@ def judge_claim(spec: ClaimSpec, judge: Judge) -> Claim:
     return Claim(spec.id, text, spec.rule(others), verdict, tuple(conditions), note)
 
 
-def judge_claims(main: dict, limited: dict, logs: dict) -> list:
+def judge_claims(main: dict, limited: dict, logs: dict, diverged: dict | None = None) -> list:
     """The paper's claims (CLAIMS) on this run; ``main``/``limited`` are score matrices (see
-    score_matrices)."""
+    score_matrices); ``diverged``: {part: the agents without a matrix there because every training of theirs
+    diverged}, which a claim not judged names as diverged, not as not trained."""
     judges = {"main": Judge(main, logs), "limited": Judge(limited, logs)}
-    return [judge_claim(spec, judges[spec.part]) for spec in CLAIMS]
+    return [judge_claim(spec, judges[spec.part], (diverged or {}).get(spec.part, ())) for spec in CLAIMS]
 

@@ -670,13 +670,15 @@ def _budget_axes(results: results_json.Results, title: str):
 
 def _budget_agents(results: results_json.Results):
     """(agent, its points {env steps: point} in env-step order, its training seeds in words: "3 seeds", or
-    "3 seeds, 1 to the end" when some diverged on the way (reproduce.split_diverged)) of each agent with a
-    budget curve, in display order."""
+    "3 seeds, 1 to the end" when some diverged on the way (reproduce.split_diverged), "3 seeds, none to the
+    end" when every one did, its last point a snapshot) of each agent with a budget curve, in display
+    order."""
     for agent in (a for a in registry.display_order() if results.budget_points(a)):
         points = results.budget_points(agent)
         counts = [len(p["per_seed"]) for p in points.values()]
+        ended = counts[-1] if list(points.values())[-1]["env_steps"] == results.profile.steps else 0
         words = f"{max(counts)} seed{'s' if max(counts) > 1 else ''}"
-        yield agent, points, words + (f", {counts[-1]} to the end" if counts[-1] < max(counts) else "")
+        yield agent, points, words + (f", {ended or 'none'} to the end" if ended < max(counts) else "")
 
 
 def figure14(path: str, results: results_json.Results):

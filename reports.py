@@ -392,11 +392,15 @@ def _budget_claim_cell(claim: dict) -> str:
 
 def _budget_claims_markdown(results: results_json.Results) -> list:
     """The claims at each budget (Results.budget_claims, issue 36 item 4): a row per claim and per P(X > Y)
-    in task return, a column per env-step budget asked for, the full training's last (the tables above);
-    none for a run without snapshots."""
+    in task return, a column per env-step budget asked for, the full training's last (the tables above)
+    unless none finished (every main training diverged: the text says so); none for a run without
+    snapshots."""
     if not results.budget_claims:
         return []
-    steps = results.judged_budgets()
+    steps, full = results.judged_budgets(), results.profile.steps
+    last = ("the last the full training's (the tables above)" if steps[-1] == full else
+            f"the last ({steps[-1]:,}) a snapshot's, not the full training's {full:,}: no main training "
+            "finished (each diverged: \"Trainings that diverged\" above)")
     head = " | ".join(f"{s:,}" for s in steps)
     reason = smoke_test_reason(results.profile_name, results.profile)
     lines = ["", "## The claims at each budget", ""]
@@ -405,7 +409,7 @@ def _budget_claims_markdown(results: results_json.Results) -> list:
                   ""]
     lines += ["The claims above and the P(X > Y) in task return, judged again on the evaluations of each "
               "snapshot (`reproduce.budget_claims`): the columns are the env steps each training was asked "
-              "for, the last the full training's (the tables above). C8's limited part and C1's training "
+              f"for, {last}. C8's limited part and C1's training "
               f"returns at {claims.EARLY_STEPS:,} steps are the full run's at every budget; a claim about an "
               "agent without a snapshot at a budget is not judged there. A cell: the verdict, the estimate "
               "[95% interval] of the quantity the row names, and the condition the verdict rests on where "

@@ -1113,7 +1113,8 @@ def build_results(args, argv, profile, runs, eval_seeds, evals, bounds, studies,
     those that diverged (split_diverged)."""
     matrices = {part: score_matrices(evals, runs, part) for part in PARTS}
     summary = {part: claims.summarise(matrices[part]) for part in PARTS}
-    judged = claims.judge_claims(matrices["main"], matrices["limited"], logs)
+    gone = diverged_agents(runs, diverged)
+    judged = claims.judge_claims(matrices["main"], matrices["limited"], logs, gone)
     limits = physical_limits(summary["main"], bounds["bounds_kwh"], studies)
     return results_json.Results(
         command=" ".join(["python reproduce.py"] + list(sys.argv[1:] if argv is None else argv)),
@@ -1123,12 +1124,22 @@ def build_results(args, argv, profile, runs, eval_seeds, evals, bounds, studies,
         reward=args.task.reward, reward_changes=dict(args.task.reward_changes),
         best_scripted_swap_min=limits.best_scripted_swap_min, summary=summary, limits=limits,
         budget=budget_curves(evals, runs, limits.best_found_return, core_seconds, partial),
-        budget_claims=budget_claims(evals, runs, matrices["limited"], logs, partial), diverged=list(diverged),
+        budget_claims=budget_claims(evals, runs, matrices["limited"], logs, partial, gone),
+        diverged=list(diverged),
         improvements=claims.improvement_table(matrices["main"], pairs=_energy_pairs()),
         return_improvements=claims.return_improvements(matrices["main"], pairs=_return_pairs()),
         reward_studies=studies, claims=[c.as_dict() for c in judged],
         controllers={name: entry["controller"] for name, entry in EXTERNAL.items()},
         controller_sources={name: entry["source"] or "" for name, entry in EXTERNAL.items()})
+
+
+def diverged_agents(runs: list, diverged: list) -> dict:
+    """{part: the agents with a training of that part that diverged (``diverged``, save_diverged's records)
+    and none that finished (``runs``)}: a claim about one is not judged because it diverged, and says so
+    (claims.judge_claims)."""
+    finished = {(run.part, run.agent) for run in runs}
+    return {part: {r["agent"] for r in diverged if r["part"] == part and (part, r["agent"]) not in finished}
+            for part in PARTS}
 
 
 def budget_curves(evals: dict, runs: list, best_found: float, core_seconds: dict, partial: list = ()) -> dict:
@@ -1161,7 +1172,8 @@ def budget_curves(evals: dict, runs: list, best_found: float, core_seconds: dict
     return curves
 
 
-def budget_claims(evals: dict, runs: list, limited: dict, logs: dict, partial: list = ()) -> dict:
+def budget_claims(evals: dict, runs: list, limited: dict, logs: dict, partial: list = (),
+                  diverged: dict | None = None) -> dict:
     """Results.budget_claims (issue 36, item 4): for a run whose main trainings saved snapshots, at each
     env-step budget asked for (the snapshots' and the full training's, as text, ascending) the claims
     (claims.judge_claims, as Results.claims) and P(X > Y) in task return (the pipeline's return pairs, as
@@ -1170,7 +1182,9 @@ def budget_claims(evals: dict, runs: list, limited: dict, logs: dict, partial: l
     training logs (``logs``, C1's returns at 100k steps) as they are. An agent without a training of that
     many steps is left out there, so a claim about it is "not judged". At the full training's budget these
     are Results.claims and Results.return_improvements exactly. ``partial``: the snapshots of trainings
-    that diverged (split_diverged), in place at their budgets. {} for a run without snapshots."""
+    that diverged (split_diverged), in place at their budgets; ``diverged``: the agents none of whose
+    trainings finished (diverged_agents), whose claims say so where they are not judged. {} for a run
+    without snapshots."""
     if not any(run.snapshots for run in runs) and not partial:
         return {}
     at = {}
@@ -1180,7 +1194,8 @@ def budget_claims(evals: dict, runs: list, limited: dict, logs: dict, partial: l
     out = {}
     for steps in sorted(at):
         matrices = score_matrices(evals, at[steps], "main")
-        out[str(steps)] = {"claims": [c.as_dict() for c in claims.judge_claims(matrices, limited, logs)],
+        judged = claims.judge_claims(matrices, limited, logs, diverged)
+        out[str(steps)] = {"claims": [c.as_dict() for c in judged],
                            "return_improvements": claims.return_improvements(matrices, pairs=_return_pairs())}
     return out
 

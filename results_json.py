@@ -172,7 +172,7 @@ class Results:
 
     def judged_budgets(self) -> list:
         """The env-step budgets the claims were judged at (budget_claims), ascending; the last the full
-        training's."""
+        training's (profile.steps), unless no main training finished (each diverged): then its snapshots'."""
         return sorted(int(steps) for steps in self.budget_claims)
 
     def claims_at(self, steps: int) -> list:

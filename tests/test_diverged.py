@@ -150,6 +150,53 @@ def test_a_diverged_training_retrains_only_its_missing_snapshots_it_got_past(tmp
     assert reproduce.to_train([main], folder) == []
 
 
+# ---------------------------------------------------------------------------
+# Every main training of an agent diverged: what the claims, RESULTS.md and Figs. 14-15 say of it
+# ---------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def all_diverged(run, tmp_path_factory):
+    """``run`` gathered again with seed 1's main training diverged too (its record saved after its snapshot,
+    its checkpoint gone): no main training of DMPO finished, the snapshots of both did. Returns (its
+    folder, its read-back results)."""
+    argv, out, runs, _ = run
+    copy = tmp_path_factory.mktemp("all_diverged") / "out"
+    shutil.copytree(out, copy, ignore=shutil.ignore_patterns("fig*.png"))
+    checkpoints = str(copy / "checkpoints")
+    other = next(r for r in runs if r.part == "main" and r.seed == 1)
+    for path in registry.training_files(checkpoints, other.key):
+        os.remove(path)
+    reproduce.save_diverged(other, checkpoints, SNAPSHOT, 1.0, ERROR)
+    at = argv.index("--out")
+    assert reproduce.main(argv[:at] + ["--out", str(copy), "--jobs", "1"]) == 0
+    return copy, reproduce.read_results(str(copy / "results.json"))
+
+
+def test_claims_about_an_agent_whose_every_training_diverged_say_it_diverged(all_diverged):
+    _, results = all_diverged
+    assert not results.has("dmpo") and len(results.diverged) == 2
+    c1 = next(c for c in results.claims if c["id"] == "C1")            # HRL against DMPO
+    assert c1["verdict"] == "not judged"
+    assert c1["note"] == "diverged in every training of this run: DMPO; not trained in this run: HRL"
+    at_snapshot = next(c for c in results.claims_at(SNAPSHOT) if c["id"] == "C1")
+    assert at_snapshot["note"] == "not trained in this run: HRL"         # DMPO's snapshots judged there
+    assert reproduce.diverged_agents([], results.diverged) == {"main": {"dmpo"}, "limited": set()}
+
+
+def test_results_md_says_the_last_budget_column_is_a_snapshot_when_no_main_training_finished(all_diverged):
+    folder, results = all_diverged
+    assert results.judged_budgets() == [SNAPSHOT]                      # no full-budget column
+    text = (folder / "RESULTS.md").read_text(encoding="utf-8")
+    section = text.split("## The claims at each budget")[1].split("\n## ")[0]
+    assert (f"the last ({SNAPSHOT:,}) a snapshot's, not the full training's "
+            f"{registry.PROFILES['quick'].steps:,}: no main training finished") in section
+    assert "the last the full training's" not in section
+
+
+def test_figs14_15_say_no_seed_reached_the_end_when_every_one_diverged(all_diverged):
+    _, results = all_diverged
+    assert [words for _, _, words in figures._budget_agents(results)] == ["2 seeds, none to the end"]
+
+
 def test_a_training_that_diverged_is_not_counted_as_trained(tmp_path, monkeypatch, capsys):
     # what RESULTS.md's "it trained N of the M trainings" counts: M those that finished
     args = reproduce.parse_args(["--quick", "--agents", "dmpo", "--out", str(tmp_path)])

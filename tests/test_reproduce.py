@@ -459,6 +459,21 @@ def test_claims_about_agents_not_trained_are_not_judged():
     assert judged[6].verdict == "holds"
 
 
+def test_claims_about_agents_whose_every_training_diverged_say_so():
+    scores = {metric: np.ones((1, 3)) for metric in ("energy_kwh", "violation_steps", "chiller_starts")}
+    main, limited = {"hbp": scores, "optimal": scores}, {"hbp": scores, "optimal": scores, "hrl": scores}
+    gone = {"main": {"dmpo"}, "limited": {"dmpo", "ddpg", "d4pg", "marl"}}
+    judged = {c.id: c for c in claims.judge_claims(main, limited, {}, gone)}
+    assert judged["C2"].note == "diverged in every training of this run: DMPO; not trained in this run: HRL"
+    assert judged["C5"].note == "not trained in this run: DDPG, D4PG"
+    assert judged["C8"].verdict == "not judged" and judged["C8"].note == (
+        "none of DMPO, DDPG, D4PG, MARL finished a training in this run (diverged in every training of this "
+        "run: DMPO, DDPG, D4PG, MARL)")
+    plain = {c.id: c for c in claims.judge_claims(main, limited, {})}
+    assert plain["C2"].note == "not trained in this run: HRL, DMPO"
+    assert plain["C8"].note == "none of DMPO, DDPG, D4PG, MARL trained in this run"
+
+
 def test_an_agent_registered_at_run_time_is_trained_evaluated_tabled_and_plotted(quick_run, tmp_path,
                                                                                    monkeypatch, capsys):
     """One register(...) call is the whole edit: a flat agent on the DMPO preset under a new name, run in a
