@@ -392,9 +392,9 @@ def _budget_claim_cell(claim: dict) -> str:
 
 def _budget_claims_markdown(results: results_json.Results) -> list:
     """The claims at each budget (Results.budget_claims, issue 36 item 4): a row per claim and per P(X > Y)
-    in task return, a column per env-step budget asked for, the full training's last (the tables above)
-    unless none finished (every main training diverged: the text says so); none for a run without
-    snapshots."""
+    in task return judged at any budget, a column per env-step budget asked for, the full training's last
+    (the tables above) unless none finished (every main training diverged: the text says so); none for a
+    run without snapshots."""
     if not results.budget_claims:
         return []
     steps, full = results.judged_budgets(), results.profile.steps
@@ -420,11 +420,13 @@ def _budget_claims_markdown(results: results_json.Results) -> list:
         lines.append(f"| {claim['id']} | {_key_check(_spec(claim)).rule()} | "
                      + " | ".join(_budget_claim_cell(c) for c in at) + " |")
     lines += ["", f"| P(X > Y) in task return | {head} |", "|---" * (len(steps) + 1) + "|"]
-    for row in results.return_improvements_at(steps[-1]):
-        pair = (row["x"], row["y"])
+    # each pair judged at some budget (the last's first): one whose agent diverged is judged before it did
+    pairs = dict.fromkeys((row["x"], row["y"]) for s in reversed(steps)
+                          for row in results.return_improvements_at(s))
+    for pair in pairs:
         cells = [next((r for r in results.return_improvements_at(s) if (r["x"], r["y"]) == pair), None)
                  for s in steps]
-        lines.append(f"| P({_label(row['x'])} > {_label(row['y'])}) | " + " | ".join(
+        lines.append(f"| P({_label(pair[0])} > {_label(pair[1])}) | " + " | ".join(
             "not judged" if c is None else f"{c['p_x_higher']:.2f} [{c['ci_low']:.2f}, {c['ci_high']:.2f}]"
             for c in cells) + " |")
     return lines

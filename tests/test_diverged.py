@@ -2,6 +2,7 @@
 trainings of `hrl_goals12_updates4` did): reproduce.py records it beside the checkpoints under the training's
 key, never trains it again, leaves it out of every table at its full budget, keeps its earlier snapshots in
 the budget curves and says so in results.json, RESULTS.md and its printed summary."""
+import dataclasses
 import json
 import os
 import shutil
@@ -13,6 +14,7 @@ import figures
 import files
 import hvac_hrl
 import registry
+import reports
 import reproduce
 
 ERROR = "learner 'dmpo': q_mean is inf at learner step 7"
@@ -195,6 +197,21 @@ def test_results_md_says_the_last_budget_column_is_a_snapshot_when_no_main_train
 def test_figs14_15_say_no_seed_reached_the_end_when_every_one_diverged(all_diverged):
     _, results = all_diverged
     assert [words for _, _, words in figures._budget_agents(results)] == ["2 seeds, none to the end"]
+
+
+def test_the_budget_claims_table_each_pair_judged_at_any_budget(run):
+    # a pair whose agent diverged before the full budget is judged at the budgets it reached: its row is
+    # kept, "not judged" at the full budget, not dropped with it
+    _, out, _, _ = run
+    results = reproduce.read_results(os.path.join(out, "results.json"))
+    full = str(registry.PROFILES["quick"].steps)
+    early = {"x": "dmpo", "y": "hbp", "metric": "task_return", "p_x_higher": 0.5, "ci_low": 0.25,
+             "ci_high": 0.75}
+    judged = dict(results.budget_claims, **{str(SNAPSHOT): dict(results.budget_claims[str(SNAPSHOT)],
+                                                                 return_improvements=[early])})
+    assert results.return_improvements_at(int(full)) == []                # DMPO alone: no pair at the end
+    text = "\n".join(reports._budget_claims_markdown(dataclasses.replace(results, budget_claims=judged)))
+    assert "| P(DMPO > HBP) | 0.50 [0.25, 0.75] | not judged |" in text
 
 
 def test_a_training_that_diverged_is_not_counted_as_trained(tmp_path, monkeypatch, capsys):
