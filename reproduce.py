@@ -117,9 +117,10 @@ OUT_FILES = ("results.json", "timings.json", "RESULTS.md", "TASKS.md", "fig*.png
 CACHE_FILES = ("*.npz", "*_log.json", "*.json")
 # Null in results.json means "none", not an undefined number, under these keys: a profile's limited_steps
 # (None: the main part's steps), the interval of a claim that was not judged, the reward studies'
-# best_schedule (None: the DP does not apply to the task) and a claim-free controller's place. Every other
-# null reads as NaN.
-NULL_MEANS_NONE = ("limited_steps", "interval", "best_schedule", "upper_bound", "hla")
+# best_schedule (None: the DP does not apply to the task), the return upper bound and its ratio (None: the
+# task has none: Limits) and a claim-free controller's place. Every other null reads as NaN.
+NULL_MEANS_NONE = ("limited_steps", "interval", "best_schedule", "upper_bound", "return_upper_bound",
+                   "best_over_bound", "hla")
 
 
 def read_json(path: str):

@@ -69,7 +69,7 @@ class Limits:
     best_found_kind: str              # how it was found: a key of REFERENCE_WORDS ("search" or "periodic")
     never_swap_return: float          # the best return of never swapping the running chiller
     return_upper_bound: float | None  # a return no controller can pass (optimum.return_upper_bound); None:
-                                      # the task has none (read back from a file: NaN)
+                                      # the task has none (two chillers only)
     best_over_bound: float | None     # best_found_return / return_upper_bound; None as return_upper_bound
     swap_value: float                 # 1 - never_swap_return / best_found_return: the share swapping earns
 

@@ -17,6 +17,7 @@ import bench
 import figures
 import files
 import registry
+import reports
 import reproduce
 from helpers import ROOT
 
@@ -155,7 +156,11 @@ def test_quick_runs_at_the_edges_of_the_ranges_run_end_to_end(edge_runs):
         for written in ("results.json", "timings.json", "RESULTS.md", "TASKS.md", "fig6_chiller2.png",
                         "fig13_hrl_variants.png"):
             assert (out / written).exists(), (name, written)
-    assert reproduce.read_results(str(edge_runs["one_chiller"] / "results.json")).task["chillers"] == 1
+    one = reproduce.read_results(str(edge_runs["one_chiller"] / "results.json"))
+    assert one.task["chillers"] == 1
+    # no upper bound for one chiller: read back as none (not NaN), so TASKS.md says so
+    assert one.limits.return_upper_bound is None and one.limits.best_over_bound is None
+    assert "(no bound)" in reports.tasks_markdown([{"name": "one", "results": one}])
     limits = reproduce.read_results(str(edge_runs["none_desired"] / "results.json")).limits
     assert limits.lower_bound_kwh == 0.0
 
