@@ -448,14 +448,16 @@ def test_train_runs_at_one_blas_thread_whatever_the_process_has(monkeypatch):
     # `import hvac_hrl; hvac_hrl.train(...)` from a REPL gets NumPy's default, a thread a core, and at 2
     # threads a training's float32 products give other bits (docs/CROSS_CPU.md); train sets one thread for
     # the training and gives the process its count back.
+    def mapped():                                    # the OpenBLAS files loaded (SciPy's may be one of them)
+        with open("/proc/self/maps") as f:
+            return {line.split()[-1] for line in f if "openblas" in line.split()[-1]}
+    loaded = mapped() if os.path.exists("/proc/self/maps") else None
     found = agents.numpy_openblas()
     if found is None:
         pytest.skip("NumPy here does not bundle OpenBLAS (a conda or distribution build)")
     get, set_ = found
-    if os.path.exists("/proc/self/maps"):            # the handle is NumPy's own library, not a second copy
-        with open("/proc/self/maps") as f:
-            mapped = {line.split()[-1] for line in f if "openblas" in line.split()[-1]}
-        assert len(mapped) == 1, mapped
+    if loaded is not None:                           # the handle is NumPy's own library, not a second copy
+        assert mapped() == loaded and any("numpy" in path for path in loaded), loaded
     during = []
 
     def trainer(*args):
