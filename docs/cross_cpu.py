@@ -128,10 +128,19 @@ def run_ops() -> dict:
     return out
 
 
-def run_training(agent: str) -> dict:
-    """A short training of ``agent``'s default-profile config on 2 buildings: its weights' digest and the
-    task return of each of its 2 episodes."""
+def run_training(agent: str, threads: int) -> dict:
+    """A short training of ``agent``'s default-profile config on 2 buildings at ``threads`` BLAS threads: its
+    weights' digest and the task return of each of its 2 episodes."""
+    import agents
     import hvac_hrl
+
+    class at_knob(agents.one_blas_thread):   # hvac_hrl.train runs at one thread; the knob needs its count
+        def __enter__(self):
+            super().__enter__()
+            if self.found is not None:
+                self.found[1](threads)
+            return self
+    agents.one_blas_thread = at_knob
     config, _ = hvac_hrl.training_config(agent, "default")
     config = dataclasses.replace(config, num_envs=2,
                                  learner_overrides={**config.learner_overrides, "min_replay": 256})
@@ -146,7 +155,7 @@ def run_training(agent: str) -> dict:
 
 def child(args) -> None:
     openblas().scipy_openblas_set_num_threads64_(args.threads)   # before any product
-    result = run_ops() if args.check == "ops" else run_training(args.agent)
+    result = run_ops() if args.check == "ops" else run_training(args.agent, args.threads)
     print(json.dumps({"blas": blas_state(), "python": sys.version.split()[0], "result": result}))
 
 
