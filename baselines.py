@@ -365,6 +365,8 @@ SETPOINT_REPAIR_F = 0.01    # °F: the margin the constraint repair adds to each
 REPAIR_WINDOW_STEPS = 3     # steps before a violation whose setpoint cap is lowered:
                             # 15 min, 1.5 supply-lag constants
 HANDOVER_REFINE = 3         # hand-over times refined by the DP after screening (handover_search)
+ENERGY_TIE_KWH = 0.02       # plans this close in energy are equal: the DP's resolution (halving its 0.05 °F
+                            # grid moves the planned energy by at most this much; EnergyOptimalController)
 REPAIR_STEP = 0.5           # share of the estimated correction applied per pass (under-correct, then iterate)
 MAX_REPAIRS = 40            # repair passes before a candidate schedule is given up as infeasible
 
@@ -785,6 +787,15 @@ class EnergyOptimalController:
             hand-over in the last steps, whose soft-load then falls partly after the episode end
             (the loop ends above 46 °F, which :func:`energy_lower_bound_kwh` allows for).
             ``reproduce.py`` uses ``handover_search=True`` for its energy-optimal rows.
+
+    Ties: plans within ``ENERGY_TIE_KWH`` (0.02 kWh, the resolution above) of the cheapest are
+    equal in energy, and of them the plan of the earliest schedule is kept: the equal-run-time
+    ones first, then the searched hand-overs in the order of their screened energy. On the
+    paper plant every hand-over step costs the same energy, so the step was picked by the DP's
+    last digits (1.7e-4 kWh apart), and the return, whose balance term turns on it, moved with
+    them: 924, 1,006 and 1,273 on the paper task's 20 evaluation seeds from the same code on
+    three floating-point setups (docs/CROSS_CPU.md). The return of a plan kept this way no
+    longer depends on them.
     Attributes (after reset):
         overlap_steps: steps with more than n_d chillers on (the hand-overs' overlap).
         planned_energy_kwh: the plan's episode energy.
@@ -825,10 +836,12 @@ class EnergyOptimalController:
         order = np.argsort(np.where((outside | plan["held"]).any(axis=1), np.inf,
                                     plan["energy"]))[:HANDOVER_REFINE]
         equal = [rotation_schedule(n, n_d, T, True, k) for k in overlaps]     # so the search never does worse
-        return self._best_plan(seed, options, [candidates[i] for i in order] + equal)
+        return self._best_plan(seed, options, equal + [candidates[i] for i in order])
 
     def _best_plan(self, seed, options, base: list):
-        """The cheapest feasible plan over chiller schedules ``base`` x the three setpoint rules."""
+        """The cheapest feasible plan over chiller schedules ``base`` x the three setpoint rules; plans within
+        ENERGY_TIE_KWH of the cheapest are ties, of which the one of the earliest schedule in ``base`` is kept
+        (the cheapest of its rules)."""
         p, n_d = self.plant, self.reward.n_desired
         schedules = np.stack(list(base) * 3)
         store = np.repeat([True, False, False], len(base))
@@ -849,7 +862,10 @@ class EnergyOptimalController:
         feasible = ~(outside | plan["held"]).any(axis=1)
         energy = plan["energy"]
         cost = np.where(feasible, energy, np.inf)
-        best = int(np.argmin(cost)) if feasible.any() else int(np.argmin(energy))
+        best = int(np.argmin(energy))
+        if feasible.any():
+            ties = np.flatnonzero(cost <= cost.min() + ENERGY_TIE_KWH)
+            best = int(min(ties, key=lambda b: (b % len(base), cost[b])))
         actions, observations = plan["actions"], plan["observations"]
         self.schedule = schedules[best]
         overlap = int(np.sum(schedules[best].sum(axis=1) > n_d))

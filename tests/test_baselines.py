@@ -327,6 +327,25 @@ def test_searching_the_hand_over_time_never_costs_more_than_equal_run_time():
         baselines.EnergyOptimalController(sim.PlantConfig(n_chillers=3), handover_search=True)
 
 
+def test_the_hand_over_search_keeps_equal_run_time_unless_a_step_saves_more_than_the_resolution():
+    """Paper plant: every hand-over step costs the same energy to the DP's resolution, so the searched plan
+    is equal run time's, whatever the DP's last digits (seed 10003 once handed over at step 130, 1.7e-4 kWh
+    cheaper, and the return's balance term followed); realistic plant: a late hand-over saves kWh and is
+    kept."""
+    for seed in (10003, 10006):
+        searched = baselines.EnergyOptimalController(handover_search=True)
+        searched.reset(seed)
+        equal = baselines.EnergyOptimalController()
+        equal.reset(seed)
+        np.testing.assert_array_equal(searched.schedule, equal.schedule)
+        assert searched.planned_energy_kwh == equal.planned_energy_kwh
+    searched = baselines.EnergyOptimalController(sim.plant_preset("realistic"), handover_search=True)
+    searched.reset(10000)
+    equal = baselines.EnergyOptimalController(sim.plant_preset("realistic"))
+    equal.reset(10000)
+    assert searched.planned_energy_kwh < equal.planned_energy_kwh - baselines.ENERGY_TIE_KWH
+
+
 def test_energy_optimal_where_the_constraint_binds_is_feasible_and_beats_feedback():
     reward = sim.RewardConfig(constraint_high_f=57.5)          # 46 °F alone would break it at high demand
     seeds = [0, 2]
