@@ -794,8 +794,9 @@ class EnergyOptimalController:
     paper plant every hand-over step costs the same energy, so the step was picked by the DP's
     last digits (1.7e-4 kWh apart), and the return, whose balance term turns on it, moved with
     them: 924, 1,006 and 1,273 on the paper task's 20 evaluation seeds from the same code on
-    three floating-point setups (docs/CROSS_CPU.md). The return of a plan kept this way no
-    longer depends on them.
+    three floating-point setups (docs/CROSS_CPU.md). Where the equal-run-time plan is among the
+    ties, as on the paper plant, the plan kept no longer depends on them. Without the search
+    the same rule keeps the smallest hand-over overlap among ties.
     Attributes (after reset):
         overlap_steps: steps with more than n_d chillers on (the hand-overs' overlap).
         planned_energy_kwh: the plan's episode energy.

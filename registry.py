@@ -413,8 +413,8 @@ def _heuristic(plant, scenario, reward):
 
 
 def _energy_optimal(plant, scenario, reward):
-    """The least energy with at least one hand-over, its time searched where that is defined
-    (paper §5.3: both chillers should run)."""
+    """The least energy (to within baselines.ENERGY_TIE_KWH) with at least one hand-over, its time searched
+    where that is defined (paper §5.3: both chillers should run)."""
     n, n_d = plant.n_chillers, reward.n_desired
     return baselines.EnergyOptimalController(plant, scenario, reward, handover=True,
                                              handover_search=0 < n_d < n <= 2 * n_d)

@@ -338,7 +338,7 @@ def test_the_hand_over_search_keeps_equal_run_time_unless_a_step_saves_more_than
         equal = baselines.EnergyOptimalController()
         equal.reset(seed)
         np.testing.assert_array_equal(searched.schedule, equal.schedule)
-        assert searched.planned_energy_kwh == equal.planned_energy_kwh
+        assert searched.planned_energy_kwh == pytest.approx(equal.planned_energy_kwh, abs=1e-9)
     searched = baselines.EnergyOptimalController(sim.plant_preset("realistic"), handover_search=True)
     searched.reset(10000)
     equal = baselines.EnergyOptimalController(sim.plant_preset("realistic"))
