@@ -13,6 +13,8 @@ Figures:
     env_batch1024_steps_per_s    building-steps/s of 1,024 buildings stepped together
     update_ms_<preset>           one learner.update() at batch 256, the sizes training uses
     update_ms_sac_sb3            one update of the sac_sb3 agent's learner (SAC at SB3's settings: 256 x 256)
+    update_ms_<preset>_w256      one update at the best-shot grid's width, two hidden layers of 256 (what a
+                                 grid point's update costs against the default's 64 x 64)
     train_steps_per_s_<agent>    env steps/s of hvac_hrl.train at the default profile's settings
                                  (hrl: LLA and HLA; dmpo: the flat agent), with learning running
 
@@ -87,12 +89,15 @@ def update_sizes(kind: str) -> tuple:
 
 def update_ms(kind: str, repeats: int, agent: str | None = None) -> list:
     """Milliseconds of one learner.update() at batch 256 with the default sizes (see update_sizes), or with
-    the learner overrides of the registered flat ``agent`` (its preset is ``kind``); each repeat is the
-    median of 60 updates."""
+    the learner overrides of the registered ``agent`` (its flat learner's or LLA's preset is ``kind``, or
+    its HLA's if ``kind`` is dmpo_discrete); each repeat is the median of 60 updates."""
     obs_dim, action_dim = update_sizes(kind)
-    overrides = hvac_hrl.HLA_LEARNER if kind == "dmpo_discrete" else {}                    # as the HLA
+    overrides = {}
     if agent is not None:
-        overrides = default_training(agent).learner_overrides
+        config = default_training(agent)
+        overrides = config.hla_learner_overrides if kind == "dmpo_discrete" else config.learner_overrides
+    if kind == "dmpo_discrete":
+        overrides = {**hvac_hrl.HLA_LEARNER, **overrides}                                    # as the HLA
     learner = agents.make_learner(kind, obs_dim, action_dim, seed=0, **overrides)
     rng = np.random.default_rng(0)
     obs = rng.normal(size=(2000, obs_dim))
@@ -142,6 +147,10 @@ FIGURES = {
     "update_ms_dmpo_discrete": (lambda r: update_ms("dmpo_discrete", r), "ms"),
     "update_ms_sac": (lambda r: update_ms("sac", r), "ms"),
     "update_ms_sac_sb3": (lambda r: update_ms("sac", r, agent="sac_sb3"), "ms"),
+    "update_ms_d4pg_w256": (lambda r: update_ms("d4pg", r, agent="d4pg_1per8_w256"), "ms"),
+    "update_ms_dmpo_w256": (lambda r: update_ms("dmpo", r, agent="dmpo_1per8_w256"), "ms"),
+    "update_ms_dmpo_discrete_w256": (lambda r: update_ms("dmpo_discrete", r, agent="hrl_1per8_w256"), "ms"),
+    "update_ms_sac_w256": (lambda r: update_ms("sac", r, agent="sac_1per8_w256"), "ms"),
     "train_steps_per_s_hrl": (lambda r: train_steps_per_s("hrl", r), "env steps/s"),
     "train_steps_per_s_dmpo": (lambda r: train_steps_per_s("dmpo", r), "env steps/s"),
 }

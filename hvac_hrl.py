@@ -989,7 +989,8 @@ def number_label(value: float) -> str:
 
 
 def _agent_help() -> str:
-    return "; ".join(f"{name}: {registry.spec(name).description}" for name in registry.learned_agents())
+    return "; ".join([f"{name}: {registry.spec(name).description}" for name in registry.learned_agents()
+                      if registry.spec(name).group != "grid"] + [registry.grid_help()])
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -1002,7 +1003,8 @@ def _parser() -> argparse.ArgumentParser:
                     "env steps), and saves it under the same name (registry.training_key), so a training of "
                     "other settings never replaces it and --out OUT/checkpoints hands it to "
                     "reproduce.py --out OUT.")
-    checks.add_once(parser, "--agent", choices=registry.learned_agents(), required=True, help=_agent_help())
+    checks.add_once(parser, "--agent", choices=registry.learned_agents(), required=True, metavar="AGENT",
+                    help=_agent_help())
     checks.add_once(parser, "--profile", choices=sorted(registry.PROFILES), default="default",
                     help=f"training budget of reproduce.py (default: default = {default.steps:,} env steps, "
                          f"{default.num_envs} buildings, {default.updates_per_step:g} updates per step, HLA "

@@ -44,8 +44,10 @@ MAX_TRAIN_SEEDS = 1000               # training seeds per agent: a typo guard (o
 # register(...) calls left out), with the facts of the agent's registry entry, its AgentConfig (the entry's
 # overrides in it), the sim configs, the seed and the budget (training_key). So a new or changed agent
 # retrains that agent alone. checks.py and files.py (range checks, file plumbing) change no number.
+# The top-level calls of the functions that only declare (a group, an agent, the grid's agents) are left out
+# too: a group shapes which agents a run trains, not how; an agent's facts are in its own key.
 TRAINING_CODE = ("sim.py", "agents.py", "registry.py", "hvac_hrl.py")
-TRAINING_CODE_SKIPS = ("register",)
+TRAINING_CODE_SKIPS = ("declare_group", "register", "register_grid")
 EPISODE_STEPS = sim.ScenarioConfig().episode_steps   # 144 five-minute steps (paper §5.2: 12 hours)
 
 
@@ -54,12 +56,25 @@ EPISODE_STEPS = sim.ScenarioConfig().episode_steps   # 144 five-minute steps (pa
 # ---------------------------------------------------------------------------
 # what kind of controller an agent is, in the order tables show them
 FAMILIES = ("fixed", "flat", "two-level")
-# The groups an entry joins (AgentSpec.group), declared here and nowhere else; reproduce.py's --agents takes
-# a group's name for all of its agents.
-GROUPS = {"main": "the agents of paper §5.1: every reproduce.py run trains them",
-          "ablation": "the variants of HRL the diagnosis of its short cycles trains: trained when --agents "
-                      "names them",
-          "other": "any other agent (the default of register): trained when --agents names it"}
+# The groups an entry joins (AgentSpec.group), declared here (declare_group) and nowhere else; reproduce.py's
+# --agents takes a group's name for all of its agents.
+GROUPS: dict = {}        # name -> what its agents are
+
+
+def declare_group(name: str, description: str) -> None:
+    """Add a group that ``register``'s ``group`` may name (its agents: ``learned_agents(name)``)."""
+    checks.check(isinstance(name, str) and name.isidentifier() and name != "all",
+                 f"declare_group: name must be an identifier other than 'all', got {name!r}")
+    GROUPS[name] = description
+
+
+declare_group("main", "the agents of paper §5.1: every reproduce.py run trains them")
+declare_group("ablation", "the variants of HRL the diagnosis of its short cycles trains: trained when "
+                          "--agents names them")
+declare_group("grid", "the best-shot grid: around each learner family, the settings that speed trimmed "
+                      "(updates per env step, network width), scored on validation scenarios; trained when "
+                      "--agents names them")
+declare_group("other", "any other agent (the default of register): trained when --agents names it")
 
 
 @dataclass(frozen=True)
@@ -534,3 +549,76 @@ register("hrl_goals12_updates4", label="HRL, goals 1-4 h, 4 HLA updates", color=
          description="(a + f) HRL with step goals 12, 24, 48 whose HLA updates 4 times a step, as the LLA "
                      "does",
          config={"step_goals": (12, 24, 48), "hla_updates_per_step": 4.0}, **HRL)
+
+
+# ---------------------------------------------------------------------------
+# The best-shot grid: each learner family at the settings that speed trimmed
+# ---------------------------------------------------------------------------
+# Our learners were sized for speed: one update per 8 env steps (4 per vector step of 32 buildings; ACME's
+# MPO and D4PG: samples per insert 32, i.e. one batch of 256 per 8 inserts; SB3's SAC: one per step) and
+# 64 x 64 networks (ACME: 512-512-256 critics, 256 x 3 policies). A grid point is a base agent with its
+# every learner's updates per step multiplied (x4: one update per 2 env steps, x8: one per env step; the
+# two levels keep their ratio) and its every network at a width of two hidden layers. Each point is scored
+# on the validation scenarios (reproduce.py --validation); the point a family scores best there is then
+# trained on more seeds and reported on the evaluation scenarios. (1/8 per env step, width 64) is the base
+# agent itself.
+GRID_UPDATES = {"1per8": 1.0, "1per2": 4.0, "1per1": 8.0}    # name -> factor on the base's updates
+GRID_WIDTHS = (64, 256)
+GRID_WORDS = {"1per8": "1 update per 8 steps", "1per2": "1 update per 2 steps", "1per1": "1 update per step"}
+
+
+def register_grid(bases: tuple, points: tuple) -> tuple:
+    """Register each grid point (updates, width) of each base agent: ``<base>_<updates>_w<width>``, group
+    "grid", the learned agent ``base`` with its updates per step multiplied by GRID_UPDATES[updates] (the
+    flat learner's, or the LLA's and the HLA's) and every network's two hidden layers ``width`` wide.
+    Returns the names."""
+    names = []
+    for base in bases:
+        entry = spec(base)
+        checks.check(entry.learned, f"register_grid: base must be a learned agent, got {base!r}")
+        for updates, width in points:
+            checks.check_choice("register_grid: updates", updates, tuple(GRID_UPDATES))
+            checks.check(width in GRID_WIDTHS, f"register_grid: width must be one of {GRID_WIDTHS}, "
+                                               f"got {width!r}")
+            factor, config = GRID_UPDATES[updates], entry.config_overrides
+            config["updates_per_step"] = factor * config.get("updates_per_step", UPDATES_PER_STEP)
+            widths = {"critic_hidden": (width, width), "policy_hidden": (width, width)}
+            levels = {"learner_overrides": {**dict(entry.learner_overrides), **widths}}
+            if entry.family == "two-level":
+                config["hla_updates_per_step"] = factor * config.get("hla_updates_per_step",
+                                                                     HLA_UPDATES_PER_STEP)
+                levels["hla_learner_overrides"] = {**dict(entry.hla_learner_overrides), **widths}
+            words = f"{GRID_WORDS[updates]}, width {width}"
+            names.append(register(f"{base}_{updates}_w{width}", entry.family, f"{entry.label}, {words}",
+                                  entry.color, f"{base} at {words} (two hidden layers; the best-shot grid)",
+                                  preset=entry.preset, hla_preset=entry.hla_preset, step_goal=entry.step_goal,
+                                  config=config, group="grid", compared_with=(base,), **levels).name)
+    return tuple(names)
+
+
+def grid_point(agent: str) -> tuple | None:
+    """(base, updates, width) of a point of the grid (register_grid), None for any other name."""
+    entry = REGISTRY.get(agent)
+    if entry is None or entry.group != "grid":
+        return None
+    base = entry.compared_with[0]
+    updates, width = agent[len(base) + 1:].rsplit("_w", 1)
+    return base, updates, int(width)
+
+
+def grid_help() -> str:
+    """The grid's points in one sentence, for a --help (listing each would bury the other agents)."""
+    bases = dict.fromkeys(spec(name).compared_with[0] for name in learned_agents("grid"))
+    return (f"the best-shot grid's {len(learned_agents('grid'))} points (group grid), named "
+            f"<base>_<updates>_w<width>: base {', '.join(bases)}; updates {', '.join(GRID_UPDATES)} (updates "
+            "per env step; the base's own is 1per8); width " + " or ".join(map(str, GRID_WIDTHS)) +
+            " (two hidden layers); registry.py's register_grid calls declare which")
+
+
+# The declared grid (docs/RESULTS.md, "The best-shot grid"): for every family (1/2, 64), (1, 64) and
+# (1/8, 256); for the flat family also (1/2, 256) and (1, 256). Cut from 3 x 2 at every family to fit
+# about 8 hours of 2 cores: an update at width 256 costs 2-4x one at 64 (bench.py, update_ms_*_w256), and
+# (1, 256) of a two-level agent would be ~10-20x a default training.
+register_grid(("dmpo", "sac", "d4pg", "marl", "hrl", "hrl_goals12_updates4"),
+              (("1per2", 64), ("1per1", 64), ("1per8", 256)))
+register_grid(("dmpo", "sac", "d4pg"), (("1per2", 256), ("1per1", 256)))

@@ -225,7 +225,12 @@ TINY = dict(num_envs=4, updates_per_step=1.0, hla_updates_per_step=1.0,
                                        min_replay=32))
 
 
-@pytest.mark.parametrize("agent", registry.learned_agents())
+# The grid's points are left out: they are their base agents at other widths and update counts, which TINY
+# sets for every agent (test_the_grid_changes_updates_and_width_alone checks they differ in nothing else).
+NOT_GRID = tuple(a for a in registry.learned_agents() if registry.spec(a).group != "grid")
+
+
+@pytest.mark.parametrize("agent", NOT_GRID)
 def test_training_smoke_run_and_checkpoint_round_trip(agent, tmp_path):
     config = hvac_hrl.default_config(agent, **TINY)
     controller, log = hvac_hrl.train(agent, 2 * 4 * 144, seed=0, config=config, progress=False)
@@ -352,7 +357,7 @@ def _config_the_cli_trains(monkeypatch, argv):
     return seen
 
 
-@pytest.mark.parametrize("agent", registry.learned_agents())
+@pytest.mark.parametrize("agent", NOT_GRID)
 def test_the_command_line_trains_the_default_profile_by_default(monkeypatch, tmp_path, agent):
     seen = _config_the_cli_trains(monkeypatch, ["--agent", agent, "--out", str(tmp_path)])
     expected = hvac_hrl.training_config(agent, "default", "main")
@@ -798,6 +803,39 @@ def test_an_out_of_someone_elses_files_is_refused_unless_forced(tmp_path, capsys
     assert (tmp_path / "thesis.tex").read_text() == "mine" and len(list(tmp_path.glob("*.npz"))) == 1
 
 
+def test_the_grid_changes_updates_and_width_alone():
+    """Each grid point trains as its base agent but for its updates per step (x1, x4, x8, both levels) and
+    its networks' width, in both parts of the profiles it is run at (the quick profile's own budget, a smoke
+    test's, is overridden by the point's as by every agent's own settings)."""
+    grid = registry.learned_agents("grid")
+    assert len(grid) == 24 and "hrl_goals12_updates4_1per1_w64" in grid and "sac_1per1_w256" in grid
+    for agent in grid:
+        entry = registry.spec(agent)
+        base, updates, width = registry.grid_point(agent)
+        assert entry.compared_with == (base,) and agent == f"{base}_{updates}_w{width}"
+        factor = registry.GRID_UPDATES[updates]
+        assert entry.training_facts() == registry.spec(base).training_facts()
+        for profile in ("default", "paper"):
+            for part in registry.PARTS:
+                (mine, steps), (theirs, base_steps) = (hvac_hrl.training_config(a, profile, part)
+                                                       for a in (agent, base))
+                wide = {"critic_hidden": (width, width), "policy_hidden": (width, width)}
+                two_level = entry.family == "two-level"
+                expected = dataclasses.replace(
+                    theirs, agent=agent, updates_per_step=factor * theirs.updates_per_step,
+                    hla_updates_per_step=(factor if two_level else 1.0) * theirs.hla_updates_per_step,
+                    learner_overrides={**theirs.learner_overrides, **wide},
+                    hla_learner_overrides={**theirs.hla_learner_overrides, **(wide if two_level else {})})
+                assert (mine, steps) == (expected, base_steps), (agent, profile, part)
+    assert hvac_hrl.training_config("marl_1per1_w64")[0].updates_per_step == 32.0      # 1 per env step
+    assert registry.grid_point("hrl_goals12_updates4_1per8_w256") == ("hrl_goals12_updates4", "1per8", 256)
+    assert registry.grid_point("hrl") is None and registry.grid_point("not_an_agent") is None
+    with pytest.raises(ValueError, match=r"width must be one of \(64, 256\), got 128"):
+        registry.register_grid(("dmpo",), (("1per2", 128),))
+    with pytest.raises(ValueError, match="register_grid: base must be a learned agent, got 'hbp'"):
+        registry.register_grid(("hbp",), (("1per2", 64),))
+
+
 def test_the_high_levels_flag_not_its_name_decides_step_goal_or_fixed_period(monkeypatch):
     monkeypatch.setattr(registry, "REGISTRY", dict(registry.REGISTRY))
     registry.register("hourly", "two-level", "Hourly", "#000000", preset="dmpo", hla_preset="dmpo_discrete")
@@ -828,6 +866,7 @@ def test_a_new_agent_retrains_itself_not_every_other(tmp_path):
     with open(tmp_path / "registry.py", "a") as f:
         f.write('\nregister("dmpo_wide", "flat", "Wide", "#000000", preset="dmpo", '
                 'learner_overrides={"critic_hidden": (99,)})\n')
+        f.write('\ndeclare_group("extras", "more")\nregister_grid(("hrl",), (("1per2", 256),))\n')
     assert code() == before
     with open(tmp_path / "hvac_hrl.py", "a") as f:
         f.write("\nHLA_LEARNER = {}\n")

@@ -77,11 +77,14 @@ def test_groups_are_declared_and_every_entry_is_in_one():
     assert {s.group for s in registry.REGISTRY.values()} <= set(registry.GROUPS)
     assert registry.learned_agents("main") == ("dmpo", "ddpg", "d4pg", "marl", "hrl")
     assert all(registry.spec(a).compared_with == ("marl", "hrl") for a in registry.learned_agents("ablation"))
-    with pytest.raises(ValueError, match=r"register: group must be one of \('main', 'ablation', 'other'\)"):
+    with pytest.raises(ValueError, match=r"register: group must be one of \('main', 'ablation', 'grid', "):
         registry.register("bad", "flat", "Bad", "#000000", preset="dmpo", group="extras")
     with pytest.raises(ValueError, match="register: compared_with must be a tuple of other agents' names"):
         registry.register("bad", "flat", "Bad", "#000000", preset="dmpo", compared_with="hrl")
     assert "bad" not in registry.REGISTRY
+    with pytest.raises(ValueError, match="declare_group: name must be an identifier other than 'all', got"):
+        registry.declare_group("all", "every agent")
+    assert "all" not in registry.GROUPS
 
 
 def test_the_public_boundary_names_the_bad_argument_and_the_allowed_values():
@@ -91,7 +94,7 @@ def test_the_public_boundary_names_the_bad_argument_and_the_allowed_values():
         hvac_hrl.training_config("hrl", part="middle")
     with pytest.raises(ValueError, match=r"agent must be one of \('dmpo', .*\), got 'nonsense'"):
         hvac_hrl.training_config("nonsense")
-    with pytest.raises(ValueError, match=r"group must be one of \('main', 'ablation', 'other'\), got 'non"):
+    with pytest.raises(ValueError, match=r"group must be one of \('main', 'ablation', 'grid', 'other'\)"):
         registry.learned_agents("nonsense")
     with pytest.raises(ValueError, match="config must be an AgentConfig .* got {'num_envs': 1}"):
         hvac_hrl.train("hrl", 144, config={"num_envs": 1})
