@@ -646,14 +646,12 @@ DEFAULT_BUDGET = registry.trained_steps(registry.PROFILES["default"].steps,
 def _budget_axes(results: results_json.Results, title: str):
     """(figure, axes) of a budget curve (Figs. 14-15); the axes hold the bracket [best found, upper bound] as
     a band and the best found as a line. (figure, None) with the axes off and a line saying so for a run
-    without snapshots."""
+    without a learned agent (so without a budget point)."""
     fig = Figure(figsize=(8, 5))
     ax = fig.subplots()
     if not results.budget:
         ax.set_axis_off()
-        ax.text(0.0, 0.5, f"{title}: no snapshots in this run: its profile saves none (registry.Profile."
-                          "snapshots;\npython reproduce.py --profile paper saves 100k, 200k, 400k and 700k "
-                          "of its 1M)", fontsize=10)
+        ax.text(0.0, 0.5, f"{title}: no learned agent in this run, so no training to draw", fontsize=10)
         return fig, None
     upper = results.limits.best_over_bound
     ax.axhspan(1.0, 1.0 / upper if upper else 1.0, color="grey", alpha=0.2,
@@ -681,13 +679,31 @@ def _budget_agents(results: results_json.Results):
         yield agent, points, words + (f", {ended or 'none'} to the end" if ended < max(counts) else "")
 
 
+GRID_MARKERS = {"1per8": "o", "1per2": "s", "1per1": "^"}    # Fig. 14: a grid point's updates per env step
+FRONT_STYLES = {"flat": "--", "two-level": ":"}               # Fig. 14: each family's front
+
+
+def _front(points: list) -> tuple:
+    """The upper-left front of (core-seconds, return) points: those that no cheaper point matches or beats,
+    as (x, y) arrays ascending in x."""
+    front = []
+    for x, y in sorted(points, key=lambda p: (p[0], -p[1])):
+        if not front or y > front[-1][1]:
+            front.append((x, y))
+    return tuple(np.array(v) for v in zip(*front)) if front else (np.array([]), np.array([]))
+
+
 def figure14(path: str, results: results_json.Results):
     """Fig. 14 (ours; issue 34's cost curve): the greedy agents' task return / best found on the evaluation
-    scenarios against the core-seconds their training took (log axis; each budget point's core_seconds: the
-    mean over training seeds of each snapshot's log wall_time_s, one process on one core), a line per agent
-    through its snapshots: mean and 95% interval over training seeds and episodes as a band, the range of the
-    seeds' core-seconds as horizontal bars; the bracket [best found, upper bound] as a band."""
+    (or validation) scenarios against the core-seconds their training took (log axis; each budget point's
+    core_seconds: the mean over training seeds of each snapshot's log wall_time_s, one process on one core),
+    a line per agent through its snapshots (a run without snapshots: one point per agent): mean and 95%
+    interval over training seeds and episodes as a band, the range of the seeds' core-seconds as horizontal
+    bars; the best-shot grid's points in their base agent's colour, the marker its updates per env step,
+    hollow at width 256; each family's front (the best return reached for at most that many core-seconds)
+    as a step line; the bracket [best found, upper bound] as a band."""
     fig, ax = _budget_axes(results, "Fig. 14 (ours): return against training core-seconds")
+    fronts = {}
     for agent, by_steps, seeds in _budget_agents(results):
         points = list(by_steps.values())
         seconds = np.array([p["core_seconds"]["mean"] for p in points])
@@ -695,14 +711,28 @@ def figure14(path: str, results: results_json.Results):
                            for p in points])
         spread = np.clip([seconds - ranges[:, 0], ranges[:, 1] - seconds], 0.0, None)   # (2, points)
         mean = np.array([p["over_best_found"]["mean"] for p in points])
-        ax.errorbar(seconds, mean, xerr=spread, fmt="o-", color=_color(agent), capsize=2, elinewidth=0.8,
-                    label=f"{_label(agent)} ({seeds})")
+        grid = registry.grid_point(agent)
+        marker = GRID_MARKERS[grid[1]] if grid else "o"
+        hollow = dict(markerfacecolor="white") if grid and grid[2] != 64 else {}
+        ax.errorbar(seconds, mean, xerr=spread, fmt=f"{marker}-", color=_color(agent), capsize=2,
+                    elinewidth=0.8, label=f"{_label(agent)} ({seeds})", **hollow)
         ax.fill_between(seconds, [p["over_best_found"]["ci_low"] for p in points],
                         [p["over_best_found"]["ci_high"] for p in points], color=_color(agent), alpha=0.2)
+        if agent in registry.REGISTRY:
+            fronts.setdefault(registry.spec(agent).family, []).extend(zip(seconds, mean))
     if ax is not None:
+        for family, style in FRONT_STYLES.items():
+            x, y = _front(fronts.get(family, []))
+            if len(x) > 1:
+                ax.step(x, y, where="post", linestyle=style, color="#333333", linewidth=1.2,
+                        label=f"{family} front")
         ax.set_xlabel("training core-seconds (s on one core, mean over training seeds; bars: their range; "
                       "log scale)")
-        ax.legend(fontsize=8)
+        many = len(ax.get_legend_handles_labels()[1]) > 10
+        ax.legend(fontsize=7 if many else 8, **(dict(loc="upper left", bbox_to_anchor=(1.01, 1.0))
+                                                 if many else {}))
+        if many:
+            fig.set_size_inches(13, 6)
     _save(fig, path)
 
 

@@ -334,13 +334,14 @@ def results_markdown(results: results_json.Results, timings: dict) -> str:
 def _budget_markdown(results: results_json.Results) -> list:
     """The budget curves' table (Results.budget, Figs. 14 and 15): each agent's return / best found at
     each snapshot's env steps, mean [95% interval over training seeds and episodes], and the core-seconds its
-    training took to get there (mean over training seeds); none for a run without snapshots."""
+    training took to get there (mean over training seeds); one column (the full trainings) for a run
+    without snapshots."""
     if not results.budget:
         return []
     steps = results.budget_steps()
     lines = ["", "## Return against the training budget (Figs. 14 and 15)", "",
-             "Task return / best found of each training's snapshots (the training of that many env steps, "
-             "evaluated greedily on the same scenarios), mean [95% interval over training seeds and "
+             "Task return / best found of each training and its snapshots (the training of that many env "
+             "steps, evaluated greedily on the same scenarios), mean [95% interval over training seeds and "
              "episodes], and after it the core-seconds that training took to get there (its log's wall time, "
              "one process on one core; mean over training seeds); the columns are the env steps really "
              "trained (whole rounds of episodes).", "",

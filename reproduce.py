@@ -1145,15 +1145,17 @@ def diverged_agents(runs: list, diverged: list) -> dict:
 
 def budget_curves(evals: dict, runs: list, best_found: float, core_seconds: dict, partial: list = ()) -> dict:
     """Results.budget, the points of the budget curves (Fig. 15 against env steps, Fig. 14 against
-    core-seconds; issues 36 and 34): for each agent whose main trainings saved snapshots (Run.snapshots),
-    {env steps trained (registry.trained_steps, as text): the steps asked for, the task return's summary over
-    training seeds and evaluation episodes (claims.summarise: mean and 95% stratified bootstrap interval), the
-    same over ``best_found``, each seed's mean, and the core-seconds each seed's training took to get there
-    (``core_seconds`` of its key, training_core_seconds) with their mean}, the full training's point last.
-    ``partial``: the snapshots of trainings that diverged (split_diverged), points too: a point's seeds are
-    those that got there. {} for a run whose profile names no snapshots."""
+    core-seconds; issues 36 and 34): for each agent, its main trainings' snapshots (Run.snapshots) and the
+    full trainings, {env steps trained (registry.trained_steps, as text): the steps asked for, the task
+    return's summary over training seeds and evaluation episodes (claims.summarise: mean and 95% stratified
+    bootstrap interval), the same over ``best_found``, each seed's mean, and the core-seconds each seed's
+    training took to get there (``core_seconds`` of its key, training_core_seconds) with their mean}, the
+    full training's point last. ``partial``: the snapshots of trainings that diverged (split_diverged),
+    points too: a point's seeds are those that got there. A run whose profile names no snapshots has one
+    point per agent, its full trainings' (what Fig. 14 sets against the others' core-seconds: the
+    best-shot grid's runs)."""
     points = {}
-    for run in [r for r in runs if r.part == "main" and r.snapshots] + snapshot_runs(runs) + list(partial):
+    for run in [r for r in runs if r.part == "main"] + snapshot_runs(runs) + list(partial):
         point = points.setdefault(run.agent, {}).setdefault(_trained_steps(run.steps, run.config), {})
         point[run.seed] = (run.steps, evals[run.key]["episodes"]["task_return"], core_seconds[run.key])
     curves = {}
@@ -1306,7 +1308,8 @@ def _print_summary(args, profile, results: results_json.Results, wall: dict, pat
 # The command line
 # ---------------------------------------------------------------------------
 def _agent_groups() -> str:
-    return ", ".join(registry.learned_agents()) + f"; or a group: {', '.join(registry.GROUPS)}, all"
+    names = [name for name in registry.learned_agents() if registry.spec(name).group != "grid"]
+    return (", ".join(names) + f"; {registry.grid_help()}; or a group: {', '.join(registry.GROUPS)}, all")
 
 
 def _parser() -> argparse.ArgumentParser:

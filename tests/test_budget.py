@@ -122,7 +122,9 @@ def test_a_saved_snapshot_is_not_trained_again_and_the_curve_has_each_point(budg
     assert (out / "checkpoints" / f"{budget_run['key']}.npz").stat().st_mtime_ns == budget_run["saved"]
     timings = json.loads((out / "timings.json").read_text())
     assert budget_run["key"] not in timings["trained_this_run"]
-    assert budget_run["short"].budget == {}                # a run of one budget: no curve
+    short = budget_run["short"]                            # a run of one budget: one point an agent
+    assert list(short.budget) == ["dmpo"] and list(short.budget["dmpo"]) == [str(SNAPSHOT)]
+    assert short.budget["dmpo"][str(SNAPSHOT)]["task_return"] == short.stats("dmpo", "task_return")
     curve = results.budget["dmpo"]
     full = registry.trained_steps(registry.PROFILES["quick"].steps, registry.PROFILES["quick"].num_envs)
     assert list(curve) == [str(SNAPSHOT), str(full)]
@@ -238,9 +240,14 @@ def test_the_run_draws_figs_14_and_15_into_its_folder(budget_run):
 
 
 @pytest.mark.parametrize("draw", [figures.figure14, figures.figure15])
-def test_a_budget_figure_of_a_run_without_snapshots_says_so(budget_run, monkeypatch, draw):
-    seen = _drawn(monkeypatch, draw, budget_run["short"])
-    assert "no snapshots in this run" in seen["texts"] and seen["x"] == []
+def test_a_budget_figure_of_a_run_of_one_budget_draws_its_point_and_of_none_says_so(budget_run, monkeypatch,
+                                                                                    draw):
+    short = budget_run["short"]
+    point = short.budget["dmpo"][str(SNAPSHOT)]
+    seen = _drawn(monkeypatch, draw, short)
+    assert [point["core_seconds"]["mean"] if draw is figures.figure14 else SNAPSHOT] in seen["x"]
+    seen = _drawn(monkeypatch, draw, dataclasses.replace(short, budget={}))
+    assert "no learned agent in this run" in seen["texts"] and seen["x"] == []
 
 
 def test_results_without_a_budget_object_are_refused(budget_run, tmp_path):
@@ -301,3 +308,25 @@ def test_fig3_sets_its_y_range_by_the_last_80_percent_of_training(monkeypatch):
     assert high - low < 1.2 * (max(later) - min(later))            # and they fill them
     assert low > -10_000.0                                          # the first episodes leave them
     assert "the last 80% of training; earlier episodes may lie below" in seen["ylabel"]
+
+
+def test_the_front_keeps_the_points_no_cheaper_one_matches():
+    x, y = figures._front([(3.0, 0.6), (1.0, 0.5), (2.0, 0.4), (3.0, 0.7), (4.0, 0.7)])
+    assert x.tolist() == [1.0, 3.0] and y.tolist() == [0.5, 0.7]
+    assert [a.size for a in figures._front([])] == [0, 0]
+
+
+def test_fig14_marks_the_grid_points_and_draws_each_familys_front(budget_run, monkeypatch):
+    curve = budget_run["results"].budget["dmpo"]
+    dearer = copy.deepcopy(curve)
+    for point in dearer.values():                       # a grid point: 10x the seconds, 0.1 more return
+        point["core_seconds"] = {k: (np.array(v) * 10).tolist() if k == "per_seed" else v * 10
+                                 for k, v in point["core_seconds"].items()}
+        point["over_best_found"] = {k: v + 0.1 for k, v in point["over_best_found"].items()}
+    results = dataclasses.replace(budget_run["results"], budget={"dmpo": curve, "dmpo_1per1_w256": dearer})
+    seen = _drawn(monkeypatch, figures.figure14, results)
+    assert "DMPO, 1 update per step, width 256 (1 seed)" in seen["texts"] and "flat front" in seen["texts"]
+    assert "two-level front" not in seen["texts"]                       # no two-level agent in this run
+    points = sorted((p["core_seconds"]["mean"], p["over_best_found"]["mean"])
+                    for c in (curve, dearer) for p in c.values())
+    assert figures._front(points)[0].tolist() in seen["x"]
