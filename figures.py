@@ -680,7 +680,7 @@ def _budget_agents(results: results_json.Results):
 
 
 GRID_MARKERS = {"1per8": "o", "1per2": "s", "1per1": "^"}    # Fig. 14: a grid point's updates per env step
-FRONT_STYLES = {"flat": "--", "two-level": ":"}               # Fig. 14: each family's front
+FRONT_STYLES = {"flat": "-.", "two-level": ":"}               # Fig. 14: each family's front
 
 
 def _front(points: list) -> tuple:
@@ -698,10 +698,10 @@ def figure14(path: str, results: results_json.Results):
     (or validation) scenarios against the core-seconds their training took (log axis; each budget point's
     core_seconds: the mean over training seeds of each snapshot's log wall_time_s, one process on one core),
     a line per agent through its snapshots (a run without snapshots: one point per agent): mean and 95%
-    interval over training seeds and episodes as a band, the range of the seeds' core-seconds as horizontal
-    bars; the best-shot grid's points in their base agent's colour, the marker its updates per env step,
-    hollow at width 256; each family's front (the best return reached for at most that many core-seconds)
-    as a step line; the bracket [best found, upper bound] as a band."""
+    interval over training seeds and episodes as a band (a lone point's as a vertical bar), the range of the
+    seeds' core-seconds as horizontal bars; the best-shot grid's points in their base agent's colour, the
+    marker its updates per env step, hollow at width 256; each family's front (the best return reached for
+    at most that many core-seconds) as a step line; the bracket [best found, upper bound] as a band."""
     fig, ax = _budget_axes(results, "Fig. 14 (ours): return against training core-seconds")
     fronts = {}
     for agent, by_steps, seeds in _budget_agents(results):
@@ -711,13 +711,15 @@ def figure14(path: str, results: results_json.Results):
                            for p in points])
         spread = np.clip([seconds - ranges[:, 0], ranges[:, 1] - seconds], 0.0, None)   # (2, points)
         mean = np.array([p["over_best_found"]["mean"] for p in points])
+        low, high = (np.array([p["over_best_found"][k] for p in points]) for k in ("ci_low", "ci_high"))
+        single = dict(yerr=np.clip([mean - low, high - mean], 0.0, None)) if len(points) == 1 else {}
         grid = registry.grid_point(agent)
         marker = GRID_MARKERS[grid[1]] if grid else "o"
         hollow = dict(markerfacecolor="white") if grid and grid[2] != 64 else {}
         ax.errorbar(seconds, mean, xerr=spread, fmt=f"{marker}-", color=_color(agent), capsize=2,
-                    elinewidth=0.8, label=f"{_label(agent)} ({seeds})", **hollow)
-        ax.fill_between(seconds, [p["over_best_found"]["ci_low"] for p in points],
-                        [p["over_best_found"]["ci_high"] for p in points], color=_color(agent), alpha=0.2)
+                    elinewidth=0.8, label=f"{_label(agent)} ({seeds})", **hollow, **single)
+        if not single:                      # a line's interval as a band, a lone point's as its bar
+            ax.fill_between(seconds, low, high, color=_color(agent), alpha=0.2)
         if agent in registry.REGISTRY:
             fronts.setdefault(registry.spec(agent).family, []).extend(zip(seconds, mean))
     if ax is not None:
@@ -728,11 +730,13 @@ def figure14(path: str, results: results_json.Results):
                         label=f"{family} front")
         ax.set_xlabel("training core-seconds (s on one core, mean over training seeds; bars: their range; "
                       "log scale)")
-        many = len(ax.get_legend_handles_labels()[1]) > 10
-        ax.legend(fontsize=7 if many else 8, **(dict(loc="upper left", bbox_to_anchor=(1.01, 1.0))
-                                                 if many else {}))
-        if many:
-            fig.set_size_inches(13, 6)
+        if len(ax.get_legend_handles_labels()[1]) <= 10:
+            ax.legend(fontsize=8)
+        else:                                   # the grid's: beside the axes, in a wider figure
+            fig.set_size_inches(14, 6.5)
+            fig.legend(*ax.get_legend_handles_labels(), loc="center right", fontsize=7)
+            fig.tight_layout(rect=(0.0, 0.0, 0.6, 1.0))
+            return _save(fig, path, layout=False)
     _save(fig, path)
 
 

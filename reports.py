@@ -11,6 +11,8 @@ no controller can pass (optimum.return_upper_bound). The optimum lies between th
 """
 from __future__ import annotations
 
+import fractions
+
 import numpy as np
 
 import claims
@@ -324,7 +326,7 @@ def results_markdown(results: results_json.Results, timings: dict) -> str:
     lines += [_row(results, agent) for agent in registry.display_order() if results.has(agent)]
     lines += _diverged_markdown(results.diverged) + _references_markdown(results.limits)
     lines += _intervals_markdown(results) + ablation_markdown(results)
-    lines += _budget_markdown(results) + _limited_markdown(results)
+    lines += _budget_markdown(results) + _grid_markdown(results) + _limited_markdown(results)
     lines += _claims_markdown(results.claims, results.profile_name, results.profile)
     lines += _budget_claims_markdown(results)
     lines += _studies_markdown(results.reward_studies, results.reward)
@@ -355,6 +357,48 @@ def _budget_markdown(results: results_json.Results) -> list:
                  + (f" ({len(c['per_seed'])} of {most} seeds)" if len(c["per_seed"]) < most else "")
                  for c in cells]
         lines.append(f"| {registry.label(agent)} | " + " | ".join(shown) + " |")
+    return lines
+
+
+def grid_choice(results: results_json.Results) -> dict:
+    """{base agent: (its points, itself first then its grid points in registration order, each (agent, its
+    full training's budget point)), the agent of the highest mean return / best found among them} for each
+    base agent of the best-shot grid (registry.register_grid) with a point in this run: what a --validation
+    run chooses (issue 34: settings are chosen on validation scenarios, then reported on evaluation ones)."""
+    bases = {}
+    for agent in registry.learned_agents():
+        grid = registry.grid_point(agent)
+        if grid and results.budget_points(agent):
+            bases.setdefault(grid[0], [grid[0]]).append(agent)
+    out = {}
+    for base, named in bases.items():
+        points = [(a, list(results.budget_points(a).values())[-1]) for a in named if results.budget_points(a)]
+        out[base] = (points, max(points, key=lambda p: p[1]["over_best_found"]["mean"])[0])
+    return out
+
+
+def _grid_markdown(results: results_json.Results) -> list:
+    """The best-shot grid's table (grid_choice): each base agent's settings, return / best found and
+    core-seconds, the highest marked; none for a run without a grid point."""
+    choice = grid_choice(results)
+    if not choice:
+        return []
+    scenarios = VALIDATION_WORDS if results.validation else "evaluation scenarios (not for choosing)"
+    per_env_step = lambda updates: str(fractions.Fraction(
+        registry.GRID_UPDATES[updates] * registry.UPDATES_PER_STEP / registry.PROFILES["default"].num_envs))
+    lines = ["", "## The best-shot grid", "",
+             f"Each grid point's full training on the {scenarios}: return / best found, mean [95% interval "
+             "over training seeds and episodes], and the core-seconds of one training (mean over seeds); "
+             "**bold**: the highest mean of its base agent's settings.", "",
+             "| base agent | updates per env step | width | return / best found | core-seconds | seeds |",
+             "|---|---|---|---|---|---|"]
+    for base, (points, best) in choice.items():
+        for agent, point in points:
+            _, updates, width = registry.grid_point(agent) or (base, "1per8", 64)
+            shown = _interval(point["over_best_found"], "{:.2f}")
+            lines.append(f"| {_label(base)} | {per_env_step(updates)} | {width} | "
+                         f"{f'**{shown}**' if agent == best else shown} | "
+                         f"{point['core_seconds']['mean']:,.0f} | {len(point['per_seed'])} |")
     return lines
 
 

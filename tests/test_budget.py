@@ -17,6 +17,7 @@ import figures
 import files
 import hvac_hrl
 import registry
+import reports
 import reproduce
 
 # DMPO alone, one training seed, two evaluation episodes: the smallest run of the quick profile
@@ -330,3 +331,24 @@ def test_fig14_marks_the_grid_points_and_draws_each_familys_front(budget_run, mo
     points = sorted((p["core_seconds"]["mean"], p["over_best_found"]["mean"])
                     for c in (curve, dearer) for p in c.values())
     assert figures._front(points)[0].tolist() in seen["x"]
+
+
+def test_the_grid_table_marks_each_base_agents_best_setting(budget_run):
+    results = budget_run["results"]
+    assert reports.grid_choice(results) == {} and "The best-shot grid" not in reports._grid_markdown(results)
+    curve = results.budget["dmpo"]
+    better = copy.deepcopy(curve)
+    for point in better.values():
+        point["over_best_found"] = {k: v + 0.1 for k, v in point["over_best_found"].items()}
+    grid = dataclasses.replace(results, budget={"dmpo": curve, "dmpo_1per1_w256": better,
+                                                "dmpo_1per2_w64": copy.deepcopy(curve)}, validation=True)
+    (points, best), = reports.grid_choice(grid).values()
+    assert [a for a, _ in points] == ["dmpo", "dmpo_1per2_w64", "dmpo_1per1_w256"]
+    assert best == "dmpo_1per1_w256"
+    table = "\n".join(reports._grid_markdown(grid))
+    last = list(better.values())[-1]
+    assert "validation scenarios, not for reporting" in table
+    assert f"| DMPO | 1 | 256 | **{reports._interval(last['over_best_found'], '{:.2f}')}** |" in table
+    assert "| DMPO | 1/8 | 64 | " in table and "| DMPO | 1/2 | 64 | " in table
+    evaluated = "\n".join(reports._grid_markdown(dataclasses.replace(grid, validation=False)))
+    assert "evaluation scenarios (not for choosing)" in evaluated
