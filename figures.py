@@ -651,7 +651,8 @@ def _budget_axes(results: results_json.Results, title: str):
     ax = fig.subplots()
     if not results.budget:
         ax.set_axis_off()
-        ax.text(0.0, 0.5, f"{title}: no learned agent in this run, so no training to draw", fontsize=10)
+        ax.text(0.0, 0.5, f"{title}: no budget point in this run's results (no learned agent, or\nresults "
+                          "written by older code, which kept none for a run without snapshots)", fontsize=10)
         return fig, None
     upper = results.limits.best_over_bound
     ax.axhspan(1.0, 1.0 / upper if upper else 1.0, color="grey", alpha=0.2,
@@ -679,7 +680,7 @@ def _budget_agents(results: results_json.Results):
         yield agent, points, words + (f", {ended or 'none'} to the end" if ended < max(counts) else "")
 
 
-GRID_MARKERS = {"1per8": "o", "1per2": "s", "1per1": "^"}    # Fig. 14: a grid point's updates per env step
+GRID_MARKERS = {1: "o", 4: "s", 8: "^"}       # Fig. 14: a grid point's marker by its updates factor
 FRONT_STYLES = {"flat": "-.", "two-level": ":"}               # Fig. 14: each family's front
 
 
@@ -710,18 +711,10 @@ def figure14(path: str, results: results_json.Results):
         ranges = np.array([[min(p["core_seconds"]["per_seed"]), max(p["core_seconds"]["per_seed"])]
                            for p in points])
         spread = np.clip([seconds - ranges[:, 0], ranges[:, 1] - seconds], 0.0, None)   # (2, points)
-        mean = np.array([p["over_best_found"]["mean"] for p in points])
-        low, high = (np.array([p["over_best_found"][k] for p in points]) for k in ("ci_low", "ci_high"))
-        single = dict(yerr=np.clip([mean - low, high - mean], 0.0, None)) if len(points) == 1 else {}
-        grid = registry.grid_point(agent)
-        marker = GRID_MARKERS[grid[1]] if grid else "o"
-        hollow = dict(markerfacecolor="white") if grid and grid[2] != 64 else {}
-        ax.errorbar(seconds, mean, xerr=spread, fmt=f"{marker}-", color=_color(agent), capsize=2,
-                    elinewidth=0.8, label=f"{_label(agent)} ({seeds})", **hollow, **single)
-        if not single:                      # a line's interval as a band, a lone point's as its bar
-            ax.fill_between(seconds, low, high, color=_color(agent), alpha=0.2)
+        _budget_line(ax, agent, seconds, points, seeds, xerr=spread)
         if agent in registry.REGISTRY:
-            fronts.setdefault(registry.spec(agent).family, []).extend(zip(seconds, mean))
+            fronts.setdefault(registry.spec(agent).family, []).extend(
+                zip(seconds, [p["over_best_found"]["mean"] for p in points]))
     if ax is not None:
         for family, style in FRONT_STYLES.items():
             x, y = _front(fronts.get(family, []))
@@ -730,14 +723,36 @@ def figure14(path: str, results: results_json.Results):
                         label=f"{family} front")
         ax.set_xlabel("training core-seconds (s on one core, mean over training seeds; bars: their range; "
                       "log scale)")
-        if len(ax.get_legend_handles_labels()[1]) <= 10:
-            ax.legend(fontsize=8)
-        else:                                   # the grid's: beside the axes, in a wider figure
-            fig.set_size_inches(14, 6.5)
-            fig.legend(*ax.get_legend_handles_labels(), loc="center right", fontsize=7)
-            fig.tight_layout(rect=(0.0, 0.0, 0.6, 1.0))
-            return _save(fig, path, layout=False)
+        return _budget_legend(fig, ax, path)
     _save(fig, path)
+
+
+def _budget_line(ax, agent: str, x, points: list, seeds: str, **bars):
+    """One agent of a budget figure: its points' mean return / best found at ``x``, through a line with the
+    95% interval as a band (a lone point's as a vertical bar); a grid point's marker by its updates factor,
+    hollow at width 256; ``bars``: errorbar's xerr."""
+    mean, low, high = (np.array([p["over_best_found"][k] for p in points])
+                       for k in ("mean", "ci_low", "ci_high"))
+    lone = dict(yerr=np.clip([mean - low, high - mean], 0.0, None)) if len(points) == 1 else {}
+    grid = registry.grid_point(agent)
+    hollow = dict(markerfacecolor="white") if grid and grid[2] != 64 else {}
+    ax.errorbar(x, mean, fmt=f"{GRID_MARKERS[grid[1]] if grid else 'o'}-", color=_color(agent), capsize=2,
+                elinewidth=0.8, label=f"{_label(agent)} ({seeds})", **hollow, **lone, **bars)
+    if not lone:
+        ax.fill_between(x, low, high, color=_color(agent), alpha=0.2)
+
+
+def _budget_legend(fig, ax, path: str):
+    """Save a budget figure with its legend: in the axes, or beside them in a wider figure when the
+    best-shot grid's many agents are drawn (two columns past 24)."""
+    labels = len(ax.get_legend_handles_labels()[1])
+    if labels <= 10:
+        ax.legend(fontsize=8)
+        return _save(fig, path)
+    fig.set_size_inches(14 if labels <= 24 else 18, 6.5)
+    fig.legend(*ax.get_legend_handles_labels(), loc="center right", fontsize=7, ncol=1 if labels <= 24 else 2)
+    fig.tight_layout(rect=(0.0, 0.0, 0.6, 1.0))
+    _save(fig, path, layout=False)
 
 
 def figure15(path: str, results: results_json.Results):
@@ -746,18 +761,17 @@ def figure15(path: str, results: results_json.Results):
     training's snapshots (Results.budget): mean and 95% interval over training seeds and episodes, the
     bracket [best found, upper bound] as a band, the default profile's budget marked."""
     fig, ax = _budget_axes(results, "Fig. 15 (ours): return against training env steps")
+    steps = [DEFAULT_BUDGET]
     for agent, by_steps, seeds in _budget_agents(results):
-        steps, points = np.array(list(by_steps)), list(by_steps.values())
-        ax.plot(steps, [p["over_best_found"]["mean"] for p in points], "o-", color=_color(agent),
-                label=f"{_label(agent)} ({seeds})")
-        ax.fill_between(steps, [p["over_best_found"]["ci_low"] for p in points],
-                        [p["over_best_found"]["ci_high"] for p in points], color=_color(agent), alpha=0.2)
+        _budget_line(ax, agent, np.array(list(by_steps), dtype=float), list(by_steps.values()), seeds)
+        steps += list(by_steps)
     if ax is not None:
+        ax.set_xlim(min(steps) / 1.5, max(steps) * 1.5)     # set: one budget alone leaves it no width
         ax.axvline(DEFAULT_BUDGET, color="grey", linestyle=":", linewidth=1)
         ax.text(DEFAULT_BUDGET, ax.get_ylim()[0], f" default profile, {DEFAULT_BUDGET:,} steps", color="grey",
                 fontsize=8, va="bottom", rotation=90)
         ax.set_xlabel(f"env steps trained ({STEP_MIN:g}-minute building-steps, log scale)")
-        ax.legend(fontsize=8)
+        return _budget_legend(fig, ax, path)
     _save(fig, path)
 
 

@@ -33,6 +33,7 @@ LIMITED_STEPS = 28 * 24 * 12         # paper §5.5: 28 simulated days of 5-minut
 # Bounds that catch typos before any work (the same for the profiles, AgentConfig and the command lines):
 MAX_UPDATES_PER_STEP = 1024.0        # learner updates per vector step: 256 x the default profile's 4 (a
                                      # DMPO update takes a few ms: 1,024 are seconds a step)
+MAX_UPDATES_FACTOR = 64.0            # AgentSpec.updates_factor: a typo guard (the grid's largest is 8)
 MAX_STEPS = 100_000_000              # env steps per training: 100 x the paper's 1M (Fig. 3),
                                      # ~14 h of one core
 MAX_ENVS = 1024                      # buildings side by side: bench.py's largest batch (the env and replay
@@ -99,6 +100,8 @@ class AgentSpec:
                    diagnosis) or "other" (the default: trained when --agents names it)
     compared_with  the agents whose task return this one's is compared with, P(it > each), in the run's
                    results (the paper's own comparisons are claims.RETURN_PAIRS)
+    updates_factor what its every learner's updates per step are multiplied by, after the profile's and
+                   its own config's (1: as set; the best-shot grid's points: 4 and 8)
     make           fixed only: callable(plant, scenario, reward) -> a controller
     order          its registration index (set by ``register``)
     The dict-like fields are stored as sorted tuples of pairs, so an AgentSpec is hashable (``dict()`` of one
@@ -122,6 +125,7 @@ class AgentSpec:
     compared_with: tuple = ()
     make: object = None
     order: int = 0
+    updates_factor: float = 1.0
 
     @property
     def learned(self) -> bool:
@@ -160,7 +164,7 @@ def register(name: str, family: str, label: str, color: str, description: str = 
              learner_overrides: dict | None = None, hla_learner_overrides: dict | None = None,
              measured_s: dict | None = None,
              display: float | None = None, group: str = "other", compared_with: tuple = (),
-             make=None) -> AgentSpec:
+             make=None, updates_factor: float = 1.0) -> AgentSpec:
     """Add an agent to :data:`REGISTRY` (the fields: :class:`AgentSpec`); every value is checked, the
     LearnerConfig overrides by building the learner's config, so a bad entry raises ValueError here, not in
     training (its AgentConfig overrides are checked by AgentConfig, when ``hvac_hrl.training_config``
@@ -180,12 +184,14 @@ def register(name: str, family: str, label: str, color: str, description: str = 
     checks.check(isinstance(compared_with, (tuple, list)) and all(isinstance(a, str) and a != name
                                                                    for a in compared_with),
                  f"register: compared_with must be a tuple of other agents' names, got {compared_with!r}")
+    checks.check(checks.is_real(updates_factor) and 0 < updates_factor <= MAX_UPDATES_FACTOR,
+                 f"register: updates_factor must be in (0, {MAX_UPDATES_FACTOR:g}], got {updates_factor!r}")
     entry = AgentSpec(name, family, label, color, description, preset, hla_preset, bool(step_goal),
                       _pairs(config, "config"),
                       _pairs(learner_overrides, "learner_overrides"),
                       _pairs(hla_learner_overrides, "hla_learner_overrides"),
                       _pairs(measured_s, "measured_s"), display, group, tuple(compared_with), make,
-                      REGISTRY[name].order if name in REGISTRY else len(REGISTRY))
+                      REGISTRY[name].order if name in REGISTRY else len(REGISTRY), float(updates_factor))
     try:
         for what, preset_ in entry.learner_presets().items():   # with the default profile's in place
             overrides = {**PROFILES["default"].learner, **dict(getattr(entry, what))}
@@ -347,7 +353,8 @@ def training_settings(agent: str, profile: str | Profile = "default", part: str 
                        its budget) < the agent's (AgentSpec.learner_overrides, hla_learner_overrides:
                        what makes a variant what it is, under every profile);
         AgentConfig:   its defaults < the profile's budget (buildings, updates per step) < the agent's
-                       (AgentSpec.config).
+                       (AgentSpec.config); then the updates per step (the HLA's too) times the agent's
+                       AgentSpec.updates_factor.
 
     Args:
         agent: a learned agent of REGISTRY (learned_agents()).
@@ -368,6 +375,11 @@ def training_settings(agent: str, profile: str | Profile = "default", part: str 
     fields_ = dict(agent=agent, **{**budget, **entry.config_overrides},
                    learner_overrides={**learner_overrides, **dict(entry.learner_overrides)},
                    hla_learner_overrides={**learner_overrides, **dict(entry.hla_learner_overrides)})
+    if entry.updates_factor != 1.0:                      # the grid's points: x4, x8 of whatever is set
+        scaled = ("updates_per_step", "hla_updates_per_step") if entry.family == "two-level" else \
+            ("updates_per_step",)
+        for name in scaled:
+            fields_[name] *= entry.updates_factor
     return fields_, steps
 
 
@@ -557,68 +569,62 @@ register("hrl_goals12_updates4", label="HRL, goals 1-4 h, 4 HLA updates", color=
 # Our learners were sized for speed: one update per 8 env steps (4 per vector step of 32 buildings; ACME's
 # MPO and D4PG: samples per insert 32, i.e. one batch of 256 per 8 inserts; SB3's SAC: one per step) and
 # 64 x 64 networks (ACME: 512-512-256 critics, 256 x 3 policies). A grid point is a base agent with its
-# every learner's updates per step multiplied (x4: one update per 2 env steps, x8: one per env step; the
-# two levels keep their ratio) and its every network at a width of two hidden layers. Each point is scored
-# on the validation scenarios (reproduce.py --validation); the point a family scores best there is then
-# trained on more seeds and reported on the evaluation scenarios. (1/8 per env step, width 64) is the base
-# agent itself.
-GRID_UPDATES = {"1per8": 1.0, "1per2": 4.0, "1per1": 8.0}    # name -> factor on the base's updates
+# every learner's updates per step multiplied (AgentSpec.updates_factor: x4, one update per 2 env steps at
+# the default and paper profiles' 32 buildings; x8, one per env step; the two levels keep their ratio; the
+# limited part's and the quick profile's updates are multiplied alike) and every network's two hidden
+# layers 64 or 256 wide. Each point is scored on the validation scenarios (reproduce.py --validation); the
+# point a family scores best there is then trained on more seeds and reported on the evaluation scenarios.
+# (x1, width 64) is the base agent itself.
+GRID_FACTORS = (1, 4, 8)
 GRID_WIDTHS = (64, 256)
-GRID_WORDS = {"1per8": "1 update per 8 steps", "1per2": "1 update per 2 steps", "1per1": "1 update per step"}
 
 
 def register_grid(bases: tuple, points: tuple) -> tuple:
-    """Register each grid point (updates, width) of each base agent: ``<base>_<updates>_w<width>``, group
-    "grid", the learned agent ``base`` with its updates per step multiplied by GRID_UPDATES[updates] (the
-    flat learner's, or the LLA's and the HLA's) and every network's two hidden layers ``width`` wide.
-    Returns the names."""
+    """Register each grid point (factor, width) of each base agent: ``<base>_x<factor>_w<width>``, group
+    "grid", the learned agent ``base`` with its updates per step multiplied by ``factor`` (GRID_FACTORS; the
+    flat learner's, or the LLA's and the HLA's) and every network's two hidden layers ``width`` wide
+    (GRID_WIDTHS). Returns the names."""
     names = []
     for base in bases:
         entry = spec(base)
         checks.check(entry.learned, f"register_grid: base must be a learned agent, got {base!r}")
-        for updates, width in points:
-            checks.check_choice("register_grid: updates", updates, tuple(GRID_UPDATES))
-            checks.check(width in GRID_WIDTHS, f"register_grid: width must be one of {GRID_WIDTHS}, "
-                                               f"got {width!r}")
-            factor, config = GRID_UPDATES[updates], entry.config_overrides
-            config["updates_per_step"] = factor * config.get("updates_per_step", UPDATES_PER_STEP)
+        for factor, width in points:
+            checks.check(factor in GRID_FACTORS and width in GRID_WIDTHS and (factor, width) != (1, 64),
+                         f"register_grid: a point must be (factor in {GRID_FACTORS}, width in "
+                         f"{GRID_WIDTHS}), not (1, 64) (the base itself), got {(factor, width)!r}")
             widths = {"critic_hidden": (width, width), "policy_hidden": (width, width)}
             levels = {"learner_overrides": {**dict(entry.learner_overrides), **widths}}
             if entry.family == "two-level":
-                config["hla_updates_per_step"] = factor * config.get("hla_updates_per_step",
-                                                                     HLA_UPDATES_PER_STEP)
                 levels["hla_learner_overrides"] = {**dict(entry.hla_learner_overrides), **widths}
-            words = f"{GRID_WORDS[updates]}, width {width}"
-            names.append(register(f"{base}_{updates}_w{width}", entry.family, f"{entry.label}, {words}",
-                                  entry.color, f"{base} at {words} (two hidden layers; the best-shot grid)",
-                                  preset=entry.preset, hla_preset=entry.hla_preset, step_goal=entry.step_goal,
-                                  config=config, group="grid", compared_with=(base,), **levels).name)
+            words = f"{factor}x updates, width {width}"
+            names.append(register(f"{base}_x{factor}_w{width}", entry.family, f"{entry.label}, {words}",
+                                  entry.color, f"{base} at {words} (the best-shot grid)", preset=entry.preset,
+                                  hla_preset=entry.hla_preset, step_goal=entry.step_goal,
+                                  config=entry.config_overrides, group="grid", compared_with=(base,),
+                                  updates_factor=factor, **levels).name)
     return tuple(names)
 
 
 def grid_point(agent: str) -> tuple | None:
-    """(base, updates, width) of a point of the grid (register_grid), None for any other name."""
+    """(base, updates factor, width) of a point of the grid (register_grid), None for any other name."""
     entry = REGISTRY.get(agent)
     if entry is None or entry.group != "grid":
         return None
-    base = entry.compared_with[0]
-    updates, width = agent[len(base) + 1:].rsplit("_w", 1)
-    return base, updates, int(width)
+    width = dict(entry.learner_overrides)["critic_hidden"][0]
+    return entry.compared_with[0], int(entry.updates_factor), int(width)
 
 
 def grid_help() -> str:
     """The grid's points in one sentence, for a --help (listing each would bury the other agents)."""
     bases = dict.fromkeys(spec(name).compared_with[0] for name in learned_agents("grid"))
     return (f"the best-shot grid's {len(learned_agents('grid'))} points (group grid), named "
-            f"<base>_<updates>_w<width>: base {', '.join(bases)}; updates {', '.join(GRID_UPDATES)} (updates "
-            "per env step; the base's own is 1per8); width " + " or ".join(map(str, GRID_WIDTHS)) +
-            " (two hidden layers); registry.py's register_grid calls declare which")
+            f"<base>_x<factor>_w<width>: base {', '.join(bases)}; its updates per step times 4 or 8, or 1; "
+            "two hidden layers of 64 or 256; registry.py's register_grid calls declare which")
 
 
-# The declared grid (docs/RESULTS.md, "The best-shot grid"): for every family (1/2, 64), (1, 64) and
-# (1/8, 256); for the flat family also (1/2, 256) and (1, 256). Cut from 3 x 2 at every family to fit
-# about 8 hours of 2 cores: an update at width 256 costs 2-4x one at 64 (bench.py, update_ms_*_w256), and
-# (1, 256) of a two-level agent would be ~10-20x a default training.
-register_grid(("dmpo", "sac", "d4pg", "marl", "hrl", "hrl_goals12_updates4"),
-              (("1per2", 64), ("1per1", 64), ("1per8", 256)))
-register_grid(("dmpo", "sac", "d4pg"), (("1per2", 256), ("1per1", 256)))
+# The declared grid (docs/RESULTS.md, "The best-shot grid"): for every family (x4, 64), (x8, 64) and
+# (x1, 256); for the flat family also (x4, 256) and (x8, 256). Cut from 3 x 2 at every family to fit about 8
+# hours of 2 cores: an update at width 256 costs 2-4x one at 64 (bench.py, update_ms_*_w256), and
+# (x8, 256) of a two-level agent would be ~10-20x a default training.
+register_grid(("dmpo", "sac", "d4pg", "marl", "hrl", "hrl_goals12_updates4"), ((4, 64), (8, 64), (1, 256)))
+register_grid(("dmpo", "sac", "d4pg"), ((4, 256), (8, 256)))

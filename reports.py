@@ -363,7 +363,8 @@ def _budget_markdown(results: results_json.Results) -> list:
 def grid_choice(results: results_json.Results) -> dict:
     """{base agent: (its points, itself first then its grid points in registration order, each (agent, its
     full training's budget point)), the agent of the highest mean return / best found among them} for each
-    base agent of the best-shot grid (registry.register_grid) with a point in this run: what a --validation
+    base agent of the best-shot grid (registry.register_grid) with a point in this run (the base itself
+    only where the run has it: train it beside, --agents main,grid,...): what a --validation
     run chooses (issue 34: settings are chosen on validation scenarios, then reported on evaluation ones)."""
     bases = {}
     for agent in registry.learned_agents():
@@ -384,19 +385,21 @@ def _grid_markdown(results: results_json.Results) -> list:
     if not choice:
         return []
     scenarios = VALIDATION_WORDS if results.validation else "evaluation scenarios (not for choosing)"
-    per_env_step = lambda updates: str(fractions.Fraction(
-        registry.GRID_UPDATES[updates] * registry.UPDATES_PER_STEP / registry.PROFILES["default"].num_envs))
+    def per_env_step(agent):             # the flat learner's or the LLA's, in this run's main part
+        config = hvac_hrl.training_config(agent, results.profile, "main")[0]
+        return str(fractions.Fraction(config.updates_per_step / config.num_envs).limit_denominator(1000))
+
     lines = ["", "## The best-shot grid", "",
              f"Each grid point's full training on the {scenarios}: return / best found, mean [95% interval "
              "over training seeds and episodes], and the core-seconds of one training (mean over seeds); "
              "**bold**: the highest mean of its base agent's settings.", "",
-             "| base agent | updates per env step | width | return / best found | core-seconds | seeds |",
-             "|---|---|---|---|---|---|"]
+             "| base agent | updates | per env step | width | return / best found | core-seconds | seeds |",
+             "|---|---|---|---|---|---|---|"]
     for base, (points, best) in choice.items():
         for agent, point in points:
-            _, updates, width = registry.grid_point(agent) or (base, "1per8", 64)
+            _, factor, width = registry.grid_point(agent) or (base, 1, 64)
             shown = _interval(point["over_best_found"], "{:.2f}")
-            lines.append(f"| {_label(base)} | {per_env_step(updates)} | {width} | "
+            lines.append(f"| {_label(base)} | x{factor} | {per_env_step(agent)} | {width} | "
                          f"{f'**{shown}**' if agent == best else shown} | "
                          f"{point['core_seconds']['mean']:,.0f} | {len(point['per_seed'])} |")
     return lines

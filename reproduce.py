@@ -494,10 +494,18 @@ def _trained_steps(steps: int, config: hvac_hrl.AgentConfig) -> int:
     return registry.trained_steps(steps, config.num_envs)
 
 
+# A grid point with no measured time: its base's, about half of which is updates (bench.py: the target
+# critic over sampled actions dominates), that half times the point's updates factor and the cost of one
+# update at its width against 64 (bench.py's update_ms_*_w256 against update_ms_*: x1.8-x3.7).
+GRID_UPDATE_SHARE = 0.5
+GRID_WIDTH_COST = {64: 1.0, 256: 3.0}
+
+
 def estimated_core_s(run: Run, profile: registry.Profile) -> tuple:
     """(core-seconds of ``run`` on one core, measured?): the agent's measured training (AgentSpec.measured_s)
     of the same part and config (any plant), scaled by env steps (--steps), the nearest in steps if several
-    fit; else ``profile``'s estimate per step (Profile.estimate_s_per_step), and False."""
+    fit; else a grid point's from its base's (GRID_UPDATE_SHARE, GRID_WIDTH_COST), else ``profile``'s
+    estimate per step (Profile.estimate_s_per_step), and False."""
     fits = []
     for (name, part), seconds in registry.spec(run.agent).measured.items():
         if part == run.part and name in registry.PROFILES:
@@ -507,6 +515,13 @@ def estimated_core_s(run: Run, profile: registry.Profile) -> tuple:
                 fits.append((abs(math.log(ratio)), seconds * ratio))
     if fits:
         return min(fits)[1], True
+    grid = registry.grid_point(run.agent)
+    if grid is not None:
+        base, factor, width = grid
+        base_run = dataclasses.replace(run, agent=base, config=hvac_hrl.training_config(base, profile,
+                                                                                        run.part)[0])
+        seconds = estimated_core_s(base_run, profile)[0]
+        return seconds * (1 - GRID_UPDATE_SHARE + GRID_UPDATE_SHARE * factor * GRID_WIDTH_COST[width]), False
     return _trained_steps(run.steps, run.config) * profile.estimate_s_per_step, False
 
 
@@ -517,7 +532,8 @@ def training_estimate(runs: list, jobs: int, profile: registry.Profile) -> str:
     wall = max(total / min(jobs, len(runs)), longest)
     guessed = sum(1 for _, measured in times if not measured)
     unmeasured = (f" ({guessed} of them with no measured time: estimated from the profile's "
-                  f"{profile.estimate_s_per_step:g} s per env step)") if guessed else ""
+                  f"{profile.estimate_s_per_step:g} s per env step, a grid point's from its base's)") \
+        if guessed else ""
     return (f"estimate: {total:,.0f} core-seconds, about {wall / 60:,.1f} min of wall time "
             f"with --jobs {jobs} on this project's 2-core machine{unmeasured}")
 

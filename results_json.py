@@ -100,8 +100,8 @@ class Results:
     summary: dict                 # {part: {agent: summary row}} (module docstring), PARTS in order
     limits: Limits                # the references (reproduce.physical_limits)
     budget: dict                  # {agent: {env steps trained, as text: budget point}}: Figs. 14-15; one
-                                  # point an agent for a run whose profile saves no snapshots (before
-                                  # this round's code: {}; reproduce.budget_curves)
+                                  # point an agent for a run whose profile saves no snapshots (code
+                                  # before 1008532: {}; reproduce.budget_curves)
     budget_claims: dict           # {env steps asked for, as text: the claims at that budget}, ascending;
                                   # {} without snapshots (reproduce.budget_claims)
     diverged: list                # a record of each training whose learner diverged (reproduce.save_diverged)

@@ -248,7 +248,7 @@ def test_a_budget_figure_of_a_run_of_one_budget_draws_its_point_and_of_none_says
     seen = _drawn(monkeypatch, draw, short)
     assert [point["core_seconds"]["mean"] if draw is figures.figure14 else SNAPSHOT] in seen["x"]
     seen = _drawn(monkeypatch, draw, dataclasses.replace(short, budget={}))
-    assert "no learned agent in this run" in seen["texts"] and seen["x"] == []
+    assert "no budget point in this run's results" in seen["texts"] and seen["x"] == []
 
 
 def test_results_without_a_budget_object_are_refused(budget_run, tmp_path):
@@ -324,9 +324,9 @@ def test_fig14_marks_the_grid_points_and_draws_each_familys_front(budget_run, mo
         point["core_seconds"] = {k: (np.array(v) * 10).tolist() if k == "per_seed" else v * 10
                                  for k, v in point["core_seconds"].items()}
         point["over_best_found"] = {k: v + 0.1 for k, v in point["over_best_found"].items()}
-    results = dataclasses.replace(budget_run["results"], budget={"dmpo": curve, "dmpo_1per1_w256": dearer})
+    results = dataclasses.replace(budget_run["results"], budget={"dmpo": curve, "dmpo_x8_w256": dearer})
     seen = _drawn(monkeypatch, figures.figure14, results)
-    assert "DMPO, 1 update per step, width 256 (1 seed)" in seen["texts"] and "flat front" in seen["texts"]
+    assert "DMPO, 8x updates, width 256 (1 seed)" in seen["texts"] and "flat front" in seen["texts"]
     assert "two-level front" not in seen["texts"]                       # no two-level agent in this run
     points = sorted((p["core_seconds"]["mean"], p["over_best_found"]["mean"])
                     for c in (curve, dearer) for p in c.values())
@@ -335,20 +335,43 @@ def test_fig14_marks_the_grid_points_and_draws_each_familys_front(budget_run, mo
 
 def test_the_grid_table_marks_each_base_agents_best_setting(budget_run):
     results = budget_run["results"]
-    assert reports.grid_choice(results) == {} and "The best-shot grid" not in reports._grid_markdown(results)
+    assert reports.grid_choice(results) == {} and reports._grid_markdown(results) == []
     curve = results.budget["dmpo"]
     better = copy.deepcopy(curve)
     for point in better.values():
         point["over_best_found"] = {k: v + 0.1 for k, v in point["over_best_found"].items()}
-    grid = dataclasses.replace(results, budget={"dmpo": curve, "dmpo_1per1_w256": better,
-                                                "dmpo_1per2_w64": copy.deepcopy(curve)}, validation=True)
+    grid = dataclasses.replace(results, budget={"dmpo": curve, "dmpo_x8_w256": better,
+                                                "dmpo_x4_w64": copy.deepcopy(curve)}, validation=True)
     (points, best), = reports.grid_choice(grid).values()
-    assert [a for a, _ in points] == ["dmpo", "dmpo_1per2_w64", "dmpo_1per1_w256"]
-    assert best == "dmpo_1per1_w256"
+    assert [a for a, _ in points] == ["dmpo", "dmpo_x4_w64", "dmpo_x8_w256"]
+    assert best == "dmpo_x8_w256"
     table = "\n".join(reports._grid_markdown(grid))
     last = list(better.values())[-1]
     assert "validation scenarios, not for reporting" in table
-    assert f"| DMPO | 1 | 256 | **{reports._interval(last['over_best_found'], '{:.2f}')}** |" in table
-    assert "| DMPO | 1/8 | 64 | " in table and "| DMPO | 1/2 | 64 | " in table
+    assert f"| DMPO | x8 | 1 | 256 | **{reports._interval(last['over_best_found'], '{:.2f}')}** |" in table
+    assert "| DMPO | x1 | 1/8 | 64 | " in table and "| DMPO | x4 | 1/2 | 64 | " in table    # quick's 8 envs
     evaluated = "\n".join(reports._grid_markdown(dataclasses.replace(grid, validation=False)))
     assert "evaluation scenarios (not for choosing)" in evaluated
+
+
+def test_a_grid_points_estimate_scales_its_bases_update_half():
+    profile = registry.PROFILES["default"]
+    run = lambda agent: next(r for r in reproduce.plan_runs(profile, reproduce.Task(), (agent,))
+                             if r.part == "main")
+    base, measured = reproduce.estimated_core_s(run("dmpo"), profile)
+    assert measured and base == registry.spec("dmpo").measured[("default", "main")]
+    point, measured = reproduce.estimated_core_s(run("dmpo_x8_w256"), profile)
+    assert not measured and point == pytest.approx(base * (0.5 + 0.5 * 8 * reproduce.GRID_WIDTH_COST[256]))
+    assert reproduce.estimated_core_s(run("dmpo_x4_w64"), profile)[0] == pytest.approx(base * 2.5)
+
+
+def test_a_budget_figure_of_many_agents_puts_its_legend_beside_the_axes(budget_run, monkeypatch):
+    curve = budget_run["results"].budget["dmpo"]
+    many = {agent: copy.deepcopy(curve) for agent in registry.learned_agents("grid")[:12]}
+    results = dataclasses.replace(budget_run["results"], budget={"dmpo": curve, **many})
+    seen = {}
+    monkeypatch.setattr(figures, "_save", lambda fig, path, layout=True: seen.update(
+        size=tuple(fig.get_size_inches()), legends=len(fig.legends), axes_legend=fig.axes[0].get_legend()))
+    for draw in (figures.figure14, figures.figure15):
+        draw("unused.png", results)
+        assert seen["size"] == (14.0, 6.5) and seen["legends"] == 1 and seen["axes_legend"] is None

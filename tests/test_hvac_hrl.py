@@ -804,18 +804,16 @@ def test_an_out_of_someone_elses_files_is_refused_unless_forced(tmp_path, capsys
 
 
 def test_the_grid_changes_updates_and_width_alone():
-    """Each grid point trains as its base agent but for its updates per step (x1, x4, x8, both levels) and
-    its networks' width, in both parts of the profiles it is run at (the quick profile's own budget, a smoke
-    test's, is overridden by the point's as by every agent's own settings)."""
+    """Each grid point trains as its base agent but for its updates per step (x1, x4, x8 of the base's,
+    both levels) and its networks' width, in both parts of every profile."""
     grid = registry.learned_agents("grid")
-    assert len(grid) == 24 and "hrl_goals12_updates4_1per1_w64" in grid and "sac_1per1_w256" in grid
+    assert len(grid) == 24 and "hrl_goals12_updates4_x8_w64" in grid and "sac_x8_w256" in grid
     for agent in grid:
         entry = registry.spec(agent)
-        base, updates, width = registry.grid_point(agent)
-        assert entry.compared_with == (base,) and agent == f"{base}_{updates}_w{width}"
-        factor = registry.GRID_UPDATES[updates]
+        base, factor, width = registry.grid_point(agent)
+        assert entry.compared_with == (base,) and agent == f"{base}_x{factor}_w{width}"
         assert entry.training_facts() == registry.spec(base).training_facts()
-        for profile in ("default", "paper"):
+        for profile in registry.PROFILES:
             for part in registry.PARTS:
                 (mine, steps), (theirs, base_steps) = (hvac_hrl.training_config(a, profile, part)
                                                        for a in (agent, base))
@@ -823,17 +821,23 @@ def test_the_grid_changes_updates_and_width_alone():
                 two_level = entry.family == "two-level"
                 expected = dataclasses.replace(
                     theirs, agent=agent, updates_per_step=factor * theirs.updates_per_step,
-                    hla_updates_per_step=(factor if two_level else 1.0) * theirs.hla_updates_per_step,
+                    hla_updates_per_step=(factor if two_level else 1) * theirs.hla_updates_per_step,
                     learner_overrides={**theirs.learner_overrides, **wide},
                     hla_learner_overrides={**theirs.hla_learner_overrides, **(wide if two_level else {})})
                 assert (mine, steps) == (expected, base_steps), (agent, profile, part)
-    assert hvac_hrl.training_config("marl_1per1_w64")[0].updates_per_step == 32.0      # 1 per env step
-    assert registry.grid_point("hrl_goals12_updates4_1per8_w256") == ("hrl_goals12_updates4", "1per8", 256)
+    default = lambda agent: hvac_hrl.training_config(agent)[0]
+    assert default("marl_x8_w64").updates_per_step / default("marl_x8_w64").num_envs == 1.0   # 1 per env step
+    assert default("hrl_goals12_updates4_x4_w64").hla_updates_per_step == 16.0           # its own 4, x4
+    assert registry.grid_point("hrl_goals12_updates4_x1_w256") == ("hrl_goals12_updates4", 1, 256)
     assert registry.grid_point("hrl") is None and registry.grid_point("not_an_agent") is None
-    with pytest.raises(ValueError, match=r"width must be one of \(64, 256\), got 128"):
-        registry.register_grid(("dmpo",), (("1per2", 128),))
+    for point in ((4, 128), (2, 64), (1, 64)):
+        with pytest.raises(ValueError, match=rf"register_grid: a point must be .*got \({point[0]}, "):
+            registry.register_grid(("dmpo",), (point,))
     with pytest.raises(ValueError, match="register_grid: base must be a learned agent, got 'hbp'"):
-        registry.register_grid(("hbp",), (("1per2", 64),))
+        registry.register_grid(("hbp",), ((4, 64),))
+    with pytest.raises(ValueError, match=r"register: updates_factor must be in \(0, 64\], got 0"):
+        registry.register("bad", "flat", "Bad", "#000000", preset="dmpo", updates_factor=0)
+    assert "bad" not in registry.REGISTRY
 
 
 def test_the_high_levels_flag_not_its_name_decides_step_goal_or_fixed_period(monkeypatch):
@@ -866,7 +870,7 @@ def test_a_new_agent_retrains_itself_not_every_other(tmp_path):
     with open(tmp_path / "registry.py", "a") as f:
         f.write('\nregister("dmpo_wide", "flat", "Wide", "#000000", preset="dmpo", '
                 'learner_overrides={"critic_hidden": (99,)})\n')
-        f.write('\ndeclare_group("extras", "more")\nregister_grid(("hrl",), (("1per2", 256),))\n')
+        f.write('\ndeclare_group("extras", "more")\nregister_grid(("hrl",), ((4, 256),))\n')
     assert code() == before
     with open(tmp_path / "hvac_hrl.py", "a") as f:
         f.write("\nHLA_LEARNER = {}\n")
