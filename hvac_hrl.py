@@ -1026,9 +1026,8 @@ def _parser() -> argparse.ArgumentParser:
                     help=f"override the profile's buildings simulated side by side while training, "
                          f"1..{registry.MAX_ENVS:,} (bench.py's largest batch; memory grows with it)")
     checks.add_once(parser, "--plant", choices=sim.PLANT_PRESETS, default="paper",
-                    help="plant preset (sim.plant_preset) (default paper, sim.PlantConfig(): start-ups as "
-                         "the paper's Fig. 5 allows; "
-                         "realistic: manufacturers' soft-load and anti-recycle timers)")
+                    help="plant preset (sim.plant_preset; default paper: start-ups as the paper's Fig. 5 "
+                         "allows; realistic: manufacturers' soft-load and anti-recycle timers)")
     checks.add_once(parser, "--chillers", type=int, default=None,
                     help=f"chillers in the plant, 1..{MAX_PATTERN_CHILLERS} (a two-level agent enumerates "
                          "2^n enable patterns) (default: the preset's, 2 as in paper §5.2)")
