@@ -17,6 +17,9 @@ Figures:
                                  grid point's update costs against the default's 64 x 64)
     train_steps_per_s_<agent>    env steps/s of hvac_hrl.train at the default profile's settings
                                  (hrl: LLA and HLA; dmpo: the flat agent), with learning running
+    train_200k_core_s_<agent>    the core-seconds of a default 200k training of a best-shot grid point or
+                                 base, projected from 3 rounds: only when --only names them (--only
+                                 train_200k --repeats 1: about 15 minutes), not in the default run
 
 Targets: env_single >= 20,000 steps/s, env_batch1024 >= 2,000,000 building-steps/s; one
 update at batch 256: DMPO <= 8 ms, D4PG <= 4 ms, DDPG <= 3 ms (SAC has none: it is not one of the paper's).
@@ -36,6 +39,7 @@ import agents  # noqa: E402
 import checks  # noqa: E402
 import files  # noqa: E402
 import hvac_hrl  # noqa: E402
+import registry  # noqa: E402
 import sim  # noqa: E402
 
 REPEATS = 5
@@ -138,6 +142,21 @@ def train_steps_per_s(agent: str, repeats: int) -> list:
     return out
 
 
+def train_200k_core_s(agent: str, repeats: int) -> list:
+    """Core-seconds of ``agent``'s default-profile training (main part), projected from TRAIN_ROUNDS rounds
+    (each repeat another seed): its first round (the replay fills, few updates) plus the profile's other
+    rounds at the mean of the rounds after it."""
+    config, steps = hvac_hrl.training_config(agent, "default", "main")
+    rounds, out = registry.training_rounds(steps, config.num_envs), []
+    for seed in range(repeats):
+        stamps = [time.perf_counter()]
+        hvac_hrl.train(agent, TRAIN_ROUNDS * config.num_envs * EPISODE_STEPS, seed, config, progress=False,
+                       on_episode=lambda done, stamps=stamps: stamps.append(time.perf_counter()))
+        times = np.diff(stamps)
+        out.append(float(times[0] + (rounds - 1) * np.mean(times[1:])))
+    return out
+
+
 FIGURES = {
     "env_single_steps_per_s": (env_single_steps_per_s, "steps/s"),
     "env_batch1024_steps_per_s": (env_batch1024_steps_per_s, "building-steps/s"),
@@ -156,6 +175,12 @@ FIGURES = {
 }
 
 
+# The grid's figures (--only names them; each a few minutes at --repeats 1): its bases, then its points.
+_GRID = registry.learned_agents("grid")
+GRID_FIGURES = {f"train_200k_core_s_{agent}": (lambda r, agent=agent: train_200k_core_s(agent, r), "core-s")
+                for agent in dict.fromkeys([registry.grid_point(a)[0] for a in _GRID] + list(_GRID))}
+
+
 MAX_REPEATS = 1000   # --repeats: a typo guard (a repeat of the training figures takes a minute or more)
 
 
@@ -170,14 +195,16 @@ def main(argv=None):
     args = parser.parse_args(argv)
     if args.only is not None and not args.only.strip():
         parser.error(f"--only takes part of a figure's name ({', '.join(FIGURES)}), got {args.only!r}")
-    chosen = [name for name in FIGURES if args.only is None or args.only in name]
+    every = {**FIGURES, **GRID_FIGURES}
+    chosen = list(FIGURES) if args.only is None else [name for name in every if args.only in name]
     if not chosen:
-        parser.error(f"--only {args.only!r} matches no figure; the figures are: {', '.join(FIGURES)}")
+        parser.error(f"--only {args.only!r} matches no figure; the figures are: {', '.join(FIGURES)} and "
+                     "train_200k_core_s_<a grid point or its base>")
     if not 1 <= args.repeats <= MAX_REPEATS:
         parser.error(f"--repeats must be in 1..{MAX_REPEATS}, got {args.repeats:,}")
     agents.use_fast_allocator()
     for name in chosen:
-        measure, unit = FIGURES[name]
+        measure, unit = every[name]
         values = measure(args.repeats)
         print(json.dumps({"name": name, "value": round(float(np.median(values)), 3), "unit": unit,
                           "min": round(float(np.min(values)), 3), "max": round(float(np.max(values)), 3)}),

@@ -622,9 +622,9 @@ def grid_help() -> str:
             "two hidden layers of 64 or 256; registry.py's register_grid calls declare which")
 
 
-# The declared grid (docs/RESULTS.md, "The best-shot grid"): for every family (x4, 64), (x8, 64) and
-# (x1, 256); for the flat family also (x4, 256) and (x8, 256). Cut from 3 x 2 at every family to fit about 8
-# hours of 2 cores: an update at width 256 costs 2-4x one at 64 (bench.py, update_ms_*_w256), and
-# (x8, 256) of a two-level agent would be ~10-20x a default training.
-register_grid(("dmpo", "sac", "d4pg", "marl", "hrl", "hrl_goals12_updates4"), ((4, 64), (8, 64), (1, 256)))
-register_grid(("dmpo", "sac", "d4pg"), ((4, 256), (8, 256)))
+# The declared grid (docs/RESULTS.md, "The best-shot grid"): for every family (x4, 64) and (x1, 256); for
+# SAC, the cheapest update, also (x8, 64) (its (x8, 256) is sac_sb3's SB3 settings). Cut from 3 x 2 at every
+# family to fit about 8 hours of 2 cores (3 seeds, two tasks) by one measured training of each point
+# (bench.py --only train_200k): (x8, 64) is 6-8 default trainings, (x4, 256) 13-18, (x8, 256) 25-36.
+register_grid(("dmpo", "sac", "d4pg", "marl", "hrl", "hrl_goals12_updates4"), ((4, 64), (1, 256)))
+register_grid(("sac",), ((8, 64),))

@@ -853,3 +853,13 @@ def test_speed_paths_equal_their_plain_forms():
     every = learner.critic.forward(obs)[0].reshape(16, 6, -1)
     plain = agents.categorical_cross_entropy(every[np.arange(16), joint], target)[0]
     np.testing.assert_allclose(loss, plain, rtol=1e-5)
+
+
+def test_bench_projects_a_grid_trainings_core_seconds_only_when_asked(capsys, monkeypatch):
+    import bench
+    assert not any(name.startswith("train_200k") for name in bench.FIGURES)       # not in the default run
+    assert {"train_200k_core_s_sac", "train_200k_core_s_sac_x8_w64"} <= set(bench.GRID_FIGURES)
+    monkeypatch.setattr(bench, "TRAIN_ROUNDS", 2)                                   # a round of updates
+    assert bench.main(["--only", "train_200k_core_s_sac_x4_w64", "--repeats", "1"]) == 0
+    line = json.loads(capsys.readouterr().out)
+    assert line["name"] == "train_200k_core_s_sac_x4_w64" and line["unit"] == "core-s" and line["value"] > 0

@@ -324,9 +324,9 @@ def test_fig14_marks_the_grid_points_and_draws_each_familys_front(budget_run, mo
         point["core_seconds"] = {k: (np.array(v) * 10).tolist() if k == "per_seed" else v * 10
                                  for k, v in point["core_seconds"].items()}
         point["over_best_found"] = {k: v + 0.1 for k, v in point["over_best_found"].items()}
-    results = dataclasses.replace(budget_run["results"], budget={"dmpo": curve, "dmpo_x8_w256": dearer})
+    results = dataclasses.replace(budget_run["results"], budget={"dmpo": curve, "dmpo_x1_w256": dearer})
     seen = _drawn(monkeypatch, figures.figure14, results)
-    assert "DMPO, 8x updates, width 256 (1 seed)" in seen["texts"] and "flat front" in seen["texts"]
+    assert "DMPO, 1x updates, width 256 (1 seed)" in seen["texts"] and "flat front" in seen["texts"]
     assert "two-level front" not in seen["texts"]                       # no two-level agent in this run
     points = sorted((p["core_seconds"]["mean"], p["over_best_found"]["mean"])
                     for c in (curve, dearer) for p in c.values())
@@ -340,15 +340,15 @@ def test_the_grid_table_marks_each_base_agents_best_setting(budget_run):
     better = copy.deepcopy(curve)
     for point in better.values():
         point["over_best_found"] = {k: v + 0.1 for k, v in point["over_best_found"].items()}
-    grid = dataclasses.replace(results, budget={"dmpo": curve, "dmpo_x8_w256": better,
+    grid = dataclasses.replace(results, budget={"dmpo": curve, "dmpo_x1_w256": better,
                                                 "dmpo_x4_w64": copy.deepcopy(curve)}, validation=True)
     (points, best), = reports.grid_choice(grid).values()
-    assert [a for a, _ in points] == ["dmpo", "dmpo_x4_w64", "dmpo_x8_w256"]
-    assert best == "dmpo_x8_w256"
+    assert [a for a, _ in points] == ["dmpo", "dmpo_x4_w64", "dmpo_x1_w256"]
+    assert best == "dmpo_x1_w256"
     table = "\n".join(reports._grid_markdown(grid))
     last = list(better.values())[-1]
     assert "validation scenarios, not for reporting" in table
-    assert f"| DMPO | x8 | 1 | 256 | **{reports._interval(last['over_best_found'], '{:.2f}')}** |" in table
+    assert f"| DMPO | x1 | 1/8 | 256 | **{reports._interval(last['over_best_found'], '{:.2f}')}** |" in table
     assert "| DMPO | x1 | 1/8 | 64 | " in table and "| DMPO | x4 | 1/2 | 64 | " in table    # quick's 8 envs
     evaluated = "\n".join(reports._grid_markdown(dataclasses.replace(grid, validation=False)))
     assert "evaluation scenarios (not for choosing)" in evaluated
@@ -360,8 +360,8 @@ def test_a_grid_points_estimate_scales_its_bases_update_half():
                              if r.part == "main")
     base, measured = reproduce.estimated_core_s(run("dmpo"), profile)
     assert measured and base == registry.spec("dmpo").measured[("default", "main")]
-    point, measured = reproduce.estimated_core_s(run("dmpo_x8_w256"), profile)
-    assert not measured and point == pytest.approx(base * (0.5 + 0.5 * 8 * reproduce.GRID_WIDTH_COST[256]))
+    point, measured = reproduce.estimated_core_s(run("dmpo_x1_w256"), profile)
+    assert not measured and point == pytest.approx(base * (0.5 + 0.5 * 1 * reproduce.GRID_WIDTH_COST[256]))
     assert reproduce.estimated_core_s(run("dmpo_x4_w64"), profile)[0] == pytest.approx(base * 2.5)
 
 

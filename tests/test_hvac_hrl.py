@@ -807,7 +807,7 @@ def test_the_grid_changes_updates_and_width_alone():
     """Each grid point trains as its base agent but for its updates per step (x1, x4, x8 of the base's,
     both levels) and its networks' width, in both parts of every profile."""
     grid = registry.learned_agents("grid")
-    assert len(grid) == 24 and "hrl_goals12_updates4_x8_w64" in grid and "sac_x8_w256" in grid
+    assert len(grid) == 13 and "hrl_goals12_updates4_x4_w64" in grid and "sac_x8_w64" in grid
     for agent in grid:
         entry = registry.spec(agent)
         base, factor, width = registry.grid_point(agent)
@@ -826,7 +826,8 @@ def test_the_grid_changes_updates_and_width_alone():
                     hla_learner_overrides={**theirs.hla_learner_overrides, **(wide if two_level else {})})
                 assert (mine, steps) == (expected, base_steps), (agent, profile, part)
     default = lambda agent: hvac_hrl.training_config(agent)[0]
-    assert default("marl_x8_w64").updates_per_step / default("marl_x8_w64").num_envs == 1.0   # 1 per env step
+    assert default("sac_x8_w64").updates_per_step / default("sac_x8_w64").num_envs == 1.0     # 1 per env step
+    assert default("marl_x4_w64").updates_per_step / default("marl_x4_w64").num_envs == 0.5
     assert default("hrl_goals12_updates4_x4_w64").hla_updates_per_step == 16.0           # its own 4, x4
     assert registry.grid_point("hrl_goals12_updates4_x1_w256") == ("hrl_goals12_updates4", 1, 256)
     assert registry.grid_point("hrl") is None and registry.grid_point("not_an_agent") is None
